@@ -1,0 +1,1 @@
+//! The blocker agent of the copilot.

@@ -1,0 +1,343 @@
+//! The grid world itself.
+
+use crate::config::{ConfigError, EnvConfig, EnvVariant};
+use copilot_shared::geometry::{FullState, Move, Observation, Pos};
+use copilot_shared::seed::ChaCha8Rng;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// What one step did: everything the metrics and the training reward need.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StepInfo {
+    pub reward: f32,
+    /// The move reduced the Manhattan distance to the visible target (a move onto it counts).
+    pub closer: bool,
+    /// The move increased it.
+    pub away: bool,
+    pub visible_hit: bool,
+    pub invisible_hit: bool,
+    /// The move crossed the boundary: the episode ended and the player is back at the spawn cell.
+    pub fail: bool,
+    /// An invisible target appeared at the end of this step.
+    pub invisible_spawned: bool,
+}
+
+impl StepInfo {
+    /// The episode ended with this step (only a fail ends an episode).
+    pub fn terminal(&self) -> bool {
+        self.fail
+    }
+}
+
+/// The world. Deterministic given its seed: all randomness comes from its own stream.
+#[derive(Debug, Clone)]
+pub struct GridEnv {
+    cfg: EnvConfig,
+    rng: ChaCha8Rng,
+    player: Pos,
+    target: Pos,
+    invisible: Option<Pos>,
+    episode: u64,
+    steps: u64,
+}
+
+impl GridEnv {
+    pub fn new(cfg: EnvConfig, seed: u64) -> Result<GridEnv, ConfigError> {
+        cfg.validate()?;
+        let (sx, sy) = cfg.spawn_cell();
+        let mut env = GridEnv {
+            rng: copilot_shared::seed::rng(seed),
+            player: Pos::new(sx, sy),
+            target: Pos::new(sx, sy),
+            invisible: None,
+            episode: 0,
+            steps: 0,
+            cfg,
+        };
+        env.reset_episode();
+        env.episode = 0;
+        Ok(env)
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The view TD3 and the blocker get.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            player: self.player,
+            target: self.target,
+            size: self.cfg.size,
+        }
+    }
+
+    /// The view the human gets.
+    pub fn full_state(&self) -> FullState {
+        FullState {
+            obs: self.observation(),
+            invisible: self.invisible,
+        }
+    }
+
+    pub fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Start a new episode: player at the spawn cell, a new visible target, no invisible target.
+    pub fn reset_episode(&mut self) {
+        let (sx, sy) = self.cfg.spawn_cell();
+        self.player = Pos::new(sx, sy);
+        self.invisible = None;
+        self.target = self.random_free_cell();
+        self.episode += 1;
+    }
+
+    /// A uniformly random cell that holds neither the player nor any target.
+    fn random_free_cell(&mut self) -> Pos {
+        let n = self.cfg.size;
+        loop {
+            let p = Pos::new(self.rng.random_range(0..n), self.rng.random_range(0..n));
+            let taken = p == self.player
+                || (p == self.target && p != self.player && self.target_is_set())
+                || Some(p) == self.invisible;
+            if !taken {
+                return p;
+            }
+        }
+    }
+
+    // During the first reset the target still equals the spawn cell and is not a real target.
+    fn target_is_set(&self) -> bool {
+        self.target != self.player
+    }
+
+    /// Apply one move.
+    pub fn step(&mut self, m: Move) -> StepInfo {
+        self.step_action(Some(m))
+    }
+
+    /// Apply one move, or hold still for a step (`None`: no reward, no event, but time passes
+    /// and an invisible target may appear).
+    pub fn step_action(&mut self, action: Option<Move>) -> StepInfo {
+        self.steps += 1;
+        let mut info = StepInfo::default();
+        let Some(m) = action else {
+            self.maybe_spawn_invisible(&mut info);
+            return info;
+        };
+        let next = self.player.step(m);
+        if !next.inside(self.cfg.size) {
+            info.fail = true;
+            info.reward = self.cfg.wall_reward;
+            self.reset_episode();
+            return info;
+        }
+        let before = self.player.manhattan(self.target);
+        let after = next.manhattan(self.target);
+        info.closer = after < before;
+        info.away = after > before;
+        self.player = next;
+
+        if Some(next) == self.invisible {
+            info.invisible_hit = true;
+            info.reward += self.cfg.invisible_reward;
+            self.invisible = None;
+        }
+        if next == self.target {
+            info.visible_hit = true;
+            info.reward += self.cfg.visible_reward;
+            if self.cfg.shaping_on_hit {
+                info.reward += self.cfg.closer_reward;
+            }
+            self.target = self.random_free_cell();
+        } else if info.closer {
+            info.reward += self.cfg.closer_reward;
+        } else if info.away {
+            info.reward += self.cfg.away_reward;
+        }
+
+        self.maybe_spawn_invisible(&mut info);
+        info
+    }
+
+    fn maybe_spawn_invisible(&mut self, info: &mut StepInfo) {
+        // The next invisible target can only appear on a later step than the one that reached
+        // the last one.
+        if self.cfg.variant == EnvVariant::Invisible
+            && self.invisible.is_none()
+            && !info.invisible_hit
+            && self.rng.random_bool(self.cfg.invisible_prob)
+        {
+            self.invisible = Some(self.random_free_cell());
+            info.invisible_spawned = true;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn env(variant: EnvVariant, seed: u64) -> GridEnv {
+        GridEnv::new(EnvConfig::new(variant), seed).unwrap()
+    }
+
+    #[test]
+    fn spawns_at_centre_with_target_elsewhere() {
+        for seed in 0..200 {
+            let e = env(EnvVariant::Visible, seed);
+            let o = e.observation();
+            assert_eq!(o.player, Pos::new(8, 8));
+            assert_ne!(o.target, o.player);
+            assert!(o.target.inside(16));
+            assert_eq!(e.full_state().invisible, None);
+        }
+    }
+
+    #[test]
+    fn wall_is_a_fail_that_resets_the_episode() {
+        let mut e = env(EnvVariant::Visible, 1);
+        let mut info = StepInfo::default();
+        for _ in 0..9 {
+            info = e.step(Move::Left);
+            if info.fail {
+                break;
+            }
+        }
+        assert!(info.fail);
+        assert_eq!(info.reward, -10.0);
+        assert!(!info.closer && !info.away);
+        assert_eq!(e.observation().player, Pos::new(8, 8));
+        assert_eq!(e.episode(), 2);
+    }
+
+    #[test]
+    fn shaping_and_hit_rewards() {
+        let mut e = env(EnvVariant::Visible, 3);
+        for _ in 0..500 {
+            let o = e.observation();
+            let m = copilot_shared::geometry::shortest_path_move(o.player, o.target).unwrap();
+            let d = o.player.manhattan(o.target);
+            let info = e.step(m);
+            assert!(info.closer);
+            if d == 1 {
+                assert!(info.visible_hit);
+                assert_eq!(info.reward, 1.0);
+            } else {
+                assert_eq!(info.reward, 0.5);
+            }
+        }
+        // A move away costs -0.5.
+        let o = e.observation();
+        let away = Move::ALL
+            .into_iter()
+            .find(|m| {
+                let n = o.player.step(*m);
+                n.inside(16) && n.manhattan(o.target) > o.player.manhattan(o.target)
+            })
+            .unwrap();
+        let info = e.step(away);
+        assert!(info.away);
+        assert_eq!(info.reward, -0.5);
+    }
+
+    #[test]
+    fn invisible_targets_appear_at_the_configured_rate_and_only_one_at_a_time() {
+        let mut e = env(EnvVariant::Invisible, 5);
+        let mut spawned = 0;
+        let steps = 200_000;
+        let mut rng = copilot_shared::seed::rng(9);
+        for _ in 0..steps {
+            let before = e.full_state().invisible;
+            let m = Move::ALL[rng.random_range(0..4)];
+            let info = e.step(m);
+            if info.invisible_spawned {
+                assert!(before.is_none() || info.invisible_hit);
+                spawned += 1;
+            }
+            if let Some(p) = e.full_state().invisible {
+                assert_ne!(p, e.observation().player);
+                assert_ne!(p, e.observation().target);
+            }
+        }
+        // A random walk rarely reaches the invisible target, so it exists most of the time and
+        // spawns are far rarer than 1 per 100 steps; they must still happen.
+        assert!(spawned > 10, "spawned {spawned}");
+        let v = env(EnvVariant::Visible, 5);
+        assert_eq!(v.full_state().invisible, None);
+    }
+
+    #[test]
+    fn spawn_rate_when_always_collected() {
+        // With probability p per step while absent, and instant collection impossible, the
+        // waiting time is geometric: count appearances while repeatedly resetting.
+        let mut cfg = EnvConfig::new(EnvVariant::Invisible);
+        cfg.invisible_prob = 0.01;
+        let mut e = GridEnv::new(cfg, 11).unwrap();
+        let mut appear = 0u32;
+        let trials = 100_000;
+        for _ in 0..trials {
+            // Stepping back and forth keeps the player alive; reset clears the invisible target.
+            let info = e.step(Move::Left);
+            if info.invisible_spawned {
+                appear += 1;
+                e.reset_episode();
+            }
+            e.step(Move::Right);
+        }
+        // Expected about 2 * 0.01 * trials attempts minus a few; allow 5 sigma.
+        let expected = 0.01 * f64::from(trials);
+        let sigma = expected.sqrt();
+        assert!(
+            (f64::from(appear) - expected).abs() < 6.0 * sigma + 0.01 * expected * 1.2,
+            "{appear}"
+        );
+    }
+
+    #[test]
+    fn same_seed_same_world() {
+        let mut a = env(EnvVariant::Invisible, 77);
+        let mut b = env(EnvVariant::Invisible, 77);
+        let mut r = copilot_shared::seed::rng(1);
+        for _ in 0..5000 {
+            let m = Move::ALL[r.random_range(0..4)];
+            assert_eq!(a.step(m), b.step(m));
+            assert_eq!(a.full_state(), b.full_state());
+        }
+    }
+
+    #[test]
+    fn bad_config_is_rejected() {
+        let mut c = EnvConfig::default();
+        c.size = 1;
+        assert!(GridEnv::new(c.clone(), 0).is_err());
+        c.size = 16;
+        c.spawn = Some((16, 0));
+        assert!(GridEnv::new(c.clone(), 0).is_err());
+        c.spawn = None;
+        c.invisible_prob = 1.5;
+        assert!(GridEnv::new(c, 0).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn player_always_inside_and_targets_distinct(seed in any::<u64>(), moves in proptest::collection::vec(0usize..4, 1..300)) {
+            let mut e = env(EnvVariant::Invisible, seed);
+            for m in moves {
+                let info = e.step(Move::ALL[m]);
+                let s = e.full_state();
+                prop_assert!(s.obs.player.inside(16));
+                prop_assert!(s.obs.target.inside(16));
+                prop_assert_ne!(s.obs.player, s.obs.target);
+                prop_assert!(!(info.closer && info.away));
+                if info.fail { prop_assert_eq!(s.obs.player, Pos::new(8, 8)); }
+            }
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! A simulated human with a fixed-accuracy decoder: no EEG needed. It intends the shortest-path
+//! move towards the target it sees (the invisible one when present), and each of its two
+//! decoders reports that intent with a given probability, otherwise a uniformly drawn wrong move.
+
+use copilot_shared::agent::{HumanAgent, HumanOutput};
+use copilot_shared::geometry::{shortest_path_move, FullState, Move};
+use copilot_shared::seed::ChaCha8Rng;
+use rand::Rng;
+
+#[derive(Debug, Clone)]
+pub struct ScriptedHuman {
+    acc_fc: f64,
+    acc_bp: f64,
+    rng: ChaCha8Rng,
+}
+
+impl ScriptedHuman {
+    /// `acc_fc`, `acc_bp`: probability that each decoder reports the intended move; values are
+    /// clamped to `[0, 1]`.
+    pub fn new(acc_fc: f64, acc_bp: f64, seed: u64) -> ScriptedHuman {
+        ScriptedHuman {
+            acc_fc: acc_fc.clamp(0.0, 1.0),
+            acc_bp: acc_bp.clamp(0.0, 1.0),
+            rng: copilot_shared::seed::rng(seed),
+        }
+    }
+
+    fn decode(&mut self, intent: Move, acc: f64) -> (Move, [f32; 4]) {
+        let label = if self.rng.random_bool(acc) {
+            intent
+        } else {
+            let k = self.rng.random_range(0..3);
+            Move::ALL
+                .into_iter()
+                .filter(|m| *m != intent)
+                .nth(k)
+                .unwrap_or(intent)
+        };
+        // A posterior whose argmax is the decoded label: the winner takes 40-90% of the mass,
+        // the rest is split at random among the others (each strictly below the winner).
+        let top: f32 = self.rng.random_range(0.4..0.9);
+        let mut rest = [0f32; 3];
+        for r in rest.iter_mut() {
+            *r = self.rng.random_range(0.05..1.0);
+        }
+        let sum: f32 = rest.iter().sum();
+        let mut p = [0f32; 4];
+        let mut k = 0;
+        for m in Move::ALL {
+            if m == label {
+                p[m.index()] = top;
+            } else {
+                p[m.index()] = (1.0 - top) * rest[k] / sum;
+                k += 1;
+            }
+        }
+        (label, p)
+    }
+}
+
+impl HumanAgent for ScriptedHuman {
+    fn act(&mut self, state: &FullState) -> HumanOutput {
+        let intent = shortest_path_move(state.obs.player, state.human_goal()).unwrap_or(Move::Left);
+        let (a_fc, p_fc) = self.decode(intent, self.acc_fc);
+        let (a_bp, p_bp) = self.decode(intent, self.acc_bp);
+        HumanOutput {
+            a_fc,
+            a_bp,
+            p_fc,
+            p_bp,
+            gives_input: state.invisible.is_some(),
+            intent,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot_shared::geometry::{Observation, Pos};
+
+    fn state() -> FullState {
+        FullState {
+            obs: Observation {
+                player: Pos::new(8, 8),
+                target: Pos::new(12, 9),
+                size: 16,
+            },
+            invisible: None,
+        }
+    }
+
+    #[test]
+    fn accuracy_matches_and_posteriors_are_valid() {
+        let mut h = ScriptedHuman::new(0.7, 0.5, 3);
+        let n = 20_000;
+        let (mut fc, mut bp) = (0, 0);
+        for _ in 0..n {
+            let out = h.act(&state());
+            assert_eq!(out.intent, Move::Right);
+            fc += usize::from(out.a_fc == out.intent);
+            bp += usize::from(out.a_bp == out.intent);
+            for p in [out.p_fc, out.p_bp] {
+                let s: f32 = p.iter().sum();
+                assert!((s - 1.0).abs() < 1e-5);
+            }
+            assert_eq!(Move::argmax(&out.p_fc), out.a_fc);
+            assert_eq!(Move::argmax(&out.p_bp), out.a_bp);
+            assert!(!out.gives_input);
+        }
+        let (fc, bp) = (fc as f64 / n as f64, bp as f64 / n as f64);
+        assert!((fc - 0.7).abs() < 0.02, "{fc}");
+        assert!((bp - 0.5).abs() < 0.02, "{bp}");
+    }
+
+    #[test]
+    fn goes_for_the_invisible_target_and_signals_input() {
+        let mut s = state();
+        s.invisible = Some(Pos::new(8, 2));
+        let mut h = ScriptedHuman::new(1.0, 1.0, 0);
+        let out = h.act(&s);
+        assert_eq!(out.intent, Move::Up);
+        assert_eq!(out.a_fc, Move::Up);
+        assert!(out.gives_input);
+    }
+}

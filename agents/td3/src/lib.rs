@@ -1,0 +1,1 @@
+//! The TD3 agent of the copilot.

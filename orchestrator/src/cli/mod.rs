@@ -1,0 +1,4 @@
+//! One module per `copilot` subcommand: argument struct plus `run`.
+
+pub mod eval;
+pub mod output;

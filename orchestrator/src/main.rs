@@ -1,0 +1,37 @@
+//! `copilot`: the command-line front end of the whole system.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+#[derive(Parser)]
+#[command(
+    name = "copilot",
+    version,
+    about = "Shared autonomy between a human EEG decoder and a TD3 agent (Phang & Hirata)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one scheme in-process with the built-in agents and print the paper's metrics.
+    Eval(cli::eval::EvalArgs),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Eval(a) => cli::eval::run(a),
+    }
+}

@@ -1,0 +1,293 @@
+//! The artifact envelope: every file the system writes for another process to load
+//! (calibration, weights, run files' headers) is one serde value wrapped as
+//!
+//! ```text
+//! offset size  field
+//! 0      8     magic  b"COPILOT\0"
+//! 8      4     kind   four ASCII bytes naming the payload type, e.g. b"CALB", b"TD3W"
+//! 12     4     format version of that payload type (u32 little endian)
+//! 16     8     payload length in bytes (u64 LE)
+//! 24     4     CRC-32 (IEEE) of the payload (u32 LE)
+//! 28     4     reserved, zero
+//! 32     n     payload: bincode 2 (standard config) encoding of the serde value
+//! ```
+//!
+//! Files are written to a temporary sibling and renamed into place, so a crash never leaves a
+//! half-written artifact under the final name.
+
+use serde::{de::DeserializeOwned, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+pub const MAGIC: [u8; 8] = *b"COPILOT\0";
+pub const HEADER_LEN: usize = 32;
+/// Refuse payloads above this size before allocating (a corrupt length field must not OOM us).
+pub const MAX_PAYLOAD: u64 = 4 << 30;
+
+#[derive(Debug, Error)]
+pub enum ArtifactError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a copilot artifact (bad magic); was it written by `copilot`?")]
+    BadMagic { path: PathBuf },
+    #[error("{path}: truncated: {detail}")]
+    Truncated { path: PathBuf, detail: String },
+    #[error("{path}: holds a '{found}' artifact, expected '{expected}'")]
+    WrongKind {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+    #[error("{path}: format version {found}, this build reads version {expected}; regenerate the artifact with this version of copilot")]
+    WrongVersion {
+        path: PathBuf,
+        expected: u32,
+        found: u32,
+    },
+    #[error("{path}: checksum mismatch (stored {stored:08x}, computed {computed:08x}): the file is corrupt; regenerate it")]
+    Checksum {
+        path: PathBuf,
+        stored: u32,
+        computed: u32,
+    },
+    #[error("{path}: payload does not decode: {detail}")]
+    Decode { path: PathBuf, detail: String },
+    #[error("cannot encode artifact: {0}")]
+    Encode(String),
+}
+
+fn bincode_cfg() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// Encode `value` as a complete artifact (header + payload) in memory.
+pub fn encode<T: Serialize>(
+    kind: [u8; 4],
+    version: u32,
+    value: &T,
+) -> Result<Vec<u8>, ArtifactError> {
+    let payload = bincode::serde::encode_to_vec(value, bincode_cfg())
+        .map_err(|e| ArtifactError::Encode(e.to_string()))?;
+    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&kind);
+    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&[0u8; 4]);
+    out.extend_from_slice(&payload);
+    Ok(out)
+}
+
+fn kind_str(k: &[u8]) -> String {
+    String::from_utf8_lossy(k).into_owned()
+}
+
+/// Decode an artifact from bytes; `path` is only used in error messages.
+pub fn decode<T: DeserializeOwned>(
+    path: &Path,
+    kind: [u8; 4],
+    version: u32,
+    bytes: &[u8],
+) -> Result<T, ArtifactError> {
+    let p = || path.to_path_buf();
+    if bytes.len() < HEADER_LEN {
+        if bytes.len() >= 8 && bytes[..8] != MAGIC {
+            return Err(ArtifactError::BadMagic { path: p() });
+        }
+        return Err(ArtifactError::Truncated {
+            path: p(),
+            detail: format!("{} bytes, the header alone is {HEADER_LEN}", bytes.len()),
+        });
+    }
+    if bytes[..8] != MAGIC {
+        return Err(ArtifactError::BadMagic { path: p() });
+    }
+    if bytes[8..12] != kind {
+        return Err(ArtifactError::WrongKind {
+            path: p(),
+            expected: kind_str(&kind),
+            found: kind_str(&bytes[8..12]),
+        });
+    }
+    let found = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]);
+    if found != version {
+        return Err(ArtifactError::WrongVersion {
+            path: p(),
+            expected: version,
+            found,
+        });
+    }
+    let mut len8 = [0u8; 8];
+    len8.copy_from_slice(&bytes[16..24]);
+    let len = u64::from_le_bytes(len8);
+    let avail = (bytes.len() - HEADER_LEN) as u64;
+    if len > MAX_PAYLOAD || len != avail {
+        return Err(ArtifactError::Truncated {
+            path: p(),
+            detail: format!("header announces {len} payload bytes, file holds {avail}"),
+        });
+    }
+    let payload = &bytes[HEADER_LEN..];
+    let stored = u32::from_le_bytes([bytes[24], bytes[25], bytes[26], bytes[27]]);
+    let computed = crc32fast::hash(payload);
+    if stored != computed {
+        return Err(ArtifactError::Checksum {
+            path: p(),
+            stored,
+            computed,
+        });
+    }
+    let (value, used) = bincode::serde::decode_from_slice(payload, bincode_cfg()).map_err(|e| {
+        ArtifactError::Decode {
+            path: p(),
+            detail: e.to_string(),
+        }
+    })?;
+    if used != payload.len() {
+        return Err(ArtifactError::Decode {
+            path: p(),
+            detail: format!("{} trailing bytes after the value", payload.len() - used),
+        });
+    }
+    Ok(value)
+}
+
+/// Write `value` to `path` atomically (temporary sibling, fsync, rename).
+pub fn save<T: Serialize>(
+    path: &Path,
+    kind: [u8; 4],
+    version: u32,
+    value: &T,
+) -> Result<(), ArtifactError> {
+    let bytes = encode(kind, version, value)?;
+    write_atomic(path, &bytes)
+}
+
+/// Read and verify an artifact.
+pub fn load<T: DeserializeOwned>(
+    path: &Path,
+    kind: [u8; 4],
+    version: u32,
+) -> Result<T, ArtifactError> {
+    let bytes = std::fs::read(path).map_err(|source| ArtifactError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    decode(path, kind, version, &bytes)
+}
+
+/// Write bytes to `path` through a temporary file in the same directory and a rename, so
+/// readers see either the old file or the complete new one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ArtifactError> {
+    let err = |source| ArtifactError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir).map_err(err)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(e));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    struct Demo {
+        name: String,
+        w: Vec<f32>,
+    }
+
+    fn demo() -> Demo {
+        Demo {
+            name: "x".into(),
+            w: vec![1.0, -2.5, 3.25],
+        }
+    }
+
+    #[test]
+    fn round_trip_through_a_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sub/demo.bin");
+        save(&p, *b"DEMO", 3, &demo()).unwrap();
+        let back: Demo = load(&p, *b"DEMO", 3).unwrap();
+        assert_eq!(back, demo());
+        // No temporary file left behind.
+        let names: Vec<_> = std::fs::read_dir(p.parent().unwrap())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn every_corruption_is_a_named_error() {
+        let p = Path::new("demo.bin");
+        let good = encode(*b"DEMO", 1, &demo()).unwrap();
+        let r = |b: &[u8]| decode::<Demo>(p, *b"DEMO", 1, b).unwrap_err();
+        assert!(matches!(r(&good[..10]), ArtifactError::Truncated { .. }));
+        assert!(matches!(
+            r(&good[..good.len() - 1]),
+            ArtifactError::Truncated { .. }
+        ));
+        let mut bad = good.clone();
+        bad[0] = b'X';
+        assert!(matches!(r(&bad), ArtifactError::BadMagic { .. }));
+        let mut bad = good.clone();
+        bad[8] = b'Z';
+        assert!(matches!(r(&bad), ArtifactError::WrongKind { .. }));
+        let mut bad = good.clone();
+        bad[12] = 2;
+        assert!(matches!(
+            r(&bad),
+            ArtifactError::WrongVersion { found: 2, .. }
+        ));
+        let mut bad = good.clone();
+        let last = bad.len() - 1;
+        bad[last] ^= 0x40;
+        let e = r(&bad);
+        assert!(matches!(e, ArtifactError::Checksum { .. }));
+        assert!(e.to_string().contains("demo.bin"));
+    }
+
+    proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+            let _ = decode::<Demo>(Path::new("f"), *b"DEMO", 1, &bytes);
+            let mut framed = encode(*b"DEMO", 1, &demo()).unwrap();
+            framed.truncate(HEADER_LEN);
+            framed.extend_from_slice(&bytes);
+            let _ = decode::<Demo>(Path::new("f"), *b"DEMO", 1, &framed);
+        }
+    }
+}

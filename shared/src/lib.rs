@@ -1,0 +1,13 @@
+//! Everything every copilot process agrees on: the grid geometry and the information boundary
+//! between roles ([`geometry`]), what each role answers per step ([`agent`]), and seeded,
+//! portable random streams ([`seed`]).
+//!
+//! This crate knows no role: agents and the orchestrator depend on it, never the other way round.
+
+pub mod agent;
+pub mod artifact;
+pub mod geometry;
+pub mod seed;
+
+pub use agent::{BlockerOutput, HumanOutput, MachineOutput};
+pub use geometry::{FullState, Move, Observation, Pos};
