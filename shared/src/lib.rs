@@ -6,8 +6,12 @@
 
 pub mod agent;
 pub mod artifact;
+pub mod frames;
+pub mod ipc;
 pub mod geometry;
+pub mod nn;
 pub mod seed;
+pub mod services;
 
 pub use agent::{BlockerOutput, HumanOutput, MachineOutput};
 pub use geometry::{FullState, Move, Observation, Pos};

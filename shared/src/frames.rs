@@ -1,0 +1,700 @@
+//! The fixed-size frames the processes exchange over shared memory (docs/PROTOCOL.md is the
+//! normative byte layout; a test asserts it against `offset_of!`).
+//!
+//! Every frame is `#[repr(C)]`, has no pointers and no implicit padding (every gap is a named
+//! `pad*` field that senders zero), starts with a [`FrameHeader`], and carries an explicit
+//! versioned iceoryx2 type name so that a process written in another language can open the same
+//! services. iceoryx2 checks the type name and size when a service is opened, but not field
+//! offsets: the header's magic and protocol version are the layout fingerprint receivers verify.
+
+use crate::agent::{BlockerOutput, HumanOutput, MachineOutput};
+use crate::geometry::{FullState, Move, Observation, Pos};
+use iceoryx2::prelude::ZeroCopySend;
+use thiserror::Error;
+
+/// `b"CPLT"` read as a little-endian u32.
+pub const MAGIC: u32 = u32::from_le_bytes(*b"CPLT");
+/// Bumped whenever any frame's layout or meaning changes; part of every type name.
+pub const PROTOCOL_VERSION: u16 = 1;
+/// `executed` value of an [`ActionFrame`] that holds still.
+pub const HOLD: u8 = 255;
+
+/// The sender of a frame.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[repr(u8)]
+pub enum Role {
+    Env = 1,
+    Human = 2,
+    Td3 = 3,
+    Blocker = 4,
+    Orchestrator = 5,
+}
+
+impl Role {
+    /// The three agents whose frames the orchestrator merges, in the order of every per-agent
+    /// array (misses, telemetry).
+    pub const AGENTS: [Role; 3] = [Role::Human, Role::Td3, Role::Blocker];
+    pub const ALL: [Role; 5] = [
+        Role::Env,
+        Role::Human,
+        Role::Td3,
+        Role::Blocker,
+        Role::Orchestrator,
+    ];
+
+    pub fn from_code(c: u8) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| *r as u8 == c)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Env => "env",
+            Role::Human => "human",
+            Role::Td3 => "td3",
+            Role::Blocker => "blocker",
+            Role::Orchestrator => "orchestrator",
+        }
+    }
+
+    /// Index into per-agent arrays (`None` for env and orchestrator).
+    pub fn agent_index(self) -> Option<usize> {
+        Role::AGENTS.iter().position(|r| *r == self)
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Role, String> {
+        Role::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| {
+                format!("unknown role '{s}': expected env, human, td3, blocker or orchestrator")
+            })
+    }
+}
+
+/// What a frame is; the header's `kind` byte.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum FrameKind {
+    State = 1,
+    Observation = 2,
+    Human = 3,
+    Td3 = 4,
+    Blocker = 5,
+    Action = 6,
+    Telemetry = 7,
+}
+
+/// The first 48 bytes of every frame. Timestamps are `CLOCK_MONOTONIC` nanoseconds, which all
+/// processes on one machine share.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("CopilotFrameHeaderV1")]
+#[repr(C)]
+pub struct FrameHeader {
+    pub magic: u32,
+    pub version: u16,
+    pub role: u8,
+    pub kind: u8,
+    /// FNV-1a 64 of the run name (see `services::run_id`).
+    pub run_id: u64,
+    /// The step this frame belongs to: a state frame's step, or the step an answer answers.
+    pub step: u64,
+    /// When the sender published this frame.
+    pub sent_ns: u64,
+    /// `sent_ns` of the input this frame answers (0 when it answers nothing).
+    pub answers_ns: u64,
+    /// When the sender received that input (0 when it answers nothing).
+    pub received_ns: u64,
+}
+
+/// Why a frame was rejected; malformed frames are treated as missing and counted by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Error, serde::Serialize, serde::Deserialize)]
+pub enum FrameError {
+    #[error("bad magic (not a copilot frame or a different layout)")]
+    BadMagic,
+    #[error("unknown protocol version")]
+    WrongVersion,
+    #[error("frame of another run")]
+    WrongRun,
+    #[error("frame from the wrong role or of the wrong kind")]
+    WrongSender,
+    #[error("move index out of range")]
+    MoveOutOfRange,
+    #[error("NaN or infinite value")]
+    NotFinite,
+    #[error("posterior outside [0, 1] or not summing to 1")]
+    BadPosterior,
+    #[error("risk outside [0, 1] or veto flag not 0/1")]
+    BadRisk,
+    #[error("grid coordinates out of range")]
+    BadGeometry,
+    #[error("unknown layer, authority or scheme code")]
+    BadCode,
+}
+
+impl FrameHeader {
+    pub fn new(role: Role, kind: FrameKind, run_id: u64, step: u64) -> FrameHeader {
+        FrameHeader {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            role: role as u8,
+            kind: kind as u8,
+            run_id,
+            step,
+            sent_ns: 0,
+            answers_ns: 0,
+            received_ns: 0,
+        }
+    }
+
+    /// Check the fingerprint, the run and the sender of a received frame.
+    pub fn check(&self, run_id: u64, role: Role, kind: FrameKind) -> Result<(), FrameError> {
+        if self.magic != MAGIC {
+            return Err(FrameError::BadMagic);
+        }
+        if self.version != PROTOCOL_VERSION {
+            return Err(FrameError::WrongVersion);
+        }
+        if self.run_id != run_id {
+            return Err(FrameError::WrongRun);
+        }
+        if self.role != role as u8 || self.kind != kind as u8 {
+            return Err(FrameError::WrongSender);
+        }
+        Ok(())
+    }
+}
+
+/// Every frame type: gives generic code access to the header.
+pub trait Frame: Copy + std::fmt::Debug + ZeroCopySend + 'static {
+    const KIND: FrameKind;
+    /// The role allowed to publish this frame.
+    const SENDER: Role;
+    fn header(&self) -> &FrameHeader;
+    fn header_mut(&mut self) -> &mut FrameHeader;
+}
+
+macro_rules! impl_frame {
+    ($t:ty, $kind:expr, $sender:expr) => {
+        impl Frame for $t {
+            const KIND: FrameKind = $kind;
+            const SENDER: Role = $sender;
+            fn header(&self) -> &FrameHeader {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut FrameHeader {
+                &mut self.header
+            }
+        }
+    };
+}
+
+/// Step events, as bits of the state/observation `events` field.
+pub mod events {
+    pub const CLOSER: u32 = 1 << 0;
+    pub const AWAY: u32 = 1 << 1;
+    pub const VISIBLE_HIT: u32 = 1 << 2;
+    pub const INVISIBLE_HIT: u32 = 1 << 3;
+    pub const FAIL: u32 = 1 << 4;
+    pub const INVISIBLE_SPAWNED: u32 = 1 << 5;
+    /// The bits an observation may carry: nothing about the invisible target.
+    pub const OBSERVATION_MASK: u32 = CLOSER | AWAY | VISIBLE_HIT | FAIL;
+    pub const ALL: u32 = OBSERVATION_MASK | INVISIBLE_HIT | INVISIBLE_SPAWNED;
+}
+
+/// The full state of step `header.step` (env -> human, orchestrator), with the reward and
+/// events of the move that led to it (zero at step 0).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotStateFrameV1")]
+#[repr(C)]
+pub struct StateFrame {
+    pub header: FrameHeader,
+    pub player_x: i32,
+    pub player_y: i32,
+    pub target_x: i32,
+    pub target_y: i32,
+    pub size: i32,
+    /// 1 when an invisible target exists (then `invisible_*` hold its cell), else 0.
+    pub has_invisible: u8,
+    pub pad0: [u8; 3],
+    pub invisible_x: i32,
+    pub invisible_y: i32,
+    pub reward: f32,
+    pub events: u32,
+    /// Episode counter of the environment (1-based).
+    pub episode: u64,
+}
+impl_frame!(StateFrame, FrameKind::State, Role::Env);
+
+/// The observation of step `header.step` (env -> TD3, blocker): no field for the invisible
+/// target, the reward without the invisible-target bonus, and only [`events::OBSERVATION_MASK`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotObservationFrameV1")]
+#[repr(C)]
+pub struct ObservationFrame {
+    pub header: FrameHeader,
+    pub player_x: i32,
+    pub player_y: i32,
+    pub target_x: i32,
+    pub target_y: i32,
+    pub size: i32,
+    pub pad0: u32,
+    pub reward: f32,
+    pub events: u32,
+    pub episode: u64,
+}
+impl_frame!(ObservationFrame, FrameKind::Observation, Role::Env);
+
+/// The human agent's answer (human -> orchestrator).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotHumanFrameV1")]
+#[repr(C)]
+pub struct HumanFrame {
+    pub header: FrameHeader,
+    pub a_fc: u8,
+    pub a_bp: u8,
+    pub gives_input: u8,
+    /// For metrics only: no scheme reads it.
+    pub intent: u8,
+    pub p_fc: [f32; 4],
+    pub p_bp: [f32; 4],
+    pub pad0: u32,
+}
+impl_frame!(HumanFrame, FrameKind::Human, Role::Human);
+
+/// The TD3 role's answer (td3 -> orchestrator).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotTd3FrameV1")]
+#[repr(C)]
+pub struct Td3Frame {
+    pub header: FrameHeader,
+    pub action: u8,
+    pub pad0: [u8; 3],
+    pub proto: [f32; 4],
+    pub pad1: u32,
+}
+impl_frame!(Td3Frame, FrameKind::Td3, Role::Td3);
+
+/// The blocker's answer (blocker -> orchestrator).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotBlockerFrameV1")]
+#[repr(C)]
+pub struct BlockerFrame {
+    pub header: FrameHeader,
+    pub risk: [f32; 4],
+    /// 1 where the blocker vetoes the move (risk at or above its threshold), else 0.
+    pub risky: [u8; 4],
+    pub pad0: u32,
+}
+impl_frame!(BlockerFrame, FrameKind::Blocker, Role::Blocker);
+
+/// The decision of step `header.step` (orchestrator -> env).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotActionFrameV1")]
+#[repr(C)]
+pub struct ActionFrame {
+    pub header: FrameHeader,
+    /// Move index 0..=3, or [`HOLD`].
+    pub executed: u8,
+    pub layer: u8,
+    pub authority: u8,
+    pub vetoed: u8,
+    pub unguarded: u8,
+    pub scheme: u8,
+    /// Bit `i` set: agent `Role::AGENTS[i]` was missing this step.
+    pub missing: u8,
+    pub pad0: u8,
+    /// Monotonic time at which the environment publishes the next state (0: at once). This is
+    /// how the paced mode keeps its schedule.
+    pub release_at_ns: u64,
+}
+impl_frame!(ActionFrame, FrameKind::Action, Role::Orchestrator);
+
+/// Per-step live telemetry (orchestrator -> any monitor): running totals.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotTelemetryFrameV1")]
+#[repr(C)]
+pub struct TelemetryFrame {
+    pub header: FrameHeader,
+    pub visible: u64,
+    pub invisible: u64,
+    pub fails: u64,
+    pub blocks: u64,
+    pub closer: u64,
+    pub halts: u64,
+    pub reward: f64,
+    /// This step's state-published -> action-received-by-env latency (ns).
+    pub e2e_ns: u64,
+    /// Deadline misses so far, per agent in `Role::AGENTS` order.
+    pub misses: [u32; 3],
+    pub pad0: u32,
+}
+impl_frame!(TelemetryFrame, FrameKind::Telemetry, Role::Orchestrator);
+
+fn move_code(m: Move) -> u8 {
+    m as u8
+}
+
+fn to_move(c: u8) -> Result<Move, FrameError> {
+    Move::from_index(usize::from(c)).ok_or(FrameError::MoveOutOfRange)
+}
+
+fn check_posterior(p: &[f32; 4]) -> Result<(), FrameError> {
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(FrameError::NotFinite);
+    }
+    let sum: f32 = p.iter().sum();
+    if p.iter().any(|v| !(0.0..=1.0).contains(v)) || (sum - 1.0).abs() > 1e-3 {
+        return Err(FrameError::BadPosterior);
+    }
+    Ok(())
+}
+
+fn check_geometry(size: i32, cells: &[(i32, i32)]) -> Result<(), FrameError> {
+    if !(2..=1024).contains(&size) {
+        return Err(FrameError::BadGeometry);
+    }
+    if cells.iter().any(|(x, y)| !Pos::new(*x, *y).inside(size)) {
+        return Err(FrameError::BadGeometry);
+    }
+    Ok(())
+}
+
+impl StateFrame {
+    pub fn new(
+        run_id: u64,
+        step: u64,
+        s: &FullState,
+        reward: f32,
+        events: u32,
+        episode: u64,
+    ) -> StateFrame {
+        let inv = s.invisible.unwrap_or(Pos::new(0, 0));
+        StateFrame {
+            header: FrameHeader::new(Role::Env, FrameKind::State, run_id, step),
+            player_x: s.obs.player.x,
+            player_y: s.obs.player.y,
+            target_x: s.obs.target.x,
+            target_y: s.obs.target.y,
+            size: s.obs.size,
+            has_invisible: u8::from(s.invisible.is_some()),
+            pad0: [0; 3],
+            invisible_x: inv.x,
+            invisible_y: inv.y,
+            reward,
+            events,
+            episode,
+        }
+    }
+
+    pub fn full_state(&self, run_id: u64) -> Result<FullState, FrameError> {
+        self.header.check(run_id, Role::Env, FrameKind::State)?;
+        let mut cells = vec![
+            (self.player_x, self.player_y),
+            (self.target_x, self.target_y),
+        ];
+        let invisible = match self.has_invisible {
+            0 => None,
+            1 => {
+                cells.push((self.invisible_x, self.invisible_y));
+                Some(Pos::new(self.invisible_x, self.invisible_y))
+            }
+            _ => return Err(FrameError::BadCode),
+        };
+        check_geometry(self.size, &cells)?;
+        if !self.reward.is_finite() {
+            return Err(FrameError::NotFinite);
+        }
+        if self.events & !events::ALL != 0 {
+            return Err(FrameError::BadCode);
+        }
+        Ok(FullState {
+            obs: Observation {
+                player: Pos::new(self.player_x, self.player_y),
+                target: Pos::new(self.target_x, self.target_y),
+                size: self.size,
+            },
+            invisible,
+        })
+    }
+}
+
+impl ObservationFrame {
+    pub fn new(
+        run_id: u64,
+        step: u64,
+        o: &Observation,
+        reward: f32,
+        events: u32,
+        episode: u64,
+    ) -> Self {
+        ObservationFrame {
+            header: FrameHeader::new(Role::Env, FrameKind::Observation, run_id, step),
+            player_x: o.player.x,
+            player_y: o.player.y,
+            target_x: o.target.x,
+            target_y: o.target.y,
+            size: o.size,
+            pad0: 0,
+            reward,
+            events: events & events::OBSERVATION_MASK,
+            episode,
+        }
+    }
+
+    pub fn observation(&self, run_id: u64) -> Result<Observation, FrameError> {
+        self.header
+            .check(run_id, Role::Env, FrameKind::Observation)?;
+        check_geometry(
+            self.size,
+            &[
+                (self.player_x, self.player_y),
+                (self.target_x, self.target_y),
+            ],
+        )?;
+        if !self.reward.is_finite() {
+            return Err(FrameError::NotFinite);
+        }
+        Ok(Observation {
+            player: Pos::new(self.player_x, self.player_y),
+            target: Pos::new(self.target_x, self.target_y),
+            size: self.size,
+        })
+    }
+}
+
+impl HumanFrame {
+    pub fn new(run_id: u64, step: u64, h: &HumanOutput) -> HumanFrame {
+        HumanFrame {
+            header: FrameHeader::new(Role::Human, FrameKind::Human, run_id, step),
+            a_fc: move_code(h.a_fc),
+            a_bp: move_code(h.a_bp),
+            gives_input: u8::from(h.gives_input),
+            intent: move_code(h.intent),
+            p_fc: h.p_fc,
+            p_bp: h.p_bp,
+            pad0: 0,
+        }
+    }
+
+    pub fn output(&self, run_id: u64) -> Result<HumanOutput, FrameError> {
+        self.header.check(run_id, Role::Human, FrameKind::Human)?;
+        check_posterior(&self.p_fc)?;
+        check_posterior(&self.p_bp)?;
+        let gives_input = match self.gives_input {
+            0 => false,
+            1 => true,
+            _ => return Err(FrameError::BadCode),
+        };
+        Ok(HumanOutput {
+            a_fc: to_move(self.a_fc)?,
+            a_bp: to_move(self.a_bp)?,
+            p_fc: self.p_fc,
+            p_bp: self.p_bp,
+            gives_input,
+            intent: to_move(self.intent)?,
+        })
+    }
+}
+
+impl Td3Frame {
+    pub fn new(run_id: u64, step: u64, m: &MachineOutput) -> Td3Frame {
+        Td3Frame {
+            header: FrameHeader::new(Role::Td3, FrameKind::Td3, run_id, step),
+            action: move_code(m.action),
+            pad0: [0; 3],
+            proto: m.proto,
+            pad1: 0,
+        }
+    }
+
+    pub fn output(&self, run_id: u64) -> Result<MachineOutput, FrameError> {
+        self.header.check(run_id, Role::Td3, FrameKind::Td3)?;
+        if self.proto.iter().any(|v| !v.is_finite()) {
+            return Err(FrameError::NotFinite);
+        }
+        Ok(MachineOutput {
+            action: to_move(self.action)?,
+            proto: self.proto,
+        })
+    }
+}
+
+impl BlockerFrame {
+    pub fn new(run_id: u64, step: u64, b: &BlockerOutput) -> BlockerFrame {
+        BlockerFrame {
+            header: FrameHeader::new(Role::Blocker, FrameKind::Blocker, run_id, step),
+            risk: b.risk,
+            risky: b.risky.map(u8::from),
+            pad0: 0,
+        }
+    }
+
+    pub fn output(&self, run_id: u64) -> Result<BlockerOutput, FrameError> {
+        self.header
+            .check(run_id, Role::Blocker, FrameKind::Blocker)?;
+        if self.risk.iter().any(|v| !v.is_finite()) {
+            return Err(FrameError::NotFinite);
+        }
+        if self.risk.iter().any(|v| !(0.0..=1.0).contains(v)) || self.risky.iter().any(|v| *v > 1) {
+            return Err(FrameError::BadRisk);
+        }
+        Ok(BlockerOutput {
+            risk: self.risk,
+            risky: self.risky.map(|v| v == 1),
+        })
+    }
+}
+
+impl ActionFrame {
+    /// The executed move (`None`: hold still).
+    pub fn executed(&self, run_id: u64) -> Result<Option<Move>, FrameError> {
+        self.header
+            .check(run_id, Role::Orchestrator, FrameKind::Action)?;
+        if self.executed == HOLD {
+            Ok(None)
+        } else {
+            to_move(self.executed).map(Some)
+        }
+    }
+
+    pub fn encode_move(m: Option<Move>) -> u8 {
+        m.map_or(HOLD, move_code)
+    }
+}
+
+/// The environment's step events as a bit set.
+pub fn encode_events(
+    closer: bool,
+    away: bool,
+    visible_hit: bool,
+    invisible_hit: bool,
+    fail: bool,
+    invisible_spawned: bool,
+) -> u32 {
+    let mut e = 0;
+    for (on, bit) in [
+        (closer, events::CLOSER),
+        (away, events::AWAY),
+        (visible_hit, events::VISIBLE_HIT),
+        (invisible_hit, events::INVISIBLE_HIT),
+        (fail, events::FAIL),
+        (invisible_spawned, events::INVISIBLE_SPAWNED),
+    ] {
+        if on {
+            e |= bit;
+        }
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+    use std::mem::size_of;
+
+    #[test]
+    fn sizes_are_fixed_and_multiple_of_eight() {
+        assert_eq!(size_of::<FrameHeader>(), 48);
+        assert_eq!(size_of::<StateFrame>(), 96);
+        assert_eq!(size_of::<ObservationFrame>(), 88);
+        assert_eq!(size_of::<HumanFrame>(), 88);
+        assert_eq!(size_of::<Td3Frame>(), 72);
+        assert_eq!(size_of::<BlockerFrame>(), 72);
+        assert_eq!(size_of::<ActionFrame>(), 64);
+        assert_eq!(size_of::<TelemetryFrame>(), 128);
+    }
+
+    #[test]
+    fn type_names_are_versioned() {
+        // SAFETY: type_name is a plain accessor generated by the derive.
+        let names = unsafe {
+            [
+                StateFrame::type_name(),
+                ObservationFrame::type_name(),
+                HumanFrame::type_name(),
+                Td3Frame::type_name(),
+                BlockerFrame::type_name(),
+                ActionFrame::type_name(),
+                TelemetryFrame::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.starts_with("Copilot") && n.ends_with("FrameV1"), "{n}");
+        }
+    }
+
+    fn human() -> HumanOutput {
+        HumanOutput {
+            a_fc: Move::Up,
+            a_bp: Move::Down,
+            p_fc: [0.1, 0.1, 0.7, 0.1],
+            p_bp: [0.1, 0.1, 0.2, 0.6],
+            gives_input: true,
+            intent: Move::Up,
+        }
+    }
+
+    #[test]
+    fn round_trips_and_rejections() {
+        let h = human();
+        let f = HumanFrame::new(7, 3, &h);
+        assert_eq!(f.output(7), Ok(h));
+        assert_eq!(f.output(8), Err(FrameError::WrongRun));
+        let mut bad = f;
+        bad.p_fc[0] = f32::NAN;
+        assert_eq!(bad.output(7), Err(FrameError::NotFinite));
+        let mut bad = f;
+        bad.p_bp = [0.5, 0.5, 0.5, 0.0];
+        assert_eq!(bad.output(7), Err(FrameError::BadPosterior));
+        let mut bad = f;
+        bad.a_fc = 4;
+        assert_eq!(bad.output(7), Err(FrameError::MoveOutOfRange));
+        let mut bad = f;
+        bad.header.version = 2;
+        assert_eq!(bad.output(7), Err(FrameError::WrongVersion));
+        let mut bad = f;
+        bad.header.magic = 0;
+        assert_eq!(bad.output(7), Err(FrameError::BadMagic));
+
+        let m = MachineOutput {
+            action: Move::Left,
+            proto: [0.3, -0.2, 0.0, 0.1],
+        };
+        assert_eq!(Td3Frame::new(1, 0, &m).output(1), Ok(m));
+        let b = BlockerOutput::from_risk([0.9, 0.0, 0.2, 0.5], 0.5);
+        assert_eq!(BlockerFrame::new(1, 0, &b).output(1), Ok(b));
+        let mut wrong = BlockerFrame::new(1, 0, &b);
+        wrong.header.role = Role::Td3 as u8;
+        assert_eq!(wrong.output(1), Err(FrameError::WrongSender));
+
+        let s = FullState {
+            obs: Observation {
+                player: Pos::new(1, 2),
+                target: Pos::new(3, 4),
+                size: 16,
+            },
+            invisible: Some(Pos::new(5, 6)),
+        };
+        let all = encode_events(true, false, false, true, false, true);
+        let sf = StateFrame::new(1, 9, &s, 10.5, all, 2);
+        assert_eq!(sf.full_state(1), Ok(s));
+        let of = ObservationFrame::new(1, 9, &s.obs, 0.5, all, 2);
+        assert_eq!(of.observation(1), Ok(s.obs));
+        assert_eq!(of.events, events::CLOSER);
+        let mut off = sf;
+        off.player_x = 16;
+        assert_eq!(off.full_state(1), Err(FrameError::BadGeometry));
+    }
+}

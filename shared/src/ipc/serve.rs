@@ -1,0 +1,83 @@
+//! The loop of an agent process: wait for the newest input frame, answer it once, repeat until
+//! SIGINT/SIGTERM. Answers carry the input's step, `answers_ns` (the input's `sent_ns`) and
+//! `received_ns` (when the agent saw it), from which the orchestrator measures delivery and
+//! compute latency per agent.
+
+use super::channel::{open_node, Receiver, Sender};
+use super::clock::now_ns;
+use super::wait::{self, WaitOutcome, WaitStrategy};
+use super::IpcError;
+use crate::frames::{Frame, Role};
+use crate::services::{RunName, ServiceSpec};
+
+/// What an agent did before it stopped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServeStats {
+    pub answered: u64,
+    /// Input frames rejected by the agent's `answer` (malformed or of another run).
+    pub rejected: u64,
+    /// Inputs superseded by a newer one before the agent got to them.
+    pub skipped: u64,
+}
+
+/// Serve `role` on `run`: read `input`, publish on `output`. `answer` maps a received frame to
+/// the reply (header step/timestamps are filled in here) or rejects it with a reason.
+pub fn serve<I: Frame, O: Frame>(
+    run: &RunName,
+    role: Role,
+    input: &ServiceSpec,
+    output: &ServiceSpec,
+    strategy: WaitStrategy,
+    mut answer: impl FnMut(&I) -> Result<O, String>,
+) -> Result<ServeStats, IpcError> {
+    let node = open_node(run, role)?;
+    // Subscriber before publisher: once the orchestrator sees our publisher, we see its inputs.
+    let rx = Receiver::<I>::open(&node, run, input)?;
+    let tx = Sender::<O>::open(&node, run, output)?;
+    let ws = wait::waitset()?;
+    let guard = ws
+        .attach_notification(rx.listener())
+        .map_err(|e| IpcError::iox("attaching the input listener", e))?;
+    let attached = [(&guard, rx.listener())];
+    let mut stats = ServeStats::default();
+    let mut last: Option<(u64, u64)> = None;
+    tracing::info!(role = %role, run = %run, "serving");
+    loop {
+        let mut newest: Option<(I, u64)> = None;
+        let outcome = wait::wait_until(&ws, &attached, strategy, u64::MAX, || {
+            let mut got = 0u64;
+            rx.drain(|f: I| {
+                let h = f.header();
+                if last != Some((h.step, h.sent_ns)) {
+                    got += 1;
+                    newest = Some((f, now_ns()));
+                }
+            })?;
+            stats.skipped += got.saturating_sub(1);
+            Ok(newest.is_some())
+        })?;
+        if outcome == WaitOutcome::Shutdown {
+            tracing::info!(role = %role, answered = stats.answered, "shutting down");
+            return Ok(stats);
+        }
+        let Some((frame, t_recv)) = newest else {
+            continue;
+        };
+        let h = *frame.header();
+        last = Some((h.step, h.sent_ns));
+        match answer(&frame) {
+            Ok(mut reply) => {
+                let rh = reply.header_mut();
+                rh.step = h.step;
+                rh.answers_ns = h.sent_ns;
+                rh.received_ns = t_recv;
+                tx.send(reply)?;
+                stats.answered += 1;
+            }
+            Err(reason) => {
+                stats.rejected += 1;
+                tracing::warn!(role = %role, step = h.step, %reason, "input frame rejected");
+            }
+        }
+    }
+}

@@ -1,0 +1,144 @@
+//! Waiting for frames with a deadline. Every wait has one; by default the process sleeps on a
+//! WaitSet (no busy spinning), `spin` polls (lowest latency, one core per process), `hybrid`
+//! polls for a short time and then sleeps.
+
+use super::{clock::now_ns, signals, IpcError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+
+/// The longest single sleep: bounds how late a signal is noticed.
+pub const MAX_SLICE_NS: u64 = 50_000_000;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitStrategy {
+    /// Sleep on the WaitSet until an event or the deadline.
+    Event,
+    /// Poll without sleeping.
+    Spin,
+    /// Poll for `spin_ns`, then sleep.
+    Hybrid { spin_ns: u64 },
+}
+
+impl WaitStrategy {
+    pub const DEFAULT_HYBRID_SPIN_NS: u64 = 20_000;
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            WaitStrategy::Event => "event",
+            WaitStrategy::Spin => "spin",
+            WaitStrategy::Hybrid { .. } => "hybrid",
+        }
+    }
+}
+
+impl std::str::FromStr for WaitStrategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "event" => Ok(WaitStrategy::Event),
+            "spin" => Ok(WaitStrategy::Spin),
+            "hybrid" => Ok(WaitStrategy::Hybrid {
+                spin_ns: WaitStrategy::DEFAULT_HYBRID_SPIN_NS,
+            }),
+            other => Err(format!(
+                "unknown wait strategy '{other}': expected event, spin or hybrid"
+            )),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitOutcome {
+    /// `ready` returned true.
+    Ready,
+    /// The deadline passed first.
+    Deadline,
+    /// SIGINT/SIGTERM arrived.
+    Shutdown,
+}
+
+/// A WaitSet with iceoryx2's signal handling disabled (we handle signals ourselves).
+pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| IpcError::iox("creating a WaitSet", e))
+}
+
+/// One listener attached to a WaitSet.
+pub type Attached<'g, 'w, 'a> = (
+    &'g WaitSetGuard<'w, 'a, ipc::Service>,
+    &'a Listener<ipc::Service>,
+);
+
+fn consume(listeners: &[Attached<'_, '_, '_>]) -> Result<(), IpcError> {
+    for (_, l) in listeners {
+        l.try_wait(|_| {})
+            .map_err(|e| IpcError::iox("consuming events", e))?;
+    }
+    Ok(())
+}
+
+/// Wait until `ready()` holds, the monotonic time `deadline_ns` passes, or shutdown is
+/// requested. `ready` drains the subscribers and says whether what the caller waits for is
+/// complete; it is called first, so nothing already buffered waits for an event.
+pub fn wait_until(
+    ws: &WaitSet<ipc::Service>,
+    attached: &[Attached<'_, '_, '_>],
+    strategy: WaitStrategy,
+    deadline_ns: u64,
+    mut ready: impl FnMut() -> Result<bool, IpcError>,
+) -> Result<WaitOutcome, IpcError> {
+    let start = now_ns();
+    let mut polls: u32 = 0;
+    loop {
+        if ready()? {
+            if strategy != WaitStrategy::Event {
+                // Spinning never waits on the listeners; drop what they collected.
+                consume(attached)?;
+            }
+            return Ok(WaitOutcome::Ready);
+        }
+        if signals::shutdown_requested() {
+            return Ok(WaitOutcome::Shutdown);
+        }
+        let now = now_ns();
+        if now >= deadline_ns {
+            return Ok(WaitOutcome::Deadline);
+        }
+        let spinning = match strategy {
+            WaitStrategy::Event => false,
+            WaitStrategy::Spin => true,
+            WaitStrategy::Hybrid { spin_ns } => now.saturating_sub(start) < spin_ns,
+        };
+        if spinning {
+            polls = polls.wrapping_add(1);
+            std::hint::spin_loop();
+            continue;
+        }
+        let slice = (deadline_ns - now).min(MAX_SLICE_NS);
+        let mut err: Option<IpcError> = None;
+        let r = ws.wait_and_process_once_with_timeout(
+            |id| {
+                for (g, l) in attached {
+                    if id.has_event_from(g) {
+                        if let Err(e) = l.try_wait(|_| {}) {
+                            err = Some(IpcError::iox("consuming events", e));
+                        }
+                    }
+                }
+                CallbackProgression::Continue
+            },
+            std::time::Duration::from_nanos(slice),
+        );
+        if let Some(e) = err {
+            return Err(e);
+        }
+        match r {
+            Ok(WaitSetRunResult::TerminationRequest) => return Ok(WaitOutcome::Shutdown),
+            Ok(_) => {}
+            Err(e) => return Err(IpcError::iox("waiting on the WaitSet", e)),
+        }
+    }
+}
