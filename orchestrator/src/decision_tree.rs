@@ -178,16 +178,21 @@ fn copilot_tree(h: &HumanOutput, a_r: Move) -> (Move, Layer, Authority) {
     }
 }
 
-/// The move with the lowest risk among the blocker's assessment (first on ties).
+/// The move with the lowest risk among the blocker's assessment: unflagged moves first, then
+/// by risk (NaN last), first on ties.
 fn safest(b: &BlockerOutput) -> Move {
-    let mut best = Move::Left;
-    let mut best_key = (true, f32::INFINITY);
-    for m in Move::ALL {
+    let key = |m: Move| {
         let r = b.risk[m.index()];
-        let key = (b.is_risky(m), if r.is_nan() { f32::INFINITY } else { r });
-        if key.0 < best_key.0 || (key.0 == best_key.0 && key.1 < best_key.1) {
+        (
+            u8::from(b.is_risky(m)),
+            if r.is_nan() { f32::INFINITY } else { r },
+        )
+    };
+    let mut best = Move::Left;
+    for m in Move::ALL {
+        let (k, b_) = (key(m), key(best));
+        if k.0 < b_.0 || (k.0 == b_.0 && k.1 < b_.1) {
             best = m;
-            best_key = key;
         }
     }
     best

@@ -182,7 +182,7 @@ impl GridEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proptest::prelude::*;
+    use proptest::prelude::{any, prop_assert, prop_assert_eq, prop_assert_ne, proptest};
 
     fn env(variant: EnvVariant, seed: u64) -> GridEnv {
         GridEnv::new(EnvConfig::new(variant), seed).unwrap()
@@ -314,8 +314,10 @@ mod tests {
 
     #[test]
     fn bad_config_is_rejected() {
-        let mut c = EnvConfig::default();
-        c.size = 1;
+        let mut c = EnvConfig {
+            size: 1,
+            ..EnvConfig::default()
+        };
         assert!(GridEnv::new(c.clone(), 0).is_err());
         c.size = 16;
         c.spawn = Some((16, 0));
