@@ -55,7 +55,6 @@ impl GridEnv {
             cfg,
         };
         env.reset_episode();
-        env.episode = 0;
         Ok(env)
     }
 
@@ -275,29 +274,21 @@ mod tests {
 
     #[test]
     fn spawn_rate_when_always_collected() {
-        // With probability p per step while absent, and instant collection impossible, the
-        // waiting time is geometric: count appearances while repeatedly resetting.
-        let mut cfg = EnvConfig::new(EnvVariant::Invisible);
-        cfg.invisible_prob = 0.01;
-        let mut e = GridEnv::new(cfg, 11).unwrap();
+        // Reset right after each appearance, so an invisible target is absent at every step and
+        // appearances are Bernoulli(p) per step.
+        let mut e = GridEnv::new(EnvConfig::new(EnvVariant::Invisible), 11).unwrap();
         let mut appear = 0u32;
-        let trials = 100_000;
-        for _ in 0..trials {
-            // Stepping back and forth keeps the player alive; reset clears the invisible target.
-            let info = e.step(Move::Left);
-            if info.invisible_spawned {
+        let steps = 200_000u32;
+        for i in 0..steps {
+            let m = if i % 2 == 0 { Move::Left } else { Move::Right };
+            if e.step(m).invisible_spawned {
                 appear += 1;
                 e.reset_episode();
             }
-            e.step(Move::Right);
         }
-        // Expected about 2 * 0.01 * trials attempts minus a few; allow 5 sigma.
-        let expected = 0.01 * f64::from(trials);
-        let sigma = expected.sqrt();
-        assert!(
-            (f64::from(appear) - expected).abs() < 6.0 * sigma + 0.01 * expected * 1.2,
-            "{appear}"
-        );
+        let expected = 0.01 * f64::from(steps);
+        let sigma = (expected * 0.99).sqrt();
+        assert!((f64::from(appear) - expected).abs() < 5.0 * sigma, "{appear} vs {expected}");
     }
 
     #[test]
