@@ -1,0 +1,499 @@
+//! Stratified k-fold cross-validation and the out-of-fold posteriors of the two decoders.
+//!
+//! # Fold assignment
+//!
+//! [`stratified_folds`]: for each class in ascending label order, that class's trial indices
+//! (ascending) are shuffled with a Fisher-Yates pass driven by the ChaCha8 stream
+//! `seed::derive(seed, "cv-folds")` (one stream shared by all classes, consumed in class order),
+//! then dealt round-robin into folds `0, 1, ..., k-1, 0, ...`; the dealing position carries over
+//! from one class to the next. Every fold so holds `floor(n_c/k)` or `ceil(n_c/k)` trials of
+//! each class `c`, and fold sizes differ by at most one. A class with fewer trials than folds
+//! is an error ([`HumanError::TooFewTrials`]).
+//!
+//! # Pipeline
+//!
+//! [`decode`]: FC and BP features ([`crate::features`]), each globally standardised (LDA is
+//! affine-equivariant, so this changes nothing but the rounding), then for every fold an LDA
+//! fitted on the other folds gives the posteriors of the held-out trials. Fused posterior =
+//! mean of the two; `a_fc`, `a_bp`, `a_pp` are the argmaxes.
+
+use crate::error::HumanError;
+use crate::features::{bp_features, fc_features, Features};
+use crate::lda::{self, ClassMeans, LinearModel, Solver};
+use crate::trials::{Trials, N_CLASSES};
+use copilot_shared::seed;
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// How the human agent's decoders are trained and evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DecoderConfig {
+    /// LDA solver (default [`Solver::Svd`], see [`crate::lda`] for why).
+    pub solver: Solver,
+    /// Number of cross-validation folds (the paper: 10).
+    pub folds: usize,
+}
+
+impl Default for DecoderConfig {
+    fn default() -> Self {
+        DecoderConfig {
+            solver: Solver::Svd,
+            folds: 10,
+        }
+    }
+}
+
+/// Fold index per trial (see the module doc).
+pub fn stratified_folds(labels: &[u8], k: usize, seed_: u64) -> Result<Vec<usize>, HumanError> {
+    if k < 2 {
+        return Err(HumanError::Config(format!(
+            "{k} folds: cross-validation needs at least 2"
+        )));
+    }
+    let mut classes: Vec<u8> = labels.to_vec();
+    classes.sort_unstable();
+    classes.dedup();
+    let mut rng = seed::stream(seed_, "cv-folds");
+    let mut fold = vec![0usize; labels.len()];
+    let mut pos = 0usize;
+    for &c in &classes {
+        let mut idx: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == c).collect();
+        if idx.len() < k {
+            return Err(HumanError::TooFewTrials {
+                what: "cross-validation".into(),
+                class: c,
+                count: idx.len(),
+                folds: k,
+            });
+        }
+        for i in (1..idx.len()).rev() {
+            let j = rng.random_range(0..=i);
+            idx.swap(i, j);
+        }
+        for i in idx {
+            fold[i] = pos % k;
+            pos += 1;
+        }
+    }
+    Ok(fold)
+}
+
+/// Out-of-fold posteriors, `n_trials x N_CLASSES` row-major, columns indexed by class label
+/// (classes absent from the data get probability 0).
+pub fn oof_posteriors(
+    f: &Features,
+    labels: &[u8],
+    fold: &[usize],
+    solver: Solver,
+) -> Result<Vec<[f64; N_CLASSES]>, HumanError> {
+    if f.n_rows != labels.len() || fold.len() != labels.len() {
+        return Err(HumanError::BadTrials {
+            what: "cross-validation".into(),
+            detail: format!(
+                "{} feature rows, {} labels, {} fold indices",
+                f.n_rows,
+                labels.len(),
+                fold.len()
+            ),
+        });
+    }
+    if let Some(&l) = labels.iter().find(|&&l| l as usize >= N_CLASSES) {
+        return Err(HumanError::BadTrials {
+            what: "cross-validation".into(),
+            detail: format!("class label {l} outside 0..{N_CLASSES}"),
+        });
+    }
+    let z = standardise(f);
+    let k_folds = fold.iter().copied().max().map_or(0, |m| m + 1);
+    let mut out = vec![[0.0; N_CLASSES]; labels.len()];
+    let min_train = (0..k_folds)
+        .map(|k| fold.iter().filter(|&&g| g != k).count())
+        .min()
+        .unwrap_or(0);
+    let gram_path = solver == Solver::Svd && f.n_cols < min_train;
+    let grams = if gram_path {
+        Some(FoldGrams::new(&z, labels, fold, k_folds))
+    } else {
+        None
+    };
+    for k in 0..k_folds {
+        let test: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] == k).collect();
+        if test.is_empty() {
+            continue;
+        }
+        let model = match &grams {
+            Some(g) => g.svd_model(k),
+            None => {
+                let train: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] != k).collect();
+                let x = z.select_rows(&train);
+                let y: Vec<u8> = train.iter().map(|&i| labels[i]).collect();
+                lda::fit(&x, &y, solver)
+            }
+        }
+        .map_err(|e| HumanError::Lda(format!("fold {k}: {e}")))?;
+        for &i in &test {
+            let row: Vec<f64> = z.row(i).iter().copied().collect();
+            write_posterior(&model, &row, &mut out[i]);
+        }
+    }
+    Ok(out)
+}
+
+fn write_posterior(model: &LinearModel, row: &[f64], out: &mut [f64; N_CLASSES]) {
+    let p = model.predict_proba(row);
+    for (c, &lab) in model.classes.iter().enumerate() {
+        out[lab as usize] = p[c];
+    }
+}
+
+/// Column-wise z-score with the mean and population std of all rows (constant columns are
+/// only centred).
+fn standardise(f: &Features) -> DMatrix<f64> {
+    let (n, d) = (f.n_rows, f.n_cols);
+    let mut z = DMatrix::from_row_slice(n, d, &f.data);
+    for j in 0..d {
+        let mut col = z.column_mut(j);
+        let mean = col.sum() / n as f64;
+        col.add_scalar_mut(-mean);
+        let sd = (col.norm_squared() / n as f64).sqrt();
+        if sd > 0.0 && sd.is_finite() {
+            col /= sd;
+        }
+    }
+    z
+}
+
+/// Per-fold sufficient statistics: the uncentred Gram matrix and the class sums of each fold,
+/// so the within-class scatter of a training set is the total minus one fold's share.
+struct FoldGrams {
+    total_gram: DMatrix<f64>,
+    gram: Vec<DMatrix<f64>>,
+    /// `[fold][class] -> (count, sum)`.
+    sums: Vec<Vec<(usize, DVector<f64>)>>,
+    classes: Vec<u8>,
+}
+
+impl FoldGrams {
+    fn new(z: &DMatrix<f64>, labels: &[u8], fold: &[usize], k_folds: usize) -> FoldGrams {
+        let d = z.ncols();
+        let mut classes: Vec<u8> = labels.to_vec();
+        classes.sort_unstable();
+        classes.dedup();
+        let mut gram = Vec::with_capacity(k_folds);
+        let mut sums = Vec::with_capacity(k_folds);
+        let mut total_gram = DMatrix::zeros(d, d);
+        for k in 0..k_folds {
+            let rows: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] == k).collect();
+            let zf = z.select_rows(&rows);
+            let g = zf.transpose() * &zf;
+            total_gram += &g;
+            gram.push(g);
+            let per_class = classes
+                .iter()
+                .map(|&c| {
+                    let mut s = DVector::zeros(d);
+                    let mut cnt = 0;
+                    for (r, &i) in rows.iter().enumerate() {
+                        if labels[i] == c {
+                            s += zf.row(r).transpose();
+                            cnt += 1;
+                        }
+                    }
+                    (cnt, s)
+                })
+                .collect();
+            sums.push(per_class);
+        }
+        FoldGrams {
+            total_gram,
+            gram,
+            sums,
+            classes,
+        }
+    }
+
+    fn svd_model(&self, k: usize) -> Result<LinearModel, String> {
+        let d = self.total_gram.nrows();
+        let n_cls = self.classes.len();
+        let mut counts = vec![0usize; n_cls];
+        let mut means = DMatrix::zeros(n_cls, d);
+        let mut scatter = &self.total_gram - &self.gram[k];
+        for c in 0..n_cls {
+            let mut s = DVector::<f64>::zeros(d);
+            let mut cnt = 0;
+            for (f, per) in self.sums.iter().enumerate() {
+                if f != k {
+                    s += &per[c].1;
+                    cnt += per[c].0;
+                }
+            }
+            if cnt < 2 {
+                return Err(format!(
+                    "class {} has {cnt} training trial(s); the covariance needs at least 2",
+                    self.classes[c]
+                ));
+            }
+            counts[c] = cnt;
+            let m = &s / cnt as f64;
+            scatter -= &m * s.transpose();
+            means.set_row(c, &m.transpose());
+        }
+        let scatter = (&scatter + scatter.transpose()) * 0.5;
+        let cm = ClassMeans {
+            classes: self.classes.clone(),
+            counts,
+            means,
+        };
+        lda::svd_from_scatter(&cm, &scatter)
+    }
+}
+
+/// Everything the calibration keeps from one decoding run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodeResult {
+    pub fold: Vec<usize>,
+    pub p_fc: Vec<[f64; N_CLASSES]>,
+    pub p_bp: Vec<[f64; N_CLASSES]>,
+    pub timing: Timing,
+}
+
+/// Wall-clock seconds per stage (for benchmarks; never asserted).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Timing {
+    pub fc_features: f64,
+    pub bp_features: f64,
+    pub cv_fc: f64,
+    pub cv_bp: f64,
+}
+
+impl Timing {
+    pub fn total(&self) -> f64 {
+        self.fc_features + self.bp_features + self.cv_fc + self.cv_bp
+    }
+}
+
+/// Check the trials, build the folds from `seed`, and run both decoders.
+pub fn decode(
+    trials: &Trials,
+    cfg: &DecoderConfig,
+    seed_: u64,
+) -> Result<DecodeResult, HumanError> {
+    check_trials(trials)?;
+    let fold = stratified_folds(&trials.labels, cfg.folds, seed_)?;
+    decode_with_folds(trials, cfg, fold)
+}
+
+/// Run both decoders on given folds.
+pub fn decode_with_folds(
+    trials: &Trials,
+    cfg: &DecoderConfig,
+    fold: Vec<usize>,
+) -> Result<DecodeResult, HumanError> {
+    check_trials(trials)?;
+    let t0 = Instant::now();
+    let ffc = fc_features(trials);
+    let t1 = Instant::now();
+    let fbp = bp_features(trials);
+    let t2 = Instant::now();
+    for (name, f) in [("FC features", &ffc), ("BP features", &fbp)] {
+        if !f.all_finite() {
+            return Err(HumanError::NonFinite { what: name.into() });
+        }
+    }
+    let p_fc = oof_posteriors(&ffc, &trials.labels, &fold, cfg.solver)?;
+    let t3 = Instant::now();
+    let p_bp = oof_posteriors(&fbp, &trials.labels, &fold, cfg.solver)?;
+    let t4 = Instant::now();
+    Ok(DecodeResult {
+        fold,
+        p_fc,
+        p_bp,
+        timing: Timing {
+            fc_features: (t1 - t0).as_secs_f64(),
+            bp_features: (t2 - t1).as_secs_f64(),
+            cv_fc: (t3 - t2).as_secs_f64(),
+            cv_bp: (t4 - t3).as_secs_f64(),
+        },
+    })
+}
+
+/// Shape and value checks every decoder input must pass.
+pub fn check_trials(t: &Trials) -> Result<(), HumanError> {
+    let bad = |detail: String| HumanError::BadTrials {
+        what: "trials".into(),
+        detail,
+    };
+    if t.n_channels() < 2 {
+        return Err(bad(format!(
+            "{} channel(s): FC needs at least 2",
+            t.n_channels()
+        )));
+    }
+    if t.n_samples < 2 {
+        return Err(bad(format!("{} sample(s) per trial", t.n_samples)));
+    }
+    if !(t.fs.is_finite() && t.fs > 0.0) {
+        return Err(bad(format!("sampling rate {} Hz", t.fs)));
+    }
+    let expect = t.n_trials() * t.n_channels() * t.n_samples;
+    if t.data.len() != expect {
+        return Err(bad(format!(
+            "{} samples stored, {} trials x {} channels x {} samples = {expect} expected",
+            t.data.len(),
+            t.n_trials(),
+            t.n_channels(),
+            t.n_samples
+        )));
+    }
+    if let Some(&l) = t.labels.iter().find(|&&l| l as usize >= N_CLASSES) {
+        return Err(bad(format!("class label {l} outside 0..{N_CLASSES}")));
+    }
+    if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+        let per = t.n_channels() * t.n_samples;
+        return Err(bad(format!(
+            "non-finite sample in trial {}, channel {}",
+            i / per,
+            t.channels[(i % per) / t.n_samples]
+        )));
+    }
+    Ok(())
+}
+
+/// Argmax of a posterior (first on ties).
+pub fn argmax(p: &[f64; N_CLASSES]) -> u8 {
+    let mut best = 0;
+    for k in 1..N_CLASSES {
+        if p[k] > p[best] {
+            best = k;
+        }
+    }
+    best as u8
+}
+
+/// Fraction of trials whose argmax equals the label.
+pub fn accuracy(p: &[[f64; N_CLASSES]], labels: &[u8]) -> f64 {
+    if labels.is_empty() {
+        return 0.0;
+    }
+    let ok = p
+        .iter()
+        .zip(labels)
+        .filter(|(p, &l)| argmax(p) == l)
+        .count();
+    ok as f64 / labels.len() as f64
+}
+
+/// The fused posterior: mean of FC and BP.
+pub fn fuse(a: &[[f64; N_CLASSES]], b: &[[f64; N_CLASSES]]) -> Vec<[f64; N_CLASSES]> {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            let mut p = [0.0; N_CLASSES];
+            for k in 0..N_CLASSES {
+                p[k] = 0.5 * (x[k] + y[k]);
+            }
+            p
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn folds_are_stratified_balanced_and_seeded() {
+        let labels: Vec<u8> = (0..103).map(|i| (i % 4) as u8).collect();
+        let f = stratified_folds(&labels, 10, 5).unwrap();
+        assert_eq!(f, stratified_folds(&labels, 10, 5).unwrap());
+        assert_ne!(f, stratified_folds(&labels, 10, 6).unwrap());
+        let sizes: Vec<usize> = (0..10)
+            .map(|k| f.iter().filter(|&&g| g == k).count())
+            .collect();
+        assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1);
+        for c in 0..4u8 {
+            let n_c = labels.iter().filter(|&&l| l == c).count();
+            for k in 0..10 {
+                let m = (0..labels.len())
+                    .filter(|&i| labels[i] == c && f[i] == k)
+                    .count();
+                assert!(m == n_c / 10 || m == n_c.div_ceil(10), "{c} {k} {m}");
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_trials_of_a_class_is_a_clear_error() {
+        let mut labels: Vec<u8> = (0..80).map(|i| (i % 3) as u8).collect();
+        labels.extend([3; 9]);
+        let e = stratified_folds(&labels, 10, 0).unwrap_err();
+        assert!(matches!(
+            e,
+            HumanError::TooFewTrials {
+                class: 3,
+                count: 9,
+                folds: 10,
+                ..
+            }
+        ));
+        assert!(e.to_string().contains("class 3 has 9 trial(s)"));
+    }
+
+    #[test]
+    fn gram_path_matches_direct_fits() {
+        // Same posteriors whether the training scatter comes from fold Grams or a direct fit.
+        let mut r = copilot_shared::seed::rng(9);
+        let (n, d) = (120, 7);
+        let labels: Vec<u8> = (0..n).map(|i| (i % 4) as u8).collect();
+        let data: Vec<f64> = (0..n * d)
+            .map(|i| {
+                r.random::<f64>()
+                    + if i % d == labels[i / d] as usize {
+                        0.7
+                    } else {
+                        0.0
+                    }
+            })
+            .collect();
+        let f = Features {
+            n_rows: n,
+            n_cols: d,
+            data,
+        };
+        let fold = stratified_folds(&labels, 10, 1).unwrap();
+        let a = oof_posteriors(&f, &labels, &fold, Solver::Svd).unwrap();
+        let z = standardise(&f);
+        for k in 0..10 {
+            let train: Vec<usize> = (0..n).filter(|&i| fold[i] != k).collect();
+            let y: Vec<u8> = train.iter().map(|&i| labels[i]).collect();
+            let m = lda::fit(&z.select_rows(&train), &y, Solver::Svd).unwrap();
+            for i in (0..n).filter(|&i| fold[i] == k) {
+                let row: Vec<f64> = z.row(i).iter().copied().collect();
+                let mut p = [0.0; 4];
+                write_posterior(&m, &row, &mut p);
+                for c in 0..4 {
+                    assert!((p[c] - a[i][c]).abs() < 1e-10);
+                }
+            }
+        }
+        assert!(accuracy(&a, &labels) > 0.4);
+    }
+
+    #[test]
+    fn bad_trials_are_rejected() {
+        let mut t = Trials {
+            fs: 100.0,
+            channels: vec!["a".into(), "b".into()],
+            n_samples: 4,
+            data: vec![0.0; 16],
+            labels: vec![0, 1],
+        };
+        t.data[13] = f32::NAN;
+        let e = check_trials(&t).unwrap_err().to_string();
+        assert!(e.contains("trial 1, channel b"), "{e}");
+        t.data.pop();
+        assert!(check_trials(&t).is_err());
+    }
+}

@@ -1,0 +1,525 @@
+//! Multiclass linear discriminant analysis with posterior probabilities, reproducing
+//! scikit-learn 1.9.1's `LinearDiscriminantAnalysis`.
+//!
+//! # Solvers
+//!
+//! - [`Solver::Svd`] (**the default**): sklearn's default `solver='svd'`, which the paper's
+//!   decoder used. Its semantics, as of 1.9.1 (the within-class scaling changed between
+//!   releases; 1.9.1 scales by `1/n_samples`):
+//!   1. `std` = per-feature standard deviation of the class-centred data (0 replaced by 1);
+//!   2. `X = sqrt(1/n) * Xc / std`, thin SVD `X = U S Vt`, keep the `rank = #(S > tol)`
+//!      components (`tol = 1e-4`), `scalings = (Vt[:rank] / std).T / S[:rank]`;
+//!   3. between-class step: SVD of `sqrt(n p_k / (K-1)) (mu_k - xbar) @ scalings`, keep the
+//!      components with `S > tol * S[0]`;
+//!   4. `decision_k = (x - xbar) @ scalings_ @ coef_k - |coef_k|^2 / 2 + ln p_k`, posterior =
+//!      softmax of the decisions.
+//!
+//!   We never form the SVD of the `n x d` data matrix. `S^2` and `V` are the eigenpairs of the
+//!   within-class correlation matrix `R = Vt.T S^2 Vt` (`d x d`), and when every eigenvalue
+//!   is clearly above `tol^2` (checked with a Cholesky factorisation of `R - 2 tol^2 I`),
+//!   `scalings scalings.T = D^-1 R^-1 D^-1`, so one Cholesky solve gives the same decisions. Only
+//!   a rank-deficient `R` takes the eigendecomposition path. When there are more features than
+//!   trials we work on the `n x n` Gram matrix instead (the dual). The between-class step only
+//!   needs the `K x K` matrix `B = M M^T`. This is what makes 10-fold CV cheap: the scatter
+//!   matrix of each training fold is the total minus the held-out fold's (see `cv`).
+//! - [`Solver::LsqrLedoitWolf`]: `solver='lsqr', shrinkage='auto'`. Per class, the features
+//!   are standardised, the Ledoit-Wolf shrunk covariance is computed and scaled back; the
+//!   prior-weighted sum is the pooled covariance `C`; `coef = lstsq(C, means.T).T`,
+//!   `intercept_k = -mu_k . coef_k / 2 + ln p_k`.
+//!
+//! Why svd is the default: it is the method of the paper and of the peer implementation,
+//! so our posteriors can be checked against it to 1e-6. Shrinkage is the better choice when
+//! features outnumber training trials (FC on 22+ channels with ~260 trials); then svd
+//! overfits and its posteriors are overconfident. It is there as an option
+//! (`DecoderConfig::solver`).
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+/// sklearn's default `tol` for the svd solver.
+pub const SVD_TOL: f64 = 1e-4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Solver {
+    /// scikit-learn `solver='svd'` (default).
+    #[default]
+    Svd,
+    /// scikit-learn `solver='lsqr', shrinkage='auto'` (Ledoit-Wolf).
+    LsqrLedoitWolf,
+}
+
+impl Solver {
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Svd => "svd",
+            Solver::LsqrLedoitWolf => "lsqr-lw",
+        }
+    }
+}
+
+/// A fitted LDA in the form every solver reduces to:
+/// `decision_k(x) = (x - center) . coef[:, k] + bias[k]`, posterior = softmax over `k`.
+#[derive(Debug, Clone)]
+pub struct LinearModel {
+    /// The class labels, ascending; column `k` of `coef` belongs to `classes[k]`.
+    pub classes: Vec<u8>,
+    pub center: DVector<f64>,
+    pub coef: DMatrix<f64>,
+    pub bias: DVector<f64>,
+}
+
+impl LinearModel {
+    /// Posterior per class (in the order of `classes`).
+    pub fn predict_proba(&self, x: &[f64]) -> Vec<f64> {
+        let k = self.classes.len();
+        let mut dec = vec![0.0; k];
+        for (j, (&xj, &cj)) in x.iter().zip(self.center.iter()).enumerate() {
+            let y = xj - cj;
+            for (c, dv) in dec.iter_mut().enumerate() {
+                *dv += y * self.coef[(j, c)];
+            }
+        }
+        for (c, dv) in dec.iter_mut().enumerate() {
+            *dv += self.bias[c];
+        }
+        softmax(&mut dec);
+        dec
+    }
+}
+
+/// In-place softmax, sklearn style (subtract the max before exponentiating).
+pub fn softmax(v: &mut [f64]) {
+    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut s = 0.0;
+    for x in v.iter_mut() {
+        *x = (*x - m).exp();
+        s += *x;
+    }
+    for x in v.iter_mut() {
+        *x /= s;
+    }
+}
+
+/// Per-class counts and means of a training set, with its class labels ascending.
+#[derive(Debug, Clone)]
+pub struct ClassMeans {
+    pub classes: Vec<u8>,
+    pub counts: Vec<usize>,
+    /// `K x d`.
+    pub means: DMatrix<f64>,
+}
+
+impl ClassMeans {
+    pub fn n(&self) -> usize {
+        self.counts.iter().sum()
+    }
+
+    pub fn priors(&self) -> Vec<f64> {
+        let n = self.n() as f64;
+        self.counts.iter().map(|&c| c as f64 / n).collect()
+    }
+
+    /// `xbar = priors @ means`.
+    pub fn xbar(&self) -> DVector<f64> {
+        let p = self.priors();
+        let d = self.means.ncols();
+        DVector::from_fn(d, |j, _| {
+            p.iter()
+                .enumerate()
+                .map(|(k, pk)| pk * self.means[(k, j)])
+                .sum()
+        })
+    }
+
+    /// Compute from rows `x` (`n x d`) and their labels.
+    pub fn from_rows(x: &DMatrix<f64>, y: &[u8]) -> Result<ClassMeans, String> {
+        let mut classes: Vec<u8> = y.to_vec();
+        classes.sort_unstable();
+        classes.dedup();
+        if classes.len() < 2 {
+            return Err(format!(
+                "need at least 2 classes to train, got {}",
+                classes.len()
+            ));
+        }
+        let d = x.ncols();
+        let mut means = DMatrix::zeros(classes.len(), d);
+        let mut counts = vec![0usize; classes.len()];
+        for (i, &lab) in y.iter().enumerate() {
+            let k = classes.binary_search(&lab).unwrap_or(0);
+            counts[k] += 1;
+            for j in 0..d {
+                means[(k, j)] += x[(i, j)];
+            }
+        }
+        for (k, &c) in counts.iter().enumerate() {
+            for j in 0..d {
+                means[(k, j)] /= c as f64;
+            }
+        }
+        Ok(ClassMeans {
+            classes,
+            counts,
+            means,
+        })
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if let Some(k) = self.counts.iter().position(|&c| c < 2) {
+            return Err(format!(
+                "class {} has {} training trial(s); the covariance needs at least 2",
+                self.classes[k], self.counts[k]
+            ));
+        }
+        if self.n() <= self.classes.len() {
+            return Err("the number of trials must exceed the number of classes".into());
+        }
+        Ok(())
+    }
+}
+
+/// Rows of `x` minus their class means.
+fn class_centered(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> DMatrix<f64> {
+    let mut xc = x.clone();
+    for (i, &lab) in y.iter().enumerate() {
+        let k = cm.classes.binary_search(&lab).unwrap_or(0);
+        for j in 0..x.ncols() {
+            xc[(i, j)] -= cm.means[(k, j)];
+        }
+    }
+    xc
+}
+
+/// Fit an LDA on rows `x` (`n x d`) with labels `y`.
+pub fn fit(x: &DMatrix<f64>, y: &[u8], solver: Solver) -> Result<LinearModel, String> {
+    if x.nrows() != y.len() {
+        return Err(format!("{} rows but {} labels", x.nrows(), y.len()));
+    }
+    let cm = ClassMeans::from_rows(x, y)?;
+    cm.check()?;
+    match solver {
+        Solver::Svd => {
+            let xc = class_centered(x, y, &cm);
+            if x.ncols() < x.nrows() {
+                let scatter = xc.transpose() * &xc;
+                svd_from_scatter(&cm, &scatter)
+            } else {
+                svd_from_centered_rows(&cm, &xc)
+            }
+        }
+        Solver::LsqrLedoitWolf => lsqr_ledoit_wolf(x, y, &cm),
+    }
+}
+
+/// The svd solver from the within-class scatter `sum (x - mu_c)(x - mu_c)^T` (`d x d`).
+pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<LinearModel, String> {
+    let n = cm.n() as f64;
+    let d = scatter.nrows();
+    let std: Vec<f64> = (0..d)
+        .map(|j| {
+            let s = (scatter[(j, j)].max(0.0) / n).sqrt();
+            if s == 0.0 {
+                1.0
+            } else {
+                s
+            }
+        })
+        .collect();
+    let r = DMatrix::from_fn(d, d, |i, j| scatter[(i, j)] / (n * std[i] * std[j]));
+    let xbar = cm.xbar();
+    let mt = scaled_centered_means(cm, &xbar, &std);
+    let tol2 = SVD_TOL * SVD_TOL;
+    let shifted = DMatrix::from_fn(d, d, |i, j| {
+        r[(i, j)] - if i == j { 2.0 * tol2 } else { 0.0 }
+    });
+    let q = if shifted.cholesky().is_some() {
+        match r.clone().cholesky() {
+            Some(ch) => ch.solve(&mt),
+            None => return Err("within-class correlation matrix is not positive".into()),
+        }
+    } else {
+        let eig = SymmetricEigen::new(r);
+        let mut q = DMatrix::zeros(d, mt.ncols());
+        for (i, &lam) in eig.eigenvalues.iter().enumerate() {
+            if lam > 0.0 && lam.sqrt() > SVD_TOL {
+                let v = eig.eigenvectors.column(i);
+                let proj = v.transpose() * &mt;
+                q += v * (proj / lam);
+            }
+        }
+        q
+    };
+    finish_svd(cm, xbar, std, &mt, q)
+}
+
+/// The svd solver on class-centred rows when features outnumber trials: eigenpairs of the
+/// `n x n` Gram matrix give the same singular values and right singular vectors.
+pub fn svd_from_centered_rows(cm: &ClassMeans, xc: &DMatrix<f64>) -> Result<LinearModel, String> {
+    let n = cm.n() as f64;
+    let d = xc.ncols();
+    let std: Vec<f64> = (0..d)
+        .map(|j| {
+            let s = (xc.column(j).norm_squared() / n).sqrt();
+            if s == 0.0 {
+                1.0
+            } else {
+                s
+            }
+        })
+        .collect();
+    let sn = (1.0 / n).sqrt();
+    let xs = DMatrix::from_fn(xc.nrows(), d, |i, j| sn * xc[(i, j)] / std[j]);
+    let g = &xs * xs.transpose();
+    let eig = SymmetricEigen::new(g);
+    let xbar = cm.xbar();
+    let mt = scaled_centered_means(cm, &xbar, &std);
+    let mut q = DMatrix::zeros(d, mt.ncols());
+    for (i, &lam) in eig.eigenvalues.iter().enumerate() {
+        if lam > 0.0 && lam.sqrt() > SVD_TOL {
+            // Right singular vector v = X^T u / s; it contributes v v^T / s^2.
+            let v = xs.transpose() * eig.eigenvectors.column(i) / lam.sqrt();
+            let proj = v.transpose() * &mt;
+            q += &v * (proj / lam);
+        }
+    }
+    finish_svd(cm, xbar, std, &mt, q)
+}
+
+/// `((mu_k - xbar) / std)^T`, `d x K`.
+fn scaled_centered_means(cm: &ClassMeans, xbar: &DVector<f64>, std: &[f64]) -> DMatrix<f64> {
+    let k = cm.classes.len();
+    DMatrix::from_fn(std.len(), k, |j, c| (cm.means[(c, j)] - xbar[j]) / std[j])
+}
+
+/// Steps 3 and 4 of the svd solver, given `q = R^+ mt` (`d x K`, in standardised units).
+fn finish_svd(
+    cm: &ClassMeans,
+    xbar: DVector<f64>,
+    std: Vec<f64>,
+    mt: &DMatrix<f64>,
+    q: DMatrix<f64>,
+) -> Result<LinearModel, String> {
+    let k = cm.classes.len();
+    let n = cm.n() as f64;
+    let priors = cm.priors();
+    let b = {
+        let b = mt.transpose() * &q;
+        (&b + b.transpose()) * 0.5
+    };
+    let fac = if k == 1 { 1.0 } else { 1.0 / (k as f64 - 1.0) };
+    let a: Vec<f64> = priors.iter().map(|p| (n * p * fac).sqrt()).collect();
+    let mbb = DMatrix::from_fn(k, k, |i, j| a[i] * b[(i, j)] * a[j]);
+    let eig = SymmetricEigen::new(mbb);
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    let s: Vec<f64> = order
+        .iter()
+        .map(|&i| eig.eigenvalues[i].max(0.0).sqrt())
+        .collect();
+    let s0 = s.first().copied().unwrap_or(0.0);
+    // decision_k = sum_i (h . w_i) coef_i[k] - |coef_k|^2/2 + ln p_k, with h = q^T y~,
+    // w_i = (a o u_i) / s_i, coef_i = B w_i.
+    let mut l = DMatrix::<f64>::zeros(k, k);
+    let mut bias: DVector<f64> = DVector::from_iterator(k, priors.iter().map(|p| p.ln()));
+    for (rank, &i) in order.iter().enumerate() {
+        if !(s[rank] > SVD_TOL * s0) {
+            continue;
+        }
+        let u = eig.eigenvectors.column(i);
+        let w = DVector::from_fn(k, |c, _| a[c] * u[c] / s[rank]);
+        let coef = &b * &w;
+        l += &w * coef.transpose();
+        for c in 0..k {
+            bias[c] -= 0.5 * coef[c] * coef[c];
+        }
+    }
+    let mut coef = q * l;
+    for (j, sd) in std.iter().enumerate() {
+        for c in 0..k {
+            coef[(j, c)] /= sd;
+        }
+    }
+    Ok(LinearModel {
+        classes: cm.classes.clone(),
+        center: xbar,
+        coef,
+        bias,
+    })
+}
+
+/// sklearn's `solver='lsqr', shrinkage='auto'`.
+fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<LinearModel, String> {
+    let d = x.ncols();
+    let priors = cm.priors();
+    let mut cov = DMatrix::<f64>::zeros(d, d);
+    for (k, &lab) in cm.classes.iter().enumerate() {
+        let rows: Vec<usize> = (0..y.len()).filter(|&i| y[i] == lab).collect();
+        let nc = rows.len() as f64;
+        // StandardScaler: centre, divide by the population std (constant features keep 1).
+        let mut z = x.select_rows(&rows);
+        let mut scale = vec![1.0; d];
+        for j in 0..d {
+            let mean = cm.means[(k, j)];
+            let mut col = z.column_mut(j);
+            col.add_scalar_mut(-mean);
+            let var = col.norm_squared() / nc;
+            let eps = f64::EPSILON;
+            let bound = nc * eps * var + (nc * mean * eps).powi(2);
+            if var > bound {
+                scale[j] = var.sqrt();
+                col /= scale[j];
+            } else {
+                col.fill(0.0);
+            }
+        }
+        let emp = z.transpose() * &z / nc;
+        let trace = emp.trace();
+        let mu = trace / d as f64;
+        let beta_sum: f64 = z.row_iter().map(|r| r.norm_squared().powi(2)).sum();
+        let delta_sum = emp.norm_squared();
+        let shrinkage = if d == 1 {
+            0.0
+        } else {
+            let beta = (beta_sum / nc - delta_sum) / (d as f64 * nc);
+            let delta = (delta_sum - 2.0 * mu * trace + d as f64 * mu * mu) / d as f64;
+            let beta = beta.min(delta);
+            if beta == 0.0 {
+                0.0
+            } else {
+                beta / delta
+            }
+        };
+        for i in 0..d {
+            for j in 0..d {
+                let mut v = (1.0 - shrinkage) * emp[(i, j)];
+                if i == j {
+                    v += shrinkage * mu;
+                }
+                cov[(i, j)] += priors[k] * scale[i] * v * scale[j];
+            }
+        }
+    }
+    let mt = cm.means.transpose();
+    let coef = match cov.clone().cholesky() {
+        Some(ch) => ch.solve(&mt),
+        None => {
+            let svd = cov.svd(true, true);
+            let smax = svd.singular_values.max();
+            svd.solve(&mt, f64::EPSILON * smax)
+                .map_err(|e| format!("least squares failed: {e}"))?
+        }
+    };
+    let bias = DVector::from_fn(cm.classes.len(), |k, _| {
+        -0.5 * cm.means.row(k).dot(&coef.column(k).transpose()) + priors[k].ln()
+    });
+    Ok(LinearModel {
+        classes: cm.classes.clone(),
+        center: DVector::zeros(d),
+        coef,
+        bias,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+    use rand_distr_free::normal;
+
+    /// Box-Muller without an extra dependency.
+    mod rand_distr_free {
+        use rand::Rng;
+        pub fn normal(r: &mut impl Rng) -> f64 {
+            let u1: f64 = r.random_range(1e-12..1.0);
+            let u2: f64 = r.random();
+            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        }
+    }
+
+    fn blobs(n_per: usize, d: usize, sep: f64, seed: u64) -> (DMatrix<f64>, Vec<u8>) {
+        let mut r = copilot_shared::seed::rng(seed);
+        let n = 4 * n_per;
+        let mut x = DMatrix::zeros(n, d);
+        let mut y = Vec::new();
+        for i in 0..n {
+            let c = (i % 4) as u8;
+            y.push(c);
+            for j in 0..d {
+                let shift = if j % 4 == c as usize { sep } else { 0.0 };
+                x[(i, j)] = normal(&mut r) + shift + 0.3 * j as f64;
+            }
+        }
+        // Correlate features a little so the covariance is not diagonal.
+        for i in 0..n {
+            for j in 1..d {
+                x[(i, j)] += 0.5 * x[(i, j - 1)];
+            }
+        }
+        let _ = r.random::<u8>();
+        (x, y)
+    }
+
+    #[test]
+    fn primal_and_dual_svd_paths_agree() {
+        let (x, y) = blobs(30, 12, 1.5, 1);
+        let cm = ClassMeans::from_rows(&x, &y).unwrap();
+        let xc = class_centered(&x, &y, &cm);
+        let a = svd_from_scatter(&cm, &(xc.transpose() * &xc)).unwrap();
+        let b = svd_from_centered_rows(&cm, &xc).unwrap();
+        for i in 0..x.nrows() {
+            let row: Vec<f64> = x.row(i).iter().copied().collect();
+            let (pa, pb) = (a.predict_proba(&row), b.predict_proba(&row));
+            for k in 0..4 {
+                assert!((pa[k] - pb[k]).abs() < 1e-9, "{pa:?} {pb:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn rank_deficient_within_class_takes_the_eigen_path() {
+        // A duplicated feature makes R singular: the Cholesky test fails and the
+        // pseudo-inverse must give the same posteriors as without the duplicate.
+        let (x, y) = blobs(25, 6, 1.0, 2);
+        let dup = DMatrix::from_fn(x.nrows(), 7, |i, j| x[(i, j.min(5))]);
+        let a = fit(&x, &y, Solver::Svd).unwrap();
+        let b = fit(&dup, &y, Solver::Svd).unwrap();
+        for i in 0..x.nrows() {
+            let r1: Vec<f64> = x.row(i).iter().copied().collect();
+            let r2: Vec<f64> = dup.row(i).iter().copied().collect();
+            let (pa, pb) = (a.predict_proba(&r1), b.predict_proba(&r2));
+            for k in 0..4 {
+                assert!((pa[k] - pb[k]).abs() < 1e-7, "{pa:?} {pb:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn separable_blobs_are_classified_and_posteriors_sum_to_one() {
+        let (x, y) = blobs(40, 8, 4.0, 3);
+        for solver in [Solver::Svd, Solver::LsqrLedoitWolf] {
+            let m = fit(&x, &y, solver).unwrap();
+            let mut correct = 0;
+            for i in 0..x.nrows() {
+                let row: Vec<f64> = x.row(i).iter().copied().collect();
+                let p = m.predict_proba(&row);
+                assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                let arg = (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap();
+                correct += usize::from(arg == y[i] as usize);
+            }
+            assert!(
+                correct as f64 > 0.95 * x.nrows() as f64,
+                "{solver:?} {correct}"
+            );
+        }
+    }
+
+    #[test]
+    fn invalid_training_sets_are_errors() {
+        let x = DMatrix::from_row_slice(3, 1, &[1.0, 2.0, 3.0]);
+        assert!(fit(&x, &[0, 0, 0], Solver::Svd).is_err());
+        assert!(fit(&x, &[0, 0, 1], Solver::Svd)
+            .unwrap_err()
+            .contains("class 1"));
+        assert!(fit(&x, &[0, 0], Solver::Svd).is_err());
+    }
+}
