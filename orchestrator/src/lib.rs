@@ -7,6 +7,7 @@ pub mod decision_tree;
 pub mod evaluator;
 pub mod metrics;
 pub mod scheme;
+pub mod stats;
 
 pub use decision_tree::{decide, Authority, Decision, Layer, StepInputs, TreeConfig};
 pub use evaluator::{EvalConfig, Evaluator, RunResult, StepRecord};

@@ -1,0 +1,89 @@
+//! The statistics of the study: the Wilcoxon signed-rank test and Pearson's correlation as
+//! SciPy computes them, the special functions behind them, descriptive summaries, and the
+//! disparity d-index model of the Co-FB tree.
+
+pub mod dindex;
+pub mod pearson;
+pub mod special;
+pub mod wilcoxon;
+
+#[cfg(test)]
+mod scipy_check;
+
+pub use pearson::{pearsonr, PearsonResult};
+pub use wilcoxon::{wilcoxon, WilcoxonResult};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum StatsError {
+    #[error("{what}: x has {x} values but y has {y}; the samples must be paired")]
+    LengthMismatch {
+        what: &'static str,
+        x: usize,
+        y: usize,
+    },
+    #[error("{what}: value {index} is NaN or infinite")]
+    NonFinite { what: &'static str, index: usize },
+    #[error("{what}: {n} observations, at least {need} are needed")]
+    TooFew {
+        what: &'static str,
+        n: usize,
+        need: usize,
+    },
+}
+
+/// Mean and sample standard deviation (ddof = 1) of a set of values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub n: usize,
+    pub mean: f64,
+    /// Sample standard deviation (n - 1 in the denominator); 0 for a single value.
+    pub sd: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Summary {
+    pub fn of(v: &[f64]) -> Summary {
+        let n = v.len();
+        if n == 0 {
+            return Summary {
+                n,
+                mean: f64::NAN,
+                sd: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let sd = if n > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        Summary {
+            n,
+            mean,
+            sd,
+            min: v.iter().copied().fold(f64::INFINITY, f64::min),
+            max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_of_known_values() {
+        let s = Summary::of(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
+        assert_eq!(s.mean, 5.0);
+        assert!((s.sd - (32.0f64 / 7.0).sqrt()).abs() < 1e-15);
+        assert_eq!((s.min, s.max), (2.0, 9.0));
+        assert_eq!(Summary::of(&[3.0]).sd, 0.0);
+        assert!(Summary::of(&[]).mean.is_nan());
+    }
+}
