@@ -159,3 +159,6 @@ pub(crate) fn text(field: &[u8]) -> String {
     let s: String = field.iter().map(|&b| b as char).collect();
     s.trim_end_matches(['\0', ' ']).trim_start().to_string()
 }
+
+#[cfg(test)]
+mod tests;

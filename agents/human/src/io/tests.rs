@@ -1,0 +1,583 @@
+//! Unit and property tests of the readers, on files made by the test writers.
+
+use super::bci2a::{self, Session};
+use super::edf::{self, Annotation};
+use super::edf_writer::{self, EdfSignal};
+use super::gdf;
+use super::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
+use super::mat5::{self, MatArray};
+use super::mat5_writer::{self, MatValue};
+use super::{eegmmidb, kaya, IoError, Window};
+use proptest::prelude::*;
+use std::path::Path;
+
+const KAYA_NAMES: [&str; 22] = [
+    "Fp1", "Fp2", "F3", "F4", "C3", "C4", "P3", "P4", "O1", "O2", "A1", "A2", "F7", "F8", "T3",
+    "T4", "T5", "T6", "Fz", "Cz", "Pz", "X5",
+];
+
+fn src() -> &'static Path {
+    Path::new("test.bin")
+}
+
+// ---------------------------------------------------------------- MAT level 5
+
+#[test]
+fn mat5_roundtrip_all_kinds_plain_and_compressed() {
+    for compress in [false, true] {
+        let vars = vec![
+            (
+                "m",
+                MatValue::Double {
+                    dims: [2, 3],
+                    data: vec![1.0, 2.0, 3.0, 4.0, 5.5, -6.0],
+                },
+            ),
+            ("s", MatValue::Str("Cz µV".into())),
+            (
+                "c",
+                MatValue::Cell(vec![MatValue::Str("a".into()), MatValue::Str("bc".into())]),
+            ),
+            (
+                "st",
+                MatValue::Struct(vec![
+                    ("x".into(), MatValue::U8 { dims: [1, 2], data: vec![7, 250] }),
+                    ("yy".into(), MatValue::DoubleAsU8 { dims: [1, 1], data: vec![9] }),
+                ]),
+            ),
+        ];
+        let bytes = mat5_writer::write(&vars, compress);
+        let parsed = mat5::parse(&bytes, src()).unwrap();
+        assert_eq!(parsed.len(), 4);
+        let MatArray::Numeric(m) = mat5::find(&parsed, "m").unwrap() else { panic!() };
+        assert_eq!(m.dims, vec![2, 3]);
+        assert_eq!((0..6).map(|i| m.get(i).unwrap()).collect::<Vec<_>>(), vec![1.0, 2.0, 3.0, 4.0, 5.5, -6.0]);
+        assert_eq!(m.get(6), None);
+        assert_eq!(mat5::find(&parsed, "s").unwrap().as_text().unwrap(), "Cz µV");
+        let MatArray::Cell { items, .. } = mat5::find(&parsed, "c").unwrap() else { panic!() };
+        assert_eq!(items[1].as_text().unwrap(), "bc");
+        let st = mat5::find(&parsed, "st").unwrap();
+        let MatArray::Numeric(x) = st.field("x").unwrap() else { panic!() };
+        assert_eq!(x.get(1), Some(250.0));
+        let MatArray::Numeric(y) = st.field("yy").unwrap() else { panic!() };
+        assert_eq!(y.class, mat5::MX_DOUBLE);
+        assert_eq!(y.scalar(), Some(9.0));
+        assert!(st.field("nope").is_none());
+    }
+}
+
+#[test]
+fn mat5_header_errors_are_clear() {
+    let good = mat5_writer::write(&[("a", MatValue::Str("x".into()))], false);
+    assert!(matches!(mat5::parse(&good[..100], src()), Err(IoError::Truncated { .. })));
+    let mut v73 = good.clone();
+    v73[..19].copy_from_slice(b"MATLAB 7.3 MAT-file");
+    let e = mat5::parse(&v73, src()).unwrap_err();
+    assert!(matches!(e, IoError::Version { .. }), "{e}");
+    assert!(e.to_string().contains("-v7"), "{e}");
+    let mut other = good.clone();
+    other[..6].copy_from_slice(b"HELLO!");
+    assert!(matches!(mat5::parse(&other, src()), Err(IoError::Format { .. })));
+    let mut endian = good.clone();
+    endian[126..128].copy_from_slice(b"XX");
+    assert!(matches!(mat5::parse(&endian, src()), Err(IoError::Format { .. })));
+    let cut = &good[..good.len() - 3];
+    let e = mat5::parse(cut, src()).unwrap_err();
+    assert!(e.to_string().contains("test.bin"), "{e}");
+}
+
+// ---------------------------------------------------------------- Kaya
+
+/// A Kaya-layout file: `marker` per sample, channel c's sample s = c * 1000 + s.
+fn kaya_file(marker: &[u8], fs: f64, compress: bool, names: &[&str]) -> Vec<u8> {
+    let ns = marker.len();
+    let nch = names.len();
+    let mut data = Vec::with_capacity(ns * nch);
+    for c in 0..nch {
+        for s in 0..ns {
+            data.push(c as f64 * 1000.0 + s as f64);
+        }
+    }
+    let o = MatValue::Struct(vec![
+        ("id".into(), MatValue::Str("subj".into())),
+        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![ns as f64] }),
+        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![fs] }),
+        ("marker".into(), MatValue::DoubleAsU8 { dims: [ns, 1], data: marker.to_vec() }),
+        ("data".into(), MatValue::Double { dims: [ns, nch], data }),
+        (
+            "chnames".into(),
+            MatValue::Cell(names.iter().map(|n| MatValue::Str(n.to_string())).collect()),
+        ),
+        ("binsuV".into(), MatValue::Double { dims: [1, 1], data: vec![1.0] }),
+    ]);
+    mat5_writer::write(&[("o", o)], compress)
+}
+
+fn kaya_markers() -> Vec<u8> {
+    // fs = 10: trials of 10 samples. Onsets at 2 (1), 12 (2, follows 1 directly),
+    // 30 (4), 50 (3: passive, ignored), 60 (6), 75 (5: tongue, ignored), 95 (1, cut off).
+    let mut m = vec![0u8; 100];
+    for (start, code) in [(2, 1), (12, 2), (30, 4), (50, 3), (60, 6), (75, 5), (95, 1)] {
+        for x in m.iter_mut().skip(start).take(10) {
+            *x = code;
+        }
+    }
+    m
+}
+
+#[test]
+fn kaya_epochs_by_marker_change_in_paper_channel_order() {
+    for compress in [false, true] {
+        let bytes = kaya_file(&kaya_markers(), 10.0, compress, &KAYA_NAMES);
+        let t = kaya::from_bytes(&bytes, src()).unwrap();
+        assert_eq!(t.fs, 10.0);
+        assert_eq!(t.n_samples, 10);
+        assert_eq!(t.channels, kaya::CHANNELS.to_vec());
+        assert_eq!(t.labels, vec![0, 1, 2, 3]);
+        let onsets = [2usize, 12, 30, 60];
+        for (ti, &on) in onsets.iter().enumerate() {
+            for (k, name) in kaya::CHANNELS.iter().enumerate() {
+                let col = KAYA_NAMES.iter().position(|n| n == name).unwrap();
+                let ch = t.channel(ti, k);
+                assert_eq!(ch[0], (col * 1000 + on) as f32);
+                assert_eq!(ch[9], (col * 1000 + on + 9) as f32);
+            }
+        }
+    }
+}
+
+#[test]
+fn kaya_bad_inputs_name_the_problem() {
+    let mut names = KAYA_NAMES.to_vec();
+    names[4] = "CC3";
+    let e = kaya::from_bytes(&kaya_file(&kaya_markers(), 10.0, false, &names), src()).unwrap_err();
+    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("C3"), "{e}");
+
+    let e = kaya::from_bytes(&kaya_file(&[0u8; 50], 10.0, false, &KAYA_NAMES), src()).unwrap_err();
+    assert!(e.to_string().contains("no trial"), "{e}");
+
+    let e = kaya::from_bytes(&kaya_file(&kaya_markers(), 0.0, false, &KAYA_NAMES), src()).unwrap_err();
+    assert!(e.to_string().contains("sampFreq"), "{e}");
+
+    let no_o = mat5_writer::write(&[("x", MatValue::Str("y".into()))], false);
+    let e = kaya::from_bytes(&no_o, src()).unwrap_err();
+    assert!(e.to_string().contains("no variable 'o'"), "{e}");
+
+    // nS disagreeing with the data.
+    let o = MatValue::Struct(vec![
+        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![7.0] }),
+        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![10.0] }),
+        ("marker".into(), MatValue::U8 { dims: [4, 1], data: vec![0, 1, 1, 1] }),
+        ("data".into(), MatValue::Double { dims: [4, 1], data: vec![0.0; 4] }),
+        ("chnames".into(), MatValue::Cell(vec![MatValue::Str("C3".into())])),
+    ]);
+    let e = kaya::from_bytes(&mat5_writer::write(&[("o", o)], false), src()).unwrap_err();
+    assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
+
+    let e = kaya::read_file(Path::new("/nonexistent/kaya.mat")).unwrap_err();
+    assert!(matches!(e, IoError::Open { .. }) && e.to_string().contains("/nonexistent/kaya.mat"));
+}
+
+#[test]
+fn kaya_nan_sample_in_a_trial_is_an_error() {
+    let marker = kaya_markers();
+    let ns = marker.len();
+    let mut data = vec![1.0; ns * 22];
+    data[4 * ns + 13] = f64::NAN; // C3 (column 4), inside the trial at 12
+    let o = MatValue::Struct(vec![
+        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![ns as f64] }),
+        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![10.0] }),
+        ("marker".into(), MatValue::U8 { dims: [ns, 1], data: marker }),
+        ("data".into(), MatValue::Double { dims: [ns, 22], data }),
+        (
+            "chnames".into(),
+            MatValue::Cell(KAYA_NAMES.iter().map(|n| MatValue::Str(n.to_string())).collect()),
+        ),
+    ]);
+    let e = kaya::from_bytes(&mat5_writer::write(&[("o", o)], false), src()).unwrap_err();
+    match e {
+        IoError::NonFinite { channel, sample, .. } => {
+            assert_eq!((channel.as_str(), sample), ("C3", 13))
+        }
+        other => panic!("{other}"),
+    }
+}
+
+// ---------------------------------------------------------------- GDF
+
+fn digital(c: usize, s: usize) -> i16 {
+    ((c * 7919 + s * 104_729) % 65_536) as i64 as i16
+}
+
+/// A BCI-IV-2a-like spec: 22 EEG + 3 EOG channels, `n_trials` trials of 8 s.
+fn spec_2a(v1: bool, fs: u32, spr: u32, n_trials: usize, eval: bool) -> GdfSpec {
+    let len = (n_trials * 8 + 2) * fs as usize;
+    let len = len.div_ceil(spr as usize) * spr as usize;
+    let mut labels: Vec<String> = [
+        "EEG-Fz", "EEG-0", "EEG-1", "EEG-2", "EEG-3", "EEG-4", "EEG-5", "EEG-C3", "EEG-6",
+        "EEG-Cz", "EEG-7", "EEG-C4", "EEG-8", "EEG-9", "EEG-10", "EEG-11", "EEG-12", "EEG-13",
+        "EEG-14", "EEG-Pz", "EEG-15", "EEG-16",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    labels.extend(["EOG-left", "EOG-central", "EOG-right"].map(String::from));
+    let channels = labels
+        .into_iter()
+        .enumerate()
+        .map(|(c, label)| WChannel {
+            label,
+            unit: "uV".into(),
+            phys_min: -100.0,
+            phys_max: 100.0,
+            dig_min: -32768.0,
+            dig_max: 32767.0,
+            samples: Samples::I16((0..len).map(|s| digital(c, s)).collect()),
+        })
+        .collect();
+    let mut events = vec![WEvent { pos: 0, typ: bci2a::EV_NEW_RUN, chn: 0, dur: 1 }];
+    for t in 0..n_trials {
+        let start = (fs as usize * (1 + 8 * t)) as u32;
+        events.push(WEvent { pos: start, typ: bci2a::EV_TRIAL_START, chn: 0, dur: 2 * fs });
+        if t == 1 {
+            events.push(WEvent { pos: start, typ: bci2a::EV_REJECTED, chn: 0, dur: 2 * fs });
+        }
+        let typ = if eval { bci2a::EV_UNKNOWN_CUE } else { [769, 770, 771, 772][t % 4] };
+        events.push(WEvent { pos: start + 2 * fs, typ, chn: 0, dur: fs * 5 / 4 });
+    }
+    GdfSpec { v1, fs, spr, channels, events }
+}
+
+fn cal(d: i16) -> f64 {
+    (d as f64 + 32768.0) * 200.0 / 65535.0 - 100.0
+}
+
+#[test]
+fn gdf_roundtrip_both_versions_and_record_sizes() {
+    for (v1, spr) in [(false, 1), (false, 25), (true, 1), (true, 10)] {
+        let spec = spec_2a(v1, 50, spr, 3, false);
+        let bytes = gdf_writer::write(&spec).unwrap();
+        let g = gdf::parse(&bytes, src()).unwrap();
+        assert_eq!(g.channels.len(), 25);
+        assert_eq!(g.fs(0), Some(50.0));
+        assert_eq!(g.n_samples(3), spec.channels[3].samples.len());
+        assert_eq!(g.channels[24].label, "EOG-right");
+        for &(c, s) in &[(0usize, 0usize), (7, 77), (24, 1299)] {
+            assert_eq!(g.digital(c, s), Some(digital(c, s) as f64));
+            let p = g.physical(c, s).unwrap();
+            assert!((p - cal(digital(c, s))).abs() < 1e-9);
+        }
+        assert_eq!(g.events.len(), spec.events.len());
+        for (e, w) in g.events.iter().zip(&spec.events) {
+            assert_eq!((e.pos, e.typ, e.chn, e.dur), (w.pos as u64, w.typ, w.chn, w.dur));
+        }
+        assert_eq!(g.event_rate, 50.0);
+    }
+}
+
+#[test]
+fn gdf_rejects_bad_versions_and_truncation() {
+    let bytes = gdf_writer::write(&spec_2a(false, 50, 1, 2, false)).unwrap();
+    let mut v3 = bytes.clone();
+    v3[4..8].copy_from_slice(b"3.00");
+    assert!(matches!(gdf::parse(&v3, src()), Err(IoError::Version { .. })));
+    let mut junk = bytes.clone();
+    junk[..3].copy_from_slice(b"EDF");
+    assert!(matches!(gdf::parse(&junk, src()), Err(IoError::Format { .. })));
+    let e = gdf::parse(&bytes[..bytes.len() / 2], src()).unwrap_err();
+    assert!(matches!(e, IoError::Truncated { .. }), "{e}");
+    let e = gdf::parse(&bytes[..bytes.len() - 5], src()).unwrap_err();
+    assert!(e.to_string().contains("event table"), "{e}");
+    // Without an event table the file still parses (no events).
+    let spec = spec_2a(false, 50, 1, 2, false);
+    let data_end = 256 * 26 + spec.channels[0].samples.len() * 25 * 2;
+    let g = gdf::parse(&bytes[..data_end], src()).unwrap();
+    assert!(g.events.is_empty());
+}
+
+#[test]
+fn bci2a_training_trials_window_and_mapping() {
+    let spec = spec_2a(false, 50, 5, 4, false);
+    let bytes = gdf_writer::write(&spec).unwrap();
+    let t = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap();
+    assert_eq!(t.channels, bci2a::CHANNELS.to_vec());
+    assert_eq!(t.fs, 50.0);
+    assert_eq!(t.n_samples, 150);
+    // Cues 769, 770, 771, 772 -> Left, Right, Down, Up.
+    assert_eq!(t.labels, vec![0, 1, 3, 2]);
+    for trial in 0..4 {
+        let cue = 50 * (1 + 8 * trial) + 100;
+        for c in [0usize, 7, 21] {
+            let ch = t.channel(trial, c);
+            assert!((ch[0] as f64 - cal(digital(c, cue + 50))).abs() < 1e-4);
+            assert!((ch[149] as f64 - cal(digital(c, cue + 199))).abs() < 1e-4);
+        }
+    }
+    let w = Window { offset_s: -0.5, length_s: 1.0 };
+    let t2 = bci2a::from_bytes(&bytes, None, Session::Training, w, src()).unwrap();
+    assert_eq!(t2.n_samples, 50);
+    assert!((t2.channel(0, 0)[0] as f64 - cal(digital(0, 150 - 25))).abs() < 1e-4);
+}
+
+#[test]
+fn bci2a_evaluation_labels_from_mat() {
+    let bytes = gdf_writer::write(&spec_2a(true, 50, 1, 4, true)).unwrap();
+    let labels = mat5_writer::write(
+        &[(
+            "classlabel",
+            MatValue::DoubleAsU8 { dims: [4, 1], data: vec![4, 3, 2, 1] },
+        )],
+        true,
+    );
+    let t = bci2a::from_bytes(&bytes, Some(&labels), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
+        .unwrap();
+    assert_eq!(t.labels, vec![2, 3, 1, 0]);
+    let e = bci2a::from_bytes(&bytes, None, Session::Evaluation, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    assert!(e.to_string().contains("A0sE.mat"), "{e}");
+    let short = mat5_writer::write(
+        &[("classlabel", MatValue::Double { dims: [3, 1], data: vec![1.0, 2.0, 3.0] })],
+        false,
+    );
+    let e = bci2a::from_bytes(&bytes, Some(&short), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
+        .unwrap_err();
+    assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
+    let bad = mat5_writer::write(
+        &[("classlabel", MatValue::Double { dims: [4, 1], data: vec![1.0, 2.0, 5.0, 1.0] })],
+        false,
+    );
+    let e = bci2a::from_bytes(&bytes, Some(&bad), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
+        .unwrap_err();
+    assert!(e.to_string().contains("classlabel(3) = 5"), "{e}");
+    // A training read of an evaluation file says what to do.
+    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    assert!(e.to_string().contains("Session::Evaluation"), "{e}");
+}
+
+#[test]
+fn bci2a_nan_in_float_channel_and_wrong_channel_count() {
+    let mut spec = spec_2a(false, 50, 1, 2, false);
+    let n = spec.channels[0].samples.len();
+    let mut f: Vec<f32> = vec![0.5; n];
+    f[50 + 100 + 60] = f32::INFINITY; // trial 0, cue at 150, window from 200: sample 210
+    spec.channels[3].samples = Samples::F32(f);
+    let bytes = gdf_writer::write(&spec).unwrap();
+    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    match e {
+        IoError::NonFinite { channel, sample, .. } => assert_eq!((channel.as_str(), sample), ("EEG-2", 210)),
+        other => panic!("{other}"),
+    }
+    let mut spec = spec_2a(false, 50, 1, 2, false);
+    spec.channels.remove(5);
+    let bytes = gdf_writer::write(&spec).unwrap();
+    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("21 non-EOG"), "{e}");
+}
+
+#[test]
+fn bci2a_files_on_disk() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("A03T.gdf"), gdf_writer::write(&spec_2a(false, 50, 1, 4, false)).unwrap()).unwrap();
+    std::fs::write(dir.path().join("A03E.gdf"), gdf_writer::write(&spec_2a(false, 50, 1, 4, true)).unwrap()).unwrap();
+    let t = bci2a::read_subject(dir.path(), Session::Training, bci2a::DEFAULT_WINDOW).unwrap();
+    assert_eq!(t.n_trials(), 4);
+    let e = bci2a::read_subject(dir.path(), Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap_err();
+    assert!(e.to_string().contains("true_labels"), "{e}");
+    std::fs::create_dir(dir.path().join("true_labels")).unwrap();
+    std::fs::write(
+        dir.path().join("true_labels/A03E.mat"),
+        mat5_writer::write(&[("classlabel", MatValue::U8 { dims: [4, 1], data: vec![1, 1, 2, 2] })], false),
+    )
+    .unwrap();
+    let t = bci2a::read_subject_n(dir.path(), 3, Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap();
+    assert_eq!(t.labels, vec![0, 0, 1, 1]);
+    let e = bci2a::read_subject_n(dir.path(), 4, Session::Training, bci2a::DEFAULT_WINDOW).unwrap_err();
+    assert!(matches!(e, IoError::Open { .. }) && e.to_string().contains("A04T.gdf"), "{e}");
+}
+
+// ---------------------------------------------------------------- EDF+
+
+fn edf_run(fs: usize, n_records: usize, ann: &[(f64, &str)]) -> Vec<u8> {
+    let signals: Vec<EdfSignal> = ["Fc5.", "C3..", "Cz.."]
+        .iter()
+        .enumerate()
+        .map(|(c, l)| EdfSignal {
+            label: l.to_string(),
+            unit: "uV".into(),
+            phys_min: -8092.0,
+            phys_max: 8092.0,
+            dig_min: -8092,
+            dig_max: 8092,
+            samples: (0..fs * n_records).map(|s| (c * 1000 + s) as i16).collect(),
+        })
+        .collect();
+    let anns: Vec<Annotation> = ann
+        .iter()
+        .map(|&(onset, text)| Annotation { onset, duration: Some(4.1), text: text.into() })
+        .collect();
+    edf_writer::write(fs, &signals, &anns)
+}
+
+#[test]
+fn edf_roundtrip_and_tal() {
+    let bytes = edf_run(16, 6, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]);
+    let f = edf::parse(&bytes, src()).unwrap();
+    assert_eq!(f.kind, "EDF+C");
+    assert_eq!(f.signals.len(), 4);
+    assert!(f.signals[3].annotation);
+    assert_eq!(f.fs(1), Some(16.0));
+    assert_eq!(f.physical(1, 17), Some(1017.0));
+    let texts: Vec<_> = f.annotations.iter().map(|a| (a.onset, a.text.as_str(), a.duration)).collect();
+    assert_eq!(texts, vec![(0.0, "T0", Some(4.1)), (1.0, "T1", Some(4.1)), (2.5, "T2", Some(4.1))]);
+}
+
+#[test]
+fn eegmmidb_run_classes_window_and_channels() {
+    let bytes = edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2"), (6.0, "T1")]);
+    let opts = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: 1.0 }, channels: None };
+    let t = eegmmidb::run_from_bytes(&bytes, false, &opts, src()).unwrap();
+    assert_eq!(t.channels, vec!["Fc5", "C3", "Cz"]);
+    assert_eq!(t.labels, vec![0, 1, 0]);
+    assert_eq!(t.channel(1, 1)[0], 1040.0); // onset 2.5 s = sample 40
+    let t = eegmmidb::run_from_bytes(&bytes, true, &opts, src()).unwrap();
+    assert_eq!(t.labels, vec![2, 3, 2]);
+    // The last trial's 4-s window leaves the 8-s recording and is dropped.
+    let t = eegmmidb::run_from_bytes(&bytes, true, &eegmmidb::Options::default(), src()).unwrap();
+    assert_eq!(t.labels, vec![2, 3]);
+    let sub = eegmmidb::Options { window: opts.window, channels: Some(vec!["cz".into(), "FC5".into()]) };
+    let t = eegmmidb::run_from_bytes(&bytes, false, &sub, src()).unwrap();
+    assert_eq!(t.channels, vec!["Cz", "Fc5"]);
+    assert_eq!(t.channel(0, 0)[0], 2016.0);
+    let bad = eegmmidb::Options { window: opts.window, channels: Some(vec!["O9".into()]) };
+    let e = eegmmidb::run_from_bytes(&bytes, false, &bad, src()).unwrap_err();
+    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("O9"), "{e}");
+    let neg = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: -1.0 }, channels: None };
+    assert!(matches!(eegmmidb::run_from_bytes(&bytes, false, &neg, src()), Err(IoError::Config { .. })));
+}
+
+#[test]
+fn edf_bad_headers() {
+    let bytes = edf_run(16, 2, &[(0.0, "T1")]);
+    let mut v = bytes.clone();
+    v[0] = b'1';
+    assert!(matches!(edf::parse(&v, src()), Err(IoError::Version { .. })));
+    let mut d = bytes.clone();
+    d[192..197].copy_from_slice(b"EDF+D");
+    assert!(edf::parse(&d, src()).unwrap_err().to_string().contains("EDF+D"));
+    let mut n = bytes.clone();
+    n[252..256].copy_from_slice(b"x   ");
+    assert!(edf::parse(&n, src()).unwrap_err().to_string().contains("number of signals"));
+    assert!(matches!(edf::parse(&bytes[..bytes.len() - 1], src()), Err(IoError::Truncated { .. })));
+    let dir = tempfile::tempdir().unwrap();
+    let e = eegmmidb::read_subject(dir.path()).unwrap_err();
+    assert!(e.to_string().contains("R04.edf"), "{e}");
+}
+
+// ---------------------------------------------------------------- never panic
+
+#[derive(Debug, Clone)]
+enum Mutation {
+    Truncate(usize),
+    Flip(Vec<(usize, u8)>),
+    Splice(usize, Vec<u8>),
+}
+
+fn mutation() -> impl Strategy<Value = Mutation> {
+    prop_oneof![
+        any::<usize>().prop_map(Mutation::Truncate),
+        prop::collection::vec((any::<usize>(), any::<u8>()), 1..16).prop_map(Mutation::Flip),
+        (any::<usize>(), prop::collection::vec(any::<u8>(), 0..64))
+            .prop_map(|(a, b)| Mutation::Splice(a, b)),
+    ]
+}
+
+fn mutate(base: &[u8], m: &Mutation) -> Vec<u8> {
+    let mut v = base.to_vec();
+    match m {
+        Mutation::Truncate(n) => v.truncate(n % (base.len() + 1)),
+        Mutation::Flip(f) => {
+            for &(i, b) in f {
+                let i = i % v.len();
+                v[i] = b;
+            }
+        }
+        Mutation::Splice(at, bytes) => {
+            let at = at % (v.len() + 1);
+            v.splice(at..at, bytes.iter().copied());
+        }
+    }
+    v
+}
+
+/// Header-heavy mutations: flips concentrated in the first `n` bytes, where the structure is.
+fn header_flips(n: usize) -> impl Strategy<Value = Mutation> {
+    prop::collection::vec((0..n, any::<u8>()), 1..8).prop_map(Mutation::Flip)
+}
+
+fn small_kaya() -> Vec<u8> {
+    let mut m = vec![0u8; 40];
+    m[3..13].iter_mut().for_each(|x| *x = 1);
+    m[20..30].iter_mut().for_each(|x| *x = 6);
+    kaya_file(&m, 10.0, false, &KAYA_NAMES)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    #[test]
+    fn mat_and_kaya_never_panic(m in mutation(), compress in any::<bool>()) {
+        let base = if compress {
+            let mut mk = vec![0u8; 30];
+            mk[3..13].iter_mut().for_each(|x| *x = 2);
+            kaya_file(&mk, 10.0, true, &KAYA_NAMES)
+        } else {
+            small_kaya()
+        };
+        let bytes = mutate(&base, &m);
+        let _ = mat5::parse(&bytes, src());
+        let _ = kaya::from_bytes(&bytes, src());
+        let _ = bci2a::labels_from_bytes(&bytes, src());
+    }
+
+    #[test]
+    fn kaya_header_mutations_never_panic(m in header_flips(400)) {
+        let bytes = mutate(&small_kaya(), &m);
+        let _ = kaya::from_bytes(&bytes, src());
+    }
+
+    #[test]
+    fn gdf_and_bci2a_never_panic(m in mutation(), v1 in any::<bool>(), eval in any::<bool>()) {
+        let base = gdf_writer::write(&spec_2a(v1, 4, 2, 2, eval)).unwrap();
+        let bytes = mutate(&base, &m);
+        if let Ok(g) = gdf::parse(&bytes, src()) {
+            for c in 0..g.channels.len().min(30) {
+                let _ = g.physical(c, g.n_samples(c).saturating_sub(1));
+            }
+        }
+        let labels = mat5_writer::write(&[("classlabel", MatValue::U8 { dims: [2, 1], data: vec![1, 2] })], false);
+        let session = if eval { Session::Evaluation } else { Session::Training };
+        let _ = bci2a::from_bytes(&bytes, Some(&labels), session, bci2a::DEFAULT_WINDOW, src());
+    }
+
+    #[test]
+    fn gdf_header_mutations_never_panic(m in header_flips(256 * 26)) {
+        let base = gdf_writer::write(&spec_2a(false, 4, 2, 2, false)).unwrap();
+        let bytes = mutate(&base, &m);
+        let _ = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src());
+    }
+
+    #[test]
+    fn edf_and_eegmmidb_never_panic(m in prop_oneof![mutation(), header_flips(1024)], ff in any::<bool>()) {
+        let base = edf_run(16, 6, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]);
+        let bytes = mutate(&base, &m);
+        let _ = edf::parse(&bytes, src());
+        let opts = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: 1.0 }, channels: None };
+        let _ = eegmmidb::run_from_bytes(&bytes, ff, &opts, src());
+    }
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..2048)) {
+        let _ = kaya::from_bytes(&bytes, src());
+        let _ = gdf::parse(&bytes, src());
+        let _ = edf::parse(&bytes, src());
+    }
+}
