@@ -24,9 +24,11 @@ fn python() -> Option<PathBuf> {
         eprintln!("COPILOT_SKIP_PY=1: Python cross-check skipped");
         return None;
     }
-    let venv = std::env::var("COPILOT_VENV").map(PathBuf::from).unwrap_or_else(|_| {
-        PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
-    });
+    let venv = std::env::var("COPILOT_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| {
+            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
+        });
     let py = venv.join("bin/python");
     assert!(
         py.exists(),
@@ -77,9 +79,10 @@ fn kaya_scipy_fixture_matches_numpy_epoching_and_matrw() {
         run(&py, &args);
         let mat = dir.path().join("kaya.mat");
         let t = kaya::read_file(&mat).unwrap();
-        let meta: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.path().join("expected.json")).unwrap())
-                .unwrap();
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("expected.json")).unwrap(),
+        )
+        .unwrap();
         let labels: Vec<u8> = meta["labels"]
             .as_array()
             .unwrap()
@@ -99,7 +102,10 @@ fn kaya_scipy_fixture_matches_numpy_epoching_and_matrw() {
         assert_eq!(t.channels, names);
         let x = read_f32(&dir.path().join("expected_X.f32"));
         assert_eq!(t.data.len(), x.len());
-        assert!(t.data.iter().zip(&x).all(|(a, b)| a == b), "samples differ from numpy's epoching");
+        assert!(
+            t.data.iter().zip(&x).all(|(a, b)| a == b),
+            "samples differ from numpy's epoching"
+        );
 
         // matrw as a second, independent parser of the same bytes. It requires the header to
         // read "MATLAB 5.0 MAT-file, " (scipy writes no comma), so give it that header.
@@ -114,14 +120,18 @@ fn kaya_scipy_fixture_matches_numpy_epoching_and_matrw() {
         };
         let vars = mat5::parse(&bytes, &mat).unwrap();
         let o = mat5::find(&vars, "o").unwrap();
-        let Some(MatArray::Numeric(ours)) = o.field("data") else { panic!() };
+        let Some(MatArray::Numeric(ours)) = o.field("data") else {
+            panic!()
+        };
         assert_eq!(ours.len(), theirs.len());
         assert!((0..theirs.len()).all(|i| ours.get(i) == Some(theirs[i])));
         let their_marker = match m["o"]["marker"].numeric_type() {
             Some(matrw::MatlabType::U8(v)) => v.clone(),
             other => panic!("matrw sees o.marker as {other:?}"),
         };
-        let Some(MatArray::Numeric(our_marker)) = o.field("marker") else { panic!() };
+        let Some(MatArray::Numeric(our_marker)) = o.field("marker") else {
+            panic!()
+        };
         assert!((0..their_marker.len()).all(|i| our_marker.get(i) == Some(their_marker[i] as f64)));
     }
 }
@@ -131,14 +141,20 @@ fn mne_spec(v1: bool, spr: u32) -> GdfSpec {
     let len = 250 * 20;
     let mut channels: Vec<WChannel> = (0..25)
         .map(|c| WChannel {
-            label: if c < 22 { format!("EEG-{c}") } else { format!("EOG-{}", c - 22) },
+            label: if c < 22 {
+                format!("EEG-{c}")
+            } else {
+                format!("EOG-{}", c - 22)
+            },
             unit: "uV".into(),
             phys_min: -100.0 - c as f64,
             phys_max: 100.0 + 2.0 * c as f64,
             dig_min: -32768.0,
             dig_max: 32767.0,
             samples: Samples::I16(
-                (0..len).map(|s| ((c * 7919 + s * 104_729) % 65_536) as i64 as i16).collect(),
+                (0..len)
+                    .map(|s| ((c * 7919 + s * 104_729) % 65_536) as i64 as i16)
+                    .collect(),
             ),
         })
         .collect();
@@ -148,14 +164,40 @@ fn mne_spec(v1: bool, spr: u32) -> GdfSpec {
     if let Samples::I16(v) = &mut channels[3].samples {
         v.iter_mut().for_each(|x| *x = (*x as i32 % 2048) as i16);
     }
-    let mut events = vec![WEvent { pos: 0, typ: 32766, chn: 0, dur: 1 }];
+    let mut events = vec![WEvent {
+        pos: 0,
+        typ: 32766,
+        chn: 0,
+        dur: 1,
+    }];
     for t in 0..2u32 {
         let start = 250 + t * 2000;
-        events.push(WEvent { pos: start, typ: 768, chn: 0, dur: 500 });
-        events.push(WEvent { pos: start + 500, typ: 769 + t as u16, chn: 0, dur: 313 });
+        events.push(WEvent {
+            pos: start,
+            typ: 768,
+            chn: 0,
+            dur: 500,
+        });
+        events.push(WEvent {
+            pos: start + 500,
+            typ: 769 + t as u16,
+            chn: 0,
+            dur: 313,
+        });
     }
-    events.push(WEvent { pos: 4250, typ: 1023, chn: 0, dur: 7 });
-    GdfSpec { v1, fs, spr, channels, events }
+    events.push(WEvent {
+        pos: 4250,
+        typ: 1023,
+        chn: 0,
+        dur: 7,
+    });
+    GdfSpec {
+        v1,
+        fs,
+        spr,
+        channels,
+        events,
+    }
 }
 
 #[test]
@@ -171,12 +213,23 @@ fn gdf_reader_matches_mne() {
         let script = repo().join("scripts/gdf_mne_check.py");
         run(
             &py,
-            &[script.to_str().unwrap(), "--gdf", path.to_str().unwrap(), "--out", out.to_str().unwrap()],
+            &[
+                script.to_str().unwrap(),
+                "--gdf",
+                path.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
         );
         let meta: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("meta.json")).unwrap()).unwrap();
         let g = gdf::parse(&bytes, &path).unwrap();
-        let names: Vec<&str> = meta["ch_names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let names: Vec<&str> = meta["ch_names"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
         let ours: Vec<&str> = g.channels.iter().map(|c| c.label.as_str()).collect();
         assert_eq!(names, ours, "v1={v1}");
         assert_eq!(meta["sfreq"].as_f64().unwrap(), g.fs(0).unwrap());
@@ -192,7 +245,10 @@ fn gdf_reader_matches_mne() {
                 worst = worst.max(d);
             }
         }
-        assert!(worst < 1e-9, "v1={v1} spr={spr}: samples differ from MNE by {worst} uV");
+        assert!(
+            worst < 1e-9,
+            "v1={v1} spr={spr}: samples differ from MNE by {worst} uV"
+        );
         let ann = meta["annotations"].as_array().unwrap();
         assert_eq!(ann.len(), g.events.len());
         let fs = g.fs(0).unwrap();
@@ -202,7 +258,14 @@ fn gdf_reader_matches_mne() {
             assert_eq!(a["description"].as_str().unwrap(), e.typ.to_string());
         }
         // And the 2a epoching on top of it.
-        let t = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, &path).unwrap();
+        let t = bci2a::from_bytes(
+            &bytes,
+            None,
+            Session::Training,
+            bci2a::DEFAULT_WINDOW,
+            &path,
+        )
+        .unwrap();
         assert_eq!(t.labels, vec![0, 1]);
         assert_eq!(t.n_samples, 750);
         let cue = 750;
@@ -241,12 +304,17 @@ fn eegmmidb_s001_checksums() {
 fn eegmmidb_s001_ninety_trials() {
     let t = eegmmidb::read_subject(&s001()).unwrap();
     assert_eq!(t.n_trials(), 90);
-    let counts: Vec<usize> = (0..4).map(|k| t.labels.iter().filter(|&&l| l == k).count()).collect();
+    let counts: Vec<usize> = (0..4)
+        .map(|k| t.labels.iter().filter(|&&l| l == k).count())
+        .collect();
     assert_eq!(counts, vec![23, 22, 21, 24]);
     assert_eq!(t.fs, 160.0);
     assert_eq!(t.n_samples, 640);
     assert_eq!(t.n_channels(), 64);
-    assert!(t.channels.iter().all(|c| !c.ends_with('.') && !c.is_empty()));
+    assert!(t
+        .channels
+        .iter()
+        .all(|c| !c.ends_with('.') && !c.is_empty()));
     for c in ["C3", "Cz", "C4", "Fc5", "Iz"] {
         assert!(t.channels.iter().any(|x| x == c), "{c} in {:?}", t.channels);
     }
@@ -282,14 +350,18 @@ fn eegmmidb_edf_matches_edfplus_crate() {
         .collect();
     assert_eq!(our_ann, their_ann);
     assert_eq!(our_ann.len(), 30);
-    let eeg: Vec<usize> = (0..ours.signals.len()).filter(|&s| !ours.signals[s].annotation).collect();
+    let eeg: Vec<usize> = (0..ours.signals.len())
+        .filter(|&s| !ours.signals[s].annotation)
+        .collect();
     assert_eq!(eeg.len(), 64);
     assert_eq!(theirs.header().signals.len(), 64);
     for (k, &s) in eeg.iter().enumerate().step_by(9) {
         let n = ours.n_samples(s);
         let v = theirs.read_physical_samples(k, n).unwrap();
         assert_eq!(v.len(), n);
-        let worst = (0..n).map(|i| (ours.physical(s, i).unwrap() - v[i]).abs()).fold(0.0, f64::max);
+        let worst = (0..n)
+            .map(|i| (ours.physical(s, i).unwrap() - v[i]).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-9, "signal {k}: {worst}");
     }
 }

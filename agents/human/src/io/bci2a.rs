@@ -18,7 +18,7 @@
 
 use super::gdf::{self, GdfFile};
 use super::mat5::{self, MatArray};
-use super::{check_finite, read_bytes, IoError, Window};
+use super::{check_epoch_budget, check_finite, read_bytes, IoError, Window};
 use crate::Trials;
 use std::path::{Path, PathBuf};
 
@@ -80,10 +80,10 @@ pub fn class_of_cue(typ: u16) -> Option<u8> {
 /// `classlabel` value (1 left, 2 right, 3 feet, 4 tongue) -> class (move) index.
 pub fn class_of_label(v: f64) -> Option<u8> {
     match v {
-        x if x == 1.0 => Some(0),
-        x if x == 2.0 => Some(1),
-        x if x == 3.0 => Some(3),
-        x if x == 4.0 => Some(2),
+        1.0 => Some(0),
+        2.0 => Some(1),
+        3.0 => Some(3),
+        4.0 => Some(2),
         _ => None,
     }
 }
@@ -187,7 +187,10 @@ pub fn labels_from_bytes(bytes: &[u8], src: &Path) -> Result<Vec<u8>, IoError> {
             return Err(IoError::Format {
                 path: src.to_path_buf(),
                 format: "BCI IV 2a labels",
-                detail: format!("classlabel is a {}, expected a numeric vector", other.kind()),
+                detail: format!(
+                    "classlabel is a {}, expected a numeric vector",
+                    other.kind()
+                ),
             })
         }
         None => {
@@ -242,7 +245,9 @@ fn from_gdf_with_labels(
             detail: format!(
                 "{} non-EOG channels ({:?}); BCI IV 2a has 22 EEG channels",
                 sel.len(),
-                sel.iter().map(|&c| g.channels[c].label.as_str()).collect::<Vec<_>>()
+                sel.iter()
+                    .map(|&c| g.channels[c].label.as_str())
+                    .collect::<Vec<_>>()
             ),
         });
     }
@@ -293,8 +298,12 @@ fn from_gdf_with_labels(
     cues.sort_by_key(|c| c.0);
     if cues.is_empty() {
         let hint = match session {
-            Session::Training => "no cue events 769-772; an evaluation file (A0sE) needs Session::Evaluation",
-            Session::Evaluation => "no cue events 783; a training file (A0sT) needs Session::Training",
+            Session::Training => {
+                "no cue events 769-772; an evaluation file (A0sE) needs Session::Evaluation"
+            }
+            Session::Evaluation => {
+                "no cue events 783; a training file (A0sT) needs Session::Training"
+            }
         };
         return Err(IoError::NotFound {
             path: src.to_path_buf(),
@@ -328,16 +337,20 @@ fn from_gdf_with_labels(
 
     let (off, len) = window.samples(fs, src)?;
     let total = g.n_samples(sel[0]);
-    let mut data = Vec::with_capacity(cues.len() * 22 * len);
-    let mut out_labels = Vec::with_capacity(cues.len());
+    let fits = |pos: u64| -> Option<usize> {
+        let start = to_sample(pos).round() as i64 + off;
+        (start >= 0 && start as u64 + len as u64 <= total as u64).then_some(start as usize)
+    };
+    let n_fit = cues.iter().filter(|c| fits(c.0).is_some()).count();
+    check_epoch_budget(n_fit, sel.len(), len, total, src)?;
+    let mut data = Vec::with_capacity(n_fit * sel.len() * len);
+    let mut out_labels = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for (&(pos, _), &class) in cues.iter().zip(&classes) {
-        let start = to_sample(pos).round() as i64 + off;
-        if start < 0 || start as u64 + len as u64 > total as u64 {
+        let Some(start) = fits(pos) else {
             dropped += 1;
             continue;
-        }
-        let start = start as usize;
+        };
         for (k, &c) in sel.iter().enumerate() {
             for s in start..start + len {
                 let v = physical(&g, c, s, src)? * scale[k];
@@ -367,6 +380,9 @@ fn from_gdf_with_labels(
 fn physical(g: &GdfFile<'_>, c: usize, s: usize, src: &Path) -> Result<f64, IoError> {
     g.physical(c, s).ok_or_else(|| IoError::Truncated {
         path: src.to_path_buf(),
-        detail: format!("sample {s} of channel {} is past the data", g.channels[c].label),
+        detail: format!(
+            "sample {s} of channel {} is past the data",
+            g.channels[c].label
+        ),
     })
 }

@@ -116,7 +116,10 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
         detail,
     };
     if bytes.len() < 256 {
-        return Err(trunc(format!("{} bytes; the header alone is 256", bytes.len())));
+        return Err(trunc(format!(
+            "{} bytes; the header alone is 256",
+            bytes.len()
+        )));
     }
     if &bytes[..8] != b"0       " {
         return Err(IoError::Version {
@@ -128,7 +131,9 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
     }
     let reserved = text(&bytes[192..236]);
     let kind = if reserved.starts_with("EDF+D") {
-        return Err(fmt("EDF+D (discontinuous) recordings are not supported".into()));
+        return Err(fmt(
+            "EDF+D (discontinuous) recordings are not supported".into()
+        ));
     } else if reserved.starts_with("EDF+C") {
         "EDF+C".to_string()
     } else {
@@ -158,7 +163,9 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
         return Err(fmt(format!("record duration {record_duration}")));
     }
     let h = 256usize;
-    let f = |off: usize, len: usize, s: usize| &bytes[h + off * ns + len * s..h + off * ns + len * (s + 1)];
+    let f = |off: usize, len: usize, s: usize| {
+        &bytes[h + off * ns + len * s..h + off * ns + len * (s + 1)]
+    };
     let mut signals = Vec::with_capacity(ns);
     for s in 0..ns {
         let label = text(f(0, 16, s));

@@ -24,7 +24,7 @@ fn field(out: &mut Vec<u8>, s: &str, len: usize) {
 /// is sized to hold them.
 pub fn write(fs: usize, signals: &[EdfSignal], annotations: &[Annotation]) -> Vec<u8> {
     let n = signals.first().map(|s| s.samples.len()).unwrap_or(0);
-    let n_records = if fs == 0 { 0 } else { n / fs };
+    let n_records = n.checked_div(fs).unwrap_or(0);
     let mut tals: Vec<Vec<u8>> = (0..n_records.max(1))
         .map(|r| format!("+{r}\x14\x14\0").into_bytes())
         .collect();

@@ -11,7 +11,7 @@
 //! pad them to four characters ("C3.." -> "C3"); a subset can be chosen by name.
 
 use super::edf::{self, EdfFile};
-use super::{check_finite, read_bytes, IoError, Window};
+use super::{check_epoch_budget, check_finite, read_bytes, IoError, Window};
 use crate::Trials;
 use std::path::{Path, PathBuf};
 
@@ -91,7 +91,9 @@ pub fn run_file(dir: &Path, run: u8) -> Result<PathBuf, IoError> {
         }),
         _ => Err(IoError::NotFound {
             path: dir.to_path_buf(),
-            detail: format!("several files end in {suffix}: {found:?}; keep one subject per folder"),
+            detail: format!(
+                "several files end in {suffix}: {found:?}; keep one subject per folder"
+            ),
         }),
     }
 }
@@ -146,7 +148,10 @@ pub fn run_from_bytes(
             detail: "no EEG signal".into(),
         });
     }
-    let names: Vec<String> = eeg.iter().map(|&s| clean_label(&f.signals[s].label)).collect();
+    let names: Vec<String> = eeg
+        .iter()
+        .map(|&s| clean_label(&f.signals[s].label))
+        .collect();
     let sel: Vec<(usize, String)> = match &opts.channels {
         None => eeg.iter().copied().zip(names.iter().cloned()).collect(),
         Some(want) => want
@@ -189,19 +194,27 @@ pub fn run_from_bytes(
         .collect();
     let (off, len) = opts.window.samples(fs, src)?;
     let total = f.n_samples(sel[0].0);
-    let mut data = Vec::new();
-    let mut labels = Vec::new();
+    let fits = |onset: f64| -> Option<usize> {
+        let start = (onset * fs).round() as i64 + off;
+        (start >= 0 && start as u64 + len as u64 <= total as u64).then_some(start as usize)
+    };
+    let n_fit = f
+        .annotations
+        .iter()
+        .filter(|a| class_of(&a.text, fists_feet_run).is_some() && fits(a.onset).is_some())
+        .count();
+    check_epoch_budget(n_fit, sel.len(), len, total, src)?;
+    let mut data = Vec::with_capacity(n_fit * sel.len() * len);
+    let mut labels = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for a in &f.annotations {
         let Some(class) = class_of(&a.text, fists_feet_run) else {
             continue;
         };
-        let start = (a.onset * fs).round() as i64 + off;
-        if start < 0 || start as u64 + len as u64 > total as u64 {
+        let Some(start) = fits(a.onset) else {
             dropped += 1;
             continue;
-        }
-        let start = start as usize;
+        };
         for (k, (s, name)) in sel.iter().enumerate() {
             for i in start..start + len {
                 let v = sample(&f, *s, i, src)? * scale[k];

@@ -138,7 +138,10 @@ impl<'a> GdfFile<'a> {
     pub fn physical(&self, c: usize, i: usize) -> Option<f64> {
         let ch = self.channels.get(c)?;
         let d = self.digital(c, i)?;
-        Some((d - ch.dig_min) * (ch.phys_max - ch.phys_min) / (ch.dig_max - ch.dig_min) + ch.phys_min)
+        Some(
+            (d - ch.dig_min) * (ch.phys_max - ch.phys_min) / (ch.dig_max - ch.dig_min)
+                + ch.phys_min,
+        )
     }
 }
 
@@ -157,7 +160,10 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
         if bytes.len() >= 3 && &bytes[..3] != b"GDF" {
             return Err(fmt("does not start with \"GDF\"".into()));
         }
-        return Err(trunc(format!("{} bytes; the fixed header alone is 256", bytes.len())));
+        return Err(trunc(format!(
+            "{} bytes; the fixed header alone is 256",
+            bytes.len()
+        )));
     }
     if &bytes[..3] != b"GDF" {
         return Err(fmt("does not start with \"GDF\"".into()));
@@ -272,7 +278,10 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
             )));
         }
         if ch.spr > 1 << 24 {
-            return Err(fmt(format!("channel {name}: {} samples per record", ch.spr)));
+            return Err(fmt(format!(
+                "channel {name}: {} samples per record",
+                ch.spr
+            )));
         }
         channels.push(ch);
     }
@@ -285,11 +294,7 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
     }
     let avail = bytes.len() - header_len;
     let n_records = if n_records_raw == -1 {
-        if record_bytes == 0 {
-            0
-        } else {
-            avail / record_bytes
-        }
+        avail.checked_div(record_bytes).unwrap_or(0)
     } else if n_records_raw < 0 {
         return Err(fmt(format!("number of data records {n_records_raw}")));
     } else {
@@ -317,14 +322,18 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
             )));
         }
         let (n, rate) = if number < 1.94 {
-            let r = b.get(et + 1, 3).ok_or_else(|| trunc("event table header cut off".into()))?;
+            let r = b
+                .get(et + 1, 3)
+                .ok_or_else(|| trunc("event table header cut off".into()))?;
             let rate = r[0] as u32 | (r[1] as u32) << 8 | (r[2] as u32) << 16;
             let n = b
                 .u32(et + 4)
                 .ok_or_else(|| trunc("event table header cut off".into()))?;
             (n as usize, rate as f64)
         } else {
-            let r = b.get(et + 1, 3).ok_or_else(|| trunc("event table header cut off".into()))?;
+            let r = b
+                .get(et + 1, 3)
+                .ok_or_else(|| trunc("event table header cut off".into()))?;
             let n = r[0] as u32 | (r[1] as u32) << 8 | (r[2] as u32) << 16;
             let rate = b
                 .f32(et + 4)
@@ -351,7 +360,10 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
         for k in 0..n {
             let raw = b.u32(p0 + 4 * k).unwrap_or(0) as u64;
             let (chn, dur) = if mode == 3 {
-                (b.u16(c0 + 2 * k).unwrap_or(0), b.u32(d0 + 4 * k).unwrap_or(0))
+                (
+                    b.u16(c0 + 2 * k).unwrap_or(0),
+                    b.u32(d0 + 4 * k).unwrap_or(0),
+                )
             } else {
                 (0, 0)
             };

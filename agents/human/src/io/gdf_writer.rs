@@ -72,7 +72,7 @@ pub fn write(spec: &GdfSpec) -> Result<Vec<u8>, WriteError> {
         return Err(WriteError("need channels, spr > 0 and fs > 0".into()));
     }
     let n = spec.channels[0].samples.len();
-    if spec.channels.iter().any(|c| c.samples.len() != n) || n % spec.spr as usize != 0 {
+    if spec.channels.iter().any(|c| c.samples.len() != n) || !n.is_multiple_of(spec.spr as usize) {
         return Err(WriteError(format!(
             "every channel needs the same length, a multiple of spr = {}",
             spec.spr
@@ -184,8 +184,12 @@ pub fn write(spec: &GdfSpec) -> Result<Vec<u8>, WriteError> {
         for c in chs {
             let range = r * spr..(r + 1) * spr;
             match &c.samples {
-                Samples::I16(v) => v[range].iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-                Samples::F32(v) => v[range].iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+                Samples::I16(v) => v[range]
+                    .iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+                Samples::F32(v) => v[range]
+                    .iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
             }
         }
     }

@@ -17,7 +17,7 @@
 //! never converted.
 
 use super::mat5::{self, MatArray, Numeric, MX_DOUBLE, MX_SINGLE};
-use super::{check_finite, read_bytes, IoError};
+use super::{check_epoch_budget, check_finite, read_bytes, IoError};
 use crate::Trials;
 use std::path::Path;
 
@@ -33,10 +33,10 @@ pub const TRIAL_S: f64 = 1.0;
 /// Marker code -> class (move) index.
 pub fn class_of_marker(m: f64) -> Option<u8> {
     match m {
-        x if x == 1.0 => Some(0),
-        x if x == 2.0 => Some(1),
-        x if x == 4.0 => Some(2),
-        x if x == 6.0 => Some(3),
+        1.0 => Some(0),
+        2.0 => Some(1),
+        4.0 => Some(2),
+        6.0 => Some(3),
         _ => None,
     }
 }
@@ -55,13 +55,20 @@ fn fmt(src: &Path, detail: String) -> IoError {
     }
 }
 
-fn numeric<'v, 'a>(o: &'v MatArray<'a>, name: &str, src: &Path) -> Result<&'v Numeric<'a>, IoError> {
+fn numeric<'v, 'a>(
+    o: &'v MatArray<'a>,
+    name: &str,
+    src: &Path,
+) -> Result<&'v Numeric<'a>, IoError> {
     match o.field(name) {
         Some(MatArray::Numeric(n)) if !n.complex => Ok(n),
         Some(MatArray::Numeric(_)) => Err(fmt(src, format!("field o.{name} is complex"))),
         Some(other) => Err(fmt(
             src,
-            format!("field o.{name} is a {}, expected a numeric array", other.kind()),
+            format!(
+                "field o.{name} is a {}, expected a numeric array",
+                other.kind()
+            ),
         )),
         None => Err(IoError::NotFound {
             path: src.to_path_buf(),
@@ -77,7 +84,10 @@ fn scalar(o: &MatArray<'_>, name: &str, src: &Path) -> Result<f64, IoError> {
         Some(v) => Err(fmt(src, format!("field o.{name} is {v}"))),
         None => Err(fmt(
             src,
-            format!("field o.{name} should be a scalar, has dimensions {:?}", n.dims),
+            format!(
+                "field o.{name} should be a scalar, has dimensions {:?}",
+                n.dims
+            ),
         )),
     }
 }
@@ -89,7 +99,10 @@ fn channel_names(o: &MatArray<'_>, src: &Path) -> Result<Vec<String>, IoError> {
             .enumerate()
             .map(|(k, it)| {
                 it.as_text().map(|s| s.trim().to_string()).ok_or_else(|| {
-                    fmt(src, format!("o.chnames{{{}}} is a {}, expected text", k + 1, it.kind()))
+                    fmt(
+                        src,
+                        format!("o.chnames{{{}}} is a {}, expected text", k + 1, it.kind()),
+                    )
                 })
             })
             .collect(),
@@ -101,7 +114,10 @@ fn channel_names(o: &MatArray<'_>, src: &Path) -> Result<Vec<String>, IoError> {
             .collect()),
         Some(other) => Err(fmt(
             src,
-            format!("o.chnames is a {}, expected a cell of strings", other.kind()),
+            format!(
+                "o.chnames is a {}, expected a cell of strings",
+                other.kind()
+            ),
         )),
         None => Err(IoError::NotFound {
             path: src.to_path_buf(),
@@ -132,7 +148,10 @@ pub fn from_bytes(bytes: &[u8], src: &Path) -> Result<Trials, IoError> {
 
     let fs = scalar(o, "sampFreq", src)?;
     if !(fs > 0.0 && fs <= 1e6) {
-        return Err(fmt(src, format!("o.sampFreq = {fs} Hz is not a sampling rate")));
+        return Err(fmt(
+            src,
+            format!("o.sampFreq = {fs} Hz is not a sampling rate"),
+        ));
     }
     let ns_field = scalar(o, "nS", src)?;
     let names = channel_names(o, src)?;
@@ -147,7 +166,12 @@ pub fn from_bytes(bytes: &[u8], src: &Path) -> Result<Trials, IoError> {
 
     let (rows, cols) = match data.dims.as_slice() {
         [r, c] => (*r, *c),
-        d => return Err(fmt(src, format!("o.data has dimensions {d:?}, expected nS x 22"))),
+        d => {
+            return Err(fmt(
+                src,
+                format!("o.data has dimensions {d:?}, expected nS x 22"),
+            ))
+        }
     };
     if ns_field != rows as f64 {
         return Err(IoError::Inconsistent {
@@ -213,11 +237,14 @@ pub fn from_bytes(bytes: &[u8], src: &Path) -> Result<Trials, IoError> {
     if onsets.is_empty() {
         return Err(IoError::NotFound {
             path: src.to_path_buf(),
-            detail: "no trial: o.marker never changes to 1, 2, 4 or 6 (left/right hand, left/right leg)".into(),
+            detail:
+                "no trial: o.marker never changes to 1, 2, 4 or 6 (left/right hand, left/right leg)"
+                    .into(),
         });
     }
 
     let nch = CHANNELS.len();
+    check_epoch_budget(onsets.len(), nch, len, rows, src)?;
     let mut out = Vec::with_capacity(onsets.len() * nch * len);
     let mut labels = Vec::with_capacity(onsets.len());
     for &(start, class) in &onsets {

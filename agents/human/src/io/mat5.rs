@@ -140,7 +140,9 @@ pub enum MatArray<'a> {
         values: Vec<MatArray<'a>>,
     },
     /// A class this reader does not interpret (sparse, object, function handle ...).
-    Unsupported { class: u8 },
+    Unsupported {
+        class: u8,
+    },
     /// A zero-byte matrix element (MATLAB writes empty cells this way).
     Empty,
 }
@@ -350,7 +352,10 @@ impl<'p> Parser<'p> {
 
         let ntag = self.tag(body, dtag.next, what)?;
         if ntag.ty != MI_INT8 && ntag.ty != MI_UINT8 {
-            return Err(self.fmt(format!("{what}: array name has type {}, expected miINT8", ntag.ty)));
+            return Err(self.fmt(format!(
+                "{what}: array name has type {}, expected miINT8",
+                ntag.ty
+            )));
         }
         let name = String::from_utf8_lossy(&body[ntag.start..ntag.start + ntag.len])
             .trim_end_matches('\0')
@@ -375,8 +380,7 @@ impl<'p> Parser<'p> {
                             t.ty
                         )));
                     }
-                    let (_, v) =
-                        self.matrix(&body[t.start..t.start + t.len], depth + 1, &inner)?;
+                    let (_, v) = self.matrix(&body[t.start..t.start + t.len], depth + 1, &inner)?;
                     items.push(v);
                     at = t.next;
                 }
@@ -395,7 +399,9 @@ impl<'p> Parser<'p> {
                 let name_len = name_len as usize;
                 let nt = self.tag(body, lt.next, &inner)?;
                 if nt.ty != MI_INT8 && nt.ty != MI_UINT8 {
-                    return Err(self.fmt(format!("{inner}: struct field names have type {}", nt.ty)));
+                    return Err(
+                        self.fmt(format!("{inner}: struct field names have type {}", nt.ty))
+                    );
                 }
                 let names = &body[nt.start..nt.start + nt.len];
                 let nfields = names.len() / name_len;
@@ -417,7 +423,10 @@ impl<'p> Parser<'p> {
                 }
                 let mut values = Vec::with_capacity(total);
                 for k in 0..total {
-                    let fname = fields.get(k % nfields.max(1)).map(String::as_str).unwrap_or("?");
+                    let fname = fields
+                        .get(k % nfields.max(1))
+                        .map(String::as_str)
+                        .unwrap_or("?");
                     let fwhat = format!("{inner}.{fname}");
                     let t = self.tag(body, at, &fwhat)?;
                     if t.ty != MI_MATRIX {
@@ -440,9 +449,7 @@ impl<'p> Parser<'p> {
                 let t = self.tag(body, at, &inner)?;
                 let raw = &body[t.start..t.start + t.len];
                 let chars: Vec<char> = match t.ty {
-                    MI_UINT8 | MI_INT8 | MI_UTF8 => {
-                        String::from_utf8_lossy(raw).chars().collect()
-                    }
+                    MI_UINT8 | MI_INT8 | MI_UTF8 => String::from_utf8_lossy(raw).chars().collect(),
                     MI_UINT16 | MI_UTF16 => {
                         let units: Vec<u16> = (0..raw.len() / 2)
                             .filter_map(|k| {
@@ -479,7 +486,10 @@ impl<'p> Parser<'p> {
                     self.fmt(format!("{inner}: numeric data of element type {}", t.ty))
                 })?;
                 if t.ty == MI_UTF8 || t.ty == MI_UTF16 || t.ty == MI_UTF32 {
-                    return Err(self.fmt(format!("{inner}: numeric data stored as text type {}", t.ty)));
+                    return Err(self.fmt(format!(
+                        "{inner}: numeric data stored as text type {}",
+                        t.ty
+                    )));
                 }
                 let expect = count.checked_mul(sz);
                 if expect != Some(t.len) {

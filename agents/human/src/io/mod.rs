@@ -53,7 +53,7 @@ impl Window {
         }
         let off = (self.offset_s * fs).round();
         let len = (self.length_s * fs).round();
-        if len < 1.0 || len > 1e8 || off.abs() > 1e12 {
+        if !(1.0..=1e8).contains(&len) || off.abs() > 1e12 {
             return Err(IoError::Config {
                 path: src.to_path_buf(),
                 detail: format!(
@@ -64,6 +64,30 @@ impl Window {
         }
         Ok((off as i64, len as usize))
     }
+}
+
+/// Refuses epochings whose output would dwarf the recording (trial windows overlapping many
+/// times over, as corrupt event tables produce), so a small bad file cannot exhaust memory.
+pub(crate) fn check_epoch_budget(
+    n_trials: usize,
+    n_channels: usize,
+    len: usize,
+    recording_samples: usize,
+    src: &Path,
+) -> Result<(), IoError> {
+    let out = n_trials as u128 * n_channels as u128 * len as u128;
+    let budget = 4 * n_channels as u128 * recording_samples as u128 + (1 << 20);
+    if out > budget {
+        return Err(IoError::Inconsistent {
+            path: src.to_path_buf(),
+            detail: format!(
+                "{n_trials} trials of {len} samples would hold {out} values, more than 4x the \
+                 recording ({recording_samples} samples per channel): the trial windows overlap \
+                 too much (corrupt markers or events?)"
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Read a whole file, naming it in the error.

@@ -41,25 +41,51 @@ fn mat5_roundtrip_all_kinds_plain_and_compressed() {
             (
                 "st",
                 MatValue::Struct(vec![
-                    ("x".into(), MatValue::U8 { dims: [1, 2], data: vec![7, 250] }),
-                    ("yy".into(), MatValue::DoubleAsU8 { dims: [1, 1], data: vec![9] }),
+                    (
+                        "x".into(),
+                        MatValue::U8 {
+                            dims: [1, 2],
+                            data: vec![7, 250],
+                        },
+                    ),
+                    (
+                        "yy".into(),
+                        MatValue::DoubleAsU8 {
+                            dims: [1, 1],
+                            data: vec![9],
+                        },
+                    ),
                 ]),
             ),
         ];
         let bytes = mat5_writer::write(&vars, compress);
         let parsed = mat5::parse(&bytes, src()).unwrap();
         assert_eq!(parsed.len(), 4);
-        let MatArray::Numeric(m) = mat5::find(&parsed, "m").unwrap() else { panic!() };
+        let MatArray::Numeric(m) = mat5::find(&parsed, "m").unwrap() else {
+            panic!()
+        };
         assert_eq!(m.dims, vec![2, 3]);
-        assert_eq!((0..6).map(|i| m.get(i).unwrap()).collect::<Vec<_>>(), vec![1.0, 2.0, 3.0, 4.0, 5.5, -6.0]);
+        assert_eq!(
+            (0..6).map(|i| m.get(i).unwrap()).collect::<Vec<_>>(),
+            vec![1.0, 2.0, 3.0, 4.0, 5.5, -6.0]
+        );
         assert_eq!(m.get(6), None);
-        assert_eq!(mat5::find(&parsed, "s").unwrap().as_text().unwrap(), "Cz µV");
-        let MatArray::Cell { items, .. } = mat5::find(&parsed, "c").unwrap() else { panic!() };
+        assert_eq!(
+            mat5::find(&parsed, "s").unwrap().as_text().unwrap(),
+            "Cz µV"
+        );
+        let MatArray::Cell { items, .. } = mat5::find(&parsed, "c").unwrap() else {
+            panic!()
+        };
         assert_eq!(items[1].as_text().unwrap(), "bc");
         let st = mat5::find(&parsed, "st").unwrap();
-        let MatArray::Numeric(x) = st.field("x").unwrap() else { panic!() };
+        let MatArray::Numeric(x) = st.field("x").unwrap() else {
+            panic!()
+        };
         assert_eq!(x.get(1), Some(250.0));
-        let MatArray::Numeric(y) = st.field("yy").unwrap() else { panic!() };
+        let MatArray::Numeric(y) = st.field("yy").unwrap() else {
+            panic!()
+        };
         assert_eq!(y.class, mat5::MX_DOUBLE);
         assert_eq!(y.scalar(), Some(9.0));
         assert!(st.field("nope").is_none());
@@ -69,7 +95,10 @@ fn mat5_roundtrip_all_kinds_plain_and_compressed() {
 #[test]
 fn mat5_header_errors_are_clear() {
     let good = mat5_writer::write(&[("a", MatValue::Str("x".into()))], false);
-    assert!(matches!(mat5::parse(&good[..100], src()), Err(IoError::Truncated { .. })));
+    assert!(matches!(
+        mat5::parse(&good[..100], src()),
+        Err(IoError::Truncated { .. })
+    ));
     let mut v73 = good.clone();
     v73[..19].copy_from_slice(b"MATLAB 7.3 MAT-file");
     let e = mat5::parse(&v73, src()).unwrap_err();
@@ -77,10 +106,16 @@ fn mat5_header_errors_are_clear() {
     assert!(e.to_string().contains("-v7"), "{e}");
     let mut other = good.clone();
     other[..6].copy_from_slice(b"HELLO!");
-    assert!(matches!(mat5::parse(&other, src()), Err(IoError::Format { .. })));
+    assert!(matches!(
+        mat5::parse(&other, src()),
+        Err(IoError::Format { .. })
+    ));
     let mut endian = good.clone();
     endian[126..128].copy_from_slice(b"XX");
-    assert!(matches!(mat5::parse(&endian, src()), Err(IoError::Format { .. })));
+    assert!(matches!(
+        mat5::parse(&endian, src()),
+        Err(IoError::Format { .. })
+    ));
     let cut = &good[..good.len() - 3];
     let e = mat5::parse(cut, src()).unwrap_err();
     assert!(e.to_string().contains("test.bin"), "{e}");
@@ -100,15 +135,45 @@ fn kaya_file(marker: &[u8], fs: f64, compress: bool, names: &[&str]) -> Vec<u8> 
     }
     let o = MatValue::Struct(vec![
         ("id".into(), MatValue::Str("subj".into())),
-        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![ns as f64] }),
-        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![fs] }),
-        ("marker".into(), MatValue::DoubleAsU8 { dims: [ns, 1], data: marker.to_vec() }),
-        ("data".into(), MatValue::Double { dims: [ns, nch], data }),
+        (
+            "nS".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![ns as f64],
+            },
+        ),
+        (
+            "sampFreq".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![fs],
+            },
+        ),
+        (
+            "marker".into(),
+            MatValue::DoubleAsU8 {
+                dims: [ns, 1],
+                data: marker.to_vec(),
+            },
+        ),
+        (
+            "data".into(),
+            MatValue::Double {
+                dims: [ns, nch],
+                data,
+            },
+        ),
         (
             "chnames".into(),
             MatValue::Cell(names.iter().map(|n| MatValue::Str(n.to_string())).collect()),
         ),
-        ("binsuV".into(), MatValue::Double { dims: [1, 1], data: vec![1.0] }),
+        (
+            "binsuV".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![1.0],
+            },
+        ),
     ]);
     mat5_writer::write(&[("o", o)], compress)
 }
@@ -151,12 +216,16 @@ fn kaya_bad_inputs_name_the_problem() {
     let mut names = KAYA_NAMES.to_vec();
     names[4] = "CC3";
     let e = kaya::from_bytes(&kaya_file(&kaya_markers(), 10.0, false, &names), src()).unwrap_err();
-    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("C3"), "{e}");
+    assert!(
+        matches!(e, IoError::Channels { .. }) && e.to_string().contains("C3"),
+        "{e}"
+    );
 
     let e = kaya::from_bytes(&kaya_file(&[0u8; 50], 10.0, false, &KAYA_NAMES), src()).unwrap_err();
     assert!(e.to_string().contains("no trial"), "{e}");
 
-    let e = kaya::from_bytes(&kaya_file(&kaya_markers(), 0.0, false, &KAYA_NAMES), src()).unwrap_err();
+    let e =
+        kaya::from_bytes(&kaya_file(&kaya_markers(), 0.0, false, &KAYA_NAMES), src()).unwrap_err();
     assert!(e.to_string().contains("sampFreq"), "{e}");
 
     let no_o = mat5_writer::write(&[("x", MatValue::Str("y".into()))], false);
@@ -165,11 +234,38 @@ fn kaya_bad_inputs_name_the_problem() {
 
     // nS disagreeing with the data.
     let o = MatValue::Struct(vec![
-        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![7.0] }),
-        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![10.0] }),
-        ("marker".into(), MatValue::U8 { dims: [4, 1], data: vec![0, 1, 1, 1] }),
-        ("data".into(), MatValue::Double { dims: [4, 1], data: vec![0.0; 4] }),
-        ("chnames".into(), MatValue::Cell(vec![MatValue::Str("C3".into())])),
+        (
+            "nS".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![7.0],
+            },
+        ),
+        (
+            "sampFreq".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![10.0],
+            },
+        ),
+        (
+            "marker".into(),
+            MatValue::U8 {
+                dims: [4, 1],
+                data: vec![0, 1, 1, 1],
+            },
+        ),
+        (
+            "data".into(),
+            MatValue::Double {
+                dims: [4, 1],
+                data: vec![0.0; 4],
+            },
+        ),
+        (
+            "chnames".into(),
+            MatValue::Cell(vec![MatValue::Str("C3".into())]),
+        ),
     ]);
     let e = kaya::from_bytes(&mat5_writer::write(&[("o", o)], false), src()).unwrap_err();
     assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
@@ -185,18 +281,49 @@ fn kaya_nan_sample_in_a_trial_is_an_error() {
     let mut data = vec![1.0; ns * 22];
     data[4 * ns + 13] = f64::NAN; // C3 (column 4), inside the trial at 12
     let o = MatValue::Struct(vec![
-        ("nS".into(), MatValue::Double { dims: [1, 1], data: vec![ns as f64] }),
-        ("sampFreq".into(), MatValue::Double { dims: [1, 1], data: vec![10.0] }),
-        ("marker".into(), MatValue::U8 { dims: [ns, 1], data: marker }),
-        ("data".into(), MatValue::Double { dims: [ns, 22], data }),
+        (
+            "nS".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![ns as f64],
+            },
+        ),
+        (
+            "sampFreq".into(),
+            MatValue::Double {
+                dims: [1, 1],
+                data: vec![10.0],
+            },
+        ),
+        (
+            "marker".into(),
+            MatValue::U8 {
+                dims: [ns, 1],
+                data: marker,
+            },
+        ),
+        (
+            "data".into(),
+            MatValue::Double {
+                dims: [ns, 22],
+                data,
+            },
+        ),
         (
             "chnames".into(),
-            MatValue::Cell(KAYA_NAMES.iter().map(|n| MatValue::Str(n.to_string())).collect()),
+            MatValue::Cell(
+                KAYA_NAMES
+                    .iter()
+                    .map(|n| MatValue::Str(n.to_string()))
+                    .collect(),
+            ),
         ),
     ]);
     let e = kaya::from_bytes(&mat5_writer::write(&[("o", o)], false), src()).unwrap_err();
     match e {
-        IoError::NonFinite { channel, sample, .. } => {
+        IoError::NonFinite {
+            channel, sample, ..
+        } => {
             assert_eq!((channel.as_str(), sample), ("C3", 13))
         }
         other => panic!("{other}"),
@@ -235,17 +362,47 @@ fn spec_2a(v1: bool, fs: u32, spr: u32, n_trials: usize, eval: bool) -> GdfSpec 
             samples: Samples::I16((0..len).map(|s| digital(c, s)).collect()),
         })
         .collect();
-    let mut events = vec![WEvent { pos: 0, typ: bci2a::EV_NEW_RUN, chn: 0, dur: 1 }];
+    let mut events = vec![WEvent {
+        pos: 0,
+        typ: bci2a::EV_NEW_RUN,
+        chn: 0,
+        dur: 1,
+    }];
     for t in 0..n_trials {
         let start = (fs as usize * (1 + 8 * t)) as u32;
-        events.push(WEvent { pos: start, typ: bci2a::EV_TRIAL_START, chn: 0, dur: 2 * fs });
+        events.push(WEvent {
+            pos: start,
+            typ: bci2a::EV_TRIAL_START,
+            chn: 0,
+            dur: 2 * fs,
+        });
         if t == 1 {
-            events.push(WEvent { pos: start, typ: bci2a::EV_REJECTED, chn: 0, dur: 2 * fs });
+            events.push(WEvent {
+                pos: start,
+                typ: bci2a::EV_REJECTED,
+                chn: 0,
+                dur: 2 * fs,
+            });
         }
-        let typ = if eval { bci2a::EV_UNKNOWN_CUE } else { [769, 770, 771, 772][t % 4] };
-        events.push(WEvent { pos: start + 2 * fs, typ, chn: 0, dur: fs * 5 / 4 });
+        let typ = if eval {
+            bci2a::EV_UNKNOWN_CUE
+        } else {
+            [769, 770, 771, 772][t % 4]
+        };
+        events.push(WEvent {
+            pos: start + 2 * fs,
+            typ,
+            chn: 0,
+            dur: fs * 5 / 4,
+        });
     }
-    GdfSpec { v1, fs, spr, channels, events }
+    GdfSpec {
+        v1,
+        fs,
+        spr,
+        channels,
+        events,
+    }
 }
 
 fn cal(d: i16) -> f64 {
@@ -269,7 +426,10 @@ fn gdf_roundtrip_both_versions_and_record_sizes() {
         }
         assert_eq!(g.events.len(), spec.events.len());
         for (e, w) in g.events.iter().zip(&spec.events) {
-            assert_eq!((e.pos, e.typ, e.chn, e.dur), (w.pos as u64, w.typ, w.chn, w.dur));
+            assert_eq!(
+                (e.pos, e.typ, e.chn, e.dur),
+                (w.pos as u64, w.typ, w.chn, w.dur)
+            );
         }
         assert_eq!(g.event_rate, 50.0);
     }
@@ -280,10 +440,16 @@ fn gdf_rejects_bad_versions_and_truncation() {
     let bytes = gdf_writer::write(&spec_2a(false, 50, 1, 2, false)).unwrap();
     let mut v3 = bytes.clone();
     v3[4..8].copy_from_slice(b"3.00");
-    assert!(matches!(gdf::parse(&v3, src()), Err(IoError::Version { .. })));
+    assert!(matches!(
+        gdf::parse(&v3, src()),
+        Err(IoError::Version { .. })
+    ));
     let mut junk = bytes.clone();
     junk[..3].copy_from_slice(b"EDF");
-    assert!(matches!(gdf::parse(&junk, src()), Err(IoError::Format { .. })));
+    assert!(matches!(
+        gdf::parse(&junk, src()),
+        Err(IoError::Format { .. })
+    ));
     let e = gdf::parse(&bytes[..bytes.len() / 2], src()).unwrap_err();
     assert!(matches!(e, IoError::Truncated { .. }), "{e}");
     let e = gdf::parse(&bytes[..bytes.len() - 5], src()).unwrap_err();
@@ -299,7 +465,14 @@ fn gdf_rejects_bad_versions_and_truncation() {
 fn bci2a_training_trials_window_and_mapping() {
     let spec = spec_2a(false, 50, 5, 4, false);
     let bytes = gdf_writer::write(&spec).unwrap();
-    let t = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap();
+    let t = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Training,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap();
     assert_eq!(t.channels, bci2a::CHANNELS.to_vec());
     assert_eq!(t.fs, 50.0);
     assert_eq!(t.n_samples, 150);
@@ -313,7 +486,10 @@ fn bci2a_training_trials_window_and_mapping() {
             assert!((ch[149] as f64 - cal(digital(c, cue + 199))).abs() < 1e-4);
         }
     }
-    let w = Window { offset_s: -0.5, length_s: 1.0 };
+    let w = Window {
+        offset_s: -0.5,
+        length_s: 1.0,
+    };
     let t2 = bci2a::from_bytes(&bytes, None, Session::Training, w, src()).unwrap();
     assert_eq!(t2.n_samples, 50);
     assert!((t2.channel(0, 0)[0] as f64 - cal(digital(0, 150 - 25))).abs() < 1e-4);
@@ -325,31 +501,78 @@ fn bci2a_evaluation_labels_from_mat() {
     let labels = mat5_writer::write(
         &[(
             "classlabel",
-            MatValue::DoubleAsU8 { dims: [4, 1], data: vec![4, 3, 2, 1] },
+            MatValue::DoubleAsU8 {
+                dims: [4, 1],
+                data: vec![4, 3, 2, 1],
+            },
         )],
         true,
     );
-    let t = bci2a::from_bytes(&bytes, Some(&labels), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
-        .unwrap();
+    let t = bci2a::from_bytes(
+        &bytes,
+        Some(&labels),
+        Session::Evaluation,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap();
     assert_eq!(t.labels, vec![2, 3, 1, 0]);
-    let e = bci2a::from_bytes(&bytes, None, Session::Evaluation, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    let e = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Evaluation,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("A0sE.mat"), "{e}");
     let short = mat5_writer::write(
-        &[("classlabel", MatValue::Double { dims: [3, 1], data: vec![1.0, 2.0, 3.0] })],
+        &[(
+            "classlabel",
+            MatValue::Double {
+                dims: [3, 1],
+                data: vec![1.0, 2.0, 3.0],
+            },
+        )],
         false,
     );
-    let e = bci2a::from_bytes(&bytes, Some(&short), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
-        .unwrap_err();
+    let e = bci2a::from_bytes(
+        &bytes,
+        Some(&short),
+        Session::Evaluation,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
     assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
     let bad = mat5_writer::write(
-        &[("classlabel", MatValue::Double { dims: [4, 1], data: vec![1.0, 2.0, 5.0, 1.0] })],
+        &[(
+            "classlabel",
+            MatValue::Double {
+                dims: [4, 1],
+                data: vec![1.0, 2.0, 5.0, 1.0],
+            },
+        )],
         false,
     );
-    let e = bci2a::from_bytes(&bytes, Some(&bad), Session::Evaluation, bci2a::DEFAULT_WINDOW, src())
-        .unwrap_err();
+    let e = bci2a::from_bytes(
+        &bytes,
+        Some(&bad),
+        Session::Evaluation,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("classlabel(3) = 5"), "{e}");
     // A training read of an evaluation file says what to do.
-    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    let e = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Training,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("Session::Evaluation"), "{e}");
 }
 
@@ -361,37 +584,102 @@ fn bci2a_nan_in_float_channel_and_wrong_channel_count() {
     f[50 + 100 + 60] = f32::INFINITY; // trial 0, cue at 150, window from 200: sample 210
     spec.channels[3].samples = Samples::F32(f);
     let bytes = gdf_writer::write(&spec).unwrap();
-    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
+    let e = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Training,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
     match e {
-        IoError::NonFinite { channel, sample, .. } => assert_eq!((channel.as_str(), sample), ("EEG-2", 210)),
+        IoError::NonFinite {
+            channel, sample, ..
+        } => assert_eq!((channel.as_str(), sample), ("EEG-2", 210)),
         other => panic!("{other}"),
     }
     let mut spec = spec_2a(false, 50, 1, 2, false);
     spec.channels.remove(5);
     let bytes = gdf_writer::write(&spec).unwrap();
-    let e = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()).unwrap_err();
-    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("21 non-EOG"), "{e}");
+    let e = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Training,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, IoError::Channels { .. }) && e.to_string().contains("21 non-EOG"),
+        "{e}"
+    );
 }
 
 #[test]
 fn bci2a_files_on_disk() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("A03T.gdf"), gdf_writer::write(&spec_2a(false, 50, 1, 4, false)).unwrap()).unwrap();
-    std::fs::write(dir.path().join("A03E.gdf"), gdf_writer::write(&spec_2a(false, 50, 1, 4, true)).unwrap()).unwrap();
+    std::fs::write(
+        dir.path().join("A03T.gdf"),
+        gdf_writer::write(&spec_2a(false, 50, 1, 4, false)).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("A03E.gdf"),
+        gdf_writer::write(&spec_2a(false, 50, 1, 4, true)).unwrap(),
+    )
+    .unwrap();
     let t = bci2a::read_subject(dir.path(), Session::Training, bci2a::DEFAULT_WINDOW).unwrap();
     assert_eq!(t.n_trials(), 4);
-    let e = bci2a::read_subject(dir.path(), Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap_err();
+    let e =
+        bci2a::read_subject(dir.path(), Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap_err();
     assert!(e.to_string().contains("true_labels"), "{e}");
     std::fs::create_dir(dir.path().join("true_labels")).unwrap();
     std::fs::write(
         dir.path().join("true_labels/A03E.mat"),
-        mat5_writer::write(&[("classlabel", MatValue::U8 { dims: [4, 1], data: vec![1, 1, 2, 2] })], false),
+        mat5_writer::write(
+            &[(
+                "classlabel",
+                MatValue::U8 {
+                    dims: [4, 1],
+                    data: vec![1, 1, 2, 2],
+                },
+            )],
+            false,
+        ),
     )
     .unwrap();
-    let t = bci2a::read_subject_n(dir.path(), 3, Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap();
+    let t =
+        bci2a::read_subject_n(dir.path(), 3, Session::Evaluation, bci2a::DEFAULT_WINDOW).unwrap();
     assert_eq!(t.labels, vec![0, 0, 1, 1]);
-    let e = bci2a::read_subject_n(dir.path(), 4, Session::Training, bci2a::DEFAULT_WINDOW).unwrap_err();
-    assert!(matches!(e, IoError::Open { .. }) && e.to_string().contains("A04T.gdf"), "{e}");
+    let e =
+        bci2a::read_subject_n(dir.path(), 4, Session::Training, bci2a::DEFAULT_WINDOW).unwrap_err();
+    assert!(
+        matches!(e, IoError::Open { .. }) && e.to_string().contains("A04T.gdf"),
+        "{e}"
+    );
+}
+
+#[test]
+fn bci2a_overlapping_windows_from_corrupt_events_are_refused() {
+    let mut spec = spec_2a(false, 50, 1, 1, false);
+    for _ in 0..500 {
+        spec.events.push(WEvent {
+            pos: 150,
+            typ: 769,
+            chn: 0,
+            dur: 1,
+        });
+    }
+    let bytes = gdf_writer::write(&spec).unwrap();
+    let e = bci2a::from_bytes(
+        &bytes,
+        None,
+        Session::Training,
+        bci2a::DEFAULT_WINDOW,
+        src(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("overlap"), "{e}");
 }
 
 // ---------------------------------------------------------------- EDF+
@@ -412,7 +700,11 @@ fn edf_run(fs: usize, n_records: usize, ann: &[(f64, &str)]) -> Vec<u8> {
         .collect();
     let anns: Vec<Annotation> = ann
         .iter()
-        .map(|&(onset, text)| Annotation { onset, duration: Some(4.1), text: text.into() })
+        .map(|&(onset, text)| Annotation {
+            onset,
+            duration: Some(4.1),
+            text: text.into(),
+        })
         .collect();
     edf_writer::write(fs, &signals, &anns)
 }
@@ -426,14 +718,31 @@ fn edf_roundtrip_and_tal() {
     assert!(f.signals[3].annotation);
     assert_eq!(f.fs(1), Some(16.0));
     assert_eq!(f.physical(1, 17), Some(1017.0));
-    let texts: Vec<_> = f.annotations.iter().map(|a| (a.onset, a.text.as_str(), a.duration)).collect();
-    assert_eq!(texts, vec![(0.0, "T0", Some(4.1)), (1.0, "T1", Some(4.1)), (2.5, "T2", Some(4.1))]);
+    let texts: Vec<_> = f
+        .annotations
+        .iter()
+        .map(|a| (a.onset, a.text.as_str(), a.duration))
+        .collect();
+    assert_eq!(
+        texts,
+        vec![
+            (0.0, "T0", Some(4.1)),
+            (1.0, "T1", Some(4.1)),
+            (2.5, "T2", Some(4.1))
+        ]
+    );
 }
 
 #[test]
 fn eegmmidb_run_classes_window_and_channels() {
     let bytes = edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2"), (6.0, "T1")]);
-    let opts = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: 1.0 }, channels: None };
+    let opts = eegmmidb::Options {
+        window: Window {
+            offset_s: 0.0,
+            length_s: 1.0,
+        },
+        channels: None,
+    };
     let t = eegmmidb::run_from_bytes(&bytes, false, &opts, src()).unwrap();
     assert_eq!(t.channels, vec!["Fc5", "C3", "Cz"]);
     assert_eq!(t.labels, vec![0, 1, 0]);
@@ -443,15 +752,33 @@ fn eegmmidb_run_classes_window_and_channels() {
     // The last trial's 4-s window leaves the 8-s recording and is dropped.
     let t = eegmmidb::run_from_bytes(&bytes, true, &eegmmidb::Options::default(), src()).unwrap();
     assert_eq!(t.labels, vec![2, 3]);
-    let sub = eegmmidb::Options { window: opts.window, channels: Some(vec!["cz".into(), "FC5".into()]) };
+    let sub = eegmmidb::Options {
+        window: opts.window,
+        channels: Some(vec!["cz".into(), "FC5".into()]),
+    };
     let t = eegmmidb::run_from_bytes(&bytes, false, &sub, src()).unwrap();
     assert_eq!(t.channels, vec!["Cz", "Fc5"]);
     assert_eq!(t.channel(0, 0)[0], 2016.0);
-    let bad = eegmmidb::Options { window: opts.window, channels: Some(vec!["O9".into()]) };
+    let bad = eegmmidb::Options {
+        window: opts.window,
+        channels: Some(vec!["O9".into()]),
+    };
     let e = eegmmidb::run_from_bytes(&bytes, false, &bad, src()).unwrap_err();
-    assert!(matches!(e, IoError::Channels { .. }) && e.to_string().contains("O9"), "{e}");
-    let neg = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: -1.0 }, channels: None };
-    assert!(matches!(eegmmidb::run_from_bytes(&bytes, false, &neg, src()), Err(IoError::Config { .. })));
+    assert!(
+        matches!(e, IoError::Channels { .. }) && e.to_string().contains("O9"),
+        "{e}"
+    );
+    let neg = eegmmidb::Options {
+        window: Window {
+            offset_s: 0.0,
+            length_s: -1.0,
+        },
+        channels: None,
+    };
+    assert!(matches!(
+        eegmmidb::run_from_bytes(&bytes, false, &neg, src()),
+        Err(IoError::Config { .. })
+    ));
 }
 
 #[test]
@@ -459,14 +786,26 @@ fn edf_bad_headers() {
     let bytes = edf_run(16, 2, &[(0.0, "T1")]);
     let mut v = bytes.clone();
     v[0] = b'1';
-    assert!(matches!(edf::parse(&v, src()), Err(IoError::Version { .. })));
+    assert!(matches!(
+        edf::parse(&v, src()),
+        Err(IoError::Version { .. })
+    ));
     let mut d = bytes.clone();
     d[192..197].copy_from_slice(b"EDF+D");
-    assert!(edf::parse(&d, src()).unwrap_err().to_string().contains("EDF+D"));
+    assert!(edf::parse(&d, src())
+        .unwrap_err()
+        .to_string()
+        .contains("EDF+D"));
     let mut n = bytes.clone();
     n[252..256].copy_from_slice(b"x   ");
-    assert!(edf::parse(&n, src()).unwrap_err().to_string().contains("number of signals"));
-    assert!(matches!(edf::parse(&bytes[..bytes.len() - 1], src()), Err(IoError::Truncated { .. })));
+    assert!(edf::parse(&n, src())
+        .unwrap_err()
+        .to_string()
+        .contains("number of signals"));
+    assert!(matches!(
+        edf::parse(&bytes[..bytes.len() - 1], src()),
+        Err(IoError::Truncated { .. })
+    ));
     let dir = tempfile::tempdir().unwrap();
     let e = eegmmidb::read_subject(dir.path()).unwrap_err();
     assert!(e.to_string().contains("R04.edf"), "{e}");
