@@ -6,8 +6,10 @@
 pub mod decision_tree;
 pub mod evaluator;
 pub mod metrics;
+pub mod plots;
 pub mod scheme;
 pub mod stats;
+pub mod study;
 
 pub use decision_tree::{decide, Authority, Decision, Layer, StepInputs, TreeConfig};
 pub use evaluator::{EvalConfig, Evaluator, RunResult, StepRecord};

@@ -20,6 +20,8 @@ struct Cli {
 enum Command {
     /// Run one scheme in-process with the built-in agents and print the paper's metrics.
     Eval(cli::eval::EvalArgs),
+    /// Reproduce the paper: every scheme on every subject, statistics, figures, REPORT.md.
+    Reproduce(cli::reproduce::ReproduceArgs),
 }
 
 fn main() -> Result<()> {
@@ -33,5 +35,6 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Eval(a) => cli::eval::run(a),
+        Command::Reproduce(a) => cli::reproduce::run(a),
     }
 }

@@ -2,3 +2,4 @@
 
 pub mod eval;
 pub mod output;
+pub mod reproduce;

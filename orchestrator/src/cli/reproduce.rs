@@ -1,0 +1,117 @@
+//! `copilot reproduce`: the whole study in one command (see docs/STUDY.md).
+
+use super::output::write_json;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use copilot_orchestrator::study::agents::MachineSide;
+use copilot_orchestrator::study::report::{statistics_json, write_all};
+use copilot_orchestrator::study::subjects::{DatasetSource, RealDataset};
+use copilot_orchestrator::study::{run_study, StudyConfig};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DatasetArg {
+    /// Both synthetic presets: Kaya-like (12 subjects) and BCI-IV-2a-like (9 subjects).
+    Synthetic,
+    /// Kaya et al. 2018 HaLT recordings (needs --path).
+    Kaya,
+    /// BCI Competition IV 2a recordings (needs --path).
+    Bci2a,
+    /// PhysioNet EEGMMIDB recordings (needs --path).
+    Eegmmidb,
+}
+
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    /// Output directory for CSVs, JSON, figures and REPORT.md.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Where the subjects come from.
+    #[arg(long, value_enum, default_value_t = DatasetArg::Synthetic)]
+    pub dataset: DatasetArg,
+    /// Directory of the recordings (for kaya, bci2a, eegmmidb).
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// Master seed; every run's seeds derive from it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Repetitions (different seeds) per subject, environment and scheme.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub seeds_per_subject: u32,
+    /// Steps per run.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub steps: u64,
+    /// Worker threads for the runs.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub workers: u64,
+    /// Also write the statistics JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run(a: ReproduceArgs) -> Result<()> {
+    let start = Instant::now();
+    let datasets = match (a.dataset, &a.path) {
+        (DatasetArg::Synthetic, None) => {
+            vec![DatasetSource::SyntheticKaya, DatasetSource::SyntheticBci2a]
+        }
+        (DatasetArg::Synthetic, Some(p)) => bail!(
+            "--path {} given with --dataset synthetic: the synthetic presets need no files; \
+             choose --dataset kaya|bci2a|eegmmidb to read recordings",
+            p.display()
+        ),
+        (kind, Some(p)) => vec![DatasetSource::Files {
+            kind: match kind {
+                DatasetArg::Kaya => RealDataset::Kaya,
+                DatasetArg::Bci2a => RealDataset::Bci2a,
+                _ => RealDataset::Eegmmidb,
+            },
+            path: p.clone(),
+        }],
+        (kind, None) => bail!(
+            "--dataset {:?} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path ../shared/data/eegmmidb/S001)",
+            kind
+        ),
+    };
+    let cfg = StudyConfig {
+        datasets,
+        master_seed: a.seed,
+        seeds_per_subject: a.seeds_per_subject,
+        steps: a.steps,
+        out_dir: a.out.clone(),
+        workers: usize::try_from(a.workers).unwrap_or(2),
+        progress: !a.quiet,
+    };
+    let machine = MachineSide::stand_ins();
+    let res = run_study(&cfg, machine)?;
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let written = write_all(&res, &a.out, &command, !a.quiet)
+        .with_context(|| format!("writing the study outputs to {}", a.out.display()))?;
+    if let Some(p) = &a.json {
+        write_json(p, &statistics_json(&res))?;
+    }
+    println!(
+        "reproduction finished in {:.1} s: {} files in {} (REPORT.md, runs.csv, summary.csv, statistics.json, figures)",
+        start.elapsed().as_secs_f64(),
+        written.len(),
+        a.out.display()
+    );
+    println!(
+        "TD3 role: {} | blocker: {}",
+        res.machine.machine.kind(),
+        res.machine.blocker.kind()
+    );
+    for c in &res.claims {
+        let h = match c.holds {
+            Some(true) => "holds",
+            Some(false) => "DOES NOT HOLD",
+            None => "undecided",
+        };
+        println!("  [{h}] {}", c.claim);
+    }
+    Ok(())
+}
