@@ -7,6 +7,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
@@ -64,11 +65,33 @@ pub struct Sender<T: Frame> {
     name: String,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    known_subscribers: std::cell::Cell<usize>,
     _pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
     _event: event::PortFactory<ipc::Service>,
 }
 
 impl<T: Frame> Sender<T> {
+    /// iceoryx2 delivers the history to a late subscriber only when the publisher next sends or
+    /// updates its connections. A process that is idle waiting for its input calls this on
+    /// every wait timeout: if subscribers came, it hands them the last frame and wakes them.
+    /// Returns whether the subscriber set changed.
+    pub fn refresh(&self) -> Result<bool, IpcError> {
+        let n = self.subscribers();
+        let before = self.known_subscribers.replace(n);
+        if n == before {
+            return Ok(false);
+        }
+        self.publisher
+            .update_connections()
+            .map_err(|e| IpcError::iox(format!("updating connections on {}", self.name), e))?;
+        if n > before {
+            self.notifier
+                .notify()
+                .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
+        }
+        Ok(true)
+    }
+
     pub fn open(node: &IpcNode, run: &RunName, spec: &ServiceSpec) -> Result<Sender<T>, IpcError> {
         let name = run.service(spec);
         let pubsub = open_pubsub::<T>(node, &name)?;
@@ -85,6 +108,9 @@ impl<T: Frame> Sender<T> {
             name,
             publisher,
             notifier,
+            known_subscribers: std::cell::Cell::new(
+                pubsub.dynamic_config().number_of_subscribers(),
+            ),
             _pubsub: pubsub,
             _event: ev,
         })

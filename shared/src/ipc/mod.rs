@@ -11,6 +11,7 @@
 
 pub mod channel;
 pub mod clock;
+pub mod nodes;
 pub mod serve;
 pub mod signals;
 pub mod wait;
@@ -32,7 +33,7 @@ pub enum IpcError {
 }
 
 impl IpcError {
-    pub(crate) fn iox(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
+    pub fn iox(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
         IpcError::Iceoryx {
             what: what.into(),
             detail: format!("{e:?}"),

@@ -10,6 +10,9 @@ use super::IpcError;
 use crate::frames::{Frame, Role};
 use crate::services::{RunName, ServiceSpec};
 
+/// How often an idle process hands its last frame to subscribers that joined late.
+pub const REFRESH_NS: u64 = 10_000_000;
+
 /// What an agent did before it stopped.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ServeStats {
@@ -44,7 +47,8 @@ pub fn serve<I: Frame, O: Frame>(
     tracing::info!(role = %role, run = %run, "serving");
     loop {
         let mut newest: Option<(I, u64)> = None;
-        let outcome = wait::wait_until(&ws, &attached, strategy, u64::MAX, || {
+        let idle_end = now_ns().saturating_add(REFRESH_NS);
+        let outcome = wait::wait_until(&ws, &attached, strategy, idle_end, || {
             let mut got = 0u64;
             rx.drain(|f: I| {
                 let h = f.header();
@@ -59,6 +63,9 @@ pub fn serve<I: Frame, O: Frame>(
         if outcome == WaitOutcome::Shutdown {
             tracing::info!(role = %role, answered = stats.answered, "shutting down");
             return Ok(stats);
+        }
+        if outcome == WaitOutcome::Deadline {
+            tx.refresh()?;
         }
         let Some((frame, t_recv)) = newest else {
             continue;

@@ -1,0 +1,84 @@
+//! `copilot-human`: the human (EEG) agent process. Answers every full state with the decoded
+//! commands of its decoder.
+
+use anyhow::Result;
+use clap::{Parser, ValueEnum};
+use copilot_human::ScriptedHuman;
+use copilot_shared::agent::HumanAgent;
+use copilot_shared::frames::{HumanFrame, Role, StateFrame};
+use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::seed;
+use copilot_shared::services::{self, RunName};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Mode {
+    /// A fixed-accuracy simulated decoder (no EEG needed).
+    Scripted,
+}
+
+fn probability(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a probability in [0, 1]"))
+    }
+}
+
+#[derive(Parser)]
+#[command(
+    name = "copilot-human",
+    version,
+    about = "The human (EEG) agent process of a copilot run"
+)]
+struct Args {
+    /// Run name: services live under copilot/<run>/.
+    #[arg(long)]
+    run: RunName,
+    /// Master seed; the agent uses the stream derived as "human".
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, value_enum, default_value_t = Mode::Scripted)]
+    mode: Mode,
+    /// Scripted mode: accuracy of the FC decoder.
+    #[arg(long, default_value_t = 0.7, value_parser = probability)]
+    acc_fc: f64,
+    /// Scripted mode: accuracy of the band-power decoder.
+    #[arg(long, default_value_t = 0.6, value_parser = probability)]
+    acc_bp: f64,
+    /// How to wait for states: event, spin or hybrid.
+    #[arg(long, default_value = "event")]
+    wait: WaitStrategy,
+}
+
+fn main() -> Result<()> {
+    ipc::init();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let a = Args::parse();
+    let run_id = a.run.run_id();
+    let mut agent: Box<dyn HumanAgent> = match a.mode {
+        Mode::Scripted => Box::new(ScriptedHuman::new(
+            a.acc_fc,
+            a.acc_bp,
+            seed::derive(a.seed, "human"),
+        )),
+    };
+    ipc::serve::serve::<StateFrame, HumanFrame>(
+        &a.run,
+        Role::Human,
+        &services::STATE,
+        &services::HUMAN,
+        a.wait,
+        |f| {
+            let s = f.full_state(run_id).map_err(|e| e.to_string())?;
+            Ok(HumanFrame::new(run_id, f.header.step, &agent.act(&s)))
+        },
+    )?;
+    Ok(())
+}

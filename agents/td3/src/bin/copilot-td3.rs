@@ -1,0 +1,69 @@
+//! `copilot-td3`: the process in the TD3 role. Answers every observation with an action and
+//! its proto-action.
+
+use anyhow::Result;
+use clap::{Parser, ValueEnum};
+use copilot_env::{OraclePolicy, RandomPolicy};
+use copilot_shared::agent::MachineAgent;
+use copilot_shared::frames::{ObservationFrame, Role, Td3Frame};
+use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::seed;
+use copilot_shared::services::{self, RunName};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Policy {
+    /// Shortest path to the visible target.
+    Oracle,
+    /// Uniformly random moves (seeded).
+    Random,
+}
+
+#[derive(Parser)]
+#[command(
+    name = "copilot-td3",
+    version,
+    about = "The TD3-role agent process of a copilot run"
+)]
+struct Args {
+    /// Run name: services live under copilot/<run>/.
+    #[arg(long)]
+    run: RunName,
+    /// Master seed; the random policy uses the stream derived as "td3".
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, value_enum, default_value_t = Policy::Oracle)]
+    policy: Policy,
+    /// How to wait for observations: event, spin or hybrid.
+    #[arg(long, default_value = "event")]
+    wait: WaitStrategy,
+}
+
+fn main() -> Result<()> {
+    ipc::init();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let a = Args::parse();
+    let run_id = a.run.run_id();
+    let mut agent: Box<dyn MachineAgent> = match a.policy {
+        Policy::Oracle => Box::new(OraclePolicy),
+        Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.seed, "td3"))),
+    };
+    tracing::info!(policy = agent.name(), "TD3 role");
+    ipc::serve::serve::<ObservationFrame, Td3Frame>(
+        &a.run,
+        Role::Td3,
+        &services::OBSERVATION,
+        &services::TD3,
+        a.wait,
+        |f| {
+            let o = f.observation(run_id).map_err(|e| e.to_string())?;
+            Ok(Td3Frame::new(run_id, f.header.step, &agent.act(&o)))
+        },
+    )?;
+    Ok(())
+}

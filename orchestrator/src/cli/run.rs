@@ -1,0 +1,204 @@
+//! `copilot run`: the multi-process runtime. Starts the environment and the three agents from
+//! the launch file, waits until every role answered the first state, runs the scheme (lockstep,
+//! or paced with `--rate`), records every step, stops the processes and cleans up.
+
+use super::output::{fmt_num, table, write_json};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use copilot_env::{EnvConfig, EnvVariant};
+use copilot_orchestrator::decision_tree::TreeConfig;
+use copilot_orchestrator::launcher::{self, LaunchFile, Launched};
+use copilot_orchestrator::recorder::{Recorder, RunHeader, RunMode};
+use copilot_orchestrator::runtime::{self, RuntimeConfig};
+use copilot_orchestrator::Scheme;
+use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::services::RunName;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Control scheme: td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb, co-fb-sp, eeg-nb-sc.
+    #[arg(long, default_value = "co-fb")]
+    pub scheme: Scheme,
+    /// Environment variant: visible or invisible.
+    #[arg(long, default_value = "invisible")]
+    pub env: EnvVariant,
+    /// EEG subject (passed to the human agent's command as {subject}).
+    #[arg(long, default_value_t = 1)]
+    pub subject: u32,
+    /// Number of steps.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub steps: u64,
+    /// Master seed; every role derives its own stream from it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Paced mode at this step rate (Hz); without it the run is lockstep (as fast as possible).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Paced mode: each agent's deadline after the state is published, in microseconds
+    /// (default: half a period).
+    #[arg(long)]
+    pub deadline_us: Option<u64>,
+    /// How the orchestrator waits for frames: event, spin or hybrid.
+    #[arg(long, default_value = "event")]
+    pub wait: WaitStrategy,
+    /// Launch file naming each role's command line (default: the built-in config/launch.toml).
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms>.
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Run file to write (default: <cache dir>/runs/<run>.run).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Seconds every role may take to start and answer the first state.
+    #[arg(long, default_value_t = 30)]
+    pub startup_timeout_s: u64,
+    /// Lockstep: milliseconds an agent may take before its frame counts as missing.
+    #[arg(long, default_value_t = 2000)]
+    pub lockstep_timeout_ms: u64,
+    /// Also write metrics and latency as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0)
+}
+
+pub fn run(a: RunArgs) -> Result<()> {
+    ipc::init();
+    let run = match a.run.clone() {
+        Some(r) => r,
+        None => RunName::new(&format!("r{}-{}", std::process::id(), unix_ms()))?,
+    };
+    let mode = match a.rate {
+        None => RunMode::Lockstep,
+        Some(hz) => runtime::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
+            .map_err(anyhow::Error::msg)?,
+    };
+    let launch = match &a.launch {
+        Some(p) => LaunchFile::load(p)?,
+        None => LaunchFile::default_file()?,
+    };
+    let cache = launcher::cache_dir();
+    let mut vars = BTreeMap::new();
+    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
+    vars.insert("run", run.to_string());
+    vars.insert("seed", a.seed.to_string());
+    vars.insert("env", a.env.name().to_string());
+    vars.insert("subject", a.subject.to_string());
+    vars.insert("steps", a.steps.to_string());
+    vars.insert("cache_dir", cache.display().to_string());
+    let cmds = launch.commands(&vars);
+    let record = a
+        .record
+        .clone()
+        .unwrap_or_else(|| cache.join("runs").join(format!("{run}.run")));
+    let header = RunHeader {
+        run: run.to_string(),
+        scheme: a.scheme,
+        env: EnvConfig::new(a.env),
+        steps: a.steps,
+        seed: a.seed,
+        subject: a.subject,
+        tree: TreeConfig::default(),
+        mode,
+        wait: a.wait.name().to_string(),
+        commands: cmds
+            .iter()
+            .map(|(r, argv, _)| (r.name().to_string(), argv.clone()))
+            .collect(),
+        started_unix_ms: unix_ms(),
+    };
+    let mut rec = Recorder::create(&record, header)?;
+    let cfg = RuntimeConfig {
+        run: run.clone(),
+        scheme: a.scheme,
+        tree: TreeConfig::default(),
+        steps: a.steps,
+        mode,
+        wait: a.wait,
+        startup_timeout_ns: a.startup_timeout_s.saturating_mul(1_000_000_000),
+        lockstep_timeout_ns: a.lockstep_timeout_ms.saturating_mul(1_000_000),
+    };
+
+    let ports = runtime::Ports::open(&run)?;
+    let mut procs = Launched::spawn(&cmds)?;
+    let result = runtime::run(&cfg, &ports, &mut rec, &mut || match procs.exited() {
+        Some((role, code)) => Err(format!(
+            "the {role} process exited (code {code:?}); see its messages above"
+        )),
+        None => Ok(()),
+    });
+    drop(ports);
+    let killed = procs.shutdown(std::time::Duration::from_secs(2));
+    if !killed.is_empty() {
+        tracing::warn!(?killed, "roles did not stop on SIGTERM and were killed");
+    }
+    let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);
+    if cleaned > 0 {
+        tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
+    }
+    let outcome = result.with_context(|| format!("run {run} failed"))?;
+    let path = rec.finish(runtime::summary(&outcome))?;
+
+    let m = &outcome.metrics;
+    let rows: Vec<(&str, String)> = m.figures().iter().map(|(k, v)| (*k, fmt_num(*v))).collect();
+    let mode_s = match mode {
+        RunMode::Lockstep => "lockstep".to_string(),
+        RunMode::Paced {
+            rate_hz,
+            deadlines_ns,
+        } => {
+            format!("paced {rate_hz} Hz, deadline {} us", deadlines_ns[0] / 1000)
+        }
+    };
+    print!(
+        "{}",
+        table(
+            &format!(
+                "{} on the {} grid, {} steps, seed {}, {} (run {run}, {} processes)",
+                a.scheme.label(),
+                a.env.name(),
+                outcome.steps_run,
+                a.seed,
+                mode_s,
+                cmds.len()
+            ),
+            &rows
+        )
+    );
+    print!("{}", outcome.latency.table());
+    println!(
+        "  malformed frames: human {}, td3 {}, blocker {}; late frames dropped: {}",
+        outcome.malformed[0],
+        outcome.malformed[1],
+        outcome.malformed[2],
+        outcome.late.iter().sum::<u64>()
+    );
+    println!("run file: {}", path.display());
+    if let Some(p) = &a.json {
+        let figures: serde_json::Map<String, serde_json::Value> = m
+            .figures()
+            .iter()
+            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+            .collect();
+        let doc = serde_json::json!({
+            "run": run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
+            "steps": outcome.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
+            "metrics": figures, "latency": outcome.latency.json(),
+            "malformed": outcome.malformed, "late": outcome.late,
+            "interrupted": outcome.interrupted, "run_file": path.display().to_string(),
+        });
+        write_json(p, &doc)?;
+    }
+    if outcome.interrupted {
+        bail!("interrupted after {} steps", outcome.steps_run);
+    }
+    Ok(())
+}

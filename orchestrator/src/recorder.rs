@@ -1,0 +1,526 @@
+//! The run file: every step's inputs, decision, timestamps and flags, and every event, streamed
+//! to disk while the run goes on.
+//!
+//! ```text
+//! offset size  field
+//! 0      8     magic  b"CPLTRUN\0"
+//! 8      4     format version (u32 LE), currently 1
+//! 12     4     reserved, zero
+//! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
+//!              n bytes of bincode 2 (standard config, serde) encoding a Vec<Entry>
+//! ```
+//!
+//! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
+//! [`CHUNK_ENTRIES`] entries, so a crash loses at most the last chunk: the reader stops at a
+//! truncated or corrupt chunk and reports it. The file is written as `<path>.partial` and renamed
+//! to `<path>` when the run finishes, so a complete file never sits under the final name half
+//! written.
+
+use crate::decision_tree::TreeConfig;
+use crate::evaluator::StepRecord;
+use crate::metrics::Metrics;
+use crate::scheme::Scheme;
+use copilot_env::EnvConfig;
+use copilot_shared::frames::{FrameError, Role};
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
+pub const VERSION: u32 = 1;
+pub const CHUNK_ENTRIES: usize = 1024;
+/// A chunk larger than this is corruption, not data.
+const MAX_CHUNK: u32 = 256 << 20;
+
+#[derive(Debug, Error)]
+pub enum RecorderError {
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+    #[error("{path}: not a copilot run file (bad magic)")]
+    BadMagic { path: PathBuf },
+    #[error("{path}: run file format version {found}; this build reads version {VERSION}")]
+    WrongVersion { path: PathBuf, found: u32 },
+    #[error("{path}: the first chunk holds no run header: {detail}")]
+    NoHeader { path: PathBuf, detail: String },
+    #[error("cannot encode a run file entry: {0}")]
+    Encode(String),
+}
+
+/// How the step loop was clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum RunMode {
+    /// As fast as the slowest participant allows.
+    Lockstep,
+    /// A fixed step rate; each agent's frame must arrive within its deadline after the state.
+    Paced {
+        rate_hz: f64,
+        /// Per agent, in `Role::AGENTS` order.
+        deadlines_ns: [u64; 3],
+    },
+}
+
+/// Everything needed to interpret and re-decide the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunHeader {
+    pub run: String,
+    pub scheme: Scheme,
+    pub env: EnvConfig,
+    pub steps: u64,
+    pub seed: u64,
+    pub subject: u32,
+    pub tree: TreeConfig,
+    pub mode: RunMode,
+    pub wait: String,
+    /// The command line of each role as launched.
+    pub commands: Vec<(String, Vec<String>)>,
+    pub started_unix_ms: u64,
+}
+
+/// Monotonic timestamps (ns) of one step; 0 where the event did not happen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct StepTimes {
+    /// The environment published this step's state.
+    pub state_sent: u64,
+    /// The orchestrator saw the state.
+    pub state_in: u64,
+    /// Per agent (`Role::AGENTS` order): received the state / published its answer / the
+    /// orchestrator received that answer.
+    pub agent_recv: [u64; 3],
+    pub agent_sent: [u64; 3],
+    /// `sent_ns` of the input each agent answered (the observation frame for TD3 and the
+    /// blocker, the state frame for the human).
+    pub agent_input_sent: [u64; 3],
+    pub agent_in: [u64; 3],
+    /// Duration of `decide`.
+    pub decide_ns: u64,
+    pub action_sent: u64,
+    /// The environment received the action.
+    pub env_recv: u64,
+    /// The environment published the next state.
+    pub next_state_sent: u64,
+    /// Paced mode: when this step's state was scheduled (0 in lockstep).
+    pub scheduled: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepRow {
+    pub record: StepRecord,
+    pub times: StepTimes,
+    /// Bit `i`: agent `Role::AGENTS[i]` missed its deadline this step.
+    pub missed: u8,
+    /// Bit `i`: agent `i`'s frame was malformed this step.
+    pub malformed: u8,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum EventKind {
+    /// All roles answered step 0: the run starts.
+    Ready,
+    DeadlineMiss {
+        role: Role,
+    },
+    /// A frame for the current step arrived after its deadline and was dropped.
+    Late {
+        role: Role,
+    },
+    Malformed {
+        role: Role,
+        reason: FrameError,
+    },
+    /// SIGINT/SIGTERM stopped the run early.
+    Interrupted,
+    /// A role's process exited (or was found dead).
+    RoleExited {
+        role: Role,
+        code: Option<i32>,
+    },
+    Finished,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunEvent {
+    pub t_ns: u64,
+    pub step: u64,
+    pub kind: EventKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub steps_run: u64,
+    pub metrics: Metrics,
+    /// Per agent, `Role::AGENTS` order.
+    pub misses: [u64; 3],
+    pub malformed: [u64; 3],
+    pub late: [u64; 3],
+    pub interrupted: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Entry {
+    Header(RunHeader),
+    Step(StepRow),
+    Event(RunEvent),
+    Summary(RunSummary),
+}
+
+fn cfg() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+fn io_err(path: &Path, what: &str, e: std::io::Error) -> RecorderError {
+    RecorderError::Io {
+        path: path.to_path_buf(),
+        detail: format!("{what}: {e}"),
+    }
+}
+
+/// Streams entries to `<path>.partial`; [`Recorder::finish`] renames it to `<path>`.
+pub struct Recorder {
+    path: PathBuf,
+    partial: PathBuf,
+    file: File,
+    pending: Vec<Entry>,
+    buf: Vec<u8>,
+}
+
+impl Recorder {
+    pub fn create(path: &Path, header: RunHeader) -> Result<Recorder, RecorderError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, "creating the directory", e))?;
+        }
+        let mut partial = path.as_os_str().to_owned();
+        partial.push(".partial");
+        let partial = PathBuf::from(partial);
+        let mut file = File::create(&partial).map_err(|e| io_err(&partial, "creating", e))?;
+        let mut head = Vec::with_capacity(16);
+        head.extend_from_slice(&MAGIC);
+        head.extend_from_slice(&VERSION.to_le_bytes());
+        head.extend_from_slice(&0u32.to_le_bytes());
+        file.write_all(&head)
+            .map_err(|e| io_err(&partial, "writing", e))?;
+        let mut r = Recorder {
+            path: path.to_path_buf(),
+            partial,
+            file,
+            pending: Vec::with_capacity(CHUNK_ENTRIES),
+            buf: Vec::new(),
+        };
+        r.pending.push(Entry::Header(header));
+        r.flush()?;
+        Ok(r)
+    }
+
+    pub fn push(&mut self, e: Entry) -> Result<(), RecorderError> {
+        self.pending.push(e);
+        if self.pending.len() >= CHUNK_ENTRIES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    pub fn step(&mut self, row: StepRow) -> Result<(), RecorderError> {
+        self.push(Entry::Step(row))
+    }
+
+    pub fn event(&mut self, t_ns: u64, step: u64, kind: EventKind) -> Result<(), RecorderError> {
+        self.push(Entry::Event(RunEvent { t_ns, step, kind }))
+    }
+
+    /// Write the pending entries as one chunk.
+    pub fn flush(&mut self) -> Result<(), RecorderError> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let payload = bincode::serde::encode_to_vec(&self.pending, cfg())
+            .map_err(|e| RecorderError::Encode(e.to_string()))?;
+        let len = u32::try_from(payload.len())
+            .ok()
+            .filter(|n| *n <= MAX_CHUNK)
+            .ok_or_else(|| RecorderError::Encode(format!("chunk of {} bytes", payload.len())))?;
+        self.buf.clear();
+        self.buf.extend_from_slice(&len.to_le_bytes());
+        self.buf
+            .extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        self.buf.extend_from_slice(&payload);
+        self.file
+            .write_all(&self.buf)
+            .map_err(|e| io_err(&self.partial, "writing", e))?;
+        self.pending.clear();
+        Ok(())
+    }
+
+    /// Write the summary, sync, and move the file to its final name. Returns that name.
+    pub fn finish(mut self, summary: RunSummary) -> Result<PathBuf, RecorderError> {
+        self.pending.push(Entry::Summary(summary));
+        self.flush()?;
+        self.file
+            .sync_all()
+            .map_err(|e| io_err(&self.partial, "syncing", e))?;
+        std::fs::rename(&self.partial, &self.path)
+            .map_err(|e| io_err(&self.path, "renaming the finished run file into place", e))?;
+        Ok(self.path)
+    }
+}
+
+/// Reads a run file chunk by chunk.
+pub struct RunReader {
+    path: PathBuf,
+    r: BufReader<File>,
+    chunk: std::vec::IntoIter<Entry>,
+    /// Set when the file ends inside a chunk or a chunk fails its checksum.
+    pub damaged: Option<String>,
+}
+
+impl RunReader {
+    /// Open a run file (or, when `path` does not exist, the `.partial` of an unfinished run) and
+    /// read its header.
+    pub fn open(path: &Path) -> Result<(RunHeader, RunReader), RecorderError> {
+        let path = if path.exists() {
+            path.to_path_buf()
+        } else {
+            let mut p = path.as_os_str().to_owned();
+            p.push(".partial");
+            let p = PathBuf::from(p);
+            if p.exists() {
+                p
+            } else {
+                path.to_path_buf()
+            }
+        };
+        let f = File::open(&path).map_err(|e| io_err(&path, "opening the run file", e))?;
+        let mut r = BufReader::new(f);
+        let mut head = [0u8; 16];
+        r.read_exact(&mut head)
+            .map_err(|e| io_err(&path, "reading the file header", e))?;
+        if head[..8] != MAGIC {
+            return Err(RecorderError::BadMagic { path });
+        }
+        let version = u32::from_le_bytes([head[8], head[9], head[10], head[11]]);
+        if version != VERSION {
+            return Err(RecorderError::WrongVersion {
+                path,
+                found: version,
+            });
+        }
+        let mut reader = RunReader {
+            path: path.clone(),
+            r,
+            chunk: Vec::new().into_iter(),
+            damaged: None,
+        };
+        match reader.next() {
+            Some(Entry::Header(h)) => Ok((h, reader)),
+            other => Err(RecorderError::NoHeader {
+                path,
+                detail: match (other, &reader.damaged) {
+                    (_, Some(d)) => d.clone(),
+                    (Some(_), None) => "it starts with another entry".into(),
+                    (None, None) => "the file is empty".into(),
+                },
+            }),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn read_chunk(&mut self) -> Option<Vec<Entry>> {
+        let mut lc = [0u8; 8];
+        match self.r.read_exact(&mut lc[..1]) {
+            Ok(()) => {}
+            Err(_) => return None,
+        }
+        if let Err(e) = self.r.read_exact(&mut lc[1..]) {
+            self.damaged = Some(format!("truncated chunk header: {e}"));
+            return None;
+        }
+        let len = u32::from_le_bytes([lc[0], lc[1], lc[2], lc[3]]);
+        let crc = u32::from_le_bytes([lc[4], lc[5], lc[6], lc[7]]);
+        if len > MAX_CHUNK {
+            self.damaged = Some(format!("chunk length {len} is implausible"));
+            return None;
+        }
+        let mut payload = vec![0u8; len as usize];
+        if let Err(e) = self.r.read_exact(&mut payload) {
+            self.damaged = Some(format!("truncated chunk ({len} bytes expected): {e}"));
+            return None;
+        }
+        if crc32fast::hash(&payload) != crc {
+            self.damaged = Some("chunk checksum mismatch".into());
+            return None;
+        }
+        match bincode::serde::decode_from_slice::<Vec<Entry>, _>(&payload, cfg()) {
+            Ok((v, _)) => Some(v),
+            Err(e) => {
+                self.damaged = Some(format!("chunk does not decode: {e}"));
+                None
+            }
+        }
+    }
+}
+
+impl Iterator for RunReader {
+    type Item = Entry;
+    fn next(&mut self) -> Option<Entry> {
+        loop {
+            if let Some(e) = self.chunk.next() {
+                return Some(e);
+            }
+            if self.damaged.is_some() {
+                return None;
+            }
+            self.chunk = self.read_chunk()?.into_iter();
+        }
+    }
+}
+
+/// A whole run file in memory (tests and small runs; `report` and `replay` stream instead).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunFile {
+    pub header: RunHeader,
+    pub steps: Vec<StepRow>,
+    pub events: Vec<RunEvent>,
+    pub summary: Option<RunSummary>,
+    pub damaged: Option<String>,
+}
+
+pub fn read_all(path: &Path) -> Result<RunFile, RecorderError> {
+    let (header, mut reader) = RunReader::open(path)?;
+    let mut f = RunFile {
+        header,
+        steps: Vec::new(),
+        events: Vec::new(),
+        summary: None,
+        damaged: None,
+    };
+    for e in reader.by_ref() {
+        match e {
+            Entry::Step(s) => f.steps.push(s),
+            Entry::Event(e) => f.events.push(e),
+            Entry::Summary(s) => f.summary = Some(s),
+            Entry::Header(_) => {}
+        }
+    }
+    f.damaged = reader.damaged.take();
+    Ok(f)
+}
+
+#[cfg(test)]
+pub(crate) mod tests_support {
+    use super::*;
+    use crate::decision_tree::{decide, StepInputs};
+    use copilot_env::{EnvVariant, GridEnv};
+    use copilot_shared::agent::{BlockerOutput, MachineOutput};
+
+    pub(crate) fn rows(n: u64) -> Vec<StepRow> {
+        let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Visible), 3).unwrap();
+        (0..n)
+            .map(|step| {
+                let state = env.full_state();
+                let inputs = StepInputs {
+                    human: None,
+                    td3: Some(MachineOutput {
+                        action: copilot_env::OraclePolicy::decide(&state.obs),
+                        proto: [0.0; 4],
+                    }),
+                    blocker: Some(BlockerOutput::none()),
+                };
+                let decision = decide(Scheme::Td3, &TreeConfig::default(), &inputs);
+                let info = env.step_action(decision.executed);
+                StepRow {
+                    record: StepRecord {
+                        step,
+                        state,
+                        inputs,
+                        decision,
+                        info,
+                    },
+                    times: StepTimes {
+                        state_sent: step,
+                        ..StepTimes::default()
+                    },
+                    missed: 0,
+                    malformed: 0,
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::rows;
+    use super::*;
+    use copilot_env::EnvVariant;
+
+    fn header() -> RunHeader {
+        RunHeader {
+            run: "t".into(),
+            scheme: Scheme::Td3,
+            env: EnvConfig::new(EnvVariant::Visible),
+            steps: 3000,
+            seed: 1,
+            subject: 1,
+            tree: TreeConfig::default(),
+            mode: RunMode::Lockstep,
+            wait: "event".into(),
+            commands: vec![("env".into(), vec!["copilot-env".into()])],
+            started_unix_ms: 0,
+        }
+    }
+
+    #[test]
+    fn round_trip_and_truncation_loses_at_most_the_last_chunk() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.run");
+        let rs = rows(3000);
+        let mut rec = Recorder::create(&path, header()).unwrap();
+        for r in &rs {
+            rec.step(*r).unwrap();
+        }
+        rec.event(5, 7, EventKind::DeadlineMiss { role: Role::Td3 })
+            .unwrap();
+        let summary = RunSummary {
+            steps_run: 3000,
+            metrics: Metrics::default(),
+            misses: [0, 1, 0],
+            malformed: [0; 3],
+            late: [0; 3],
+            interrupted: false,
+        };
+        let out = rec.finish(summary).unwrap();
+        let f = read_all(&out).unwrap();
+        assert_eq!(f.header, header());
+        assert_eq!(f.steps, rs);
+        assert_eq!(f.events.len(), 1);
+        assert_eq!(f.summary, Some(summary));
+        assert_eq!(f.damaged, None);
+
+        // Cut the file in the middle of the last chunk: everything before it survives.
+        let bytes = std::fs::read(&out).unwrap();
+        let cut = dir.path().join("cut.run");
+        std::fs::write(&cut, &bytes[..bytes.len() - 10]).unwrap();
+        let g = read_all(&cut).unwrap();
+        assert!(g.damaged.is_some());
+        assert_eq!(g.steps.len(), 2048);
+        assert_eq!(g.steps[..], rs[..2048]);
+
+        let mut bad = bytes.clone();
+        bad[0] = b'X';
+        std::fs::write(&cut, &bad).unwrap();
+        assert!(matches!(
+            RunReader::open(&cut),
+            Err(RecorderError::BadMagic { .. })
+        ));
+        let mut bad = bytes;
+        bad[8] = 9;
+        std::fs::write(&cut, &bad).unwrap();
+        assert!(matches!(
+            RunReader::open(&cut),
+            Err(RecorderError::WrongVersion { found: 9, .. })
+        ));
+    }
+}

@@ -1,0 +1,62 @@
+//! The iceoryx2 nodes of a run, seen through the node registry: which are alive, and cleanup of
+//! the stale resources of dead ones (a SIGKILLed process leaves its files behind until some
+//! node removes them).
+
+use super::IpcError;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+/// A node of the registry whose name starts with the prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeInfo {
+    pub name: String,
+    pub alive: bool,
+}
+
+/// Every registered node whose name starts with `prefix` (e.g. `copilot/<run>/`).
+pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        let (details, alive) = match &state {
+            NodeState::Alive(v) => (v.details().clone(), true),
+            NodeState::Dead(v) => (v.details().clone(), false),
+            _ => (None, false),
+        };
+        if let Some(d) = details {
+            let name = d.name().to_string();
+            if name.starts_with(prefix) {
+                out.push(NodeInfo { name, alive });
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::iox("listing iceoryx2 nodes", e))?;
+    Ok(out)
+}
+
+/// Remove the stale resources of every dead node whose name starts with `prefix`; returns how
+/// many were cleaned.
+pub fn cleanup_dead(prefix: &str) -> Result<usize, IpcError> {
+    let mut dead = Vec::new();
+    Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(v) = state {
+            let ours = v
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().to_string().starts_with(prefix));
+            if ours {
+                dead.push(v);
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::iox("listing iceoryx2 nodes", e))?;
+    let mut cleaned = 0;
+    for v in dead {
+        match v.try_remove_stale_resources() {
+            Ok(()) => cleaned += 1,
+            Err(e) => tracing::warn!(error = ?e, "could not remove a dead node's resources"),
+        }
+    }
+    Ok(cleaned)
+}
