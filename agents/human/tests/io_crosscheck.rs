@@ -365,3 +365,56 @@ fn eegmmidb_edf_matches_edfplus_crate() {
         assert!(worst < 1e-9, "signal {k}: {worst}");
     }
 }
+
+fn vm_hwm_kib() -> u64 {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap();
+    s.lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap()
+}
+
+/// A Kaya-size recording (625 000 samples x 22 channels of doubles, 110 MB uncompressed) is
+/// read with a peak below twice that size, stored plain (as the published files are) or
+/// zlib-compressed. Heavy (writes 2 x 110 MB), so run on demand:
+/// `cargo test -p copilot-human --release --test io_crosscheck -- --ignored kaya_full_size --nocapture`
+#[test]
+#[ignore]
+fn kaya_full_size_peak_memory() {
+    let Some(py) = python() else { return };
+    let raw = 625_000u64 * 22 * 8;
+    for compress in [false, true] {
+        let dir = tempfile::tempdir().unwrap();
+        let script = repo().join("scripts/make_kaya_fixture.py");
+        let mut args = vec![
+            script.to_str().unwrap(),
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--seconds",
+            "3125",
+        ];
+        if compress {
+            args.push("--compress");
+        }
+        run(&py, &args);
+        let mat = dir.path().join("kaya.mat");
+        let size = std::fs::metadata(&mat).unwrap().len();
+        let before = vm_hwm_kib() * 1024;
+        let t = kaya::read_file(&mat).unwrap();
+        let peak = vm_hwm_kib() * 1024;
+        eprintln!(
+            "kaya (compressed: {compress}): file {:.1} MB, {} trials, peak RSS {:.1} MB (baseline {:.1} MB) = {:.2}x the file, {:.2}x the raw data",
+            size as f64 / 1e6,
+            t.n_trials(),
+            peak as f64 / 1e6,
+            before as f64 / 1e6,
+            peak as f64 / size as f64,
+            peak as f64 / raw as f64
+        );
+        assert!(
+            peak < 2 * raw.max(size),
+            "peak {peak} bytes for a {size}-byte file"
+        );
+    }
+}

@@ -13,11 +13,12 @@
 //! right leg (6) -> Down (3).
 //!
 //! The paper's 19 channels are kept by name, in [`CHANNELS`] order (A1, A2 and X5 dropped).
-//! Memory: the file's bytes plus the extracted trials; the full 22-channel recording is
+//! Memory: [`read_file`] holds the struct's bytes once (inflated if the file is compressed,
+//! never the compressed copy too) plus the extracted trials; the full 22-channel recording is
 //! never converted.
 
 use super::mat5::{self, MatArray, Numeric, MX_DOUBLE, MX_SINGLE};
-use super::{check_epoch_budget, check_finite, read_bytes, IoError};
+use super::{check_epoch_budget, check_finite, IoError};
 use crate::Trials;
 use std::path::Path;
 
@@ -43,8 +44,7 @@ pub fn class_of_marker(m: f64) -> Option<u8> {
 
 /// Reads one Kaya HaLT recording.
 pub fn read_file(path: &Path) -> Result<Trials, IoError> {
-    let bytes = read_bytes(path)?;
-    from_bytes(&bytes, path)
+    from_vars(&mat5::parse_file(path)?, path)
 }
 
 fn fmt(src: &Path, detail: String) -> IoError {
@@ -128,8 +128,11 @@ fn channel_names(o: &MatArray<'_>, src: &Path) -> Result<Vec<String>, IoError> {
 
 /// Parses a Kaya recording held in memory; `src` names it in errors.
 pub fn from_bytes(bytes: &[u8], src: &Path) -> Result<Trials, IoError> {
-    let vars = mat5::parse(bytes, src)?;
-    let o = mat5::find(&vars, "o").ok_or_else(|| IoError::NotFound {
+    from_vars(&mat5::parse(bytes, src)?, src)
+}
+
+fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError> {
+    let o = mat5::find(vars, "o").ok_or_else(|| IoError::NotFound {
         path: src.to_path_buf(),
         detail: format!(
             "no variable 'o' (variables: {:?}); is this a Kaya 2018 HaLT file?",

@@ -10,9 +10,10 @@
 //! against `matrw` on scipy-written files.
 
 use super::{Bytes, IoError};
-use std::borrow::Cow;
 use std::io::Read;
+use std::ops::Range;
 use std::path::Path;
+use std::sync::Arc;
 
 const FORMAT: &str = "MATLAB level-5 MAT";
 const HEADER_LEN: usize = 128;
@@ -54,7 +55,24 @@ pub struct Numeric<'a> {
     pub complex: bool,
     ty: u32,
     big_endian: bool,
-    data: Cow<'a, [u8]>,
+    data: NumData<'a>,
+}
+
+/// Element bytes: borrowed from the file, or a range of a shared inflated buffer (so a
+/// compressed variable's data is never copied out of the buffer it was inflated into).
+#[derive(Debug, Clone, PartialEq)]
+enum NumData<'a> {
+    Borrowed(&'a [u8]),
+    Shared(Arc<Vec<u8>>, Range<usize>),
+}
+
+impl NumData<'_> {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            NumData::Borrowed(b) => b,
+            NumData::Shared(buf, r) => buf.get(r.clone()).unwrap_or(&[]),
+        }
+    }
 }
 
 fn elem_size(ty: u32) -> Option<usize> {
@@ -70,7 +88,7 @@ fn elem_size(ty: u32) -> Option<usize> {
 impl<'a> Numeric<'a> {
     pub fn len(&self) -> usize {
         let sz = elem_size(self.ty).unwrap_or(1);
-        self.data.len() / sz
+        self.data.bytes().len() / sz
     }
 
     pub fn is_empty(&self) -> bool {
@@ -81,7 +99,7 @@ impl<'a> Numeric<'a> {
     pub fn get(&self, i: usize) -> Option<f64> {
         let sz = elem_size(self.ty)?;
         let b = Bytes {
-            data: &self.data,
+            data: self.data.bytes(),
             big_endian: self.big_endian,
         };
         let at = i.checked_mul(sz)?;
@@ -109,14 +127,22 @@ impl<'a> Numeric<'a> {
         }
     }
 
-    fn into_owned(self) -> Numeric<'static> {
+    /// Re-homes borrowed data into `buf`, the buffer it was parsed from.
+    fn share(self, buf: &Arc<Vec<u8>>) -> Numeric<'static> {
+        let data = match self.data {
+            NumData::Borrowed(b) => {
+                let start = (b.as_ptr() as usize).saturating_sub(buf.as_ptr() as usize);
+                NumData::Shared(Arc::clone(buf), start..start + b.len())
+            }
+            NumData::Shared(a, r) => NumData::Shared(a, r),
+        };
         Numeric {
             dims: self.dims,
             class: self.class,
             complex: self.complex,
             ty: self.ty,
             big_endian: self.big_endian,
-            data: Cow::Owned(self.data.into_owned()),
+            data,
         }
     }
 }
@@ -189,13 +215,13 @@ impl<'a> MatArray<'a> {
         }
     }
 
-    fn into_owned(self) -> MatArray<'static> {
+    fn share(self, buf: &Arc<Vec<u8>>) -> MatArray<'static> {
         match self {
-            MatArray::Numeric(n) => MatArray::Numeric(n.into_owned()),
+            MatArray::Numeric(n) => MatArray::Numeric(n.share(buf)),
             MatArray::Char { dims, chars } => MatArray::Char { dims, chars },
             MatArray::Cell { dims, items } => MatArray::Cell {
                 dims,
-                items: items.into_iter().map(MatArray::into_owned).collect(),
+                items: items.into_iter().map(|i| i.share(buf)).collect(),
             },
             MatArray::Struct {
                 dims,
@@ -204,7 +230,7 @@ impl<'a> MatArray<'a> {
             } => MatArray::Struct {
                 dims,
                 fields,
-                values: values.into_iter().map(MatArray::into_owned).collect(),
+                values: values.into_iter().map(|v| v.share(buf)).collect(),
             },
             MatArray::Unsupported { class } => MatArray::Unsupported { class },
             MatArray::Empty => MatArray::Empty,
@@ -504,7 +530,7 @@ impl<'p> Parser<'p> {
                     complex,
                     ty: t.ty,
                     big_endian: self.big_endian,
-                    data: Cow::Borrowed(&body[t.start..t.start + t.len]),
+                    data: NumData::Borrowed(&body[t.start..t.start + t.len]),
                 })
             }
             other => MatArray::Unsupported { class: other },
@@ -513,8 +539,8 @@ impl<'p> Parser<'p> {
     }
 }
 
-/// Parses a whole MAT file held in memory. Uncompressed numeric data borrows from `bytes`.
-pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoError> {
+/// Checks the 128-byte header; returns whether the file is big-endian.
+fn header(bytes: &[u8], src: &Path) -> Result<bool, IoError> {
     if bytes.len() < HEADER_LEN {
         return Err(IoError::Truncated {
             path: src.to_path_buf(),
@@ -551,7 +577,6 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoErr
             })
         }
     };
-    let p = Parser { src, big_endian };
     let version = Bytes {
         data: bytes,
         big_endian,
@@ -566,7 +591,13 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoErr
             accepted: "0x0100 (level 5)",
         });
     }
+    Ok(big_endian)
+}
 
+/// Parses a whole MAT file held in memory. Uncompressed numeric data borrows from `bytes`.
+pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoError> {
+    let big_endian = header(bytes, src)?;
+    let p = Parser { src, big_endian };
     let mut vars = Vec::new();
     let mut at = HEADER_LEN;
     while at < bytes.len() {
@@ -577,7 +608,7 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoErr
                 vars.push(Variable { name, value });
             }
             MI_COMPRESSED => {
-                let inflated = inflate(&bytes[t.start..t.start + t.len], src)?;
+                let inflated = Arc::new(inflate(&bytes[t.start..t.start + t.len], src)?);
                 let it = p.tag(&inflated, 0, "compressed variable")?;
                 if it.ty != MI_MATRIX {
                     return Err(p.fmt(format!(
@@ -587,10 +618,8 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoErr
                 }
                 let (name, value) =
                     p.matrix(&inflated[it.start..it.start + it.len], 0, "variable")?;
-                vars.push(Variable {
-                    name,
-                    value: value.into_owned(),
-                });
+                let value = value.share(&inflated);
+                vars.push(Variable { name, value });
             }
             other => {
                 return Err(p.fmt(format!(
@@ -606,7 +635,92 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<Vec<Variable<'a>>, IoErr
     Ok(vars)
 }
 
+/// Parses a MAT file from disk one top-level variable at a time, so the peak memory is the
+/// largest variable (inflated, when compressed) rather than the file plus its variables.
+pub fn parse_file(path: &Path) -> Result<Vec<Variable<'static>>, IoError> {
+    let open_err = |source| IoError::Open {
+        path: path.to_path_buf(),
+        source,
+    };
+    let trunc = |detail: String| IoError::Truncated {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let f = std::fs::File::open(path).map_err(open_err)?;
+    let len = f.metadata().map_err(open_err)?.len();
+    let mut r = std::io::BufReader::new(f);
+    let mut head = vec![0u8; (len as usize).min(HEADER_LEN)];
+    r.read_exact(&mut head).map_err(open_err)?;
+    let big_endian = header(&head, path)?;
+    let p = Parser {
+        src: path,
+        big_endian,
+    };
+    let mut vars = Vec::new();
+    let mut pos = HEADER_LEN as u64;
+    while pos < len {
+        if len - pos < 8 {
+            return Err(trunc(format!("element tag at byte {pos} is cut off")));
+        }
+        let mut tag = [0u8; 8];
+        r.read_exact(&mut tag).map_err(open_err)?;
+        let b = Bytes {
+            data: &tag,
+            big_endian,
+        };
+        let (ty, n) = (b.u32(0).unwrap_or(0), b.u32(4).unwrap_or(0) as u64);
+        if n > len - pos - 8 {
+            return Err(trunc(format!(
+                "element at byte {pos} declares {n} bytes, only {} remain",
+                len - pos - 8
+            )));
+        }
+        let mut body = (&mut r).take(n);
+        let mut skip = 0u64;
+        match ty {
+            MI_MATRIX => {
+                let mut buf = Vec::with_capacity(n as usize);
+                body.read_to_end(&mut buf).map_err(open_err)?;
+                let buf = Arc::new(buf);
+                let (name, value) = p.matrix(&buf, 0, "variable")?;
+                let value = value.share(&buf);
+                vars.push(Variable { name, value });
+                skip = (8 - n % 8) % 8;
+            }
+            MI_COMPRESSED => {
+                let inflated = Arc::new(inflate_from(&mut body, path)?);
+                std::io::copy(&mut body, &mut std::io::sink()).map_err(open_err)?;
+                let it = p.tag(&inflated, 0, "compressed variable")?;
+                if it.ty != MI_MATRIX {
+                    return Err(p.fmt(format!(
+                        "compressed element at byte {pos} holds element type {}, expected miMATRIX",
+                        it.ty
+                    )));
+                }
+                let (name, value) =
+                    p.matrix(&inflated[it.start..it.start + it.len], 0, "variable")?;
+                let value = value.share(&inflated);
+                vars.push(Variable { name, value });
+            }
+            other => {
+                return Err(p.fmt(format!(
+                    "top-level element at byte {pos} has type {other}; expected miMATRIX or miCOMPRESSED"
+                )))
+            }
+        }
+        pos += 8 + n;
+        let skip = skip.min(len - pos);
+        std::io::copy(&mut (&mut r).take(skip), &mut std::io::sink()).map_err(open_err)?;
+        pos += skip;
+    }
+    Ok(vars)
+}
+
 fn inflate(data: &[u8], src: &Path) -> Result<Vec<u8>, IoError> {
+    inflate_from(data, src)
+}
+
+fn inflate_from<R: Read>(data: R, src: &Path) -> Result<Vec<u8>, IoError> {
     let mut out = Vec::new();
     flate2::read::ZlibDecoder::new(data)
         .take(MAX_INFLATED)

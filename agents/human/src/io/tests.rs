@@ -212,6 +212,29 @@ fn kaya_epochs_by_marker_change_in_paper_channel_order() {
 }
 
 #[test]
+fn kaya_streaming_file_reader_agrees_with_in_memory_parse() {
+    let dir = tempfile::tempdir().unwrap();
+    for compress in [false, true] {
+        let bytes = kaya_file(&kaya_markers(), 10.0, compress, &KAYA_NAMES);
+        let path = dir.path().join("k.mat");
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(
+            kaya::read_file(&path).unwrap(),
+            kaya::from_bytes(&bytes, src()).unwrap()
+        );
+        for cut in (0..bytes.len()).step_by(97) {
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            let a = kaya::read_file(&path);
+            let b = kaya::from_bytes(&bytes[..cut], src());
+            assert_eq!(a.is_ok(), b.is_ok(), "cut at {cut}: {a:?} vs {b:?}");
+            if let Err(e) = a {
+                assert!(e.to_string().contains("k.mat"), "{e}");
+            }
+        }
+    }
+}
+
+#[test]
 fn kaya_bad_inputs_name_the_problem() {
     let mut names = KAYA_NAMES.to_vec();
     names[4] = "CC3";
