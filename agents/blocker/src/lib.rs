@@ -1,1 +1,32 @@
-//! The blocker agent of the copilot.
+//! The blocker of the copilot: `beta(s, a)`, a (state + one-hot action) -> 16 -> 8 -> 1 network
+//! trained with a squared error against the (normalised) failure reward, which vetoes moves
+//! whose predicted risk reaches a threshold. The grid is finite, so the blocker is verified
+//! exhaustively: every player cell x every move x a sample of target cells.
+
+pub mod config;
+pub mod net;
+pub mod train;
+pub mod verify;
+pub mod weights;
+
+pub use config::BlockerConfig;
+pub use net::BlockerNet;
+pub use train::{train_blocker, train_blocker_with, BlockerProgress, BlockerSummary};
+pub use verify::{verify, Verification};
+pub use weights::BlockerWeights;
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum BlockerError {
+    #[error("invalid blocker configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Env(#[from] copilot_env::config::ConfigError),
+    #[error(transparent)]
+    Nn(#[from] copilot_shared::nn::NnError),
+    #[error(transparent)]
+    Artifact(#[from] copilot_shared::artifact::ArtifactError),
+    #[error("blocker weights do not fit: {0}")]
+    Mismatch(String),
+}

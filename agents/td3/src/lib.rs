@@ -1,1 +1,39 @@
-//! The TD3 agent of the copilot.
+//! The machine agent of the copilot: TD3 with a discrete-move mapping, and the Double-DQN
+//! control implementation of the same role, trained on the grid of `copilot-env` with the
+//! shared MLP/Adam code. See docs/TD3.md for what it takes to make TD3 reach targets here.
+
+pub mod config;
+pub mod dqn;
+pub mod eval;
+pub mod policy;
+pub mod replay;
+pub mod td3;
+pub mod training;
+pub mod weights;
+
+#[cfg(test)]
+mod tests;
+
+pub use config::{ActionMapping, DqnConfig, Td3Config};
+pub use dqn::{train_dqn, train_dqn_with};
+pub use eval::{compare_with_oracle, Comparison, EvalStats};
+pub use policy::{DqnPolicy, Td3Policy};
+pub use td3::{bench_updates, train_td3, train_td3_with};
+pub use training::{CurvePoint, Progress, TrainSummary};
+pub use weights::{DqnWeights, Td3Weights};
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum Td3Error {
+    #[error("invalid agent configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Env(#[from] copilot_env::config::ConfigError),
+    #[error(transparent)]
+    Nn(#[from] copilot_shared::nn::NnError),
+    #[error(transparent)]
+    Artifact(#[from] copilot_shared::artifact::ArtifactError),
+    #[error("weights do not fit: {0}")]
+    Mismatch(String),
+}

@@ -1,0 +1,167 @@
+//! What TD3 and DQN training share: the summary and curve they report, progress callbacks, and
+//! the periodic greedy validation that draws the curve, keeps the best weights and stops early.
+
+use crate::eval::{evaluate, evaluate_oracle, validation_seeds, EvalStats, BAR_RATIO};
+use copilot_env::EnvVariant;
+use copilot_shared::agent::MachineAgent;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// One point of the training curve: a greedy validation after `updates` gradient updates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub updates: u64,
+    pub env_steps: u64,
+    /// Training time so far, validation excluded.
+    pub train_seconds: f64,
+    /// Mean visible targets per 1000 greedy steps over the validation worlds.
+    pub visible_per_1000: f64,
+    /// The oracle's on the same worlds.
+    pub oracle_per_1000: f64,
+    pub fails: u64,
+    pub closer_per_1000: f64,
+}
+
+impl CurvePoint {
+    pub fn meets_bar(&self) -> bool {
+        self.fails == 0 && self.visible_per_1000 >= BAR_RATIO * self.oracle_per_1000
+    }
+}
+
+/// How a training run went. Times are wall-clock and vary between runs; everything else is a
+/// function of the configuration and the seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// `td3` or `dqn`: never report one as the other.
+    pub agent: String,
+    pub variant: EnvVariant,
+    pub seed: u64,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub episodes: u64,
+    pub train_fails: u64,
+    pub train_visible: u64,
+    pub train_seconds: f64,
+    pub curve: Vec<CurvePoint>,
+    /// Index into `curve` of the weights returned (when `keep_best`).
+    pub chosen_point: Option<usize>,
+    /// Training time at the first validation that met the quality bar.
+    pub time_to_bar_s: Option<f64>,
+    pub stopped_early: bool,
+}
+
+/// Reported to the caller's callback about every 1000 environment steps and after each
+/// validation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    pub env_steps: u64,
+    pub total_steps: u64,
+    pub updates: u64,
+    pub last_point: Option<CurvePoint>,
+}
+
+pub(crate) struct Validator {
+    variant: EnvVariant,
+    seeds: Vec<u64>,
+    steps: u64,
+    oracle: EvalStats,
+    best: Option<(u64, u64)>,
+    early_stop_ratio: f32,
+    pub curve: Vec<CurvePoint>,
+    pub chosen: Option<usize>,
+    pub time_to_bar: Option<f64>,
+}
+
+pub(crate) enum Verdict {
+    Continue { improved: bool },
+    Stop { improved: bool },
+}
+
+impl Validator {
+    pub fn new(
+        variant: EnvVariant,
+        seed: u64,
+        runs: u32,
+        steps: u64,
+        early_stop_ratio: f32,
+    ) -> Validator {
+        let seeds = validation_seeds(seed, runs);
+        let oracle = evaluate_oracle(variant, &seeds, steps);
+        Validator {
+            variant,
+            seeds,
+            steps,
+            oracle,
+            best: None,
+            early_stop_ratio,
+            curve: Vec::new(),
+            chosen: None,
+            time_to_bar: None,
+        }
+    }
+
+    pub fn validate(
+        &mut self,
+        agent: &mut dyn MachineAgent,
+        updates: u64,
+        env_steps: u64,
+        train_seconds: f64,
+    ) -> (CurvePoint, Verdict) {
+        let st = evaluate(agent, self.variant, &self.seeds, self.steps);
+        let p = CurvePoint {
+            updates,
+            env_steps,
+            train_seconds,
+            visible_per_1000: st.visible_per_1000(),
+            oracle_per_1000: self.oracle.visible_per_1000(),
+            fails: st.fails,
+            closer_per_1000: st.closer as f64 * 1000.0 / (st.runs as f64 * st.steps_per_run as f64),
+        };
+        self.curve.push(p);
+        if self.time_to_bar.is_none() && p.meets_bar() {
+            self.time_to_bar = Some(train_seconds);
+        }
+        // Fewer fails first, then more targets; ties keep the earlier weights.
+        let key = (u64::MAX - st.fails, st.visible);
+        let improved = self.best.is_none_or(|b| key > b);
+        if improved {
+            self.best = Some(key);
+            self.chosen = Some(self.curve.len() - 1);
+        }
+        let stop = self.early_stop_ratio > 0.0
+            && st.fails == 0
+            && st.visible as f64 >= f64::from(self.early_stop_ratio) * self.oracle.visible as f64;
+        (
+            p,
+            if stop {
+                Verdict::Stop { improved }
+            } else {
+                Verdict::Continue { improved }
+            },
+        )
+    }
+}
+
+/// Wall-clock training time with the validation runs taken out.
+pub(crate) struct Stopwatch {
+    start: Instant,
+    excluded: Duration,
+}
+
+impl Stopwatch {
+    pub fn new() -> Stopwatch {
+        Stopwatch {
+            start: Instant::now(),
+            excluded: Duration::ZERO,
+        }
+    }
+    pub fn exclude(&mut self, d: Duration) {
+        self.excluded += d;
+    }
+    pub fn seconds(&self) -> f64 {
+        self.start
+            .elapsed()
+            .saturating_sub(self.excluded)
+            .as_secs_f64()
+    }
+}
