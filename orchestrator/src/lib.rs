@@ -3,7 +3,14 @@
 //! the paper ([`metrics`]) and the in-process evaluator ([`evaluator`]) that the multi-process
 //! runtime must agree with step by step.
 
+pub mod chaos;
+pub mod conformance;
+pub mod control;
 pub mod decision_tree;
+pub mod fault_config;
+pub mod liveness;
+pub mod supervised;
+pub mod supervisor;
 pub mod evaluator;
 pub mod metrics;
 pub mod plots;

@@ -20,6 +20,12 @@ struct Cli {
 enum Command {
     /// Run one scheme in-process with the built-in agents and print the paper's metrics.
     Eval(cli::eval::EvalArgs),
+    /// Run a scheme while killing, stopping or terminating its role processes.
+    Chaos(cli::chaos::ChaosArgs),
+    /// Check that an implementation of a role can join a run (pass/fail per check).
+    Conformance(cli::conformance::ConformanceArgs),
+    /// Replace a role's process in a running supervised run.
+    Swap(cli::swap::SwapArgs),
     /// Reproduce the paper: every scheme on every subject, statistics, figures, REPORT.md.
     Reproduce(cli::reproduce::ReproduceArgs),
 }
@@ -35,6 +41,9 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Eval(a) => cli::eval::run(a),
+        Command::Chaos(a) => cli::chaos::run(a),
+        Command::Conformance(a) => cli::conformance::run(a),
+        Command::Swap(a) => cli::swap::run(a),
         Command::Reproduce(a) => cli::reproduce::run(a),
     }
 }

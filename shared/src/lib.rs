@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod nn;
 pub mod seed;
 pub mod services;
+pub mod validate;
 
 pub use agent::{BlockerOutput, HumanOutput, MachineOutput};
 pub use geometry::{FullState, Move, Observation, Pos};

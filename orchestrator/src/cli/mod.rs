@@ -1,5 +1,8 @@
 //! One module per `copilot` subcommand: argument struct plus `run`.
 
+pub mod chaos;
+pub mod conformance;
 pub mod eval;
 pub mod output;
+pub mod swap;
 pub mod reproduce;

@@ -1,0 +1,216 @@
+//! Fault schedules for `copilot chaos`: given (`--kill td3@500 --stop blocker@700+50
+//! --term human@300`) or drawn from a seed (`--random N --seed S`), plus the figures a chaos run
+//! reports.
+
+use crate::supervised::{Fault, FaultKind, RunReport};
+use copilot_shared::frames::Role;
+use copilot_shared::seed;
+use rand::Rng;
+use serde::Serialize;
+
+/// Parse `ROLE@STEP` (kill, term) or `ROLE@STEP+STEPS` (stop).
+pub fn parse_fault(s: &str, kind: &str) -> Result<Fault, String> {
+    let help = match kind {
+        "stop" => "expected ROLE@STEP+STEPS, e.g. blocker@700+50",
+        _ => "expected ROLE@STEP, e.g. td3@500",
+    };
+    let (role, at) = s.split_once('@').ok_or_else(|| format!("'{s}': {help}"))?;
+    let role: Role = role.parse().map_err(|e| format!("'{s}': {e}"))?;
+    if role == Role::Orchestrator {
+        return Err(format!(
+            "'{s}': the orchestrator is the one that must survive"
+        ));
+    }
+    let num = |x: &str| -> Result<u64, String> {
+        x.parse::<u64>()
+            .map_err(|_| format!("'{s}': '{x}' is not a step number; {help}"))
+    };
+    let (step, kind) = match kind {
+        "kill" => (num(at)?, FaultKind::Kill),
+        "term" => (num(at)?, FaultKind::Term),
+        "stop" => {
+            let (a, d) = at.split_once('+').ok_or_else(|| format!("'{s}': {help}"))?;
+            let steps = num(d)?;
+            if steps == 0 {
+                return Err(format!("'{s}': a stop lasts at least one step"));
+            }
+            (num(a)?, FaultKind::Stop { steps })
+        }
+        other => return Err(format!("unknown fault kind '{other}'")),
+    };
+    if step == 0 {
+        return Err(format!(
+            "'{s}': faults start at step 1 (step 0 is start-up)"
+        ));
+    }
+    Ok(Fault { role, step, kind })
+}
+
+/// `n` faults over the agents and the environment, at distinct steps in the middle 80% of the
+/// run, each kind equally likely (a stop lasts 1-20 steps). Same seed, same schedule.
+pub fn random_schedule(n: usize, steps: u64, seed_value: u64, with_env: bool) -> Vec<Fault> {
+    let mut rng = seed::stream(seed_value, "chaos");
+    let lo = (steps / 10).max(1);
+    let hi = (steps * 9 / 10).max(lo + 1);
+    let roles: &[Role] = if with_env {
+        &[Role::Env, Role::Human, Role::Td3, Role::Blocker]
+    } else {
+        &[Role::Human, Role::Td3, Role::Blocker]
+    };
+    let mut used = std::collections::BTreeSet::new();
+    let mut out = Vec::new();
+    let span = hi - lo;
+    let mut tries = 0;
+    while out.len() < n && tries < 100 * (n + 1) {
+        tries += 1;
+        let step = lo + rng.random_range(0..span);
+        if !used.insert(step) {
+            continue;
+        }
+        let role = roles[rng.random_range(0..roles.len())];
+        let kind = match rng.random_range(0..3u8) {
+            0 => FaultKind::Kill,
+            1 => FaultKind::Term,
+            _ => FaultKind::Stop {
+                steps: rng.random_range(1..=20),
+            },
+        };
+        // The environment's stop would only pause the run; kill and term exercise its resume.
+        let kind = if role == Role::Env && matches!(kind, FaultKind::Stop { .. }) {
+            FaultKind::Kill
+        } else {
+            kind
+        };
+        out.push(Fault { role, step, kind });
+    }
+    out.sort_by_key(|f| f.step);
+    out
+}
+
+/// Percentiles of a sample (linear interpolation), for the printed summary.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Summary {
+    pub n: usize,
+    pub p50: f64,
+    pub p90: f64,
+    pub max: f64,
+}
+
+pub fn summary(v: &[f64]) -> Summary {
+    if v.is_empty() {
+        return Summary::default();
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| {
+        let x = p * (s.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x.fract());
+        let j = (i + 1).min(s.len() - 1);
+        s[i] + (s[j] - s[i]) * f
+    };
+    Summary {
+        n: s.len(),
+        p50: q(0.5),
+        p90: q(0.9),
+        max: s[s.len() - 1],
+    }
+}
+
+/// Whether a chaos run kept its promises: nothing lost, nothing executed twice, the
+/// orchestrator alive, every injected fault detected.
+pub fn verdict(r: &RunReport) -> Vec<String> {
+    let mut bad = Vec::new();
+    if !r.orchestrator_survived {
+        bad.push("the orchestrator did not survive".into());
+    }
+    if r.lost_steps != 0 {
+        bad.push(format!("{} steps lost", r.lost_steps));
+    }
+    if r.duplicated_steps != 0 {
+        bad.push(format!("{} steps executed twice", r.duplicated_steps));
+    }
+    if r.env_resume_mismatches != 0 {
+        bad.push(format!(
+            "{} environment resumes reached a different state",
+            r.env_resume_mismatches
+        ));
+    }
+    for f in &r.faults {
+        if f.injected && f.detection_us.is_none() && !matches!(f.fault.kind, FaultKind::Stop { .. })
+        {
+            bad.push(format!(
+                "{:?} of {} at step {} never detected",
+                f.fault.kind, f.fault.role, f.fault.step
+            ));
+        }
+    }
+    bad
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn parses_the_documented_forms() {
+        assert_eq!(
+            parse_fault("td3@500", "kill"),
+            Ok(Fault {
+                role: Role::Td3,
+                step: 500,
+                kind: FaultKind::Kill
+            })
+        );
+        assert_eq!(
+            parse_fault("blocker@700+50", "stop"),
+            Ok(Fault {
+                role: Role::Blocker,
+                step: 700,
+                kind: FaultKind::Stop { steps: 50 }
+            })
+        );
+        assert_eq!(
+            parse_fault("human@300", "term").unwrap().kind,
+            FaultKind::Term
+        );
+        assert!(parse_fault("td3", "kill")
+            .unwrap_err()
+            .contains("ROLE@STEP"));
+        assert!(parse_fault("pilot@3", "kill")
+            .unwrap_err()
+            .contains("pilot"));
+        assert!(parse_fault("td3@x", "kill").unwrap_err().contains("'x'"));
+        assert!(parse_fault("td3@5", "stop").is_err());
+        assert!(parse_fault("td3@5+0", "stop").is_err());
+        assert!(parse_fault("td3@0", "kill").is_err());
+        assert!(parse_fault("orchestrator@5", "kill").is_err());
+    }
+
+    #[test]
+    fn random_schedules_are_seeded() {
+        let a = random_schedule(8, 1000, 7, true);
+        assert_eq!(a, random_schedule(8, 1000, 7, true));
+        assert_ne!(a, random_schedule(8, 1000, 8, true));
+        assert_eq!(a.len(), 8);
+        assert!(a.iter().all(|f| (100..900).contains(&f.step)));
+        assert!(random_schedule(5, 1000, 1, false)
+            .iter()
+            .all(|f| f.role != Role::Env));
+    }
+
+    #[test]
+    fn summary_percentiles() {
+        let s = summary(&[4.0, 1.0, 3.0, 2.0, 5.0]);
+        assert_eq!((s.n, s.p50, s.max), (5, 3.0, 5.0));
+        assert_eq!(summary(&[]).n, 0);
+    }
+
+    proptest! {
+        #[test]
+        fn fault_parser_never_panics(s in "\\PC{0,30}") {
+            let _ = parse_fault(&s, "kill");
+            let _ = parse_fault(&s, "stop");
+        }
+    }
+}

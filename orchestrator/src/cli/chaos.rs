@@ -1,0 +1,240 @@
+//! `copilot chaos`: run a scheme over the four role processes while a schedule kills, stops or
+//! terminates them, and report what the copilot did about it.
+
+use super::output::{fmt_num, table, write_json};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use copilot_orchestrator::chaos::{self, summary};
+use copilot_orchestrator::decision_tree::TreeConfig;
+use copilot_orchestrator::fault_config::FaultConfig;
+use copilot_orchestrator::scheme::Scheme;
+use copilot_orchestrator::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
+use copilot_shared::frames::Role;
+use copilot_shared::services::RunName;
+use std::path::PathBuf;
+
+/// The compiled-in fault settings of chaos runs (every role restarted).
+pub const CHAOS_FAULTS: &str = include_str!("../../../config/faults/chaos.toml");
+
+#[derive(Args, Debug)]
+pub struct ChaosArgs {
+    #[arg(long, default_value = "co-fb")]
+    pub scheme: Scheme,
+    /// visible or invisible.
+    #[arg(long, default_value = "visible")]
+    pub env: String,
+    #[arg(long, default_value_t = 1000)]
+    pub steps: u64,
+    /// Master seed of the agents and of `--random`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Paced at this many steps per second (default: lockstep).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// SIGKILL a role at a step: ROLE@STEP (repeatable).
+    #[arg(long, value_name = "ROLE@STEP")]
+    pub kill: Vec<String>,
+    /// SIGSTOP a role at a step and SIGCONT it STEPS later: ROLE@STEP+STEPS (repeatable).
+    #[arg(long, value_name = "ROLE@STEP+STEPS")]
+    pub stop: Vec<String>,
+    /// SIGTERM a role at a step: ROLE@STEP (repeatable).
+    #[arg(long, value_name = "ROLE@STEP")]
+    pub term: Vec<String>,
+    /// Add N faults drawn from --seed.
+    #[arg(long, default_value_t = 0)]
+    pub random: usize,
+    /// Leave the environment out of --random.
+    #[arg(long)]
+    pub no_env_faults: bool,
+    /// Fault-tolerance settings (config/faults/*.toml); default: config/faults/chaos.toml.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Replace a role's command: ROLE=CMD ARGS... (whitespace-separated; `{run}` and `{seed}`
+    /// are substituted). `ROLE=-` starts nothing: the role must be started by someone else.
+    #[arg(long = "cmd", value_name = "ROLE=CMD")]
+    pub cmds: Vec<String>,
+    /// Run name (services under copilot/<run>/); default chaos-<pid>.
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Directory of the role binaries (default: beside this executable).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Serve the control channel for `copilot swap`.
+    #[arg(long)]
+    pub control: bool,
+    /// Show the role processes' stderr.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Write the report (figures, faults, events) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the run's event log (one JSON object per line).
+    #[arg(long)]
+    pub events: Option<PathBuf>,
+}
+
+fn bin_dir(a: &Option<PathBuf>) -> Result<PathBuf> {
+    if let Some(d) = a {
+        return Ok(d.clone());
+    }
+    let exe = std::env::current_exe().context("locating the copilot executable")?;
+    exe.parent()
+        .map(|p| p.to_path_buf())
+        .context("the copilot executable has no parent directory")
+}
+
+pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
+    let run = match &a.run {
+        Some(r) => r.clone(),
+        None => RunName::new(&format!("chaos-{}", std::process::id()))?,
+    };
+    let faults = match &a.faults {
+        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
+        None => FaultConfig::parse(CHAOS_FAULTS).map_err(anyhow::Error::msg)?,
+    };
+    let mut schedule: Vec<Fault> = Vec::new();
+    for (list, kind) in [(&a.kill, "kill"), (&a.stop, "stop"), (&a.term, "term")] {
+        for s in list {
+            schedule
+                .push(chaos::parse_fault(s, kind).map_err(|e| anyhow::anyhow!("--{kind} {e}"))?);
+        }
+    }
+    schedule.extend(chaos::random_schedule(
+        a.random,
+        a.steps,
+        a.seed,
+        !a.no_env_faults,
+    ));
+    if let Some(f) = schedule.iter().find(|f| f.step >= a.steps) {
+        bail!(
+            "a fault at step {} is beyond the run's {} steps: raise --steps or move the fault",
+            f.step,
+            a.steps
+        );
+    }
+    schedule.sort_by_key(|f| f.step);
+    let mut commands = supervised::default_commands(&bin_dir(&a.bin_dir)?, &a.env);
+    for c in &a.cmds {
+        let (role, cmd) = c
+            .split_once('=')
+            .with_context(|| format!("--cmd '{c}': expected ROLE=CMD ARGS..."))?;
+        let role: Role = role
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--cmd '{c}': {e}"))?;
+        if cmd.trim() == "-" {
+            commands.remove(&role);
+            continue;
+        }
+        let argv: Vec<String> = cmd.split_whitespace().map(String::from).collect();
+        let rc = RoleCommand::from_argv(&argv)
+            .with_context(|| format!("--cmd '{c}': the command is empty"))?;
+        commands.insert(role, rc);
+    }
+    for (r, c) in &commands {
+        if c.program.components().count() > 1 && !c.program.exists() {
+            bail!(
+                "the {r} command {} does not exist: build the binaries (cargo build --bins) or give --bin-dir / --cmd",
+                c.program.display()
+            );
+        }
+    }
+    let mut spec = RunSpec::new(run, a.scheme, a.steps);
+    spec.tree = TreeConfig {
+        blocker_missing: faults.blocker_missing,
+        ..TreeConfig::default()
+    };
+    spec.seed = a.seed;
+    spec.rate_hz = a.rate;
+    spec.faults = faults;
+    spec.commands = commands;
+    spec.schedule = schedule;
+    spec.quiet = !a.verbose;
+    spec.control = a.control;
+    Ok(spec)
+}
+
+pub fn print(r: &RunReport) {
+    let det = summary(&r.detection_us());
+    let back = summary(&r.back_in_loop_us());
+    let restarts: u32 = r.restarts.values().sum();
+    let mut rows = vec![
+        ("steps", format!("{}/{}", r.steps_done, r.steps_requested)),
+        (
+            "faults injected",
+            r.faults.iter().filter(|f| f.injected).count().to_string(),
+        ),
+        ("detection p50 (us)", fmt_num(det.p50)),
+        ("detection max (us)", fmt_num(det.max)),
+        ("back in loop p50 (us)", fmt_num(back.p50)),
+        ("back in loop max (us)", fmt_num(back.max)),
+        ("steps degraded", r.degraded_steps.to_string()),
+        ("restarts", restarts.to_string()),
+        ("lost steps", r.lost_steps.to_string()),
+        ("duplicated steps", r.duplicated_steps.to_string()),
+        ("env steps replayed", r.env_replayed_steps.to_string()),
+        ("halted steps", r.halted_steps.to_string()),
+        ("unguarded steps", r.unguarded_steps.to_string()),
+        ("late frames", r.late_frames.to_string()),
+        ("orchestrator survived", r.orchestrator_survived.to_string()),
+    ];
+    let malformed: u64 = r.malformed.values().flat_map(|m| m.values()).sum();
+    rows.push(("malformed frames", malformed.to_string()));
+    print!(
+        "{}",
+        table(&format!("chaos run {} ({})", r.run, r.scheme), &rows)
+    );
+    println!("faults:");
+    for f in &r.faults {
+        println!(
+            "  {:<8} {:<7} @{:<6} detected {:>9} us by {:<26} back in {:>9} us",
+            f.fault.role.name(),
+            match f.fault.kind {
+                supervised::FaultKind::Kill => "kill".to_string(),
+                supervised::FaultKind::Term => "term".to_string(),
+                supervised::FaultKind::Stop { steps } => format!("stop+{steps}"),
+            },
+            f.fault.step,
+            f.detection_us.map_or("-".into(), fmt_num),
+            if f.injected {
+                f.how_detected.as_str()
+            } else {
+                "(not injected)"
+            },
+            f.back_in_loop_us.map_or("-".into(), fmt_num),
+        );
+    }
+    if !r.degraded_by.is_empty() {
+        println!("degraded steps by cause:");
+        for (k, v) in &r.degraded_by {
+            println!("  {k:<20} {v}");
+        }
+    }
+    for (role, m) in &r.malformed {
+        for (why, n) in m {
+            println!("  malformed {role}: {why} x{n}");
+        }
+    }
+}
+
+pub fn run(a: ChaosArgs) -> Result<()> {
+    let spec = build_spec(&a)?;
+    let report = supervised::run(spec).context("chaos run")?;
+    print(&report);
+    if let Some(p) = &a.json {
+        write_json(p, &report)?;
+    }
+    if let Some(p) = &a.events {
+        let mut text = String::new();
+        for e in &report.events {
+            text.push_str(&serde_json::to_string(e)?);
+            text.push('\n');
+        }
+        copilot_shared::artifact::write_atomic(p, text.as_bytes())
+            .with_context(|| format!("writing the event log {}", p.display()))?;
+    }
+    let bad = chaos::verdict(&report);
+    if !bad.is_empty() {
+        bail!("chaos run failed: {}", bad.join("; "));
+    }
+    Ok(())
+}

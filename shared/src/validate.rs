@@ -1,0 +1,178 @@
+//! Validation of an agent's answer against the step it should answer: the frame's own checks
+//! ([`crate::frames`]: magic, version, run, sender, ranges, NaN, posteriors) plus what only the
+//! receiver knows: the step index, and whether the timestamps are plausible for this step.
+//! A rejected frame is treated as missing and counted by [`Reason`]; it is never executed.
+
+use crate::frames::{FrameError, FrameHeader};
+use serde::{Deserialize, Serialize};
+
+/// Why an answer was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reason {
+    BadMagic,
+    WrongVersion,
+    WrongRun,
+    WrongSender,
+    /// An action/move index outside 0..=3.
+    OutOfRange,
+    NotFinite,
+    /// A posterior outside [0, 1] or not summing to 1.
+    BadPosterior,
+    BadRisk,
+    BadGeometry,
+    BadCode,
+    /// A step index ahead of the current step (an old step is only late, not malformed).
+    WrongStep,
+    /// Timestamps that cannot belong to an answer of this step's input.
+    StaleTimestamp,
+}
+
+impl Reason {
+    pub const ALL: [Reason; 12] = [
+        Reason::BadMagic,
+        Reason::WrongVersion,
+        Reason::WrongRun,
+        Reason::WrongSender,
+        Reason::OutOfRange,
+        Reason::NotFinite,
+        Reason::BadPosterior,
+        Reason::BadRisk,
+        Reason::BadGeometry,
+        Reason::BadCode,
+        Reason::WrongStep,
+        Reason::StaleTimestamp,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Reason::BadMagic => "bad-magic",
+            Reason::WrongVersion => "wrong-version",
+            Reason::WrongRun => "wrong-run",
+            Reason::WrongSender => "wrong-sender",
+            Reason::OutOfRange => "out-of-range",
+            Reason::NotFinite => "not-finite",
+            Reason::BadPosterior => "bad-posterior",
+            Reason::BadRisk => "bad-risk",
+            Reason::BadGeometry => "bad-geometry",
+            Reason::BadCode => "bad-code",
+            Reason::WrongStep => "wrong-step",
+            Reason::StaleTimestamp => "stale-timestamp",
+        }
+    }
+}
+
+impl From<FrameError> for Reason {
+    fn from(e: FrameError) -> Reason {
+        match e {
+            FrameError::BadMagic => Reason::BadMagic,
+            FrameError::WrongVersion => Reason::WrongVersion,
+            FrameError::WrongRun => Reason::WrongRun,
+            FrameError::WrongSender => Reason::WrongSender,
+            FrameError::MoveOutOfRange => Reason::OutOfRange,
+            FrameError::NotFinite => Reason::NotFinite,
+            FrameError::BadPosterior => Reason::BadPosterior,
+            FrameError::BadRisk => Reason::BadRisk,
+            FrameError::BadGeometry => Reason::BadGeometry,
+            FrameError::BadCode => Reason::BadCode,
+        }
+    }
+}
+
+impl std::fmt::Display for Reason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What the receiver knows about the step being collected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Expect {
+    pub step: u64,
+    /// Neither the answered input nor the answer can have been sent before this monotonic time
+    /// (the previous action's send time; the start of the run at step 0).
+    pub not_before_ns: u64,
+    /// Now: nothing can have been sent later.
+    pub now_ns: u64,
+}
+
+/// How an answer relates to the step being collected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Timing {
+    /// Answers this step.
+    Current,
+    /// Answers an earlier step (late, e.g. after SIGCONT): ignored, not malformed.
+    Late,
+}
+
+/// Check the header fields that depend on the step (the frame's own checks come from the
+/// frame type's `output`). A header failing the layout fingerprint is reported first.
+pub fn check_timing(h: &FrameHeader, e: &Expect) -> Result<Timing, Reason> {
+    if h.magic != crate::frames::MAGIC {
+        return Err(Reason::BadMagic);
+    }
+    if h.version != crate::frames::PROTOCOL_VERSION {
+        return Err(Reason::WrongVersion);
+    }
+    if h.step < e.step {
+        return Ok(Timing::Late);
+    }
+    if h.step > e.step {
+        return Err(Reason::WrongStep);
+    }
+    // The answered input was published after the previous action (its `sent_ns` is what the
+    // answer carries in `answers_ns`), and the answer after that.
+    let plausible = h.answers_ns >= e.not_before_ns
+        && h.sent_ns >= e.not_before_ns
+        && h.sent_ns <= e.now_ns
+        && h.answers_ns <= h.sent_ns
+        && h.received_ns <= h.sent_ns;
+    if plausible {
+        Ok(Timing::Current)
+    } else {
+        Err(Reason::StaleTimestamp)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frames::{FrameKind, Role};
+
+    fn header(step: u64, sent: u64) -> FrameHeader {
+        let mut h = FrameHeader::new(Role::Td3, FrameKind::Td3, 1, step);
+        h.sent_ns = sent;
+        h.answers_ns = sent - 5;
+        h.received_ns = sent - 3;
+        h
+    }
+
+    #[test]
+    fn timing_cases() {
+        let e = Expect {
+            step: 10,
+            not_before_ns: 100,
+            now_ns: 1_000,
+        };
+        assert_eq!(check_timing(&header(10, 500), &e), Ok(Timing::Current));
+        let mut h = header(10, 500);
+        h.answers_ns = 0;
+        assert_eq!(check_timing(&h, &e), Err(Reason::StaleTimestamp));
+        assert_eq!(check_timing(&header(9, 500), &e), Ok(Timing::Late));
+        assert_eq!(check_timing(&header(11, 500), &e), Err(Reason::WrongStep));
+        assert_eq!(
+            check_timing(&header(10, 50), &e),
+            Err(Reason::StaleTimestamp)
+        );
+        assert_eq!(
+            check_timing(&header(10, 5_000), &e),
+            Err(Reason::StaleTimestamp)
+        );
+        let mut h = header(10, 500);
+        h.version = 9;
+        assert_eq!(check_timing(&h, &e), Err(Reason::WrongVersion));
+        for r in Reason::ALL {
+            assert!(!r.name().is_empty());
+        }
+    }
+}

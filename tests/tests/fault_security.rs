@@ -1,0 +1,191 @@
+//! A process of another run, or of another protocol version or frame type, can neither join nor
+//! inject into a run.
+
+mod fault_util;
+
+use copilot_orchestrator::scheme::Scheme;
+use copilot_orchestrator::supervised::{self, Fault, FaultKind};
+use copilot_shared::frames::{Frame, Role, StateFrame, Td3Frame};
+use copilot_shared::ipc::{self as cipc, Receiver, Sender};
+use copilot_shared::services::{self, RunName};
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Same size and alignment as `Td3Frame`, another protocol version's type name.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("CopilotTd3FrameV2")]
+#[repr(C)]
+struct Td3FrameV2 {
+    bytes: [u64; 9],
+}
+
+#[test]
+fn another_type_or_version_cannot_open_the_service() {
+    cipc::init();
+    let run = fault_util::run_name("sec-type");
+    let node = cipc::open_node(&run, Role::Orchestrator).unwrap();
+    let _rx = Receiver::<Td3Frame>::open(&node, &run, &services::TD3).unwrap();
+    assert_eq!(
+        std::mem::size_of::<Td3FrameV2>(),
+        std::mem::size_of::<Td3Frame>()
+    );
+    let rogue = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name = ServiceName::new(&run.service(&services::TD3)).unwrap();
+    let r = rogue
+        .service_builder(&name)
+        .publish_subscribe::<Td3FrameV2>()
+        .history_size(services::qos::HISTORY)
+        .subscriber_max_buffer_size(services::qos::SUBSCRIBER_BUFFER)
+        .max_publishers(services::qos::MAX_PUBLISHERS)
+        .max_subscribers(services::qos::MAX_SUBSCRIBERS)
+        .max_nodes(services::qos::MAX_NODES)
+        .open();
+    let Err(e) = r else {
+        panic!("a V2 frame type must not open a V1 service");
+    };
+    assert!(format!("{e:?}").contains("IncompatibleTypes"), "{e:?}");
+}
+
+#[test]
+fn another_runs_services_are_disjoint() {
+    let a = RunName::new("sec-a").unwrap();
+    let b = RunName::new("sec-b").unwrap();
+    for spec in services::ALL {
+        assert_ne!(a.service(&spec), b.service(&spec));
+    }
+    assert_ne!(a.run_id(), b.run_id());
+}
+
+/// Publishes forged TD3 answers into the run for every state it sees: another run's id, an
+/// unknown version, a bad magic, NaN, an out-of-range move, a future step, an answer to an
+/// input older than the step, in turn.
+fn injector(run: RunName, stop: Arc<AtomicBool>) -> u64 {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let states = Receiver::<StateFrame>::open(&node, &run, &services::STATE).unwrap();
+    let tx = Sender::<Td3Frame>::open(&node, &run, &services::TD3).unwrap();
+    let id = run.run_id();
+    let mut sent = 0u64;
+    let mut k = 0u64;
+    while !stop.load(Ordering::SeqCst) {
+        let mut steps = Vec::new();
+        states
+            .drain(|s| steps.push((s.header.step, s.header.sent_ns)))
+            .unwrap();
+        for (step, state_sent) in steps {
+            let m = copilot_shared::agent::MachineOutput {
+                action: copilot_shared::geometry::Move::Up,
+                proto: [0.0, 0.0, 1.0, 0.0],
+            };
+            let mut f = Td3Frame::new(id, step, &m);
+            // Plausible timestamps: only the forged field is wrong.
+            f.header.answers_ns = state_sent;
+            f.header.received_ns = state_sent;
+            match k % 7 {
+                0 => f.header.run_id = copilot_shared::services::run_id("another-run"),
+                1 => f.header.version = 2,
+                2 => f.header.magic = 0,
+                3 => f.proto[1] = f32::NAN,
+                4 => f.action = 9,
+                5 => f.header_mut().step = step + 5,
+                _ => f.header.answers_ns = 1,
+            }
+            k += 1;
+            tx.send(f).unwrap();
+            sent += 1;
+        }
+        let _ = states
+            .listener()
+            .timed_wait(|_| {}, std::time::Duration::from_millis(20));
+    }
+    sent
+}
+
+#[test]
+fn forged_frames_are_rejected_by_reason_and_never_executed() {
+    let steps = 400;
+    let mut s = fault_util::spec("sec-inject", Scheme::CoFb, steps);
+    let run = s.run.clone();
+    // The real TD3 dies early and stays down: from then on every TD3 frame is forged.
+    s.faults = s
+        .faults
+        .with_restart(copilot_orchestrator::supervisor::RestartPolicy::Never);
+    s.schedule.push(Fault {
+        role: Role::Td3,
+        step: 10,
+        kind: FaultKind::Kill,
+    });
+    let stop = Arc::new(AtomicBool::new(false));
+    let (r2, s2) = (run.clone(), stop.clone());
+    let inj = std::thread::spawn(move || injector(r2, s2));
+    let r = supervised::run(s).expect("run");
+    stop.store(true, Ordering::SeqCst);
+    let sent = inj.join().unwrap();
+    assert!(sent > 100, "injector sent {sent}");
+    let td3 = r.malformed.get("td3").cloned().unwrap_or_default();
+    for reason in [
+        "wrong-run",
+        "wrong-version",
+        "bad-magic",
+        "not-finite",
+        "out-of-range",
+        "wrong-step",
+        "stale-timestamp",
+    ] {
+        assert!(
+            td3.get(reason).copied().unwrap_or(0) > 0,
+            "{reason}: {td3:?}"
+        );
+    }
+    // Not one step after the kill used a TD3 answer: every one is degraded with TD3 missing.
+    let missing = r.degraded_by.get("td3:dead").copied().unwrap_or(0);
+    assert!(
+        missing >= steps - 10,
+        "td3 missing on {missing} steps: {:?}",
+        r.degraded_by
+    );
+}
+
+#[test]
+fn shared_memory_and_registry_files_are_private_to_the_user() {
+    use std::os::unix::fs::MetadataExt;
+    cipc::init();
+    let run = fault_util::run_name("sec-perm");
+    let node = cipc::open_node(&run, Role::Orchestrator).unwrap();
+    let _tx = Sender::<Td3Frame>::open(&node, &run, &services::TD3).unwrap();
+    let _rx = Receiver::<Td3Frame>::open(&node, &run, &services::TD3).unwrap();
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc_geteuid() };
+    let mut seen = 0;
+    let mut open_to_others = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2/services", "/tmp/iceoryx2/nodes"] {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if !name.starts_with("iox2_") {
+                continue;
+            }
+            let Ok(m) = e.metadata() else { continue };
+            if m.uid() != uid || !m.is_file() {
+                continue;
+            }
+            seen += 1;
+            // The per-prefix 16-byte management file is shared by design (see DESIGN.md).
+            if m.mode() & 0o077 != 0 && !name.ends_with(".global_mgmt") {
+                open_to_others.push(format!("{dir}/{name} {:o}", m.mode() & 0o777));
+            }
+        }
+    }
+    assert!(seen > 0, "no iceoryx2 files found");
+    assert!(open_to_others.is_empty(), "{open_to_others:?}");
+}
+
+extern "C" {
+    #[link_name = "geteuid"]
+    fn libc_geteuid() -> u32;
+}

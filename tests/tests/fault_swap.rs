@@ -1,0 +1,68 @@
+//! Live swap: replace the TD3 role's process through the control channel during a run; the
+//! other processes keep running and no step is lost.
+
+mod fault_util;
+
+use copilot_orchestrator::control;
+use copilot_orchestrator::scheme::Scheme;
+use copilot_orchestrator::supervised;
+use copilot_shared::frames::Role;
+
+#[test]
+fn swap_td3_during_a_run() {
+    let mut s = fault_util::spec("swap", Scheme::CoFb, 600);
+    s.rate_hz = Some(400.0);
+    s.control = true;
+    let run = s.run.clone();
+    let h = std::thread::spawn(move || supervised::run(s));
+    // The control service exists once the orchestrator is up; ask until it answers.
+    let argv: Vec<String> = [
+        fault_util::bin("copilot-td3"),
+        "--run".into(),
+        run.as_str().into(),
+        "--policy".into(),
+        "random".into(),
+    ]
+    .to_vec();
+    let mut answer = Err(String::new());
+    for _ in 0..50 {
+        match control::request_swap(&run, Role::Td3, &argv, std::time::Duration::from_secs(2)) {
+            Ok(m) => {
+                answer = Ok(m);
+                break;
+            }
+            Err(e) => {
+                answer = Err(e.to_string());
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        }
+    }
+    let msg = answer.expect("the orchestrator answers the swap");
+    assert!(msg.contains("td3 replaced"), "{msg}");
+    let r = h.join().unwrap().expect("run");
+    assert_eq!(r.swaps, 1);
+    assert_eq!(r.steps_done, 600);
+    assert_eq!((r.lost_steps, r.duplicated_steps), (0, 0));
+    let swap_step = r
+        .events
+        .iter()
+        .find(|e| e.kind == "swap")
+        .map(|e| e.step)
+        .expect("swap event");
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.kind == "back-in-loop" && e.role == Some(Role::Td3) && e.step >= swap_step));
+    // Only TD3 was (re)started: the others kept their first process.
+    let spawned: Vec<_> = r.events.iter().filter(|e| e.kind == "spawned").collect();
+    assert_eq!(spawned.len(), 5, "{spawned:?}");
+    // A request for another run, or with a garbled command, is refused.
+    let other = copilot_shared::services::RunName::new("swap-nobody").unwrap();
+    assert!(control::request_swap(
+        &other,
+        Role::Td3,
+        &argv,
+        std::time::Duration::from_millis(200)
+    )
+    .is_err());
+}

@@ -1,0 +1,126 @@
+//! Helpers of the fault-tolerance tests: the role binaries, run names, a run spec.
+
+#![allow(dead_code)]
+
+use copilot_orchestrator::fault_config::FaultConfig;
+use copilot_orchestrator::scheme::Scheme;
+use copilot_orchestrator::supervised::{default_commands, RunSpec};
+use copilot_shared::services::RunName;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::OnceLock;
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// A run name no other test or test process uses.
+pub fn run_name(test: &str) -> RunName {
+    RunName::new(&format!(
+        "f{}-{}-{}",
+        std::process::id(),
+        test,
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    ))
+    .expect("valid run name")
+}
+
+/// target/<profile>/, with the role binaries built (once per test process).
+pub fn bin_dir() -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        let dir = exe
+            .parent()
+            .and_then(|d| d.parent())
+            .expect("target/<profile> directory")
+            .to_path_buf();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args([
+            "build",
+            "-p",
+            "copilot-env",
+            "-p",
+            "copilot-human",
+            "-p",
+            "copilot-td3",
+        ]);
+        cmd.args(["-p", "copilot-blocker", "--bins"]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        if let Some(target) = dir.parent() {
+            cmd.env("CARGO_TARGET_DIR", target);
+        }
+        let st = cmd
+            .status()
+            .expect("running cargo build for the role binaries");
+        assert!(st.success(), "building the role binaries failed");
+        dir
+    })
+    .clone()
+}
+
+pub fn bin(name: &str) -> String {
+    bin_dir().join(name).display().to_string()
+}
+
+/// A lockstep run of the shipped binaries with the chaos fault settings.
+pub fn spec(test: &str, scheme: Scheme, steps: u64) -> RunSpec {
+    let mut s = RunSpec::new(run_name(test), scheme, steps);
+    s.commands = default_commands(&bin_dir(), "visible");
+    s.faults = FaultConfig::load(&repo().join("config/faults/chaos.toml")).expect("chaos.toml");
+    s.tree.blocker_missing = s.faults.blocker_missing;
+    s
+}
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Children of this process that are zombies (exited, not reaped).
+pub fn zombie_children() -> Vec<i32> {
+    let me = std::process::id() as i32;
+    let mut out = Vec::new();
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in rd.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        let Some((_, rest)) = stat.rsplit_once(") ") else {
+            continue;
+        };
+        let mut f = rest.split_whitespace();
+        let state = f.next().unwrap_or("");
+        let ppid: i32 = f.next().and_then(|p| p.parse().ok()).unwrap_or(0);
+        if ppid == me && state == "Z" {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// iceoryx2 services and nodes still registered under the run's prefix.
+pub fn leftovers(run: &RunName) -> (Vec<String>, Vec<String>) {
+    use iceoryx2::prelude::*;
+    let prefix = run.prefix();
+    let mut services = Vec::new();
+    let _ = ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().as_str().to_string();
+        if name.starts_with(&prefix) {
+            services.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    let nodes = copilot_orchestrator::liveness::list_run_nodes(run)
+        .expect("listing nodes")
+        .into_iter()
+        .map(|n| format!("{} (pid {}, alive {})", n.name, n.pid, n.alive))
+        .collect();
+    (services, nodes)
+}

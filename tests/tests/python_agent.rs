@@ -1,0 +1,114 @@
+//! The TD3 role played by a Python process (scripts/agents/td3_agent.py, PyPI iceoryx2==0.10.0,
+//! frames from docs/PROTOCOL.md): it passes the conformance suite, runs in the loop, is seen
+//! dead when SIGKILLed, and is restarted.
+//!
+//! Needs the pinned virtual environment (scripts/test.sh creates it at
+//! ${COPILOT_VENV:-$HOME/.cache/copilot/venv}); COPILOT_SKIP_PY=1 skips these tests.
+
+mod fault_util;
+
+use copilot_orchestrator::conformance::{self, Options};
+use copilot_orchestrator::scheme::Scheme;
+use copilot_orchestrator::supervised::{self, Fault, FaultKind, RoleCommand};
+use copilot_shared::frames::Role;
+use std::path::PathBuf;
+use std::process::Command;
+
+/// The venv's python with iceoryx2 importable, or None when skipped.
+fn python() -> Option<String> {
+    if std::env::var("COPILOT_SKIP_PY").is_ok_and(|v| v == "1") {
+        eprintln!("COPILOT_SKIP_PY=1: Python agent tests skipped");
+        return None;
+    }
+    let venv = std::env::var("COPILOT_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| {
+            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
+        });
+    let py = venv.join("bin/python");
+    let ok = Command::new(&py)
+        .args([
+            "-c",
+            "import iceoryx2, importlib.metadata as m; assert m.version('iceoryx2') == '0.10.0'",
+        ])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "{} has no iceoryx2==0.10.0: run scripts/test.sh (it creates the venv), set COPILOT_VENV, or COPILOT_SKIP_PY=1 to skip",
+        py.display()
+    );
+    Some(py.display().to_string())
+}
+
+fn agent() -> String {
+    fault_util::repo()
+        .join("scripts/agents/td3_agent.py")
+        .display()
+        .to_string()
+}
+
+#[test]
+fn python_td3_agent_passes_the_conformance_suite() {
+    let Some(py) = python() else { return };
+    let mut o = Options::new(
+        Role::Td3,
+        vec![py, agent()],
+        fault_util::run_name("py-conf"),
+    );
+    o.steps = 15;
+    let r = conformance::run(&o);
+    let failed: Vec<_> = r.checks.iter().filter(|c| !c.passed).collect();
+    assert!(r.passed(), "{failed:?}");
+}
+
+#[test]
+fn python_td3_agent_in_the_loop_survives_a_kill() {
+    let Some(py) = python() else { return };
+    let mut s = fault_util::spec("py-loop", Scheme::Td3, 400);
+    s.commands.insert(
+        Role::Td3,
+        RoleCommand::new(py, &[&agent(), "--run", "{run}", "--policy", "oracle"]),
+    );
+    s.schedule.push(Fault {
+        role: Role::Td3,
+        step: 150,
+        kind: FaultKind::Kill,
+    });
+    let r = supervised::run(s).expect("run");
+    assert_eq!(r.steps_done, 400);
+    assert_eq!((r.lost_steps, r.duplicated_steps), (0, 0));
+    let f = &r.faults[0];
+    assert_eq!(f.how_detected, "pidfd", "{f:?}");
+    assert!(f.back_in_loop_us.is_some(), "{f:?}");
+    assert_eq!(r.restarts.get("td3"), Some(&1));
+    // With the oracle in the TD3 role and the visible target, the TD3 scheme keeps approaching.
+    assert!(r.metrics.visible > 0, "{:?}", r.metrics);
+    assert!(r.malformed.is_empty(), "{:?}", r.malformed);
+}
+
+#[test]
+fn python_frame_layout_matches_rust() {
+    use copilot_shared::frames::{ObservationFrame, Td3Frame};
+    use std::mem::{offset_of, size_of};
+    let Some(py) = python() else { return };
+    let dir = fault_util::repo().join("scripts/agents");
+    let out = Command::new(py)
+        .current_dir(&dir)
+        .args([
+            "-c",
+            "import td3_agent as a, json; print(json.dumps(a.layout()))",
+        ])
+        .output()
+        .expect("running python");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let o = &v["ObservationFrame"];
+    assert_eq!(o[0], size_of::<ObservationFrame>());
+    assert_eq!(o[1], offset_of!(ObservationFrame, reward));
+    assert_eq!(o[2], offset_of!(ObservationFrame, episode));
+    let t = &v["Td3Frame"];
+    assert_eq!(t[0], size_of::<Td3Frame>());
+    assert_eq!(t[1], offset_of!(Td3Frame, action));
+    assert_eq!(t[2], offset_of!(Td3Frame, proto));
+}
