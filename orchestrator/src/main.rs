@@ -18,6 +18,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Decode EEG subjects with 10-fold CV and write calibration artifacts (or --inspect one).
+    Calibrate(cli::calibrate::CalibrateArgs),
     /// Run one scheme in-process with the built-in agents and print the paper's metrics.
     Eval(cli::eval::EvalArgs),
     /// Run a scheme while killing, stopping or terminating its role processes.
@@ -40,6 +42,7 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Chaos(a) => cli::chaos::run(a),
         Command::Conformance(a) => cli::conformance::run(a),

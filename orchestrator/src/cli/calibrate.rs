@@ -1,0 +1,390 @@
+//! `copilot calibrate`: decode one or more subjects with 10-fold CV and write one calibration
+//! artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
+//! an artifact.
+
+use super::output::write_json;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use copilot_human::calibration::{calibrate, Calibration, Provenance};
+use copilot_human::cv::DecoderConfig;
+use copilot_human::io::{bci2a, eegmmidb, kaya};
+use copilot_human::lda::Solver;
+use copilot_human::synthetic::{self, Preset};
+use copilot_human::Trials;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Dataset {
+    /// The embedded synthetic motor-imagery generator (no files needed).
+    Synthetic,
+    /// Kaya et al. 2018 HaLT `.mat` files.
+    Kaya,
+    /// BCI Competition IV 2a `.gdf` files.
+    Bci2a,
+    /// PhysioNet EEGMMIDB EDF+ runs.
+    Eegmmidb,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PresetArg {
+    Kaya,
+    Bci2a,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SolverArg {
+    /// scikit-learn's svd solver (default; the paper's).
+    Svd,
+    /// lsqr with Ledoit-Wolf shrinkage.
+    LsqrLw,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SessionArg {
+    Training,
+    Evaluation,
+}
+
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Dataset to calibrate from.
+    #[arg(long, value_enum, required_unless_present = "inspect")]
+    pub dataset: Option<Dataset>,
+    /// Synthetic preset (only with --dataset synthetic).
+    #[arg(long, value_enum, default_value_t = PresetArg::Kaya)]
+    pub preset: PresetArg,
+    /// Recording location: kaya: a .mat file or a folder of them (subject n = n-th file by
+    /// name); bci2a: a folder with A0nT.gdf / A0nE.gdf (+ A0nE.mat) or one .gdf file;
+    /// eegmmidb: a subject folder (S001) or a folder of subject folders.
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// BCI IV 2a session.
+    #[arg(long, value_enum, default_value_t = SessionArg::Training)]
+    pub session: SessionArg,
+    /// Comma-separated subject numbers (1-based); default: all.
+    #[arg(long, value_delimiter = ',')]
+    pub subjects: Option<Vec<u32>>,
+    /// Seed of the fold assignment (and of the synthetic data).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// LDA solver.
+    #[arg(long, value_enum, default_value_t = SolverArg::Svd)]
+    pub solver: SolverArg,
+    /// Cross-validation folds.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(2..=1000))]
+    pub folds: u32,
+    /// Folder for the artifacts (one `<dataset>-sNN.calb` per subject).
+    #[arg(long, required_unless_present = "inspect")]
+    pub out: Option<PathBuf>,
+    /// Also write the accuracy table (or the inspected summary) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Print a summary of an existing artifact instead of calibrating.
+    #[arg(long, conflicts_with_all = ["dataset", "out"])]
+    pub inspect: Option<PathBuf>,
+}
+
+/// One subject to load: its number, a label for files, and how to get its trials.
+struct Job {
+    subject: u32,
+    files: Vec<PathBuf>,
+}
+
+fn sorted_entries(dir: &Path, keep: impl Fn(&Path) -> bool) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| keep(p))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+fn has_ext(p: &Path, ext: &str) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext))
+}
+
+/// Subject number from a name like `S001` or `A03T.gdf`.
+fn number_in(p: &Path) -> Option<u32> {
+    let name = p.file_stem()?.to_str()?;
+    let digits: String = name
+        .chars()
+        .skip_while(|c| !c.is_ascii_digit())
+        .take_while(|c| c.is_ascii_digit())
+        .collect();
+    digits.parse().ok()
+}
+
+fn need_path(a: &CalibrateArgs, what: &str) -> Result<PathBuf> {
+    match &a.path {
+        Some(p) if p.exists() => Ok(p.clone()),
+        Some(p) => bail!("--path {}: no such file or folder", p.display()),
+        None => bail!("--dataset {what} needs --path: where the recordings are"),
+    }
+}
+
+fn jobs(a: &CalibrateArgs, dataset: Dataset) -> Result<Vec<Job>> {
+    let all: Vec<Job> = match dataset {
+        Dataset::Synthetic => {
+            let n = preset(a).info().n_subjects as u32;
+            (1..=n)
+                .map(|subject| Job {
+                    subject,
+                    files: vec![],
+                })
+                .collect()
+        }
+        Dataset::Kaya => {
+            let p = need_path(a, "kaya")?;
+            let files = if p.is_dir() {
+                sorted_entries(&p, |f| has_ext(f, "mat"))?
+            } else {
+                vec![p.clone()]
+            };
+            if files.is_empty() {
+                bail!("{}: no .mat files", p.display());
+            }
+            files
+                .into_iter()
+                .enumerate()
+                .map(|(i, f)| Job {
+                    subject: i as u32 + 1,
+                    files: vec![f],
+                })
+                .collect()
+        }
+        Dataset::Bci2a => {
+            let p = need_path(a, "bci2a")?;
+            let letter = match a.session {
+                SessionArg::Training => "T",
+                SessionArg::Evaluation => "E",
+            };
+            if p.is_dir() {
+                let files = sorted_entries(&p, |f| {
+                    has_ext(f, "gdf")
+                        && f.file_stem()
+                            .and_then(|s| s.to_str())
+                            .is_some_and(|s| s.ends_with(letter))
+                })?;
+                if files.is_empty() {
+                    bail!("{}: no A0n{letter}.gdf files", p.display());
+                }
+                files
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, f)| Job {
+                        subject: number_in(&f).unwrap_or(i as u32 + 1),
+                        files: vec![f],
+                    })
+                    .collect()
+            } else {
+                vec![Job {
+                    subject: number_in(&p).unwrap_or(1),
+                    files: vec![p],
+                }]
+            }
+        }
+        Dataset::Eegmmidb => {
+            let p = need_path(a, "eegmmidb")?;
+            if !p.is_dir() {
+                bail!(
+                    "--path {}: give a subject folder (e.g. S001) or a folder of them",
+                    p.display()
+                );
+            }
+            let is_subject = eegmmidb::run_file(&p, 4).is_ok();
+            let dirs = if is_subject {
+                vec![p]
+            } else {
+                sorted_entries(&p, |d| d.is_dir() && eegmmidb::run_file(d, 4).is_ok())?
+            };
+            if dirs.is_empty() {
+                bail!(
+                    "{}: no EEGMMIDB subject folders (with an ...R04.edf run)",
+                    a.path.as_deref().unwrap_or(Path::new("")).display()
+                );
+            }
+            dirs.into_iter()
+                .enumerate()
+                .map(|(i, d)| Job {
+                    subject: number_in(&d).unwrap_or(i as u32 + 1),
+                    files: vec![d],
+                })
+                .collect()
+        }
+    };
+    match &a.subjects {
+        None => Ok(all),
+        Some(want) => {
+            let mut out = Vec::new();
+            for &s in want {
+                match all.iter().position(|j| j.subject == s) {
+                    Some(i) => out.push(Job {
+                        subject: s,
+                        files: all[i].files.clone(),
+                    }),
+                    None => bail!(
+                        "--subjects: subject {s} not available; have {}",
+                        all.iter()
+                            .map(|j| j.subject.to_string())
+                            .collect::<Vec<_>>()
+                            .join(",")
+                    ),
+                }
+            }
+            Ok(out)
+        }
+    }
+}
+
+fn preset(a: &CalibrateArgs) -> Preset {
+    match a.preset {
+        PresetArg::Kaya => Preset::Kaya,
+        PresetArg::Bci2a => Preset::Bci2a,
+    }
+}
+
+fn dataset_name(a: &CalibrateArgs, d: Dataset) -> String {
+    match d {
+        Dataset::Synthetic => format!("synthetic-{}", preset(a).name()),
+        Dataset::Kaya => "kaya".into(),
+        Dataset::Bci2a => "bci2a".into(),
+        Dataset::Eegmmidb => "eegmmidb".into(),
+    }
+}
+
+fn class_names(a: &CalibrateArgs, d: Dataset) -> Vec<String> {
+    let names: [&str; 4] = match d {
+        Dataset::Synthetic => preset(a).info().class_names,
+        Dataset::Kaya => ["left hand", "right hand", "left leg", "right leg"],
+        Dataset::Bci2a => ["left hand", "right hand", "tongue", "feet"],
+        Dataset::Eegmmidb => ["left fist", "right fist", "both fists", "both feet"],
+    };
+    names.iter().map(|s| s.to_string()).collect()
+}
+
+fn load(a: &CalibrateArgs, d: Dataset, job: &Job) -> Result<Trials> {
+    let file = job.files.first();
+    let t = match (d, file) {
+        (Dataset::Synthetic, _) => synthetic::generate(preset(a), job.subject, a.seed),
+        (Dataset::Kaya, Some(f)) => kaya::read_file(f)?,
+        (Dataset::Bci2a, Some(f)) => {
+            let session = match a.session {
+                SessionArg::Training => bci2a::Session::Training,
+                SessionArg::Evaluation => bci2a::Session::Evaluation,
+            };
+            bci2a::read_subject(f, session, bci2a::DEFAULT_WINDOW)?
+        }
+        (Dataset::Eegmmidb, Some(f)) => eegmmidb::read_subject(f)?,
+        (_, None) => bail!("subject {}: no file to read", job.subject),
+    };
+    Ok(t)
+}
+
+pub fn run(a: CalibrateArgs) -> Result<()> {
+    if let Some(f) = &a.inspect {
+        let c = Calibration::load(f)?;
+        print!("{}", c.describe());
+        if let Some(p) = &a.json {
+            write_json(
+                p,
+                &serde_json::json!({
+                    "file": f.display().to_string(),
+                    "provenance": c.provenance, "seed": c.seed, "channels": c.channels,
+                    "fs": c.fs, "n_samples": c.n_samples, "software_version": c.software_version,
+                    "solver": c.decoder.solver.name(), "folds": c.decoder.folds,
+                    "summary": c.summary,
+                }),
+            )?;
+        }
+        return Ok(());
+    }
+    let (Some(dataset), Some(out)) = (a.dataset, a.out.clone()) else {
+        bail!("give --dataset and --out, or --inspect FILE");
+    };
+    let cfg = DecoderConfig {
+        solver: match a.solver {
+            SolverArg::Svd => Solver::Svd,
+            SolverArg::LsqrLw => Solver::LsqrLedoitWolf,
+        },
+        folds: a.folds as usize,
+    };
+    let jobs = jobs(&a, dataset)?;
+    let name = dataset_name(&a, dataset);
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let bar = ProgressBar::new(jobs.len() as u64);
+    if let Ok(style) = ProgressStyle::with_template(
+        "{bar:30} {pos}/{len} subjects, {elapsed} elapsed, ETA {eta} {msg}",
+    ) {
+        bar.set_style(style);
+    }
+    let mut rows = Vec::new();
+    for job in &jobs {
+        bar.set_message(format!("subject {}", job.subject));
+        let t0 = Instant::now();
+        let trials =
+            load(&a, dataset, job).with_context(|| format!("{name} subject {}", job.subject))?;
+        let prov = Provenance {
+            dataset: name.clone(),
+            subject: job.subject,
+            files: job.files.iter().map(|f| f.display().to_string()).collect(),
+            class_names: class_names(&a, dataset),
+        };
+        let cal = calibrate(&trials, &cfg, a.seed, prov)
+            .with_context(|| format!("{name} subject {}", job.subject))?;
+        let file = out.join(format!("{name}-s{:02}.calb", job.subject));
+        cal.save(&file)?;
+        let secs = t0.elapsed().as_secs_f64();
+        rows.push((job.subject, file, cal.summary, secs));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!(
+        "{name}: {} subject(s), LDA {}, {} folds, seed {}",
+        rows.len(),
+        cfg.solver.name(),
+        cfg.folds,
+        a.seed
+    );
+    println!("  subject  trials     FC     BP  fused  seconds  artifact");
+    let n = rows.len().max(1) as f64;
+    let (mut mfc, mut mbp, mut mfu) = (0.0, 0.0, 0.0);
+    for (s, f, sum, secs) in &rows {
+        println!(
+            "  {s:>7}  {:>6}  {:.3}  {:.3}  {:.3}  {secs:>7.2}  {}",
+            sum.n_trials,
+            sum.fc,
+            sum.bp,
+            sum.fused,
+            f.display()
+        );
+        mfc += sum.fc / n;
+        mbp += sum.bp / n;
+        mfu += sum.fused / n;
+    }
+    println!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
+    if let Some(p) = &a.json {
+        let subjects: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|(s, f, sum, secs)| {
+                serde_json::json!({
+                    "subject": s, "artifact": f.display().to_string(), "n_trials": sum.n_trials,
+                    "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": secs,
+                })
+            })
+            .collect();
+        write_json(
+            p,
+            &serde_json::json!({
+                "dataset": name, "seed": a.seed, "solver": cfg.solver.name(), "folds": cfg.folds,
+                "subjects": subjects,
+                "mean": {"fc": mfc, "bp": mbp, "fused": mfu},
+            }),
+        )?;
+    }
+    Ok(())
+}
