@@ -201,7 +201,9 @@ impl<'a> MatArray<'a> {
         match self {
             MatArray::Char { dims, chars } => {
                 let rows = dims.first().copied().unwrap_or(0);
-                if rows <= 1 {
+                // Dimensions that do not tile the characters (possible in a corrupt file)
+                // yield the characters as one line rather than a huge list of empty rows.
+                if rows <= 1 || !chars.len().is_multiple_of(rows) || chars.len() < rows {
                     return Some(chars.iter().collect());
                 }
                 let cols = chars.len() / rows;
@@ -504,6 +506,12 @@ impl<'p> Parser<'p> {
                         return Err(self.fmt(format!("{inner}: char data of element type {other}")))
                     }
                 };
+                if chars.len() > count {
+                    return Err(self.fmt(format!(
+                        "{inner}: char array of dimensions {dims:?} holds {} characters",
+                        chars.len()
+                    )));
+                }
                 MatArray::Char { dims, chars }
             }
             c if (MX_DOUBLE..=MX_UINT64).contains(&c) => {

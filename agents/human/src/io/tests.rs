@@ -121,6 +121,22 @@ fn mat5_header_errors_are_clear() {
     assert!(e.to_string().contains("test.bin"), "{e}");
 }
 
+#[test]
+fn mat5_char_dims_larger_than_the_text_are_refused() {
+    // Regression (found by cargo-fuzz, mat_kaya): a char array claiming 2^30 rows made
+    // `as_text` build a 2^30-entry list.
+    let mut bytes = mat5_writer::write(&[("s", MatValue::Str("ab".into()))], false);
+    bytes[160..164].copy_from_slice(&(1i32 << 30).to_le_bytes());
+    assert!(mat5::parse(&bytes, src()).is_ok());
+    let vars = mat5::parse(&bytes, src()).unwrap();
+    assert_eq!(mat5::find(&vars, "s").unwrap().as_text().unwrap(), "ab");
+    bytes[160..164].copy_from_slice(&0i32.to_le_bytes());
+    let e = mat5::parse(&bytes, src()).unwrap_err();
+    assert!(e.to_string().contains("holds 2 characters"), "{e}");
+    let oom = include_bytes!("testdata/fuzz-mat-kaya-oom-5568927e.mat");
+    let _ = kaya::from_bytes(oom, src());
+}
+
 // ---------------------------------------------------------------- Kaya
 
 /// A Kaya-layout file: `marker` per sample, channel c's sample s = c * 1000 + s.
