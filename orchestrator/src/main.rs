@@ -22,6 +22,15 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Run one scheme in-process with the built-in agents and print the paper's metrics.
     Eval(cli::eval::EvalArgs),
+    /// Run one scheme with the environment and the three agents as processes over iceoryx2.
+    Run(cli::run::RunArgs),
+    /// Print the metrics, deadline misses and latency of a recorded run.
+    Report(cli::report::ReportArgs),
+    /// Re-decide every recorded step and confirm the recorded decisions.
+    Replay(cli::replay::ReplayArgs),
+    /// One role process of the Unix-domain-socket latency baseline (`run --transport uds`).
+    #[command(hide = true)]
+    UdsRole(cli::run::UdsRoleArgs),
     /// Run a scheme while killing, stopping or terminating its role processes.
     Chaos(cli::chaos::ChaosArgs),
     /// Check that an implementation of a role can join a run (pass/fail per check).
@@ -44,6 +53,10 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Eval(a) => cli::eval::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Report(a) => cli::report::run(a),
+        Command::Replay(a) => cli::replay::run(a),
+        Command::UdsRole(a) => cli::run::uds_role(a),
         Command::Chaos(a) => cli::chaos::run(a),
         Command::Conformance(a) => cli::conformance::run(a),
         Command::Swap(a) => cli::swap::run(a),

@@ -5,5 +5,8 @@ pub mod chaos;
 pub mod conformance;
 pub mod eval;
 pub mod output;
+pub mod replay;
+pub mod report;
+pub mod run;
 pub mod swap;
 pub mod reproduce;

@@ -61,6 +61,68 @@ pub struct RunArgs {
     /// Also write metrics and latency as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// iceoryx2 (the runtime), or uds: the latency baseline over Unix domain sockets (lockstep,
+    /// built-in agents, no launch file, no run file).
+    #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
+    pub transport: Transport,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    Iceoryx2,
+    Uds,
+}
+
+/// `copilot uds-role`: one role process of the UDS baseline.
+#[derive(Debug, Args)]
+pub struct UdsRoleArgs {
+    #[arg(long)]
+    pub role: copilot_shared::frames::Role,
+    #[arg(long)]
+    pub dir: PathBuf,
+    #[arg(long, default_value = "invisible")]
+    pub env: EnvVariant,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn uds_role(a: UdsRoleArgs) -> Result<()> {
+    copilot_orchestrator::uds::role_main(a.role, &a.dir, EnvConfig::new(a.env), a.seed)
+        .map_err(anyhow::Error::msg)
+}
+
+fn run_uds(a: &RunArgs, run: &RunName) -> Result<runtime::RunOutcome> {
+    if a.rate.is_some() {
+        bail!("--transport uds runs lockstep only: drop --rate");
+    }
+    let dir = std::env::temp_dir().join(format!("copilot-uds-{run}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let exe = std::env::current_exe().context("locating the copilot executable")?;
+    let mut children = Vec::new();
+    let result = copilot_orchestrator::uds::orchestrate(
+        &dir,
+        a.scheme,
+        &TreeConfig::default(),
+        a.steps,
+        &mut || {
+            for role in ["env", "human", "td3", "blocker"] {
+                let c = std::process::Command::new(&exe)
+                    .args(["uds-role", "--role", role, "--dir"])
+                    .arg(&dir)
+                    .args(["--env", a.env.name(), "--seed", &a.seed.to_string()])
+                    .spawn()
+                    .map_err(|e| format!("starting the uds {role}: {e}"))?;
+                children.push(c);
+            }
+            Ok(())
+        },
+    );
+    for c in children.iter_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    result.map_err(anyhow::Error::msg)
 }
 
 fn unix_ms() -> u64 {
@@ -76,6 +138,24 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(r) => r,
         None => RunName::new(&format!("r{}-{}", std::process::id(), unix_ms()))?,
     };
+    if a.transport == Transport::Uds {
+        let outcome = run_uds(&a, &run)?;
+        println!(
+            "{} over Unix domain sockets (baseline), {} steps, lockstep",
+            a.scheme.label(),
+            outcome.steps_run
+        );
+        print!("{}", outcome.latency.table());
+        if let Some(p) = &a.json {
+            let doc = serde_json::json!({
+                "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
+                "steps": outcome.steps_run, "latency": outcome.latency.json(),
+                "metrics": outcome.metrics,
+            });
+            write_json(p, &doc)?;
+        }
+        return Ok(());
+    }
     let mode = match a.rate {
         None => RunMode::Lockstep,
         Some(hz) => runtime::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))

@@ -1,0 +1,173 @@
+//! Process-level behaviour of the runtime: paced runs, clean shutdown of every role on SIGTERM,
+//! and no iceoryx2 resources of a run left behind.
+
+mod common;
+
+use copilot_orchestrator::recorder::read_all;
+use copilot_shared::ipc::nodes;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn files_under(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                files_under(&p, out);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+}
+
+/// Hashes (file stems) of the iceoryx2 services whose static config names this run.
+fn service_hashes(run: &str) -> Vec<String> {
+    let mut files = Vec::new();
+    files_under(Path::new("/tmp/iceoryx2/services"), &mut files);
+    files
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "service"))
+        .filter(|p| {
+            std::fs::read(p)
+                .map(|b| b.windows(run.len()).any(|w| w == run.as_bytes()))
+                .unwrap_or(false)
+        })
+        .filter_map(|p| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().trim_start_matches("iox2_").to_string())
+        })
+        .collect()
+}
+
+fn sleep_until<F: FnMut() -> bool>(timeout: Duration, mut cond: F) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    cond()
+}
+
+#[test]
+fn paced_run_leaves_no_iceoryx2_resources_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("paced.run");
+    let run = common::run_name("paced");
+    let prefix = format!("copilot/{run}/");
+    let mut child = common::copilot()
+        .args([
+            "run", "--rate", "200", "--steps", "400", "--run", &run, "--record",
+        ])
+        .arg(&path)
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    // While it runs: five nodes and fourteen services (seven pub-sub + their events).
+    let up = sleep_until(Duration::from_secs(20), || {
+        nodes::list(&prefix).map(|n| n.len() == 5).unwrap_or(false)
+    });
+    assert!(up, "the five nodes of the run never appeared");
+    let hashes = service_hashes(&run);
+    assert_eq!(hashes.len(), 14, "{hashes:?}");
+    assert!(child.wait().unwrap().success());
+
+    assert_eq!(nodes::list(&prefix).unwrap(), vec![]);
+    assert!(service_hashes(&run).is_empty());
+    let mut files = Vec::new();
+    files_under(Path::new("/dev/shm"), &mut files);
+    files_under(Path::new("/tmp/iceoryx2"), &mut files);
+    for f in files {
+        let name = f.to_string_lossy().to_string();
+        for h in &hashes {
+            assert!(!name.contains(h.as_str()), "stale iceoryx2 file {name}");
+        }
+    }
+
+    let f = read_all(&path).unwrap();
+    let s = f.summary.unwrap();
+    assert_eq!(s.steps_run, 400);
+    // Paced: every step after the first has a schedule, and the states follow it in order.
+    for w in f.steps.windows(2).skip(1) {
+        assert!(w[1].times.scheduled > w[0].times.scheduled);
+        assert_eq!(w[1].times.scheduled - w[0].times.scheduled, 5_000_000);
+    }
+}
+
+#[test]
+fn every_role_exits_cleanly_on_sigterm() {
+    let bins = common::bin_dir();
+    for (bin, extra) in [
+        ("copilot-env", vec![]),
+        ("copilot-human", vec!["--mode", "scripted"]),
+        ("copilot-td3", vec!["--policy", "random"]),
+        ("copilot-blocker", vec!["--model", "wall"]),
+    ] {
+        let run = common::run_name("sigterm");
+        let prefix = format!("copilot/{run}/");
+        let mut child = Command::new(bins.join(bin))
+            .args(["--run", &run])
+            .args(extra)
+            .spawn()
+            .unwrap();
+        let up = sleep_until(Duration::from_secs(10), || {
+            nodes::list(&prefix).map(|n| n.len() == 1).unwrap_or(false)
+        });
+        assert!(up, "{bin} never registered its node");
+        let st = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let exited = sleep_until(Duration::from_secs(3), || {
+            matches!(child.try_wait(), Ok(Some(_)))
+        });
+        assert!(exited, "{bin} ignored SIGTERM");
+        assert!(
+            child.wait().unwrap().success(),
+            "{bin} exited with an error"
+        );
+        // A clean exit removes the node; nothing is left for cleanup.
+        assert_eq!(nodes::list(&prefix).unwrap(), vec![], "{bin}");
+    }
+}
+
+#[test]
+fn a_bad_launch_command_fails_fast_with_a_named_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let launch = dir.path().join("launch.toml");
+    let bins = common::bin_dir();
+    let b = bins.display();
+    std::fs::write(
+        &launch,
+        format!(
+            r#"[roles.env]
+command = ["{b}/copilot-env", "--run", "{{run}}"]
+[roles.human]
+command = ["{b}/copilot-human", "--run", "{{run}}"]
+[roles.td3]
+command = ["{b}/copilot-td3", "--run", "{{run}}", "--policy", "no-such-policy"]
+[roles.blocker]
+command = ["{b}/copilot-blocker", "--run", "{{run}}"]
+"#
+        ),
+    )
+    .unwrap();
+    let run = common::run_name("badlaunch");
+    let t0 = Instant::now();
+    let out = common::copilot()
+        .args(["run", "--steps", "10", "--run", &run, "--launch"])
+        .arg(&launch)
+        .arg("--record")
+        .arg(dir.path().join("x.run"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("td3 process exited"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(10));
+    assert_eq!(nodes::list(&format!("copilot/{run}/")).unwrap(), vec![]);
+}
