@@ -3,10 +3,9 @@
 use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use copilot_orchestrator::study::agents::MachineSide;
 use copilot_orchestrator::study::report::{statistics_json, write_all};
 use copilot_orchestrator::study::subjects::{DatasetSource, RealDataset};
-use copilot_orchestrator::study::{run_study, StudyConfig};
+use copilot_orchestrator::study::{run_study, AgentChoice, StudyConfig};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -51,6 +50,20 @@ pub struct ReproduceArgs {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+    /// Agents: real (EEG human, TD3, learned blocker), real-dqn (the DQN control in the TD3
+    /// role), stand-in (scripted human, oracle, wall rule).
+    #[arg(long, value_enum, default_value_t = AgentsArg::Real)]
+    pub agents: AgentsArg,
+    /// Cache for calibrations and trained weights (default: <out>/cache).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AgentsArg {
+    Real,
+    RealDqn,
+    StandIn,
 }
 
 pub fn run(a: ReproduceArgs) -> Result<()> {
@@ -85,9 +98,14 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         out_dir: a.out.clone(),
         workers: usize::try_from(a.workers).unwrap_or(2),
         progress: !a.quiet,
+        agents: match a.agents {
+            AgentsArg::Real => AgentChoice::Real,
+            AgentsArg::RealDqn => AgentChoice::RealDqn,
+            AgentsArg::StandIn => AgentChoice::StandIn,
+        },
+        cache_dir: a.cache.clone().unwrap_or_else(|| a.out.join("cache")),
     };
-    let machine = MachineSide::stand_ins();
-    let res = run_study(&cfg, machine)?;
+    let res = run_study(&cfg)?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let written = write_all(&res, &a.out, &command, !a.quiet)
         .with_context(|| format!("writing the study outputs to {}", a.out.display()))?;

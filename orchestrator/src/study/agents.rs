@@ -3,25 +3,37 @@
 //! one variant and one match arm each. Every variant carries the label printed in every output,
 //! so a stand-in is never presented as the agent it stands in for.
 
+use super::StudyError;
+use copilot_blocker::BlockerNet;
 use copilot_env::{EnvVariant, OraclePolicy, WallBlocker};
-use copilot_human::ScriptedHuman;
+use copilot_human::{Calibration, ReplayHuman, ScriptedHuman};
 use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
-use serde::{Deserialize, Serialize};
+use copilot_td3::{DqnPolicy, Td3Policy};
+use std::sync::Arc;
 
 /// The human agent of one subject.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub enum HumanSpec {
     /// Stand-in: fixed-accuracy FC and BP decoders driven by the true intent (no EEG).
     Scripted { acc_fc: f64, acc_bp: f64 },
+    /// The EEG human: replays the subject's out-of-fold calibration outputs.
+    Replay(Arc<Calibration>),
 }
 
 impl HumanSpec {
-    pub fn build(&self, seed: u64) -> Box<dyn HumanAgent + Send> {
+    pub fn build(&self, seed: u64) -> Result<Box<dyn HumanAgent + Send>, StudyError> {
         match self {
             HumanSpec::Scripted { acc_fc, acc_bp } => {
-                Box::new(ScriptedHuman::new(*acc_fc, *acc_bp, seed))
+                Ok(Box::new(ScriptedHuman::new(*acc_fc, *acc_bp, seed)))
             }
+            HumanSpec::Replay(cal) => ReplayHuman::new(cal, seed)
+                .map(|h| Box::new(h) as Box<dyn HumanAgent + Send>)
+                .map_err(|e| StudyError::Unavailable(format!("replayed human: {e}"))),
         }
+    }
+
+    pub fn replay_kind() -> &'static str {
+        "EEG human (copilot_human::ReplayHuman: replays the subject's 10-fold out-of-fold FC/BP decoder outputs)"
     }
 
     /// What the report calls this agent.
@@ -30,6 +42,7 @@ impl HumanSpec {
             HumanSpec::Scripted { .. } => {
                 "scripted stand-in (fixed-accuracy FC/BP decoders, no EEG)"
             }
+            HumanSpec::Replay(_) => HumanSpec::replay_kind(),
         }
     }
 
@@ -39,16 +52,37 @@ impl HumanSpec {
 }
 
 /// The policy in the TD3 role, per environment variant.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub enum MachineSpec {
     /// Stand-in: the shortest-path oracle towards the visible target. It is not TD3.
     Oracle,
+    /// The trained TD3 actor of each variant.
+    Td3 {
+        visible: Box<Td3Policy>,
+        invisible: Box<Td3Policy>,
+    },
+    /// The Double-DQN control implementation of the TD3 role. It is not TD3.
+    Dqn {
+        visible: Box<DqnPolicy>,
+        invisible: Box<DqnPolicy>,
+    },
 }
 
 impl MachineSpec {
-    pub fn build(&self, _env: EnvVariant, _seed: u64) -> Box<dyn MachineAgent + Send> {
+    pub fn build(&self, env: EnvVariant, _seed: u64) -> Box<dyn MachineAgent + Send> {
+        let pick = |v: EnvVariant| v == EnvVariant::Visible;
         match self {
             MachineSpec::Oracle => Box::new(OraclePolicy),
+            MachineSpec::Td3 { visible, invisible } => Box::new(if pick(env) {
+                Td3Policy::clone(visible)
+            } else {
+                Td3Policy::clone(invisible)
+            }),
+            MachineSpec::Dqn { visible, invisible } => Box::new(if pick(env) {
+                DqnPolicy::clone(visible)
+            } else {
+                DqnPolicy::clone(invisible)
+            }),
         }
     }
 
@@ -57,6 +91,10 @@ impl MachineSpec {
             MachineSpec::Oracle => {
                 "oracle stand-in for the TD3 role (shortest path to the visible target; NOT TD3)"
             }
+            MachineSpec::Td3 { .. } => "TD3 (copilot_td3, trained per environment variant)",
+            MachineSpec::Dqn { .. } => {
+                "Double DQN control implementation in the TD3 role (copilot_td3::DqnPolicy; NOT TD3)"
+            }
         }
     }
 
@@ -64,6 +102,8 @@ impl MachineSpec {
     pub fn short(&self) -> &'static str {
         match self {
             MachineSpec::Oracle => "oracle",
+            MachineSpec::Td3 { .. } => "td3",
+            MachineSpec::Dqn { .. } => "dqn",
         }
     }
 
@@ -73,28 +113,42 @@ impl MachineSpec {
 }
 
 /// The blocker, per environment variant.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub enum BlockerSpec {
     /// Stand-in: the exact wall rule (a move is risky iff it crosses the boundary).
     Wall,
+    /// The learned blocker net of each variant.
+    Net {
+        visible: Box<BlockerNet>,
+        invisible: Box<BlockerNet>,
+    },
 }
 
 impl BlockerSpec {
-    pub fn build(&self, _env: EnvVariant) -> Box<dyn BlockerAgent + Send> {
+    pub fn build(&self, env: EnvVariant) -> Box<dyn BlockerAgent + Send> {
         match self {
             BlockerSpec::Wall => Box::new(WallBlocker),
+            BlockerSpec::Net { visible, invisible } => Box::new(if env == EnvVariant::Visible {
+                BlockerNet::clone(visible)
+            } else {
+                BlockerNet::clone(invisible)
+            }),
         }
     }
 
     pub fn kind(&self) -> &'static str {
         match self {
             BlockerSpec::Wall => "exact wall rule (stand-in for the learned blocker)",
+            BlockerSpec::Net { .. } => {
+                "learned blocker (copilot_blocker::BlockerNet, trained per environment variant)"
+            }
         }
     }
 
     pub fn short(&self) -> &'static str {
         match self {
             BlockerSpec::Wall => "wall-rule",
+            BlockerSpec::Net { .. } => "blocker-net",
         }
     }
 
@@ -104,7 +158,7 @@ impl BlockerSpec {
 }
 
 /// The machine side of a study: one TD3-role policy and one blocker for all subjects.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct MachineSide {
     pub machine: MachineSpec,
     pub blocker: BlockerSpec,

@@ -6,6 +6,7 @@
 
 pub mod agents;
 pub mod analysis;
+pub mod real;
 pub mod report;
 pub mod runner;
 pub mod scores;
@@ -41,6 +42,21 @@ pub struct StudyConfig {
     pub out_dir: PathBuf,
     pub workers: usize,
     pub progress: bool,
+    /// Which agents: the real ones (EEG human, TD3 or DQN, learned blocker) or the stand-ins.
+    pub agents: AgentChoice,
+    /// Where calibrations and trained weights are cached.
+    pub cache_dir: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentChoice {
+    /// EEG human (calibrated synthetic presets or recordings), TD3, learned blocker.
+    Real,
+    /// Real EEG human and learned blocker, the Double-DQN control in the TD3 role.
+    RealDqn,
+    /// Scripted human, oracle in the TD3 role, exact wall blocker.
+    StandIn,
 }
 
 impl StudyConfig {
@@ -61,7 +77,7 @@ impl StudyConfig {
 }
 
 /// One dataset's share of a study.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct DatasetResults {
     pub source: DatasetSource,
     pub subjects: Vec<Subject>,
@@ -76,7 +92,7 @@ pub struct PhaseTime {
     pub seconds: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct StudyResults {
     pub config: StudyConfig,
     pub machine: MachineSide,
@@ -112,20 +128,36 @@ pub fn bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
 }
 
 /// Run the whole study (without writing outputs; see [`report::write_all`]).
-pub fn run_study(cfg: &StudyConfig, machine: MachineSide) -> Result<StudyResults, StudyError> {
+pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
     cfg.validate()?;
     let mut timings = Vec::new();
     let t = Instant::now();
-    let pb = bar(cfg.progress, cfg.datasets.len() as u64, "calibrating");
     let mut all_subjects = Vec::new();
     for d in &cfg.datasets {
-        pb.set_message(d.name());
-        all_subjects.push(subjects::subjects(d, cfg.master_seed)?);
-        pb.inc(1);
+        all_subjects.push(match cfg.agents {
+            AgentChoice::StandIn => subjects::subjects(d, cfg.master_seed)?,
+            AgentChoice::Real | AgentChoice::RealDqn => real::eeg_subjects(
+                d,
+                cfg.master_seed,
+                &cfg.cache_dir,
+                cfg.workers,
+                cfg.progress,
+            )?,
+        });
     }
-    pb.finish();
     timings.push(PhaseTime {
         phase: "subjects and calibration".into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let t = Instant::now();
+    let choice = match cfg.agents {
+        AgentChoice::Real => real::MachineChoice::Td3,
+        AgentChoice::RealDqn => real::MachineChoice::Dqn,
+        AgentChoice::StandIn => real::MachineChoice::Oracle,
+    };
+    let machine = real::machine_side(choice, cfg.master_seed, &cfg.cache_dir, cfg.progress)?;
+    timings.push(PhaseTime {
+        phase: "TD3 role and blocker (train or load)".into(),
         seconds: t.elapsed().as_secs_f64(),
     });
 
@@ -189,4 +221,87 @@ pub fn run_study(cfg: &StudyConfig, machine: MachineSide) -> Result<StudyResults
         claims,
         timings,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(agents: AgentChoice, dir: &std::path::Path) -> StudyConfig {
+        StudyConfig {
+            datasets: vec![DatasetSource::SyntheticKaya, DatasetSource::SyntheticBci2a],
+            master_seed: 3,
+            seeds_per_subject: 1,
+            steps: 200,
+            out_dir: dir.to_path_buf(),
+            workers: 2,
+            progress: false,
+            agents,
+            cache_dir: dir.join("cache"),
+        }
+    }
+
+    #[test]
+    fn stand_in_study_writes_every_output_and_labels_its_agents() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = small(AgentChoice::StandIn, dir.path());
+        let res = run_study(&cfg).unwrap();
+        assert_eq!(res.datasets.len(), 2);
+        assert_eq!(res.datasets[0].rows.len(), 12 * 2 * 6);
+        assert_eq!(res.datasets[1].rows.len(), 9 * 2 * 8);
+        let files = report::write_all(&res, dir.path(), "test", false).unwrap();
+        for f in &files {
+            assert!(f.exists(), "{}", f.display());
+        }
+        let names: Vec<String> = files
+            .iter()
+            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        for n in [
+            "runs.csv",
+            "summary.csv",
+            "statistics.json",
+            "REPORT.md",
+            "metrics_kaya.png",
+            "pvalues_bci2a_invisible.svg",
+            "dindex_kaya.svg",
+            "correlation_bci2a.png",
+            "scores_kaya.png",
+        ] {
+            assert!(names.iter().any(|x| x == n), "{n} missing from {names:?}");
+        }
+        let report = std::fs::read_to_string(dir.path().join("REPORT.md")).unwrap();
+        assert!(report.contains("Stand-in agents"));
+        assert!(report.contains("NOT TD3"));
+        assert!(!report.contains("TD3 (copilot_td3"));
+        let tidy = std::fs::read_to_string(dir.path().join("summary.csv")).unwrap();
+        assert!(tidy.starts_with("dataset,subject,env,scheme,metric,value\n"));
+        // 21 subjects x 2 envs x schemes x metrics rows.
+        let rows = tidy.lines().count() - 1;
+        assert_eq!(rows, (12 * 6 + 9 * 8) * 2 * analysis::METRICS.len());
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("statistics.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(json["agents"]["td3_role_is_stand_in"], true);
+        assert_eq!(json["claims"].as_array().unwrap().len(), 7);
+        // Same seed, same numbers.
+        let again = run_study(&cfg).unwrap();
+        assert_eq!(report::runs_csv(&again), report::runs_csv(&res));
+    }
+
+    #[test]
+    fn bad_configuration_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = small(AgentChoice::StandIn, dir.path());
+        cfg.steps = 0;
+        assert!(matches!(run_study(&cfg), Err(StudyError::Config(_))));
+        let mut cfg = small(AgentChoice::Real, dir.path());
+        cfg.datasets = vec![DatasetSource::Files {
+            kind: subjects::RealDataset::Kaya,
+            path: dir.path().join("missing"),
+        }];
+        let e = run_study(&cfg).unwrap_err().to_string();
+        assert!(e.contains("missing"), "{e}");
+    }
 }

@@ -99,7 +99,7 @@ pub fn run_one(
         .get(job.subject)
         .ok_or_else(|| StudyError::Internal(format!("no subject {}", job.subject)))?;
     let base = run_seed(master, &subj.dataset, job.subject, job.rep, job.env);
-    let mut human = subj.human.build(seed::derive(base, "human"));
+    let mut human = subj.human.build(seed::derive(base, "human"))?;
     let mut td3 = machine.machine.build(job.env, seed::derive(base, "td3"));
     let mut blocker = machine.blocker.build(job.env);
     let env_seed = seed::derive(base, "env");

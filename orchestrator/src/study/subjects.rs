@@ -75,11 +75,14 @@ impl DatasetSource {
 }
 
 /// One subject of one dataset.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Subject {
     pub dataset: String,
     pub id: String,
+    #[serde(skip)]
     pub human: HumanSpec,
+    /// The human agent's label (as in [`HumanSpec::kind`]).
+    pub human_kind: String,
     /// The decoders' calibration behaviour (feeds the d-index model).
     pub calibration: CalibrationCells,
     /// Where the calibration numbers come from.
@@ -135,9 +138,8 @@ pub fn subjects(dataset: &DatasetSource, master: u64) -> Result<Vec<Subject>, St
         DatasetSource::SyntheticBci2a => (9, 288),
         DatasetSource::Files { kind, path } => {
             return Err(StudyError::Unavailable(format!(
-                "--dataset {} --path {}: reading real EEG needs the EEG calibration pipeline \
-                 (copilot_human::calibration), which this build does not contain yet; run the \
-                 synthetic presets (the default) instead",
+                "--dataset {} --path {}: the scripted stand-in human does not read EEG; \
+                 use --agents real (the default) to calibrate the recordings",
                 kind.name(),
                 path.display()
             )))
@@ -149,11 +151,12 @@ pub fn subjects(dataset: &DatasetSource, master: u64) -> Result<Vec<Subject>, St
         let (acc_fc, acc_bp) = stand_in_accuracies(dataset, master, i);
         let human = HumanSpec::Scripted { acc_fc, acc_bp };
         let cal_seed = seed::derive_index(master, &format!("calibration:{name}"), i as u64);
-        let mut agent = human.build(seed::derive(cal_seed, "human"));
+        let mut agent = human.build(seed::derive(cal_seed, "human"))?;
         let trials = sample_calibration(agent.as_mut(), trials_per_subject, cal_seed);
         out.push(Subject {
             dataset: name.to_string(),
             id: format!("{name}-s{:02}", i + 1),
+            human_kind: human.kind().to_string(),
             human,
             calibration: CalibrationCells::from_trials(&trials),
             calibration_source: format!(

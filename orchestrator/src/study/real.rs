@@ -1,0 +1,459 @@
+//! The real agents of the study: EEG subjects calibrated with the human crate's 10-fold
+//! decoder (synthetic presets or recordings), and TD3 (or the DQN control) plus the learned
+//! blocker trained once per environment variant. Every artifact is cached under the cache
+//! directory, keyed by everything that determines it, so a second run skips the work.
+
+use super::agents::{BlockerSpec, HumanSpec, MachineSide, MachineSpec};
+use super::subjects::{DatasetSource, RealDataset, Subject};
+use super::{bar, StudyError};
+use crate::stats::dindex::{CalTrial, CalibrationCells};
+use copilot_blocker::{BlockerConfig, BlockerNet, BlockerWeights};
+use copilot_env::EnvVariant;
+use copilot_human::calibration::Provenance;
+use copilot_human::synthetic::{self, Preset};
+use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Trials};
+use copilot_shared::geometry::Move;
+use copilot_shared::seed;
+use copilot_td3::{DqnConfig, DqnPolicy, DqnWeights, Td3Config, Td3Policy, Td3Weights};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Which policy fills the TD3 role.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MachineChoice {
+    Td3,
+    /// The Double-DQN control implementation of the TD3 role (never reported as TD3).
+    Dqn,
+    /// The shortest-path oracle stand-in, with the exact wall blocker.
+    Oracle,
+}
+
+fn cache_tag(parts: &str) -> String {
+    format!("{:016x}", seed::derive(0x5eed, parts))
+}
+
+fn move_of(i: u8) -> Move {
+    Move::from_index(usize::from(i)).unwrap_or(Move::Left)
+}
+
+fn cells_of(cal: &Calibration) -> CalibrationCells {
+    let trials: Vec<CalTrial> = cal
+        .trials
+        .iter()
+        .map(|t| CalTrial {
+            intent: move_of(t.label),
+            a_fc: move_of(t.a_fc),
+            a_bp: move_of(t.a_bp),
+            a_pp: move_of(t.a_pp),
+        })
+        .collect();
+    CalibrationCells::from_trials(&trials)
+}
+
+/// Load a cached calibration, or compute and cache it.
+fn cached_calibration(
+    path: &Path,
+    make: impl FnOnce() -> Result<Calibration, StudyError>,
+) -> Result<(Calibration, bool), StudyError> {
+    if path.exists() {
+        match Calibration::load(path) {
+            Ok(c) => return Ok((c, true)),
+            Err(e) => tracing::warn!("{}: {e}; recomputing", path.display()),
+        }
+    }
+    let c = make()?;
+    c.save(path).map_err(|e| StudyError::Write {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    Ok((c, false))
+}
+
+fn subject_from(
+    dataset: &str,
+    n: u32,
+    cal: Calibration,
+    cached: bool,
+) -> Result<Subject, StudyError> {
+    // Refuse a calibration the replayed human cannot use before any run starts.
+    ReplayHuman::new(&cal, 0)
+        .map_err(|e| StudyError::Unavailable(format!("{dataset} subject {n}: {e}")))?;
+    let s = &cal.summary;
+    let source = format!(
+        "10-fold out-of-fold decoding of {} trials (FC {:.3}, BP {:.3}, fused {:.3}){}",
+        s.n_trials,
+        s.fc,
+        s.bp,
+        s.fused,
+        if cached { ", loaded from cache" } else { "" }
+    );
+    Ok(Subject {
+        dataset: dataset.to_string(),
+        id: format!("{dataset}-s{n:02}"),
+        calibration: cells_of(&cal),
+        human_kind: HumanSpec::replay_kind().to_string(),
+        human: HumanSpec::Replay(Arc::new(cal)),
+        calibration_source: source,
+    })
+}
+
+fn calib_err(what: String) -> impl Fn(copilot_human::HumanError) -> StudyError {
+    move |e| StudyError::Unavailable(format!("{what}: {e}"))
+}
+
+/// The EEG subjects of a dataset, calibrated on `workers` threads.
+pub fn eeg_subjects(
+    dataset: &DatasetSource,
+    master: u64,
+    cache: &Path,
+    workers: usize,
+    progress: bool,
+) -> Result<Vec<Subject>, StudyError> {
+    let name = dataset.name();
+    let dcfg = DecoderConfig::default();
+    match dataset {
+        DatasetSource::SyntheticKaya | DatasetSource::SyntheticBci2a => {
+            let preset = if dataset.low_accuracy() {
+                Preset::Bci2a
+            } else {
+                Preset::Kaya
+            };
+            let info = preset.info();
+            let n = info.n_subjects;
+            let gen_seed = seed::derive(master, &format!("synthetic:{name}"));
+            let pb = bar(progress, n as u64, &format!("calib {name}"));
+            let next = std::sync::atomic::AtomicUsize::new(0);
+            let slots: std::sync::Mutex<Vec<Option<Result<Subject, StudyError>>>> =
+                std::sync::Mutex::new((0..n).map(|_| None).collect());
+            std::thread::scope(|s| {
+                for _ in 0..workers.max(1) {
+                    s.spawn(|| loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if i >= n {
+                            break;
+                        }
+                        let subj = (i + 1) as u32;
+                        let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
+                        let tag = cache_tag(&format!(
+                            "{name}|{subj}|{gen_seed}|{cv_seed}|{dcfg:?}|{}",
+                            env!("CARGO_PKG_VERSION")
+                        ));
+                        let path = cache.join(format!("calibration/{name}-s{subj:02}-{tag}.calb"));
+                        let r = cached_calibration(&path, || {
+                            let trials = synthetic::generate(preset, subj, gen_seed);
+                            calibrate(
+                                &trials,
+                                &dcfg,
+                                cv_seed,
+                                Provenance {
+                                    dataset: format!("synthetic-{name}"),
+                                    subject: subj,
+                                    files: Vec::new(),
+                                    class_names: info
+                                        .class_names
+                                        .iter()
+                                        .map(|c| c.to_string())
+                                        .collect(),
+                                },
+                            )
+                            .map_err(calib_err(format!(
+                                "calibrating synthetic {name} subject {subj}"
+                            )))
+                        })
+                        .and_then(|(c, cached)| subject_from(name, subj, c, cached));
+                        if let Ok(mut g) = slots.lock() {
+                            g[i] = Some(r);
+                        }
+                        pb.inc(1);
+                    });
+                }
+            });
+            pb.finish();
+            let slots = slots
+                .into_inner()
+                .map_err(|_| StudyError::Internal("a calibration thread panicked".into()))?;
+            slots
+                .into_iter()
+                .map(|s| {
+                    s.unwrap_or_else(|| Err(StudyError::Internal("calibration missing".into())))
+                })
+                .collect()
+        }
+        DatasetSource::Files { kind, path } => {
+            let files = recording_files(*kind, path)?;
+            let pb = bar(progress, files.len() as u64, &format!("calib {name}"));
+            let mut out = Vec::new();
+            for (i, f) in files.iter().enumerate() {
+                let subj = (i + 1) as u32;
+                let trials: Trials = read_recording(*kind, f)?;
+                let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
+                let tag = cache_tag(&format!(
+                    "{name}|{}|{cv_seed}|{dcfg:?}|{}",
+                    f.display(),
+                    env!("CARGO_PKG_VERSION")
+                ));
+                let cpath = cache.join(format!("calibration/{name}-s{subj:02}-{tag}.calb"));
+                let (cal, cached) = cached_calibration(&cpath, || {
+                    calibrate(
+                        &trials,
+                        &dcfg,
+                        cv_seed,
+                        Provenance {
+                            dataset: name.to_string(),
+                            subject: subj,
+                            files: vec![f.display().to_string()],
+                            class_names: Vec::new(),
+                        },
+                    )
+                    .map_err(calib_err(format!("calibrating {}", f.display())))
+                })?;
+                out.push(subject_from(name, subj, cal, cached)?);
+                pb.inc(1);
+            }
+            pb.finish();
+            if out.is_empty() {
+                return Err(StudyError::Unavailable(format!(
+                    "{}: no {name} recordings found",
+                    path.display()
+                )));
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// The recordings of a real dataset under `path`: one entry per subject.
+fn recording_files(kind: RealDataset, path: &Path) -> Result<Vec<PathBuf>, StudyError> {
+    if !path.exists() {
+        return Err(StudyError::Unavailable(format!(
+            "--path {}: no such file or directory",
+            path.display()
+        )));
+    }
+    if kind == RealDataset::Eegmmidb || path.is_file() {
+        // EEGMMIDB: the directory of one subject's EDF runs is one subject.
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let ext = match kind {
+        RealDataset::Kaya => "mat",
+        _ => "gdf",
+    };
+    let mut v: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| StudyError::Unavailable(format!("{}: {e}", path.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|x| x.eq_ignore_ascii_case(ext))
+                && (kind != RealDataset::Bci2a
+                    || p.file_stem()
+                        .is_some_and(|s| s.to_string_lossy().ends_with('T')))
+        })
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+fn read_recording(kind: RealDataset, f: &Path) -> Result<Trials, StudyError> {
+    use copilot_human::io;
+    let r = match kind {
+        RealDataset::Kaya => io::kaya::read_file(f),
+        RealDataset::Bci2a => {
+            io::bci2a::read_subject(f, io::bci2a::Session::Training, io::bci2a::DEFAULT_WINDOW)
+        }
+        RealDataset::Eegmmidb => io::eegmmidb::read_subject(f),
+    };
+    r.map_err(|e| StudyError::Unavailable(format!("{}: {e}", f.display())))
+}
+
+fn train_err(what: String) -> impl Fn(String) -> StudyError {
+    move |e| StudyError::Unavailable(format!("{what}: {e}"))
+}
+
+/// Train (or load from the cache) the TD3-role policy and the blocker for both variants.
+pub fn machine_side(
+    choice: MachineChoice,
+    master: u64,
+    cache: &Path,
+    progress: bool,
+) -> Result<MachineSide, StudyError> {
+    if choice == MachineChoice::Oracle {
+        return Ok(MachineSide::stand_ins());
+    }
+    let variants = [EnvVariant::Visible, EnvVariant::Invisible];
+    let multi = indicatif::MultiProgress::new();
+    if !progress {
+        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    type Trained = Result<(MachineAgentBox, BlockerNet, Vec<String>), StudyError>;
+    let results: Vec<Trained> = std::thread::scope(|s| {
+        let handles: Vec<_> = variants
+            .iter()
+            .map(|&v| {
+                let multi = &multi;
+                s.spawn(move || train_variant(choice, v, master, cache, multi, progress))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(StudyError::Internal("a training thread panicked".into()))
+                })
+            })
+            .collect()
+    });
+    let mut it = results.into_iter();
+    let (m_vis, b_vis, mut notes) = it
+        .next()
+        .unwrap_or_else(|| Err(StudyError::Internal("no training result".into())))?;
+    let (m_inv, b_inv, notes_inv) = it
+        .next()
+        .unwrap_or_else(|| Err(StudyError::Internal("no training result".into())))?;
+    notes.extend(notes_inv);
+    let machine = match (m_vis, m_inv) {
+        (MachineAgentBox::Td3(v), MachineAgentBox::Td3(i)) => MachineSpec::Td3 {
+            visible: Box::new(v),
+            invisible: Box::new(i),
+        },
+        (MachineAgentBox::Dqn(v), MachineAgentBox::Dqn(i)) => MachineSpec::Dqn {
+            visible: Box::new(v),
+            invisible: Box::new(i),
+        },
+        _ => return Err(StudyError::Internal("mixed policies".into())),
+    };
+    Ok(MachineSide {
+        machine,
+        blocker: BlockerSpec::Net {
+            visible: Box::new(b_vis),
+            invisible: Box::new(b_inv),
+        },
+        notes,
+    })
+}
+
+enum MachineAgentBox {
+    Td3(Td3Policy),
+    Dqn(DqnPolicy),
+}
+
+fn train_variant(
+    choice: MachineChoice,
+    v: EnvVariant,
+    master: u64,
+    cache: &Path,
+    multi: &indicatif::MultiProgress,
+    progress: bool,
+) -> Result<(MachineAgentBox, BlockerNet, Vec<String>), StudyError> {
+    let mut notes = Vec::new();
+    let version = env!("CARGO_PKG_VERSION");
+    let mseed = seed::derive(master, &format!("machine:{}", v.name()));
+    let machine = match choice {
+        MachineChoice::Td3 | MachineChoice::Oracle => {
+            let cfg = Td3Config::default();
+            let tag = cache_tag(&format!("td3|{}|{mseed}|{cfg:?}|{version}", v.name()));
+            let path = cache.join(format!("td3-{}-{tag}.td3w", v.name()));
+            let w = match Td3Weights::load(&path) {
+                Ok(w) => {
+                    notes.push(format!(
+                        "TD3 ({}) loaded from cache {}",
+                        v.name(),
+                        path.display()
+                    ));
+                    w
+                }
+                Err(_) => {
+                    let pb =
+                        multi.add(bar(progress, cfg.total_steps, &format!("TD3 {}", v.name())));
+                    let (w, s) = copilot_td3::train_td3_with(&cfg, v, mseed, &mut |p| {
+                        pb.set_position(p.env_steps)
+                    })
+                    .map_err(|e| {
+                        train_err(format!("training TD3 ({})", v.name()))(e.to_string())
+                    })?;
+                    pb.finish();
+                    w.save(&path).map_err(|e| StudyError::Write {
+                        path: path.clone(),
+                        detail: e.to_string(),
+                    })?;
+                    notes.push(format!(
+                        "TD3 ({}) trained now: {} env steps, {:.1} s",
+                        v.name(),
+                        s.env_steps,
+                        s.train_seconds
+                    ));
+                    w
+                }
+            };
+            let mut policy = Td3Policy::new(w);
+            let cmp = copilot_td3::compare_with_oracle(&mut policy, v, 5, 1000);
+            notes.push(format!(
+                "TD3 ({}) greedy evaluation, 5 x 1000 steps: {:.1} visible targets per 1000 steps vs oracle {:.1} (ratio {:.2}), {} fails, quality bar {}",
+                v.name(),
+                cmp.agent.visible_per_1000(),
+                cmp.oracle.visible_per_1000(),
+                cmp.ratio,
+                cmp.agent.fails,
+                if cmp.meets_bar { "met" } else { "NOT met" }
+            ));
+            MachineAgentBox::Td3(policy)
+        }
+        MachineChoice::Dqn => {
+            let cfg = DqnConfig::default();
+            let tag = cache_tag(&format!("dqn|{}|{mseed}|{cfg:?}|{version}", v.name()));
+            let path = cache.join(format!("dqn-{}-{tag}.dqnw", v.name()));
+            let w = match DqnWeights::load(&path) {
+                Ok(w) => w,
+                Err(_) => {
+                    let pb =
+                        multi.add(bar(progress, cfg.total_steps, &format!("DQN {}", v.name())));
+                    let (w, _s) = copilot_td3::train_dqn_with(&cfg, v, mseed, &mut |p| {
+                        pb.set_position(p.env_steps)
+                    })
+                    .map_err(|e| {
+                        train_err(format!("training DQN ({})", v.name()))(e.to_string())
+                    })?;
+                    pb.finish();
+                    w.save(&path).map_err(|e| StudyError::Write {
+                        path: path.clone(),
+                        detail: e.to_string(),
+                    })?;
+                    w
+                }
+            };
+            notes.push(format!(
+                "DQN control ({}) in the TD3 role: NOT TD3",
+                v.name()
+            ));
+            MachineAgentBox::Dqn(DqnPolicy::new(w))
+        }
+    };
+    let bcfg = BlockerConfig::default();
+    let bseed = seed::derive(master, &format!("blocker:{}", v.name()));
+    let tag = cache_tag(&format!("blocker|{}|{bseed}|{bcfg:?}|{version}", v.name()));
+    let path = cache.join(format!("blocker-{}-{tag}.blkw", v.name()));
+    let bw = match BlockerWeights::load(&path) {
+        Ok(w) => {
+            notes.push(format!("blocker ({}) loaded from cache", v.name()));
+            w
+        }
+        Err(_) => {
+            let pb = multi.add(bar(progress, 1, &format!("blocker {}", v.name())));
+            let (w, s) = copilot_blocker::train_blocker(&bcfg, v, bseed).map_err(|e| {
+                train_err(format!("training the blocker ({})", v.name()))(e.to_string())
+            })?;
+            pb.finish();
+            w.save(&path).map_err(|e| StudyError::Write {
+                path: path.clone(),
+                detail: e.to_string(),
+            })?;
+            notes.push(format!(
+                "blocker ({}) trained now: recall {:.3}, false-block rate {:.4} over {} exhaustive cases",
+                v.name(),
+                s.verification.recall,
+                s.verification.false_block_rate,
+                s.verification.cases
+            ));
+            w
+        }
+    };
+    Ok((machine, BlockerNet::new(bw), notes))
+}
