@@ -1,8 +1,10 @@
 //! `copilot-blocker`: the blocker process. Answers every observation with the risk of each of
 //! the four moves and its vetoes.
 
+use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
+use copilot_blocker::{BlockerNet, BlockerWeights};
 use copilot_env::WallBlocker;
 use copilot_shared::agent::BlockerAgent;
 use copilot_shared::frames::{BlockerFrame, ObservationFrame, Role};
@@ -13,6 +15,8 @@ use copilot_shared::services::{self, RunName};
 enum Model {
     /// The exact wall rule.
     Wall,
+    /// A trained blocker network from a weights artifact (`--weights FILE`).
+    Weights,
 }
 
 #[derive(Parser)]
@@ -30,6 +34,9 @@ struct Args {
     seed: u64,
     #[arg(long, value_enum, default_value_t = Model::Wall)]
     model: Model,
+    /// The weights artifact for --model weights.
+    #[arg(long)]
+    weights: Option<std::path::PathBuf>,
     /// How to wait for observations: event, spin or hybrid.
     #[arg(long, default_value = "event")]
     wait: WaitStrategy,
@@ -48,6 +55,15 @@ fn main() -> Result<()> {
     let run_id = a.run.run_id();
     let mut agent: Box<dyn BlockerAgent> = match a.model {
         Model::Wall => Box::new(WallBlocker),
+        Model::Weights => {
+            let path = a
+                .weights
+                .as_ref()
+                .context("--model weights needs --weights FILE (from `copilot train`)")?;
+            Box::new(BlockerNet::new(BlockerWeights::load(path).with_context(
+                || format!("loading the blocker weights {}", path.display()),
+            )?))
+        }
     };
     tracing::info!(model = agent.name(), seed = a.seed, "blocker");
     ipc::serve::serve::<ObservationFrame, BlockerFrame>(

@@ -1,8 +1,11 @@
 //! `copilot-human`: the human (EEG) agent process. Answers every full state with the decoded
 //! commands of its decoder.
 
+use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
+use copilot_human::calibration::Calibration;
+use copilot_human::replay::ReplayHuman;
 use copilot_human::ScriptedHuman;
 use copilot_shared::agent::HumanAgent;
 use copilot_shared::frames::{HumanFrame, Role, StateFrame};
@@ -14,6 +17,9 @@ use copilot_shared::services::{self, RunName};
 enum Mode {
     /// A fixed-accuracy simulated decoder (no EEG needed).
     Scripted,
+    /// Replays the out-of-fold decoder outputs of a calibration artifact (`copilot calibrate`):
+    /// each step draws a calibration trial of the intended class.
+    Replay,
 }
 
 fn probability(s: &str) -> Result<f64, String> {
@@ -46,6 +52,9 @@ struct Args {
     /// Scripted mode: accuracy of the band-power decoder.
     #[arg(long, default_value_t = 0.6, value_parser = probability)]
     acc_bp: f64,
+    /// Replay mode: the calibration artifact (CALB) to draw trials from.
+    #[arg(long)]
+    artifact: Option<std::path::PathBuf>,
     /// How to wait for states: event, spin or hybrid.
     #[arg(long, default_value = "event")]
     wait: WaitStrategy,
@@ -68,6 +77,19 @@ fn main() -> Result<()> {
             a.acc_bp,
             seed::derive(a.seed, "human"),
         )),
+        Mode::Replay => {
+            let path = a
+                .artifact
+                .as_ref()
+                .context("--mode replay needs --artifact FILE (a calibration artifact from `copilot calibrate`)")?;
+            let cal = Calibration::load(path)
+                .with_context(|| format!("loading the calibration artifact {}", path.display()))?;
+            Box::new(
+                ReplayHuman::new(&cal, seed::derive(a.seed, "human")).with_context(|| {
+                    format!("using the calibration artifact {}", path.display())
+                })?,
+            )
+        }
     };
     ipc::serve::serve::<StateFrame, HumanFrame>(
         &a.run,

@@ -1,6 +1,7 @@
 //! `copilot-td3`: the process in the TD3 role. Answers every observation with an action and
 //! its proto-action.
 
+use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use copilot_env::{OraclePolicy, RandomPolicy};
@@ -9,6 +10,7 @@ use copilot_shared::frames::{ObservationFrame, Role, Td3Frame};
 use copilot_shared::ipc::{self, WaitStrategy};
 use copilot_shared::seed;
 use copilot_shared::services::{self, RunName};
+use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy, Td3Weights};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Policy {
@@ -16,6 +18,10 @@ enum Policy {
     Oracle,
     /// Uniformly random moves (seeded).
     Random,
+    /// A trained TD3 actor from a weights artifact (`--weights FILE`).
+    Weights,
+    /// The Double-DQN control from a weights artifact (`--weights FILE`).
+    Dqn,
 }
 
 #[derive(Parser)]
@@ -33,6 +39,9 @@ struct Args {
     seed: u64,
     #[arg(long, value_enum, default_value_t = Policy::Oracle)]
     policy: Policy,
+    /// The weights artifact for --policy weights|dqn.
+    #[arg(long)]
+    weights: Option<std::path::PathBuf>,
     /// How to wait for observations: event, spin or hybrid.
     #[arg(long, default_value = "event")]
     wait: WaitStrategy,
@@ -52,6 +61,18 @@ fn main() -> Result<()> {
     let mut agent: Box<dyn MachineAgent> = match a.policy {
         Policy::Oracle => Box::new(OraclePolicy),
         Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.seed, "td3"))),
+        Policy::Weights | Policy::Dqn => {
+            let path = a
+                .weights
+                .as_ref()
+                .context("--policy weights|dqn needs --weights FILE (from `copilot train`)")?;
+            let what = || format!("loading the weights artifact {}", path.display());
+            if matches!(a.policy, Policy::Weights) {
+                Box::new(Td3Policy::new(Td3Weights::load(path).with_context(what)?))
+            } else {
+                Box::new(DqnPolicy::new(DqnWeights::load(path).with_context(what)?))
+            }
+        }
     };
     tracing::info!(policy = agent.name(), "TD3 role");
     ipc::serve::serve::<ObservationFrame, Td3Frame>(
