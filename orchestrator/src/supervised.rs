@@ -536,6 +536,12 @@ impl Core {
             };
             let t = now_ns();
             let sent = pid.is_some_and(|p| liveness::send_signal(p, sig));
+            if sent && f.kind == FaultKind::Term {
+                // A stopped process only acts on SIGTERM once it runs again.
+                if let Some(p) = pid {
+                    liveness::send_signal(p, libc::SIGCONT);
+                }
+            }
             self.report.faults.push(FaultRecord {
                 fault: f,
                 injected: sent,

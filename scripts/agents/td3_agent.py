@@ -188,6 +188,7 @@ def main() -> int:
 
     last = None
     answered = rejected = 0
+    known_subscribers = out_service.dynamic_config.number_of_subscribers
     while not stop["flag"]:
         newest = None
         while True:
@@ -199,10 +200,18 @@ def main() -> int:
                 newest = (f, now_ns())
         if newest is None:
             try:
-                listener.timed_wait(iox2.Duration.from_millis(50))
+                listener.timed_wait(iox2.Duration.from_millis(10))
             except iox2.ListenerWaitError:
                 # SIGTERM/SIGINT interrupt the wait; the loop condition sees the flag.
                 pass
+            # iceoryx2 hands the history (our last answer) to a subscriber that joined late
+            # (a restarted orchestrator) only when we publish or update the connections.
+            n = out_service.dynamic_config.number_of_subscribers
+            if n != known_subscribers:
+                publisher.update_connections()
+                if n > known_subscribers:
+                    notifier.notify()
+                known_subscribers = n
             continue
         obs, t_recv = newest
         last = (obs.header.step, obs.header.sent_ns)

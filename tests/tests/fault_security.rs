@@ -140,10 +140,11 @@ fn forged_frames_are_rejected_by_reason_and_never_executed() {
             "{reason}: {td3:?}"
         );
     }
-    // Not one step after the kill used a TD3 answer: every one is degraded with TD3 missing.
+    // Not one step after the kill used a TD3 answer: every one is degraded with TD3 missing
+    // (the real agent may still have answered step 10 itself just before the SIGKILL).
     let missing = r.degraded_by.get("td3:dead").copied().unwrap_or(0);
     assert!(
-        missing >= steps - 10,
+        missing >= steps - 11,
         "td3 missing on {missing} steps: {:?}",
         r.degraded_by
     );

@@ -349,6 +349,22 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     // Orchestrator restart: the other side disappears and a new one appears.
     drop(side);
     let side = Side::<I>::open(&o.run, 1)?;
+    // The last answer (to step - 1) must reach the new subscriber from the history without a
+    // new input: iceoryx2 delivers it when the publisher next updates its connections, which
+    // an idle agent has to do by itself.
+    let last = step - 1;
+    let got = side.collect(s, now_ns() + timeout / 2, |a| a.header().step == last)?;
+    checks.add(
+        "orchestrator-restart-history",
+        if got.iter().any(|(a, _)| a.header().step == last) {
+            Ok(format!("the answer to step {last} was delivered from the history"))
+        } else {
+            Err(format!(
+                "no history sample (answer to step {last}) within {} ms: update the publisher's connections when subscribers change",
+                o.timeout_ms / 2
+            ))
+        },
+    );
     let r = (|| {
         s.alive()?;
         let f = I::input(run_id, step, &env, &info);
