@@ -55,6 +55,8 @@ pub enum RunError {
 pub struct RoleCommand {
     pub program: PathBuf,
     pub args: Vec<String>,
+    /// Extra environment variables of the process.
+    pub env: BTreeMap<String, String>,
 }
 
 impl RoleCommand {
@@ -62,6 +64,7 @@ impl RoleCommand {
         RoleCommand {
             program: program.into(),
             args: args.iter().map(|s| s.to_string()).collect(),
+            env: BTreeMap::new(),
         }
     }
 
@@ -71,6 +74,7 @@ impl RoleCommand {
         Some(RoleCommand {
             program: PathBuf::from(p),
             args: rest.to_vec(),
+            env: BTreeMap::new(),
         })
     }
 
@@ -85,6 +89,7 @@ impl RoleCommand {
             .collect();
         Command::new(&self.program)
             .args(&args)
+            .envs(&self.env)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(if quiet {

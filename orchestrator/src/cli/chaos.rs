@@ -59,6 +59,14 @@ pub struct ChaosArgs {
     /// Directory of the role binaries (default: beside this executable).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Take the role commands from a launch file (the format of `copilot run --launch`,
+    /// config/launch.toml); `{run}` and `{seed}` are filled in per (re)start. Default: the
+    /// shipped binaries with their built-in models.
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// `{subject}` of the launch file.
+    #[arg(long, default_value_t = 1)]
+    pub subject: u32,
     /// Serve the control channel for `copilot swap`.
     #[arg(long)]
     pub control: bool,
@@ -113,7 +121,11 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
         );
     }
     schedule.sort_by_key(|f| f.step);
-    let mut commands = supervised::default_commands(&bin_dir(&a.bin_dir)?, &a.env);
+    let bins = bin_dir(&a.bin_dir)?;
+    let mut commands = match &a.launch {
+        None => supervised::default_commands(&bins, &a.env),
+        Some(p) => launch_commands(p, &bins, a)?,
+    };
     for c in &a.cmds {
         let (role, cmd) = c
             .split_once('=')
@@ -151,6 +163,31 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
     spec.quiet = !a.verbose;
     spec.control = a.control;
     Ok(spec)
+}
+
+/// The role commands of a launch file, with everything but `{run}` and `{seed}` expanded (the
+/// supervised loop fills those in at every start).
+fn launch_commands(
+    path: &std::path::Path,
+    bins: &std::path::Path,
+    a: &ChaosArgs,
+) -> Result<std::collections::BTreeMap<Role, RoleCommand>> {
+    use copilot_orchestrator::launcher::{self, LaunchFile};
+    let file = LaunchFile::load(path)?;
+    let mut vars = std::collections::BTreeMap::new();
+    vars.insert("bin_dir", bins.display().to_string());
+    vars.insert("env", a.env.clone());
+    vars.insert("subject", a.subject.to_string());
+    vars.insert("steps", a.steps.to_string());
+    vars.insert("cache_dir", launcher::cache_dir().display().to_string());
+    let mut out = std::collections::BTreeMap::new();
+    for (role, argv, env) in file.commands(&vars) {
+        let mut c = RoleCommand::from_argv(&argv)
+            .with_context(|| format!("{}: the {role} command is empty", path.display()))?;
+        c.env = env;
+        out.insert(role, c);
+    }
+    Ok(out)
 }
 
 pub fn print(r: &RunReport) {
