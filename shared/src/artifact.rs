@@ -92,6 +92,24 @@ fn kind_str(k: &[u8]) -> String {
     String::from_utf8_lossy(k).into_owned()
 }
 
+/// bincode allocates a string's claimed length before reading it, so a corrupt payload whose
+/// checksum still matches could demand gigabytes (found by cargo-fuzz, target `artifact`). A
+/// limit on what one decode may claim, 16x the payload (in-memory sizes exceed the varint
+/// encoding by at most 8x), refuses such claims before allocating.
+fn decode_payload<T: DeserializeOwned>(
+    payload: &[u8],
+) -> Result<(T, usize), bincode::error::DecodeError> {
+    use bincode::serde::decode_from_slice;
+    let cfg = bincode_cfg();
+    match payload.len() {
+        n if n <= 1 << 16 => decode_from_slice(payload, cfg.with_limit::<{ 1 << 20 }>()),
+        n if n <= 1 << 22 => decode_from_slice(payload, cfg.with_limit::<{ 1 << 26 }>()),
+        n if n <= 1 << 26 => decode_from_slice(payload, cfg.with_limit::<{ 1 << 30 }>()),
+        n if n <= 1 << 28 => decode_from_slice(payload, cfg.with_limit::<{ 1 << 32 }>()),
+        _ => decode_from_slice(payload, cfg),
+    }
+}
+
 /// Decode an artifact from bytes; `path` is only used in error messages.
 pub fn decode<T: DeserializeOwned>(
     path: &Path,
@@ -147,7 +165,7 @@ pub fn decode<T: DeserializeOwned>(
             computed,
         });
     }
-    let (value, used) = bincode::serde::decode_from_slice(payload, bincode_cfg()).map_err(|e| {
+    let (value, used) = decode_payload(payload).map_err(|e| {
         ArtifactError::Decode {
             path: p(),
             detail: e.to_string(),

@@ -5,9 +5,10 @@
 //! Why not the `matrw` crate directly: it rejects scipy's header text ("MATLAB 5.0 MAT-file
 //! Platform: ..." lacks the comma it expects), panics on some truncated inputs (its header
 //! endian parser and zlib path `unwrap`), and copies every array while converting. Here
-//! uncompressed numeric data stays borrowed from the file's bytes, so reading a 110 MB Kaya
-//! file costs the file's bytes plus the extracted trials. The tests cross-check this reader
-//! against `matrw` on scipy-written files.
+//! numeric data is never copied: [`parse`] borrows it from the bytes in memory, and
+//! [`parse_file`] reads one top-level variable at a time (inflating a compressed one straight
+//! from the file), so a 110 MB Kaya file peaks at about 1.15x its size. The tests
+//! cross-check this reader against `matrw` on scipy-written files.
 
 use super::{Bytes, IoError};
 use std::io::Read;
