@@ -165,11 +165,9 @@ pub fn decode<T: DeserializeOwned>(
             computed,
         });
     }
-    let (value, used) = decode_payload(payload).map_err(|e| {
-        ArtifactError::Decode {
-            path: p(),
-            detail: e.to_string(),
-        }
+    let (value, used) = decode_payload(payload).map_err(|e| ArtifactError::Decode {
+        path: p(),
+        detail: e.to_string(),
     })?;
     if used != payload.len() {
         return Err(ArtifactError::Decode {
