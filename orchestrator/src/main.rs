@@ -39,6 +39,8 @@ enum Command {
     Swap(cli::swap::SwapArgs),
     /// Reproduce the paper: every scheme on every subject, statistics, figures, REPORT.md.
     Reproduce(cli::reproduce::ReproduceArgs),
+    /// Train TD3 (or the DQN control) and the blocker; evaluate against the oracle.
+    Train(cli::train::TrainArgs),
 }
 
 fn main() -> Result<()> {
@@ -61,5 +63,6 @@ fn main() -> Result<()> {
         Command::Conformance(a) => cli::conformance::run(a),
         Command::Swap(a) => cli::swap::run(a),
         Command::Reproduce(a) => cli::reproduce::run(a),
+        Command::Train(a) => cli::train::run(a),
     }
 }

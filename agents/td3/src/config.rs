@@ -105,36 +105,46 @@ pub struct Td3Config {
     /// Stop once a validation reaches this fraction of the oracle's targets with no fail
     /// (0: never stop early).
     pub early_stop_ratio: f32,
+    /// Attempts of `total_steps` each: an attempt without a validation at
+    /// `early_stop_ratio` is followed by a freshly initialised one.
+    pub max_attempts: u32,
 }
 
 impl Default for Td3Config {
+    /// The official TD3 values, except the five changes of docs/TD3.md (marked).
     fn default() -> Self {
         Td3Config {
-            total_steps: 100_000,
+            total_steps: 60_000,
             warmup_steps: 10_000,
             updates_per_step: 1,
             batch_size: 256,
             buffer_capacity: 1_000_000,
-            discount: 0.99,
+            // Changed from 0.99: the shaping makes the greedy one-step policy optimal, and a
+            // short horizon keeps the action gap large against the values.
+            discount: 0.5,
             tau: 0.005,
             policy_noise: 0.2,
             noise_clip: 0.5,
             policy_delay: 2,
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
+            // Changed from 3e-4 (both).
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
             hidden: vec![16, 8],
             exploration_noise: 0.1,
-            random_action_prob: 0.0,
+            // Changed from 0: uniform proto-actions break the saturated actor's 2-cycles.
+            random_action_prob: 0.2,
             episode_limit: 0,
             reward_scale: 1.0,
             mapping: ActionMapping::Argmax4,
-            critic_action: CriticAction::Proto,
+            // Changed from the raw proto-action.
+            critic_action: CriticAction::Softmax,
             critic_temperature: 0.1,
-            eval_every: 5_000,
+            eval_every: 2_500,
             eval_steps: 1_000,
-            eval_seeds: 3,
+            eval_seeds: 10,
             keep_best: true,
-            early_stop_ratio: 0.0,
+            early_stop_ratio: 0.97,
+            max_attempts: 4,
         }
     }
 }
@@ -181,7 +191,8 @@ impl Default for DqnConfig {
             updates_per_step: 1,
             batch_size: 256,
             buffer_capacity: 1_000_000,
-            discount: 0.99,
+            // The same short horizon as TD3 (with 0.99 it does not reach the bar in 100k steps).
+            discount: 0.5,
             lr: 3e-4,
             hidden: vec![16, 8],
             tau: 0.005,
@@ -192,11 +203,11 @@ impl Default for DqnConfig {
             double: true,
             episode_limit: 0,
             reward_scale: 1.0,
-            eval_every: 5_000,
+            eval_every: 2_500,
             eval_steps: 1_000,
-            eval_seeds: 3,
+            eval_seeds: 10,
             keep_best: true,
-            early_stop_ratio: 0.0,
+            early_stop_ratio: 0.97,
         }
     }
 }
@@ -306,6 +317,9 @@ impl Td3Config {
                 "td3.random_action_prob",
                 "must be a probability in [0, 1]",
             ));
+        }
+        if self.max_attempts == 0 {
+            return Err(bad("td3.max_attempts", "must be at least 1"));
         }
         if self.policy_delay == 0 {
             return Err(bad("td3.policy_delay", "must be at least 1"));

@@ -244,6 +244,7 @@ pub fn train_dqn_with(
         curve: validator.curve,
         time_to_bar_s: validator.time_to_bar,
         stopped_early,
+        attempts: 1,
     };
     let q = if cfg.keep_best && summary.chosen_point.is_some() {
         best

@@ -293,19 +293,17 @@ pub fn train_td3(
 
 /// Train TD3, calling `progress` about every 1000 environment steps. The returned weights are
 /// the best validated ones when `keep_best` (else the last); the summary is also inside them.
+///
+/// An attempt that ends without a validation at `early_stop_ratio` is followed, up to
+/// `max_attempts`, by a fresh one (new initialisation, buffer and exploration streams derived
+/// from the seed); validation worlds and the best-so-far weights carry over.
 pub fn train_td3_with(
     cfg: &Td3Config,
     variant: EnvVariant,
     seed: u64,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<(Td3Weights, TrainSummary), Td3Error> {
-    let mut learner = Td3Learner::new(cfg, seed)?;
-    let mut env = GridEnv::new(EnvConfig::new(variant), seed::derive(seed, "td3-env"))?;
-    let mut explore = seed::stream(seed, "td3-explore");
-    let cap = cfg
-        .buffer_capacity
-        .min(usize::try_from(cfg.total_steps).unwrap_or(usize::MAX));
-    let mut replay = Replay::new(cap, learner.a_dim);
+    cfg.validate()?;
     let mut validator = Validator::new(
         variant,
         seed,
@@ -314,14 +312,104 @@ pub fn train_td3_with(
         cfg.early_stop_ratio,
     );
     let mut clock = Stopwatch::new();
-    let mut best = learner.actor.clone();
-    let mut best_critics = (learner.critic1.clone(), learner.critic2.clone());
-    let (mut episodes, mut ep_len, mut fails, mut visible) = (1u64, 0u64, 0u64, 0u64);
-    let mut proto = vec![0.0f32; learner.a_dim];
-    let mut last_point = None;
+    let mut totals = Totals::default();
+    let mut best: Option<(Mlp, Mlp, Mlp)> = None;
+    let mut last = None;
+    let mut attempts = 0;
     let mut stopped_early = false;
-    let mut steps_done = 0;
+    for attempt in 0..cfg.max_attempts {
+        attempts += 1;
+        let aseed = if attempt == 0 {
+            seed
+        } else {
+            seed::derive_index(seed, "td3-attempt", u64::from(attempt))
+        };
+        let learner = attempt_td3(
+            cfg,
+            variant,
+            aseed,
+            &mut validator,
+            &mut clock,
+            &mut totals,
+            &mut best,
+            progress,
+        )?;
+        stopped_early = learner.1;
+        last = Some(learner.0);
+        if stopped_early {
+            break;
+        }
+    }
+    let Some(mut learner) = last else {
+        return Err(Td3Error::Config(
+            "td3.max_attempts: must be at least 1".into(),
+        ));
+    };
+    let summary = TrainSummary {
+        agent: "td3".into(),
+        variant,
+        seed,
+        env_steps: totals.env_steps,
+        updates: totals.updates,
+        episodes: totals.episodes,
+        train_fails: totals.fails,
+        train_visible: totals.visible,
+        train_seconds: clock.seconds(),
+        chosen_point: if cfg.keep_best {
+            validator.chosen
+        } else {
+            None
+        },
+        curve: validator.curve,
+        time_to_bar_s: validator.time_to_bar,
+        stopped_early,
+        attempts,
+    };
+    if cfg.keep_best {
+        if let Some((a, c1, c2)) = best {
+            learner.actor = a;
+            learner.critic1 = c1;
+            learner.critic2 = c2;
+        }
+    }
+    let w = learner.weights(variant, summary.clone());
+    Ok((w, summary))
+}
+
+#[derive(Default)]
+struct Totals {
+    env_steps: u64,
+    updates: u64,
+    episodes: u64,
+    fails: u64,
+    visible: u64,
+}
+
+/// One training attempt; returns the final learner and whether it stopped early.
+#[allow(clippy::too_many_arguments)]
+fn attempt_td3(
+    cfg: &Td3Config,
+    variant: EnvVariant,
+    seed: u64,
+    validator: &mut Validator,
+    clock: &mut Stopwatch,
+    totals: &mut Totals,
+    best: &mut Option<(Mlp, Mlp, Mlp)>,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<(Td3Learner, bool), Td3Error> {
+    let mut learner = Td3Learner::new(cfg, seed)?;
+    let mut env = GridEnv::new(EnvConfig::new(variant), seed::derive(seed, "td3-env"))?;
+    let mut explore = seed::stream(seed, "td3-explore");
+    let cap = cfg
+        .buffer_capacity
+        .min(usize::try_from(cfg.total_steps).unwrap_or(usize::MAX));
+    let mut replay = Replay::new(cap, learner.a_dim);
+    let mut ep_len = 0u64;
+    let mut proto = vec![0.0f32; learner.a_dim];
+    let mut stopped_early = false;
     let mapping: ActionMapping = cfg.mapping;
+    let (steps0, updates0) = (totals.env_steps, totals.updates);
+    totals.episodes += 1;
 
     for t in 0..cfg.total_steps {
         let s = env.observation().features();
@@ -338,41 +426,48 @@ pub fn train_td3_with(
         // bootstrap, so its next state is irrelevant.
         let s2 = env.observation().features();
         replay.push(&s, &proto, info.reward * cfg.reward_scale, &s2, info.fail);
-        fails += u64::from(info.fail);
-        visible += u64::from(info.visible_hit);
+        totals.fails += u64::from(info.fail);
+        totals.visible += u64::from(info.visible_hit);
+        totals.env_steps = steps0 + t + 1;
         ep_len += 1;
         if info.fail {
-            episodes += 1;
+            totals.episodes += 1;
             ep_len = 0;
         } else if cfg.episode_limit > 0 && ep_len >= cfg.episode_limit {
             env.reset_episode();
-            episodes += 1;
+            totals.episodes += 1;
             ep_len = 0;
         }
-        steps_done = t + 1;
         if t >= cfg.warmup_steps && replay.len() >= cfg.batch_size {
             for _ in 0..cfg.updates_per_step {
                 learner.update(&replay);
-                if cfg.eval_every > 0 && learner.updates % cfg.eval_every == 0 {
+                totals.updates = updates0 + learner.updates;
+                if cfg.eval_every > 0 && learner.updates.is_multiple_of(cfg.eval_every) {
                     let t0 = Instant::now();
                     let mut pol = Td3Policy::from_mlp(learner.actor.clone(), mapping);
-                    let (p, verdict) =
-                        validator.validate(&mut pol, learner.updates, t + 1, clock.seconds());
-                    last_point = Some(p);
+                    let (p, verdict) = validator.validate(
+                        &mut pol,
+                        totals.updates,
+                        totals.env_steps,
+                        clock.seconds(),
+                    );
                     let (improved, stop) = match verdict {
                         Verdict::Continue { improved } => (improved, false),
                         Verdict::Stop { improved } => (improved, true),
                     };
                     if improved {
-                        best = learner.actor.clone();
-                        best_critics = (learner.critic1.clone(), learner.critic2.clone());
+                        *best = Some((
+                            learner.actor.clone(),
+                            learner.critic1.clone(),
+                            learner.critic2.clone(),
+                        ));
                     }
                     clock.exclude(t0.elapsed());
                     progress(&Progress {
                         env_steps: t + 1,
                         total_steps: cfg.total_steps,
-                        updates: learner.updates,
-                        last_point,
+                        updates: totals.updates,
+                        last_point: Some(p),
                     });
                     stopped_early |= stop;
                 }
@@ -385,37 +480,12 @@ pub fn train_td3_with(
             progress(&Progress {
                 env_steps: t + 1,
                 total_steps: cfg.total_steps,
-                updates: learner.updates,
-                last_point,
+                updates: totals.updates,
+                last_point: validator.curve.last().copied(),
             });
         }
     }
-    let summary = TrainSummary {
-        agent: "td3".into(),
-        variant,
-        seed,
-        env_steps: steps_done,
-        updates: learner.updates,
-        episodes,
-        train_fails: fails,
-        train_visible: visible,
-        train_seconds: clock.seconds(),
-        chosen_point: if cfg.keep_best {
-            validator.chosen
-        } else {
-            None
-        },
-        curve: validator.curve,
-        time_to_bar_s: validator.time_to_bar,
-        stopped_early,
-    };
-    if cfg.keep_best && summary.chosen_point.is_some() {
-        learner.actor = best;
-        learner.critic1 = best_critics.0;
-        learner.critic2 = best_critics.1;
-    }
-    let w = learner.weights(variant, summary.clone());
-    Ok((w, summary))
+    Ok((learner, stopped_early))
 }
 
 /// Gradient updates per second on a buffer of random transitions, as the PyTorch peer's

@@ -12,6 +12,7 @@ fn tiny_td3() -> Td3Config {
         eval_every: 200,
         eval_steps: 50,
         eval_seeds: 1,
+        max_attempts: 1,
         ..Td3Config::default()
     }
 }
@@ -33,12 +34,13 @@ fn same_seed_same_weights_bit_for_bit() {
     for (k, cfg) in [
         tiny_td3(),
         Td3Config {
-            critic_action: CriticAction::Softmax,
-            random_action_prob: 0.2,
+            critic_action: CriticAction::Proto,
+            random_action_prob: 0.0,
             ..tiny_td3()
         },
         Td3Config {
             mapping: ActionMapping::Dir2,
+            critic_action: CriticAction::Proto,
             episode_limit: 50,
             ..tiny_td3()
         },
@@ -81,6 +83,19 @@ fn training_changes_the_networks_and_reports_a_curve() {
     assert_eq!(s.env_steps, 500);
     assert!(s.curve.iter().all(|p| p.oracle_per_1000 > 50.0));
     assert_eq!(w.summary, s);
+    assert_eq!(s.attempts, 1);
+    // An attempt that never validates at the bar is followed by a fresh one.
+    let (_, s2) = train_td3(
+        &Td3Config {
+            max_attempts: 2,
+            ..cfg
+        },
+        EnvVariant::Visible,
+        9,
+    )
+    .unwrap();
+    assert_eq!((s2.attempts, s2.updates, s2.curve.len()), (2, 400, 2));
+    assert!(s2.curve[1].updates > s2.curve[0].updates);
 }
 
 #[test]

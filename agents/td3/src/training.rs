@@ -48,6 +48,8 @@ pub struct TrainSummary {
     /// Training time at the first validation that met the quality bar.
     pub time_to_bar_s: Option<f64>,
     pub stopped_early: bool,
+    /// Training attempts made (TD3 restarts an attempt that never validates at the bar).
+    pub attempts: u32,
 }
 
 /// Reported to the caller's callback about every 1000 environment steps and after each

@@ -10,3 +10,4 @@ pub mod report;
 pub mod run;
 pub mod swap;
 pub mod reproduce;
+pub mod train;
