@@ -6,6 +6,7 @@
 # >= 90% of the oracle's targets, no fail) in both environment variants.
 #
 # usage: scripts/bench_td3.sh [--json PATH] [--updates N] [--peer-updates N] [--seed S] [--no-train]
+#                             [--no-build]  (use the release binaries already in target/)
 # env:   COPILOT_VENV (default ~/.cache/copilot/venv): Python venv for the peer (numpy, torch;
 #        installed there if missing, the CPU wheel first). PEERS (default ../shared/peers).
 set -euo pipefail
@@ -16,6 +17,7 @@ UPDATES=20000
 PEER_UPDATES=3000
 SEED=1
 TRAIN=1
+BUILD=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --json) JSON="$2"; shift 2 ;;
@@ -23,7 +25,8 @@ while [ $# -gt 0 ]; do
     --peer-updates) PEER_UPDATES="$2"; shift 2 ;;
     --seed) SEED="$2"; shift 2 ;;
     --no-train) TRAIN=0; shift ;;
-    -h|--help) sed -n 2,10p "$0"; exit 0 ;;
+    --no-build) BUILD=0; shift ;;
+    -h|--help) sed -n 2,11p "$0"; exit 0 ;;
     *) echo "bench_td3.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
   esac
 done
@@ -43,8 +46,10 @@ if ! "$VENV/bin/python" -c "import torch, numpy" 2>/dev/null; then
     || "$VENV/bin/pip" install -q torch >&2
 fi
 
-cargo build -q --release -p copilot-td3 --example bench
-cargo build -q --release -p copilot-orchestrator --bin copilot
+if [ "$BUILD" = 1 ]; then
+  cargo build -q --release -p copilot-td3 --example bench
+  cargo build -q --release -p copilot-orchestrator --bin copilot
+fi
 
 # One core for both: pin when taskset exists.
 PIN=()
