@@ -175,6 +175,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     vars.insert("steps", a.steps.to_string());
     vars.insert("cache_dir", cache.display().to_string());
     let cmds = launch.commands(&vars);
+    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
     let record = a
         .record
         .clone()

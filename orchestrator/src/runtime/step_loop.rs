@@ -292,7 +292,7 @@ pub fn run(
             };
             let outcome = wait::wait_until(&ws, &all, cfg.wait, slice_end, || {
                 take(
-                    &human_rx,
+                    human_rx,
                     &mut human,
                     s,
                     Role::Human,
@@ -300,7 +300,7 @@ pub fn run(
                     &mut log,
                 )?;
                 take(
-                    &td3_rx,
+                    td3_rx,
                     &mut td3,
                     s,
                     Role::Td3,
@@ -308,7 +308,7 @@ pub fn run(
                     &mut log,
                 )?;
                 take(
-                    &blocker_rx,
+                    blocker_rx,
                     &mut blocker,
                     s,
                     Role::Blocker,
