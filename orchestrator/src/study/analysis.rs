@@ -518,6 +518,7 @@ pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> 
     match main {
         Some(a) => {
             let mut ok = true;
+            let mut undefined = false;
             let mut ev = Vec::new();
             for env in ENVS {
                 let co = a.summary(env, Scheme::CoFb, "workload_pct");
@@ -525,6 +526,7 @@ pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> 
                 let p = a.pvalue(env, "workload_pct", Scheme::CoFb, Scheme::EegNb);
                 if let (Some(co), Some(eeg)) = (co, eeg) {
                     let sig = p.is_some_and(|p| p < 0.05);
+                    undefined |= p.is_none();
                     ok &= co.mean < 0.5 * eeg.mean && sig;
                     ev.push(format!(
                         "{} env: Co-FB {}% +- {} vs EEG-NB {}% (p = {})",
@@ -538,7 +540,8 @@ pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> 
             }
             out.push(Claim {
                 claim: c3.into(),
-                holds: Some(ok),
+                // With too few subjects the test is undefined: the data cannot decide.
+                holds: if undefined { None } else { Some(ok) },
                 evidence: ev.join("; "),
             });
         }
@@ -605,6 +608,7 @@ pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> 
                 .filter(|c| c.y == "delta_acc")
                 .collect();
             let all_neg = rs.iter().all(|c| c.r.is_some_and(|r| r < 0.0));
+            let undefined = rs.iter().any(|c| c.r.is_none() || c.n < 3);
             let sig = rs.iter().filter(|c| c.p.is_some_and(|p| p < 0.05)).count();
             let range = rs
                 .iter()
@@ -614,7 +618,7 @@ pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> 
                 });
             out.push(Claim {
                 claim: c6.into(),
-                holds: Some(all_neg),
+                holds: if undefined { None } else { Some(all_neg) },
                 evidence: format!(
                     "r from {:.3} to {:.3} over d = 0..1; p < 0.05 at {sig} of {} d values",
                     range.0,
