@@ -348,6 +348,9 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
 
     // Orchestrator restart: the other side disappears and a new one appears.
     drop(side);
+    // A restarted orchestrator is away for at least a process start; without this pause the
+    // subscriber count could go down and up between two of the agent's idle checks.
+    std::thread::sleep(std::time::Duration::from_millis(50));
     let side = Side::<I>::open(&o.run, 1)?;
     // The last answer (to step - 1) must reach the new subscriber from the history without a
     // new input: iceoryx2 delivers it when the publisher next updates its connections, which

@@ -318,6 +318,9 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
     // Orchestrator restart: the new subscriber sees the last state from the history, and the
     // run continues from it.
     drop(side);
+    // A restarted orchestrator is away for at least a process start; without this pause the
+    // subscriber count could go down and up between two of the agent's idle checks.
+    std::thread::sleep(std::time::Duration::from_millis(50));
     let side = Side::open(&o.run, 1)?;
     let r = (|| {
         let (st, _) = side.wait_step(s, step, now_ns() + timeout)?;
