@@ -107,8 +107,7 @@ impl Replay {
         }
     }
 
-    /// Every stored `(state, action, failed)` triple, for training the blocker on the same
-    /// experience.
+    /// Every stored transition as `(state, action, reward, terminal)`, oldest slot first.
     pub fn iter(&self) -> impl Iterator<Item = (&[f32], &[f32], f32, bool)> + '_ {
         (0..self.len).map(move |i| {
             (
