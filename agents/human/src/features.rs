@@ -67,24 +67,6 @@ fn centered_trial(trials: &Trials, t: usize, buf: &mut [f64], ss: &mut [f64]) {
     }
 }
 
-/// Dot product with four independent accumulators, so the compiler can vectorise it.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let ca = a.chunks_exact(4);
-    let cb = b.chunks_exact(4);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for k in 0..4 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    let mut tail = 0.0;
-    for (x, y) in ra.iter().zip(rb) {
-        tail += x * y;
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
-}
-
 /// Number of FC features for `n_channels` channels.
 pub fn n_fc(n_channels: usize) -> usize {
     n_channels * n_channels.saturating_sub(1) / 2
@@ -103,13 +85,15 @@ pub fn fc_features(trials: &Trials) -> Features {
         for (o, q) in sd.iter_mut().zip(&ss) {
             *o = q.sqrt();
         }
+        // The channel cross-products as one small GEMM (matrixmultiply picks AVX/FMA
+        // kernels at run time), rather than C(C-1)/2 separate dot products.
+        let x = nalgebra::DMatrixView::from_slice(&buf, s, n_ch);
+        let g = x.transpose() * x;
         let row = &mut out[t * d..(t + 1) * d];
         let mut k = 0;
         for i in 0..n_ch {
-            let xi = &buf[i * s..(i + 1) * s];
             for j in i + 1..n_ch {
-                let xj = &buf[j * s..(j + 1) * s];
-                row[k] = dot(xi, xj) / (sd[i] * sd[j]);
+                row[k] = g[(i, j)] / (sd[i] * sd[j]);
                 k += 1;
             }
         }
@@ -158,7 +142,7 @@ impl BandPlan {
     /// One-sided density of bin `k` from `|X_k|^2`: every bin but DC and (for even `n`)
     /// Nyquist is doubled, as scipy does.
     fn density(&self, k: usize, mag2: f64) -> f64 {
-        let doubled = k > 0 && !(self.n % 2 == 0 && k == self.n / 2);
+        let doubled = k > 0 && !(self.n.is_multiple_of(2) && k == self.n / 2);
         mag2 * self.scale * if doubled { 2.0 } else { 1.0 }
     }
 }

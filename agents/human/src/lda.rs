@@ -16,7 +16,8 @@
 //!
 //!   We never form the SVD of the `n x d` data matrix. `S^2` and `V` are the eigenpairs of the
 //!   within-class correlation matrix `R = Vt.T S^2 Vt` (`d x d`), and when every eigenvalue
-//!   is clearly above `tol^2` (checked with a Cholesky factorisation of `R - 2 tol^2 I`),
+//!   is clearly above `tol^2` (Cholesky succeeds and inverse iteration puts the smallest
+//!   eigenvalue above `100 tol^2`),
 //!   `scalings scalings.T = D^-1 R^-1 D^-1`, so one Cholesky solve gives the same decisions. Only
 //!   a rank-deficient `R` takes the eigendecomposition path. When there are more features than
 //!   trials we work on the `n x n` Gram matrix instead (the dual). The between-class step only
@@ -229,14 +230,9 @@ pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<Linea
     let xbar = cm.xbar();
     let mt = scaled_centered_means(cm, &xbar, &std);
     let tol2 = SVD_TOL * SVD_TOL;
-    let shifted = DMatrix::from_fn(d, d, |i, j| {
-        r[(i, j)] - if i == j { 2.0 * tol2 } else { 0.0 }
-    });
-    let q = if shifted.cholesky().is_some() {
-        match r.clone().cholesky() {
-            Some(ch) => ch.solve(&mt),
-            None => return Err("within-class correlation matrix is not positive".into()),
-        }
+    let chol = r.clone().cholesky();
+    let q = if let Some(ch) = chol.filter(|ch| smallest_eigenvalue(ch, d) > 100.0 * tol2) {
+        ch.solve(&mt)
     } else {
         let eig = SymmetricEigen::new(r);
         let mut q = DMatrix::zeros(d, mt.ncols());
@@ -250,6 +246,27 @@ pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<Linea
         q
     };
     finish_svd(cm, xbar, std, &mt, q)
+}
+
+/// Estimate of the smallest eigenvalue of `R = L L^T` by inverse iteration. It converges
+/// fastest exactly when that eigenvalue is tiny (the case that matters), and the caller keeps
+/// a factor-100 margin above `tol^2`, so a full-rank verdict never hides a component sklearn
+/// would drop. The start vector is fixed, so the result is deterministic.
+fn smallest_eigenvalue(ch: &nalgebra::Cholesky<f64, nalgebra::Dyn>, d: usize) -> f64 {
+    let mut x = DVector::from_fn(d, |j, _| 1.0 + 0.37 * ((j * 7919) % 13) as f64);
+    x.normalize_mut();
+    let mut lam = f64::INFINITY;
+    for _ in 0..12 {
+        let y = ch.solve(&x);
+        let ry = x.dot(&y);
+        if !(ry.is_finite() && ry > 0.0) {
+            return 0.0;
+        }
+        lam = 1.0 / ry;
+        let n = y.norm();
+        x = y / n;
+    }
+    lam
 }
 
 /// The svd solver on class-centred rows when features outnumber trials: eigenpairs of the
@@ -322,7 +339,8 @@ fn finish_svd(
     let mut l = DMatrix::<f64>::zeros(k, k);
     let mut bias: DVector<f64> = DVector::from_iterator(k, priors.iter().map(|p| p.ln()));
     for (rank, &i) in order.iter().enumerate() {
-        if !(s[rank] > SVD_TOL * s0) {
+        // sklearn keeps S > tol * S[0]; a NaN must not count as kept.
+        if s[rank].partial_cmp(&(SVD_TOL * s0)) != Some(std::cmp::Ordering::Greater) {
             continue;
         }
         let u = eig.eigenvectors.column(i);
@@ -358,6 +376,7 @@ fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<Linea
         // StandardScaler: centre, divide by the population std (constant features keep 1).
         let mut z = x.select_rows(&rows);
         let mut scale = vec![1.0; d];
+        #[allow(clippy::needless_range_loop)] // j indexes z's columns, the means and scale
         for j in 0..d {
             let mean = cm.means[(k, j)];
             let mut col = z.column_mut(j);
@@ -499,12 +518,12 @@ mod tests {
         for solver in [Solver::Svd, Solver::LsqrLedoitWolf] {
             let m = fit(&x, &y, solver).unwrap();
             let mut correct = 0;
-            for i in 0..x.nrows() {
+            for (i, &yi) in y.iter().enumerate() {
                 let row: Vec<f64> = x.row(i).iter().copied().collect();
                 let p = m.predict_proba(&row);
                 assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
                 let arg = (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap();
-                correct += usize::from(arg == y[i] as usize);
+                correct += usize::from(arg == yi as usize);
             }
             assert!(
                 correct as f64 > 0.95 * x.nrows() as f64,

@@ -410,7 +410,7 @@ pub fn generate(preset: Preset, subject: u32, seed_: u64) -> Trials {
                 *b = acc;
             }
             buf[0] = Complex::new(0.0, 0.0);
-            if ns % 2 == 0 {
+            if ns.is_multiple_of(2) {
                 buf[ns / 2] = Complex::new(buf[ns / 2].re, 0.0);
             }
             for k in 1..ns.div_ceil(2) {
