@@ -388,3 +388,69 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: CalibrateArgs,
+    }
+
+    #[test]
+    fn synthetic_subject_round_trips_through_an_artifact() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cal");
+        let json = dir.path().join("acc.json");
+        let cli = Cli::try_parse_from([
+            "calibrate",
+            "--dataset",
+            "synthetic",
+            "--subjects",
+            "2",
+            "--seed",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(cli.a).unwrap();
+        let cal = Calibration::load(&out.join("synthetic-kaya-s02.calb")).unwrap();
+        assert_eq!(cal.provenance.subject, 2);
+        assert_eq!(cal.summary.n_trials, 600);
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(
+            doc["subjects"][0]["fused"],
+            serde_json::json!(cal.summary.fused)
+        );
+    }
+
+    #[test]
+    fn unknown_subjects_and_missing_paths_are_named() {
+        let parse = |args: &[&str]| Cli::try_parse_from(args).unwrap().a;
+        let e = run(parse(&[
+            "c",
+            "--dataset",
+            "synthetic",
+            "--subjects",
+            "13",
+            "--out",
+            "/tmp/x",
+        ]))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("subject 13 not available"), "{e}");
+        let e = run(parse(&["c", "--dataset", "bci2a", "--out", "/tmp/x"]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("needs --path"), "{e}");
+        assert_eq!(number_in(Path::new("/d/A03T.gdf")), Some(3));
+        assert_eq!(number_in(Path::new("/d/S001")), Some(1));
+    }
+}
