@@ -15,6 +15,12 @@ use thiserror::Error;
 
 /// The compiled-in default launch file.
 pub const DEFAULT_LAUNCH: &str = include_str!("../../config/launch.toml");
+/// The launch file with the learned agents (`copilot run --agents trained`).
+pub const TRAINED_LAUNCH: &str = include_str!("../../config/launch-trained.toml");
+/// Placeholders that name trained artifacts; a launch file using any makes `copilot run`
+/// prepare them.
+pub const ARTIFACT_PLACEHOLDERS: [&str; 3] =
+    ["{td3_weights}", "{blocker_weights}", "{calibration}"];
 
 #[derive(Debug, Error)]
 pub enum LaunchError {
@@ -118,6 +124,10 @@ impl LaunchFile {
 
     pub fn default_file() -> Result<LaunchFile, LaunchError> {
         LaunchFile::parse(DEFAULT_LAUNCH, "config/launch.toml (built in)")
+    }
+
+    pub fn trained_file() -> Result<LaunchFile, LaunchError> {
+        LaunchFile::parse(TRAINED_LAUNCH, "config/launch-trained.toml (built in)")
     }
 
     /// Each role's expanded command line, in start order (env first).

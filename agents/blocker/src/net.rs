@@ -52,7 +52,10 @@ impl BlockerNet {
 
 impl BlockerAgent for BlockerNet {
     fn assess(&mut self, obs: &Observation) -> BlockerOutput {
-        let r = self.risk(obs);
+        // The net regresses the failure indicator, so its raw output strays slightly outside
+        // [0, 1]; the frame carries a probability-range risk (the veto is unchanged because
+        // the threshold lies inside the range).
+        let r = self.risk(obs).map(|v| v.clamp(0.0, 1.0));
         BlockerOutput::from_risk(r, self.threshold)
     }
     fn name(&self) -> &str {

@@ -43,7 +43,13 @@ pub struct RunArgs {
     /// How the orchestrator waits for frames: event, spin or hybrid.
     #[arg(long, default_value = "event")]
     pub wait: WaitStrategy,
-    /// Launch file naming each role's command line (default: the built-in config/launch.toml).
+    /// Which agents the built-in launch file starts: trained (TD3 and blocker weights and a
+    /// calibrated synthetic EEG subject, made on first use and cached) or builtin (scripted
+    /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
+    #[arg(long, value_enum, default_value_t = Agents::Trained)]
+    pub agents: Agents,
+    /// Launch file naming each role's command line (default: the built-in
+    /// config/launch-trained.toml, or config/launch.toml with --agents builtin).
     #[arg(long)]
     pub launch: Option<PathBuf>,
     /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms>.
@@ -65,6 +71,12 @@ pub struct RunArgs {
     /// built-in agents, no launch file, no run file).
     #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
     pub transport: Transport,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Agents {
+    Trained,
+    Builtin,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -161,9 +173,19 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(hz) => runtime::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
             .map_err(anyhow::Error::msg)?,
     };
-    let launch = match &a.launch {
-        Some(p) => LaunchFile::load(p)?,
-        None => LaunchFile::default_file()?,
+    let (launch, launch_text) = match (&a.launch, a.agents) {
+        (Some(p), _) => (
+            LaunchFile::load(p)?,
+            std::fs::read_to_string(p).unwrap_or_default(),
+        ),
+        (None, Agents::Trained) => (
+            LaunchFile::trained_file()?,
+            launcher::TRAINED_LAUNCH.to_string(),
+        ),
+        (None, Agents::Builtin) => (
+            LaunchFile::default_file()?,
+            launcher::DEFAULT_LAUNCH.to_string(),
+        ),
     };
     let cache = launcher::cache_dir();
     let mut vars = BTreeMap::new();
@@ -174,6 +196,17 @@ pub fn run(a: RunArgs) -> Result<()> {
     vars.insert("subject", a.subject.to_string());
     vars.insert("steps", a.steps.to_string());
     vars.insert("cache_dir", cache.display().to_string());
+    if launcher::ARTIFACT_PLACEHOLDERS
+        .iter()
+        .any(|p| launch_text.contains(p))
+    {
+        let art = copilot_orchestrator::defaults::prepare(&cache, a.env, a.subject, &mut |line| {
+            eprintln!("{line}")
+        })?;
+        vars.insert("td3_weights", art.td3_weights.display().to_string());
+        vars.insert("blocker_weights", art.blocker_weights.display().to_string());
+        vars.insert("calibration", art.calibration.display().to_string());
+    }
     let cmds = launch.commands(&vars);
     launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
     let record = a
