@@ -7,8 +7,8 @@
 pub mod agent;
 pub mod artifact;
 pub mod frames;
-pub mod ipc;
 pub mod geometry;
+pub mod ipc;
 pub mod nn;
 pub mod seed;
 pub mod services;

@@ -101,7 +101,11 @@ fn python_frame_layout_matches_rust() {
         ])
         .output()
         .expect("running python");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let o = &v["ObservationFrame"];
     assert_eq!(o[0], size_of::<ObservationFrame>());

@@ -36,7 +36,15 @@ fn lockstep_runs_match_the_evaluator_for_every_scheme() {
         let run = common::run_name("equiv");
         let path = dir.path().join(format!("{}.run", scheme.name()));
         let out = common::copilot()
-            .args(["run", "--agents", "builtin", "--scheme", scheme.name(), "--env", "invisible"])
+            .args([
+                "run",
+                "--agents",
+                "builtin",
+                "--scheme",
+                scheme.name(),
+                "--env",
+                "invisible",
+            ])
             .args(["--steps", &STEPS.to_string(), "--seed", &SEED.to_string()])
             .args(["--run", &run, "--record"])
             .arg(&path)
@@ -78,7 +86,9 @@ fn report_prints_metrics_and_latency_and_writes_json() {
     let path = dir.path().join("r.run");
     let run = common::run_name("report");
     let st = common::copilot()
-        .args(["run", "--agents", "builtin", "--steps", "200", "--run", &run, "--record"])
+        .args([
+            "run", "--agents", "builtin", "--steps", "200", "--run", &run, "--record",
+        ])
         .arg(&path)
         .output()
         .unwrap();

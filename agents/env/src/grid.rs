@@ -288,7 +288,10 @@ mod tests {
         }
         let expected = 0.01 * f64::from(steps);
         let sigma = (expected * 0.99).sqrt();
-        assert!((f64::from(appear) - expected).abs() < 5.0 * sigma, "{appear} vs {expected}");
+        assert!(
+            (f64::from(appear) - expected).abs() < 5.0 * sigma,
+            "{appear} vs {expected}"
+        );
     }
 
     #[test]

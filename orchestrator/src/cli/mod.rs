@@ -7,7 +7,7 @@ pub mod eval;
 pub mod output;
 pub mod replay;
 pub mod report;
+pub mod reproduce;
 pub mod run;
 pub mod swap;
-pub mod reproduce;
 pub mod train;
