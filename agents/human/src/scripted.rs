@@ -36,9 +36,9 @@ impl ScriptedHuman {
                 .nth(k)
                 .unwrap_or(intent)
         };
-        // A posterior whose argmax is the decoded label: the winner takes 40-90% of the mass,
-        // the rest is split at random among the others (each strictly below the winner).
-        let top: f32 = self.rng.random_range(0.4..0.9);
+        // A posterior whose argmax is the decoded label: the winner takes 50-90% of the mass and
+        // the rest is split at random among the others, so each of them gets less than half.
+        let top: f32 = self.rng.random_range(0.5..0.9);
         let mut rest = [0f32; 3];
         for r in rest.iter_mut() {
             *r = self.rng.random_range(0.05..1.0);
