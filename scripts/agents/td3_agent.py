@@ -28,7 +28,7 @@ KIND_OBSERVATION, KIND_TD3 = 2, 4
 LEFT, RIGHT, UP, DOWN = 0, 1, 2, 3
 # QoS every process of a run opens the services with (the creator fixes the limits).
 HISTORY, SUBSCRIBER_BUFFER, MAX_PUBLISHERS, MAX_SUBSCRIBERS, MAX_NODES = 1, 4, 2, 8, 16
-MAX_NOTIFIERS, MAX_LISTENERS = 4, 8
+MAX_NOTIFIERS, MAX_LISTENERS, EVENT_ID_MAX_VALUE = 4, 8, 1
 OBSERVATION_EVENTS = 0b10111  # closer, away, visible hit, fail
 
 
@@ -148,6 +148,7 @@ def open_event(node, name: str):
             .event()
             .max_notifiers(MAX_NOTIFIERS)
             .max_listeners(MAX_LISTENERS)
+            .event_id_max_value(EVENT_ID_MAX_VALUE)
             .max_nodes(MAX_NODES)
             .open_or_create())
 

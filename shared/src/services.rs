@@ -101,6 +101,9 @@ pub mod qos {
     pub const MAX_NODES: usize = 16;
     pub const MAX_NOTIFIERS: usize = 4;
     pub const MAX_LISTENERS: usize = 8;
+    /// Only event id 0 is ever notified. A listener drains one counter per possible id on every
+    /// wake-up, and iceoryx2's default (255) made that scan the hottest user-space code of a step.
+    pub const EVENT_ID_MAX_VALUE: usize = 1;
     /// Safe overflow: the newest sample replaces the oldest, a dead subscriber never blocks
     /// its publisher.
     pub const SAFE_OVERFLOW: bool = true;

@@ -55,6 +55,7 @@ fn open_event(node: &IpcNode, name: &str) -> Result<event::PortFactory<ipc::Serv
         .event()
         .max_notifiers(qos::MAX_NOTIFIERS)
         .max_listeners(qos::MAX_LISTENERS)
+        .event_id_max_value(qos::EVENT_ID_MAX_VALUE)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
         .map_err(|e| IpcError::iox(format!("opening event service {name}"), e))
