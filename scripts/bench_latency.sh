@@ -6,6 +6,15 @@
 # (each its own run prefix); peak RSS of every process; and RSS growth over a long run.
 # Writes one JSON document (default: bench/latency.json) plus each run's --json output beside it.
 #
+# Placement: every latency-sensitive run (lockstep, 1 kHz, UDS) is measured twice, with the
+# scheduler's default placement and with the real-time placement: `chrt -f 50 taskset -c 0`
+# around `copilot run`, which every role process inherits (SCHED_FIFO priority 50, all five
+# processes on CPU 0). On this VM an idle vCPU halts, and waking a process on the other, halted
+# vCPU costs an inter-processor interrupt through the hypervisor (~20-30 us per hop); on one CPU
+# each hop is a plain context switch, and SCHED_FIFO keeps builds and other jobs from delaying a
+# step. The real-time placement needs CAP_SYS_NICE (root); without it the script says so and
+# measures the default placement only. PLACEMENT=default skips it.
+#
 # Usage: scripts/bench_latency.sh [OUT.json]
 # Environment (step counts; the issue's full sizes are the defaults):
 #   LOCKSTEP_STEPS=100000 PACED_100_STEPS=100000 PACED_1K_STEPS=100000 UDS_STEPS=100000
@@ -24,6 +33,12 @@ UDS_STEPS=${UDS_STEPS:-100000}
 SCALE_STEPS=${SCALE_STEPS:-50000}
 LONG_STEPS=${LONG_STEPS:-1000000}
 SCHEME=${SCHEME:-co-fb}
+PLACEMENT=${PLACEMENT:-both}
+RT_PREFIX=(chrt -f 50 taskset -c 0)
+if [ "$PLACEMENT" != default ] && ! "${RT_PREFIX[@]}" true 2>/dev/null; then
+  echo "note: '${RT_PREFIX[*]}' is not permitted here (needs CAP_SYS_NICE); default placement only" >&2
+  PLACEMENT=default
+fi
 ENV=${ENV:-invisible}
 BIN_DIR=${BIN_DIR:-target/release}
 COPILOT="$BIN_DIR/copilot"
@@ -37,9 +52,11 @@ TAG="b$$"
 
 # Run copilot under a sampler that records the peak RSS (VmHWM) of copilot and of each child.
 # $1 = name, rest = copilot arguments. Writes $OUTDIR/$1.json (copilot --json) and $OUTDIR/$1.rss.
+# With PREFIX set (an array), copilot runs under it (the real-time placement).
+PREFIX=()
 run_measured() {
   local name=$1; shift
-  "$COPILOT" run --scheme "$SCHEME" --env "$ENV" --run "$TAG-$name" \
+  ${PREFIX[@]+"${PREFIX[@]}"} "$COPILOT" run --scheme "$SCHEME" --env "$ENV" --run "$TAG-$name" \
     --json "$OUTDIR/$name.json" "$@" > "$OUTDIR/$name.txt" &
   local pid=$!
   local rss="$OUTDIR/$name.rss"; : > "$rss"
@@ -64,10 +81,16 @@ echo "== lockstep, $LOCKSTEP_STEPS steps"
 run_measured lockstep --steps "$LOCKSTEP_STEPS" --record "$REC_DIR/lockstep.run"
 echo "== paced 1 kHz, $PACED_1K_STEPS steps"
 run_measured paced_1khz --steps "$PACED_1K_STEPS" --rate 1000 --record "$REC_DIR/p1k.run"
-echo "== paced 100 Hz, $PACED_100_STEPS steps"
-run_measured paced_100hz --steps "$PACED_100_STEPS" --rate 100 --record "$REC_DIR/p100.run"
 echo "== uds baseline, $UDS_STEPS steps"
 run_measured uds --steps "$UDS_STEPS" --transport uds
+if [ "$PLACEMENT" != default ]; then
+  PREFIX=("${RT_PREFIX[@]}")
+  echo "== real-time placement (${RT_PREFIX[*]}): lockstep, paced 1 kHz, uds baseline"
+  run_measured rt_lockstep --steps "$LOCKSTEP_STEPS" --record "$REC_DIR/rt_lockstep.run"
+  run_measured rt_paced_1khz --steps "$PACED_1K_STEPS" --rate 1000 --record "$REC_DIR/rt_p1k.run"
+  run_measured rt_uds --steps "$UDS_STEPS" --transport uds
+  PREFIX=()
+fi
 
 echo "== scaling: 1, 2, 4 concurrent lockstep runs of $SCALE_STEPS steps"
 SCALE_JSON="[]"
@@ -114,9 +137,12 @@ while kill -0 "$LPID" 2>/dev/null; do
 done
 wait "$LPID"
 
-python3 - "$OUT" "$OUTDIR" "$SCALE_JSON" <<'PY'
+echo "== paced 100 Hz, $PACED_100_STEPS steps"
+run_measured paced_100hz --steps "$PACED_100_STEPS" --rate 100 --record "$REC_DIR/p100.run"
+
+python3 - "$OUT" "$OUTDIR" "$SCALE_JSON" "$PLACEMENT" <<'PY'
 import json, sys, platform, os, subprocess
-out, outdir, scale = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+out, outdir, scale, placement = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), sys.argv[4]
 def load(n):
     return json.load(open(f"{outdir}/{n}.json"))
 def peaks(n):
@@ -161,7 +187,19 @@ doc["summary"] = {"lockstep_e2e_p50_us": i["p50_us"], "lockstep_e2e_p99_us": i["
                   "p99_ratio_uds_over_iceoryx2": u["p99_us"] / i["p99_us"] if i["p99_us"] else None,
                   "paced_1khz_misses": doc["paced_1khz"]["latency"]["deadline_misses"],
                   "paced_100hz_misses": doc["paced_100hz"]["latency"]["deadline_misses"]}
-json.dump(doc, open(out, "w"), indent=2)
+if placement != "default":
+    doc["realtime_placement"] = {"prefix": "chrt -f 50 taskset -c 0"}
+    for n in ("rt_lockstep", "rt_paced_1khz", "rt_uds"):
+        doc["realtime_placement"][n[3:]] = {"latency": load(n)["latency"], "peak_rss_mib": peaks(n)}
+    ri = doc["realtime_placement"]["lockstep"]["latency"]["stages"]["end-to-end"]
+    ru = doc["realtime_placement"]["uds"]["latency"]["stages"]["end-to-end"]
+    doc["summary"].update({"rt_lockstep_e2e_p50_us": ri["p50_us"], "rt_lockstep_e2e_p99_us": ri["p99_us"],
+                           "rt_uds_e2e_p50_us": ru["p50_us"], "rt_uds_e2e_p99_us": ru["p99_us"],
+                           "rt_p99_ratio_uds_over_iceoryx2": ru["p99_us"] / ri["p99_us"] if ri["p99_us"] else None,
+                           "rt_paced_1khz_misses": doc["realtime_placement"]["paced_1khz"]["latency"]["deadline_misses"]})
+tmp = out + ".tmp"
+json.dump(doc, open(tmp, "w"), indent=2)
+os.replace(tmp, out)
 print(json.dumps(doc["summary"], indent=2))
 PY
 echo "written: $OUT"
