@@ -3,9 +3,12 @@
 use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
+use copilot_orchestrator::launcher::{self, LaunchFile};
+use copilot_orchestrator::study::ipc::IpcConfig;
 use copilot_orchestrator::study::report::{statistics_json, write_all};
 use copilot_orchestrator::study::subjects::{DatasetSource, RealDataset};
-use copilot_orchestrator::study::{run_study, AgentChoice, StudyConfig};
+use copilot_orchestrator::study::{run_study, AgentChoice, RuntimeChoice, StudyConfig, Training};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -41,9 +44,24 @@ pub struct ReproduceArgs {
     /// Steps per run.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     pub steps: u64,
-    /// Worker threads for the runs.
+    /// Worker threads for the runs (with --ipc: concurrent multi-process runs).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub workers: u64,
+    /// Only the first N subjects of each dataset (default: all).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub subjects: Option<u64>,
+    /// Run every run through the multi-process runtime (one lockstep `copilot run` with the four
+    /// role processes over iceoryx2 per run) instead of the in-process evaluator; the per-run
+    /// results are identical.
+    #[arg(long)]
+    pub ipc: bool,
+    /// With --ipc: run names are <prefix>-<dataset>-<index> (default: s<pid>).
+    #[arg(long, requires = "ipc")]
+    pub ipc_prefix: Option<String>,
+    /// Training configuration of the TD3 role and the blocker ([td3], [dqn], [blocker] tables
+    /// as in config/td3.toml; default: the built-in defaults).
+    #[arg(long)]
+    pub train_config: Option<PathBuf>,
     /// Also write the statistics JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -64,6 +82,15 @@ pub enum AgentsArg {
     Real,
     RealDqn,
     StandIn,
+}
+
+/// Build missing role binaries once, before concurrent runs could each try to.
+fn ensure_role_binaries() -> Result<()> {
+    let mut vars = BTreeMap::new();
+    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
+    let cmds = LaunchFile::default_file()?.commands(&vars);
+    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    Ok(())
 }
 
 pub fn run(a: ReproduceArgs) -> Result<()> {
@@ -104,6 +131,29 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
             AgentsArg::StandIn => AgentChoice::StandIn,
         },
         cache_dir: a.cache.clone().unwrap_or_else(|| a.out.join("cache")),
+        subjects: a.subjects.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
+        training: {
+            let c = super::train::load_configs(a.train_config.as_deref())?;
+            Training {
+                td3: c.td3,
+                dqn: c.dqn,
+                blocker: c.blocker,
+            }
+        },
+        runtime: if a.ipc {
+            let copilot = std::env::current_exe()
+                .context("locating the copilot executable for the multi-process runs")?;
+            ensure_role_binaries()?;
+            RuntimeChoice::Ipc(IpcConfig {
+                copilot,
+                run_prefix: a
+                    .ipc_prefix
+                    .clone()
+                    .unwrap_or_else(|| format!("s{}", std::process::id())),
+            })
+        } else {
+            RuntimeChoice::InProcess
+        },
     };
     let res = run_study(&cfg)?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
@@ -123,6 +173,17 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         res.machine.machine.kind(),
         res.machine.blocker.kind()
     );
+    let rt = &res.runtime;
+    match &rt.ipc {
+        None => println!(
+            "runtime: {} ({} runs in {:.1} s)",
+            rt.runtime, rt.runs, rt.run_seconds
+        ),
+        Some(i) => println!(
+            "runtime: {} ({} runs in {:.1} s; end-to-end latency p50 {:.1} us, p99 {:.1} us; deadline misses {})",
+            rt.runtime, rt.runs, rt.run_seconds, i.end_to_end_p50_us, i.end_to_end_p99_us, i.deadline_misses
+        ),
+    }
     for c in &res.claims {
         let h = match c.holds {
             Some(true) => "holds",

@@ -9,6 +9,7 @@ use copilot_env::{EnvVariant, OraclePolicy, WallBlocker};
 use copilot_human::{Calibration, ReplayHuman, ScriptedHuman};
 use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_td3::{DqnPolicy, Td3Policy};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// The human agent of one subject.
@@ -157,6 +158,22 @@ impl BlockerSpec {
     }
 }
 
+/// The artifact file of each environment variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VariantFiles {
+    pub visible: PathBuf,
+    pub invisible: PathBuf,
+}
+
+impl VariantFiles {
+    pub fn get(&self, env: EnvVariant) -> &Path {
+        match env {
+            EnvVariant::Visible => &self.visible,
+            EnvVariant::Invisible => &self.invisible,
+        }
+    }
+}
+
 /// The machine side of a study: one TD3-role policy and one blocker for all subjects.
 #[derive(Debug, Clone)]
 pub struct MachineSide {
@@ -165,6 +182,10 @@ pub struct MachineSide {
     /// How the machine side was obtained (trained now, loaded from cache, stand-in), for the
     /// provenance section.
     pub notes: Vec<String>,
+    /// The weights files the policies were loaded from (or saved to), which the multi-process
+    /// runtime hands to its role processes; None for the stand-ins, which need no file.
+    pub machine_files: Option<VariantFiles>,
+    pub blocker_files: Option<VariantFiles>,
 }
 
 impl MachineSide {
@@ -176,6 +197,8 @@ impl MachineSide {
                 "TD3 role: copilot_env::OraclePolicy stand-in (the trained TD3 is not wired in this build)".into(),
                 "blocker: copilot_env::WallBlocker stand-in (exact rule, not the learned net)".into(),
             ],
+            machine_files: None,
+            blocker_files: None,
         }
     }
 }

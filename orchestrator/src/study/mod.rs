@@ -2,10 +2,13 @@
 //! statistics, its figures and a report that puts our numbers beside the paper's.
 //!
 //! Phases: subjects (calibration) -> machine side (TD3 role, blocker) -> runs -> statistics ->
-//! outputs. Each long phase shows a progress bar on stderr.
+//! outputs. Each long phase shows a progress bar on stderr. The runs execute in-process (the
+//! evaluator) or, with `--ipc`, through the multi-process runtime ([`ipc`]); both give the same
+//! rows.
 
 pub mod agents;
 pub mod analysis;
+pub mod ipc;
 pub mod real;
 pub mod report;
 pub mod runner;
@@ -14,6 +17,8 @@ pub mod subjects;
 
 use agents::MachineSide;
 use analysis::{DatasetAnalysis, SubjectValue};
+use copilot_blocker::BlockerConfig;
+use copilot_td3::{DqnConfig, Td3Config};
 use runner::RunRow;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -46,6 +51,44 @@ pub struct StudyConfig {
     pub agents: AgentChoice,
     /// Where calibrations and trained weights are cached.
     pub cache_dir: PathBuf,
+    /// Only the first N subjects of each dataset (all if None).
+    pub subjects: Option<usize>,
+    /// Hyper-parameters of the machine side's training (part of every cache key).
+    pub training: Training,
+    /// Which runtime executes the runs.
+    pub runtime: RuntimeChoice,
+}
+
+/// The training configuration of the machine side (`copilot train --config` format).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Training {
+    pub td3: Td3Config,
+    pub dqn: DqnConfig,
+    pub blocker: BlockerConfig,
+}
+
+/// Which runtime executes the runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum RuntimeChoice {
+    /// The in-process evaluator: every run on a worker thread of this process.
+    InProcess,
+    /// The multi-process runtime: every run is one lockstep `copilot run` with the four role
+    /// processes over iceoryx2.
+    Ipc(ipc::IpcConfig),
+}
+
+/// Which runtime produced a study's numbers, for the report and the statistics JSON.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RuntimeSummary {
+    /// "in-process" or "multi-process (iceoryx2)".
+    pub runtime: String,
+    pub description: String,
+    pub runs: usize,
+    /// Wall time of all run phases together.
+    pub run_seconds: f64,
+    /// Multi-process only: latency and frame counts over every run.
+    pub ipc: Option<ipc::IpcStats>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,6 +114,14 @@ impl StudyConfig {
         }
         if self.steps == 0 {
             return Err(StudyError::Config("--steps must be at least 1".into()));
+        }
+        if self.subjects == Some(0) {
+            return Err(StudyError::Config(
+                "--subjects must be at least 1 (or left out for all subjects)".into(),
+            ));
+        }
+        if let RuntimeChoice::Ipc(c) = &self.runtime {
+            c.validate()?;
         }
         Ok(())
     }
@@ -99,6 +150,7 @@ pub struct StudyResults {
     pub datasets: Vec<DatasetResults>,
     pub claims: Vec<analysis::Claim>,
     pub timings: Vec<PhaseTime>,
+    pub runtime: RuntimeSummary,
 }
 
 impl StudyResults {
@@ -135,13 +187,14 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
     let mut all_subjects = Vec::new();
     for d in &cfg.datasets {
         all_subjects.push(match cfg.agents {
-            AgentChoice::StandIn => subjects::subjects(d, cfg.master_seed)?,
+            AgentChoice::StandIn => subjects::subjects(d, cfg.master_seed, cfg.subjects)?,
             AgentChoice::Real | AgentChoice::RealDqn => real::eeg_subjects(
                 d,
                 cfg.master_seed,
                 &cfg.cache_dir,
                 cfg.workers,
                 cfg.progress,
+                cfg.subjects,
             )?,
         });
     }
@@ -155,40 +208,48 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
         AgentChoice::RealDqn => real::MachineChoice::Dqn,
         AgentChoice::StandIn => real::MachineChoice::Oracle,
     };
-    let machine = real::machine_side(choice, cfg.master_seed, &cfg.cache_dir, cfg.progress)?;
+    let machine = real::machine_side(
+        choice,
+        cfg.master_seed,
+        &cfg.cache_dir,
+        &cfg.training,
+        cfg.progress,
+    )?;
     timings.push(PhaseTime {
         phase: "TD3 role and blocker (train or load)".into(),
         seconds: t.elapsed().as_secs_f64(),
     });
 
+    let ipc_runner = match &cfg.runtime {
+        RuntimeChoice::InProcess => None,
+        RuntimeChoice::Ipc(c) => Some(ipc::IpcRunner::new(c)?),
+    };
+    let (mut n_runs, mut run_seconds) = (0usize, 0.0f64);
     let mut datasets = Vec::new();
     for (d, subj) in cfg.datasets.iter().zip(all_subjects) {
         let t = Instant::now();
         let schemes = runner::schemes_for(d.low_accuracy());
         let jobs = runner::jobs(subj.len(), &schemes, cfg.seeds_per_subject);
-        let pb = bar(
-            cfg.progress,
-            jobs.len() as u64,
-            &format!("runs {}", d.name()),
-        );
-        let rows = runner::run_all(
-            &jobs,
-            &subj,
-            &machine,
-            cfg.master_seed,
-            cfg.steps,
-            cfg.workers,
-            &pb,
-        )?;
+        let label = match ipc_runner {
+            None => format!("runs {}", d.name()),
+            Some(_) => format!("ipc runs {}", d.name()),
+        };
+        let pb = bar(cfg.progress, jobs.len() as u64, &label);
+        let rows = match &ipc_runner {
+            None => runner::run_all(&jobs, cfg.workers, &pb, |_, j| {
+                runner::run_one(j, &subj, &machine, cfg.master_seed, cfg.steps)
+            }),
+            Some(r) => runner::run_all(&jobs, cfg.workers, &pb, |i, j| {
+                r.run_one(d.name(), i, j, &subj, &machine, cfg.master_seed, cfg.steps)
+            }),
+        }?;
         pb.finish();
+        let secs = t.elapsed().as_secs_f64();
+        n_runs += jobs.len();
+        run_seconds += secs;
         timings.push(PhaseTime {
-            phase: format!(
-                "runs {} ({} runs x {} steps)",
-                d.name(),
-                jobs.len(),
-                cfg.steps
-            ),
-            seconds: t.elapsed().as_secs_f64(),
+            phase: format!("{label} ({} runs x {} steps)", jobs.len(), cfg.steps),
+            seconds: secs,
         });
         let t = Instant::now();
         let values = analysis::subject_values(&rows);
@@ -214,12 +275,29 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
         .find(|d| d.source.low_accuracy())
         .map(|d| &d.analysis);
     let claims = analysis::claims(main, low);
+    let runtime = match ipc_runner {
+        None => RuntimeSummary {
+            runtime: "in-process".into(),
+            description: "in-process evaluator (copilot_orchestrator::Evaluator): every run on a worker thread of this process, the agents as trait objects".into(),
+            runs: n_runs,
+            run_seconds,
+            ipc: None,
+        },
+        Some(r) => RuntimeSummary {
+            runtime: "multi-process (iceoryx2)".into(),
+            description: ipc::DESCRIPTION.into(),
+            runs: n_runs,
+            run_seconds,
+            ipc: Some(r.finish()),
+        },
+    };
     Ok(StudyResults {
         config: cfg.clone(),
         machine,
         datasets,
         claims,
         timings,
+        runtime,
     })
 }
 
@@ -238,6 +316,9 @@ mod tests {
             progress: false,
             agents,
             cache_dir: dir.join("cache"),
+            subjects: None,
+            training: Training::default(),
+            runtime: RuntimeChoice::InProcess,
         }
     }
 

@@ -3,18 +3,18 @@
 //! blocker trained once per environment variant. Every artifact is cached under the cache
 //! directory, keyed by everything that determines it, so a second run skips the work.
 
-use super::agents::{BlockerSpec, HumanSpec, MachineSide, MachineSpec};
+use super::agents::{BlockerSpec, HumanSpec, MachineSide, MachineSpec, VariantFiles};
 use super::subjects::{DatasetSource, RealDataset, Subject};
-use super::{bar, StudyError};
+use super::{bar, StudyError, Training};
 use crate::stats::dindex::{CalTrial, CalibrationCells};
-use copilot_blocker::{BlockerConfig, BlockerNet, BlockerWeights};
+use copilot_blocker::{BlockerNet, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Trials};
 use copilot_shared::geometry::Move;
 use copilot_shared::seed;
-use copilot_td3::{DqnConfig, DqnPolicy, DqnWeights, Td3Config, Td3Policy, Td3Weights};
+use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy, Td3Weights};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -74,6 +74,7 @@ fn subject_from(
     n: u32,
     cal: Calibration,
     cached: bool,
+    file: &Path,
 ) -> Result<Subject, StudyError> {
     // Refuse a calibration the replayed human cannot use before any run starts.
     ReplayHuman::new(&cal, 0)
@@ -94,6 +95,7 @@ fn subject_from(
         human_kind: HumanSpec::replay_kind().to_string(),
         human: HumanSpec::Replay(Arc::new(cal)),
         calibration_source: source,
+        calibration_file: Some(file.to_path_buf()),
     })
 }
 
@@ -101,13 +103,15 @@ fn calib_err(what: String) -> impl Fn(copilot_human::HumanError) -> StudyError {
     move |e| StudyError::Unavailable(format!("{what}: {e}"))
 }
 
-/// The EEG subjects of a dataset, calibrated on `workers` threads.
+/// The EEG subjects of a dataset (the first `limit` of them, if given), calibrated on `workers`
+/// threads.
 pub fn eeg_subjects(
     dataset: &DatasetSource,
     master: u64,
     cache: &Path,
     workers: usize,
     progress: bool,
+    limit: Option<usize>,
 ) -> Result<Vec<Subject>, StudyError> {
     let name = dataset.name();
     let dcfg = DecoderConfig::default();
@@ -119,7 +123,7 @@ pub fn eeg_subjects(
                 Preset::Kaya
             };
             let info = preset.info();
-            let n = info.n_subjects;
+            let n = limit.map_or(info.n_subjects, |l| info.n_subjects.min(l));
             let gen_seed = seed::derive(master, &format!("synthetic:{name}"));
             let pb = bar(progress, n as u64, &format!("calib {name}"));
             let next = std::sync::atomic::AtomicUsize::new(0);
@@ -160,7 +164,7 @@ pub fn eeg_subjects(
                                 "calibrating synthetic {name} subject {subj}"
                             )))
                         })
-                        .and_then(|(c, cached)| subject_from(name, subj, c, cached));
+                        .and_then(|(c, cached)| subject_from(name, subj, c, cached, &path));
                         if let Ok(mut g) = slots.lock() {
                             g[i] = Some(r);
                         }
@@ -180,7 +184,10 @@ pub fn eeg_subjects(
                 .collect()
         }
         DatasetSource::Files { kind, path } => {
-            let files = recording_files(*kind, path)?;
+            let mut files = recording_files(*kind, path)?;
+            if let Some(l) = limit {
+                files.truncate(l);
+            }
             let pb = bar(progress, files.len() as u64, &format!("calib {name}"));
             let mut out = Vec::new();
             for (i, f) in files.iter().enumerate() {
@@ -207,7 +214,7 @@ pub fn eeg_subjects(
                     )
                     .map_err(calib_err(format!("calibrating {}", f.display())))
                 })?;
-                out.push(subject_from(name, subj, cal, cached)?);
+                out.push(subject_from(name, subj, cal, cached, &cpath)?);
                 pb.inc(1);
             }
             pb.finish();
@@ -273,6 +280,7 @@ pub fn machine_side(
     choice: MachineChoice,
     master: u64,
     cache: &Path,
+    training: &Training,
     progress: bool,
 ) -> Result<MachineSide, StudyError> {
     if choice == MachineChoice::Oracle {
@@ -283,13 +291,13 @@ pub fn machine_side(
     if !progress {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    type Trained = Result<(MachineAgentBox, BlockerNet, Vec<String>), StudyError>;
+    type Trained = Result<TrainedVariant, StudyError>;
     let results: Vec<Trained> = std::thread::scope(|s| {
         let handles: Vec<_> = variants
             .iter()
             .map(|&v| {
                 let multi = &multi;
-                s.spawn(move || train_variant(choice, v, master, cache, multi, progress))
+                s.spawn(move || train_variant(choice, v, master, cache, training, multi, progress))
             })
             .collect();
         handles
@@ -302,13 +310,23 @@ pub fn machine_side(
             .collect()
     });
     let mut it = results.into_iter();
-    let (m_vis, b_vis, mut notes) = it
+    let vis = it
         .next()
         .unwrap_or_else(|| Err(StudyError::Internal("no training result".into())))?;
-    let (m_inv, b_inv, notes_inv) = it
+    let inv = it
         .next()
         .unwrap_or_else(|| Err(StudyError::Internal("no training result".into())))?;
-    notes.extend(notes_inv);
+    let mut notes = vis.notes;
+    notes.extend(inv.notes);
+    let machine_files = VariantFiles {
+        visible: vis.machine_file,
+        invisible: inv.machine_file,
+    };
+    let blocker_files = VariantFiles {
+        visible: vis.blocker_file,
+        invisible: inv.blocker_file,
+    };
+    let (m_vis, b_vis, m_inv, b_inv) = (vis.machine, vis.blocker, inv.machine, inv.blocker);
     let machine = match (m_vis, m_inv) {
         (MachineAgentBox::Td3(v), MachineAgentBox::Td3(i)) => MachineSpec::Td3 {
             visible: Box::new(v),
@@ -327,7 +345,18 @@ pub fn machine_side(
             invisible: Box::new(b_inv),
         },
         notes,
+        machine_files: Some(machine_files),
+        blocker_files: Some(blocker_files),
     })
+}
+
+/// One variant's trained (or loaded) machine side and the files it came from.
+struct TrainedVariant {
+    machine: MachineAgentBox,
+    blocker: BlockerNet,
+    notes: Vec<String>,
+    machine_file: PathBuf,
+    blocker_file: PathBuf,
 }
 
 enum MachineAgentBox {
@@ -340,15 +369,16 @@ fn train_variant(
     v: EnvVariant,
     master: u64,
     cache: &Path,
+    training: &Training,
     multi: &indicatif::MultiProgress,
     progress: bool,
-) -> Result<(MachineAgentBox, BlockerNet, Vec<String>), StudyError> {
+) -> Result<TrainedVariant, StudyError> {
     let mut notes = Vec::new();
     let version = env!("CARGO_PKG_VERSION");
     let mseed = seed::derive(master, &format!("machine:{}", v.name()));
-    let machine = match choice {
+    let (machine, machine_file) = match choice {
         MachineChoice::Td3 | MachineChoice::Oracle => {
-            let cfg = Td3Config::default();
+            let cfg = &training.td3;
             let tag = cache_tag(&format!("td3|{}|{mseed}|{cfg:?}|{version}", v.name()));
             let path = cache.join(format!("td3-{}-{tag}.td3w", v.name()));
             let w = match Td3Weights::load(&path) {
@@ -363,7 +393,7 @@ fn train_variant(
                 Err(_) => {
                     let pb =
                         multi.add(bar(progress, cfg.total_steps, &format!("TD3 {}", v.name())));
-                    let (w, s) = copilot_td3::train_td3_with(&cfg, v, mseed, &mut |p| {
+                    let (w, s) = copilot_td3::train_td3_with(cfg, v, mseed, &mut |p| {
                         pb.set_position(p.env_steps)
                     })
                     .map_err(|e| {
@@ -394,10 +424,10 @@ fn train_variant(
                 cmp.agent.fails,
                 if cmp.meets_bar { "met" } else { "NOT met" }
             ));
-            MachineAgentBox::Td3(policy)
+            (MachineAgentBox::Td3(policy), path)
         }
         MachineChoice::Dqn => {
-            let cfg = DqnConfig::default();
+            let cfg = &training.dqn;
             let tag = cache_tag(&format!("dqn|{}|{mseed}|{cfg:?}|{version}", v.name()));
             let path = cache.join(format!("dqn-{}-{tag}.dqnw", v.name()));
             let w = match DqnWeights::load(&path) {
@@ -405,7 +435,7 @@ fn train_variant(
                 Err(_) => {
                     let pb =
                         multi.add(bar(progress, cfg.total_steps, &format!("DQN {}", v.name())));
-                    let (w, _s) = copilot_td3::train_dqn_with(&cfg, v, mseed, &mut |p| {
+                    let (w, _s) = copilot_td3::train_dqn_with(cfg, v, mseed, &mut |p| {
                         pb.set_position(p.env_steps)
                     })
                     .map_err(|e| {
@@ -423,10 +453,10 @@ fn train_variant(
                 "DQN control ({}) in the TD3 role: NOT TD3",
                 v.name()
             ));
-            MachineAgentBox::Dqn(DqnPolicy::new(w))
+            (MachineAgentBox::Dqn(DqnPolicy::new(w)), path)
         }
     };
-    let bcfg = BlockerConfig::default();
+    let bcfg = &training.blocker;
     let bseed = seed::derive(master, &format!("blocker:{}", v.name()));
     let tag = cache_tag(&format!("blocker|{}|{bseed}|{bcfg:?}|{version}", v.name()));
     let path = cache.join(format!("blocker-{}-{tag}.blkw", v.name()));
@@ -437,7 +467,7 @@ fn train_variant(
         }
         Err(_) => {
             let pb = multi.add(bar(progress, 1, &format!("blocker {}", v.name())));
-            let (w, s) = copilot_blocker::train_blocker(&bcfg, v, bseed).map_err(|e| {
+            let (w, s) = copilot_blocker::train_blocker(bcfg, v, bseed).map_err(|e| {
                 train_err(format!("training the blocker ({})", v.name()))(e.to_string())
             })?;
             pb.finish();
@@ -455,5 +485,11 @@ fn train_variant(
             w
         }
     };
-    Ok((machine, BlockerNet::new(bw), notes))
+    Ok(TrainedVariant {
+        machine,
+        blocker: BlockerNet::new(bw),
+        notes,
+        machine_file,
+        blocker_file: path,
+    })
 }

@@ -193,6 +193,7 @@ pub fn statistics_json(res: &StudyResults) -> serde_json::Value {
         })).collect::<Vec<_>>(),
         "claims": res.claims,
         "timings": res.timings,
+        "runtime": res.runtime,
     })
 }
 
@@ -650,6 +651,34 @@ fn pvalue_rows(a: &DatasetAnalysis, env: EnvVariant) -> String {
     s
 }
 
+/// The provenance lines that say which runtime produced the numbers.
+fn runtime_md(res: &StudyResults) -> String {
+    let r = &res.runtime;
+    let mut s = format!(
+        "- runtime: **{}**: {}; {} runs, total run time {:.2} s\n",
+        r.runtime, r.description, r.runs, r.run_seconds
+    );
+    if let Some(i) = &r.ipc {
+        let _ = writeln!(
+            s,
+            "- multi-process latency over all {} runs ({} steps with timestamps; step 0 of each run, which includes start-up, excluded): end-to-end (state published -> its action received by the environment) p50 {:.1} us, p99 {:.1} us, max {:.1} us; lockstep step cycle p50 {:.1} us, p99 {:.1} us; {} processes per run besides the orchestrator, {:.2} s of `copilot run` wall time summed over the runs; deadline misses {}, malformed frames {}, late frames {}",
+            i.runs,
+            i.latency_steps,
+            i.end_to_end_p50_us,
+            i.end_to_end_p99_us,
+            i.end_to_end_max_us,
+            i.step_p50_us,
+            i.step_p99_us,
+            i.processes_per_run,
+            i.run_process_seconds,
+            i.deadline_misses,
+            i.malformed_frames,
+            i.late_frames
+        );
+    }
+    s
+}
+
 /// REPORT.md.
 pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> String {
     let mut s = String::new();
@@ -676,9 +705,18 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
     let _ = writeln!(s, "- software: copilot {}", env!("CARGO_PKG_VERSION"));
     let _ = writeln!(
         s,
-        "- master seed {}, {} seed(s) per subject, {} steps per run, {} worker threads",
-        cfg.master_seed, cfg.seeds_per_subject, cfg.steps, cfg.workers
+        "- master seed {}, {} seed(s) per subject, {} steps per run, {} {}",
+        cfg.master_seed,
+        cfg.seeds_per_subject,
+        cfg.steps,
+        cfg.workers,
+        if res.runtime.ipc.is_some() {
+            "concurrent runs"
+        } else {
+            "worker threads"
+        }
     );
+    s.push_str(&runtime_md(res));
     for d in &res.datasets {
         let _ = writeln!(
             s,

@@ -1,5 +1,6 @@
 //! Every run of a study: subjects x environment x scheme x repetition, executed by the in-process
-//! evaluator on a small pool of worker threads.
+//! evaluator (or, with `--ipc`, by the multi-process runtime: [`super::ipc`]) on a small pool of
+//! worker threads. Both produce the same step records, and [`row_of`] turns them into a row.
 //!
 //! Seeds: a run's environment and agent streams derive from the master seed, the dataset, the
 //! subject and the repetition, never from the scheme, so every scheme of a subject faces the
@@ -10,13 +11,13 @@ use super::scores::Scores;
 use super::subjects::Subject;
 use super::StudyError;
 use crate::decision_tree::TreeConfig;
-use crate::evaluator::{EvalConfig, Evaluator};
+use crate::evaluator::{EvalConfig, Evaluator, StepRecord};
 use crate::metrics::Metrics;
 use crate::scheme::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
 use copilot_shared::seed;
 use serde::{Deserialize, Serialize};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 /// One run to execute.
@@ -87,7 +88,14 @@ pub fn jobs(n_subjects: usize, schemes: &[Scheme], reps: u32) -> Vec<Job> {
     out
 }
 
-/// Execute one run.
+/// The subject of a job.
+pub fn subject_of<'a>(job: &Job, subjects: &'a [Subject]) -> Result<&'a Subject, StudyError> {
+    subjects
+        .get(job.subject)
+        .ok_or_else(|| StudyError::Internal(format!("no subject {}", job.subject)))
+}
+
+/// Execute one run in-process.
 pub fn run_one(
     job: &Job,
     subjects: &[Subject],
@@ -95,9 +103,7 @@ pub fn run_one(
     master: u64,
     steps: u64,
 ) -> Result<RunRow, StudyError> {
-    let subj = subjects
-        .get(job.subject)
-        .ok_or_else(|| StudyError::Internal(format!("no subject {}", job.subject)))?;
+    let subj = subject_of(job, subjects)?;
     let base = run_seed(master, &subj.dataset, job.subject, job.rep, job.env);
     let mut human = subj.human.build(seed::derive(base, "human"))?;
     let mut td3 = machine.machine.build(job.env, seed::derive(base, "td3"));
@@ -113,8 +119,19 @@ pub fn run_one(
     let result = Evaluator::new(cfg, human.as_mut(), td3.as_mut(), blocker.as_mut())
         .run()
         .map_err(|e| StudyError::Internal(format!("environment configuration: {e}")))?;
+    Ok(row_of(job, subj, env_seed, &result.records, result.metrics))
+}
+
+/// The row of a finished run from its step records and metrics (whichever runtime ran it).
+pub fn row_of(
+    job: &Job,
+    subj: &Subject,
+    env_seed: u64,
+    records: &[StepRecord],
+    metrics: Metrics,
+) -> RunRow {
     let (mut differ, mut exec_ok, mut pp_ok, mut n) = (0u64, 0u64, 0u64, 0u64);
-    for r in &result.records {
+    for r in records {
         let (Some(h), Some(t)) = (r.inputs.human, r.inputs.td3) else {
             continue;
         };
@@ -124,40 +141,49 @@ pub fn run_one(
         pp_ok += u64::from(h.a_pp() == h.intent);
     }
     let frac = |k: u64| if n == 0 { 0.0 } else { k as f64 / n as f64 };
-    Ok(RunRow {
+    RunRow {
         dataset: subj.dataset.clone(),
         subject: subj.id.clone(),
         env: job.env,
         scheme: job.scheme,
         rep: job.rep,
         env_seed,
-        metrics: result.metrics,
-        scores: Scores::of(&result.metrics),
+        metrics,
+        scores: Scores::of(&metrics),
         disparity: frac(differ),
         exec_accuracy: frac(exec_ok),
         a_pp_accuracy: frac(pp_ok),
-    })
+    }
 }
 
-/// Run every job on `workers` threads; rows come back in job order whatever the scheduling.
-pub fn run_all(
+/// Run every job (`exec(index, job)`) on `workers` threads; rows come back in job order whatever
+/// the scheduling. After the first failure no further job starts, and the first failure (in job
+/// order) is returned.
+pub fn run_all<F>(
     jobs: &[Job],
-    subjects: &[Subject],
-    machine: &MachineSide,
-    master: u64,
-    steps: u64,
     workers: usize,
     progress: &indicatif::ProgressBar,
-) -> Result<Vec<RunRow>, StudyError> {
+    exec: F,
+) -> Result<Vec<RunRow>, StudyError>
+where
+    F: Fn(usize, &Job) -> Result<RunRow, StudyError> + Sync,
+{
     let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
     let slots: Mutex<Vec<Option<Result<RunRow, StudyError>>>> =
         Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..workers.max(1) {
             s.spawn(|| loop {
+                if failed.load(Ordering::Relaxed) {
+                    break;
+                }
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(job) = jobs.get(i) else { break };
-                let r = run_one(job, subjects, machine, master, steps);
+                let r = exec(i, job);
+                if r.is_err() {
+                    failed.store(true, Ordering::Relaxed);
+                }
                 if let Ok(mut g) = slots.lock() {
                     g[i] = Some(r);
                 }
@@ -168,10 +194,19 @@ pub fn run_all(
     let slots = slots
         .into_inner()
         .map_err(|_| StudyError::Internal("a worker thread panicked".into()))?;
-    slots
-        .into_iter()
-        .map(|r| r.unwrap_or_else(|| Err(StudyError::Internal("a run did not finish".into()))))
-        .collect()
+    let mut rows = Vec::with_capacity(slots.len());
+    let mut unfinished = false;
+    for r in slots {
+        match r {
+            Some(Ok(row)) => rows.push(row),
+            Some(Err(e)) => return Err(e),
+            None => unfinished = true,
+        }
+    }
+    if unfinished {
+        return Err(StudyError::Internal("a run did not finish".into()));
+    }
+    Ok(rows)
 }
 
 #[cfg(test)]
@@ -197,12 +232,12 @@ mod tests {
 
     #[test]
     fn parallel_runs_equal_serial_runs() {
-        let subj = subjects(&DatasetSource::SyntheticBci2a, 5).unwrap();
+        let subj = subjects(&DatasetSource::SyntheticBci2a, 5, None).unwrap();
         let machine = MachineSide::stand_ins();
         let js = jobs(2, &schemes_for(true), 1);
         assert_eq!(js.len(), 2 * 2 * 8);
         let bar = indicatif::ProgressBar::hidden();
-        let par = run_all(&js, &subj, &machine, 5, 300, 2, &bar).unwrap();
+        let par = run_all(&js, 2, &bar, |_, j| run_one(j, &subj, &machine, 5, 300)).unwrap();
         let ser: Vec<RunRow> = js
             .iter()
             .map(|j| run_one(j, &subj, &machine, 5, 300).unwrap())

@@ -87,6 +87,10 @@ pub struct Subject {
     pub calibration: CalibrationCells,
     /// Where the calibration numbers come from.
     pub calibration_source: String,
+    /// The calibration artifact the replayed human was loaded from (or saved to), which the
+    /// multi-process runtime hands to its human process; None for the scripted stand-in.
+    #[serde(skip)]
+    pub calibration_file: Option<PathBuf>,
 }
 
 /// Per-subject decoder accuracies of the stand-in human: drawn from the master seed within
@@ -131,8 +135,12 @@ pub fn sample_calibration(human: &mut dyn HumanAgent, n: usize, seed_: u64) -> V
         .collect()
 }
 
-/// Build the subjects of a dataset.
-pub fn subjects(dataset: &DatasetSource, master: u64) -> Result<Vec<Subject>, StudyError> {
+/// Build the subjects of a dataset (the first `limit` of them, if given).
+pub fn subjects(
+    dataset: &DatasetSource,
+    master: u64,
+    limit: Option<usize>,
+) -> Result<Vec<Subject>, StudyError> {
     let (count, trials_per_subject) = match dataset {
         DatasetSource::SyntheticKaya => (12, 600),
         DatasetSource::SyntheticBci2a => (9, 288),
@@ -145,6 +153,7 @@ pub fn subjects(dataset: &DatasetSource, master: u64) -> Result<Vec<Subject>, St
             )))
         }
     };
+    let count = limit.map_or(count, |l| count.min(l));
     let name = dataset.name();
     let mut out = Vec::with_capacity(count);
     for i in 0..count {
@@ -162,6 +171,7 @@ pub fn subjects(dataset: &DatasetSource, master: u64) -> Result<Vec<Subject>, St
             calibration_source: format!(
                 "{trials_per_subject} decoded trials of the stand-in human on random states (FC acc {acc_fc:.3}, BP acc {acc_bp:.3})"
             ),
+            calibration_file: None,
         });
     }
     Ok(out)

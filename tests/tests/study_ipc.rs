@@ -1,0 +1,161 @@
+//! `copilot reproduce --ipc` runs the study through the multi-process runtime and gets the
+//! in-process study's per-run rows exactly, for the trained agents (replayed EEG subjects, TD3
+//! and DQN weights, blocker weights, handed to the role processes as the cached artifacts) and
+//! for the stand-ins; it says which runtime produced the numbers and leaves no iceoryx2
+//! resources behind.
+
+mod common;
+
+use std::path::Path;
+
+/// A training configuration small enough for a test: the weights are poor, which does not matter
+/// for the comparison (both runtimes load the same files).
+const SMALL_TRAINING: &str = r#"
+[td3]
+total_steps = 3000
+warmup_steps = 1000
+eval_every = 1000
+eval_steps = 200
+eval_seeds = 2
+max_attempts = 1
+
+[dqn]
+total_steps = 3000
+warmup_steps = 1000
+eps_decay_steps = 1000
+eval_every = 1000
+eval_steps = 200
+eval_seeds = 2
+
+[blocker]
+updates = 2000
+replay_steps = 5000
+labelled_pairs = 5000
+verify_targets = 2
+"#;
+
+fn reproduce(out: &Path, extra: &[&str]) -> String {
+    let o = common::copilot()
+        .args(["reproduce", "--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "copilot reproduce {extra:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Every iceoryx2 service and node whose name starts with `prefix`.
+fn leftovers(prefix: &str) -> Vec<String> {
+    use iceoryx2::prelude::*;
+    set_log_level(LogLevel::Error);
+    let mut left = Vec::new();
+    let _ = ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().as_str().to_string();
+        if name.starts_with(prefix) {
+            left.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    for n in copilot_shared::ipc::nodes::list(prefix).unwrap() {
+        left.push(format!("node {} (alive {})", n.name, n.alive));
+    }
+    left
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Runs the same small study in-process and with `--ipc` and compares them.
+fn compare(agents: &str, subjects: &str, steps: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("train.toml");
+    std::fs::write(&cfg, SMALL_TRAINING).unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let cache = a.join("cache");
+    let cache = cache.to_str().unwrap();
+    let cfg = cfg.to_str().unwrap();
+    let common_args = [
+        "--agents",
+        agents,
+        "--subjects",
+        subjects,
+        "--steps",
+        steps,
+        "--train-config",
+        cfg,
+        "--cache",
+        cache,
+    ];
+    reproduce(&a, &common_args);
+    let prefix = common::run_name("study");
+    let mut ipc_args = common_args.to_vec();
+    ipc_args.extend(["--ipc", "--ipc-prefix", &prefix]);
+    let stdout = reproduce(&b, &ipc_args);
+    assert!(stdout.contains("multi-process (iceoryx2)"), "{stdout}");
+
+    let (ra, rb) = (read(&a.join("runs.csv")), read(&b.join("runs.csv")));
+    let n: usize = subjects.parse().unwrap();
+    // 2 environments x (6 schemes on the main set + 8 on the low-accuracy set) per subject.
+    assert_eq!(ra.lines().count(), 1 + n * 2 * (6 + 8), "{ra}");
+    for (x, y) in ra.lines().zip(rb.lines()) {
+        assert_eq!(x, y, "in-process and multi-process rows differ");
+    }
+    assert_eq!(ra, rb);
+    assert_eq!(read(&a.join("summary.csv")), read(&b.join("summary.csv")));
+
+    // Which runtime produced the numbers, with the latency summary for the multi-process one.
+    let rep_a = read(&a.join("REPORT.md"));
+    let rep_b = read(&b.join("REPORT.md"));
+    assert!(rep_a.contains("- runtime: **in-process**"), "{rep_a}");
+    assert!(rep_b.contains("- runtime: **multi-process (iceoryx2)**"));
+    assert!(rep_b.contains("end-to-end") && rep_b.contains("p99"));
+    let sa: serde_json::Value = serde_json::from_str(&read(&a.join("statistics.json"))).unwrap();
+    let sb: serde_json::Value = serde_json::from_str(&read(&b.join("statistics.json"))).unwrap();
+    assert_eq!(sa["runtime"]["runtime"], "in-process");
+    assert!(sa["runtime"]["ipc"].is_null());
+    let ipc = &sb["runtime"]["ipc"];
+    let runs = (n * 2 * 14) as u64;
+    assert_eq!(ipc["runs"], runs);
+    assert_eq!(ipc["deadline_misses"], 0);
+    assert!(ipc["end_to_end_p50_us"].as_f64().unwrap() > 0.0);
+    let steps: u64 = steps.parse().unwrap();
+    assert_eq!(ipc["latency_steps"], runs * (steps - 1));
+    assert_eq!(sa["claims"], sb["claims"]);
+
+    let left = leftovers(&format!("copilot/{prefix}-"));
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
+    let work = std::env::temp_dir().join(format!("copilot-study-{prefix}"));
+    assert!(!work.exists(), "{} left behind", work.display());
+}
+
+#[test]
+fn ipc_study_equals_in_process_study_with_trained_agents() {
+    compare("real", "2", "150");
+}
+
+#[test]
+fn ipc_study_equals_in_process_study_with_dqn_and_stand_ins() {
+    compare("real-dqn", "1", "100");
+    compare("stand-in", "1", "100");
+}
+
+#[test]
+fn a_bad_ipc_prefix_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = common::copilot()
+        .args(["reproduce", "--quiet", "--agents", "stand-in", "--ipc"])
+        .args(["--ipc-prefix", "no/slashes", "--out"])
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("run prefix 'no/slashes'"), "{err}");
+    assert!(!dir.path().join("out").join("REPORT.md").exists());
+}
