@@ -4,7 +4,7 @@
 //! ```text
 //! offset size  field
 //! 0      8     magic  b"CPLTRUN\0"
-//! 8      4     format version (u32 LE), currently 1
+//! 8      4     format version (u32 LE), currently 2 (1: before the fault events; not read)
 //! 12     4     reserved, zero
 //! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
 //!              n bytes of bincode 2 (standard config, serde) encoding a Vec<Entry>
@@ -21,7 +21,8 @@ use crate::evaluator::StepRecord;
 use crate::metrics::Metrics;
 use crate::scheme::Scheme;
 use copilot_env::EnvConfig;
-use copilot_shared::frames::{FrameError, Role};
+use copilot_shared::frames::Role;
+use copilot_shared::validate::Reason;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufReader, Read, Write};
@@ -29,7 +30,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;
@@ -40,7 +41,7 @@ pub enum RecorderError {
     Io { path: PathBuf, detail: String },
     #[error("{path}: not a copilot run file (bad magic)")]
     BadMagic { path: PathBuf },
-    #[error("{path}: run file format version {found}; this build reads version {VERSION}")]
+    #[error("{path}: run file format version {found}; this build reads version {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
     WrongVersion { path: PathBuf, found: u32 },
     #[error("{path}: the first chunk holds no run header: {detail}")]
     NoHeader { path: PathBuf, detail: String },
@@ -114,36 +115,124 @@ pub struct StepRow {
     pub malformed: u8,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// What happened. Events concerning one role carry it in [`RunEvent::role`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum EventKind {
-    /// All roles answered step 0: the run starts.
+    /// The orchestrator started the run (before any role answered).
+    Started,
+    /// Every role answered step 0: the run proper starts.
     Ready,
-    DeadlineMiss {
-        role: Role,
-    },
-    /// A frame for the current step arrived after its deadline and was dropped.
-    Late {
-        role: Role,
-    },
+    /// A role's process was started (first start, restart or swap).
+    Spawned,
+    /// A process nobody spawned joined the run (found in iceoryx2's node registry).
+    Joined,
+    /// Detection: the role's process died (pidfd), with its exit cause in the detail.
+    Died,
+    /// Detection: a live process missed its deadline and is stopped (SIGSTOP: a hang).
+    Unresponsive,
+    /// Detection: a live process's answer missed the step's deadline.
+    DeadlineMiss,
+    /// An answer to an earlier step arrived and was dropped.
+    Late,
+    /// Detection: a frame was rejected (treated as missing), by reason.
     Malformed {
-        role: Role,
-        reason: FrameError,
+        reason: Reason,
     },
+    /// What is missing changed: the decision tree's fallback for it starts here.
+    Fallback {
+        /// Bit `i`: agent `Role::AGENTS[i]` is missing.
+        missing: u8,
+        halted: bool,
+        unguarded: bool,
+    },
+    /// Every agent answers again: the fallback ends.
+    Recovered,
+    RestartScheduled,
+    /// The restart policy gives up on the role: it stays down.
+    GaveUp,
+    /// A role that was not spawned by us died: waiting for a new process to join.
+    AwaitingRejoin,
+    /// A (re)started or continued role answered again.
+    BackInLoop,
+    /// The role's process was replaced by another command (`copilot swap`).
+    Swap,
+    /// A restarted environment is being fast-forwarded to the current step.
+    EnvResume,
+    /// The restarted environment reached the current step; `same`: its state equals the one
+    /// the dead environment published last.
+    EnvResumed {
+        same: bool,
+    },
+    /// The environment published a state ahead of the current step.
+    StepsLost,
+    /// Stale iceoryx2 resources of dead nodes were removed.
+    Cleanup,
+    /// Chaos: a scheduled fault was injected / cleared (SIGCONT) / skipped (no process).
+    FaultInjected,
+    FaultCleared,
+    FaultSkipped,
+    /// A role did not exit on SIGTERM at shutdown and was killed.
+    Killed,
     /// SIGINT/SIGTERM stopped the run early.
     Interrupted,
-    /// A role's process exited (or was found dead).
-    RoleExited {
-        role: Role,
-        code: Option<i32>,
-    },
     Finished,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+impl EventKind {
+    /// The kebab-case name used in logs, reports and JSON.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EventKind::Started => "started",
+            EventKind::Ready => "ready",
+            EventKind::Spawned => "spawned",
+            EventKind::Joined => "joined",
+            EventKind::Died => "died",
+            EventKind::Unresponsive => "unresponsive",
+            EventKind::DeadlineMiss => "deadline-miss",
+            EventKind::Late => "late",
+            EventKind::Malformed { .. } => "malformed",
+            EventKind::Fallback { .. } => "fallback",
+            EventKind::Recovered => "recovered",
+            EventKind::RestartScheduled => "restart-scheduled",
+            EventKind::GaveUp => "gave-up",
+            EventKind::AwaitingRejoin => "awaiting-rejoin",
+            EventKind::BackInLoop => "back-in-loop",
+            EventKind::Swap => "swap",
+            EventKind::EnvResume => "env-resume",
+            EventKind::EnvResumed { .. } => "env-resumed",
+            EventKind::StepsLost => "steps-lost",
+            EventKind::Cleanup => "cleanup",
+            EventKind::FaultInjected => "fault-injected",
+            EventKind::FaultCleared => "fault-cleared",
+            EventKind::FaultSkipped => "fault-skipped",
+            EventKind::Killed => "killed",
+            EventKind::Interrupted => "interrupted",
+            EventKind::Finished => "finished",
+        }
+    }
+
+    /// Detections of a fault (death, hang, missed deadline, malformed frame).
+    pub fn is_detection(&self) -> bool {
+        matches!(
+            self,
+            EventKind::Died
+                | EventKind::Unresponsive
+                | EventKind::DeadlineMiss
+                | EventKind::Malformed { .. }
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunEvent {
+    /// Monotonic nanoseconds (the clock of every timestamp in the file).
     pub t_ns: u64,
+    /// The step the loop was at.
     pub step: u64,
+    pub role: Option<Role>,
     pub kind: EventKind,
+    /// Human-readable particulars (pid, exit cause, restart attempt, ...).
+    pub detail: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -155,6 +244,13 @@ pub struct RunSummary {
     pub malformed: [u64; 3],
     pub late: [u64; 3],
     pub interrupted: bool,
+    /// Steps with at least one agent missing.
+    pub degraded_steps: u64,
+    /// Steps never executed / executed twice by the environment (both must be 0).
+    pub lost_steps: u64,
+    pub duplicated_steps: u64,
+    /// Restarts per role, in `[env, human, td3, blocker]` order.
+    pub restarts: [u32; 4],
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -224,8 +320,8 @@ impl Recorder {
         self.push(Entry::Step(row))
     }
 
-    pub fn event(&mut self, t_ns: u64, step: u64, kind: EventKind) -> Result<(), RecorderError> {
-        self.push(Entry::Event(RunEvent { t_ns, step, kind }))
+    pub fn event(&mut self, e: RunEvent) -> Result<(), RecorderError> {
+        self.push(Entry::Event(e))
     }
 
     /// Write the pending entries as one chunk.
@@ -249,6 +345,16 @@ impl Recorder {
             .map_err(|e| io_err(&self.partial, "writing", e))?;
         self.pending.clear();
         Ok(())
+    }
+
+    /// A run that failed: write what is pending and leave the file as `<path>.partial` (readers
+    /// open it, and report that it has no summary). Returns that name.
+    pub fn abandon(mut self) -> Result<PathBuf, RecorderError> {
+        self.flush()?;
+        self.file
+            .sync_all()
+            .map_err(|e| io_err(&self.partial, "syncing", e))?;
+        Ok(self.partial)
     }
 
     /// Write the summary, sync, and move the file to its final name. Returns that name.
@@ -481,8 +587,16 @@ mod tests {
         for r in &rs {
             rec.step(*r).unwrap();
         }
-        rec.event(5, 7, EventKind::DeadlineMiss { role: Role::Td3 })
-            .unwrap();
+        let ev = RunEvent {
+            t_ns: 5,
+            step: 7,
+            role: Some(Role::Td3),
+            kind: EventKind::Malformed {
+                reason: Reason::BadPosterior,
+            },
+            detail: "sum 1.2".into(),
+        };
+        rec.event(ev.clone()).unwrap();
         let summary = RunSummary {
             steps_run: 3000,
             metrics: Metrics::default(),
@@ -490,12 +604,16 @@ mod tests {
             malformed: [0; 3],
             late: [0; 3],
             interrupted: false,
+            degraded_steps: 1,
+            lost_steps: 0,
+            duplicated_steps: 0,
+            restarts: [0, 0, 1, 0],
         };
         let out = rec.finish(summary).unwrap();
         let f = read_all(&out).unwrap();
         assert_eq!(f.header, header());
         assert_eq!(f.steps, rs);
-        assert_eq!(f.events.len(), 1);
+        assert_eq!(f.events, vec![ev]);
         assert_eq!(f.summary, Some(summary));
         assert_eq!(f.damaged, None);
 
@@ -522,5 +640,13 @@ mod tests {
             RunReader::open(&cut),
             Err(RecorderError::WrongVersion { found: 9, .. })
         ));
+        // A file of the format before the fault events.
+        bad[8] = 1;
+        std::fs::write(&cut, &bad).unwrap();
+        let e = RunReader::open(&cut).err().unwrap().to_string();
+        assert!(
+            e.contains("version 1") && e.contains("record the run again"),
+            "{e}"
+        );
     }
 }

@@ -2,6 +2,10 @@
 //! hangs and malformed frames. Used by `copilot chaos` (with a fault schedule) and `copilot swap`
 //! (through its control channel).
 //!
+//! This is the only step loop of the multi-process runtime: `copilot run` (lockstep or paced,
+//! recording every step and the per-stage latency), `copilot chaos` (with a fault schedule) and
+//! `copilot swap` (through the control channel) all run through [`run_full`].
+//!
 //! Per step: wait for the environment's state of step `s`; collect each live agent's answer for
 //! `s` until its deadline; reject malformed answers (counted by reason, treated as missing); run
 //! the decision tree with the missing roles as `None` (its per-role fallbacks decide); publish
@@ -12,18 +16,24 @@
 //! the last state the dead one published, so no step is lost or executed twice.
 
 use crate::decision_tree::{decide, Decision, StepInputs, TreeConfig};
+use crate::evaluator::StepRecord;
 use crate::fault_config::FaultConfig;
+use crate::latency::Latency;
 use crate::liveness::{self, Death, Liveness, PidFd, ProcState};
 use crate::metrics::Metrics;
+use crate::recorder::{
+    EventKind, Recorder, RecorderError, RunEvent, RunSummary, StepRow, StepTimes,
+};
 use crate::scheme::Scheme;
 use crate::supervisor::{Supervisor, Verdict};
 use copilot_env::StepInfo;
 use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_shared::frames::{
     events, ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
-    StateFrame, Td3Frame,
+    StateFrame, Td3Frame, TelemetryFrame,
 };
-use copilot_shared::ipc::{self, now_ns, wait, IpcError, Receiver, Sender};
+use copilot_shared::geometry::FullState;
+use copilot_shared::ipc::{self, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
 use copilot_shared::services::{self, RunName};
 use copilot_shared::validate::{check_timing, Expect, Reason, Timing};
 use iceoryx2::prelude::*;
@@ -48,6 +58,10 @@ pub enum RunError {
     },
     #[error("{0}")]
     Stalled(String),
+    #[error(transparent)]
+    Record(#[from] RecorderError),
+    #[error("start-up failed: {0}")]
+    Startup(String),
 }
 
 /// How to start one role's process. `{run}` and `{seed}` in the arguments are replaced.
@@ -175,6 +189,15 @@ pub struct RunSpec {
     pub seed: u64,
     /// Paced at this rate (the environment releases each state on schedule); lockstep if None.
     pub rate_hz: Option<f64>,
+    /// Paced: each agent's deadline after the state was published (default: the fault
+    /// config's `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
+    pub paced_deadline_ns: Option<u64>,
+    /// How the loop waits for frames.
+    pub wait: WaitStrategy,
+    /// Step 0 needs every role: one that dies before it or does not answer it within
+    /// `startup_timeout_ms` fails the run (a configuration error) instead of starting it
+    /// degraded.
+    pub strict_start: bool,
     pub faults: FaultConfig,
     /// Roles to spawn; a role without a command must be started by somebody else and is found
     /// through iceoryx2's node registry.
@@ -199,6 +222,9 @@ impl RunSpec {
             steps,
             seed: 1,
             rate_hz: None,
+            paced_deadline_ns: None,
+            wait: WaitStrategy::Event,
+            strict_start: false,
             faults: FaultConfig::default(),
             commands: BTreeMap::new(),
             schedule: Vec::new(),
@@ -210,7 +236,7 @@ impl RunSpec {
     }
 }
 
-/// One entry of the run's event log.
+/// One entry of the run's event log (the run file holds the same, typed: [`RunEvent`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Event {
     /// Nanoseconds since the run started (monotonic).
@@ -289,6 +315,8 @@ pub struct SwapRequest {
 }
 
 const AGENTS: [Role; 3] = Role::AGENTS;
+/// Spinning: how often the WaitSet is looked at (notifications, pidfds).
+const SPIN_PASS_NS: u64 = 200_000;
 /// How long the environment may take to answer an action before it is sent again.
 const RESEND_NS: u64 = 20_000_000;
 
@@ -301,9 +329,15 @@ enum Answer {
 
 struct Collect {
     state: StateFrame,
+    full: FullState,
     state_rx_ns: u64,
     deadline_ns: u64,
     got: [Option<Answer>; 3],
+    /// Header and arrival time of each answer taken.
+    hdr: [FrameHeader; 3],
+    t_in: [u64; 3],
+    /// Bit `i`: a frame of agent `i` answering this step was rejected.
+    malformed: u8,
     why_missing: [Option<String>; 3],
 }
 
@@ -346,8 +380,23 @@ struct Core {
     pending_cont: Vec<(u64, Role, usize)>,
     stall_since: u64,
     rebuild: bool,
-    /// The decision of the previous step, scored when the next state reports its events.
-    pending_info: Option<Decision>,
+    /// The previous step, completed (reward, events, timestamps) by the next state.
+    pending: Option<StepRow>,
+    rec: Option<Recorder>,
+    rec_err: Option<RecorderError>,
+    latency: Latency,
+    records: Option<Vec<StepRecord>>,
+    misses: [u64; 3],
+    malformed: [u64; 3],
+    late: [u64; 3],
+    /// Paced: the monotonic time of step 0's decision; step `s` is scheduled `s` periods later.
+    anchor_ns: u64,
+    interrupted: bool,
+    /// Reused receive buffers (no allocation per step).
+    buf_state: Vec<(StateFrame, u64)>,
+    buf_human: Vec<HumanFrame>,
+    buf_td3: Vec<Td3Frame>,
+    buf_blocker: Vec<BlockerFrame>,
     /// The last decided action, re-sent while the environment does not answer it.
     last_action: Option<ActionFrame>,
     /// Faults of this step have been injected.
@@ -365,6 +414,7 @@ struct Ports<'a> {
     td3: &'a Receiver<Td3Frame>,
     blocker: &'a Receiver<BlockerFrame>,
     action: &'a Sender<ActionFrame>,
+    telemetry: &'a Sender<TelemetryFrame>,
     control: Option<&'a crate::control::ControlServer>,
 }
 
@@ -375,17 +425,32 @@ enum Tick {
 }
 
 impl Core {
-    fn event(&mut self, role: Option<Role>, kind: &'static str, detail: String) {
-        let t_ns = now_ns().saturating_sub(self.t0);
+    fn event(&mut self, role: Option<Role>, kind: EventKind, detail: String) {
+        let now = now_ns();
+        let name = kind.name();
         match role {
-            Some(r) => tracing::info!(step = self.step, role = %r, kind, %detail, "run event"),
-            None => tracing::info!(step = self.step, kind, %detail, "run event"),
+            Some(r) => {
+                tracing::info!(step = self.step, role = %r, kind = name, %detail, "run event")
+            }
+            None => tracing::info!(step = self.step, kind = name, %detail, "run event"),
+        }
+        if let Some(rec) = self.rec.as_mut() {
+            let e = RunEvent {
+                t_ns: now,
+                step: self.step,
+                role,
+                kind,
+                detail: detail.clone(),
+            };
+            if let Err(e) = rec.event(e) {
+                self.rec_err.get_or_insert(e);
+            }
         }
         self.report.events.push(Event {
-            t_ns,
+            t_ns: now.saturating_sub(self.t0),
             step: self.step,
             role,
-            kind,
+            kind: name,
             detail,
         });
     }
@@ -404,7 +469,7 @@ impl Core {
         }
         self.event(
             Some(role),
-            "spawned",
+            EventKind::Spawned,
             format!("pid {pid}: {}", cmd.display()),
         );
         Ok(())
@@ -425,10 +490,18 @@ impl Core {
         }
         self.event(
             Some(d.role),
-            "died",
+            EventKind::Died,
             format!("pid {} ({}), detected by pidfd", d.pid, d.cause),
         );
         self.rebuild = true;
+        if self.step == 0 && self.spec.strict_start {
+            // Dying before the first answer is a configuration error (a bad command line, a
+            // missing file): restarting would only repeat it.
+            return Err(RunError::Startup(format!(
+                "the {} process exited ({}) before answering the first state; see its messages above",
+                d.role, d.cause
+            )));
+        }
         let Some(rs) = self.roles.get_mut(&d.role) else {
             return Ok(());
         };
@@ -437,7 +510,7 @@ impl Core {
         if !self.spec.commands.contains_key(&d.role) {
             self.event(
                 Some(d.role),
-                "awaiting-rejoin",
+                EventKind::AwaitingRejoin,
                 "not started by us: waiting for a new process to join".into(),
             );
             return Ok(());
@@ -448,17 +521,19 @@ impl Core {
                 let delay = at_ns.saturating_sub(d.detected_ns) / 1_000;
                 self.event(
                     Some(d.role),
-                    "restart-scheduled",
+                    EventKind::RestartScheduled,
                     format!("attempt {attempt} in {delay} us"),
                 );
             }
             Verdict::GiveUp { reason } => {
                 rs.gave_up = true;
                 self.report.gave_up.push(format!("{}: {reason}", d.role));
-                self.event(Some(d.role), "gave-up", reason);
+                self.event(Some(d.role), EventKind::GaveUp, reason);
                 // Nobody restarts it, so nobody else cleans its resources up.
                 match liveness::cleanup_dead_nodes(&self.spec.run) {
-                    Ok(n) => self.event(None, "cleanup", format!("{n} dead nodes removed")),
+                    Ok(n) => {
+                        self.event(None, EventKind::Cleanup, format!("{n} dead nodes removed"))
+                    }
                     Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes"),
                 }
             }
@@ -490,7 +565,7 @@ impl Core {
                 self.replay_sent = Some(0);
                 self.event(
                     Some(role),
-                    "env-resume",
+                    EventKind::EnvResume,
                     format!("fast-forwarding to step {}", self.executed.len()),
                 );
             }
@@ -506,7 +581,7 @@ impl Core {
         }
         self.event(
             Some(role),
-            "swap",
+            EventKind::Swap,
             format!("replacing with {}", req.command.display()),
         );
         self.spec.commands.insert(role, req.command);
@@ -558,7 +633,7 @@ impl Core {
             if !sent {
                 self.event(
                     Some(f.role),
-                    "fault-skipped",
+                    EventKind::FaultSkipped,
                     format!("{name}: the role has no live process"),
                 );
                 continue;
@@ -572,7 +647,7 @@ impl Core {
             }
             self.event(
                 Some(f.role),
-                "fault-injected",
+                EventKind::FaultInjected,
                 format!("{name} to pid {}", pid.unwrap_or(0)),
             );
         }
@@ -591,7 +666,11 @@ impl Core {
                     r.awaiting_back = true;
                     r.open_fault = Some(i);
                 }
-                self.event(Some(role), "fault-cleared", format!("SIGCONT to pid {pid}"));
+                self.event(
+                    Some(role),
+                    EventKind::FaultCleared,
+                    format!("SIGCONT to pid {pid}"),
+                );
             }
         }
         let _ = now;
@@ -610,7 +689,7 @@ impl Core {
         let nodes = liveness::list_run_nodes(&self.spec.run)?;
         if nodes.iter().any(|n| !n.alive) {
             let n = liveness::cleanup_dead_nodes(&self.spec.run)?;
-            self.event(None, "cleanup", format!("{n} dead nodes removed"));
+            self.event(None, EventKind::Cleanup, format!("{n} dead nodes removed"));
         }
         for role in unspawned {
             let name = self.spec.run.node_name(role);
@@ -623,7 +702,7 @@ impl Core {
                 self.rebuild = true;
                 self.event(
                     Some(role),
-                    "joined",
+                    EventKind::Joined,
                     format!("pid {} found in Node::list", n.pid),
                 );
             }
@@ -631,7 +710,8 @@ impl Core {
         Ok(())
     }
 
-    fn reject(&mut self, role: Role, r: Reason) {
+    /// A frame that is never used: counted by reason, an event in the run file and the log.
+    fn reject(&mut self, role: Role, r: Reason, frame_step: u64) {
         *self
             .report
             .malformed
@@ -639,7 +719,18 @@ impl Core {
             .or_default()
             .entry(r.name().into())
             .or_insert(0) += 1;
-        tracing::debug!(role = %role, step = self.step, reason = %r, "frame rejected");
+        if let Some(i) = role.agent_index() {
+            self.malformed[i] += 1;
+            if let Some(c) = self.collect.as_mut() {
+                c.malformed |= 1 << i;
+            }
+        }
+        tracing::warn!(role = %role, step = self.step, reason = %r, "malformed frame treated as missing");
+        self.event(
+            Some(role),
+            EventKind::Malformed { reason: r },
+            format!("{}: frame of step {frame_step}", r.name()),
+        );
     }
 
     fn take<F: Frame, T>(
@@ -656,7 +747,7 @@ impl Core {
         let v = match parse(f, self.run_id) {
             Ok(v) => v,
             Err(e) => {
-                self.reject(role, e.into());
+                self.reject(role, e.into(), f.header().step);
                 return None;
             }
         };
@@ -664,16 +755,28 @@ impl Core {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
                 self.report.late_frames += 1;
+                // History after a (re)start repeats the last answer: only a frame of the step
+                // just decided is an answer that came too late.
+                if f.header().step + 1 == self.step {
+                    if let Some(i) = role.agent_index() {
+                        self.late[i] += 1;
+                    }
+                    self.event(
+                        Some(role),
+                        EventKind::Late,
+                        format!("answer to step {}", f.header().step),
+                    );
+                }
                 None
             }
             Err(r) => {
-                self.reject(role, r);
+                self.reject(role, r, f.header().step);
                 None
             }
         }
     }
 
-    fn store(&mut self, idx: usize, a: Answer) {
+    fn store(&mut self, idx: usize, a: Answer, hdr: FrameHeader) {
         let role = AGENTS[idx];
         let Some(c) = self.collect.as_mut() else {
             return;
@@ -681,8 +784,10 @@ impl Core {
         if c.got[idx].is_some() {
             return;
         }
-        c.got[idx] = Some(a);
         let now = now_ns();
+        c.got[idx] = Some(a);
+        c.hdr[idx] = hdr;
+        c.t_in[idx] = now;
         let Some(rs) = self.roles.get_mut(&role) else {
             return;
         };
@@ -697,7 +802,7 @@ impl Core {
             }
             self.event(
                 Some(role),
-                "back-in-loop",
+                EventKind::BackInLoop,
                 back.map_or("first answer".into(), |b| {
                     format!("{} us after going down", b / 1_000)
                 }),
@@ -706,27 +811,30 @@ impl Core {
     }
 
     fn drain_agents(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
-        let mut hs = Vec::new();
+        let mut hs = std::mem::take(&mut self.buf_human);
         p.human.drain(|f| hs.push(f))?;
-        for f in hs {
+        for f in hs.drain(..) {
             if let Some(v) = self.take(Role::Human, &f, |f, id| f.output(id)) {
-                self.store(0, Answer::Human(v));
+                self.store(0, Answer::Human(v), f.header);
             }
         }
-        let mut ts = Vec::new();
+        self.buf_human = hs;
+        let mut ts = std::mem::take(&mut self.buf_td3);
         p.td3.drain(|f| ts.push(f))?;
-        for f in ts {
+        for f in ts.drain(..) {
             if let Some(v) = self.take(Role::Td3, &f, |f, id| f.output(id)) {
-                self.store(1, Answer::Td3(v));
+                self.store(1, Answer::Td3(v), f.header);
             }
         }
-        let mut bs = Vec::new();
+        self.buf_td3 = ts;
+        let mut bs = std::mem::take(&mut self.buf_blocker);
         p.blocker.drain(|f| bs.push(f))?;
-        for f in bs {
+        for f in bs.drain(..) {
             if let Some(v) = self.take(Role::Blocker, &f, |f, id| f.output(id)) {
-                self.store(2, Answer::Blocker(v));
+                self.store(2, Answer::Blocker(v), f.header);
             }
         }
+        self.buf_blocker = bs;
         Ok(())
     }
 
@@ -742,10 +850,13 @@ impl Core {
         let mut h = FrameHeader::new(Role::Orchestrator, FrameKind::Action, self.run_id, step);
         h.answers_ns = state.header.sent_ns;
         h.received_ns = rx_ns;
-        let release_at_ns = match (self.spec.rate_hz, d) {
-            (Some(hz), Some(_)) if hz > 0.0 => {
-                let period = (1e9 / hz) as u64;
-                self.t0 + (step + 1) * period
+        let release_at_ns = match (self.period_ns(), d) {
+            (Some(period), Some(_)) => {
+                if step == 0 {
+                    self.anchor_ns = now_ns();
+                }
+                self.anchor_ns
+                    .saturating_add(period.saturating_mul(step + 1))
             }
             _ => 0,
         };
@@ -770,17 +881,23 @@ impl Core {
     /// Take the environment's states: the one of the current step, or replay frames of a
     /// restarted environment.
     fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
-        let mut frames = Vec::new();
+        let mut frames = std::mem::take(&mut self.buf_state);
         p.state.drain(|f| frames.push((f, now_ns())))?;
-        for (f, rx) in frames {
-            if f.full_state(self.run_id).is_err() {
-                let r = f
-                    .full_state(self.run_id)
-                    .err()
-                    .map_or(Reason::BadCode, Reason::from);
-                self.reject(Role::Env, r);
-                continue;
-            }
+        let r = self.take_states(p, &frames);
+        frames.clear();
+        self.buf_state = frames;
+        r
+    }
+
+    fn take_states(&mut self, p: &Ports<'_>, frames: &[(StateFrame, u64)]) -> Result<(), RunError> {
+        for &(f, rx) in frames {
+            let full = match f.full_state(self.run_id) {
+                Ok(full) => full,
+                Err(e) => {
+                    self.reject(Role::Env, Reason::from(e), f.header.step);
+                    continue;
+                }
+            };
             let k = f.header.step;
             let target = self.executed.len() as u64;
             if let Some(sent) = self.replay_sent {
@@ -808,7 +925,7 @@ impl Core {
                     }
                     self.event(
                         Some(Role::Env),
-                        "env-resumed",
+                        EventKind::EnvResumed { same },
                         format!(
                             "at step {k}, state {} the last published",
                             if same { "equals" } else { "DIFFERS from" }
@@ -846,31 +963,40 @@ impl Core {
                 self.report.lost_steps += k - self.step;
                 self.event(
                     Some(Role::Env),
-                    "steps-lost",
+                    EventKind::StepsLost,
                     format!("state of step {k} while at step {}", self.step),
                 );
                 continue;
             }
             if self.collect.is_none() {
-                if let Some(d) = self.pending_info.take() {
-                    self.report.metrics.add(&d, &step_info(&f));
+                if let Some(mut row) = self.pending.take() {
+                    row.record.info = step_info(&f);
+                    row.times.env_recv = f.header.received_ns;
+                    row.times.next_state_sent = f.header.sent_ns;
+                    self.complete(p, row)?;
                 }
                 if let Some(rs) = self.roles.get_mut(&Role::Env) {
                     if rs.awaiting_back && self.step == 0 {
                         rs.awaiting_back = false;
                     }
                 }
-                let timeout_ms = if self.step == 0 {
-                    self.spec.startup_timeout_ms
-                } else {
-                    self.spec.faults.input_timeout_ms
+                let deadline_ns = match (self.step, self.spec.paced_deadline_ns) {
+                    (0, _) => rx + self.spec.startup_timeout_ms * 1_000_000,
+                    (_, Some(d)) if self.period_ns().is_some() => {
+                        f.header.sent_ns.saturating_add(d)
+                    }
+                    _ => rx + self.spec.faults.input_timeout_ms * 1_000_000,
                 };
                 self.last_state = Some(f);
                 self.collect = Some(Collect {
                     state: f,
+                    full,
                     state_rx_ns: rx,
-                    deadline_ns: rx + timeout_ms * 1_000_000,
+                    deadline_ns,
                     got: [None; 3],
+                    hdr: [FrameHeader::default(); 3],
+                    t_in: [0; 3],
+                    malformed: 0,
                     why_missing: [None, None, None],
                 });
                 self.stall_since = rx;
@@ -905,6 +1031,7 @@ impl Core {
             let role = AGENTS[i];
             let why = match why_missing[i].take() {
                 Some(w) => w,
+                None if c.malformed & (1 << i) != 0 => "malformed".to_string(),
                 None => match self.liveness.pid(role) {
                     None => "dead".to_string(),
                     Some(pid) if liveness::proc_state(pid) == ProcState::Stopped => {
@@ -929,12 +1056,37 @@ impl Core {
                     }
                     self.event(
                         Some(role),
-                        "unresponsive",
+                        EventKind::Unresponsive,
                         "missed its deadline: stopped".into(),
                     );
                 }
             }
+            if why == "deadline" {
+                self.event(
+                    Some(role),
+                    EventKind::DeadlineMiss,
+                    format!(
+                        "no answer within {} us of the state",
+                        c.deadline_ns.saturating_sub(c.state_rx_ns) / 1_000
+                    ),
+                );
+            }
+            if why != "malformed" {
+                self.misses[i] += 1;
+            }
             why_all.push(format!("{role}:{why}"));
+        }
+        if self.step == 0 && self.spec.strict_start && missing != 0 {
+            let names: Vec<&str> = (0..3)
+                .filter(|i| missing & (1 << i) != 0)
+                .map(|i| AGENTS[i].name())
+                .collect();
+            return Err(RunError::Startup(format!(
+                "no answer to the first state from: {} within {} ms ({}; check their command lines in the launch file and their stderr)",
+                names.join(", "),
+                self.spec.startup_timeout_ms,
+                why_all.join(", ")
+            )));
         }
         let mut inputs = StepInputs {
             human: None,
@@ -948,7 +1100,9 @@ impl Core {
                 Answer::Blocker(b) => inputs.blocker = Some(*b),
             }
         }
+        let t_decide = now_ns();
         let d = decide(self.spec.scheme, &self.spec.tree, &inputs);
+        let decide_ns = now_ns().saturating_sub(t_decide);
         let desc = why_all.join(",");
         if missing != 0 {
             self.report.degraded_steps += 1;
@@ -966,9 +1120,18 @@ impl Core {
                     d.authority.name(),
                     if d.unguarded { ", unguarded" } else { "" }
                 );
-                self.event(None, "fallback", fallback);
+                let kind = EventKind::Fallback {
+                    missing,
+                    halted: d.executed.is_none(),
+                    unguarded: d.unguarded,
+                };
+                self.event(None, kind, fallback);
             } else {
-                self.event(None, "recovered", "every agent answered again".into());
+                self.event(
+                    None,
+                    EventKind::Recovered,
+                    "every agent answered again".into(),
+                );
             }
             self.missing_desc = desc;
         }
@@ -984,10 +1147,88 @@ impl Core {
         self.prev_action_ns = sent;
         self.last_send_ns = sent;
         self.executed.push(code);
-        self.pending_info = Some(d);
+        if step == 0 && missing == 0 {
+            self.event(None, EventKind::Ready, "every role answered step 0".into());
+        }
+        let mut times = StepTimes {
+            state_sent: c.state.header.sent_ns,
+            state_in: c.state_rx_ns,
+            decide_ns,
+            action_sent: sent,
+            ..StepTimes::default()
+        };
+        for i in 0..3 {
+            if c.got[i].is_some() {
+                times.agent_recv[i] = c.hdr[i].received_ns;
+                times.agent_sent[i] = c.hdr[i].sent_ns;
+                times.agent_input_sent[i] = c.hdr[i].answers_ns;
+                times.agent_in[i] = c.t_in[i];
+            }
+        }
+        if let (Some(period), true) = (self.period_ns(), step > 0) {
+            times.scheduled = self.anchor_ns.saturating_add(period.saturating_mul(step));
+        }
+        let malformed = c.malformed & missing;
+        self.pending = Some(StepRow {
+            record: StepRecord {
+                step,
+                state: c.full,
+                inputs,
+                decision: d,
+                info: StepInfo::default(),
+            },
+            times,
+            missed: missing & !malformed,
+            malformed,
+        });
         self.step += 1;
         self.report.steps_done = self.step;
+        if let Some(e) = self.rec_err.take() {
+            return Err(e.into());
+        }
         Ok(())
+    }
+
+    /// A step whose next state arrived: score it, record it, publish the telemetry.
+    fn complete(&mut self, p: &Ports<'_>, row: StepRow) -> Result<(), RunError> {
+        let m = &mut self.report.metrics;
+        m.add(&row.record.decision, &row.record.info);
+        self.latency.add(&row);
+        if let Some(rec) = self.rec.as_mut() {
+            rec.step(row)?;
+        }
+        if let Some(v) = self.records.as_mut() {
+            v.push(row.record);
+        }
+        let m = &self.report.metrics;
+        let mut t = TelemetryFrame {
+            header: FrameHeader::new(
+                Role::Orchestrator,
+                FrameKind::Telemetry,
+                self.run_id,
+                row.record.step,
+            ),
+            visible: m.visible,
+            invisible: m.invisible,
+            fails: m.fails,
+            blocks: m.blocks,
+            closer: m.closer,
+            halts: m.halts,
+            reward: m.reward,
+            e2e_ns: row.times.env_recv.saturating_sub(row.times.state_sent),
+            misses: self.misses.map(|m| u32::try_from(m).unwrap_or(u32::MAX)),
+            pad0: 0,
+        };
+        t.header.answers_ns = row.times.state_sent;
+        p.telemetry.send(t)?;
+        Ok(())
+    }
+
+    fn period_ns(&self) -> Option<u64> {
+        self.spec
+            .rate_hz
+            .filter(|hz| hz.is_finite() && *hz > 0.0)
+            .map(|hz| (1e9 / hz).round() as u64)
     }
 }
 
@@ -1058,7 +1299,20 @@ impl Core {
             pending_cont: Vec::new(),
             stall_since: t0,
             rebuild: false,
-            pending_info: None,
+            pending: None,
+            rec: None,
+            rec_err: None,
+            latency: Latency::new(),
+            records: None,
+            misses: [0; 3],
+            malformed: [0; 3],
+            late: [0; 3],
+            anchor_ns: t0,
+            interrupted: false,
+            buf_state: Vec::with_capacity(16),
+            buf_human: Vec::with_capacity(16),
+            buf_td3: Vec::with_capacity(16),
+            buf_blocker: Vec::with_capacity(16),
             injected_for: None,
             last_action: None,
             resends: 0,
@@ -1067,6 +1321,16 @@ impl Core {
             all_connected_ns: None,
             spec,
         }
+    }
+
+    /// How long a live environment may stay silent: start-up at step 0.
+    fn env_timeout_ns(&self) -> u64 {
+        let ms = if self.step == 0 {
+            self.spec.startup_timeout_ms.max(self.spec.env_timeout_ms)
+        } else {
+            self.spec.env_timeout_ms
+        };
+        ms.saturating_mul(1_000_000)
     }
 
     fn env_up(&self) -> bool {
@@ -1110,20 +1374,21 @@ impl Core {
                 self.last_state = Some(c.state);
                 return Ok(Tick::Done);
             }
-            return Ok(Tick::Wait(
-                self.stall_since + self.spec.env_timeout_ms * 1_000_000,
-            ));
+            return Ok(Tick::Wait(self.stall_since + self.env_timeout_ns()));
         }
         if self.collect.is_none() {
             let env_down = !self.env_up();
             self.stall_since = self.stall_since.max(self.last_send_ns);
-            if now.saturating_sub(self.stall_since) > self.spec.env_timeout_ms * 1_000_000
-                && !env_down
-            {
-                return Err(RunError::Stalled(format!(
+            if now.saturating_sub(self.stall_since) > self.env_timeout_ns() && !env_down {
+                let msg = format!(
                     "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
-                    self.step, self.spec.env_timeout_ms, p.action.subscribers(), p.state.publishers(), self.resends
-                )));
+                    self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.resends
+                );
+                return Err(if self.step == 0 {
+                    RunError::Startup(msg)
+                } else {
+                    RunError::Stalled(msg)
+                });
             }
             if !env_down && self.replay_sent.is_none() {
                 if let Some(a) = self.last_action {
@@ -1140,7 +1405,7 @@ impl Core {
                     "the environment is gone and its restart policy gives up".into(),
                 ));
             }
-            let mut until = self.stall_since + self.spec.env_timeout_ms * 1_000_000;
+            let mut until = self.stall_since + self.env_timeout_ns();
             if let Some(t) = self.roles.get(&Role::Env).and_then(|r| r.restart_at) {
                 until = until.min(t);
             }
@@ -1156,19 +1421,21 @@ impl Core {
         let now = now_ns();
         let deadline = self.collect.as_ref().map_or(now, |c| c.deadline_ns);
         let mut waiting = false;
+        let mut all_answered = true;
         for i in 0..3 {
             let answered = self.collect.as_ref().is_some_and(|c| c.got[i].is_some());
+            all_answered &= answered;
             if !answered && self.waitable(i) {
                 waiting = true;
             }
         }
-        let connected = [
-            p.human.publishers() > 0,
-            p.td3.publishers() > 0,
-            p.blocker.publishers() > 0,
-        ];
         let mut deadline = deadline;
-        if self.step == 0 {
+        if self.step == 0 && !self.spec.strict_start {
+            let connected = [
+                p.human.publishers() > 0,
+                p.td3.publishers() > 0,
+                p.blocker.publishers() > 0,
+            ];
             // Start-up: once every agent's publisher is there, the agents are in their loops;
             // from then on the normal input timeout applies. (iceoryx2 0.10 can drop the first
             // sample of a publisher created after its subscriber, eclipse-iceoryx/iceoryx2#923:
@@ -1180,7 +1447,10 @@ impl Core {
             }
         }
         if !waiting || now >= deadline {
-            self.handle_deaths()?;
+            if !all_answered {
+                // Name a death that happened since the last wake-up as such.
+                self.handle_deaths()?;
+            }
             self.finish_step(p)?;
             return Ok(Tick::Wait(now));
         }
@@ -1198,23 +1468,48 @@ impl Core {
         for r in killed {
             self.event(
                 Some(r),
-                "killed",
+                EventKind::Killed,
                 "did not exit within 2 s of SIGTERM".into(),
             );
         }
         self.report.duplicated_steps = self.decided_twice;
         self.report.action_resends = self.resends;
         let done = self.report.steps_done;
-        if done < self.spec.steps {
+        if done < self.spec.steps && !self.interrupted {
             self.report.lost_steps += self.spec.steps - done;
         }
         self.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
     }
 }
 
+/// What [`run_full`] produced besides the fault report.
+pub struct RunOutput {
+    pub report: RunReport,
+    /// Per-stage latency of every completed step (step 0 excluded).
+    pub latency: Latency,
+    /// The run file's summary entry.
+    pub summary: RunSummary,
+    /// Every completed step, when asked for (`keep_records`).
+    pub records: Vec<StepRecord>,
+    /// The finished run file, when recording.
+    pub run_file: Option<PathBuf>,
+    pub interrupted: bool,
+}
+
 /// Run the spec to completion. The orchestrator survives every fault of its roles; an error
 /// here means the run could not continue at all (e.g. the environment stayed down).
 pub fn run(spec: RunSpec) -> Result<RunReport, RunError> {
+    run_full(spec, None, false).map(|o| o.report)
+}
+
+/// [`run`], streaming every step and event into `rec` (finished with the summary when the run
+/// ends; left as `<path>.partial` when it fails) and, with `keep_records`, returning every
+/// step's [`StepRecord`] (the in-process evaluator's records, for comparison).
+pub fn run_full(
+    spec: RunSpec,
+    rec: Option<Recorder>,
+    keep_records: bool,
+) -> Result<RunOutput, RunError> {
     ipc::init();
     let run = spec.run.clone();
     let node = ipc::open_node(&run, Role::Orchestrator)?;
@@ -1223,6 +1518,7 @@ pub fn run(spec: RunSpec) -> Result<RunReport, RunError> {
     let td3 = Receiver::<Td3Frame>::open(&node, &run, &services::TD3)?;
     let blocker = Receiver::<BlockerFrame>::open(&node, &run, &services::BLOCKER)?;
     let action = Sender::<ActionFrame>::open(&node, &run, &services::ACTION)?;
+    let telemetry = Sender::<TelemetryFrame>::open(&node, &run, &services::TELEMETRY)?;
     let control = if spec.control {
         Some(crate::control::ControlServer::open(&node, &run)?)
     } else {
@@ -1234,34 +1530,97 @@ pub fn run(spec: RunSpec) -> Result<RunReport, RunError> {
         td3: &td3,
         blocker: &blocker,
         action: &action,
+        telemetry: &telemetry,
         control: control.as_ref(),
     };
+    let steps = spec.steps;
     let mut core = Core::new(spec);
+    core.rec = rec;
+    if keep_records {
+        core.records = Some(Vec::with_capacity(
+            usize::try_from(steps).unwrap_or(0).min(1 << 24),
+        ));
+    }
     let roles: Vec<Role> = core.spec.commands.keys().copied().collect();
     let started = (|| {
         for r in roles {
             core.spawn(r)?;
         }
-        core.event(None, "started", format!("scheme {}", core.spec.scheme));
+        core.event(
+            None,
+            EventKind::Started,
+            format!("scheme {}", core.spec.scheme),
+        );
         run_epochs(&mut core, &ports)
     })();
     core.close();
     drop(control);
-    drop((state, human, td3, blocker, action));
+    drop((state, human, td3, blocker, action, telemetry));
     drop(node);
     // Our own children are gone: remove whatever a SIGKILLed one left behind.
     if let Err(e) = liveness::cleanup_dead_nodes(&run) {
         tracing::warn!(error = %e, "final cleanup of dead nodes");
     }
-    started?;
+    let summary = core.summary();
+    if let Err(e) = started {
+        if let Some(rec) = core.rec.take() {
+            core.event(None, EventKind::Interrupted, format!("the run failed: {e}"));
+            match rec.abandon() {
+                Ok(p) => tracing::warn!(file = %p.display(), "the unfinished run file is kept"),
+                Err(w) => tracing::warn!(error = %w, "writing the unfinished run file"),
+            }
+        }
+        return Err(e);
+    }
+    let kind = if core.interrupted {
+        EventKind::Interrupted
+    } else {
+        EventKind::Finished
+    };
+    core.event(None, kind, format!("{} steps", summary.steps_run));
+    let run_file = match core.rec.take() {
+        Some(rec) => Some(rec.finish(summary)?),
+        None => None,
+    };
+    if let Some(e) = core.rec_err.take() {
+        return Err(e.into());
+    }
     core.report.orchestrator_survived = true;
-    Ok(core.report)
+    Ok(RunOutput {
+        interrupted: core.interrupted,
+        report: core.report,
+        latency: core.latency,
+        summary,
+        records: core.records.unwrap_or_default(),
+        run_file,
+    })
+}
+
+impl Core {
+    fn summary(&self) -> RunSummary {
+        let r = &self.report;
+        let restarts = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+            .map(|role| r.restarts.get(role.name()).copied().unwrap_or(0));
+        RunSummary {
+            steps_run: r.metrics.steps,
+            metrics: r.metrics,
+            misses: self.misses,
+            malformed: self.malformed,
+            late: self.late,
+            interrupted: self.interrupted,
+            degraded_steps: r.degraded_steps,
+            lost_steps: r.lost_steps,
+            duplicated_steps: r.duplicated_steps,
+            restarts,
+        }
+    }
 }
 
 fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
     loop {
         if ipc::signals::shutdown_requested() {
-            core.event(None, "interrupted", "SIGINT/SIGTERM".into());
+            core.interrupted = true;
+            core.event(None, EventKind::Interrupted, "SIGINT/SIGTERM".into());
             return Ok(());
         }
         let fds: Vec<(Role, PidFd)> = core.liveness.wait_fds()?;
@@ -1293,6 +1652,9 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
         }
         // Deaths between `wait_fds` and the attachment are caught by the first tick.
         core.pid_event = true;
+        let mut progress = (u64::MAX, false);
+        let mut spin_from = 0u64;
+        let mut last_pass = 0u64;
         loop {
             if ipc::signals::shutdown_requested() {
                 break;
@@ -1306,7 +1668,27 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             if until <= now {
                 continue;
             }
-            let slice = (until - now).min(wait::MAX_SLICE_NS);
+            let at = (core.step, core.collect.is_some());
+            if at != progress {
+                progress = at;
+                spin_from = now;
+            }
+            let spinning = match core.spec.wait {
+                WaitStrategy::Event => false,
+                WaitStrategy::Spin => true,
+                WaitStrategy::Hybrid { spin_ns } => now.saturating_sub(spin_from) < spin_ns,
+            };
+            // Spinning polls the subscribers in `tick`; a zero-length pass over the WaitSet now
+            // and then consumes the listeners' notifications and sees the pidfds.
+            let slice = if !spinning {
+                (until - now).min(wait::MAX_SLICE_NS)
+            } else if now.saturating_sub(last_pass) >= SPIN_PASS_NS {
+                last_pass = now;
+                0
+            } else {
+                std::hint::spin_loop();
+                continue;
+            };
             let mut pid = false;
             let mut err = None;
             let r = ws.wait_and_process_once_with_timeout(

@@ -79,6 +79,63 @@ pub struct ChaosArgs {
     /// Write the run's event log (one JSON object per line).
     #[arg(long)]
     pub events: Option<PathBuf>,
+    /// Run file to write: every step and every fault event (default: <cache dir>/runs/<run>.run;
+    /// read it with `copilot report` and `copilot replay`).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+/// The run file of a supervised run: its header from the spec.
+pub fn recorder_for(
+    spec: &RunSpec,
+    env: &str,
+    subject: u32,
+    path: Option<&std::path::Path>,
+) -> Result<copilot_orchestrator::recorder::Recorder> {
+    use copilot_orchestrator::recorder::{Recorder, RunHeader, RunMode};
+    let variant: copilot_env::EnvVariant = env
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--env {env}: {e}"))?;
+    let path = path.map(|p| p.to_path_buf()).unwrap_or_else(|| {
+        copilot_orchestrator::launcher::cache_dir()
+            .join("runs")
+            .join(format!("{}.run", spec.run))
+    });
+    let mode = match spec.rate_hz {
+        None => RunMode::Lockstep,
+        Some(rate_hz) => RunMode::Paced {
+            rate_hz,
+            deadlines_ns: [spec
+                .paced_deadline_ns
+                .unwrap_or(spec.faults.input_timeout_ms.saturating_mul(1_000_000));
+                3],
+        },
+    };
+    let header = RunHeader {
+        run: spec.run.to_string(),
+        scheme: spec.scheme,
+        env: copilot_env::EnvConfig::new(variant),
+        steps: spec.steps,
+        seed: spec.seed,
+        subject,
+        tree: spec.tree,
+        mode,
+        wait: spec.wait.name().to_string(),
+        commands: spec
+            .commands
+            .iter()
+            .map(|(r, c)| {
+                let mut argv = vec![c.program.display().to_string()];
+                argv.extend(c.args.iter().cloned());
+                (r.name().to_string(), argv)
+            })
+            .collect(),
+        started_unix_ms: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis() as u64)
+            .unwrap_or(0),
+    };
+    Ok(Recorder::create(&path, header)?)
 }
 
 fn bin_dir(a: &Option<PathBuf>) -> Result<PathBuf> {
@@ -255,8 +312,13 @@ pub fn print(r: &RunReport) {
 
 pub fn run(a: ChaosArgs) -> Result<()> {
     let spec = build_spec(&a)?;
-    let report = supervised::run(spec).context("chaos run")?;
+    let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
+    let out = supervised::run_full(spec, Some(rec), false).context("chaos run")?;
+    let report = out.report;
     print(&report);
+    if let Some(p) = &out.run_file {
+        println!("run file: {}", p.display());
+    }
     if let Some(p) = &a.json {
         write_json(p, &report)?;
     }

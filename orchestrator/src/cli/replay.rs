@@ -1,5 +1,7 @@
 //! `copilot replay RUN`: re-run the decision tree on every recorded step's inputs and confirm
-//! that each decision matches the recorded one.
+//! that each decision matches the recorded one. A role that was missing at a step (dead, hung,
+//! late or malformed) is recorded as a missing input, so degraded steps are re-decided through
+//! the same fallback and checked like the others.
 
 use super::output::write_json;
 use anyhow::{bail, Result};
@@ -19,10 +21,13 @@ pub struct ReplayArgs {
 
 pub fn run(a: ReplayArgs) -> Result<()> {
     let (h, mut reader) = RunReader::open(&a.run)?;
-    let (mut n, mut bad) = (0u64, Vec::new());
+    let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
     for e in reader.by_ref() {
         if let Entry::Step(row) = e {
             n += 1;
+            if row.missed != 0 || row.malformed != 0 {
+                degraded += 1;
+            }
             let d = decide(h.scheme, &h.tree, &row.record.inputs);
             if d != row.record.decision {
                 bad.push(row.record.step);
@@ -30,7 +35,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         }
     }
     println!(
-        "replayed {n} steps of run {} ({}): {} decisions match, {} differ",
+        "replayed {n} steps of run {} ({}): {} decisions match, {} differ ({degraded} degraded steps among them)",
         h.run,
         h.scheme.label(),
         n - bad.len() as u64,
@@ -42,7 +47,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "run": h.run, "scheme": h.scheme.name(), "steps": n,
-            "mismatches": bad.len(), "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
+            "mismatches": bad.len(), "degraded_steps": degraded, "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
             "damaged": reader.damaged,
         });
         write_json(p, &doc)?;

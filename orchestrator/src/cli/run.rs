@@ -1,15 +1,19 @@
 //! `copilot run`: the multi-process runtime. Starts the environment and the three agents from
 //! the launch file, waits until every role answered the first state, runs the scheme (lockstep,
-//! or paced with `--rate`), records every step, stops the processes and cleans up.
+//! or paced with `--rate`) through the supervised step loop (deaths detected by pidfd, per-role
+//! fallbacks, restarts per `--faults`), records every step and fault event, stops the processes
+//! and cleans up.
 
 use super::output::{fmt_num, table, write_json};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_env::{EnvConfig, EnvVariant};
 use copilot_orchestrator::decision_tree::TreeConfig;
-use copilot_orchestrator::launcher::{self, LaunchFile, Launched};
+use copilot_orchestrator::fault_config::FaultConfig;
+use copilot_orchestrator::launcher::{self, LaunchFile};
 use copilot_orchestrator::recorder::{Recorder, RunHeader, RunMode};
-use copilot_orchestrator::runtime::{self, RuntimeConfig};
+use copilot_orchestrator::runtime;
+use copilot_orchestrator::supervised::{self, RoleCommand, RunSpec};
 use copilot_orchestrator::Scheme;
 use copilot_shared::ipc::{self, WaitStrategy};
 use copilot_shared::services::RunName;
@@ -61,9 +65,19 @@ pub struct RunArgs {
     /// Seconds every role may take to start and answer the first state.
     #[arg(long, default_value_t = 30)]
     pub startup_timeout_s: u64,
-    /// Lockstep: milliseconds an agent may take before its frame counts as missing.
-    #[arg(long, default_value_t = 2000)]
-    pub lockstep_timeout_ms: u64,
+    /// Lockstep: milliseconds an agent may take before its frame counts as missing (default:
+    /// 2000, or the `input_timeout_ms` of --faults); also how long a live environment may stay
+    /// silent.
+    #[arg(long)]
+    pub lockstep_timeout_ms: Option<u64>,
+    /// Fault-tolerance settings: restart policy per role, blocker fallback, health checks
+    /// (config/faults/*.toml). Default: config/faults/default.toml (restart on failure).
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Serve the control channel, so that `copilot swap ROLE --run RUN -- CMD` can replace a
+    /// role's process during the run.
+    #[arg(long)]
+    pub control: bool,
     /// Also write metrics and latency as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -72,6 +86,10 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
     pub transport: Transport,
 }
+
+/// The compiled-in fault settings of `copilot run`.
+pub const DEFAULT_FAULTS: &str = include_str!("../../../config/faults/default.toml");
+const DEFAULT_LOCKSTEP_TIMEOUT_MS: u64 = 2000;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Agents {
@@ -213,6 +231,14 @@ pub fn run(a: RunArgs) -> Result<()> {
         .record
         .clone()
         .unwrap_or_else(|| cache.join("runs").join(format!("{run}.run")));
+    let faults = match &a.faults {
+        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
+        None => FaultConfig::parse(DEFAULT_FAULTS).map_err(anyhow::Error::msg)?,
+    };
+    let tree = TreeConfig {
+        blocker_missing: faults.blocker_missing,
+        ..TreeConfig::default()
+    };
     let header = RunHeader {
         run: run.to_string(),
         scheme: a.scheme,
@@ -220,7 +246,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         steps: a.steps,
         seed: a.seed,
         subject: a.subject,
-        tree: TreeConfig::default(),
+        tree,
         mode,
         wait: a.wait.name().to_string(),
         commands: cmds
@@ -229,38 +255,57 @@ pub fn run(a: RunArgs) -> Result<()> {
             .collect(),
         started_unix_ms: unix_ms(),
     };
-    let mut rec = Recorder::create(&record, header)?;
-    let cfg = RuntimeConfig {
-        run: run.clone(),
-        scheme: a.scheme,
-        tree: TreeConfig::default(),
-        steps: a.steps,
-        mode,
-        wait: a.wait,
-        startup_timeout_ns: a.startup_timeout_s.saturating_mul(1_000_000_000),
-        lockstep_timeout_ns: a.lockstep_timeout_ms.saturating_mul(1_000_000),
-    };
-
-    let ports = runtime::Ports::open(&run)?;
-    let mut procs = Launched::spawn(&cmds)?;
-    let result = runtime::run(&cfg, &ports, &mut rec, &mut || match procs.exited() {
-        Some((role, code)) => Err(format!(
-            "the {role} process exited (code {code:?}); see its messages above"
-        )),
-        None => Ok(()),
-    });
-    drop(ports);
-    let killed = procs.shutdown(std::time::Duration::from_secs(2));
-    if !killed.is_empty() {
-        tracing::warn!(?killed, "roles did not stop on SIGTERM and were killed");
+    let rec = Recorder::create(&record, header)?;
+    let mut spec = RunSpec::new(run.clone(), a.scheme, a.steps);
+    spec.tree = tree;
+    spec.seed = a.seed;
+    if let RunMode::Paced {
+        rate_hz,
+        deadlines_ns,
+    } = mode
+    {
+        spec.rate_hz = Some(rate_hz);
+        spec.paced_deadline_ns = Some(deadlines_ns[0]);
     }
+    spec.wait = a.wait;
+    spec.strict_start = true;
+    spec.quiet = false;
+    spec.control = a.control;
+    spec.startup_timeout_ms = a.startup_timeout_s.saturating_mul(1000);
+    let lockstep_ms = match (a.lockstep_timeout_ms, &a.faults) {
+        (Some(ms), _) => ms,
+        (None, Some(_)) => faults.input_timeout_ms,
+        (None, None) => DEFAULT_LOCKSTEP_TIMEOUT_MS,
+    };
+    let period_ms = spec.rate_hz.map_or(0, |hz| (4e3 / hz).ceil() as u64);
+    spec.env_timeout_ms = lockstep_ms.max(period_ms);
+    spec.faults = FaultConfig {
+        input_timeout_ms: lockstep_ms,
+        ..faults
+    };
+    for (role, argv, env) in &cmds {
+        let mut c = RoleCommand::from_argv(argv)
+            .with_context(|| format!("the launch file's {role} command is empty"))?;
+        c.env = env.clone();
+        spec.commands.insert(*role, c);
+    }
+    let out = supervised::run_full(spec, Some(rec), false)
+        .with_context(|| format!("run {run} failed"))?;
     let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);
     if cleaned > 0 {
         tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
     }
-    let outcome = result.with_context(|| format!("run {run} failed"))?;
-    let path = rec.finish(runtime::summary(&outcome))?;
-
+    let path = out.run_file.clone().unwrap_or(record);
+    let outcome = runtime::RunOutcome {
+        steps_run: out.summary.steps_run,
+        metrics: out.summary.metrics,
+        latency: out.latency,
+        misses: out.summary.misses,
+        malformed: out.summary.malformed,
+        late: out.summary.late,
+        interrupted: out.interrupted,
+    };
+    let r = &out.report;
     let m = &outcome.metrics;
     let rows: Vec<(&str, String)> = m.figures().iter().map(|(k, v)| (*k, fmt_num(*v))).collect();
     let mode_s = match mode {
@@ -295,6 +340,16 @@ pub fn run(a: RunArgs) -> Result<()> {
         outcome.malformed[2],
         outcome.late.iter().sum::<u64>()
     );
+    let restarts: u32 = r.restarts.values().sum();
+    if r.degraded_steps > 0 || restarts > 0 || r.lost_steps > 0 || r.duplicated_steps > 0 {
+        println!(
+            "  faults: {} steps degraded, {restarts} restarts, {} lost steps, {} duplicated steps (events: copilot report {})",
+            r.degraded_steps,
+            r.lost_steps,
+            r.duplicated_steps,
+            path.display()
+        );
+    }
     println!("run file: {}", path.display());
     if let Some(p) = &a.json {
         let figures: serde_json::Map<String, serde_json::Value> = m
@@ -307,6 +362,9 @@ pub fn run(a: RunArgs) -> Result<()> {
             "steps": outcome.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
             "metrics": figures, "latency": outcome.latency.json(),
             "malformed": outcome.malformed, "late": outcome.late,
+            "degraded_steps": r.degraded_steps, "restarts": r.restarts,
+            "lost_steps": r.lost_steps, "duplicated_steps": r.duplicated_steps,
+            "events": r.events.len(),
             "interrupted": outcome.interrupted, "run_file": path.display().to_string(),
         });
         write_json(p, &doc)?;
