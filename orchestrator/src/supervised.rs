@@ -1289,7 +1289,8 @@ impl Core {
             report,
             step: 0,
             collect: None,
-            executed: Vec::new(),
+            // One byte per step, reserved up front (no reallocation in the loop of a normal run).
+            executed: Vec::with_capacity(usize::try_from(spec.steps).unwrap_or(0).min(1 << 24)),
             prev_action_ns: t0,
             last_state: None,
             replay_sent: None,
@@ -1378,7 +1379,12 @@ impl Core {
         }
         if self.collect.is_none() {
             let env_down = !self.env_up();
-            self.stall_since = self.stall_since.max(self.last_send_ns);
+            // Paced: the environment holds the next state until the action's release time, so
+            // its silence only counts from then.
+            let sent_base = self
+                .last_send_ns
+                .max(self.last_action.map_or(0, |a| a.release_at_ns));
+            self.stall_since = self.stall_since.max(sent_base);
             if now.saturating_sub(self.stall_since) > self.env_timeout_ns() && !env_down {
                 let msg = format!(
                     "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
@@ -1392,7 +1398,7 @@ impl Core {
             }
             if !env_down && self.replay_sent.is_none() {
                 if let Some(a) = self.last_action {
-                    if now.saturating_sub(self.last_send_ns) > RESEND_NS {
+                    if now.saturating_sub(sent_base) > RESEND_NS {
                         self.resends += 1;
                         tracing::debug!(step = self.step, "re-sending the action");
                         self.last_send_ns = p.action.send(a)?;
@@ -1409,7 +1415,7 @@ impl Core {
             if let Some(t) = self.roles.get(&Role::Env).and_then(|r| r.restart_at) {
                 until = until.min(t);
             }
-            let resend_at = self.last_send_ns + RESEND_NS + 1;
+            let resend_at = sent_base + RESEND_NS + 1;
             return Ok(Tick::Wait(until.min(self.next_health_ns).min(resend_at)));
         }
         if self.injected_for != Some(self.step) {
