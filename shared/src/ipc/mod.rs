@@ -12,12 +12,14 @@
 pub mod channel;
 pub mod clock;
 pub mod nodes;
+pub mod process;
 pub mod serve;
 pub mod signals;
 pub mod wait;
 
 pub use channel::{open_node, Receiver, Sender};
 pub use clock::now_ns;
+pub use process::{init_role_process, RoleArgs};
 pub use wait::{WaitOutcome, WaitStrategy};
 
 use thiserror::Error;

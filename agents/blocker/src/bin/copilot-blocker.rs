@@ -8,8 +8,8 @@ use copilot_blocker::{BlockerNet, BlockerWeights};
 use copilot_env::WallBlocker;
 use copilot_shared::agent::BlockerAgent;
 use copilot_shared::frames::{BlockerFrame, ObservationFrame, Role};
-use copilot_shared::ipc::{self, WaitStrategy};
-use copilot_shared::services::{self, RunName};
+use copilot_shared::ipc::{self, RoleArgs};
+use copilot_shared::services;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Model {
@@ -26,33 +26,19 @@ enum Model {
     about = "The blocker agent process of a copilot run"
 )]
 struct Args {
-    /// Run name: services live under copilot/<run>/.
-    #[arg(long)]
-    run: RunName,
-    /// Master seed (unused by the wall model; accepted so every role takes the same arguments).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    role: RoleArgs,
     #[arg(long, value_enum, default_value_t = Model::Wall)]
     model: Model,
     /// The weights artifact for --model weights.
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
-    /// How to wait for observations: event, spin or hybrid.
-    #[arg(long, default_value = "event")]
-    wait: WaitStrategy,
 }
 
 fn main() -> Result<()> {
-    ipc::init();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    ipc::init_role_process();
     let a = Args::parse();
-    let run_id = a.run.run_id();
+    let run_id = a.role.run.run_id();
     let mut agent: Box<dyn BlockerAgent> = match a.model {
         Model::Wall => Box::new(WallBlocker),
         Model::Weights => {
@@ -65,13 +51,13 @@ fn main() -> Result<()> {
             )?))
         }
     };
-    tracing::info!(model = agent.name(), seed = a.seed, "blocker");
+    tracing::info!(model = agent.name(), seed = a.role.seed, "blocker");
     ipc::serve::serve::<ObservationFrame, BlockerFrame>(
-        &a.run,
+        &a.role.run,
         Role::Blocker,
         &services::OBSERVATION,
         &services::BLOCKER,
-        a.wait,
+        a.role.wait,
         |f| {
             let o = f.observation(run_id).map_err(|e| e.to_string())?;
             Ok(BlockerFrame::new(run_id, f.header.step, &agent.assess(&o)))

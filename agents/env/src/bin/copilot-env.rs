@@ -8,9 +8,9 @@ use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use copilot_shared::frames::{
     encode_events, ActionFrame, Frame, ObservationFrame, Role, StateFrame,
 };
-use copilot_shared::ipc::{self, wait, Receiver, Sender, WaitOutcome, WaitStrategy};
+use copilot_shared::ipc::{self, wait, Receiver, RoleArgs, Sender, WaitOutcome, WaitStrategy};
 use copilot_shared::seed;
-use copilot_shared::services::{self, RunName};
+use copilot_shared::services;
 
 #[derive(Parser)]
 #[command(
@@ -19,18 +19,11 @@ use copilot_shared::services::{self, RunName};
     about = "The grid environment process of a copilot run"
 )]
 struct Args {
-    /// Run name: services live under copilot/<run>/.
-    #[arg(long)]
-    run: RunName,
+    #[command(flatten)]
+    role: RoleArgs,
     /// visible or invisible.
     #[arg(long, default_value = "visible")]
     env: EnvVariant,
-    /// Master seed; the environment uses the stream derived as "env".
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// How to wait for actions: event, spin or hybrid.
-    #[arg(long, default_value = "event")]
-    wait: WaitStrategy,
 }
 
 fn info_events(i: &StepInfo) -> u32 {
@@ -81,22 +74,15 @@ impl Publish<'_> {
 }
 
 fn main() -> Result<()> {
-    ipc::init();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    ipc::init_role_process();
     let a = Args::parse();
-    let run_id = a.run.run_id();
-    let mut env = GridEnv::new(EnvConfig::new(a.env), seed::derive(a.seed, "env"))
+    let run_id = a.role.run.run_id();
+    let mut env = GridEnv::new(EnvConfig::new(a.env), seed::derive(a.role.seed, "env"))
         .context("configuring the environment")?;
-    let node = ipc::open_node(&a.run, Role::Env)?;
-    let actions = Receiver::<ActionFrame>::open(&node, &a.run, &services::ACTION)?;
-    let state = Sender::<StateFrame>::open(&node, &a.run, &services::STATE)?;
-    let obs = Sender::<ObservationFrame>::open(&node, &a.run, &services::OBSERVATION)?;
+    let node = ipc::open_node(&a.role.run, Role::Env)?;
+    let actions = Receiver::<ActionFrame>::open(&node, &a.role.run, &services::ACTION)?;
+    let state = Sender::<StateFrame>::open(&node, &a.role.run, &services::STATE)?;
+    let obs = Sender::<ObservationFrame>::open(&node, &a.role.run, &services::OBSERVATION)?;
     let publish = Publish {
         run_id,
         state: &state,
@@ -113,7 +99,7 @@ fn main() -> Result<()> {
     loop {
         let mut got: Option<(ActionFrame, u64)> = None;
         let idle_end = ipc::now_ns().saturating_add(ipc::serve::REFRESH_NS);
-        let outcome = wait::wait_until(&ws, &attached, a.wait, idle_end, || {
+        let outcome = wait::wait_until(&ws, &attached, a.role.wait, idle_end, || {
             actions.drain(|f| {
                 // A malformed action (another run, version or sender, a bad move code) is
                 // ignored, not executed as a hold: an injected frame must not advance the grid.
@@ -144,7 +130,7 @@ fn main() -> Result<()> {
         let info = env.step_action(executed);
         step += 1;
         if action.release_at_ns > 0 {
-            match a.wait {
+            match a.role.wait {
                 WaitStrategy::Event => ipc::clock::sleep_until(action.release_at_ns),
                 _ => {
                     while ipc::now_ns() < action.release_at_ns {

@@ -9,9 +9,9 @@ use copilot_human::replay::ReplayHuman;
 use copilot_human::ScriptedHuman;
 use copilot_shared::agent::HumanAgent;
 use copilot_shared::frames::{HumanFrame, Role, StateFrame};
-use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::ipc::{self, RoleArgs};
 use copilot_shared::seed;
-use copilot_shared::services::{self, RunName};
+use copilot_shared::services;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Mode {
@@ -38,12 +38,8 @@ fn probability(s: &str) -> Result<f64, String> {
     about = "The human (EEG) agent process of a copilot run"
 )]
 struct Args {
-    /// Run name: services live under copilot/<run>/.
-    #[arg(long)]
-    run: RunName,
-    /// Master seed; the agent uses the stream derived as "human".
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    role: RoleArgs,
     #[arg(long, value_enum, default_value_t = Mode::Scripted)]
     mode: Mode,
     /// Scripted mode: accuracy of the FC decoder.
@@ -55,27 +51,17 @@ struct Args {
     /// Replay mode: the calibration artifact (CALB) to draw trials from.
     #[arg(long)]
     artifact: Option<std::path::PathBuf>,
-    /// How to wait for states: event, spin or hybrid.
-    #[arg(long, default_value = "event")]
-    wait: WaitStrategy,
 }
 
 fn main() -> Result<()> {
-    ipc::init();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    ipc::init_role_process();
     let a = Args::parse();
-    let run_id = a.run.run_id();
+    let run_id = a.role.run.run_id();
     let mut agent: Box<dyn HumanAgent> = match a.mode {
         Mode::Scripted => Box::new(ScriptedHuman::new(
             a.acc_fc,
             a.acc_bp,
-            seed::derive(a.seed, "human"),
+            seed::derive(a.role.seed, "human"),
         )),
         Mode::Replay => {
             let path = a
@@ -85,18 +71,18 @@ fn main() -> Result<()> {
             let cal = Calibration::load(path)
                 .with_context(|| format!("loading the calibration artifact {}", path.display()))?;
             Box::new(
-                ReplayHuman::new(&cal, seed::derive(a.seed, "human")).with_context(|| {
+                ReplayHuman::new(&cal, seed::derive(a.role.seed, "human")).with_context(|| {
                     format!("using the calibration artifact {}", path.display())
                 })?,
             )
         }
     };
     ipc::serve::serve::<StateFrame, HumanFrame>(
-        &a.run,
+        &a.role.run,
         Role::Human,
         &services::STATE,
         &services::HUMAN,
-        a.wait,
+        a.role.wait,
         |f| {
             let s = f.full_state(run_id).map_err(|e| e.to_string())?;
             Ok(HumanFrame::new(run_id, f.header.step, &agent.act(&s)))

@@ -7,9 +7,9 @@ use clap::{Parser, ValueEnum};
 use copilot_env::{OraclePolicy, RandomPolicy};
 use copilot_shared::agent::MachineAgent;
 use copilot_shared::frames::{ObservationFrame, Role, Td3Frame};
-use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::ipc::{self, RoleArgs};
 use copilot_shared::seed;
-use copilot_shared::services::{self, RunName};
+use copilot_shared::services;
 use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy, Td3Weights};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -31,36 +31,22 @@ enum Policy {
     about = "The TD3-role agent process of a copilot run"
 )]
 struct Args {
-    /// Run name: services live under copilot/<run>/.
-    #[arg(long)]
-    run: RunName,
-    /// Master seed; the random policy uses the stream derived as "td3".
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    role: RoleArgs,
     #[arg(long, value_enum, default_value_t = Policy::Oracle)]
     policy: Policy,
     /// The weights artifact for --policy weights|dqn.
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
-    /// How to wait for observations: event, spin or hybrid.
-    #[arg(long, default_value = "event")]
-    wait: WaitStrategy,
 }
 
 fn main() -> Result<()> {
-    ipc::init();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    ipc::init_role_process();
     let a = Args::parse();
-    let run_id = a.run.run_id();
+    let run_id = a.role.run.run_id();
     let mut agent: Box<dyn MachineAgent> = match a.policy {
         Policy::Oracle => Box::new(OraclePolicy),
-        Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.seed, "td3"))),
+        Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.role.seed, "td3"))),
         Policy::Weights | Policy::Dqn => {
             let path = a
                 .weights
@@ -76,11 +62,11 @@ fn main() -> Result<()> {
     };
     tracing::info!(policy = agent.name(), "TD3 role");
     ipc::serve::serve::<ObservationFrame, Td3Frame>(
-        &a.run,
+        &a.role.run,
         Role::Td3,
         &services::OBSERVATION,
         &services::TD3,
-        a.wait,
+        a.role.wait,
         |f| {
             let o = f.observation(run_id).map_err(|e| e.to_string())?;
             Ok(Td3Frame::new(run_id, f.header.step, &agent.act(&o)))
