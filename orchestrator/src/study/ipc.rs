@@ -32,7 +32,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 /// What the report says about this runtime.
-pub const DESCRIPTION: &str = "multi-process runtime over iceoryx2: every run is one lockstep `copilot run` (the orchestrator's step loop) with four role processes (copilot-env, copilot-human, copilot-td3, copilot-blocker) started from a launch file naming the same artifacts and seeds as the in-process agents";
+pub const DESCRIPTION: &str = "every run is one lockstep `copilot run` (the orchestrator's step loop) with four role processes (copilot-env, copilot-human, copilot-td3, copilot-blocker) started from a launch file naming the same artifacts and seeds as the in-process agents";
 
 /// The processes of one run besides the orchestrator.
 pub const ROLE_PROCESSES: u32 = 4;

@@ -278,7 +278,7 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
     let runtime = match ipc_runner {
         None => RuntimeSummary {
             runtime: "in-process".into(),
-            description: "in-process evaluator (copilot_orchestrator::Evaluator): every run on a worker thread of this process, the agents as trait objects".into(),
+            description: "every run by the in-process evaluator (copilot_orchestrator::Evaluator) on a worker thread of this process, the agents as trait objects".into(),
             runs: n_runs,
             run_seconds,
             ipc: None,
