@@ -220,6 +220,9 @@ impl FoldGrams {
         let mut counts = vec![0usize; n_cls];
         let mut means = DMatrix::zeros(n_cls, d);
         let mut scatter = &self.total_gram - &self.gram[k];
+        // Within-class scatter = Gram - sum_c s_c s_c^T / n_c, as one rank-K GEMM update
+        // (W^T W with rows s_c / sqrt(n_c)) instead of K allocated outer products.
+        let mut w = DMatrix::<f64>::zeros(n_cls, d);
         for c in 0..n_cls {
             let mut s = DVector::<f64>::zeros(d);
             let mut cnt = 0;
@@ -237,10 +240,22 @@ impl FoldGrams {
             }
             counts[c] = cnt;
             let m = &s / cnt as f64;
-            scatter -= &m * s.transpose();
             means.set_row(c, &m.transpose());
+            let r = 1.0 / (cnt as f64).sqrt();
+            for j in 0..d {
+                w[(c, j)] = s[j] * r;
+            }
         }
-        let scatter = (&scatter + scatter.transpose()) * 0.5;
+        let wt = w.transpose();
+        scatter.gemm(-1.0, &wt, &w, 1.0);
+        // Exactly symmetric, in place.
+        for j in 1..d {
+            for i in 0..j {
+                let v = 0.5 * (scatter[(i, j)] + scatter[(j, i)]);
+                scatter[(i, j)] = v;
+                scatter[(j, i)] = v;
+            }
+        }
         let cm = ClassMeans {
             classes: self.classes.clone(),
             counts,

@@ -45,26 +45,43 @@ impl Features {
     }
 }
 
-/// Copy trial `t` into `buf` as `f64` with each channel's mean removed; returns the
-/// sum of squares of each channel.
-fn centered_trial(trials: &Trials, t: usize, buf: &mut [f64], ss: &mut [f64]) {
-    let s = trials.n_samples;
-    for c in 0..trials.n_channels() {
-        let src = trials.channel(t, c);
-        let dst = &mut buf[c * s..(c + 1) * s];
-        let mut sum = 0.0;
-        for (d, &v) in dst.iter_mut().zip(src) {
-            *d = f64::from(v);
-            sum += *d;
+/// Sum of `v` in `f64` with eight independent accumulators: the loop vectorises (a single
+/// running sum is a serial chain of dependent adds, which dominated the feature time), and the
+/// split is a partial pairwise summation, closer to NumPy's than one running sum.
+fn sum_f32(v: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().map(|&x| f64::from(x)).sum();
+    for c in chunks {
+        for (a, &x) in acc.iter_mut().zip(c) {
+            *a += f64::from(x);
         }
-        let mean = sum / s as f64;
-        let mut q = 0.0;
-        for d in dst.iter_mut() {
-            *d -= mean;
-            q += *d * *d;
-        }
-        ss[c] = q;
     }
+    combine8(acc) + tail
+}
+
+fn combine8(a: [f64; 8]) -> f64 {
+    ((a[0] + a[4]) + (a[2] + a[6])) + ((a[1] + a[5]) + (a[3] + a[7]))
+}
+
+/// `dst = src - mean(src)` in `f64`; returns the sum of squares of `dst`.
+fn center_into(src: &[f32], dst: &mut [f64]) -> f64 {
+    let mean = sum_f32(src) / src.len() as f64;
+    let mut acc = [0.0f64; 8];
+    let mut d8 = dst.chunks_exact_mut(8);
+    let mut s8 = src.chunks_exact(8);
+    for (d, s) in (&mut d8).zip(&mut s8) {
+        for ((a, o), &x) in acc.iter_mut().zip(d.iter_mut()).zip(s) {
+            *o = f64::from(x) - mean;
+            *a += *o * *o;
+        }
+    }
+    let mut tail = 0.0;
+    for (o, &x) in d8.into_remainder().iter_mut().zip(s8.remainder()) {
+        *o = f64::from(x) - mean;
+        tail += *o * *o;
+    }
+    combine8(acc) + tail
 }
 
 /// Number of FC features for `n_channels` channels.
@@ -77,18 +94,26 @@ pub fn fc_features(trials: &Trials) -> Features {
     let (n_ch, s, n_t) = (trials.n_channels(), trials.n_samples, trials.n_trials());
     let d = n_fc(n_ch);
     let mut out = vec![0.0; n_t * d];
+    // The centred trial in both layouts, so that both GEMM operands have unit row stride:
+    // `buf` channel-major (`s x n_ch` column-major, X) and `bt` sample-major (`n_ch x s`
+    // column-major, X^T). nalgebra mishandles views with a non-unit row stride in its
+    // small-matrix fallback, so a strided view of one buffer is not an option.
     let mut buf = vec![0.0; n_ch * s];
-    let mut ss = vec![0.0; n_ch];
+    let mut bt = vec![0.0; n_ch * s];
     let mut sd = vec![0.0; n_ch];
+    let mut g = nalgebra::DMatrix::<f64>::zeros(n_ch, n_ch);
     for t in 0..n_t {
-        centered_trial(trials, t, &mut buf, &mut ss);
-        for (o, q) in sd.iter_mut().zip(&ss) {
-            *o = q.sqrt();
+        for (c, (dst, sdc)) in buf.chunks_exact_mut(s).zip(sd.iter_mut()).enumerate() {
+            *sdc = center_into(trials.channel(t, c), dst).sqrt();
+            for (i, &v) in dst.iter().enumerate() {
+                bt[i * n_ch + c] = v;
+            }
         }
         // The channel cross-products as one small GEMM (matrixmultiply picks AVX/FMA
-        // kernels at run time), rather than C(C-1)/2 separate dot products.
+        // kernels at run time; no allocation per trial), rather than C(C-1)/2 dot products.
         let x = nalgebra::DMatrixView::from_slice(&buf, s, n_ch);
-        let g = x.transpose() * x;
+        let xt = nalgebra::DMatrixView::from_slice(&bt, n_ch, s);
+        g.gemm(1.0, &xt, &x, 0.0);
         let row = &mut out[t * d..(t + 1) * d];
         let mut k = 0;
         for i in 0..n_ch {
@@ -138,18 +163,74 @@ impl BandPlan {
             scale: 1.0 / (fs * n as f64),
         }
     }
-
-    /// One-sided density of bin `k` from `|X_k|^2`: every bin but DC and (for even `n`)
-    /// Nyquist is doubled, as scipy does.
-    fn density(&self, k: usize, mag2: f64) -> f64 {
-        let doubled = k > 0 && !(self.n.is_multiple_of(2) && k == self.n / 2);
-        mag2 * self.scale * if doubled { 2.0 } else { 1.0 }
-    }
 }
 
 /// Number of BP features for `n_channels` channels.
 pub fn n_bp(n_channels: usize) -> usize {
     BANDS.len() * n_channels
+}
+
+/// `sum_k w_k |A_k|^2` and `sum_k w_k |B_k|^2` over the bins `lo..hi` of the two real
+/// channels `a` (real part) and `b` (imaginary part) packed into one complex transform `z`:
+/// `A_k = (Z_k + conj Z_{n-k}) / 2`, `B_k = (Z_k - conj Z_{n-k}) / 2i`. `w_k` is the one-sided
+/// doubling: 1 at DC and (even `n`) Nyquist, 2 elsewhere. Both include the `1/4`.
+fn pair_band_sums(z: &[Complex<f64>], lo: usize, hi: usize) -> (f64, f64) {
+    let n = z.len();
+    let mag2 = |k: usize| {
+        let zk = z[k];
+        let zn = z[(n - k) % n];
+        let (sr, di) = (zk.re + zn.re, zk.im - zn.im);
+        let (dr, si) = (zk.re - zn.re, zk.im + zn.im);
+        (sr * sr + di * di, dr * dr + si * si)
+    };
+    let (mut lo, mut hi) = (lo, hi);
+    let (mut sa, mut sb) = (0.0, 0.0);
+    // The unit-weight edge bins outside the loop, so the loop has neither a branch nor a
+    // modulo and its four accumulators run independently.
+    if lo == 0 && hi > 0 {
+        let (a, b) = mag2(0);
+        sa += a;
+        sb += b;
+        lo = 1;
+    }
+    if n.is_multiple_of(2) && hi == n / 2 + 1 && lo < hi {
+        let (a, b) = mag2(n / 2);
+        sa += a;
+        sb += b;
+        hi = n / 2;
+    }
+    let mut acc = [0.0f64; 4];
+    let mut k = lo;
+    while k + 1 < hi {
+        let (zk0, zk1) = (z[k], z[k + 1]);
+        let (zn0, zn1) = (z[n - k], z[n - k - 1]);
+        let (sr0, di0, dr0, si0) = (
+            zk0.re + zn0.re,
+            zk0.im - zn0.im,
+            zk0.re - zn0.re,
+            zk0.im + zn0.im,
+        );
+        let (sr1, di1, dr1, si1) = (
+            zk1.re + zn1.re,
+            zk1.im - zn1.im,
+            zk1.re - zn1.re,
+            zk1.im + zn1.im,
+        );
+        acc[0] += sr0 * sr0 + di0 * di0;
+        acc[1] += dr0 * dr0 + si0 * si0;
+        acc[2] += sr1 * sr1 + di1 * di1;
+        acc[3] += dr1 * dr1 + si1 * si1;
+        k += 2;
+    }
+    if k < hi {
+        let (a, b) = mag2(k);
+        acc[0] += a;
+        acc[1] += b;
+    }
+    (
+        0.25 * (sa + 2.0 * (acc[0] + acc[2])),
+        0.25 * (sb + 2.0 * (acc[1] + acc[3])),
+    )
 }
 
 /// BP features of every trial (see the module doc).
@@ -158,45 +239,46 @@ pub fn bp_features(trials: &Trials) -> Features {
     let plan = BandPlan::new(trials.fs, s);
     let d = n_bp(n_ch);
     let mut out = vec![0.0; n_t * d];
+    // Bins of a band are contiguous (the grid is increasing): keep them as ranges.
+    let ranges: Vec<(usize, usize)> = plan
+        .bins
+        .iter()
+        .map(|b| match (b.first(), b.last()) {
+            (Some(&lo), Some(&hi)) => (lo, hi + 1),
+            _ => (0, 0),
+        })
+        .collect();
     let fft = FftPlanner::<f64>::new().plan_fft_forward(s.max(1));
     let mut scratch = vec![Complex::new(0.0, 0.0); fft.get_inplace_scratch_len()];
-    let mut buf = vec![0.0; n_ch * s];
-    let mut ss = vec![0.0; n_ch];
-    let mut z = vec![Complex::new(0.0, 0.0); s];
-    // |X_k|^2 of the two channels packed into one complex transform.
-    let mut pa = vec![0.0; s / 2 + 1];
-    let mut pb = vec![0.0; s / 2 + 1];
+    let mut z = vec![Complex::new(0.0, 0.0); s.max(1)];
+    let unit = plan.scale * plan.df;
     for t in 0..n_t {
-        centered_trial(trials, t, &mut buf, &mut ss);
         let row = &mut out[t * d..(t + 1) * d];
-        let mut c = 0;
-        while c < n_ch {
-            // Two real channels per complex FFT: z = a + i b, then
-            // A_k = (Z_k + conj Z_{n-k}) / 2 and B_k = (Z_k - conj Z_{n-k}) / 2i.
-            let a = &buf[c * s..(c + 1) * s];
+        for c in (0..n_ch).step_by(2) {
+            // Two real channels per complex FFT (z = a + i b), each mean-removed while it is
+            // converted to f64; an odd last channel gets b = 0.
+            let a = trials.channel(t, c);
+            let ma = sum_f32(a) / s as f64;
             let pair = c + 1 < n_ch;
-            for (i, zi) in z.iter_mut().enumerate() {
-                let b = if pair { buf[(c + 1) * s + i] } else { 0.0 };
-                *zi = Complex::new(a[i], b);
-            }
-            fft.process_with_scratch(&mut z, &mut scratch);
-            for k in 0..pa.len() {
-                let zk = z[k];
-                let zn = z[(s - k) % s].conj();
-                let ak = (zk + zn) * 0.5;
-                let bk = (zk - zn) * Complex::new(0.0, -0.5);
-                pa[k] = plan.density(k, ak.norm_sqr());
-                pb[k] = plan.density(k, bk.norm_sqr());
-            }
-            for (band, bins) in plan.bins.iter().enumerate() {
-                let sa: f64 = bins.iter().map(|&k| pa[k]).sum();
-                row[band * n_ch + c] = sa * plan.df;
-                if pair {
-                    let sb: f64 = bins.iter().map(|&k| pb[k]).sum();
-                    row[band * n_ch + c + 1] = sb * plan.df;
+            if pair {
+                let b = trials.channel(t, c + 1);
+                let mb = sum_f32(b) / s as f64;
+                for (zi, (&x, &y)) in z.iter_mut().zip(a.iter().zip(b)) {
+                    *zi = Complex::new(f64::from(x) - ma, f64::from(y) - mb);
+                }
+            } else {
+                for (zi, &x) in z.iter_mut().zip(a) {
+                    *zi = Complex::new(f64::from(x) - ma, 0.0);
                 }
             }
-            c += 2;
+            fft.process_with_scratch(&mut z, &mut scratch);
+            for (band, &(lo, hi)) in ranges.iter().enumerate() {
+                let (sa, sb) = pair_band_sums(&z, lo, hi);
+                row[band * n_ch + c] = sa * unit;
+                if pair {
+                    row[band * n_ch + c + 1] = sb * unit;
+                }
+            }
         }
     }
     Features {
@@ -285,7 +367,12 @@ mod tests {
         let p = BandPlan::new(160.0, 640);
         // Gamma stops at 80 Hz (Nyquist, bin 320, included and not doubled).
         assert_eq!(*p.bins[4].last().unwrap(), 320);
-        assert_eq!(p.density(320, 1.0), p.scale);
-        assert_eq!(p.density(319, 1.0), 2.0 * p.scale);
+        // Nyquist counts once, every other bin twice (one-sided density).
+        let mut z = vec![Complex::new(0.0, 0.0); 640];
+        z[320] = Complex::new(1.0, 0.0);
+        assert_eq!(pair_band_sums(&z, 300, 321), (1.0, 0.0));
+        z[320] = Complex::new(0.0, 0.0);
+        z[319] = Complex::new(1.0, 0.0);
+        assert_eq!(pair_band_sums(&z, 300, 321), (0.5, 0.5));
     }
 }

@@ -230,7 +230,7 @@ pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<Linea
     let xbar = cm.xbar();
     let mt = scaled_centered_means(cm, &xbar, &std);
     let tol2 = SVD_TOL * SVD_TOL;
-    let chol = r.clone().cholesky();
+    let chol = Chol::new(r.clone());
     let q = if let Some(ch) = chol.filter(|ch| smallest_eigenvalue(ch, d) > 100.0 * tol2) {
         ch.solve(&mt)
     } else {
@@ -252,19 +252,26 @@ pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<Linea
 /// fastest exactly when that eigenvalue is tiny (the case that matters), and the caller keeps
 /// a factor-100 margin above `tol^2`, so a full-rank verdict never hides a component sklearn
 /// would drop. The start vector is fixed, so the result is deterministic.
-fn smallest_eigenvalue(ch: &nalgebra::Cholesky<f64, nalgebra::Dyn>, d: usize) -> f64 {
-    let mut x = DVector::from_fn(d, |j, _| 1.0 + 0.37 * ((j * 7919) % 13) as f64);
-    x.normalize_mut();
+fn smallest_eigenvalue(ch: &Chol, d: usize) -> f64 {
+    let mut x: Vec<f64> = (0..d)
+        .map(|j| 1.0 + 0.37 * ((j * 7919) % 13) as f64)
+        .collect();
+    let n0 = dot4(&x, &x).sqrt();
+    x.iter_mut().for_each(|v| *v /= n0);
+    let mut y = vec![0.0; d];
     let mut lam = f64::INFINITY;
     for _ in 0..12 {
-        let y = ch.solve(&x);
-        let ry = x.dot(&y);
+        y.copy_from_slice(&x);
+        ch.solve_in_place(&mut y);
+        let ry = dot4(&x, &y);
         if !(ry.is_finite() && ry > 0.0) {
             return 0.0;
         }
         lam = 1.0 / ry;
-        let n = y.norm();
-        x = y / n;
+        let n = dot4(&y, &y).sqrt();
+        for (xi, &yi) in x.iter_mut().zip(&y) {
+            *xi = yi / n;
+        }
     }
     lam
 }
@@ -391,11 +398,12 @@ fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<Linea
                 col.fill(0.0);
             }
         }
-        let emp = z.transpose() * &z / nc;
-        let trace = emp.trace();
+        // Everything Ledoit-Wolf needs from emp = z^T z / nc without forming that d x d
+        // matrix: trace(emp) = |z|_F^2 / nc and |emp|_F^2 = |z z^T|_F^2 / nc^2 (nc x nc).
+        let trace = z.norm_squared() / nc;
         let mu = trace / d as f64;
         let beta_sum: f64 = z.row_iter().map(|r| r.norm_squared().powi(2)).sum();
-        let delta_sum = emp.norm_squared();
+        let delta_sum = (&z * z.transpose()).norm_squared() / (nc * nc);
         let shrinkage = if d == 1 {
             0.0
         } else {
@@ -408,18 +416,28 @@ fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<Linea
                 beta / delta
             }
         };
-        for i in 0..d {
-            for j in 0..d {
-                let mut v = (1.0 - shrinkage) * emp[(i, j)];
-                if i == j {
-                    v += shrinkage * mu;
-                }
-                cov[(i, j)] += priors[k] * scale[i] * v * scale[j];
-            }
+        // cov += p_k S ((1 - s) emp + s mu I) S with S = diag(scale): one GEMM of the
+        // rescaled rows plus the diagonal.
+        for (j, &sc) in scale.iter().enumerate() {
+            let mut col = z.column_mut(j);
+            col *= sc;
+        }
+        let zt = z.transpose();
+        cov.gemm(priors[k] * (1.0 - shrinkage) / nc, &zt, &z, 1.0);
+        for (j, &sc) in scale.iter().enumerate() {
+            cov[(j, j)] += priors[k] * shrinkage * mu * sc * sc;
+        }
+    }
+    // Exactly symmetric, as the d x d sum it replaces.
+    for j in 1..d {
+        for i in 0..j {
+            let v = 0.5 * (cov[(i, j)] + cov[(j, i)]);
+            cov[(i, j)] = v;
+            cov[(j, i)] = v;
         }
     }
     let mt = cm.means.transpose();
-    let coef = match cov.clone().cholesky() {
+    let coef = match Chol::new(cov.clone()) {
         Some(ch) => ch.solve(&mt),
         None => {
             let svd = cov.svd(true, true);
@@ -437,6 +455,132 @@ fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<Linea
         coef,
         bias,
     })
+}
+
+/// Lower Cholesky factor `A = L L^T` of a symmetric positive definite matrix, computed
+/// blocked: the diagonal block and the panel below it are factored column by column
+/// (contiguous axpys), the trailing lower triangle is updated with GEMMs (matrixmultiply, via
+/// nalgebra). nalgebra's own factorisation is unblocked (one axpy per pair of columns) and
+/// was most of the LDA time at a few hundred features and impractical at a few thousand.
+struct Chol {
+    /// Column-major `n x n`; the lower triangle holds `L`, the strict upper part is zero.
+    l: DMatrix<f64>,
+}
+
+/// Columns per block: the panel work is `n^2 NB / 4`, the GEMM share grows with `NB`.
+const CHOL_BLOCK: usize = 64;
+
+impl Chol {
+    /// `None` when a pivot is not positive and finite (the matrix is not numerically SPD).
+    fn new(mut a: DMatrix<f64>) -> Option<Chol> {
+        let n = a.nrows();
+        if a.ncols() != n {
+            return None;
+        }
+        let mut k0 = 0;
+        while k0 < n {
+            let k1 = (k0 + CHOL_BLOCK).min(n);
+            {
+                let data = a.as_mut_slice();
+                for j in k0..k1 {
+                    let (left, right) = data.split_at_mut(j * n);
+                    let col_j = &mut right[j..n];
+                    for p in k0..j {
+                        let col_p = &left[p * n + j..p * n + n];
+                        let f = col_p[0];
+                        for (y, &x) in col_j.iter_mut().zip(col_p) {
+                            *y -= f * x;
+                        }
+                    }
+                    let piv = col_j[0];
+                    if !(piv > 0.0 && piv.is_finite()) {
+                        return None;
+                    }
+                    let dj = piv.sqrt();
+                    col_j[0] = dj;
+                    let inv = 1.0 / dj;
+                    for y in &mut col_j[1..] {
+                        *y *= inv;
+                    }
+                }
+            }
+            if k1 < n {
+                // A22 -= P P^T, lower block columns only; P = L[k1.., k0..k1].
+                let m = n - k1;
+                let p = a.view((k1, k0), (m, k1 - k0)).into_owned();
+                let pt = p.transpose();
+                let mut j0 = 0;
+                while j0 < m {
+                    let j1 = (j0 + CHOL_BLOCK).min(m);
+                    let mut target = a.view_mut((k1 + j0, k1 + j0), (m - j0, j1 - j0));
+                    target.gemm(
+                        -1.0,
+                        &p.view((j0, 0), (m - j0, k1 - k0)),
+                        &pt.view((0, j0), (k1 - k0, j1 - j0)),
+                        1.0,
+                    );
+                    j0 = j1;
+                }
+            }
+            k0 = k1;
+        }
+        for j in 1..n {
+            for i in 0..j {
+                a[(i, j)] = 0.0;
+            }
+        }
+        Some(Chol { l: a })
+    }
+
+    /// Solve `A x = b` in place.
+    fn solve_in_place(&self, x: &mut [f64]) {
+        let n = self.l.nrows();
+        let l = self.l.as_slice();
+        // L y = b: column-oriented, one contiguous axpy per column.
+        for j in 0..n {
+            let col = &l[j * n + j..(j + 1) * n];
+            let (head, tail) = x.split_at_mut(j + 1);
+            let yj = head[j] / col[0];
+            head[j] = yj;
+            for (t, &c) in tail.iter_mut().zip(&col[1..]) {
+                *t -= yj * c;
+            }
+        }
+        // L^T x = y: one contiguous dot product per column.
+        for j in (0..n).rev() {
+            let col = &l[j * n + j..(j + 1) * n];
+            let dot = dot4(&col[1..], &x[j + 1..]);
+            x[j] = (x[j] - dot) / col[0];
+        }
+    }
+
+    fn solve(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut x = b.clone();
+        let n = x.nrows().max(1);
+        for col in x.as_mut_slice().chunks_exact_mut(n) {
+            self.solve_in_place(col);
+        }
+        x
+    }
+}
+
+/// Dot product with four independent accumulators (it vectorises; one running sum does not).
+fn dot4(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let ca = a.chunks_exact(4);
+    let cb = b.chunks_exact(4);
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
 #[cfg(test)]
@@ -530,6 +674,26 @@ mod tests {
                 "{solver:?} {correct}"
             );
         }
+    }
+
+    #[test]
+    fn blocked_cholesky_matches_nalgebra_across_block_edges() {
+        let mut r = copilot_shared::seed::rng(11);
+        for n in [1, 5, 63, 64, 65, 150] {
+            let b = DMatrix::from_fn(n, n + 3, |_, _| normal(&mut r));
+            let a = &b * b.transpose() + DMatrix::identity(n, n) * 0.1;
+            let ch = Chol::new(a.clone()).unwrap();
+            let reference = a.clone().cholesky().unwrap();
+            let diff = (&ch.l - reference.l()).abs().max();
+            assert!(diff < 1e-10 * a.abs().max(), "{n}: {diff}");
+            let rhs = DMatrix::from_fn(n, 3, |_, _| normal(&mut r));
+            let x = ch.solve(&rhs);
+            assert!((&a * &x - &rhs).abs().max() < 1e-9, "{n}");
+        }
+        let mut indefinite = DMatrix::<f64>::identity(70, 70);
+        indefinite[(68, 68)] = -1.0;
+        assert!(Chol::new(indefinite).is_none());
+        assert!(Chol::new(DMatrix::from_element(3, 3, f64::NAN)).is_none());
     }
 
     #[test]
