@@ -7,9 +7,7 @@ use copilot_orchestrator::scheme::Scheme;
 use copilot_orchestrator::supervised::{default_commands, RunSpec};
 use copilot_shared::services::RunName;
 use std::path::PathBuf;
-use std::process::Command;
 use std::sync::atomic::{AtomicU32, Ordering};
-use std::sync::OnceLock;
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
@@ -24,42 +22,10 @@ pub fn run_name(test: &str) -> RunName {
     .expect("valid run name")
 }
 
-/// target/<profile>/, with the role binaries built (once per test process).
-pub fn bin_dir() -> PathBuf {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test executable path");
-        let dir = exe
-            .parent()
-            .and_then(|d| d.parent())
-            .expect("target/<profile> directory")
-            .to_path_buf();
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.args([
-            "build",
-            "-p",
-            "copilot-env",
-            "-p",
-            "copilot-human",
-            "-p",
-            "copilot-td3",
-        ]);
-        cmd.args(["-p", "copilot-blocker", "--bins"]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        if let Some(target) = dir.parent() {
-            cmd.env("CARGO_TARGET_DIR", target);
-        }
-        let st = cmd
-            .status()
-            .expect("running cargo build for the role binaries");
-        assert!(st.success(), "building the role binaries failed");
-        dir
-    })
-    .clone()
-}
+// The binary lookup is the other cross-process tests' one.
+#[path = "../common/mod.rs"]
+mod common;
+pub use common::bin_dir;
 
 pub fn bin(name: &str) -> String {
     bin_dir().join(name).display().to_string()
