@@ -1021,6 +1021,7 @@ impl Core {
         };
         let now = now_ns();
         let mut missing = 0u8;
+        let mut malformed_why = 0u8;
         let mut why_all = Vec::new();
         let mut why_missing = c.why_missing.clone();
         for (i, slot) in c.got.iter().enumerate() {
@@ -1031,12 +1032,14 @@ impl Core {
             let role = AGENTS[i];
             let why = match why_missing[i].take() {
                 Some(w) => w,
-                None if c.malformed & (1 << i) != 0 => "malformed".to_string(),
+                // A dead or stopped process is the cause even when forged frames arrived in
+                // its name; a live one that sent only malformed frames is "malformed".
                 None => match self.liveness.pid(role) {
                     None => "dead".to_string(),
                     Some(pid) if liveness::proc_state(pid) == ProcState::Stopped => {
                         "stopped".to_string()
                     }
+                    Some(_) if c.malformed & (1 << i) != 0 => "malformed".to_string(),
                     Some(_) => "deadline".to_string(),
                 },
             };
@@ -1071,7 +1074,9 @@ impl Core {
                     ),
                 );
             }
-            if why != "malformed" {
+            if why == "malformed" {
+                malformed_why |= 1 << i;
+            } else {
                 self.misses[i] += 1;
             }
             why_all.push(format!("{role}:{why}"));
@@ -1168,7 +1173,7 @@ impl Core {
         if let (Some(period), true) = (self.period_ns(), step > 0) {
             times.scheduled = self.anchor_ns.saturating_add(period.saturating_mul(step));
         }
-        let malformed = c.malformed & missing;
+        let malformed = malformed_why;
         self.pending = Some(StepRow {
             record: StepRecord {
                 step,
