@@ -89,36 +89,58 @@ pub fn n_fc(n_channels: usize) -> usize {
     n_channels * n_channels.saturating_sub(1) / 2
 }
 
+/// `g[i, j] = x_i . x_j` for all channel pairs of the channel-major block `x` (`n_ch` rows
+/// of `s` samples), `g` row-major `n_ch x n_ch`: one GEMM `X X^T` straight on the buffer, the
+/// second operand being the same memory read with swapped strides. (Splitting it into 8-row
+/// blocks to skip the tiles below the diagonal measured slower: more packing, more calls.)
+/// matrixmultiply is called directly because nalgebra's small-matrix fallback mishandles
+/// views with a non-unit row stride.
+fn gram(x: &[f64], n_ch: usize, s: usize, g: &mut [f64]) {
+    assert!(x.len() >= n_ch * s && g.len() >= n_ch * n_ch);
+    // SAFETY: A = x as n_ch x s (row stride s, column stride 1) and B = x^T as s x n_ch (row
+    // stride 1, column stride s) read at most x[(n_ch - 1) * s + s - 1] < n_ch * s <= x.len();
+    // C = g as n_ch x n_ch (row stride n_ch) writes at most g[n_ch^2 - 1]; both bounds are
+    // asserted above, and C does not overlap A/B (distinct borrows).
+    unsafe {
+        matrixmultiply::dgemm(
+            n_ch,
+            s,
+            n_ch,
+            1.0,
+            x.as_ptr(),
+            s as isize,
+            1,
+            x.as_ptr(),
+            1,
+            s as isize,
+            0.0,
+            g.as_mut_ptr(),
+            n_ch as isize,
+            1,
+        );
+    }
+}
+
 /// FC features of every trial (see the module doc).
 pub fn fc_features(trials: &Trials) -> Features {
     let (n_ch, s, n_t) = (trials.n_channels(), trials.n_samples, trials.n_trials());
     let d = n_fc(n_ch);
     let mut out = vec![0.0; n_t * d];
-    // The centred trial in both layouts, so that both GEMM operands have unit row stride:
-    // `buf` channel-major (`s x n_ch` column-major, X) and `bt` sample-major (`n_ch x s`
-    // column-major, X^T). nalgebra mishandles views with a non-unit row stride in its
-    // small-matrix fallback, so a strided view of one buffer is not an option.
     let mut buf = vec![0.0; n_ch * s];
-    let mut bt = vec![0.0; n_ch * s];
     let mut sd = vec![0.0; n_ch];
-    let mut g = nalgebra::DMatrix::<f64>::zeros(n_ch, n_ch);
+    let mut g = vec![0.0; n_ch * n_ch];
     for t in 0..n_t {
         for (c, (dst, sdc)) in buf.chunks_exact_mut(s).zip(sd.iter_mut()).enumerate() {
             *sdc = center_into(trials.channel(t, c), dst).sqrt();
-            for (i, &v) in dst.iter().enumerate() {
-                bt[i * n_ch + c] = v;
-            }
         }
-        // The channel cross-products as one small GEMM (matrixmultiply picks AVX/FMA
-        // kernels at run time; no allocation per trial), rather than C(C-1)/2 dot products.
-        let x = nalgebra::DMatrixView::from_slice(&buf, s, n_ch);
-        let xt = nalgebra::DMatrixView::from_slice(&bt, n_ch, s);
-        g.gemm(1.0, &xt, &x, 0.0);
+        // The channel cross-products as GEMMs (matrixmultiply picks AVX/FMA kernels at run
+        // time) straight on the centred buffer: no transposed copy, no allocation per trial.
+        gram(&buf, n_ch, s, &mut g);
         let row = &mut out[t * d..(t + 1) * d];
         let mut k = 0;
         for i in 0..n_ch {
             for j in i + 1..n_ch {
-                row[k] = g[(i, j)] / (sd[i] * sd[j]);
+                row[k] = g[i * n_ch + j] / (sd[i] * sd[j]);
                 k += 1;
             }
         }
