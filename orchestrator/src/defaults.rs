@@ -3,13 +3,13 @@
 //! cached under the cache directory, keyed by everything that determines it, so the README's
 //! main command works on a fresh machine and is fast from the second run on.
 
-use copilot_blocker::{BlockerConfig, BlockerWeights};
+use copilot_blocker::{BlockerConfig, BlockerSummary, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig};
 use copilot_shared::seed;
-use copilot_td3::{Td3Config, Td3Weights};
+use copilot_td3::{Progress, Td3Config, Td3Weights, TrainSummary};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -52,52 +52,38 @@ pub fn prepare(
     let version = env!("CARGO_PKG_VERSION");
     let v = variant.name();
 
-    let cfg = Td3Config::default();
-    let td3_seed = seed::derive(ARTIFACT_SEED, &format!("machine:{v}"));
-    let td3_weights = cache.join(format!(
-        "td3-{v}-{}.td3w",
-        tag(&format!("td3|{v}|{td3_seed}|{cfg:?}|{version}"))
-    ));
-    if Td3Weights::load(&td3_weights).is_ok() {
-        say(format!("TD3 ({v}): cached {}", td3_weights.display()));
-    } else {
-        say(format!(
-            "TD3 ({v}): training on the embedded defaults (once; cached afterwards)..."
-        ));
-        let (w, s) = copilot_td3::train_td3(&cfg, variant, td3_seed)
-            .map_err(|e| err("TD3 weights")(e.to_string()))?;
-        w.save(&td3_weights)
-            .map_err(|e| err("TD3 weights")(e.to_string()))?;
-        say(format!(
-            "TD3 ({v}): trained, {} env steps in {:.1} s -> {}",
+    let td3 = cached_td3(
+        cache,
+        variant,
+        ARTIFACT_SEED,
+        &Td3Config::default(),
+        &mut |_| {},
+    )?;
+    let td3_weights = td3.path;
+    match td3.trained {
+        None => say(format!("TD3 ({v}): cached {}", td3_weights.display())),
+        Some(s) => say(format!(
+            "TD3 ({v}): trained on the embedded defaults, {} env steps, {} attempt(s), {:.1} s -> {}",
             s.env_steps,
+            s.attempts,
             s.train_seconds,
             td3_weights.display()
-        ));
+        )),
     }
 
-    let bcfg = BlockerConfig::default();
-    let b_seed = seed::derive(ARTIFACT_SEED, &format!("blocker:{v}"));
-    let blocker_weights = cache.join(format!(
-        "blocker-{v}-{}.blkw",
-        tag(&format!("blocker|{v}|{b_seed}|{bcfg:?}|{version}"))
-    ));
-    if BlockerWeights::load(&blocker_weights).is_ok() {
-        say(format!(
+    let blocker = cached_blocker(cache, variant, ARTIFACT_SEED, &BlockerConfig::default())?;
+    let blocker_weights = blocker.path;
+    match blocker.trained {
+        None => say(format!(
             "blocker ({v}): cached {}",
             blocker_weights.display()
-        ));
-    } else {
-        let (w, s) = copilot_blocker::train_blocker(&bcfg, variant, b_seed)
-            .map_err(|e| err("blocker weights")(e.to_string()))?;
-        w.save(&blocker_weights)
-            .map_err(|e| err("blocker weights")(e.to_string()))?;
-        say(format!(
+        )),
+        Some(s) => say(format!(
             "blocker ({v}): trained, recall {:.3}, false-block rate {:.4} -> {}",
             s.verification.recall,
             s.verification.false_block_rate,
             blocker_weights.display()
-        ));
+        )),
     }
 
     let dcfg = DecoderConfig::default();
@@ -142,5 +128,110 @@ pub fn prepare(
         td3_weights,
         blocker_weights,
         calibration,
+    })
+}
+
+/// The TD3 training seed of `variant` under a master seed.
+pub fn td3_seed(master: u64, variant: EnvVariant) -> u64 {
+    copilot_td3::training_seed(master, variant)
+}
+
+/// The blocker training seed of `variant` under a master seed.
+pub fn blocker_seed(master: u64, variant: EnvVariant) -> u64 {
+    seed::derive(master, &format!("blocker:{}", variant.name()))
+}
+
+/// A TD3 artifact found in or added to the cache.
+pub struct CachedTd3 {
+    pub weights: Td3Weights,
+    pub path: PathBuf,
+    /// The summary of the training made now (`None`: loaded from the cache).
+    pub trained: Option<TrainSummary>,
+}
+
+/// The TD3 weights for `variant` trained with `cfg` from `master`: loaded from `cache` if a
+/// file keyed by everything that determines them is there, else trained and saved. `copilot run`
+/// and `copilot reproduce` both come through here, so one master seed gives one agent.
+pub fn cached_td3(
+    cache: &Path,
+    variant: EnvVariant,
+    master: u64,
+    cfg: &Td3Config,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<CachedTd3, DefaultsError> {
+    let v = variant.name();
+    let td3_seed = td3_seed(master, variant);
+    let path = cache.join(format!(
+        "td3-{v}-{}.td3w",
+        tag(&format!(
+            "td3|{v}|{td3_seed}|{cfg:?}|{}",
+            env!("CARGO_PKG_VERSION")
+        ))
+    ));
+    match Td3Weights::load(&path) {
+        Ok(weights) => {
+            return Ok(CachedTd3 {
+                weights,
+                path,
+                trained: None,
+            })
+        }
+        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
+        Err(_) => {}
+    }
+    let what = format!("TD3 weights ({v})");
+    let (weights, s) = copilot_td3::train_td3_with(cfg, variant, td3_seed, progress)
+        .map_err(|e| err(&what)(e.to_string()))?;
+    weights.save(&path).map_err(|e| err(&what)(e.to_string()))?;
+    Ok(CachedTd3 {
+        weights,
+        path,
+        trained: Some(s),
+    })
+}
+
+/// A blocker artifact found in or added to the cache.
+pub struct CachedBlocker {
+    pub weights: BlockerWeights,
+    pub path: PathBuf,
+    /// The summary of the training made now (`None`: loaded from the cache).
+    pub trained: Option<BlockerSummary>,
+}
+
+/// The blocker weights for `variant`, like [`cached_td3`].
+pub fn cached_blocker(
+    cache: &Path,
+    variant: EnvVariant,
+    master: u64,
+    cfg: &BlockerConfig,
+) -> Result<CachedBlocker, DefaultsError> {
+    let v = variant.name();
+    let b_seed = blocker_seed(master, variant);
+    let path = cache.join(format!(
+        "blocker-{v}-{}.blkw",
+        tag(&format!(
+            "blocker|{v}|{b_seed}|{cfg:?}|{}",
+            env!("CARGO_PKG_VERSION")
+        ))
+    ));
+    match BlockerWeights::load(&path) {
+        Ok(weights) => {
+            return Ok(CachedBlocker {
+                weights,
+                path,
+                trained: None,
+            })
+        }
+        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
+        Err(_) => {}
+    }
+    let what = format!("blocker weights ({v})");
+    let (weights, s) = copilot_blocker::train_blocker(cfg, variant, b_seed)
+        .map_err(|e| err(&what)(e.to_string()))?;
+    weights.save(&path).map_err(|e| err(&what)(e.to_string()))?;
+    Ok(CachedBlocker {
+        weights,
+        path,
+        trained: Some(s),
     })
 }

@@ -105,8 +105,9 @@ pub struct Td3Config {
     /// Stop once a validation reaches this fraction of the oracle's targets with no fail
     /// (0: never stop early).
     pub early_stop_ratio: f32,
-    /// Attempts of `total_steps` each: an attempt without a validation at
-    /// `early_stop_ratio` is followed by a freshly initialised one.
+    /// Most attempts of `total_steps` each: an attempt without a validation at
+    /// `early_stop_ratio` is followed by a freshly initialised one, so training ends at the
+    /// first attempt that gets there (a budget, not a count).
     pub max_attempts: u32,
 }
 
@@ -144,7 +145,9 @@ impl Default for Td3Config {
             eval_seeds: 10,
             keep_best: true,
             early_stop_ratio: 0.97,
-            max_attempts: 4,
+            // Was 4: a 50k-update attempt reaches the bar for only some seeds (1 in 6 and 1 in 8
+            // for two visible seeds), so restarts go on until one does (docs/TD3.md).
+            max_attempts: 32,
         }
     }
 }

@@ -19,7 +19,7 @@ pub use dqn::{train_dqn, train_dqn_with};
 pub use eval::{compare_with_oracle, Comparison, EvalStats};
 pub use policy::{DqnPolicy, Td3Policy};
 pub use td3::{bench_updates, train_td3, train_td3_with};
-pub use training::{CurvePoint, Progress, TrainSummary};
+pub use training::{training_seed, CurvePoint, Progress, TrainSummary};
 pub use weights::{DqnWeights, Td3Weights};
 
 use thiserror::Error;

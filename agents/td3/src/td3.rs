@@ -296,7 +296,9 @@ pub fn train_td3(
 ///
 /// An attempt that ends without a validation at `early_stop_ratio` is followed, up to
 /// `max_attempts`, by a fresh one (new initialisation, buffer and exploration streams derived
-/// from the seed); validation worlds and the best-so-far weights carry over.
+/// from the seed); validation worlds and the best-so-far weights carry over. Whether an attempt
+/// takes off depends on its initialisation far more than on its length, so the budget is spent
+/// on attempts until one validates at the bar.
 pub fn train_td3_with(
     cfg: &Td3Config,
     variant: EnvVariant,
@@ -339,6 +341,13 @@ pub fn train_td3_with(
         if stopped_early {
             break;
         }
+    }
+    if cfg.early_stop_ratio > 0.0 && !stopped_early {
+        tracing::warn!(
+            "TD3 ({}, seed {seed}): no validation reached {} of the oracle in {attempts} attempts; returning the best validated weights",
+            variant.name(),
+            cfg.early_stop_ratio
+        );
     }
     let Some(mut learner) = last else {
         return Err(Td3Error::Config(

@@ -6,15 +6,16 @@
 use super::agents::{BlockerSpec, HumanSpec, MachineSide, MachineSpec, VariantFiles};
 use super::subjects::{DatasetSource, RealDataset, Subject};
 use super::{bar, StudyError, Training};
+use crate::defaults;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
-use copilot_blocker::{BlockerNet, BlockerWeights};
+use copilot_blocker::BlockerNet;
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Trials};
 use copilot_shared::geometry::Move;
 use copilot_shared::seed;
-use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy, Td3Weights};
+use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -375,44 +376,27 @@ fn train_variant(
 ) -> Result<TrainedVariant, StudyError> {
     let mut notes = Vec::new();
     let version = env!("CARGO_PKG_VERSION");
-    let mseed = seed::derive(master, &format!("machine:{}", v.name()));
+    let mseed = defaults::td3_seed(master, v);
     let (machine, machine_file) = match choice {
         MachineChoice::Td3 | MachineChoice::Oracle => {
             let cfg = &training.td3;
-            let tag = cache_tag(&format!("td3|{}|{mseed}|{cfg:?}|{version}", v.name()));
-            let path = cache.join(format!("td3-{}-{tag}.td3w", v.name()));
-            let w = match Td3Weights::load(&path) {
-                Ok(w) => {
-                    notes.push(format!(
-                        "TD3 ({}) loaded from cache {}",
-                        v.name(),
-                        path.display()
-                    ));
-                    w
-                }
-                Err(_) => {
-                    let pb =
-                        multi.add(bar(progress, cfg.total_steps, &format!("TD3 {}", v.name())));
-                    let (w, s) = copilot_td3::train_td3_with(cfg, v, mseed, &mut |p| {
-                        pb.set_position(p.env_steps)
-                    })
-                    .map_err(|e| {
-                        train_err(format!("training TD3 ({})", v.name()))(e.to_string())
-                    })?;
-                    pb.finish();
-                    w.save(&path).map_err(|e| StudyError::Write {
-                        path: path.clone(),
-                        detail: e.to_string(),
-                    })?;
-                    notes.push(format!(
-                        "TD3 ({}) trained now: {} env steps, {:.1} s",
-                        v.name(),
-                        s.env_steps,
-                        s.train_seconds
-                    ));
-                    w
-                }
-            };
+            let pb = multi.add(bar(progress, cfg.total_steps, &format!("TD3 {}", v.name())));
+            let got =
+                defaults::cached_td3(cache, v, master, cfg, &mut |p| pb.set_position(p.env_steps))
+                    .map_err(|e| StudyError::Unavailable(e.to_string()))?;
+            pb.finish_and_clear();
+            let path = got.path;
+            notes.push(match &got.trained {
+                None => format!("TD3 ({}) loaded from cache {}", v.name(), path.display()),
+                Some(s) => format!(
+                    "TD3 ({}) trained now: {} env steps in {} attempt(s), {:.1} s",
+                    v.name(),
+                    s.env_steps,
+                    s.attempts,
+                    s.train_seconds
+                ),
+            });
+            let w = got.weights;
             let mut policy = Td3Policy::new(w);
             let cmp = copilot_td3::compare_with_oracle(&mut policy, v, 5, 1000);
             notes.push(format!(
@@ -456,35 +440,20 @@ fn train_variant(
             (MachineAgentBox::Dqn(DqnPolicy::new(w)), path)
         }
     };
-    let bcfg = &training.blocker;
-    let bseed = seed::derive(master, &format!("blocker:{}", v.name()));
-    let tag = cache_tag(&format!("blocker|{}|{bseed}|{bcfg:?}|{version}", v.name()));
-    let path = cache.join(format!("blocker-{}-{tag}.blkw", v.name()));
-    let bw = match BlockerWeights::load(&path) {
-        Ok(w) => {
-            notes.push(format!("blocker ({}) loaded from cache", v.name()));
-            w
-        }
-        Err(_) => {
-            let pb = multi.add(bar(progress, 1, &format!("blocker {}", v.name())));
-            let (w, s) = copilot_blocker::train_blocker(bcfg, v, bseed).map_err(|e| {
-                train_err(format!("training the blocker ({})", v.name()))(e.to_string())
-            })?;
-            pb.finish();
-            w.save(&path).map_err(|e| StudyError::Write {
-                path: path.clone(),
-                detail: e.to_string(),
-            })?;
-            notes.push(format!(
-                "blocker ({}) trained now: recall {:.3}, false-block rate {:.4} over {} exhaustive cases",
-                v.name(),
-                s.verification.recall,
-                s.verification.false_block_rate,
-                s.verification.cases
-            ));
-            w
-        }
-    };
+    let got = defaults::cached_blocker(cache, v, master, &training.blocker)
+        .map_err(|e| StudyError::Unavailable(e.to_string()))?;
+    let path = got.path;
+    notes.push(match &got.trained {
+        None => format!("blocker ({}) loaded from cache", v.name()),
+        Some(s) => format!(
+            "blocker ({}) trained now: recall {:.3}, false-block rate {:.4} over {} exhaustive cases",
+            v.name(),
+            s.verification.recall,
+            s.verification.false_block_rate,
+            s.verification.cases
+        ),
+    });
+    let bw = got.weights;
     Ok(TrainedVariant {
         machine,
         blocker: BlockerNet::new(bw),
