@@ -467,8 +467,9 @@ struct Chol {
     l: DMatrix<f64>,
 }
 
-/// Columns per block: the panel work is `n^2 NB / 4`, the GEMM share grows with `NB`.
-const CHOL_BLOCK: usize = 64;
+/// Columns per block: the panel work is `n^2 NB / 4`, the GEMM share grows with `NB`; 32
+/// measured best across 231 (FC, 22 channels) and 2016 (FC, 64 channels) features.
+const CHOL_BLOCK: usize = 32;
 
 impl Chol {
     /// `None` when a pivot is not positive and finite (the matrix is not numerically SPD).
@@ -679,7 +680,7 @@ mod tests {
     #[test]
     fn blocked_cholesky_matches_nalgebra_across_block_edges() {
         let mut r = copilot_shared::seed::rng(11);
-        for n in [1, 5, 63, 64, 65, 150] {
+        for n in [1, 5, 31, 32, 33, 150] {
             let b = DMatrix::from_fn(n, n + 3, |_, _| normal(&mut r));
             let a = &b * b.transpose() + DMatrix::identity(n, n) * 0.1;
             let ch = Chol::new(a.clone()).unwrap();
