@@ -73,12 +73,20 @@ pub(crate) struct Validator {
     seeds: Vec<u64>,
     steps: u64,
     oracle: EvalStats,
+    /// More validation worlds, disjoint from `seeds`, that a validation at the early-stop
+    /// ratio must also pass: on 10 worlds alone a policy still trapped in a few states can
+    /// score 0.99 of the oracle and 0.88 on the evaluation worlds.
+    confirm_seeds: Vec<u64>,
+    confirm_oracle: EvalStats,
     best: Option<(u64, u64)>,
     early_stop_ratio: f32,
     pub curve: Vec<CurvePoint>,
     pub chosen: Option<usize>,
     pub time_to_bar: Option<f64>,
 }
+
+/// Confirmation worlds per validation world.
+const CONFIRM_FACTOR: u32 = 3;
 
 pub(crate) enum Verdict {
     Continue { improved: bool },
@@ -93,13 +101,18 @@ impl Validator {
         steps: u64,
         early_stop_ratio: f32,
     ) -> Validator {
-        let seeds = validation_seeds(seed, runs);
+        let all = validation_seeds(seed, runs * (1 + CONFIRM_FACTOR));
+        let (seeds, confirm_seeds) = all.split_at(runs as usize);
+        let (seeds, confirm_seeds) = (seeds.to_vec(), confirm_seeds.to_vec());
         let oracle = evaluate_oracle(variant, &seeds, steps);
+        let confirm_oracle = evaluate_oracle(variant, &confirm_seeds, steps);
         Validator {
             variant,
             seeds,
             steps,
             oracle,
+            confirm_seeds,
+            confirm_oracle,
             best: None,
             early_stop_ratio,
             curve: Vec::new(),
@@ -129,16 +142,24 @@ impl Validator {
         if self.time_to_bar.is_none() && p.meets_bar() {
             self.time_to_bar = Some(train_seconds);
         }
-        // Fewer fails first, then more targets; ties keep the earlier weights.
+        let ratio = f64::from(self.early_stop_ratio);
+        let at_ratio = |st: &EvalStats, oracle: &EvalStats| {
+            st.fails == 0 && st.visible as f64 >= ratio * oracle.visible as f64
+        };
+        let stop = self.early_stop_ratio > 0.0
+            && at_ratio(&st, &self.oracle)
+            && at_ratio(
+                &evaluate(agent, self.variant, &self.confirm_seeds, self.steps),
+                &self.confirm_oracle,
+            );
+        // Fewer fails first, then more targets; ties keep the earlier weights. The confirmed
+        // weights are the ones training stops with, so they are returned.
         let key = (u64::MAX - st.fails, st.visible);
-        let improved = self.best.is_none_or(|b| key > b);
+        let improved = stop || self.best.is_none_or(|b| key > b);
         if improved {
-            self.best = Some(key);
+            self.best = Some(key.max(self.best.unwrap_or(key)));
             self.chosen = Some(self.curve.len() - 1);
         }
-        let stop = self.early_stop_ratio > 0.0
-            && st.fails == 0
-            && st.visible as f64 >= f64::from(self.early_stop_ratio) * self.oracle.visible as f64;
         (
             p,
             if stop {
@@ -171,5 +192,30 @@ impl Stopwatch {
             .elapsed()
             .saturating_sub(self.excluded)
             .as_secs_f64()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::eval_seeds;
+    use copilot_env::{OraclePolicy, RandomPolicy};
+
+    #[test]
+    fn early_stop_needs_the_confirmation_worlds_too() {
+        let mut v = Validator::new(EnvVariant::Visible, 3, 4, 300, 0.97);
+        assert_eq!((v.seeds.len(), v.confirm_seeds.len()), (4, 12));
+        assert!(v.seeds.iter().all(|s| !v.confirm_seeds.contains(s)));
+        assert!(eval_seeds(20).iter().all(|s| !v.confirm_seeds.contains(s)));
+        let (_, verdict) = v.validate(&mut RandomPolicy::new(1), 0, 0, 0.0);
+        assert!(matches!(verdict, Verdict::Continue { improved: true }));
+        let (_, verdict) = v.validate(&mut OraclePolicy, 1, 1, 0.0);
+        assert!(matches!(verdict, Verdict::Stop { improved: true }));
+        assert_eq!(v.chosen, Some(1));
+        // Only the confirmation worlds fail: the verdict is to go on.
+        let mut strict = Validator::new(EnvVariant::Visible, 3, 4, 300, 0.97);
+        strict.confirm_oracle.visible *= 2;
+        let (_, verdict) = strict.validate(&mut OraclePolicy, 1, 1, 0.0);
+        assert!(matches!(verdict, Verdict::Continue { improved: true }));
     }
 }

@@ -1,6 +1,7 @@
 //! The agent every user gets: the default configuration trained with the seed `copilot run` and
 //! `copilot reproduce` derive from master seed 1 must meet the quality bar on the evaluation
-//! worlds. (Four attempts were once the budget; the visible agent of this seed needs six.)
+//! worlds. (With four attempts and a 10-world stop check, the visible agent of this seed
+//! validated at 0.99 of the oracle and evaluated at 0.07, then 0.88 on the study's worlds.)
 
 use copilot_env::EnvVariant;
 use copilot_td3::{compare_with_oracle, train_td3, training_seed, Td3Config, Td3Policy};
