@@ -157,7 +157,8 @@ impl<I: Io> Side<I> {
             if now >= until_ns {
                 return Ok(got);
             }
-            let slice = (until_ns - now).min(50_000_000);
+            // A timeout that rounds to 0 us would make the socket wait block for good.
+            let slice = (until_ns - now).clamp(super::MIN_SLICE_NS, 50_000_000);
             self.rx
                 .listener()
                 .timed_wait(|_| {}, std::time::Duration::from_nanos(slice))
