@@ -1,7 +1,7 @@
 //! The agent every user gets: the default configuration trained with the seed `copilot run` and
 //! `copilot reproduce` derive from master seed 1 must meet the quality bar on the evaluation
-//! worlds. (With four attempts and a 10-world stop check, the visible agent of this seed
-//! validated at 0.99 of the oracle and evaluated at 0.07, then 0.88 on the study's worlds.)
+//! worlds. (With four attempts it returned an agent at 0.07 of the oracle; with 32 but a
+//! 10-world stop check, one that validated at 0.99 and scored 0.88 on the study's 5 worlds.)
 
 use copilot_env::EnvVariant;
 use copilot_td3::{compare_with_oracle, train_td3, training_seed, Td3Config, Td3Policy};
