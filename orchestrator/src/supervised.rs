@@ -1530,6 +1530,12 @@ pub fn run_full(
     let blocker = Receiver::<BlockerFrame>::open(&node, &run, &services::BLOCKER)?;
     let action = Sender::<ActionFrame>::open(&node, &run, &services::ACTION)?;
     let telemetry = Sender::<TelemetryFrame>::open(&node, &run, &services::TELEMETRY)?;
+    // The one service the orchestrator has no port on: create it before any role races for it.
+    let _observation = ipc::channel::hold::<copilot_shared::frames::ObservationFrame>(
+        &node,
+        &run,
+        &services::OBSERVATION,
+    )?;
     let control = if spec.control {
         Some(crate::control::ControlServer::open(&node, &run)?)
     } else {

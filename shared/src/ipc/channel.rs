@@ -61,6 +61,29 @@ fn open_event(node: &IpcNode, name: &str) -> Result<event::PortFactory<ipc::Serv
         .map_err(|e| IpcError::iox(format!("opening event service {name}"), e))
 }
 
+/// A service pair kept open without ports, so that it exists before any role process starts.
+pub struct ServiceHold<T: Frame> {
+    _pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    _event: event::PortFactory<ipc::Service>,
+}
+
+/// Create (or open) the publish-subscribe and event service of `spec` and keep them open.
+/// Roles started at the same moment race in iceoryx2's `open_or_create` when none of them finds
+/// the service: an opener can see a service that is still being created and fail with
+/// `DoesNotExist` (seen with every process on one CPU under SCHED_FIFO, where the creator gets
+/// no CPU while the others retry). The orchestrator therefore creates every service first.
+pub fn hold<T: Frame>(
+    node: &IpcNode,
+    run: &RunName,
+    spec: &ServiceSpec,
+) -> Result<ServiceHold<T>, IpcError> {
+    let name = run.service(spec);
+    Ok(ServiceHold {
+        _pubsub: open_pubsub::<T>(node, &name)?,
+        _event: open_event(node, &name)?,
+    })
+}
+
 /// Publishes frames of one service and wakes its listeners.
 pub struct Sender<T: Frame> {
     name: String,
