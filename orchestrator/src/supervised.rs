@@ -1420,7 +1420,12 @@ impl Core {
             if let Some(t) = self.roles.get(&Role::Env).and_then(|r| r.restart_at) {
                 until = until.min(t);
             }
-            let resend_at = sent_base + RESEND_NS + 1;
+            // Before the first action (start-up) there is nothing to re-send: a resend time
+            // computed from `sent_base` = 0 lies in the past and made this loop spin.
+            let resend_at = match self.last_action {
+                Some(_) => sent_base + RESEND_NS + 1,
+                None => u64::MAX,
+            };
             return Ok(Tick::Wait(until.min(self.next_health_ns).min(resend_at)));
         }
         if self.injected_for != Some(self.step) {
