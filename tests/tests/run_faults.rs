@@ -96,12 +96,19 @@ fn a_killed_agent_is_detected_restarted_and_recorded() {
     assert!(chain[0].step > 0 && chain[3].step < steps, "{chain:?}");
     // The back-in-loop answer is at most the restart policy's backoff plus a start away.
     assert!(chain[3].t_ns - chain[0].t_ns < 5_000_000_000, "{chain:?}");
-    // Event timestamps share the steps' monotonic clock.
-    let at = &f.steps[chain[0].step as usize].times;
+    // Event timestamps share the steps' monotonic clock. An event tagged step k happened after
+    // step k-1's action went out and before step k's did (the state of step k may still be on
+    // its way: a death seen in the gap between steps is tagged with the coming step).
+    let k = chain[0].step as usize;
+    let (before, this) = (&f.steps[k - 1].times, &f.steps[k].times);
     assert!(
-        at.state_sent > 0 && chain[0].t_ns >= at.state_sent,
-        "{:?}",
-        chain[0]
+        before.action_sent > 0
+            && before.action_sent <= chain[0].t_ns
+            && chain[0].t_ns <= this.action_sent,
+        "{:?} between {} and {}",
+        chain[0],
+        before.action_sent,
+        this.action_sent
     );
     // While TD3 was down its input is recorded as missing.
     let degraded = f
