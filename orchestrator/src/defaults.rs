@@ -7,7 +7,7 @@ use copilot_blocker::{BlockerConfig, BlockerSummary, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
-use copilot_human::{calibrate, Calibration, DecoderConfig};
+use copilot_human::{calibrate, Calibration, DecoderConfig, Threads};
 use copilot_shared::seed;
 use copilot_td3::{Progress, Td3Config, Td3Weights, TrainSummary};
 use std::path::{Path, PathBuf};
@@ -115,7 +115,7 @@ pub fn prepare(
             files: Vec::new(),
             class_names: info.class_names.iter().map(|c| c.to_string()).collect(),
         };
-        let cal = calibrate(&trials, &dcfg, cv_seed, prov)
+        let cal = calibrate(&trials, &dcfg, cv_seed, prov, Threads::available())
             .map_err(|e| err("calibration")(e.to_string()))?;
         cal.save(&calibration)
             .map_err(|e| err("calibration")(e.to_string()))?;

@@ -53,7 +53,10 @@ fn main() -> Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
-        Command::Calibrate(a) => cli::calibrate::run(a),
+        Command::Calibrate(a) => {
+            copilot_shared::memory::keep_freed_memory();
+            cli::calibrate::run(a)
+        }
         Command::Eval(a) => cli::eval::run(a),
         Command::Run(a) => cli::run::run(a),
         Command::Report(a) => cli::report::run(a),
@@ -62,7 +65,10 @@ fn main() -> Result<()> {
         Command::Chaos(a) => cli::chaos::run(a),
         Command::Conformance(a) => cli::conformance::run(a),
         Command::Swap(a) => cli::swap::run(a),
-        Command::Reproduce(a) => cli::reproduce::run(a),
+        Command::Reproduce(a) => {
+            copilot_shared::memory::keep_freed_memory();
+            cli::reproduce::run(a)
+        }
         Command::Train(a) => cli::train::run(a),
     }
 }

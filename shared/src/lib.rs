@@ -9,6 +9,7 @@ pub mod artifact;
 pub mod frames;
 pub mod geometry;
 pub mod ipc;
+pub mod memory;
 pub mod nn;
 pub mod seed;
 pub mod services;

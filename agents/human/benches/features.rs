@@ -1,10 +1,12 @@
 //! Kernels of the EEG decoder on the two benchmark shapes of `scripts/bench_eeg.sh`:
-//! FC and BP features, and the 10-fold out-of-fold posteriors of each feature set.
+//! FC and BP features, and the 10-fold out-of-fold posteriors of each feature set, on one
+//! thread.
 //! `cargo bench -p copilot-human --bench features`.
 use copilot_human::cv::{oof_posteriors, stratified_folds};
 use copilot_human::features::{bp_features, fc_features};
 use copilot_human::lda::Solver;
 use copilot_human::synthetic::{generate, Preset};
+use copilot_human::Threads;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::time::Duration;
@@ -17,13 +19,17 @@ fn kernels(c: &mut Criterion) {
             Err(e) => panic!("folds: {e}"),
         };
         let mut g = c.benchmark_group(name);
-        g.bench_function("fc_features", |b| b.iter(|| fc_features(black_box(&t))));
-        g.bench_function("bp_features", |b| b.iter(|| bp_features(black_box(&t))));
-        let ffc = fc_features(&t);
-        let fbp = bp_features(&t);
+        g.bench_function("fc_features", |b| {
+            b.iter(|| fc_features(black_box(&t), Threads::ONE))
+        });
+        g.bench_function("bp_features", |b| {
+            b.iter(|| bp_features(black_box(&t), Threads::ONE))
+        });
+        let ffc = fc_features(&t, Threads::ONE);
+        let fbp = bp_features(&t, Threads::ONE);
         for (what, f) in [("cv_fc", &ffc), ("cv_bp", &fbp)] {
             g.bench_function(what, |b| {
-                b.iter(|| oof_posteriors(black_box(f), &t.labels, &fold, Solver::Svd))
+                b.iter(|| oof_posteriors(black_box(f), &t.labels, &fold, Solver::Svd, Threads::ONE))
             });
         }
         g.finish();

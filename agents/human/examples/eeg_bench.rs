@@ -1,13 +1,14 @@
 //! Benchmark entry point of `scripts/bench_eeg.sh`.
 //!
 //! `eeg_bench export PRESET SUBJECT SEED DIR`: synthetic trials and their stratified folds, in
-//! the peer's `--input DIR` format. `eeg_bench run DIR [svd|lsqr]`: decode those trials on
-//! those folds and print one JSON line with the accuracies and wall-clock seconds per stage
-//! (file reading excluded, as in the peer).
+//! the peer's `--input DIR` format. `eeg_bench run DIR [svd|lsqr] [THREADS]`: decode those
+//! trials on those folds with THREADS threads (default 1) and print one JSON line with the
+//! accuracies and wall-clock seconds per stage (file reading excluded, as in the peer).
 use copilot_human::cv::{accuracy, decode_with_folds, fuse, stratified_folds, DecoderConfig};
 use copilot_human::lda::Solver;
 use copilot_human::peer;
 use copilot_human::synthetic::{generate, Preset};
+use copilot_human::Threads;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -22,6 +23,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> Result<(), String> {
+    // As `copilot calibrate` does (see copilot_shared::memory).
+    copilot_shared::memory::keep_freed_memory();
     let a: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize| {
         a.get(i)
@@ -44,23 +47,31 @@ fn run() -> Result<(), String> {
                 Some("lsqr") => Solver::LsqrLedoitWolf,
                 _ => Solver::Svd,
             };
+            let threads = match a.get(3) {
+                Some(n) => n
+                    .parse()
+                    .ok()
+                    .and_then(Threads::new)
+                    .ok_or("THREADS: a whole number of at least 1")?,
+                None => Threads::ONE,
+            };
             let cfg = DecoderConfig {
                 solver,
                 ..DecoderConfig::default()
             };
-            let r = decode_with_folds(&t, &cfg, fold).map_err(|e| e.to_string())?;
+            let r = decode_with_folds(&t, &cfg, fold, threads).map_err(|e| e.to_string())?;
             let fu = fuse(&r.p_fc, &r.p_bp);
             let s = r.timing;
             println!(
-                "{{\"shape\": [{}, {}, {}], \"accuracy\": {{\"fc\": {}, \"bp\": {}, \"fused\": {}}}, \"seconds\": {{\"fc_features\": {}, \"bp_features\": {}, \"cv_fc\": {}, \"cv_bp\": {}, \"total\": {}}}}}",
+                "{{\"shape\": [{}, {}, {}], \"threads\": {}, \"accuracy\": {{\"fc\": {}, \"bp\": {}, \"fused\": {}}}, \"seconds\": {{\"features\": {}, \"cv_fc\": {}, \"cv_bp\": {}, \"total\": {}}}}}",
                 t.n_trials(),
                 t.n_channels(),
                 t.n_samples,
+                threads.get(),
                 accuracy(&r.p_fc, &t.labels),
                 accuracy(&r.p_bp, &t.labels),
                 accuracy(&fu, &t.labels),
-                s.fc_features,
-                s.bp_features,
+                s.features,
                 s.cv_fc,
                 s.cv_bp,
                 s.total()
@@ -68,7 +79,7 @@ fn run() -> Result<(), String> {
             Ok(())
         }
         _ => Err(
-            "usage: eeg_bench export PRESET SUBJECT SEED DIR | eeg_bench run DIR [svd|lsqr]".into(),
+            "usage: eeg_bench export PRESET SUBJECT SEED DIR | eeg_bench run DIR [svd|lsqr] [THREADS]".into(),
         ),
     }
 }

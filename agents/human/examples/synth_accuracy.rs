@@ -3,6 +3,7 @@
 use copilot_human::cv::{accuracy, decode, fuse, DecoderConfig};
 use copilot_human::lda::Solver;
 use copilot_human::synthetic::{generate, subject_params, Preset};
+use copilot_human::Threads;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -24,7 +25,7 @@ fn main() {
     for s in 1..=preset.info().n_subjects as u32 {
         let t = generate(preset, s, seed);
         let q = subject_params(preset, s, seed).quality;
-        match decode(&t, &cfg, seed) {
+        match decode(&t, &cfg, seed, Threads::available()) {
             Ok(r) => {
                 let fu = fuse(&r.p_fc, &r.p_bp);
                 let (a, b, c) = (

@@ -6,6 +6,7 @@
 
 use crate::cv::{self, accuracy, argmax, DecoderConfig};
 use crate::error::HumanError;
+use crate::parallel::Threads;
 use crate::trials::{Trials, N_CLASSES};
 use copilot_shared::artifact;
 use serde::{Deserialize, Serialize};
@@ -74,8 +75,9 @@ pub fn calibrate(
     cfg: &DecoderConfig,
     seed: u64,
     provenance: Provenance,
+    threads: Threads,
 ) -> Result<Calibration, HumanError> {
-    let r = cv::decode(trials, cfg, seed)?;
+    let r = cv::decode(trials, cfg, seed, threads)?;
     let fused = cv::fuse(&r.p_fc, &r.p_bp);
     let to32 = |p: &[f64; N_CLASSES]| p.map(|v| v as f32);
     let outputs = (0..trials.n_trials())
@@ -228,7 +230,7 @@ mod tests {
                 .map(|s| s.to_string())
                 .collect(),
         };
-        calibrate(&t, &DecoderConfig::default(), 7, prov).unwrap()
+        calibrate(&t, &DecoderConfig::default(), 7, prov, Threads::ONE).unwrap()
     }
 
     #[test]

@@ -18,8 +18,9 @@
 //! mean of the two; `a_fc`, `a_bp`, `a_pp` are the argmaxes.
 
 use crate::error::HumanError;
-use crate::features::{bp_features, fc_features, Features};
+use crate::features::{fc_bp_features, Features};
 use crate::lda::{self, ClassMeans, LinearModel, Solver};
+use crate::parallel::{self, Threads};
 use crate::trials::{Trials, N_CLASSES};
 use copilot_shared::seed;
 use nalgebra::{DMatrix, DVector};
@@ -87,6 +88,7 @@ pub fn oof_posteriors(
     labels: &[u8],
     fold: &[usize],
     solver: Solver,
+    threads: Threads,
 ) -> Result<Vec<[f64; N_CLASSES]>, HumanError> {
     if f.n_rows != labels.len() || fold.len() != labels.len() {
         return Err(HumanError::BadTrials {
@@ -114,14 +116,17 @@ pub fn oof_posteriors(
         .unwrap_or(0);
     let gram_path = solver == Solver::Svd && f.n_cols < min_train;
     let grams = if gram_path {
-        Some(FoldGrams::new(&z, labels, fold, k_folds))
+        Some(FoldGrams::new(&z, labels, fold, k_folds, threads))
     } else {
         None
     };
-    for k in 0..k_folds {
+    // One LDA per fold, each on its own thread; the held-out posteriors are written in fold
+    // order afterwards, so the result does not depend on which thread ran which fold.
+    type Held = Result<Vec<(usize, [f64; N_CLASSES])>, HumanError>;
+    let per_fold = parallel::map_indexed(k_folds, threads, |k| -> Held {
         let test: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] == k).collect();
         if test.is_empty() {
-            continue;
+            return Ok(Vec::new());
         }
         let model = match &grams {
             Some(g) => g.svd_model(k),
@@ -133,9 +138,22 @@ pub fn oof_posteriors(
             }
         }
         .map_err(|e| HumanError::Lda(format!("fold {k}: {e}")))?;
-        for &i in &test {
-            let row: Vec<f64> = z.row(i).iter().copied().collect();
-            write_posterior(&model, &row, &mut out[i]);
+        let mut row = vec![0.0; z.ncols()];
+        Ok(test
+            .into_iter()
+            .map(|i| {
+                for (dst, &v) in row.iter_mut().zip(z.row(i).iter()) {
+                    *dst = v;
+                }
+                let mut p = [0.0; N_CLASSES];
+                write_posterior(&model, &row, &mut p);
+                (i, p)
+            })
+            .collect::<Vec<_>>())
+    });
+    for rows in per_fold {
+        for (i, p) in rows? {
+            out[i] = p;
         }
     }
     Ok(out)
@@ -176,21 +194,22 @@ struct FoldGrams {
 }
 
 impl FoldGrams {
-    fn new(z: &DMatrix<f64>, labels: &[u8], fold: &[usize], k_folds: usize) -> FoldGrams {
+    fn new(
+        z: &DMatrix<f64>,
+        labels: &[u8],
+        fold: &[usize],
+        k_folds: usize,
+        threads: Threads,
+    ) -> FoldGrams {
         let d = z.ncols();
         let mut classes: Vec<u8> = labels.to_vec();
         classes.sort_unstable();
         classes.dedup();
-        let mut gram = Vec::with_capacity(k_folds);
-        let mut sums = Vec::with_capacity(k_folds);
-        let mut total_gram = DMatrix::zeros(d, d);
-        for k in 0..k_folds {
+        let per_fold = parallel::map_indexed(k_folds, threads, |k| {
             let rows: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] == k).collect();
             let zf = z.select_rows(&rows);
             let g = zf.transpose() * &zf;
-            total_gram += &g;
-            gram.push(g);
-            let per_class = classes
+            let per_class: Vec<(usize, DVector<f64>)> = classes
                 .iter()
                 .map(|&c| {
                     let mut s = DVector::zeros(d);
@@ -204,6 +223,15 @@ impl FoldGrams {
                     (cnt, s)
                 })
                 .collect();
+            (g, per_class)
+        });
+        let mut gram = Vec::with_capacity(k_folds);
+        let mut sums = Vec::with_capacity(k_folds);
+        // Summed in fold order whatever the thread count: the same bits.
+        let mut total_gram = DMatrix::zeros(d, d);
+        for (g, per_class) in per_fold {
+            total_gram += &g;
+            gram.push(g);
             sums.push(per_class);
         }
         FoldGrams {
@@ -277,15 +305,15 @@ pub struct DecodeResult {
 /// Wall-clock seconds per stage (for benchmarks; never asserted).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Timing {
-    pub fc_features: f64,
-    pub bp_features: f64,
+    /// FC and BP features together (one pass over the samples).
+    pub features: f64,
     pub cv_fc: f64,
     pub cv_bp: f64,
 }
 
 impl Timing {
     pub fn total(&self) -> f64 {
-        self.fc_features + self.bp_features + self.cv_fc + self.cv_bp
+        self.features + self.cv_fc + self.cv_bp
     }
 }
 
@@ -294,10 +322,11 @@ pub fn decode(
     trials: &Trials,
     cfg: &DecoderConfig,
     seed_: u64,
+    threads: Threads,
 ) -> Result<DecodeResult, HumanError> {
     check_trials(trials)?;
     let fold = stratified_folds(&trials.labels, cfg.folds, seed_)?;
-    decode_with_folds(trials, cfg, fold)
+    decode_with_folds(trials, cfg, fold, threads)
 }
 
 /// Run both decoders on given folds.
@@ -305,29 +334,27 @@ pub fn decode_with_folds(
     trials: &Trials,
     cfg: &DecoderConfig,
     fold: Vec<usize>,
+    threads: Threads,
 ) -> Result<DecodeResult, HumanError> {
     check_trials(trials)?;
     let t0 = Instant::now();
-    let ffc = fc_features(trials);
-    let t1 = Instant::now();
-    let fbp = bp_features(trials);
+    let (ffc, fbp) = fc_bp_features(trials, threads);
     let t2 = Instant::now();
     for (name, f) in [("FC features", &ffc), ("BP features", &fbp)] {
         if !f.all_finite() {
             return Err(HumanError::NonFinite { what: name.into() });
         }
     }
-    let p_fc = oof_posteriors(&ffc, &trials.labels, &fold, cfg.solver)?;
+    let p_fc = oof_posteriors(&ffc, &trials.labels, &fold, cfg.solver, threads)?;
     let t3 = Instant::now();
-    let p_bp = oof_posteriors(&fbp, &trials.labels, &fold, cfg.solver)?;
+    let p_bp = oof_posteriors(&fbp, &trials.labels, &fold, cfg.solver, threads)?;
     let t4 = Instant::now();
     Ok(DecodeResult {
         fold,
         p_fc,
         p_bp,
         timing: Timing {
-            fc_features: (t1 - t0).as_secs_f64(),
-            bp_features: (t2 - t1).as_secs_f64(),
+            features: (t2 - t0).as_secs_f64(),
             cv_fc: (t3 - t2).as_secs_f64(),
             cv_bp: (t4 - t3).as_secs_f64(),
         },
@@ -478,7 +505,7 @@ mod tests {
             data,
         };
         let fold = stratified_folds(&labels, 10, 1).unwrap();
-        let a = oof_posteriors(&f, &labels, &fold, Solver::Svd).unwrap();
+        let a = oof_posteriors(&f, &labels, &fold, Solver::Svd, Threads::ONE).unwrap();
         let z = standardise(&f);
         for k in 0..10 {
             let train: Vec<usize> = (0..n).filter(|&i| fold[i] != k).collect();
@@ -510,5 +537,41 @@ mod tests {
         assert!(e.contains("trial 1, channel b"), "{e}");
         t.data.pop();
         assert!(check_trials(&t).is_err());
+    }
+}
+
+#[cfg(test)]
+mod thread_tests {
+    use super::*;
+    use crate::features::{bp_features, fc_features};
+    use crate::synthetic::{generate, Preset};
+
+    #[test]
+    fn every_thread_count_gives_the_same_bits() {
+        // Both CV paths (fold Grams for BP, direct fits for the wider-than-tall FC of a
+        // trimmed set) and both feature sets, on 1, 2 and 3 threads.
+        let mut t = generate(Preset::Bci2a, 2, 5);
+        let keep = 120;
+        t.data.truncate(keep * t.n_channels() * t.n_samples);
+        t.labels.truncate(keep);
+        let cfg = DecoderConfig::default();
+        let one = decode(&t, &cfg, 3, Threads::ONE).unwrap();
+        for n in [2, 3] {
+            let r = decode(&t, &cfg, 3, Threads::new(n).unwrap()).unwrap();
+            let bits = |p: &[[f64; N_CLASSES]]| -> Vec<u64> {
+                p.iter().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert_eq!(bits(&r.p_fc), bits(&one.p_fc), "FC, {n} threads");
+            assert_eq!(bits(&r.p_bp), bits(&one.p_bp), "BP, {n} threads");
+        }
+        for n in [2, 5] {
+            let th = Threads::new(n).unwrap();
+            assert_eq!(fc_features(&t, th), fc_features(&t, Threads::ONE));
+            assert_eq!(bp_features(&t, th), bp_features(&t, Threads::ONE));
+        }
+        // The one-pass pair is the two separate passes.
+        let (f, b) = fc_bp_features(&t, Threads::new(2).unwrap());
+        assert_eq!(f, fc_features(&t, Threads::ONE));
+        assert_eq!(b, bp_features(&t, Threads::ONE));
     }
 }

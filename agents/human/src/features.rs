@@ -13,9 +13,11 @@
 //! (`k * (1 / (n * (1/fs)))`) so that a bin sitting on a band edge is included or excluded
 //! the same way as in the reference implementation.
 
+use crate::parallel::{for_row_blocks, Threads};
 use crate::trials::Trials;
 use rustfft::num_complex::Complex;
-use rustfft::FftPlanner;
+use rustfft::{Fft, FftPlanner};
+use std::sync::Arc;
 
 /// The five bands of the paper, `(name, lo, hi)` in Hz.
 pub const BANDS: [(&str, f64, f64); 5] = [
@@ -89,54 +91,36 @@ pub fn n_fc(n_channels: usize) -> usize {
     n_channels * n_channels.saturating_sub(1) / 2
 }
 
-/// `g[i, j] = x_i . x_j` for all channel pairs of the channel-major block `x` (`n_ch` rows
-/// of `s` samples), `g` row-major `n_ch x n_ch`: one GEMM `X X^T` straight on the buffer, the
-/// second operand being the same memory read with swapped strides. (Splitting it into 8-row
-/// blocks to skip the tiles below the diagonal measured slower: more packing, more calls.)
-/// matrixmultiply is called directly because nalgebra's small-matrix fallback mishandles
-/// views with a non-unit row stride.
-fn gram(x: &[f64], n_ch: usize, s: usize, g: &mut [f64]) {
-    assert!(x.len() >= n_ch * s && g.len() >= n_ch * n_ch);
-    // SAFETY: A = x as n_ch x s (row stride s, column stride 1) and B = x^T as s x n_ch (row
-    // stride 1, column stride s) read at most x[(n_ch - 1) * s + s - 1] < n_ch * s <= x.len();
-    // C = g as n_ch x n_ch (row stride n_ch) writes at most g[n_ch^2 - 1]; both bounds are
-    // asserted above, and C does not overlap A/B (distinct borrows).
-    unsafe {
-        matrixmultiply::dgemm(
-            n_ch,
-            s,
-            n_ch,
-            1.0,
-            x.as_ptr(),
-            s as isize,
-            1,
-            x.as_ptr(),
-            1,
-            s as isize,
-            0.0,
-            g.as_mut_ptr(),
-            n_ch as isize,
-            1,
-        );
-    }
+/// Per-thread buffers of the FC features of one trial.
+struct FcScratch {
+    buf: Vec<f64>,
+    sd: Vec<f64>,
+    g: Vec<f64>,
 }
 
-/// FC features of every trial (see the module doc).
-pub fn fc_features(trials: &Trials) -> Features {
-    let (n_ch, s, n_t) = (trials.n_channels(), trials.n_samples, trials.n_trials());
-    let d = n_fc(n_ch);
-    let mut out = vec![0.0; n_t * d];
-    let mut buf = vec![0.0; n_ch * s];
-    let mut sd = vec![0.0; n_ch];
-    let mut g = vec![0.0; n_ch * n_ch];
-    for t in 0..n_t {
-        for (c, (dst, sdc)) in buf.chunks_exact_mut(s).zip(sd.iter_mut()).enumerate() {
+impl FcScratch {
+    fn new(n_ch: usize, s: usize) -> FcScratch {
+        FcScratch {
+            buf: vec![0.0; n_ch * s],
+            sd: vec![0.0; n_ch],
+            g: vec![0.0; n_ch * n_ch],
+        }
+    }
+
+    /// The `n_fc` FC features of trial `t` into `row`.
+    fn row(&mut self, trials: &Trials, t: usize, row: &mut [f64]) {
+        let (n_ch, s) = (trials.n_channels(), trials.n_samples);
+        for (c, (dst, sdc)) in self
+            .buf
+            .chunks_exact_mut(s)
+            .zip(self.sd.iter_mut())
+            .enumerate()
+        {
             *sdc = center_into(trials.channel(t, c), dst).sqrt();
         }
-        // The channel cross-products as GEMMs (matrixmultiply picks AVX/FMA kernels at run
-        // time) straight on the centred buffer: no transposed copy, no allocation per trial.
-        gram(&buf, n_ch, s, &mut g);
-        let row = &mut out[t * d..(t + 1) * d];
+        // Straight on the centred buffer: no transposed copy, no allocation per trial.
+        crate::gram::upper_cross_products(&self.buf, n_ch, s, &mut self.g);
+        let (sd, g) = (&self.sd, &self.g);
         let mut k = 0;
         for i in 0..n_ch {
             for j in i + 1..n_ch {
@@ -144,6 +128,38 @@ pub fn fc_features(trials: &Trials) -> Features {
                 k += 1;
             }
         }
+    }
+}
+
+/// FC features of every trial (see the module doc), trials split over `threads`.
+pub fn fc_features(trials: &Trials, threads: Threads) -> Features {
+    let (n_ch, s) = (trials.n_channels(), trials.n_samples);
+    per_trial(
+        trials,
+        n_fc(n_ch),
+        threads,
+        || FcScratch::new(n_ch, s),
+        FcScratch::row,
+    )
+}
+
+/// Runs `row(scratch, trials, t, out_row)` for every trial, one `scratch` per thread.
+fn per_trial<S>(
+    trials: &Trials,
+    d: usize,
+    threads: Threads,
+    scratch: impl Fn() -> S + Sync,
+    row: impl Fn(&mut S, &Trials, usize, &mut [f64]) + Sync,
+) -> Features {
+    let n_t = trials.n_trials();
+    let mut out = vec![0.0; n_t * d];
+    if d > 0 {
+        for_row_blocks(&mut out, d, threads, |first, rows| {
+            let mut sc = scratch();
+            for (r, out_row) in rows.chunks_exact_mut(d).enumerate() {
+                row(&mut sc, trials, first + r, out_row);
+            }
+        });
     }
     Features {
         n_rows: n_t,
@@ -192,8 +208,9 @@ pub fn n_bp(n_channels: usize) -> usize {
     BANDS.len() * n_channels
 }
 
-/// `sum_k w_k |A_k|^2` and `sum_k w_k |B_k|^2` over the bins `lo..hi` of the two real
-/// channels `a` (real part) and `b` (imaginary part) packed into one complex transform `z`:
+/// `sum_k w_k |A_k|^2` and `sum_k w_k |B_k|^2` over the bins `lo..hi` (bin 0 excluded: see
+/// the body) of the two real channels `a` (real part) and `b` (imaginary part) packed into one
+/// complex transform `z`:
 /// `A_k = (Z_k + conj Z_{n-k}) / 2`, `B_k = (Z_k - conj Z_{n-k}) / 2i`. `w_k` is the one-sided
 /// doubling: 1 at DC and (even `n`) Nyquist, 2 elsewhere. Both include the `1/4`.
 fn pair_band_sums(z: &[Complex<f64>], lo: usize, hi: usize) -> (f64, f64) {
@@ -208,11 +225,11 @@ fn pair_band_sums(z: &[Complex<f64>], lo: usize, hi: usize) -> (f64, f64) {
     let (mut lo, mut hi) = (lo, hi);
     let (mut sa, mut sb) = (0.0, 0.0);
     // The unit-weight edge bins outside the loop, so the loop has neither a branch nor a
-    // modulo and its four accumulators run independently.
+    // modulo and its four accumulators run independently. Bin 0 (0 Hz) of a mean-removed
+    // signal is exactly zero, and `z` is the transform of the signal with its mean, so
+    // bin 0 is skipped rather than read (no band of the paper includes it: the lowest edge is
+    // 1 Hz).
     if lo == 0 && hi > 0 {
-        let (a, b) = mag2(0);
-        sa += a;
-        sb += b;
         lo = 1;
     }
     if n.is_multiple_of(2) && hi == n / 2 + 1 && lo < hi {
@@ -255,59 +272,126 @@ fn pair_band_sums(z: &[Complex<f64>], lo: usize, hi: usize) -> (f64, f64) {
     )
 }
 
-/// BP features of every trial (see the module doc).
-pub fn bp_features(trials: &Trials) -> Features {
-    let (n_ch, s, n_t) = (trials.n_channels(), trials.n_samples, trials.n_trials());
-    let plan = BandPlan::new(trials.fs, s);
-    let d = n_bp(n_ch);
-    let mut out = vec![0.0; n_t * d];
-    // Bins of a band are contiguous (the grid is increasing): keep them as ranges.
-    let ranges: Vec<(usize, usize)> = plan
-        .bins
-        .iter()
-        .map(|b| match (b.first(), b.last()) {
-            (Some(&lo), Some(&hi)) => (lo, hi + 1),
-            _ => (0, 0),
-        })
-        .collect();
-    let fft = FftPlanner::<f64>::new().plan_fft_forward(s.max(1));
-    let mut scratch = vec![Complex::new(0.0, 0.0); fft.get_inplace_scratch_len()];
-    let mut z = vec![Complex::new(0.0, 0.0); s.max(1)];
-    let unit = plan.scale * plan.df;
-    for t in 0..n_t {
-        let row = &mut out[t * d..(t + 1) * d];
+/// What every thread shares for the BP features: the FFT plan and the band bins.
+struct BpPlan {
+    fft: Arc<dyn Fft<f64>>,
+    /// Per band, the half-open bin range it sums (bins of a band are contiguous: the grid
+    /// is increasing).
+    ranges: Vec<(usize, usize)>,
+    /// Density scaling times bin width.
+    unit: f64,
+}
+
+impl BpPlan {
+    fn new(trials: &Trials) -> BpPlan {
+        let s = trials.n_samples;
+        let plan = BandPlan::new(trials.fs, s);
+        let ranges = plan
+            .bins
+            .iter()
+            .map(|b| match (b.first(), b.last()) {
+                (Some(&lo), Some(&hi)) => (lo, hi + 1),
+                _ => (0, 0),
+            })
+            .collect();
+        BpPlan {
+            fft: FftPlanner::<f64>::new().plan_fft_forward(s.max(1)),
+            ranges,
+            unit: plan.scale * plan.df,
+        }
+    }
+}
+
+/// Per-thread buffers of the BP features of one trial.
+struct BpScratch<'a> {
+    plan: &'a BpPlan,
+    scratch: Vec<Complex<f64>>,
+    z: Vec<Complex<f64>>,
+}
+
+impl<'a> BpScratch<'a> {
+    fn new(plan: &'a BpPlan) -> BpScratch<'a> {
+        BpScratch {
+            plan,
+            scratch: vec![Complex::new(0.0, 0.0); plan.fft.get_inplace_scratch_len()],
+            z: vec![Complex::new(0.0, 0.0); plan.fft.len()],
+        }
+    }
+
+    /// The `n_bp` BP features of trial `t` into `row`.
+    fn row(&mut self, trials: &Trials, t: usize, row: &mut [f64]) {
+        let n_ch = trials.n_channels();
+        let z = &mut self.z;
         for c in (0..n_ch).step_by(2) {
-            // Two real channels per complex FFT (z = a + i b), each mean-removed while it is
-            // converted to f64; an odd last channel gets b = 0.
+            // Two real channels per complex FFT (z = a + i b); an odd last channel gets
+            // b = 0. The mean is not subtracted: removing it changes the 0 Hz bin alone, which
+            // `pair_band_sums` takes as zero (see there), so the only difference is rounding,
+            // and the pass that computed the means cost a third of BP's time.
             let a = trials.channel(t, c);
-            let ma = sum_f32(a) / s as f64;
             let pair = c + 1 < n_ch;
             if pair {
                 let b = trials.channel(t, c + 1);
-                let mb = sum_f32(b) / s as f64;
                 for (zi, (&x, &y)) in z.iter_mut().zip(a.iter().zip(b)) {
-                    *zi = Complex::new(f64::from(x) - ma, f64::from(y) - mb);
+                    *zi = Complex::new(f64::from(x), f64::from(y));
                 }
             } else {
                 for (zi, &x) in z.iter_mut().zip(a) {
-                    *zi = Complex::new(f64::from(x) - ma, 0.0);
+                    *zi = Complex::new(f64::from(x), 0.0);
                 }
             }
-            fft.process_with_scratch(&mut z, &mut scratch);
-            for (band, &(lo, hi)) in ranges.iter().enumerate() {
-                let (sa, sb) = pair_band_sums(&z, lo, hi);
-                row[band * n_ch + c] = sa * unit;
+            let plan = self.plan;
+            plan.fft.process_with_scratch(z, &mut self.scratch);
+            for (band, &(lo, hi)) in plan.ranges.iter().enumerate() {
+                let (sa, sb) = pair_band_sums(z, lo, hi);
+                row[band * n_ch + c] = sa * plan.unit;
                 if pair {
-                    row[band * n_ch + c + 1] = sb * unit;
+                    row[band * n_ch + c + 1] = sb * plan.unit;
                 }
             }
         }
     }
-    Features {
-        n_rows: n_t,
+}
+
+/// BP features of every trial (see the module doc), trials split over `threads`.
+pub fn bp_features(trials: &Trials, threads: Threads) -> Features {
+    let plan = BpPlan::new(trials);
+    per_trial(
+        trials,
+        n_bp(trials.n_channels()),
+        threads,
+        || BpScratch::new(&plan),
+        BpScratch::row,
+    )
+}
+
+/// `(fc_features, bp_features)` in one pass over the samples: each trial's BP transforms bring
+/// its samples into the cache and its FC features read them from there, where separate passes
+/// stream the whole recording from memory twice.
+pub fn fc_bp_features(trials: &Trials, threads: Threads) -> (Features, Features) {
+    let (n_ch, s) = (trials.n_channels(), trials.n_samples);
+    let (d_fc, d_bp) = (n_fc(n_ch), n_bp(n_ch));
+    let plan = BpPlan::new(trials);
+    let both = per_trial(
+        trials,
+        d_fc + d_bp,
+        threads,
+        || (FcScratch::new(n_ch, s), BpScratch::new(&plan)),
+        |(fc, bp), tr, t, row| {
+            let (row_fc, row_bp) = row.split_at_mut(d_fc);
+            bp.row(tr, t, row_bp);
+            fc.row(tr, t, row_fc);
+        },
+    );
+    let split = |lo: usize, d: usize| Features {
+        n_rows: both.n_rows,
         n_cols: d,
-        data: out,
-    }
+        data: both
+            .data
+            .chunks_exact(d_fc + d_bp)
+            .flat_map(|r| r[lo..lo + d].iter().copied())
+            .collect(),
+    };
+    (split(0, d_fc), split(d_fc, d_bp))
 }
 
 #[cfg(test)]
@@ -343,7 +427,7 @@ mod tests {
                 _ => -base,
             }
         });
-        let f = fc_features(&tr);
+        let f = fc_features(&tr, Threads::ONE);
         assert_eq!(f.n_cols, 3);
         for r in 0..3 {
             let row = f.row(r);
@@ -363,7 +447,7 @@ mod tests {
                 let amp = 2.0 * (c + 1) as f64;
                 (amp * (2.0 * std::f64::consts::PI * 10.0 * t).sin()) as f32 + 5.0
             });
-            let f = bp_features(&tr);
+            let f = bp_features(&tr, Threads::ONE);
             assert_eq!(f.n_cols, 5 * n_ch);
             for c in 0..n_ch {
                 let amp = 2.0 * (c + 1) as f64;

@@ -10,6 +10,7 @@ use copilot_human::features::{bp_features, fc_features, Features};
 use copilot_human::lda::Solver;
 use copilot_human::peer;
 use copilot_human::synthetic::{generate, subject_params, Preset};
+use copilot_human::Threads;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -122,7 +123,7 @@ fn posteriors_match_scikit_learn() {
             solver,
             ..DecoderConfig::default()
         };
-        let ours = decode(&trials, &cfg, seed).unwrap();
+        let ours = decode(&trials, &cfg, seed, Threads::available()).unwrap();
         peer::export(&trials, Some(&ours.fold), &input).unwrap();
         let out = dir.path().join(format!("out-{flag}"));
         run(Command::new(&py)
@@ -170,8 +171,8 @@ fn posteriors_match_scikit_learn() {
         .arg(&input)
         .arg("--out")
         .arg(&fdir));
-    check_features(&fc_features(&trials), &fdir.join("Ffc.f64"));
-    check_features(&bp_features(&trials), &fdir.join("Fbp.f64"));
+    check_features(&fc_features(&trials, Threads::ONE), &fdir.join("Ffc.f64"));
+    check_features(&bp_features(&trials, Threads::ONE), &fdir.join("Fbp.f64"));
 }
 
 #[test]
@@ -208,7 +209,13 @@ fn band_edges_match_scipy_for_other_lengths() {
             .arg(dir.path())
             .arg("--out")
             .arg(&fdir));
-        check_features(&bp_features(&tt), &fdir.join("Fbp.f64"));
-        check_features(&fc_features(&tt), &fdir.join("Ffc.f64"));
+        check_features(
+            &bp_features(&tt, Threads::available()),
+            &fdir.join("Fbp.f64"),
+        );
+        check_features(
+            &fc_features(&tt, Threads::available()),
+            &fdir.join("Ffc.f64"),
+        );
     }
 }

@@ -5,13 +5,14 @@
 
 use copilot_human::cv::{accuracy, decode, fuse, DecoderConfig};
 use copilot_human::synthetic::{generate, Preset};
+use copilot_human::Threads;
 
 /// (fc, bp, fused) per subject.
 fn accuracies(preset: Preset, seed: u64) -> Vec<(f64, f64, f64)> {
     (1..=preset.info().n_subjects as u32)
         .map(|s| {
             let t = generate(preset, s, seed);
-            let r = decode(&t, &DecoderConfig::default(), seed).unwrap();
+            let r = decode(&t, &DecoderConfig::default(), seed, Threads::ONE).unwrap();
             let fu = fuse(&r.p_fc, &r.p_bp);
             (
                 accuracy(&r.p_fc, &t.labels),

@@ -10,7 +10,7 @@ use copilot_human::cv::DecoderConfig;
 use copilot_human::io::{bci2a, eegmmidb, kaya};
 use copilot_human::lda::Solver;
 use copilot_human::synthetic::{self, Preset};
-use copilot_human::Trials;
+use copilot_human::{Threads, Trials};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -75,6 +75,10 @@ pub struct CalibrateArgs {
     /// Cross-validation folds.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(2..=1000))]
     pub folds: u32,
+    /// Threads for the features and the folds (default: every core). The artifacts are
+    /// bit-identical for any count.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    pub threads: Option<u32>,
     /// Folder for the artifacts (one `<dataset>-sNN.calb` per subject).
     #[arg(long, required_unless_present = "inspect")]
     pub out: Option<PathBuf>,
@@ -313,6 +317,10 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         },
         folds: a.folds as usize,
     };
+    let threads = a
+        .threads
+        .and_then(|n| Threads::new(n as usize))
+        .unwrap_or_default();
     let jobs = jobs(&a, dataset)?;
     let name = dataset_name(&a, dataset);
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -334,7 +342,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             files: job.files.iter().map(|f| f.display().to_string()).collect(),
             class_names: class_names(&a, dataset),
         };
-        let cal = calibrate(&trials, &cfg, a.seed, prov)
+        let cal = calibrate(&trials, &cfg, a.seed, prov, threads)
             .with_context(|| format!("{name} subject {}", job.subject))?;
         let file = out.join(format!("{name}-s{:02}.calb", job.subject));
         cal.save(&file)?;

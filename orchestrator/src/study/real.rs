@@ -12,7 +12,7 @@ use copilot_blocker::BlockerNet;
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
-use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Trials};
+use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Threads, Trials};
 use copilot_shared::geometry::Move;
 use copilot_shared::seed;
 use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy};
@@ -160,6 +160,8 @@ pub fn eeg_subjects(
                                         .map(|c| c.to_string())
                                         .collect(),
                                 },
+                                // The workers already spread the subjects over the cores.
+                                Threads::ONE,
                             )
                             .map_err(calib_err(format!(
                                 "calibrating synthetic {name} subject {subj}"
@@ -212,6 +214,7 @@ pub fn eeg_subjects(
                             files: vec![f.display().to_string()],
                             class_names: Vec::new(),
                         },
+                        Threads::available(),
                     )
                     .map_err(calib_err(format!("calibrating {}", f.display())))
                 })?;
