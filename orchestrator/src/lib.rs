@@ -14,6 +14,7 @@ pub mod latency;
 pub mod launcher;
 pub mod liveness;
 pub mod metrics;
+pub mod move_log;
 pub mod plots;
 pub mod recorder;
 pub mod runtime;

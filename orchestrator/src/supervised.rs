@@ -21,6 +21,7 @@ use crate::fault_config::FaultConfig;
 use crate::latency::Latency;
 use crate::liveness::{self, Death, Liveness, PidFd, ProcState};
 use crate::metrics::Metrics;
+use crate::move_log::{MoveLog, MoveLogError};
 use crate::recorder::{
     EventKind, Recorder, RecorderError, RunEvent, RunSummary, StepRow, StepTimes,
 };
@@ -62,6 +63,8 @@ pub enum RunError {
     Record(#[from] RecorderError),
     #[error("start-up failed: {0}")]
     Startup(String),
+    #[error(transparent)]
+    MoveLog(#[from] MoveLogError),
 }
 
 /// How to start one role's process. `{run}` and `{seed}` in the arguments are replaced.
@@ -367,7 +370,7 @@ struct Core {
     step: u64,
     collect: Option<Collect>,
     /// Executed move code of every decided step (replayed into a restarted environment).
-    executed: Vec<u8>,
+    executed: MoveLog,
     prev_action_ns: u64,
     /// The last state each step index was published with by the current environment (for the
     /// resume check).
@@ -899,12 +902,14 @@ impl Core {
                 }
             };
             let k = f.header.step;
-            let target = self.executed.len() as u64;
+            let target = self.executed.len();
             if let Some(sent) = self.replay_sent {
                 if k < target {
                     // Fast-forward: the restarted environment re-executes step k as decided.
                     if k >= sent {
-                        let code = self.executed[k as usize];
+                        let code = self.executed.get(k)?.ok_or_else(|| {
+                            RunError::Stalled(format!("the move log has no step {k}"))
+                        })?;
                         self.send_action(p, k, code, None, 0, (&f, rx))?;
                         self.replay_sent = Some(k + 1);
                         self.report.env_replayed_steps += 1;
@@ -1295,7 +1300,7 @@ impl Core {
             step: 0,
             collect: None,
             // One byte per step, reserved up front (no reallocation in the loop of a normal run).
-            executed: Vec::with_capacity(usize::try_from(spec.steps).unwrap_or(0).min(1 << 24)),
+            executed: MoveLog::new(),
             prev_action_ns: t0,
             last_state: None,
             replay_sent: None,
