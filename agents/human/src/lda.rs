@@ -481,29 +481,8 @@ impl Chol {
         let mut k0 = 0;
         while k0 < n {
             let k1 = (k0 + CHOL_BLOCK).min(n);
-            {
-                let data = a.as_mut_slice();
-                for j in k0..k1 {
-                    let (left, right) = data.split_at_mut(j * n);
-                    let col_j = &mut right[j..n];
-                    for p in k0..j {
-                        let col_p = &left[p * n + j..p * n + n];
-                        let f = col_p[0];
-                        for (y, &x) in col_j.iter_mut().zip(col_p) {
-                            *y -= f * x;
-                        }
-                    }
-                    let piv = col_j[0];
-                    if !(piv > 0.0 && piv.is_finite()) {
-                        return None;
-                    }
-                    let dj = piv.sqrt();
-                    col_j[0] = dj;
-                    let inv = 1.0 / dj;
-                    for y in &mut col_j[1..] {
-                        *y *= inv;
-                    }
-                }
+            if !panel(a.as_mut_slice(), n, k0, k1) {
+                return None;
             }
             if k1 < n {
                 // A22 -= P P^T, lower block columns only; P = L[k1.., k0..k1].
@@ -535,24 +514,14 @@ impl Chol {
 
     /// Solve `A x = b` in place.
     fn solve_in_place(&self, x: &mut [f64]) {
-        let n = self.l.nrows();
-        let l = self.l.as_slice();
-        // L y = b: column-oriented, one contiguous axpy per column.
-        for j in 0..n {
-            let col = &l[j * n + j..(j + 1) * n];
-            let (head, tail) = x.split_at_mut(j + 1);
-            let yj = head[j] / col[0];
-            head[j] = yj;
-            for (t, &c) in tail.iter_mut().zip(&col[1..]) {
-                *t -= yj * c;
-            }
+        let (n, l) = (self.l.nrows(), self.l.as_slice());
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, the one feature the function is compiled for.
+            unsafe { solve_avx2(l, n, x) };
+            return;
         }
-        // L^T x = y: one contiguous dot product per column.
-        for j in (0..n).rev() {
-            let col = &l[j * n + j..(j + 1) * n];
-            let dot = dot4(&col[1..], &x[j + 1..]);
-            x[j] = (x[j] - dot) / col[0];
-        }
+        solve_body(l, n, x);
     }
 
     fn solve(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
@@ -565,7 +534,84 @@ impl Chol {
     }
 }
 
+// The two hot loops of the Cholesky path (the panel factorisation and the triangular solves of
+// the inverse iteration) are compiled a second time for AVX2 and picked at run time. AVX2
+// without FMA only widens the vectors: every lane does the same operations in the same order
+// (Rust never contracts a * b + c), so both versions give the same bits on every x86-64 CPU.
+
+/// The columns `k0..k1` of the blocked Cholesky factorisation of the column-major `n x n`
+/// matrix `data` (lower triangle), after the updates from the columns before `k0`. `false`
+/// when a pivot is not positive and finite.
+fn panel(data: &mut [f64], n: usize, k0: usize, k1: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the one feature the function is compiled for.
+        return unsafe { panel_avx2(data, n, k0, k1) };
+    }
+    panel_body(data, n, k0, k1)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn panel_avx2(data: &mut [f64], n: usize, k0: usize, k1: usize) -> bool {
+    panel_body(data, n, k0, k1)
+}
+
+#[inline(always)]
+fn panel_body(data: &mut [f64], n: usize, k0: usize, k1: usize) -> bool {
+    for j in k0..k1 {
+        let (left, right) = data.split_at_mut(j * n);
+        let col_j = &mut right[j..n];
+        for p in k0..j {
+            let col_p = &left[p * n + j..p * n + n];
+            let f = col_p[0];
+            for (y, &x) in col_j.iter_mut().zip(col_p) {
+                *y -= f * x;
+            }
+        }
+        let piv = col_j[0];
+        if !(piv > 0.0 && piv.is_finite()) {
+            return false;
+        }
+        let dj = piv.sqrt();
+        col_j[0] = dj;
+        let inv = 1.0 / dj;
+        for y in &mut col_j[1..] {
+            *y *= inv;
+        }
+    }
+    true
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn solve_avx2(l: &[f64], n: usize, x: &mut [f64]) {
+    solve_body(l, n, x);
+}
+
+/// `L L^T x = b` in place, `l` the column-major `n x n` factor.
+#[inline(always)]
+fn solve_body(l: &[f64], n: usize, x: &mut [f64]) {
+    // L y = b: column-oriented, one contiguous axpy per column.
+    for j in 0..n {
+        let col = &l[j * n + j..(j + 1) * n];
+        let (head, tail) = x.split_at_mut(j + 1);
+        let yj = head[j] / col[0];
+        head[j] = yj;
+        for (t, &c) in tail.iter_mut().zip(&col[1..]) {
+            *t -= yj * c;
+        }
+    }
+    // L^T x = y: one contiguous dot product per column.
+    for j in (0..n).rev() {
+        let col = &l[j * n + j..(j + 1) * n];
+        let dot = dot4(&col[1..], &x[j + 1..]);
+        x[j] = (x[j] - dot) / col[0];
+    }
+}
+
 /// Dot product with four independent accumulators (it vectorises; one running sum does not).
+#[inline(always)]
 fn dot4(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0f64; 4];
     let ca = a.chunks_exact(4);
@@ -705,5 +751,38 @@ mod tests {
             .unwrap_err()
             .contains("class 1"));
         assert!(fit(&x, &[0, 0], Solver::Svd).is_err());
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod avx2_tests {
+    use super::*;
+    use rand::Rng;
+
+    #[test]
+    fn avx2_paths_give_the_same_bits_as_the_portable_ones() {
+        if !std::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut r = copilot_shared::seed::rng(11);
+        let n = 75;
+        let b = DMatrix::<f64>::from_fn(n, n + 9, |_, _| r.random::<f64>() - 0.5);
+        let a = &b * b.transpose();
+        let (mut p1, mut p2) = (a.clone(), a.clone());
+        for k0 in (0..n).step_by(CHOL_BLOCK) {
+            let k1 = (k0 + CHOL_BLOCK).min(n);
+            assert!(panel_body(p1.as_mut_slice(), n, k0, k1));
+            // SAFETY: AVX2 is present (checked above).
+            assert!(unsafe { panel_avx2(p2.as_mut_slice(), n, k0, k1) });
+        }
+        let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(p1.as_slice()), bits(p2.as_slice()));
+        let ch = Chol::new(a).unwrap();
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let (mut x1, mut x2) = (rhs.clone(), rhs);
+        solve_body(ch.l.as_slice(), n, &mut x1);
+        // SAFETY: as above.
+        unsafe { solve_avx2(ch.l.as_slice(), n, &mut x2) };
+        assert_eq!(bits(&x1), bits(&x2));
     }
 }
