@@ -34,31 +34,72 @@ fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     })
 }
 
+/// Attempts of `open_or_create` before its error is final.
+const OPEN_ATTEMPTS: u32 = 25;
+/// Pause between attempts: 25 x 2 ms bounds the retries of a lasting error at 50 ms.
+const OPEN_RETRY_PAUSE: std::time::Duration = std::time::Duration::from_millis(2);
+
+/// `open_or_create` again after a failure. Processes that start together race in it: an
+/// opener can find a service that another process is still creating and fail (`DoesNotExist`,
+/// seen with every process on one CPU under SCHED_FIFO, where the creator gets no CPU while the
+/// others retry). The race ends as soon as the creator finishes, so a short retry loop turns it
+/// into a delay; a lasting error (wrong QoS, permissions) still comes back, 50 ms later.
+fn open_with_retry<F, E>(
+    what: impl Fn() -> String,
+    mut open: impl FnMut() -> Result<F, E>,
+) -> Result<F, IpcError>
+where
+    E: std::fmt::Debug,
+{
+    let mut attempt = 1;
+    loop {
+        match open() {
+            Ok(f) => return Ok(f),
+            Err(e) if attempt >= OPEN_ATTEMPTS => return Err(IpcError::iox(what(), e)),
+            Err(e) => {
+                tracing::debug!(attempt, error = ?e, "{}: retrying", what());
+                attempt += 1;
+                std::thread::sleep(OPEN_RETRY_PAUSE);
+            }
+        }
+    }
+}
+
 fn open_pubsub<T: Frame>(
     node: &IpcNode,
     name: &str,
 ) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
-    node.service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
-        .history_size(qos::HISTORY)
-        .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
-        .max_publishers(qos::MAX_PUBLISHERS)
-        .max_subscribers(qos::MAX_SUBSCRIBERS)
-        .max_nodes(qos::MAX_NODES)
-        .enable_safe_overflow(qos::SAFE_OVERFLOW)
-        .open_or_create()
-        .map_err(|e| IpcError::iox(format!("opening publish-subscribe service {name}"), e))
+    let sname = service_name(name)?;
+    open_with_retry(
+        || format!("opening publish-subscribe service {name}"),
+        || {
+            node.service_builder(&sname)
+                .publish_subscribe::<T>()
+                .history_size(qos::HISTORY)
+                .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+                .max_publishers(qos::MAX_PUBLISHERS)
+                .max_subscribers(qos::MAX_SUBSCRIBERS)
+                .max_nodes(qos::MAX_NODES)
+                .enable_safe_overflow(qos::SAFE_OVERFLOW)
+                .open_or_create()
+        },
+    )
 }
 
 fn open_event(node: &IpcNode, name: &str) -> Result<event::PortFactory<ipc::Service>, IpcError> {
-    node.service_builder(&service_name(name)?)
-        .event()
-        .max_notifiers(qos::MAX_NOTIFIERS)
-        .max_listeners(qos::MAX_LISTENERS)
-        .event_id_max_value(qos::EVENT_ID_MAX_VALUE)
-        .max_nodes(qos::MAX_NODES)
-        .open_or_create()
-        .map_err(|e| IpcError::iox(format!("opening event service {name}"), e))
+    let sname = service_name(name)?;
+    open_with_retry(
+        || format!("opening event service {name}"),
+        || {
+            node.service_builder(&sname)
+                .event()
+                .max_notifiers(qos::MAX_NOTIFIERS)
+                .max_listeners(qos::MAX_LISTENERS)
+                .event_id_max_value(qos::EVENT_ID_MAX_VALUE)
+                .max_nodes(qos::MAX_NODES)
+                .open_or_create()
+        },
+    )
 }
 
 /// A service pair kept open without ports, so that it exists before any role process starts.
@@ -68,10 +109,8 @@ pub struct ServiceHold<T: Frame> {
 }
 
 /// Create (or open) the publish-subscribe and event service of `spec` and keep them open.
-/// Roles started at the same moment race in iceoryx2's `open_or_create` when none of them finds
-/// the service: an opener can see a service that is still being created and fail with
-/// `DoesNotExist` (seen with every process on one CPU under SCHED_FIFO, where the creator gets
-/// no CPU while the others retry). The orchestrator therefore creates every service first.
+/// The orchestrator creates every service this way before it starts a role, so the roles only
+/// ever open existing services (and `open_with_retry` covers agents started by someone else).
 pub fn hold<T: Frame>(
     node: &IpcNode,
     run: &RunName,
