@@ -321,12 +321,6 @@ pub fn request_swap(
                 "no answer from the orchestrator in time".into(),
             ));
         }
-        // At least 10 us: a timeout that rounds to 0 us makes the socket wait block for good.
-        listener
-            .timed_wait(
-                |_| {},
-                std::time::Duration::from_nanos((until - now).max(10_000)),
-            )
-            .map_err(|e| iox("waiting for the reply", e))?;
+        copilot_shared::ipc::wait::listener_wait(&listener, until - now, u64::MAX)?;
     }
 }

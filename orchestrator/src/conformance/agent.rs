@@ -157,12 +157,12 @@ impl<I: Io> Side<I> {
             if now >= until_ns {
                 return Ok(got);
             }
-            // A timeout that rounds to 0 us would make the socket wait block for good.
-            let slice = (until_ns - now).clamp(super::MIN_SLICE_NS, 50_000_000);
-            self.rx
-                .listener()
-                .timed_wait(|_| {}, std::time::Duration::from_nanos(slice))
-                .map_err(|e| format!("waiting for answers: {e:?}"))?;
+            copilot_shared::ipc::wait::listener_wait(
+                self.rx.listener(),
+                until_ns - now,
+                50_000_000,
+            )
+            .map_err(|e| format!("waiting for answers: {e}"))?;
         }
     }
 

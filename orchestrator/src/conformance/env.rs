@@ -1,7 +1,7 @@
 //! Conformance of an environment: the suite plays the orchestrator (sends actions, reads the
 //! state and observation) and checks the grid rules that every implementation shares.
 
-use super::{wait_for_node, Checks, Options, Subject, MIN_SLICE_NS};
+use super::{wait_for_node, Checks, Options, Subject};
 use copilot_shared::frames::{
     events, ActionFrame, FrameHeader, FrameKind, ObservationFrame, Role, StateFrame,
 };
@@ -69,12 +69,12 @@ impl Side {
             if now >= until_ns {
                 return Ok((st, ob));
             }
-            // A timeout that rounds to 0 us would make the socket wait block for good.
-            let slice = (until_ns - now).clamp(MIN_SLICE_NS, 20_000_000);
-            self.state
-                .listener()
-                .timed_wait(|_| {}, std::time::Duration::from_nanos(slice))
-                .map_err(|e| format!("waiting for the state: {e:?}"))?;
+            copilot_shared::ipc::wait::listener_wait(
+                self.state.listener(),
+                until_ns - now,
+                20_000_000,
+            )
+            .map_err(|e| format!("waiting for the state: {e}"))?;
             self.obs.consume_events().map_err(|e| e.to_string())?;
         }
     }

@@ -23,10 +23,6 @@ use copilot_shared::services::RunName;
 use serde::Serialize;
 use std::process::{Child, Command, Stdio};
 
-/// The shortest listener wait: iceoryx2's socket-based `timed_wait` takes the timeout in whole
-/// microseconds, and 0 means "no timeout".
-pub(crate) const MIN_SLICE_NS: u64 = 10_000;
-
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Check {
     pub name: String,

@@ -142,3 +142,22 @@ pub fn wait_until(
         }
     }
 }
+
+/// The shortest single listener wait. iceoryx2's socket-based `timed_wait` takes its timeout in
+/// whole microseconds and reads 0 as "no timeout": a sub-microsecond remainder would block the
+/// caller for good (it hung a conformance run under load). 10 us is well below any deadline.
+pub const MIN_SLICE_NS: u64 = 10_000;
+
+/// Waits on `listener` until an event or `remaining_ns` (clamped to `MIN_SLICE_NS..=max_ns`),
+/// consuming what arrived. Every direct listener wait goes through here.
+pub fn listener_wait(
+    listener: &Listener<ipc::Service>,
+    remaining_ns: u64,
+    max_ns: u64,
+) -> Result<(), IpcError> {
+    let slice = remaining_ns.clamp(MIN_SLICE_NS, max_ns.max(MIN_SLICE_NS));
+    listener
+        .timed_wait(|_| {}, std::time::Duration::from_nanos(slice))
+        .map(|_| ())
+        .map_err(|e| IpcError::iox("waiting on a listener", e))
+}
