@@ -1682,6 +1682,8 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
         let mut progress = (u64::MAX, false);
         let mut spin_from = 0u64;
         let mut last_pass = 0u64;
+        let mut repeated_until: Option<u64> = None;
+        let mut warned_repeat = false;
         loop {
             if ipc::signals::shutdown_requested() {
                 break;
@@ -1692,8 +1694,25 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                 Tick::Wait(t) => t,
             };
             let now = now_ns();
-            if until <= now {
-                continue;
+            // `tick` handles a deadline that passed and returns the next one, so a passed
+            // deadline normally comes back once. The same passed deadline again means there is
+            // nothing to do before an event: wait for one (briefly) instead of spinning on
+            // `tick` (a past resend deadline at start-up once burned a core that way).
+            let passed = until <= now;
+            if passed {
+                if repeated_until != Some(until) {
+                    repeated_until = Some(until);
+                    continue;
+                }
+                if !warned_repeat {
+                    warned_repeat = true;
+                    tracing::debug!(
+                        until,
+                        now,
+                        step = core.step,
+                        "tick keeps returning a passed deadline"
+                    );
+                }
             }
             let at = (core.step, core.collect.is_some());
             if at != progress {
@@ -1707,7 +1726,9 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             };
             // Spinning polls the subscribers in `tick`; a zero-length pass over the WaitSet now
             // and then consumes the listeners' notifications and sees the pidfds.
-            let slice = if !spinning {
+            let slice = if passed {
+                wait::MIN_SLICE_NS
+            } else if !spinning {
                 (until - now).min(wait::MAX_SLICE_NS)
             } else if now.saturating_sub(last_pass) >= SPIN_PASS_NS {
                 last_pass = now;
