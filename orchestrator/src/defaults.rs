@@ -141,12 +141,46 @@ pub fn blocker_seed(master: u64, variant: EnvVariant) -> u64 {
     seed::derive(master, &format!("blocker:{}", variant.name()))
 }
 
-/// A TD3 artifact found in or added to the cache.
-pub struct CachedTd3 {
-    pub weights: Td3Weights,
+/// An artifact found in or added to the cache.
+pub struct Cached<W, S> {
+    pub weights: W,
     pub path: PathBuf,
     /// The summary of the training made now (`None`: loaded from the cache).
-    pub trained: Option<TrainSummary>,
+    pub trained: Option<S>,
+}
+
+/// A TD3 artifact found in or added to the cache.
+pub type CachedTd3 = Cached<Td3Weights, TrainSummary>;
+/// A blocker artifact found in or added to the cache.
+pub type CachedBlocker = Cached<BlockerWeights, BlockerSummary>;
+
+/// Load `path`, or (when it is missing or unreadable) `train` and save to `path`. A file that
+/// exists but does not load is reported and replaced, never trusted.
+fn cache_or_train<W, S, LE: std::fmt::Display, TE: std::fmt::Display, SE: std::fmt::Display>(
+    path: PathBuf,
+    what: &str,
+    load: impl FnOnce(&Path) -> Result<W, LE>,
+    train: impl FnOnce() -> Result<(W, S), TE>,
+    save: impl FnOnce(&W, &Path) -> Result<(), SE>,
+) -> Result<Cached<W, S>, DefaultsError> {
+    match load(&path) {
+        Ok(weights) => {
+            return Ok(Cached {
+                weights,
+                path,
+                trained: None,
+            })
+        }
+        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
+        Err(_) => {}
+    }
+    let (weights, s) = train().map_err(|e| err(what)(e.to_string()))?;
+    save(&weights, &path).map_err(|e| err(what)(e.to_string()))?;
+    Ok(Cached {
+        weights,
+        path,
+        trained: Some(s),
+    })
 }
 
 /// The TD3 weights for `variant` trained with `cfg` from `master`: loaded from `cache` if a
@@ -161,44 +195,17 @@ pub fn cached_td3(
 ) -> Result<CachedTd3, DefaultsError> {
     let v = variant.name();
     let td3_seed = td3_seed(master, variant);
-    let path = cache.join(format!(
-        "td3-{v}-{}.td3w",
-        tag(&format!(
-            "td3|{v}|{td3_seed}|{cfg:?}|{}",
-            env!("CARGO_PKG_VERSION")
-        ))
-    ));
-    match Td3Weights::load(&path) {
-        Ok(weights) => {
-            return Ok(CachedTd3 {
-                weights,
-                path,
-                trained: None,
-            })
-        }
-        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
-        Err(_) => {}
-    }
-    let what = format!("TD3 weights ({v})");
-    let (weights, s) = copilot_td3::train_td3_with(cfg, variant, td3_seed, progress)
-        .map_err(|e| err(&what)(e.to_string()))?;
-    weights.save(&path).map_err(|e| err(&what)(e.to_string()))?;
-    Ok(CachedTd3 {
-        weights,
-        path,
-        trained: Some(s),
-    })
+    let key = format!("td3|{v}|{td3_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
+    cache_or_train(
+        cache.join(format!("td3-{v}-{}.td3w", tag(&key))),
+        &format!("TD3 weights ({v})"),
+        Td3Weights::load,
+        || copilot_td3::train_td3_with(cfg, variant, td3_seed, progress),
+        Td3Weights::save,
+    )
 }
 
-/// A blocker artifact found in or added to the cache.
-pub struct CachedBlocker {
-    pub weights: BlockerWeights,
-    pub path: PathBuf,
-    /// The summary of the training made now (`None`: loaded from the cache).
-    pub trained: Option<BlockerSummary>,
-}
-
-/// The blocker weights for `variant`, like [`cached_td3`].
+/// The blocker weights for `variant`, cached like [`cached_td3`].
 pub fn cached_blocker(
     cache: &Path,
     variant: EnvVariant,
@@ -207,31 +214,12 @@ pub fn cached_blocker(
 ) -> Result<CachedBlocker, DefaultsError> {
     let v = variant.name();
     let b_seed = blocker_seed(master, variant);
-    let path = cache.join(format!(
-        "blocker-{v}-{}.blkw",
-        tag(&format!(
-            "blocker|{v}|{b_seed}|{cfg:?}|{}",
-            env!("CARGO_PKG_VERSION")
-        ))
-    ));
-    match BlockerWeights::load(&path) {
-        Ok(weights) => {
-            return Ok(CachedBlocker {
-                weights,
-                path,
-                trained: None,
-            })
-        }
-        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
-        Err(_) => {}
-    }
-    let what = format!("blocker weights ({v})");
-    let (weights, s) = copilot_blocker::train_blocker(cfg, variant, b_seed)
-        .map_err(|e| err(&what)(e.to_string()))?;
-    weights.save(&path).map_err(|e| err(&what)(e.to_string()))?;
-    Ok(CachedBlocker {
-        weights,
-        path,
-        trained: Some(s),
-    })
+    let key = format!("blocker|{v}|{b_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
+    cache_or_train(
+        cache.join(format!("blocker-{v}-{}.blkw", tag(&key))),
+        &format!("blocker weights ({v})"),
+        BlockerWeights::load,
+        || copilot_blocker::train_blocker(cfg, variant, b_seed),
+        BlockerWeights::save,
+    )
 }
