@@ -235,7 +235,9 @@ impl Launched {
             let Some((prog, args)) = argv.split_first() else {
                 continue;
             };
-            let child = Command::new(prog)
+            let mut cmd = Command::new(prog);
+            crate::rt_priority::start_children_at_original(&mut cmd);
+            let child = cmd
                 .args(args)
                 .envs(env)
                 .stdin(Stdio::null())

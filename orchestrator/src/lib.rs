@@ -17,6 +17,7 @@ pub mod metrics;
 pub mod move_log;
 pub mod plots;
 pub mod recorder;
+pub mod rt_priority;
 pub mod runtime;
 pub mod scheme;
 pub mod stats;

@@ -104,8 +104,9 @@ impl RoleCommand {
                     .replace("{seed}", &seed.to_string())
             })
             .collect();
-        Command::new(&self.program)
-            .args(&args)
+        let mut cmd = Command::new(&self.program);
+        crate::rt_priority::start_children_at_original(&mut cmd);
+        cmd.args(&args)
             .envs(&self.env)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -1532,6 +1533,7 @@ pub fn run_full(
     keep_records: bool,
 ) -> Result<RunOutput, RunError> {
     ipc::init();
+    crate::rt_priority::lower_self();
     let run = spec.run.clone();
     let node = ipc::open_node(&run, Role::Orchestrator)?;
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;

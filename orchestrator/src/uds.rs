@@ -219,6 +219,8 @@ pub fn orchestrate(
     spawned: &mut dyn FnMut() -> R<()>,
 ) -> R<RunOutcome> {
     let run_id = 0;
+    // The same real-time placement as the iceoryx2 loop, so the comparison stays fair.
+    crate::rt_priority::lower_self();
     let l = UnixListener::bind(dir.join("orch.sock")).map_err(|e| e.to_string())?;
     spawned()?;
     let mut env = connect(&dir.join("env.sock"), Role::Orchestrator)?;

@@ -136,7 +136,9 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<runtime::RunOutcome> {
         a.steps,
         &mut || {
             for role in ["env", "human", "td3", "blocker"] {
-                let c = std::process::Command::new(&exe)
+                let mut cmd = std::process::Command::new(&exe);
+                copilot_orchestrator::rt_priority::start_children_at_original(&mut cmd);
+                let c = cmd
                     .args(["uds-role", "--role", role, "--dir"])
                     .arg(&dir)
                     .args(["--env", a.env.name(), "--seed", &a.seed.to_string()])
