@@ -159,3 +159,53 @@ fn a_bad_ipc_prefix_is_refused_before_any_work() {
     assert!(err.contains("run prefix 'no/slashes'"), "{err}");
     assert!(!dir.path().join("out").join("REPORT.md").exists());
 }
+
+#[test]
+fn an_interrupted_ipc_study_leaves_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = common::run_name("stop");
+    let work = std::env::temp_dir().join(format!("copilot-study-{prefix}"));
+    let out = dir.path().join("out");
+    let cache = dir.path().join("cache");
+    let mut child = common::copilot()
+        .args([
+            "reproduce",
+            "--quiet",
+            "--agents",
+            "stand-in",
+            "--steps",
+            "300",
+        ])
+        .args(["--subjects", "2", "--ipc", "--ipc-prefix", &prefix, "--out"])
+        .arg(&out)
+        .arg("--cache")
+        .arg(&cache)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the multi-process runs have started (the work folder holds their files).
+    let end = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !work.exists() {
+        assert!(
+            std::time::Instant::now() < end,
+            "the study never started its runs"
+        );
+        assert!(child.try_wait().unwrap().is_none(), "the study ended early");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SIGTERM to the study alone: the run in flight finishes, the next one is not started.
+    assert!(copilot_orchestrator::liveness::send_signal(
+        child.id() as i32,
+        15
+    ));
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "an interrupted study must fail: {err}");
+    assert!(err.contains("interrupted"), "{err}");
+    assert!(!work.exists(), "{} left behind", work.display());
+    assert!(!out.join("REPORT.md").exists(), "no partial report");
+    let left = leftovers(&format!("copilot/{prefix}-"));
+    assert!(left.is_empty(), "iceoryx2 resources left behind: {left:?}");
+}

@@ -258,6 +258,11 @@ impl IpcRunner {
         master: u64,
         steps: u64,
     ) -> Result<RunRow, StudyError> {
+        // `copilot reproduce --ipc` catches SIGINT/SIGTERM so that the study ends through
+        // here and its work folder is removed (by Drop) instead of left behind.
+        if copilot_shared::ipc::signals::shutdown_requested() {
+            return Err(StudyError::Interrupted);
+        }
         let subj = runner::subject_of(job, subjects)?;
         let base = runner::run_seed(master, &subj.dataset, job.subject, job.rep, job.env);
         let env_seed = seed::derive(base, "env");
@@ -309,6 +314,10 @@ impl IpcRunner {
             Ok(_) => read_all(&record).map_err(|e| format!("reading its run file: {e}")),
         };
         let _ = std::fs::remove_file(&record);
+        if file.is_err() && copilot_shared::ipc::signals::shutdown_requested() {
+            // The run failed because the same Ctrl-C reached it too.
+            return Err(StudyError::Interrupted);
+        }
         let file = file.map_err(|e| StudyError::Unavailable(format!("{what}: {e}")))?;
         if let Some(d) = &file.damaged {
             return Err(StudyError::Unavailable(format!(

@@ -36,6 +36,8 @@ pub enum StudyError {
     Write { path: PathBuf, detail: String },
     #[error("internal error: {0}")]
     Internal(String),
+    #[error("interrupted (SIGINT/SIGTERM): no results were written")]
+    Interrupted,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
