@@ -5,7 +5,8 @@
 //! allocates and frees a few 0.4 MiB matrices per fold, so with the defaults every fold faults
 //! its pages in again: 3.5 ms of the 10 ms FC cross-validation of a 288 x 22 x 750 subject
 //! went to page faults. [`keep_freed_memory`] makes the allocator keep what it was given.
-//! Peak memory is unchanged (freed blocks are reused, not added); the step loop and the agent
+//! Freed blocks are reused, so the peak barely moves (measured: calibrating a 105.5 MiB Kaya-size
+//! file 120.9 -> 121.3 MiB, `copilot reproduce` 81 -> 81.7 MiB); the step loop and the agent
 //! processes never call it.
 
 /// Blocks up to this size come from the heap instead of their own `mmap` (glibc's maximum).

@@ -382,12 +382,14 @@ pub fn fc_bp_features(trials: &Trials, threads: Threads) -> (Features, Features)
             fc.row(tr, t, row_fc);
         },
     );
+    // `max(1)`: with no channels there are no columns, and `chunks_exact(0)` would panic.
+    let width = (d_fc + d_bp).max(1);
     let split = |lo: usize, d: usize| Features {
         n_rows: both.n_rows,
         n_cols: d,
         data: both
             .data
-            .chunks_exact(d_fc + d_bp)
+            .chunks_exact(width)
             .flat_map(|r| r[lo..lo + d].iter().copied())
             .collect(),
     };
@@ -461,6 +463,14 @@ mod tests {
                 assert!(delta < 0.02 * amp * amp, "{delta}");
             }
         }
+    }
+
+    #[test]
+    fn no_channels_give_empty_feature_sets_not_a_panic() {
+        let tr = trials(100.0, 0, 16, |_, _, _| 0.0);
+        let (f, b) = fc_bp_features(&tr, Threads::new(2).unwrap());
+        assert_eq!((f.n_rows, f.n_cols, f.data.len()), (3, 0, 0));
+        assert_eq!((b.n_rows, b.n_cols, b.data.len()), (3, 0, 0));
     }
 
     #[test]
