@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
-# EEG decoder benchmark: our release decoder and the reference ../shared/peers/eeg_peer.py
-# (NumPy/SciPy/scikit-learn 1.9.1, single-threaded BLAS) on the same trials and folds, in one
-# invocation, for 600 x 19 x 200 (synthetic Kaya-like subject) and 288 x 22 x 750 (synthetic
-# BCI-IV-2a-like subject). Prints per shape the seconds of features, CV and total for both,
-# the ratios peer/ours, and the peak RSS of both processes (/usr/bin/time -v). Ours runs on one
-# thread (the like-for-like figure against the single-threaded peer) and on every core
-# (`copilot calibrate`'s default; the results are bit-identical). Each side runs REPEAT times;
-# per-stage times are the minimum over the runs, peak RSS the maximum.
+# EEG decoder benchmark: our release decoder and the project's scikit-learn reference decoder
+# scripts/peers/eeg_decoder.py (NumPy/SciPy/scikit-learn 1.9.1, single-threaded BLAS) on the
+# same trials and folds, in one invocation, for 600 x 19 x 200 (synthetic Kaya-like subject)
+# and 288 x 22 x 750 (synthetic BCI-IV-2a-like subject). Prints per shape the seconds of
+# features, CV and total for both, the ratios peer/ours, and the peak RSS of both processes
+# (/usr/bin/time -v). Ours runs on one thread (the like-for-like figure against the
+# single-threaded peer) and on every core (`copilot calibrate`'s default; the results are
+# bit-identical). Each side runs REPEAT times; per-stage times are the minimum over the runs,
+# peak RSS the maximum.
 #
 # usage: scripts/bench_eeg.sh [--json PATH] [--repeat N] [--seed S] [--kaya-file FILE.mat]
 #   --kaya-file: also calibrate that Kaya-format recording with `copilot calibrate` and report
 #                its size and our peak RSS (goal: below twice the file's size).
-# env:   COPILOT_VENV (default ~/.cache/copilot/venv), PEERS (default ../shared/peers).
+# env:   COPILOT_VENV (default ~/.cache/copilot/venv), PEERS (default scripts/peers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -25,14 +26,14 @@ while [ $# -gt 0 ]; do
     --repeat) REPEAT="$2"; shift 2 ;;
     --seed) SEED="$2"; shift 2 ;;
     --kaya-file) KAYA_FILE="$2"; shift 2 ;;
-    -h|--help) sed -n 2,13p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
     *) echo "bench_eeg.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
   esac
 done
 
 VENV="${COPILOT_VENV:-$HOME/.cache/copilot/venv}"
-PEERS="${PEERS:-../shared/peers}"
-PEER="$PEERS/eeg_peer.py"
+PEERS="${PEERS:-scripts/peers}"
+PEER="$PEERS/eeg_decoder.py"
 [ -f "$PEER" ] || { echo "bench_eeg.sh: $PEER not found (set PEERS=DIR)" >&2; exit 1; }
 [ -x /usr/bin/time ] || { echo "bench_eeg.sh: /usr/bin/time (GNU time) is needed for peak memory" >&2; exit 1; }
 COPILOT_VENV="$VENV" bash scripts/setup_venv.sh
@@ -107,7 +108,7 @@ import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
 kaya = json.loads(sys.argv[2])
 n = rows[0]["threads_parallel"] if rows else 1
-print("EEG decoder: ours (release; 1 thread, and %d threads) vs eeg_peer.py (sklearn 1.9.1, 1 BLAS thread); seconds, min over runs" % n)
+print("EEG decoder: ours (release; 1 thread, and %d threads) vs eeg_decoder.py (sklearn 1.9.1, 1 BLAS thread); seconds, min over runs" % n)
 print(f"{'shape':>12} {'stage':>9} {'ours-1t':>9} {'ours-%dt' % n:>9} {'peer':>9} {'peer/1t':>8} {'peer/%dt' % n:>8}")
 for r in rows:
     for k, name in (("features_s", "features"), ("cv_s", "CV"), ("total_s", "total")):

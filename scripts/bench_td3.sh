@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # TD3 benchmark: gradient updates per second on one core (batch 256, twin critics, policy delay
-# 2, soft target updates) for our release build and for the PyTorch peer
-# (../shared/peers/td3_peer.py --mode bench --threads 1) in the same invocation, their ratio, and
+# 2, soft target updates) for our release build and for the project's PyTorch reference
+# (scripts/peers/td3_torch.py --mode bench --threads 1) in the same invocation, their ratio, and
 # the time our training takes to reach the quality bar (greedy TD3, 20 worlds x 1000 steps,
 # >= 90% of the oracle's targets, no fail) in both environment variants.
 #
 # usage: scripts/bench_td3.sh [--json PATH] [--updates N] [--peer-updates N] [--seed S] [--no-train]
 #                             [--no-build]  (use the release binaries already in target/)
-# env:   COPILOT_VENV (default ~/.cache/copilot/venv): Python venv for the peer (numpy, torch;
-#        installed there if missing, the CPU wheel first). PEERS (default ../shared/peers).
+# env:   COPILOT_VENV (default ~/.cache/copilot/venv): Python venv for the reference; the pins of
+#        scripts/requirements-td3.txt (numpy, torch) are installed there from the default PyPI
+#        index when missing (torch's Linux wheel pulls its CUDA libraries: several GB, once).
+#        PEERS (default scripts/peers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,24 +28,26 @@ while [ $# -gt 0 ]; do
     --seed) SEED="$2"; shift 2 ;;
     --no-train) TRAIN=0; shift ;;
     --no-build) BUILD=0; shift ;;
-    -h|--help) sed -n 2,11p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,12p "$0"; exit 0 ;;
     *) echo "bench_td3.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
   esac
 done
 
 VENV="${COPILOT_VENV:-$HOME/.cache/copilot/venv}"
-PEERS="${PEERS:-../shared/peers}"
-PEER="$PEERS/td3_peer.py"
+PEERS="${PEERS:-scripts/peers}"
+PEER="$PEERS/td3_torch.py"
 [ -f "$PEER" ] || { echo "bench_td3.sh: $PEER not found (set PEERS=DIR)" >&2; exit 1; }
 
+# The reference's pins, from the default index only; a stamp skips the install next time.
+REQ=scripts/requirements-td3.txt
+STAMP="$VENV/.copilot-requirements-td3"
 if [ ! -x "$VENV/bin/python" ]; then
   python3 -m venv "$VENV"
 fi
-if ! "$VENV/bin/python" -c "import torch, numpy" 2>/dev/null; then
-  echo "installing numpy + torch into $VENV ..." >&2
-  "$VENV/bin/pip" install -q numpy >&2
-  "$VENV/bin/pip" install -q torch --index-url https://download.pytorch.org/whl/cpu >&2 \
-    || "$VENV/bin/pip" install -q torch >&2
+if ! { [ -f "$STAMP" ] && cmp -s "$REQ" "$STAMP" && "$VENV/bin/python" -c "import torch, numpy" 2>/dev/null; }; then
+  echo "installing $REQ into $VENV (torch with its CUDA libraries: several GB) ..." >&2
+  "$VENV/bin/pip" install -q --disable-pip-version-check -r "$REQ" >&2
+  cp "$REQ" "$STAMP"
 fi
 
 if [ "$BUILD" = 1 ]; then
@@ -61,7 +65,7 @@ trap 'rm -rf "$TMP"' EXIT
 echo "ours: $UPDATES updates ..." >&2
 "${PIN[@]}" target/release/examples/bench "$UPDATES" > "$TMP/ours.json"
 echo "peer: $PEER_UPDATES updates ..." >&2
-OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${PIN[@]}" "$VENV/bin/python" "$PEER" \
+OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${PIN[@]}" "$VENV/bin/python" "$PEER" \
   --mode bench --threads 1 --updates "$PEER_UPDATES" > "$TMP/peer.json"
 
 if [ "$TRAIN" = 1 ]; then

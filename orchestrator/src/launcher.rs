@@ -327,7 +327,7 @@ mod tests {
         let cmds = f.commands(&vars);
         assert_eq!(cmds.len(), 4);
         assert_eq!(cmds[0].0, Role::Env);
-        assert_eq!(cmds[0].1[0], "/b/copilot-env");
+        assert_eq!(cmds[0].1[..3], ["/b/copilot", "role", "env"]);
         for (_, argv, _) in &cmds {
             assert!(argv.iter().all(|a| !a.contains('{')), "{argv:?}");
             assert!(argv.windows(2).any(|w| w[0] == "--run" && w[1] == "r1"));

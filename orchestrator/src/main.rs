@@ -41,6 +41,9 @@ enum Command {
     Reproduce(cli::reproduce::ReproduceArgs),
     /// Train TD3 (or the DQN control) and the blocker; evaluate against the oracle.
     Train(cli::train::TrainArgs),
+    /// Run one role process (env, human, td3, blocker), as its own binary would; the default
+    /// launch files start the roles this way.
+    Role(cli::role::RoleArgs),
 }
 
 fn main() -> Result<()> {
@@ -70,5 +73,6 @@ fn main() -> Result<()> {
             cli::reproduce::run(a)
         }
         Command::Train(a) => cli::train::run(a),
+        Command::Role(a) => cli::role::run(a),
     }
 }

@@ -133,35 +133,20 @@ impl RoleCommand {
     }
 }
 
-/// The shipped role binaries, looked up beside the running executable (`target/<profile>/`).
+/// The shipped roles, started as `copilot role <name>` from the `copilot` beside the running
+/// executable (`target/<profile>/`): one build of `copilot` runs every process.
 pub fn default_commands(bin_dir: &std::path::Path, env: &str) -> BTreeMap<Role, RoleCommand> {
-    let b = |n: &str| bin_dir.join(n);
+    let copilot = bin_dir.join("copilot");
+    let role = |name: &str, extra: &[&str]| {
+        let mut args = vec!["role", name, "--run", "{run}", "--seed", "{seed}"];
+        args.extend_from_slice(extra);
+        RoleCommand::new(copilot.clone(), &args)
+    };
     let mut m = BTreeMap::new();
-    m.insert(
-        Role::Env,
-        RoleCommand::new(
-            b("copilot-env"),
-            &["--run", "{run}", "--seed", "{seed}", "--env", env],
-        ),
-    );
-    m.insert(
-        Role::Human,
-        RoleCommand::new(b("copilot-human"), &["--run", "{run}", "--seed", "{seed}"]),
-    );
-    m.insert(
-        Role::Td3,
-        RoleCommand::new(
-            b("copilot-td3"),
-            &["--run", "{run}", "--seed", "{seed}", "--policy", "oracle"],
-        ),
-    );
-    m.insert(
-        Role::Blocker,
-        RoleCommand::new(
-            b("copilot-blocker"),
-            &["--run", "{run}", "--seed", "{seed}"],
-        ),
-    );
+    m.insert(Role::Env, role("env", &["--env", env]));
+    m.insert(Role::Human, role("human", &[]));
+    m.insert(Role::Td3, role("td3", &["--policy", "oracle"]));
+    m.insert(Role::Blocker, role("blocker", &[]));
     m
 }
 

@@ -5,6 +5,7 @@
 
 pub mod config;
 pub mod net;
+pub mod process;
 pub mod train;
 pub mod verify;
 pub mod weights;

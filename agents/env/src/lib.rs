@@ -6,6 +6,7 @@
 pub mod config;
 pub mod grid;
 pub mod policies;
+pub mod process;
 
 pub use config::{EnvConfig, EnvVariant};
 pub use grid::{GridEnv, StepInfo};

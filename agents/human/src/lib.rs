@@ -9,6 +9,7 @@ pub mod io;
 pub mod lda;
 pub mod parallel;
 pub mod peer;
+pub mod process;
 pub mod replay;
 pub mod scripted;
 pub mod synthetic;

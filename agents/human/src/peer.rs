@@ -1,4 +1,4 @@
-//! The exchange format of the reference decoder `../shared/peers/eeg_peer.py --input DIR`, so
+//! The exchange format of the reference decoder `scripts/peers/eeg_decoder.py --input DIR`, so
 //! the peer sees exactly our trials and folds (cross-check tests and `scripts/bench_eeg.sh`):
 //!
 //! ```text

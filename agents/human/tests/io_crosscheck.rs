@@ -274,12 +274,11 @@ fn gdf_reader_matches_mne() {
 }
 
 fn s001() -> PathBuf {
-    let d = std::env::var("COPILOT_EEGMMIDB")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| repo().join("../shared/data/eegmmidb/S001"));
+    // In the tree (tests/data/eegmmidb/S001, ODC-By; see its README): a fresh clone has it.
+    let d = repo().join("tests/data/eegmmidb/S001");
     assert!(
         d.join("SHA256SUMS").exists(),
-        "{}: EEGMMIDB S001 not found; the repository expects shared/ beside it (or set COPILOT_EEGMMIDB)",
+        "{}: EEGMMIDB S001 not found; it is tracked in the repository (git checkout tests/data)",
         d.display()
     );
     d

@@ -1,4 +1,4 @@
-//! Numerical cross-check against the reference decoder `../shared/peers/eeg_peer.py`
+//! Numerical cross-check against the project's reference decoder `scripts/peers/eeg_decoder.py`
 //! (scikit-learn 1.9.1): same trials, same folds; features to 1e-9 relative, posteriors to
 //! 1e-6 max abs, decoded labels equal on every trial.
 //!
@@ -54,10 +54,10 @@ fn python() -> Option<PathBuf> {
 }
 
 fn peer_script() -> PathBuf {
-    let p = repo_root().join("../shared/peers/eeg_peer.py");
+    let p = repo_root().join("scripts/peers/eeg_decoder.py");
     assert!(
         p.exists(),
-        "{} not found: the cross-check needs the shared peers beside the repository",
+        "{} not found: the reference decoder is tracked in the repository (git checkout scripts/peers)",
         p.display()
     );
     p

@@ -1,5 +1,5 @@
 //! Gradient updates per second of our TD3 (batch 256, twin critics, policy delay 2, soft target
-//! updates) on one thread, measured as `../shared/peers/td3_peer.py --mode bench` does; prints
+//! updates) on one thread, measured as `scripts/peers/td3_torch.py --mode bench` does; prints
 //! one JSON line. Used by scripts/bench_td3.sh.
 //!
 //! cargo run --release -p copilot-td3 --example bench -- [UPDATES] [key=value ...]

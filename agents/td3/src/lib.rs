@@ -6,6 +6,7 @@ pub mod config;
 pub mod dqn;
 pub mod eval;
 pub mod policy;
+pub mod process;
 pub mod replay;
 pub mod td3;
 pub mod training;

@@ -8,6 +8,7 @@ pub mod output;
 pub mod replay;
 pub mod report;
 pub mod reproduce;
+pub mod role;
 pub mod run;
 pub mod swap;
 pub mod train;

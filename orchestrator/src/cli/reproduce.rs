@@ -113,7 +113,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
             path: p.clone(),
         }],
         (kind, None) => bail!(
-            "--dataset {:?} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path ../shared/data/eegmmidb/S001)",
+            "--dataset {:?} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path tests/data/eegmmidb/S001)",
             kind
         ),
     };

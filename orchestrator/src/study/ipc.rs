@@ -32,7 +32,7 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 /// What the report says about this runtime.
-pub const DESCRIPTION: &str = "every run is one lockstep `copilot run` (the orchestrator's step loop) with four role processes (copilot-env, copilot-human, copilot-td3, copilot-blocker) started from a launch file naming the same artifacts and seeds as the in-process agents";
+pub const DESCRIPTION: &str = "every run is one lockstep `copilot run` (the orchestrator's step loop) with four role processes (`copilot role env|human|td3|blocker`) started from a launch file naming the same artifacts and seeds as the in-process agents";
 
 /// The processes of one run besides the orchestrator.
 pub const ROLE_PROCESSES: u32 = 4;
@@ -128,9 +128,13 @@ fn utf8(p: &Path) -> Result<String, StudyError> {
     })
 }
 
-fn role(bin: &str, extra: &[String]) -> RoleToml {
+/// One role started as `copilot role <name>`: the `copilot` that runs the study has every role
+/// in it, so the study needs no other build.
+fn role(name: &str, extra: &[String]) -> RoleToml {
     let mut command = vec![
-        format!("{{bin_dir}}/{bin}"),
+        "{bin_dir}/copilot".into(),
+        "role".into(),
+        name.into(),
         "--run".into(),
         "{run}".into(),
         "--seed".into(),
@@ -188,7 +192,7 @@ impl IpcRunner {
     ) -> Result<String, StudyError> {
         let s = |v: &str| v.to_string();
         let mut roles = BTreeMap::new();
-        roles.insert("env", role("copilot-env", &[s("--env"), s("{env}")]));
+        roles.insert("env", role("env", &[s("--env"), s("{env}")]));
         let human = match &subj.human {
             HumanSpec::Scripted { acc_fc, acc_bp } => vec![
                 s("--mode"),
@@ -206,7 +210,7 @@ impl IpcRunner {
                 utf8(&self.calibration_file(subj)?)?,
             ],
         };
-        roles.insert("human", role("copilot-human", &human));
+        roles.insert("human", role("human", &human));
         let weights = |what: &str| -> Result<String, StudyError> {
             let files = machine.machine_files.as_ref().ok_or_else(|| {
                 StudyError::Unavailable(format!(
@@ -224,7 +228,7 @@ impl IpcRunner {
                 vec![s("--policy"), s("dqn"), s("--weights"), weights("DQN")?]
             }
         };
-        roles.insert("td3", role("copilot-td3", &td3));
+        roles.insert("td3", role("td3", &td3));
         let blocker = match &machine.blocker {
             BlockerSpec::Wall => vec![s("--model"), s("wall")],
             BlockerSpec::Net { .. } => {
@@ -241,7 +245,7 @@ impl IpcRunner {
                 ]
             }
         };
-        roles.insert("blocker", role("copilot-blocker", &blocker));
+        roles.insert("blocker", role("blocker", &blocker));
         toml::to_string(&LaunchToml { roles })
             .map_err(|e| StudyError::Internal(format!("writing a launch file: {e}")))
     }
@@ -440,7 +444,10 @@ mod tests {
         assert_eq!(human[i + 1].parse::<f64>().unwrap(), acc_fc);
         assert!(f.roles["td3"].command.contains(&"oracle".to_string()));
         assert!(f.roles["blocker"].command.contains(&"wall".to_string()));
-        assert_eq!(f.roles["env"].command[0], "{bin_dir}/copilot-env");
+        assert_eq!(
+            f.roles["env"].command[..3],
+            ["{bin_dir}/copilot", "role", "env"]
+        );
 
         // Trained agents: the files of the run's environment variant.
         let mut m = MachineSide::stand_ins();

@@ -241,8 +241,28 @@ fn recording_files(kind: RealDataset, path: &Path) -> Result<Vec<PathBuf>, Study
             path.display()
         )));
     }
-    if kind == RealDataset::Eegmmidb || path.is_file() {
-        // EEGMMIDB: the directory of one subject's EDF runs is one subject.
+    if kind == RealDataset::Eegmmidb {
+        // EEGMMIDB: the directory of one subject's EDF runs is one subject; a directory of such
+        // directories (PhysioNet's S001..S109 layout) is one subject per folder.
+        use copilot_human::io::eegmmidb;
+        if path.is_file() || eegmmidb::run_file(path, 4).is_ok() {
+            return Ok(vec![path.to_path_buf()]);
+        }
+        let mut v: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| StudyError::Unavailable(format!("{}: {e}", path.display())))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|d| d.is_dir() && eegmmidb::run_file(d, 4).is_ok())
+            .collect();
+        v.sort();
+        if v.is_empty() {
+            return Err(StudyError::Unavailable(format!(
+                "--path {}: no EEGMMIDB subject here: give a subject folder with its SxxxR04.edf .. R14.edf runs (e.g. tests/data/eegmmidb/S001) or a folder of such subject folders",
+                path.display()
+            )));
+        }
+        return Ok(v);
+    }
+    if path.is_file() {
         return Ok(vec![path.to_path_buf()]);
     }
     let ext = match kind {

@@ -1,0 +1,85 @@
+//! `copilot-td3`: the process in the TD3 role. Answers every observation with an action and
+//! its proto-action.
+//!
+//! The `copilot-td3` binary and `copilot role td3` (what the default launch files start, so one
+//! build of `copilot` runs every process) both call [`main`].
+
+use crate::{DqnPolicy, DqnWeights, Td3Policy, Td3Weights};
+use anyhow::Context;
+use anyhow::Result;
+use clap::{Parser, ValueEnum};
+use copilot_env::{OraclePolicy, RandomPolicy};
+use copilot_shared::agent::MachineAgent;
+use copilot_shared::frames::{ObservationFrame, Role, Td3Frame};
+use copilot_shared::ipc::{self, RoleArgs};
+use copilot_shared::seed;
+use copilot_shared::services;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Policy {
+    /// Shortest path to the visible target.
+    Oracle,
+    /// Uniformly random moves (seeded).
+    Random,
+    /// A trained TD3 actor from a weights artifact (`--weights FILE`).
+    Weights,
+    /// The Double-DQN control from a weights artifact (`--weights FILE`).
+    Dqn,
+}
+
+#[derive(Parser)]
+#[command(
+    name = "copilot-td3",
+    version,
+    about = "The TD3-role agent process of a copilot run"
+)]
+pub struct Args {
+    #[command(flatten)]
+    role: RoleArgs,
+    #[arg(long, value_enum, default_value_t = Policy::Oracle)]
+    policy: Policy,
+    /// The weights artifact for --policy weights|dqn.
+    #[arg(long)]
+    weights: Option<std::path::PathBuf>,
+}
+
+/// Runs the process with arguments already parsed (`copilot role td3` and the `copilot-td3`
+/// binary both end here).
+pub fn run(a: Args) -> Result<()> {
+    ipc::init_role_process();
+    let run_id = a.role.run.run_id();
+    let mut agent: Box<dyn MachineAgent> = match a.policy {
+        Policy::Oracle => Box::new(OraclePolicy),
+        Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.role.seed, "td3"))),
+        Policy::Weights | Policy::Dqn => {
+            let path = a
+                .weights
+                .as_ref()
+                .context("--policy weights|dqn needs --weights FILE (from `copilot train`)")?;
+            let what = || format!("loading the weights artifact {}", path.display());
+            if matches!(a.policy, Policy::Weights) {
+                Box::new(Td3Policy::new(Td3Weights::load(path).with_context(what)?))
+            } else {
+                Box::new(DqnPolicy::new(DqnWeights::load(path).with_context(what)?))
+            }
+        }
+    };
+    tracing::info!(policy = agent.name(), "TD3 role");
+    ipc::serve::serve::<ObservationFrame, Td3Frame>(
+        &a.role.run,
+        Role::Td3,
+        &services::OBSERVATION,
+        &services::TD3,
+        a.role.wait,
+        |f| {
+            let o = f.observation(run_id).map_err(|e| e.to_string())?;
+            Ok(Td3Frame::new(run_id, f.header.step, &agent.act(&o)))
+        },
+    )?;
+    Ok(())
+}
+
+/// The process's entry point: parses the command line of `copilot-td3`.
+pub fn main() -> Result<()> {
+    run(Args::parse())
+}
