@@ -16,5 +16,6 @@ fi
 
 # Two cores: keep the build and the test runner from oversubscribing the machine.
 export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
-cargo build --workspace --bins
-cargo test --workspace -- --test-threads="${COPILOT_TEST_THREADS:-2}"
+# The workspace's default members: everything but the fuzz targets (scripts/fuzz.sh runs those).
+cargo build --bins
+cargo test -- --test-threads="${COPILOT_TEST_THREADS:-2}"

@@ -5,6 +5,13 @@ use copilot_human::io::edf_writer::{self, EdfSignal};
 use copilot_human::io::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
 use copilot_human::io::mat5_writer::{self, MatValue};
 use copilot_human::Trials;
+use copilot_orchestrator::recorder::{
+    EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
+};
+use copilot_orchestrator::{decide, Metrics, Scheme, StepInputs, StepRecord, TreeConfig};
+use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
+use copilot_shared::frames::Role;
+use copilot_shared::geometry::Move;
 use std::path::Path;
 
 fn gdf(v1: bool, eval: bool) -> Vec<u8> {
@@ -109,6 +116,10 @@ fn kaya(compress: bool) -> Vec<u8> {
 }
 
 fn edf() -> Vec<u8> {
+    edf_with(&[(0.0, "T0"), (1.0, "T1"), (2.0, "T2")])
+}
+
+fn edf_with(annotations: &[(f64, &str)]) -> Vec<u8> {
     let signals: Vec<EdfSignal> = ["C3..", "Cz.."]
         .iter()
         .enumerate()
@@ -122,12 +133,145 @@ fn edf() -> Vec<u8> {
             samples: (0..8 * 4).map(|s| (c * 100 + s) as i16).collect(),
         })
         .collect();
-    let ann = [(0.0, "T0"), (1.0, "T1"), (2.0, "T2")].map(|(onset, t)| Annotation {
-        onset,
-        duration: Some(1.0),
-        text: t.into(),
+    let ann: Vec<Annotation> = annotations
+        .iter()
+        .map(|&(onset, t)| Annotation {
+            onset,
+            duration: Some(1.0),
+            text: t.into(),
+        })
+        .collect();
+    let mut bytes = edf_writer::write(8, &signals, &ann);
+    // The writer signs every onset "+": a negative one comes out "+-0.5", which EDF+ spells
+    // "-0.5" (here "-00.5", the same length).
+    while let Some(i) = bytes.windows(2).position(|w| w == b"+-") {
+        bytes[i..i + 2].copy_from_slice(b"-0");
+    }
+    bytes
+}
+
+/// A run file written by the recorder: `steps` steps of the grid (the human answering every
+/// other step, the blocker missing its deadline every fifth), events, and, when `finish`, the
+/// summary (else the file is left as an unfinished run's `.partial`).
+fn run_file(dir: &Path, mode: RunMode, steps: u64, finish: bool) -> Vec<u8> {
+    use copilot_env::{EnvConfig, EnvVariant, GridEnv, OraclePolicy};
+    let env_cfg = EnvConfig::new(EnvVariant::Visible);
+    let header = RunHeader {
+        run: "seed".into(),
+        scheme: Scheme::CoNb,
+        env: env_cfg.clone(),
+        steps,
+        seed: 3,
+        subject: 1,
+        tree: TreeConfig::default(),
+        mode,
+        wait: "event".into(),
+        commands: vec![("env".into(), vec!["copilot-env".into(), "--seed".into()])],
+        started_unix_ms: 1_700_000_000_000,
+    };
+    let path = dir.join("seed.run");
+    let Ok(mut rec) = Recorder::create(&path, header) else {
+        return Vec::new();
+    };
+    let Ok(mut env) = GridEnv::new(env_cfg, 3) else {
+        return Vec::new();
+    };
+    let mut metrics = Metrics::default();
+    for step in 0..steps {
+        let state = env.full_state();
+        let oracle = OraclePolicy::decide(&state.obs);
+        let human = (step % 2 == 0).then_some(HumanOutput {
+            a_fc: oracle,
+            a_bp: Move::Up,
+            p_fc: [0.7, 0.1, 0.1, 0.1],
+            p_bp: [0.25; 4],
+            gives_input: state.invisible.is_some(),
+            intent: oracle,
+        });
+        let blocker = (step % 5 != 4).then(BlockerOutput::none);
+        let inputs = StepInputs {
+            human,
+            td3: Some(MachineOutput {
+                action: oracle,
+                proto: [0.1, 0.2, 0.3, 0.4],
+            }),
+            blocker,
+        };
+        let decision = decide(Scheme::CoNb, &TreeConfig::default(), &inputs);
+        let info = env.step_action(decision.executed);
+        metrics.add(&decision, &info);
+        let t = 1_000_000 * (step + 1);
+        let row = StepRow {
+            record: StepRecord {
+                step,
+                state,
+                inputs,
+                decision,
+                info,
+            },
+            times: StepTimes {
+                state_sent: t,
+                state_in: t + 10,
+                agent_recv: [t + 20; 3],
+                agent_sent: [t + 500; 3],
+                agent_input_sent: [t; 3],
+                agent_in: [t + 510; 3],
+                decide_ns: 300,
+                action_sent: t + 900,
+                env_recv: t + 910,
+                next_state_sent: t + 990,
+                scheduled: if matches!(mode, RunMode::Lockstep) {
+                    0
+                } else {
+                    t
+                },
+            },
+            missed: if blocker.is_none() { 0b100 } else { 0 },
+            malformed: 0,
+        };
+        if rec.step(row).is_err() {
+            return Vec::new();
+        }
+        if blocker.is_none() {
+            let _ = rec.event(RunEvent {
+                t_ns: t + 2_000,
+                step,
+                role: Some(Role::Blocker),
+                kind: EventKind::DeadlineMiss,
+                detail: "no answer within 1 ms".into(),
+            });
+        }
+    }
+    let _ = rec.event(RunEvent {
+        t_ns: 1_000_000 * (steps + 1),
+        step: steps,
+        role: None,
+        kind: EventKind::Finished,
+        detail: String::new(),
     });
-    edf_writer::write(8, &signals, &ann)
+    let out = if finish {
+        rec.finish(RunSummary {
+            steps_run: steps,
+            metrics,
+            misses: [0, 0, steps / 5],
+            malformed: [0; 3],
+            late: [0; 3],
+            interrupted: false,
+            degraded_steps: steps / 5,
+            lost_steps: 0,
+            duplicated_steps: 0,
+            restarts: [0; 4],
+        })
+    } else {
+        rec.abandon()
+    };
+    let bytes = out
+        .ok()
+        .and_then(|p| std::fs::read(&p).ok())
+        .unwrap_or_default();
+    let _ = std::fs::remove_file(dir.join("seed.run"));
+    let _ = std::fs::remove_file(dir.join("seed.run.partial"));
+    bytes
 }
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) {
@@ -156,6 +300,12 @@ fn main() {
     write(&c.join("mat_kaya"), "kaya_z.mat", &kaya(true));
     write(&c.join("mat_kaya"), "classlabel.mat", &labels);
     write(&c.join("edf"), "run.edf", &edf());
+    write(&c.join("eegmmidb"), "run.edf", &edf());
+    write(
+        &c.join("eegmmidb"),
+        "run_negative_onset.edf",
+        &edf_with(&[(-0.5, "T1"), (2.0, "T2")]),
+    );
     let t = Trials {
         fs: 5.0,
         channels: vec!["C3".into(), "C4".into()],
@@ -165,4 +315,50 @@ fn main() {
     };
     let art = copilot_shared::artifact::encode(*b"TRLS", 1, &t).unwrap_or_default();
     write(&c.join("artifact"), "trials.bin", &art);
+    let tmp = root.join("target").join("make_seeds");
+    let _ = std::fs::create_dir_all(&tmp);
+    let r = c.join("runfile");
+    write(
+        &r,
+        "lockstep.run",
+        &run_file(&tmp, RunMode::Lockstep, 40, true),
+    );
+    let paced = RunMode::Paced {
+        rate_hz: 1000.0,
+        deadlines_ns: [800_000; 3],
+    };
+    write(&r, "paced_partial.run", &run_file(&tmp, paced, 12, false));
+    check_seeds(&c);
+}
+
+/// The new targets' seeds must be valid inputs, or the fuzzer starts from rejections.
+fn check_seeds(corpus: &Path) {
+    use copilot_human::io::eegmmidb;
+    use copilot_orchestrator::recorder;
+    let read = |t: &str, n: &str| {
+        std::fs::read(corpus.join(t).join(n)).unwrap_or_else(|e| panic!("{t}/{n}: {e}"))
+    };
+    for n in ["run.edf", "run_negative_onset.edf"] {
+        let opts = eegmmidb::Options {
+            window: copilot_human::io::Window {
+                offset_s: 0.0,
+                length_s: 1.0,
+            },
+            channels: None,
+        };
+        let t = eegmmidb::run_from_bytes(&read("eegmmidb", n), false, &opts, Path::new(n))
+            .unwrap_or_else(|e| panic!("eegmmidb seed {n}: {e}"));
+        assert!(t.n_trials() > 0, "eegmmidb seed {n}: no trials");
+    }
+    for (n, finished) in [("lockstep.run", true), ("paced_partial.run", false)] {
+        let f = recorder::read_all_from_bytes(read("runfile", n), Path::new(n))
+            .unwrap_or_else(|e| panic!("runfile seed {n}: {e}"));
+        assert!(
+            !f.steps.is_empty() && f.damaged.is_none() && f.summary.is_some() == finished,
+            "runfile seed {n}: {} steps, damaged {:?}, summary {:?}",
+            f.steps.len(),
+            f.damaged,
+            f.summary.is_some()
+        );
+    }
 }

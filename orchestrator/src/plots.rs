@@ -1,10 +1,10 @@
 //! The study's figures, drawn with plotters to PNG and SVG from plain data (no study types), so
 //! any command can reuse them.
 //!
-//! Every figure is written twice from the same drawing code: an SVG (rendered to a string and
-//! written atomically) and a PNG (rendered to a temporary sibling and renamed into place).
-//! Text needs a system sans-serif font (plotters' `ttf` feature, via fontconfig); on a bare
-//! Debian install `apt-get install -y fonts-dejavu-core`.
+//! Every figure is written twice from the same drawing code: an SVG (rendered to a string) and a
+//! PNG (rendered to an RGB buffer and encoded with `png`), each written atomically. Text uses
+//! DejaVu Sans embedded in the binary (`orchestrator/assets/`, its licence beside it), so figures
+//! look the same on every machine and need no system font.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -13,9 +13,7 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum PlotError {
-    #[error(
-        "drawing {what}: {detail} (if this mentions fonts: apt-get install -y fonts-dejavu-core)"
-    )]
+    #[error("drawing {what}: {detail}")]
     Draw { what: String, detail: String },
     #[error("writing {path}: {detail}")]
     Write { path: PathBuf, detail: String },
@@ -37,8 +35,47 @@ pub trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> R;
 }
 
+/// The embedded font of every figure's text (DejaVu Sans; licence in `assets/`).
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Register the embedded font as "sans-serif" once per process (plotters looks fonts up by name).
+fn register_font() -> Result<(), PlotError> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(PlotError::Draw {
+            what: "the embedded font".into(),
+            detail: "DejaVuSans.ttf does not parse as a font".into(),
+        })
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
+    copilot_shared::artifact::write_atomic(path, bytes).map_err(|e| PlotError::Write {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })
+}
+
+/// An RGB8 image as PNG bytes.
+fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, png::EncodingError> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header()?;
+    w.write_image_data(rgb)?;
+    w.finish()?;
+    Ok(out)
+}
+
 /// Write `fig` as `<base>.png` and `<base>.svg`; returns both paths.
 pub fn save<F: Figure>(fig: &F, base: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    register_font()?;
     let svg_path = base.with_extension("svg");
     let png_path = base.with_extension("png");
     let size = fig.size();
@@ -48,31 +85,22 @@ pub fn save<F: Figure>(fig: &F, base: &Path) -> Result<Vec<PathBuf>, PlotError> 
         fig.draw(&root)?;
         root.present().map_err(de(fig.name()))?;
     }
-    copilot_shared::artifact::write_atomic(&svg_path, svg.as_bytes()).map_err(|e| {
-        PlotError::Write {
-            path: svg_path.clone(),
-            detail: e.to_string(),
-        }
-    })?;
-    let dir = png_path.parent().unwrap_or(Path::new("."));
-    let stem = png_path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{stem}.tmp-{}.png", std::process::id()));
-    let drawn = (|| {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+    write(&svg_path, svg.as_bytes())?;
+    let pixels = (size.0 as usize)
+        .checked_mul(size.1 as usize)
+        .and_then(|n| n.checked_mul(3))
+        .ok_or_else(|| PlotError::Draw {
+            what: fig.name().to_string(),
+            detail: format!("a {}x{} image is too large", size.0, size.1),
+        })?;
+    let mut rgb = vec![0u8; pixels];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         fig.draw(&root)?;
-        root.present().map_err(de(fig.name()))
-    })();
-    if let Err(e) = drawn {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
+        root.present().map_err(de(fig.name()))?;
     }
-    std::fs::rename(&tmp, &png_path).map_err(|e| PlotError::Write {
-        path: png_path.clone(),
-        detail: e.to_string(),
-    })?;
+    let png = encode_png(&rgb, size).map_err(de(fig.name()))?;
+    write(&png_path, &png)?;
     Ok(vec![png_path, svg_path])
 }
 
@@ -583,5 +611,30 @@ mod tests {
         // No temporary files left.
         let n = std::fs::read_dir(dir.path()).unwrap().count();
         assert_eq!(n, 6);
+    }
+
+    #[test]
+    fn embedded_font_renders_text_in_png() {
+        register_font().unwrap();
+        let size = (120u32, 40u32);
+        let mut rgb = vec![0u8; 120 * 40 * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+            root.fill(&WHITE).unwrap();
+            root.draw_text(
+                "Fails 12",
+                &("sans-serif", 20).into_text_style(&root),
+                (4, 8),
+            )
+            .unwrap();
+            root.present().unwrap();
+        }
+        let inked = rgb.chunks_exact(3).filter(|p| p[0] < 128).count();
+        assert!(
+            inked > 50,
+            "only {inked} dark pixels: the text was not drawn"
+        );
+        let png = encode_png(&rgb, size).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
     }
 }

@@ -370,10 +370,11 @@ impl Recorder {
     }
 }
 
-/// Reads a run file chunk by chunk.
+/// Reads a run file chunk by chunk (from disk, [`RunReader::open`], or from memory,
+/// [`RunReader::from_bytes`]).
 pub struct RunReader {
     path: PathBuf,
-    r: BufReader<File>,
+    r: Box<dyn Read + Send>,
     chunk: std::vec::IntoIter<Entry>,
     /// Set when the file ends inside a chunk or a chunk fails its checksum.
     pub damaged: Option<String>,
@@ -396,7 +397,20 @@ impl RunReader {
             }
         };
         let f = File::open(&path).map_err(|e| io_err(&path, "opening the run file", e))?;
-        let mut r = BufReader::new(f);
+        RunReader::start(Box::new(BufReader::new(f)), path)
+    }
+
+    /// Reads a run file held in memory (the fuzz target `runfile`, tests); `src` names it in
+    /// errors. Same checks as [`RunReader::open`].
+    pub fn from_bytes(bytes: Vec<u8>, src: &Path) -> Result<(RunHeader, RunReader), RecorderError> {
+        RunReader::start(Box::new(std::io::Cursor::new(bytes)), src.to_path_buf())
+    }
+
+    /// Checks the file header and reads the run header from the first chunk.
+    fn start(
+        mut r: Box<dyn Read + Send>,
+        path: PathBuf,
+    ) -> Result<(RunHeader, RunReader), RecorderError> {
         let mut head = [0u8; 16];
         r.read_exact(&mut head)
             .map_err(|e| io_err(&path, "reading the file header", e))?;
@@ -449,16 +463,27 @@ impl RunReader {
             self.damaged = Some(format!("chunk length {len} is implausible"));
             return None;
         }
-        let mut payload = vec![0u8; len as usize];
-        if let Err(e) = self.r.read_exact(&mut payload) {
-            self.damaged = Some(format!("truncated chunk ({len} bytes expected): {e}"));
+        // Read what is there rather than allocate the claimed length up front: a corrupt
+        // length in a short file then costs the file's size, not 256 MiB.
+        let mut payload = Vec::with_capacity((len as usize).min(1 << 20));
+        if let Err(e) = (&mut self.r).take(len as u64).read_to_end(&mut payload) {
+            self.damaged = Some(format!("chunk ({len} bytes) cannot be read: {e}"));
+            return None;
+        }
+        if payload.len() != len as usize {
+            self.damaged = Some(format!(
+                "truncated chunk: {len} bytes expected, the file ends after {}",
+                payload.len()
+            ));
             return None;
         }
         if crc32fast::hash(&payload) != crc {
             self.damaged = Some("chunk checksum mismatch".into());
             return None;
         }
-        match bincode::serde::decode_from_slice::<Vec<Entry>, _>(&payload, cfg()) {
+        // A chunk whose checksum matches can still claim a string of 2^60 bytes: decode with
+        // the artifact reader's allocation limit (16x the payload).
+        match copilot_shared::artifact::decode_payload::<Vec<Entry>>(&payload) {
             Ok((v, _)) => Some(v),
             Err(e) => {
                 self.damaged = Some(format!("chunk does not decode: {e}"));
@@ -494,7 +519,15 @@ pub struct RunFile {
 }
 
 pub fn read_all(path: &Path) -> Result<RunFile, RecorderError> {
-    let (header, mut reader) = RunReader::open(path)?;
+    collect(RunReader::open(path)?)
+}
+
+/// [`read_all`] of a run file held in memory; `src` names it in errors.
+pub fn read_all_from_bytes(bytes: Vec<u8>, src: &Path) -> Result<RunFile, RecorderError> {
+    collect(RunReader::from_bytes(bytes, src)?)
+}
+
+fn collect((header, mut reader): (RunHeader, RunReader)) -> Result<RunFile, RecorderError> {
     let mut f = RunFile {
         header,
         steps: Vec::new(),
@@ -648,5 +681,122 @@ mod tests {
             e.contains("version 1") && e.contains("record the run again"),
             "{e}"
         );
+    }
+
+    /// A small finished run file (3 chunks: header, 1024 + 1 steps and an event, summary).
+    fn small_run(dir: &Path) -> Vec<u8> {
+        let path = dir.join("s.run");
+        let mut rec = Recorder::create(&path, header()).unwrap();
+        for r in rows(CHUNK_ENTRIES as u64 + 1) {
+            rec.step(r).unwrap();
+        }
+        rec.event(RunEvent {
+            t_ns: 1,
+            step: 2,
+            role: Some(Role::Human),
+            kind: EventKind::Died,
+            detail: "signal 9".into(),
+        })
+        .unwrap();
+        let summary = RunSummary {
+            steps_run: CHUNK_ENTRIES as u64 + 1,
+            metrics: Metrics::default(),
+            misses: [0; 3],
+            malformed: [0; 3],
+            late: [0; 3],
+            interrupted: false,
+            degraded_steps: 0,
+            lost_steps: 0,
+            duplicated_steps: 0,
+            restarts: [0; 4],
+        };
+        std::fs::read(rec.finish(summary).unwrap()).unwrap()
+    }
+
+    /// The file header and one chunk framing `payload` with a correct checksum.
+    fn framed(payload: &[u8]) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(&MAGIC);
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes());
+        b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        b.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+        b.extend_from_slice(payload);
+        b
+    }
+
+    #[test]
+    fn from_bytes_reads_what_the_file_reader_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        let bytes = small_run(dir.path());
+        let on_disk = read_all(&dir.path().join("s.run")).unwrap();
+        let in_memory = read_all_from_bytes(bytes.clone(), Path::new("mem.run")).unwrap();
+        assert_eq!(in_memory, on_disk);
+        assert_eq!(in_memory.steps.len(), CHUNK_ENTRIES + 1);
+        let e = RunReader::from_bytes(bytes[..10].to_vec(), Path::new("mem.run"))
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("mem.run"), "{e}");
+    }
+
+    #[test]
+    fn runfile_huge_string_claim_in_a_valid_chunk_is_refused() {
+        // Regression: a chunk whose CRC matches but whose payload claims a string of 2^40
+        // bytes made bincode (no limit) try to allocate it: an abort, not an error.
+        // Vec<Entry> of length 1, variant 0 (Header), `run` of length 2^40 (varint 0xfd + u64).
+        let mut payload = vec![1u8, 0u8, 0xfd];
+        payload.extend_from_slice(&(1u64 << 40).to_le_bytes());
+        payload.extend_from_slice(b"abc");
+        let e = RunReader::from_bytes(framed(&payload), Path::new("x.run"))
+            .err()
+            .unwrap();
+        assert!(
+            matches!(&e, RecorderError::NoHeader { detail, .. } if detail.contains("does not decode")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn runfile_chunk_length_beyond_the_file_is_not_allocated() {
+        // A 24-byte file whose chunk claims 256 MiB: reported as truncated (the reader used to
+        // allocate the claimed length before reading).
+        let mut b = framed(&[]);
+        b[16..20].copy_from_slice(&MAX_CHUNK.to_le_bytes());
+        let e = RunReader::from_bytes(b, Path::new("x.run")).err().unwrap();
+        assert!(
+            e.to_string()
+                .contains("truncated chunk: 268435456 bytes expected, the file ends after 0"),
+            "{e}"
+        );
+    }
+
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            cases: std::env::var("PROPTEST_CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(64),
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn runfile_mutations_never_panic(
+            flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 0..8),
+            cut in any::<usize>(),
+            payload in proptest::collection::vec(any::<u8>(), 0..256),
+        ) {
+            // Whole files (checksums then mostly fail) and arbitrary payloads in valid chunks
+            // (the bincode decoder itself sees the bytes).
+            static RUN: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+            let mut bytes = RUN
+                .get_or_init(|| small_run(tempfile::tempdir().unwrap().path()))
+                .clone();
+            for &(i, b) in &flips {
+                let n = bytes.len();
+                bytes[i % n] = b;
+            }
+            bytes.truncate(cut % (bytes.len() + 1));
+            let _ = read_all_from_bytes(bytes, Path::new("p.run"));
+            let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
+        }
     }
 }

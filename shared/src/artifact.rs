@@ -96,7 +96,11 @@ fn kind_str(k: &[u8]) -> String {
 /// checksum still matches could demand gigabytes (found by cargo-fuzz, target `artifact`). A
 /// limit on what one decode may claim, 16x the payload (in-memory sizes exceed the varint
 /// encoding by at most 8x), refuses such claims before allocating.
-fn decode_payload<T: DeserializeOwned>(
+///
+/// Every reader of bincode 2 (standard config) data from a file goes through this: the
+/// artifact envelope here and the run file's chunks (`copilot_orchestrator::recorder`).
+/// Returns the value and the number of payload bytes it used.
+pub fn decode_payload<T: DeserializeOwned>(
     payload: &[u8],
 ) -> Result<(T, usize), bincode::error::DecodeError> {
     use bincode::serde::decode_from_slice;
@@ -294,6 +298,29 @@ mod tests {
         let e = r(&bad);
         assert!(matches!(e, ArtifactError::Checksum { .. }));
         assert!(e.to_string().contains("demo.bin"));
+    }
+
+    #[test]
+    fn weights_whose_dimensions_overflow_are_a_decode_error() {
+        // Regression: `Mlp`'s checked deserialisation (the TD3, DQN and blocker weight
+        // payloads) computed `inputs * outputs` of the stored layer unchecked: 2^32 x 2^32
+        // overflowed ("attempt to multiply with overflow") instead of failing the decode.
+        use crate::nn::{Activation, LayerParams, Mlp, MlpParams};
+        let p = MlpParams {
+            layers: vec![LayerParams {
+                inputs: 1 << 32,
+                outputs: 1 << 32,
+                act: Activation::Relu,
+                w: vec![],
+                b: vec![0.0],
+            }],
+        };
+        let bytes = encode(*b"TD3W", 1, &p).unwrap();
+        let e = decode::<Mlp>(Path::new("w.bin"), *b"TD3W", 1, &bytes).unwrap_err();
+        assert!(
+            matches!(&e, ArtifactError::Decode { detail, .. } if detail.contains("more than 2^64")),
+            "{e}"
+        );
     }
 
     proptest! {

@@ -309,12 +309,15 @@ impl Mlp {
             if l.inputs == 0 || l.outputs == 0 {
                 return Err(NnError::Shape(format!("layer {i} has a zero dimension")));
             }
-            if l.w.len() != l.inputs * l.outputs || l.b.len() != l.outputs {
+            // The dimensions come from the file: their product may overflow (then no weight
+            // vector can match it).
+            let weights = l.inputs.checked_mul(l.outputs);
+            if weights != Some(l.w.len()) || l.b.len() != l.outputs {
                 return Err(NnError::Shape(format!(
                     "layer {i}: {}x{} needs {} weights and {} biases, found {} and {}",
                     l.outputs,
                     l.inputs,
-                    l.inputs * l.outputs,
+                    weights.map_or_else(|| "more than 2^64".into(), |n| n.to_string()),
                     l.outputs,
                     l.w.len(),
                     l.b.len()

@@ -18,7 +18,7 @@
 
 use super::gdf::{self, GdfFile};
 use super::mat5::{self, MatArray};
-use super::{check_epoch_budget, check_finite, read_bytes, IoError, Window};
+use super::{check_epoch_budget, check_finite, read_bytes, window_start, IoError, Window};
 use crate::Trials;
 use std::path::{Path, PathBuf};
 
@@ -261,7 +261,16 @@ fn from_gdf_with_labels(
             .collect()
     };
     let spr = g.channels[sel[0]].spr;
-    if sel.iter().any(|&c| g.channels[c].spr != spr) || spr == 0 {
+    if spr == 0 {
+        return Err(IoError::Inconsistent {
+            path: src.to_path_buf(),
+            detail: format!(
+                "channel {} has 0 samples per data record: the header is corrupt",
+                g.channels[sel[0]].label
+            ),
+        });
+    }
+    if sel.iter().any(|&c| g.channels[c].spr != spr) {
         return Err(IoError::Inconsistent {
             path: src.to_path_buf(),
             detail: "EEG channels have different sampling rates".into(),
@@ -337,13 +346,12 @@ fn from_gdf_with_labels(
 
     let (off, len) = window.samples(fs, src)?;
     let total = g.n_samples(sel[0]);
-    let fits = |pos: u64| -> Option<usize> {
-        let start = to_sample(pos).round() as i64 + off;
-        (start >= 0 && start as u64 + len as u64 <= total as u64).then_some(start as usize)
-    };
+    // Cue positions come from the file: an event at 2^32 - 1 or an event-table rate of
+    // 1e-45 Hz puts the window anywhere up to infinity, so it is placed with checked arithmetic.
+    let fits = |pos: u64| window_start(to_sample(pos), off, len, total);
     let n_fit = cues.iter().filter(|c| fits(c.0).is_some()).count();
-    check_epoch_budget(n_fit, sel.len(), len, total, src)?;
-    let mut data = Vec::with_capacity(n_fit * sel.len() * len);
+    let values = check_epoch_budget(n_fit, sel.len(), len, total, src)?;
+    let mut data = Vec::with_capacity(values);
     let mut out_labels = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for (&(pos, _), &class) in cues.iter().zip(&classes) {

@@ -70,7 +70,7 @@ impl<'a> EdfFile<'a> {
     pub fn n_samples(&self, s: usize) -> usize {
         self.signals
             .get(s)
-            .map(|sig| sig.spr * self.n_records)
+            .map(|sig| sig.spr.saturating_mul(self.n_records))
             .unwrap_or(0)
     }
 
@@ -83,7 +83,11 @@ impl<'a> EdfFile<'a> {
         if r >= self.n_records {
             return None;
         }
-        Bytes::le(self.data).i16(r * self.record_bytes + self.offsets.get(s)? + 2 * k)
+        let at = r
+            .checked_mul(self.record_bytes)?
+            .checked_add(*self.offsets.get(s)?)?
+            .checked_add(k.checked_mul(2)?)?;
+        Bytes::le(self.data).i16(at)
     }
 
     /// Calibrated value of sample `i` of signal `s`, in the signal's unit.
@@ -204,7 +208,16 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
     let mut record_bytes = 0usize;
     for s in &signals {
         offsets.push(record_bytes);
-        record_bytes += 2 * s.spr;
+        record_bytes = s
+            .spr
+            .checked_mul(2)
+            .and_then(|x| record_bytes.checked_add(x))
+            .ok_or_else(|| {
+                fmt(format!(
+                    "the data record size overflows at signal {} ({} samples per record)",
+                    s.label, s.spr
+                ))
+            })?;
     }
     let avail = bytes.len() - header_len;
     let n_records = if n_records_raw == -1 {
@@ -212,7 +225,7 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
     } else if n_records_raw < 0 {
         return Err(fmt(format!("number of data records {n_records_raw}")));
     } else {
-        n_records_raw as usize
+        usize::try_from(n_records_raw).map_err(|_| fmt(format!("{n_records_raw} data records")))?
     };
     let data_len = n_records
         .checked_mul(record_bytes)
@@ -226,12 +239,24 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
 
     let mut annotations = Vec::new();
     for (s, sig) in signals.iter().enumerate() {
-        if !sig.annotation {
+        // An annotation signal without samples holds no TALs; skipping it also keeps a header
+        // of 10^8 zero-byte records from looping 10^8 times over nothing.
+        if !sig.annotation || sig.spr == 0 {
             continue;
         }
         for r in 0..n_records {
-            let at = r * record_bytes + offsets[s];
-            let raw = &data[at..at + 2 * sig.spr];
+            // Inside `data` (n_records * record_bytes bytes), checked all the same.
+            let raw = r
+                .checked_mul(record_bytes)
+                .and_then(|x| x.checked_add(offsets[s]))
+                .and_then(|at| Some(at..at.checked_add(2 * sig.spr)?))
+                .and_then(|range| data.get(range))
+                .ok_or_else(|| {
+                    trunc(format!(
+                        "record {r} of the annotation signal {} is past the data",
+                        s + 1
+                    ))
+                })?;
             parse_tals(raw, r, &mut annotations, src)?;
         }
     }

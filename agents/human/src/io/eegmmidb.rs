@@ -11,7 +11,7 @@
 //! pad them to four characters ("C3.." -> "C3"); a subset can be chosen by name.
 
 use super::edf::{self, EdfFile};
-use super::{check_epoch_budget, check_finite, read_bytes, IoError, Window};
+use super::{check_epoch_budget, check_finite, read_bytes, window_start, IoError, Window};
 use crate::Trials;
 use std::path::{Path, PathBuf};
 
@@ -175,7 +175,16 @@ pub fn run_from_bytes(
         });
     }
     let spr = f.signals[sel[0].0].spr;
-    if spr == 0 || sel.iter().any(|(s, _)| f.signals[*s].spr != spr) {
+    if spr == 0 {
+        return Err(IoError::Inconsistent {
+            path: src.to_path_buf(),
+            detail: format!(
+                "signal {} has 0 samples per data record: the header is corrupt",
+                sel[0].1
+            ),
+        });
+    }
+    if sel.iter().any(|(s, _)| f.signals[*s].spr != spr) {
         return Err(IoError::Inconsistent {
             path: src.to_path_buf(),
             detail: "selected channels have different sampling rates".into(),
@@ -194,17 +203,16 @@ pub fn run_from_bytes(
         .collect();
     let (off, len) = opts.window.samples(fs, src)?;
     let total = f.n_samples(sel[0].0);
-    let fits = |onset: f64| -> Option<usize> {
-        let start = (onset * fs).round() as i64 + off;
-        (start >= 0 && start as u64 + len as u64 <= total as u64).then_some(start as usize)
-    };
+    // Onsets come from the file's annotations (any finite number of seconds, +-1e308 included):
+    // the window is placed with checked arithmetic.
+    let fits = |onset: f64| window_start(onset * fs, off, len, total);
     let n_fit = f
         .annotations
         .iter()
         .filter(|a| class_of(&a.text, fists_feet_run).is_some() && fits(a.onset).is_some())
         .count();
-    check_epoch_budget(n_fit, sel.len(), len, total, src)?;
-    let mut data = Vec::with_capacity(n_fit * sel.len() * len);
+    let values = check_epoch_budget(n_fit, sel.len(), len, total, src)?;
+    let mut data = Vec::with_capacity(values);
     let mut labels = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for a in &f.annotations {

@@ -102,7 +102,7 @@ impl<'a> GdfFile<'a> {
     pub fn n_samples(&self, c: usize) -> usize {
         self.channels
             .get(c)
-            .map(|ch| ch.spr * self.n_records)
+            .map(|ch| ch.spr.saturating_mul(self.n_records))
             .unwrap_or(0)
     }
 
@@ -117,7 +117,10 @@ impl<'a> GdfFile<'a> {
             return None;
         }
         let sz = type_size(ch.gdf_type)?;
-        let at = r * self.record_bytes + self.offsets.get(c)? + k * sz;
+        let at = r
+            .checked_mul(self.record_bytes)?
+            .checked_add(*self.offsets.get(c)?)?
+            .checked_add(k.checked_mul(sz)?)?;
         let b = Bytes::le(self.data);
         Some(match ch.gdf_type {
             1 => b.u8(at)? as i8 as f64,
@@ -290,7 +293,16 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
     let mut record_bytes = 0usize;
     for ch in &channels {
         offsets.push(record_bytes);
-        record_bytes += ch.spr * type_size(ch.gdf_type).unwrap_or(0);
+        record_bytes = ch
+            .spr
+            .checked_mul(type_size(ch.gdf_type).unwrap_or(0))
+            .and_then(|x| record_bytes.checked_add(x))
+            .ok_or_else(|| {
+                fmt(format!(
+                    "the data record size overflows at channel {} ({} samples per record)",
+                    ch.label, ch.spr
+                ))
+            })?;
     }
     let avail = bytes.len() - header_len;
     let n_records = if n_records_raw == -1 {
@@ -341,17 +353,18 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
             (n as usize, rate as f64)
         };
         let per = if mode == 3 { 12 } else { 6 };
-        let need = 8 + n * per;
-        if et + need > bytes.len() {
+        let remain = bytes.len() - et;
+        let need = n.checked_mul(per).and_then(|x| x.checked_add(8));
+        if need.is_none_or(|need| need > remain) {
             return Err(trunc(format!(
-                "event table announces {n} events ({need} bytes), {} bytes remain",
-                bytes.len() - et
+                "event table at byte {et} announces {n} events of {per} bytes, {remain} bytes remain"
             )));
         }
         if !rate.is_finite() || rate < 0.0 {
             return Err(fmt(format!("event table sampling rate {rate}")));
         }
         event_rate = rate;
+        // Every offset below is inside the `need` bytes checked above.
         let p0 = et + 8;
         let t0 = p0 + 4 * n;
         let c0 = t0 + 2 * n;

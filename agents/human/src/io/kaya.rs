@@ -140,7 +140,8 @@ fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError>
         ),
     })?;
     match o {
-        MatArray::Struct { dims, .. } if dims.iter().product::<usize>() == 1 => {}
+        MatArray::Struct { dims, .. }
+            if dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)) == Some(1) => {}
         other => {
             return Err(fmt(
                 src,
@@ -216,7 +217,14 @@ fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError>
         }
     }
 
+    // fs is in (0, 1e6], so this is at most 1e6; below 0.5 Hz it rounds to no sample at all.
     let len = (TRIAL_S * fs).round() as usize;
+    if len == 0 {
+        return Err(fmt(
+            src,
+            format!("o.sampFreq = {fs} Hz gives trials of {TRIAL_S} s without a single sample"),
+        ));
+    }
     let mut onsets = Vec::new();
     let mut prev = f64::NAN;
     for i in 0..rows {
@@ -229,7 +237,7 @@ fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError>
         prev = m;
     }
     let total = onsets.len();
-    onsets.retain(|&(i, _)| i + len <= rows);
+    onsets.retain(|&(i, _)| i.checked_add(len).is_some_and(|end| end <= rows));
     if onsets.len() < total {
         tracing::warn!(
             file = %src.display(),
@@ -247,16 +255,19 @@ fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError>
     }
 
     let nch = CHANNELS.len();
-    check_epoch_budget(onsets.len(), nch, len, rows, src)?;
-    let mut out = Vec::with_capacity(onsets.len() * nch * len);
+    let values = check_epoch_budget(onsets.len(), nch, len, rows, src)?;
+    let mut out = Vec::with_capacity(values);
     let mut labels = Vec::with_capacity(onsets.len());
     for &(start, class) in &onsets {
         for (k, &c) in cols_sel.iter().enumerate() {
             for s in start..start + len {
-                let v = data.get(c * rows + s).ok_or_else(|| IoError::Truncated {
-                    path: src.to_path_buf(),
-                    detail: format!("o.data ends before sample {s} of channel {}", CHANNELS[k]),
-                })?;
+                let at = c.checked_mul(rows).and_then(|x| x.checked_add(s));
+                let v = at
+                    .and_then(|at| data.get(at))
+                    .ok_or_else(|| IoError::Truncated {
+                        path: src.to_path_buf(),
+                        detail: format!("o.data ends before sample {s} of channel {}", CHANNELS[k]),
+                    })?;
                 out.push(check_finite(v, src, CHANNELS[k], s)?);
             }
         }

@@ -133,7 +133,7 @@ impl<'a> Numeric<'a> {
         let data = match self.data {
             NumData::Borrowed(b) => {
                 let start = (b.as_ptr() as usize).saturating_sub(buf.as_ptr() as usize);
-                NumData::Shared(Arc::clone(buf), start..start + b.len())
+                NumData::Shared(Arc::clone(buf), start..start.saturating_add(b.len()))
             }
             NumData::Shared(a, r) => NumData::Shared(a, r),
         };
@@ -293,31 +293,37 @@ impl<'p> Parser<'p> {
                     "{what}: small data element at byte {at} claims {len} bytes (at most 4)"
                 )));
             }
-            if at + 8 > data.len() {
+            let next = at.checked_add(8).filter(|&n| n <= data.len());
+            let Some(next) = next else {
                 return Err(self.trunc(format!("{what}: small element at byte {at} is cut off")));
-            }
+            };
             return Ok(Tag {
                 ty: w0 & 0xffff,
                 start: at + 4,
                 len,
-                next: at + 8,
+                next,
             });
         }
-        let len = b
-            .u32(at + 4)
+        let len = at
+            .checked_add(4)
+            .and_then(|a| b.u32(a))
             .ok_or_else(|| self.trunc(format!("{what}: element tag at byte {at} is cut off")))?
             as usize;
+        // `at + 8` is inside `data` (the tag's two words were read); the declared length
+        // comes from the file.
         let start = at + 8;
-        if start + len > data.len() {
+        let end = start.checked_add(len).filter(|&e| e <= data.len());
+        let Some(end) = end else {
             return Err(self.trunc(format!(
                 "{what}: element at byte {at} declares {len} bytes, only {} remain",
                 data.len().saturating_sub(start)
             )));
-        }
+        };
         let next = if w0 == MI_COMPRESSED {
-            start + len
+            end
         } else {
-            (start + len).div_ceil(8) * 8
+            // Padded to 8 bytes; the padding may run past the end (clamped below).
+            end.div_ceil(8).saturating_mul(8)
         };
         Ok(Tag {
             ty: w0,
@@ -658,7 +664,7 @@ pub fn parse_file(path: &Path) -> Result<Vec<Variable<'static>>, IoError> {
     let f = std::fs::File::open(path).map_err(open_err)?;
     let len = f.metadata().map_err(open_err)?.len();
     let mut r = std::io::BufReader::new(f);
-    let mut head = vec![0u8; (len as usize).min(HEADER_LEN)];
+    let mut head = vec![0u8; usize::try_from(len).unwrap_or(usize::MAX).min(HEADER_LEN)];
     r.read_exact(&mut head).map_err(open_err)?;
     let big_endian = header(&head, path)?;
     let p = Parser {

@@ -68,26 +68,50 @@ impl Window {
 
 /// Refuses epochings whose output would dwarf the recording (trial windows overlapping many
 /// times over, as corrupt event tables produce), so a small bad file cannot exhaust memory.
+/// Returns the number of values the trials hold (`n_trials * n_channels * len`), for the
+/// output's capacity: it is at most 4x the recording plus 1 Mi, so it fits in memory.
 pub(crate) fn check_epoch_budget(
     n_trials: usize,
     n_channels: usize,
     len: usize,
     recording_samples: usize,
     src: &Path,
-) -> Result<(), IoError> {
-    let out = n_trials as u128 * n_channels as u128 * len as u128;
-    let budget = 4 * n_channels as u128 * recording_samples as u128 + (1 << 20);
-    if out > budget {
-        return Err(IoError::Inconsistent {
+) -> Result<usize, IoError> {
+    // u128 and saturating: no product of three usizes can make this check itself overflow.
+    let out = (n_trials as u128)
+        .saturating_mul(n_channels as u128)
+        .saturating_mul(len as u128);
+    let budget = (4 * n_channels as u128)
+        .saturating_mul(recording_samples as u128)
+        .saturating_add(1 << 20);
+    match usize::try_from(out) {
+        Ok(values) if out <= budget => Ok(values),
+        _ => Err(IoError::Inconsistent {
             path: src.to_path_buf(),
             detail: format!(
                 "{n_trials} trials of {len} samples would hold {out} values, more than 4x the \
                  recording ({recording_samples} samples per channel): the trial windows overlap \
                  too much (corrupt markers or events?)"
             ),
-        });
+        }),
     }
-    Ok(())
+}
+
+/// The first sample of the trial window of an event at sample `at` (fractional, as a
+/// position converted between rates or an onset in seconds times the rate gives), when the
+/// window `[at + off, at + off + len)` lies inside the recording's `0..total` samples; None
+/// when it does not. Every value here can come from a corrupt file (an event at 2^32 - 1, an
+/// event rate of 1e-45 Hz that puts it at 1e54, an onset of -1e308 s), so nothing is cast or
+/// added unchecked: a position that is not finite or beyond 2^53 never fits.
+pub(crate) fn window_start(at: f64, off: i64, len: usize, total: usize) -> Option<usize> {
+    let at = at.round();
+    if !(at.is_finite() && at.abs() <= (1u64 << 53) as f64) {
+        return None;
+    }
+    let start = (at as i64).checked_add(off)?;
+    let start = usize::try_from(start).ok()?;
+    let end = start.checked_add(len)?;
+    (end <= total).then_some(start)
 }
 
 /// Read a whole file, naming it in the error.

@@ -850,12 +850,181 @@ fn edf_bad_headers() {
     assert!(e.to_string().contains("R04.edf"), "{e}");
 }
 
+// ---------------------------------------------------------------- crafted-input regressions
+
+/// The trial shape every reader promises, so no consumer can index out of range
+/// (`Trials::channel`) or chunk by zero samples.
+fn assert_well_formed(t: &crate::Trials) {
+    assert!(
+        t.n_samples > 0 && t.n_channels() > 0 && t.n_trials() > 0,
+        "{t:?}"
+    );
+    assert_eq!(t.data.len(), t.n_trials() * t.n_channels() * t.n_samples);
+    assert!(t
+        .labels
+        .iter()
+        .all(|&l| (l as usize) < crate::trials::N_CLASSES));
+}
+
+#[test]
+fn bci2a_cue_position_overflow_regression() {
+    // Found by `gdf_and_bci2a_never_panic` ("attempt to add with overflow" at bci2a.rs:341,
+    // `fits`), minimal input: v1 = false, eval = false, one byte flip to 0 at offset
+    // 2458360456435816311 % 10336 = 10263, the top byte of the GDF 2 event table's f32 rate
+    // (4.0 = 0x40800000 -> 0x00800000 = 1.2e-38 Hz). Every cue then sits at sample
+    // pos * 4 Hz / 1.2e-38 Hz ~ 1e39, which saturated to i64::MAX in `round() as i64` and
+    // overflowed when the window offset was added. Byte values 0..=35 all crashed, in both
+    // sessions; the evaluation-shaped file has the same layout.
+    let labels = mat5_writer::write(
+        &[(
+            "classlabel",
+            MatValue::U8 {
+                dims: [2, 1],
+                data: vec![1, 2],
+            },
+        )],
+        false,
+    );
+    for (eval, session) in [(false, Session::Training), (true, Session::Evaluation)] {
+        let base = gdf_writer::write(&spec_2a(false, 4, 2, 2, eval)).unwrap();
+        assert_eq!(2458360456435816311usize % base.len(), 10263);
+        assert_eq!(base[10263], 0x40);
+        let bytes = mutate(&base, &Mutation::Flip(vec![(2458360456435816311, 0)]));
+        let g = gdf::parse(&bytes, src()).unwrap();
+        assert!(
+            g.event_rate > 0.0 && g.event_rate < 1e-37,
+            "{}",
+            g.event_rate
+        );
+        for window in [
+            bci2a::DEFAULT_WINDOW,
+            Window {
+                offset_s: -1.0,
+                length_s: 1.0,
+            },
+        ] {
+            // Every cue window is far past the recording: all trials dropped, a clear error.
+            let e = bci2a::from_bytes(&bytes, Some(&labels), session, window, src()).unwrap_err();
+            assert!(
+                matches!(e, IoError::NotFound { .. })
+                    && e.to_string().contains("no trial window fits"),
+                "{e}"
+            );
+        }
+        // Every other value of that byte: never a panic, and well-formed trials when it reads.
+        for b in 0..=255u8 {
+            let bytes = mutate(&base, &Mutation::Flip(vec![(10263, b)]));
+            let r = bci2a::from_bytes(&bytes, Some(&labels), session, bci2a::DEFAULT_WINDOW, src());
+            if let Ok(t) = r {
+                assert_well_formed(&t);
+            }
+        }
+    }
+}
+
+#[test]
+fn window_start_rejects_positions_no_recording_has() {
+    use super::window_start;
+    assert_eq!(window_start(10.0, 5, 3, 100), Some(15));
+    assert_eq!(window_start(10.4, -10, 90, 100), Some(0));
+    assert_eq!(window_start(10.0, -11, 3, 100), None);
+    assert_eq!(window_start(10.0, 0, 91, 100), None);
+    for at in [
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        1e300,
+        -1e300,
+        9.3e18,
+        -9.3e18,
+    ] {
+        for off in [i64::MIN, -1_000_000_000_000, 0, 1_000_000_000_000, i64::MAX] {
+            assert_eq!(window_start(at, off, 750, usize::MAX), None, "{at} {off}");
+        }
+    }
+    assert_eq!(
+        window_start(0.0, i64::MAX, 1, usize::MAX),
+        Some(i64::MAX as usize)
+    );
+    assert_eq!(window_start(1.0, i64::MAX, 1, usize::MAX), None);
+    assert_eq!(window_start(0.0, 0, usize::MAX, usize::MAX), Some(0));
+    assert_eq!(window_start(1.0, 0, usize::MAX, usize::MAX), None);
+}
+
+#[test]
+fn eegmmidb_onset_overflow_regression() {
+    // An annotation at +1e300 s (any finite TAL onset parses) put the window start at
+    // `(1e300 * fs).round() as i64` = i64::MAX, and adding a positive window offset
+    // overflowed; -1e300 with a negative offset overflowed the other way.
+    for (onset, offset_s) in [(1e300, 0.5), (-1e300, -0.5), (1e18, 0.5), (-1e18, -0.5)] {
+        let mut bytes = edf_run(16, 6, &[(1.0, "T0"), (onset, "T1")]);
+        // The writer signs every onset "+": make "+-1000..." the TAL onset "-01000...".
+        if let Some(i) = bytes.windows(2).position(|w| w == b"+-") {
+            bytes[i..i + 2].copy_from_slice(b"-0");
+        }
+        assert_eq!(
+            edf::parse(&bytes, src()).unwrap().annotations[1].onset,
+            onset
+        );
+        let opts = eegmmidb::Options {
+            window: Window {
+                offset_s,
+                length_s: 1.0,
+            },
+            channels: None,
+        };
+        let e = eegmmidb::run_from_bytes(&bytes, false, &opts, src()).unwrap_err();
+        assert!(e.to_string().contains("no T1/T2 trial"), "{onset}: {e}");
+    }
+}
+
+#[test]
+fn kaya_sampling_rate_below_half_hertz_is_refused() {
+    // sampFreq 0.4 Hz made 1-s trials of round(0.4) = 0 samples: the reader returned trials
+    // with `n_samples == 0`, which the feature code then chunks by.
+    let e =
+        kaya::from_bytes(&kaya_file(&kaya_markers(), 0.4, false, &KAYA_NAMES), src()).unwrap_err();
+    assert!(e.to_string().contains("sampFreq = 0.4"), "{e}");
+    let t = kaya::from_bytes(&kaya_file(&kaya_markers(), 0.5, false, &KAYA_NAMES), src()).unwrap();
+    assert_well_formed(&t);
+    assert_eq!(t.n_samples, 1);
+}
+
+#[test]
+fn edf_zero_sample_records_are_not_walked() {
+    // Every signal at 0 samples per record and 99,999,999 records: zero data bytes, so the
+    // header is consistent, and the annotation loop used to visit all 10^8 empty records.
+    let mut bytes = edf_run(16, 1, &[(0.0, "T1")]);
+    let ns = 4;
+    bytes[236..244].copy_from_slice(b"99999999");
+    for s in 0..ns {
+        let at = 256 + 216 * ns + 8 * s;
+        bytes[at..at + 8].copy_from_slice(b"0       ");
+    }
+    bytes.truncate(256 * (ns + 1));
+    let t0 = std::time::Instant::now();
+    let f = edf::parse(&bytes, src()).unwrap();
+    assert!(
+        t0.elapsed() < std::time::Duration::from_millis(500),
+        "{:?}",
+        t0.elapsed()
+    );
+    assert_eq!(f.n_records, 99_999_999);
+    assert!(f.annotations.is_empty());
+    assert_eq!(f.n_samples(0), 0);
+    let e =
+        eegmmidb::run_from_bytes(&bytes, false, &eegmmidb::Options::default(), src()).unwrap_err();
+    assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
+}
+
 // ---------------------------------------------------------------- never panic
 
 #[derive(Debug, Clone)]
 enum Mutation {
     Truncate(usize),
     Flip(Vec<(usize, u8)>),
+    /// Flips counted from the end of the file (`0` is the last byte).
+    TailFlip(Vec<(usize, u8)>),
     Splice(usize, Vec<u8>),
 }
 
@@ -878,6 +1047,12 @@ fn mutate(base: &[u8], m: &Mutation) -> Vec<u8> {
                 v[i] = b;
             }
         }
+        Mutation::TailFlip(f) => {
+            for &(i, b) in f {
+                let n = v.len();
+                v[n - 1 - i % n] = b;
+            }
+        }
         Mutation::Splice(at, bytes) => {
             let at = at % (v.len() + 1);
             v.splice(at..at, bytes.iter().copied());
@@ -891,6 +1066,11 @@ fn header_flips(n: usize) -> impl Strategy<Value = Mutation> {
     prop::collection::vec((0..n, any::<u8>()), 1..8).prop_map(Mutation::Flip)
 }
 
+/// Flips concentrated in the last `n` bytes (a GDF file's event table).
+fn tail_flips(n: usize) -> impl Strategy<Value = Mutation> {
+    prop::collection::vec((0..n, any::<u8>()), 1..8).prop_map(Mutation::TailFlip)
+}
+
 fn small_kaya() -> Vec<u8> {
     let mut m = vec![0u8; 40];
     m[3..13].iter_mut().for_each(|x| *x = 1);
@@ -898,8 +1078,19 @@ fn small_kaya() -> Vec<u8> {
     kaya_file(&m, 10.0, false, &KAYA_NAMES)
 }
 
+/// `cases` unless `PROPTEST_CASES` says otherwise. (`ProptestConfig::default()` reads that
+/// variable, but an explicit `cases: 400` overrode it, so raising it had no effect.)
+fn cases(default: u32) -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    // Failures persist to agents/human/proptest-regressions/io/tests.txt (the default
+    // `FileFailurePersistence::SourceParallel`), replayed first on every run.
+    #![proptest_config(ProptestConfig { cases: cases(400), ..ProptestConfig::default() })]
 
     #[test]
     fn mat_and_kaya_never_panic(m in mutation(), compress in any::<bool>()) {
@@ -912,14 +1103,18 @@ proptest! {
         };
         let bytes = mutate(&base, &m);
         let _ = mat5::parse(&bytes, src());
-        let _ = kaya::from_bytes(&bytes, src());
+        if let Ok(t) = kaya::from_bytes(&bytes, src()) {
+            assert_well_formed(&t);
+        }
         let _ = bci2a::labels_from_bytes(&bytes, src());
     }
 
     #[test]
     fn kaya_header_mutations_never_panic(m in header_flips(400)) {
         let bytes = mutate(&small_kaya(), &m);
-        let _ = kaya::from_bytes(&bytes, src());
+        if let Ok(t) = kaya::from_bytes(&bytes, src()) {
+            assert_well_formed(&t);
+        }
     }
 
     #[test]
@@ -933,14 +1128,38 @@ proptest! {
         }
         let labels = mat5_writer::write(&[("classlabel", MatValue::U8 { dims: [2, 1], data: vec![1, 2] })], false);
         let session = if eval { Session::Evaluation } else { Session::Training };
-        let _ = bci2a::from_bytes(&bytes, Some(&labels), session, bci2a::DEFAULT_WINDOW, src());
+        if let Ok(t) = bci2a::from_bytes(&bytes, Some(&labels), session, bci2a::DEFAULT_WINDOW, src()) {
+            assert_well_formed(&t);
+        }
+        // A window before the cue: negative offsets take the other side of every check.
+        let before = Window { offset_s: -1.5, length_s: 1.0 };
+        if let Ok(t) = bci2a::from_bytes(&bytes, Some(&labels), session, before, src()) {
+            assert_well_formed(&t);
+        }
     }
 
     #[test]
     fn gdf_header_mutations_never_panic(m in header_flips(256 * 26)) {
         let base = gdf_writer::write(&spec_2a(false, 4, 2, 2, false)).unwrap();
         let bytes = mutate(&base, &m);
-        let _ = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src());
+        if let Ok(t) = bci2a::from_bytes(&bytes, None, Session::Training, bci2a::DEFAULT_WINDOW, src()) {
+            assert_well_formed(&t);
+        }
+    }
+
+    #[test]
+    fn gdf_event_table_mutations_never_panic(m in tail_flips(8 + 6 * 12), v1 in any::<bool>(), eval in any::<bool>()) {
+        // The event table (rate, count, positions, types) of a 2-trial file is its last
+        // 80 bytes: where `bci2a_cue_position_overflow_regression` came from.
+        let base = gdf_writer::write(&spec_2a(v1, 4, 2, 2, eval)).unwrap();
+        let bytes = mutate(&base, &m);
+        let labels = mat5_writer::write(&[("classlabel", MatValue::U8 { dims: [2, 1], data: vec![1, 2] })], false);
+        let session = if eval { Session::Evaluation } else { Session::Training };
+        for window in [bci2a::DEFAULT_WINDOW, Window { offset_s: -1.5, length_s: 1.0 }] {
+            if let Ok(t) = bci2a::from_bytes(&bytes, Some(&labels), session, window, src()) {
+                assert_well_formed(&t);
+            }
+        }
     }
 
     #[test]
@@ -948,8 +1167,18 @@ proptest! {
         let base = edf_run(16, 6, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]);
         let bytes = mutate(&base, &m);
         let _ = edf::parse(&bytes, src());
-        let opts = eegmmidb::Options { window: Window { offset_s: 0.0, length_s: 1.0 }, channels: None };
-        let _ = eegmmidb::run_from_bytes(&bytes, ff, &opts, src());
+        if let Ok(f) = edf::parse(&bytes, src()) {
+            for s in 0..f.signals.len().min(64) {
+                let _ = f.physical(s, f.n_samples(s).saturating_sub(1));
+                let _ = f.physical(s, f.n_samples(s));
+            }
+        }
+        for offset_s in [0.0, 0.5, -0.5] {
+            let opts = eegmmidb::Options { window: Window { offset_s, length_s: 1.0 }, channels: None };
+            if let Ok(t) = eegmmidb::run_from_bytes(&bytes, ff, &opts, src()) {
+                assert_well_formed(&t);
+            }
+        }
     }
 
     #[test]
