@@ -4,7 +4,8 @@
 //!
 //! Checked over every tracked file (`git ls-files`; the working tree when git is unavailable):
 //! - no file names the folder beside the checkout (the parent-relative `shared` path);
-//! - no file names an absolute path of a build machine (`/work/`, `/root/`) or of this checkout;
+//! - no file names an absolute path of a build machine (the `work` and `root` folders at the
+//!   filesystem root) or of this checkout;
 //! - every tracked symbolic link resolves inside the checkout;
 //! - the real EEG the tests read is in the tree and matches its checksums.
 
