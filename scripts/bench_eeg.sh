@@ -39,7 +39,7 @@ PEER="$PEERS/eeg_decoder.py"
 COPILOT_VENV="$VENV" bash scripts/setup_venv.sh
 
 cargo build -q --release -p copilot-human --example eeg_bench
-if [ -n "$KAYA_FILE" ]; then cargo build -q --release -p copilot-orchestrator --bin copilot; fi
+if [ -n "$KAYA_FILE" ]; then cargo build -q --release -p copilot-cli --bin copilot; fi
 BENCH=target/release/examples/eeg_bench
 
 TMP="$(mktemp -d)"

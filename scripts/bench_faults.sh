@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 out="${1:-target/bench-faults}"
 mkdir -p "$out"
 if [ -z "${COPILOT_BIN:-}" ]; then
-  cargo build --release -q -p copilot-orchestrator -p copilot-env -p copilot-human \
+  cargo build --release -q -p copilot-cli -p copilot-env -p copilot-human \
     -p copilot-td3 -p copilot-blocker --bins
   COPILOT_BIN=target/release/copilot
 fi

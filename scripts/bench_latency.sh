@@ -44,7 +44,7 @@ BIN_DIR=${BIN_DIR:-target/release}
 COPILOT="$BIN_DIR/copilot"
 if [ ! -x "$COPILOT" ] || [ ! -x "$BIN_DIR/copilot-env" ]; then
   cargo build --release -p copilot-env -p copilot-human -p copilot-td3 -p copilot-blocker \
-    -p copilot-orchestrator --bins
+    -p copilot-cli --bins
 fi
 REC_DIR=$(mktemp -d)
 trap 'rm -rf "$REC_DIR"' EXIT

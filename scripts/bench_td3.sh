@@ -52,7 +52,7 @@ fi
 
 if [ "$BUILD" = 1 ]; then
   cargo build -q --release -p copilot-td3 --example bench
-  cargo build -q --release -p copilot-orchestrator --bin copilot
+  cargo build -q --release -p copilot-cli --bin copilot
 fi
 
 # One core for both: pin when taskset exists.

@@ -1,14 +1,14 @@
 //! Writes the fuzz seed corpus: small valid files of every format, made by the project's test
 //! writers. `cargo run --manifest-path fuzz/Cargo.toml --example make_seeds -- fuzz`
+use copilot_core::{decide, Metrics, Scheme, StepInputs, StepRecord, TreeConfig};
 use copilot_human::io::edf::Annotation;
 use copilot_human::io::edf_writer::{self, EdfSignal};
 use copilot_human::io::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
 use copilot_human::io::mat5_writer::{self, MatValue};
 use copilot_human::Trials;
-use copilot_orchestrator::recorder::{
+use copilot_runfile::recorder::{
     EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
 };
-use copilot_orchestrator::{decide, Metrics, Scheme, StepInputs, StepRecord, TreeConfig};
 use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_shared::frames::Role;
 use copilot_shared::geometry::Move;
@@ -334,7 +334,7 @@ fn main() {
 /// The new targets' seeds must be valid inputs, or the fuzzer starts from rejections.
 fn check_seeds(corpus: &Path) {
     use copilot_human::io::eegmmidb;
-    use copilot_orchestrator::recorder;
+    use copilot_runfile::recorder;
     let read = |t: &str, n: &str| {
         std::fs::read(corpus.join(t).join(n)).unwrap_or_else(|e| panic!("{t}/{n}: {e}"))
     };

@@ -1,10 +1,10 @@
-//! The run-file reader (`copilot_orchestrator::recorder`): file header, CRC-framed chunks of
+//! The run-file reader (`copilot_runfile::recorder`): file header, CRC-framed chunks of
 //! bincode entries (run header, step rows, events, summary), and what `copilot report` and
 //! `copilot replay` compute from the entries (metrics, latency histograms, re-decisions).
 #![no_main]
-use copilot_orchestrator::latency::Latency;
-use copilot_orchestrator::recorder::{self, RunFile, MAGIC, VERSION};
-use copilot_orchestrator::{decide, Metrics};
+use copilot_core::{decide, Metrics};
+use copilot_runfile::latency::Latency;
+use copilot_runfile::recorder::{self, RunFile, MAGIC, VERSION};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -98,7 +98,7 @@ fn kind_str(k: &[u8]) -> String {
 /// encoding by at most 8x), refuses such claims before allocating.
 ///
 /// Every reader of bincode 2 (standard config) data from a file goes through this: the
-/// artifact envelope here and the run file's chunks (`copilot_orchestrator::recorder`).
+/// artifact envelope here and the run file's chunks (`copilot_runfile::recorder`).
 /// Returns the value and the number of payload bytes it used.
 pub fn decode_payload<T: DeserializeOwned>(
     payload: &[u8],

@@ -3,7 +3,7 @@
 
 mod fault_util;
 
-use copilot_orchestrator::conformance::{self, Options};
+use copilot_conformance::{self as conformance, Options};
 use copilot_shared::frames::Role;
 
 fn check(test: &str, role: Role, cmd: &[&str]) -> conformance::Report {

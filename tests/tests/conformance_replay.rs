@@ -3,7 +3,7 @@
 
 mod common;
 
-use copilot_orchestrator::conformance::{self, Options};
+use copilot_conformance::{self as conformance, Options};
 use copilot_shared::frames::Role;
 use copilot_shared::services::RunName;
 

@@ -4,8 +4,8 @@
 
 mod fault_util;
 
+use copilot_conformance::{self as conformance, Options};
 use copilot_env::EnvVariant;
-use copilot_orchestrator::conformance::{self, Options};
 use copilot_shared::frames::Role;
 
 fn passes(test: &str, role: Role, argv: Vec<String>) {

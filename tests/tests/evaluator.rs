@@ -1,8 +1,8 @@
 //! The in-process evaluator with the reference agents: the figures the rules imply.
 
+use copilot_core::{EvalConfig, Evaluator, RunResult, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, RandomPolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
-use copilot_orchestrator::{EvalConfig, Evaluator, RunResult, Scheme, TreeConfig};
 use copilot_shared::seed;
 
 fn run(

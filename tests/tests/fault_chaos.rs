@@ -3,9 +3,9 @@
 
 mod fault_util;
 
-use copilot_orchestrator::chaos;
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised::{self, Fault, FaultKind};
+use copilot_core::scheme::Scheme;
+use copilot_runtime::chaos;
+use copilot_runtime::supervised::{self, Fault, FaultKind};
 use copilot_shared::frames::Role;
 use copilot_shared::seed;
 use rand::Rng;
@@ -117,8 +117,8 @@ fn blocker_gone_for_good_runs_unguarded_and_counts_it() {
     let mut s = fault_util::spec("chaos-unguarded", Scheme::CoFb, 300);
     s.faults = s
         .faults
-        .with_restart(copilot_orchestrator::supervisor::RestartPolicy::Never);
-    s.tree.blocker_missing = copilot_orchestrator::decision_tree::BlockerMissing::Unguarded;
+        .with_restart(copilot_runtime::supervisor::RestartPolicy::Never);
+    s.tree.blocker_missing = copilot_core::decision_tree::BlockerMissing::Unguarded;
     s.schedule.push(Fault {
         role: Role::Blocker,
         step: 50,
@@ -138,7 +138,7 @@ fn td3_missing_falls_back_to_eeg_with_the_full_blocker() {
     let mut s = fault_util::spec("chaos-td3", Scheme::CoNb, 200);
     s.faults = s
         .faults
-        .with_restart(copilot_orchestrator::supervisor::RestartPolicy::Never);
+        .with_restart(copilot_runtime::supervisor::RestartPolicy::Never);
     s.schedule.push(Fault {
         role: Role::Td3,
         step: 20,

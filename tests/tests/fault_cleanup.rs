@@ -3,8 +3,8 @@
 
 mod fault_util;
 
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised::{self, Fault, FaultKind};
+use copilot_core::scheme::Scheme;
+use copilot_runtime::supervised::{self, Fault, FaultKind};
 use copilot_shared::frames::Role;
 
 #[test]
@@ -24,7 +24,7 @@ fn nothing_left_behind_after_kills() {
         .roles
         .get_mut(&Role::Blocker)
         .expect("blocker settings")
-        .restart = copilot_orchestrator::supervisor::RestartPolicy::Never;
+        .restart = copilot_runtime::supervisor::RestartPolicy::Never;
     s.schedule.push(Fault {
         role: Role::Blocker,
         step: 200,

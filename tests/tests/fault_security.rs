@@ -3,8 +3,8 @@
 
 mod fault_util;
 
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised::{self, Fault, FaultKind};
+use copilot_core::scheme::Scheme;
+use copilot_runtime::supervised::{self, Fault, FaultKind};
 use copilot_shared::frames::{Frame, Role, StateFrame, Td3Frame};
 use copilot_shared::ipc::{self as cipc, Receiver, Sender};
 use copilot_shared::services::{self, RunName};
@@ -112,7 +112,7 @@ fn forged_frames_are_rejected_by_reason_and_never_executed() {
     // The real TD3 dies early and stays down: from then on every TD3 frame is forged.
     s.faults = s
         .faults
-        .with_restart(copilot_orchestrator::supervisor::RestartPolicy::Never);
+        .with_restart(copilot_runtime::supervisor::RestartPolicy::Never);
     s.schedule.push(Fault {
         role: Role::Td3,
         step: 10,

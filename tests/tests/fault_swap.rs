@@ -3,9 +3,9 @@
 
 mod fault_util;
 
-use copilot_orchestrator::control;
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised;
+use copilot_core::scheme::Scheme;
+use copilot_runtime::control;
+use copilot_runtime::supervised;
 use copilot_shared::frames::Role;
 
 #[test]

@@ -7,9 +7,9 @@
 
 mod fault_util;
 
-use copilot_orchestrator::conformance::{self, Options};
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised::{self, Fault, FaultKind, RoleCommand};
+use copilot_conformance::{self as conformance, Options};
+use copilot_core::scheme::Scheme;
+use copilot_runtime::supervised::{self, Fault, FaultKind, RoleCommand};
 use copilot_shared::frames::Role;
 use std::path::PathBuf;
 use std::process::Command;

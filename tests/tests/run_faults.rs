@@ -5,8 +5,8 @@
 
 mod common;
 
-use copilot_orchestrator::liveness;
-use copilot_orchestrator::recorder::{read_all, EventKind, RunEvent};
+use copilot_runfile::recorder::{read_all, EventKind, RunEvent};
+use copilot_runtime::liveness;
 use copilot_shared::frames::Role;
 use copilot_shared::services::RunName;
 use std::process::Stdio;

@@ -3,16 +3,16 @@
 
 mod common;
 
+use copilot_core::{EvalConfig, Evaluator, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
-use copilot_orchestrator::recorder::read_all;
-use copilot_orchestrator::{EvalConfig, Evaluator, Scheme, TreeConfig};
+use copilot_runfile::recorder::read_all;
 use copilot_shared::seed;
 
 const STEPS: u64 = 400;
 const SEED: u64 = 11;
 
-fn in_process(scheme: Scheme) -> Vec<copilot_orchestrator::StepRecord> {
+fn in_process(scheme: Scheme) -> Vec<copilot_core::StepRecord> {
     let mut human = ScriptedHuman::new(0.7, 0.6, seed::derive(SEED, "human"));
     let mut td3 = OraclePolicy;
     let mut blocker = WallBlocker;

@@ -3,7 +3,7 @@
 
 mod common;
 
-use copilot_orchestrator::recorder::read_all;
+use copilot_runfile::recorder::read_all;
 use copilot_shared::ipc::nodes;
 use std::path::Path;
 use std::process::{Command, Stdio};

@@ -196,7 +196,7 @@ fn an_interrupted_ipc_study_leaves_nothing_behind() {
     }
     std::thread::sleep(std::time::Duration::from_millis(300));
     // SIGTERM to the study alone: the run in flight finishes, the next one is not started.
-    assert!(copilot_orchestrator::liveness::send_signal(
+    assert!(copilot_runtime::liveness::send_signal(
         child.id() as i32,
         15
     ));

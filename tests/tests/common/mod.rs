@@ -44,7 +44,7 @@ pub fn bin_dir() -> PathBuf {
             "-p",
             "copilot-blocker",
             "-p",
-            "copilot-orchestrator",
+            "copilot-cli",
             "--bins",
         ]);
         if dir.file_name().is_some_and(|n| n == "release") {

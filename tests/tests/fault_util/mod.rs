@@ -2,9 +2,9 @@
 
 #![allow(dead_code)]
 
-use copilot_orchestrator::fault_config::FaultConfig;
-use copilot_orchestrator::scheme::Scheme;
-use copilot_orchestrator::supervised::{default_commands, RunSpec};
+use copilot_core::scheme::Scheme;
+use copilot_runtime::fault_config::FaultConfig;
+use copilot_runtime::supervised::{default_commands, RunSpec};
 use copilot_shared::services::RunName;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -83,7 +83,7 @@ pub fn leftovers(run: &RunName) -> (Vec<String>, Vec<String>) {
         }
         CallbackProgression::Continue
     });
-    let nodes = copilot_orchestrator::liveness::list_run_nodes(run)
+    let nodes = copilot_runtime::liveness::list_run_nodes(run)
         .expect("listing nodes")
         .into_iter()
         .map(|n| format!("{} (pid {}, alive {})", n.name, n.pid, n.alive))

@@ -1,0 +1,339 @@
+//! `copilot chaos`: run a scheme over the four role processes while a schedule kills, stops or
+//! terminates them, and report what the copilot did about it.
+
+use super::output::{fmt_num, table, write_json};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use copilot_core::decision_tree::TreeConfig;
+use copilot_core::scheme::Scheme;
+use copilot_runtime::chaos::{self, summary};
+use copilot_runtime::fault_config::FaultConfig;
+use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
+use copilot_shared::frames::Role;
+use copilot_shared::services::RunName;
+use std::path::PathBuf;
+
+/// The compiled-in fault settings of chaos runs (every role restarted).
+pub const CHAOS_FAULTS: &str = include_str!("../../../../config/faults/chaos.toml");
+
+#[derive(Args, Debug)]
+pub struct ChaosArgs {
+    #[arg(long, default_value = "co-fb")]
+    pub scheme: Scheme,
+    /// visible or invisible.
+    #[arg(long, default_value = "visible")]
+    pub env: String,
+    #[arg(long, default_value_t = 1000)]
+    pub steps: u64,
+    /// Master seed of the agents and of `--random`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Paced at this many steps per second (default: lockstep).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// SIGKILL a role at a step: ROLE@STEP (repeatable).
+    #[arg(long, value_name = "ROLE@STEP")]
+    pub kill: Vec<String>,
+    /// SIGSTOP a role at a step and SIGCONT it STEPS later: ROLE@STEP+STEPS (repeatable).
+    #[arg(long, value_name = "ROLE@STEP+STEPS")]
+    pub stop: Vec<String>,
+    /// SIGTERM a role at a step: ROLE@STEP (repeatable).
+    #[arg(long, value_name = "ROLE@STEP")]
+    pub term: Vec<String>,
+    /// Add N faults drawn from --seed.
+    #[arg(long, default_value_t = 0)]
+    pub random: usize,
+    /// Leave the environment out of --random.
+    #[arg(long)]
+    pub no_env_faults: bool,
+    /// Fault-tolerance settings (config/faults/*.toml); default: config/faults/chaos.toml.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Replace a role's command: ROLE=CMD ARGS... (whitespace-separated; `{run}` and `{seed}`
+    /// are substituted). `ROLE=-` starts nothing: the role must be started by someone else.
+    #[arg(long = "cmd", value_name = "ROLE=CMD")]
+    pub cmds: Vec<String>,
+    /// Run name (services under copilot/<run>/); default chaos-<pid>.
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Directory of the role binaries (default: beside this executable).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Take the role commands from a launch file (the format of `copilot run --launch`,
+    /// config/launch.toml); `{run}` and `{seed}` are filled in per (re)start. Default: the
+    /// shipped binaries with their built-in models.
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// `{subject}` of the launch file.
+    #[arg(long, default_value_t = 1)]
+    pub subject: u32,
+    /// Serve the control channel for `copilot swap`.
+    #[arg(long)]
+    pub control: bool,
+    /// Show the role processes' stderr.
+    #[arg(long)]
+    pub verbose: bool,
+    /// Write the report (figures, faults, events) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the run's event log (one JSON object per line).
+    #[arg(long)]
+    pub events: Option<PathBuf>,
+    /// Run file to write: every step and every fault event (default: <cache dir>/runs/<run>.run;
+    /// read it with `copilot report` and `copilot replay`).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+/// The run file of a supervised run: its header from the spec.
+pub fn recorder_for(
+    spec: &RunSpec,
+    env: &str,
+    subject: u32,
+    path: Option<&std::path::Path>,
+) -> Result<copilot_runfile::recorder::Recorder> {
+    use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
+    let variant: copilot_env::EnvVariant = env
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--env {env}: {e}"))?;
+    let path = path.map(|p| p.to_path_buf()).unwrap_or_else(|| {
+        copilot_runtime::launcher::cache_dir()
+            .join("runs")
+            .join(format!("{}.run", spec.run))
+    });
+    let mode = match spec.rate_hz {
+        None => RunMode::Lockstep,
+        Some(rate_hz) => RunMode::Paced {
+            rate_hz,
+            deadlines_ns: [spec
+                .paced_deadline_ns
+                .unwrap_or(spec.faults.input_timeout_ms.saturating_mul(1_000_000));
+                3],
+        },
+    };
+    let header = RunHeader {
+        run: spec.run.to_string(),
+        scheme: spec.scheme,
+        env: copilot_env::EnvConfig::new(variant),
+        steps: spec.steps,
+        seed: spec.seed,
+        subject,
+        tree: spec.tree,
+        mode,
+        wait: spec.wait.name().to_string(),
+        commands: spec
+            .commands
+            .iter()
+            .map(|(r, c)| {
+                let mut argv = vec![c.program.display().to_string()];
+                argv.extend(c.args.iter().cloned());
+                (r.name().to_string(), argv)
+            })
+            .collect(),
+        started_unix_ms: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis() as u64)
+            .unwrap_or(0),
+    };
+    Ok(Recorder::create(&path, header)?)
+}
+
+fn bin_dir(a: &Option<PathBuf>) -> Result<PathBuf> {
+    if let Some(d) = a {
+        return Ok(d.clone());
+    }
+    let exe = std::env::current_exe().context("locating the copilot executable")?;
+    exe.parent()
+        .map(|p| p.to_path_buf())
+        .context("the copilot executable has no parent directory")
+}
+
+pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
+    let run = match &a.run {
+        Some(r) => r.clone(),
+        None => RunName::new(&format!("chaos-{}", std::process::id()))?,
+    };
+    let faults = match &a.faults {
+        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
+        None => FaultConfig::parse(CHAOS_FAULTS).map_err(anyhow::Error::msg)?,
+    };
+    let mut schedule: Vec<Fault> = Vec::new();
+    for (list, kind) in [(&a.kill, "kill"), (&a.stop, "stop"), (&a.term, "term")] {
+        for s in list {
+            schedule
+                .push(chaos::parse_fault(s, kind).map_err(|e| anyhow::anyhow!("--{kind} {e}"))?);
+        }
+    }
+    schedule.extend(chaos::random_schedule(
+        a.random,
+        a.steps,
+        a.seed,
+        !a.no_env_faults,
+    ));
+    if let Some(f) = schedule.iter().find(|f| f.step >= a.steps) {
+        bail!(
+            "a fault at step {} is beyond the run's {} steps: raise --steps or move the fault",
+            f.step,
+            a.steps
+        );
+    }
+    schedule.sort_by_key(|f| f.step);
+    let bins = bin_dir(&a.bin_dir)?;
+    let mut commands = match &a.launch {
+        None => supervised::default_commands(&bins, &a.env),
+        Some(p) => launch_commands(p, &bins, a)?,
+    };
+    for c in &a.cmds {
+        let (role, cmd) = c
+            .split_once('=')
+            .with_context(|| format!("--cmd '{c}': expected ROLE=CMD ARGS..."))?;
+        let role: Role = role
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--cmd '{c}': {e}"))?;
+        if cmd.trim() == "-" {
+            commands.remove(&role);
+            continue;
+        }
+        let argv: Vec<String> = cmd.split_whitespace().map(String::from).collect();
+        let rc = RoleCommand::from_argv(&argv)
+            .with_context(|| format!("--cmd '{c}': the command is empty"))?;
+        commands.insert(role, rc);
+    }
+    for (r, c) in &commands {
+        if c.program.components().count() > 1 && !c.program.exists() {
+            bail!(
+                "the {r} command {} does not exist: build the binaries (cargo build --bins) or give --bin-dir / --cmd",
+                c.program.display()
+            );
+        }
+    }
+    let mut spec = RunSpec::new(run, a.scheme, a.steps);
+    spec.tree = TreeConfig {
+        blocker_missing: faults.blocker_missing,
+        ..TreeConfig::default()
+    };
+    spec.seed = a.seed;
+    spec.rate_hz = a.rate;
+    spec.faults = faults;
+    spec.commands = commands;
+    spec.schedule = schedule;
+    spec.quiet = !a.verbose;
+    spec.control = a.control;
+    Ok(spec)
+}
+
+/// The role commands of a launch file, with everything but `{run}` and `{seed}` expanded (the
+/// supervised loop fills those in at every start).
+fn launch_commands(
+    path: &std::path::Path,
+    bins: &std::path::Path,
+    a: &ChaosArgs,
+) -> Result<std::collections::BTreeMap<Role, RoleCommand>> {
+    use copilot_runtime::launcher::{self, LaunchFile};
+    let file = LaunchFile::load(path)?;
+    let mut vars = std::collections::BTreeMap::new();
+    vars.insert("bin_dir", bins.display().to_string());
+    vars.insert("env", a.env.clone());
+    vars.insert("subject", a.subject.to_string());
+    vars.insert("steps", a.steps.to_string());
+    vars.insert("cache_dir", launcher::cache_dir().display().to_string());
+    let mut out = std::collections::BTreeMap::new();
+    for (role, argv, env) in file.commands(&vars) {
+        let mut c = RoleCommand::from_argv(&argv)
+            .with_context(|| format!("{}: the {role} command is empty", path.display()))?;
+        c.env = env;
+        out.insert(role, c);
+    }
+    Ok(out)
+}
+
+pub fn print(r: &RunReport) {
+    let det = summary(&r.detection_us());
+    let back = summary(&r.back_in_loop_us());
+    let restarts: u32 = r.restarts.values().sum();
+    let mut rows = vec![
+        ("steps", format!("{}/{}", r.steps_done, r.steps_requested)),
+        (
+            "faults injected",
+            r.faults.iter().filter(|f| f.injected).count().to_string(),
+        ),
+        ("detection p50 (us)", fmt_num(det.p50)),
+        ("detection max (us)", fmt_num(det.max)),
+        ("back in loop p50 (us)", fmt_num(back.p50)),
+        ("back in loop max (us)", fmt_num(back.max)),
+        ("steps degraded", r.degraded_steps.to_string()),
+        ("restarts", restarts.to_string()),
+        ("lost steps", r.lost_steps.to_string()),
+        ("duplicated steps", r.duplicated_steps.to_string()),
+        ("env steps replayed", r.env_replayed_steps.to_string()),
+        ("halted steps", r.halted_steps.to_string()),
+        ("unguarded steps", r.unguarded_steps.to_string()),
+        ("late frames", r.late_frames.to_string()),
+        ("orchestrator survived", r.orchestrator_survived.to_string()),
+    ];
+    let malformed: u64 = r.malformed.values().flat_map(|m| m.values()).sum();
+    rows.push(("malformed frames", malformed.to_string()));
+    print!(
+        "{}",
+        table(&format!("chaos run {} ({})", r.run, r.scheme), &rows)
+    );
+    println!("faults:");
+    for f in &r.faults {
+        println!(
+            "  {:<8} {:<7} @{:<6} detected {:>9} us by {:<26} back in {:>9} us",
+            f.fault.role.name(),
+            match f.fault.kind {
+                supervised::FaultKind::Kill => "kill".to_string(),
+                supervised::FaultKind::Term => "term".to_string(),
+                supervised::FaultKind::Stop { steps } => format!("stop+{steps}"),
+            },
+            f.fault.step,
+            f.detection_us.map_or("-".into(), fmt_num),
+            if f.injected {
+                f.how_detected.as_str()
+            } else {
+                "(not injected)"
+            },
+            f.back_in_loop_us.map_or("-".into(), fmt_num),
+        );
+    }
+    if !r.degraded_by.is_empty() {
+        println!("degraded steps by cause:");
+        for (k, v) in &r.degraded_by {
+            println!("  {k:<20} {v}");
+        }
+    }
+    for (role, m) in &r.malformed {
+        for (why, n) in m {
+            println!("  malformed {role}: {why} x{n}");
+        }
+    }
+}
+
+pub fn run(a: ChaosArgs) -> Result<()> {
+    let spec = build_spec(&a)?;
+    let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
+    let out = supervised::run_full(spec, Some(rec), false).context("chaos run")?;
+    let report = out.report;
+    print(&report);
+    if let Some(p) = &out.run_file {
+        println!("run file: {}", p.display());
+    }
+    if let Some(p) = &a.json {
+        write_json(p, &report)?;
+    }
+    if let Some(p) = &a.events {
+        let mut text = String::new();
+        for e in &report.events {
+            text.push_str(&serde_json::to_string(e)?);
+            text.push('\n');
+        }
+        copilot_shared::artifact::write_atomic(p, text.as_bytes())
+            .with_context(|| format!("writing the event log {}", p.display()))?;
+    }
+    let bad = chaos::verdict(&report);
+    if !bad.is_empty() {
+        bail!("chaos run failed: {}", bad.join("; "));
+    }
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! `copilot conformance --role ROLE -- CMD ARGS...`: prove that an implementation of a role can
+//! join a run (see `copilot_conformance`).
+
+use super::output::write_json;
+use anyhow::{bail, Result};
+use clap::Args;
+use copilot_conformance::{self as conformance, Options};
+use copilot_shared::frames::Role;
+use copilot_shared::services::RunName;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct ConformanceArgs {
+    /// The role the command implements: td3, blocker, human or env.
+    #[arg(long)]
+    pub role: Role,
+    /// Valid steps to drive before the bad-input checks.
+    #[arg(long, default_value_t = 20)]
+    pub steps: u64,
+    /// Longest wait for one answer (ms).
+    #[arg(long, default_value_t = 2000)]
+    pub timeout_ms: u64,
+    /// How long a bad input must stay unanswered (ms).
+    #[arg(long, default_value_t = 100)]
+    pub quiet_ms: u64,
+    /// Seed of the generated inputs and of the implementation (`{seed}`).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Run name (default conformance-<pid>); given to the command as `{run}` or `--run NAME`.
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Show the implementation's stderr.
+    #[arg(long)]
+    pub verbose: bool,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// The implementation: program and arguments (`{run}` and `{seed}` are substituted; without
+    /// `{run}`, `--run NAME` is appended).
+    #[arg(last = true, required = true)]
+    pub command: Vec<String>,
+}
+
+pub fn run(a: ConformanceArgs) -> Result<()> {
+    if a.role == Role::Orchestrator {
+        bail!("--role orchestrator: the suite tests env, human, td3 and blocker implementations");
+    }
+    let run = match a.run {
+        Some(r) => r,
+        None => RunName::new(&format!("conformance-{}", std::process::id()))?,
+    };
+    let mut o = Options::new(a.role, a.command, run);
+    o.steps = a.steps;
+    o.timeout_ms = a.timeout_ms;
+    o.quiet_ms = a.quiet_ms;
+    o.seed = a.seed;
+    o.show_stderr = a.verbose;
+    let r = conformance::run(&o);
+    println!(
+        "conformance of {} as {} (run {})",
+        r.command.join(" "),
+        r.role,
+        r.run
+    );
+    for c in &r.checks {
+        println!(
+            "  {:<4}  {:<28} {}",
+            if c.passed { "pass" } else { "FAIL" },
+            c.name,
+            c.detail
+        );
+    }
+    println!(
+        "  answer latency p50 {:.0} us, max {:.0} us",
+        r.answer_us_p50, r.answer_us_max
+    );
+    if let Some(p) = &a.json {
+        write_json(p, &r)?;
+    }
+    let failed = r.checks.iter().filter(|c| !c.passed).count();
+    if !r.passed() {
+        bail!("{failed} of {} conformance checks failed", r.checks.len());
+    }
+    println!("all {} checks passed", r.checks.len());
+    Ok(())
+}

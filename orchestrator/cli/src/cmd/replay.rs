@@ -1,0 +1,63 @@
+//! `copilot replay RUN`: re-run the decision tree on every recorded step's inputs and confirm
+//! that each decision matches the recorded one. A role that was missing at a step (dead, hung,
+//! late or malformed) is recorded as a missing input, so degraded steps are re-decided through
+//! the same fallback and checked like the others.
+
+use super::output::write_json;
+use anyhow::{bail, Result};
+use clap::Args;
+use copilot_core::decide;
+use copilot_runfile::recorder::{Entry, RunReader};
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The run file written by `copilot run`.
+    pub run: PathBuf,
+    /// Also write the result as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(a: ReplayArgs) -> Result<()> {
+    let (h, mut reader) = RunReader::open(&a.run)?;
+    let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
+    for e in reader.by_ref() {
+        if let Entry::Step(row) = e {
+            n += 1;
+            if row.missed != 0 || row.malformed != 0 {
+                degraded += 1;
+            }
+            let d = decide(h.scheme, &h.tree, &row.record.inputs);
+            if d != row.record.decision {
+                bad.push(row.record.step);
+            }
+        }
+    }
+    println!(
+        "replayed {n} steps of run {} ({}): {} decisions match, {} differ ({degraded} degraded steps among them)",
+        h.run,
+        h.scheme.label(),
+        n - bad.len() as u64,
+        bad.len()
+    );
+    if let Some(d) = &reader.damaged {
+        println!("  run file damaged after {n} steps: {d}");
+    }
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({
+            "run": h.run, "scheme": h.scheme.name(), "steps": n,
+            "mismatches": bad.len(), "degraded_steps": degraded, "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
+            "damaged": reader.damaged,
+        });
+        write_json(p, &doc)?;
+    }
+    if !bad.is_empty() {
+        bail!(
+            "{} decisions differ from the recording (first at steps {:?})",
+            bad.len(),
+            &bad[..bad.len().min(10)]
+        );
+    }
+    Ok(())
+}

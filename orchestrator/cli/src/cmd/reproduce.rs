@@ -1,0 +1,198 @@
+//! `copilot reproduce`: the whole study in one command (see docs/STUDY.md).
+
+use super::output::write_json;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use copilot_runtime::launcher::{self, LaunchFile};
+use copilot_study::ipc::IpcConfig;
+use copilot_study::report::{statistics_json, write_all};
+use copilot_study::subjects::{DatasetSource, RealDataset};
+use copilot_study::{run_study, AgentChoice, RuntimeChoice, StudyConfig, Training};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DatasetArg {
+    /// Both synthetic presets: Kaya-like (12 subjects) and BCI-IV-2a-like (9 subjects).
+    Synthetic,
+    /// Kaya et al. 2018 HaLT recordings (needs --path).
+    Kaya,
+    /// BCI Competition IV 2a recordings (needs --path).
+    Bci2a,
+    /// PhysioNet EEGMMIDB recordings (needs --path).
+    Eegmmidb,
+}
+
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    /// Output directory for CSVs, JSON, figures and REPORT.md.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Where the subjects come from.
+    #[arg(long, value_enum, default_value_t = DatasetArg::Synthetic)]
+    pub dataset: DatasetArg,
+    /// Directory of the recordings (for kaya, bci2a, eegmmidb).
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// Master seed; every run's seeds derive from it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Repetitions (different seeds) per subject, environment and scheme.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub seeds_per_subject: u32,
+    /// Steps per run.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub steps: u64,
+    /// Worker threads for the runs (with --ipc: concurrent multi-process runs).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub workers: u64,
+    /// Only the first N subjects of each dataset (default: all).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub subjects: Option<u64>,
+    /// Run every run through the multi-process runtime (one lockstep `copilot run` with the four
+    /// role processes over iceoryx2 per run) instead of the in-process evaluator; the per-run
+    /// results are identical.
+    #[arg(long)]
+    pub ipc: bool,
+    /// With --ipc: run names are <prefix>-<dataset>-<index> (default: s<pid>).
+    #[arg(long, requires = "ipc")]
+    pub ipc_prefix: Option<String>,
+    /// Training configuration of the TD3 role and the blocker ([td3], [dqn], [blocker] tables
+    /// as in config/td3.toml; default: the built-in defaults).
+    #[arg(long)]
+    pub train_config: Option<PathBuf>,
+    /// Also write the statistics JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Agents: real (EEG human, TD3, learned blocker), real-dqn (the DQN control in the TD3
+    /// role), stand-in (scripted human, oracle, wall rule).
+    #[arg(long, value_enum, default_value_t = AgentsArg::Real)]
+    pub agents: AgentsArg,
+    /// Cache for calibrations and trained weights (default: <out>/cache).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AgentsArg {
+    Real,
+    RealDqn,
+    StandIn,
+}
+
+/// Build missing role binaries once, before concurrent runs could each try to.
+fn ensure_role_binaries() -> Result<()> {
+    let mut vars = BTreeMap::new();
+    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
+    let cmds = LaunchFile::default_file()?.commands(&vars);
+    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    Ok(())
+}
+
+pub fn run(a: ReproduceArgs) -> Result<()> {
+    let start = Instant::now();
+    let datasets = match (a.dataset, &a.path) {
+        (DatasetArg::Synthetic, None) => {
+            vec![DatasetSource::SyntheticKaya, DatasetSource::SyntheticBci2a]
+        }
+        (DatasetArg::Synthetic, Some(p)) => bail!(
+            "--path {} given with --dataset synthetic: the synthetic presets need no files; \
+             choose --dataset kaya|bci2a|eegmmidb to read recordings",
+            p.display()
+        ),
+        (kind, Some(p)) => vec![DatasetSource::Files {
+            kind: match kind {
+                DatasetArg::Kaya => RealDataset::Kaya,
+                DatasetArg::Bci2a => RealDataset::Bci2a,
+                _ => RealDataset::Eegmmidb,
+            },
+            path: p.clone(),
+        }],
+        (kind, None) => bail!(
+            "--dataset {:?} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path tests/data/eegmmidb/S001)",
+            kind
+        ),
+    };
+    let cfg = StudyConfig {
+        datasets,
+        master_seed: a.seed,
+        seeds_per_subject: a.seeds_per_subject,
+        steps: a.steps,
+        out_dir: a.out.clone(),
+        workers: usize::try_from(a.workers).unwrap_or(2),
+        progress: !a.quiet,
+        agents: match a.agents {
+            AgentsArg::Real => AgentChoice::Real,
+            AgentsArg::RealDqn => AgentChoice::RealDqn,
+            AgentsArg::StandIn => AgentChoice::StandIn,
+        },
+        cache_dir: a.cache.clone().unwrap_or_else(|| a.out.join("cache")),
+        subjects: a.subjects.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
+        training: {
+            let c = super::train::load_configs(a.train_config.as_deref())?;
+            Training {
+                td3: c.td3,
+                dqn: c.dqn,
+                blocker: c.blocker,
+            }
+        },
+        runtime: if a.ipc {
+            let copilot = std::env::current_exe()
+                .context("locating the copilot executable for the multi-process runs")?;
+            ensure_role_binaries()?;
+            // An interrupted study stops between runs and cleans its work folder up.
+            copilot_shared::ipc::signals::install();
+            RuntimeChoice::Ipc(IpcConfig {
+                copilot,
+                run_prefix: a
+                    .ipc_prefix
+                    .clone()
+                    .unwrap_or_else(|| format!("s{}", std::process::id())),
+            })
+        } else {
+            RuntimeChoice::InProcess
+        },
+    };
+    let res = run_study(&cfg)?;
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let written = write_all(&res, &a.out, &command, !a.quiet)
+        .with_context(|| format!("writing the study outputs to {}", a.out.display()))?;
+    if let Some(p) = &a.json {
+        write_json(p, &statistics_json(&res))?;
+    }
+    println!(
+        "reproduction finished in {:.1} s: {} files in {} (REPORT.md, runs.csv, summary.csv, statistics.json, figures)",
+        start.elapsed().as_secs_f64(),
+        written.len(),
+        a.out.display()
+    );
+    println!(
+        "TD3 role: {} | blocker: {}",
+        res.machine.machine.kind(),
+        res.machine.blocker.kind()
+    );
+    let rt = &res.runtime;
+    match &rt.ipc {
+        None => println!(
+            "runtime: {} ({} runs in {:.1} s)",
+            rt.runtime, rt.runs, rt.run_seconds
+        ),
+        Some(i) => println!(
+            "runtime: {} ({} runs in {:.1} s; end-to-end latency p50 {:.1} us, p99 {:.1} us; deadline misses {})",
+            rt.runtime, rt.runs, rt.run_seconds, i.end_to_end_p50_us, i.end_to_end_p99_us, i.deadline_misses
+        ),
+    }
+    for c in &res.claims {
+        let h = match c.holds {
+            Some(true) => "holds",
+            Some(false) => "DOES NOT HOLD",
+            None => "undecided",
+        };
+        println!("  [{h}] {}", c.claim);
+    }
+    Ok(())
+}

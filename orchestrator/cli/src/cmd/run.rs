@@ -1,0 +1,374 @@
+//! `copilot run`: the multi-process runtime. Starts the environment and the three agents from
+//! the launch file, waits until every role answered the first state, runs the scheme (lockstep,
+//! or paced with `--rate`) through the supervised step loop (deaths detected by pidfd, per-role
+//! fallbacks, restarts per `--faults`), records every step and fault event, stops the processes
+//! and cleans up.
+
+use super::output::{fmt_num, table, write_json};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use copilot_core::decision_tree::TreeConfig;
+use copilot_core::Scheme;
+use copilot_env::{EnvConfig, EnvVariant};
+use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
+use copilot_runtime::fault_config::FaultConfig;
+use copilot_runtime::launcher::{self, LaunchFile};
+use copilot_runtime::pacing;
+use copilot_runtime::supervised::{self, RoleCommand, RunSpec};
+use copilot_shared::ipc::{self, WaitStrategy};
+use copilot_shared::services::RunName;
+use copilot_uds::RunOutcome;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Control scheme: td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb, co-fb-sp, eeg-nb-sc.
+    #[arg(long, default_value = "co-fb")]
+    pub scheme: Scheme,
+    /// Environment variant: visible or invisible.
+    #[arg(long, default_value = "invisible")]
+    pub env: EnvVariant,
+    /// EEG subject (passed to the human agent's command as {subject}).
+    #[arg(long, default_value_t = 1)]
+    pub subject: u32,
+    /// Number of steps.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    pub steps: u64,
+    /// Master seed; every role derives its own stream from it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Paced mode at this step rate (Hz); without it the run is lockstep (as fast as possible).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Paced mode: each agent's deadline after the state is published, in microseconds
+    /// (default: half a period).
+    #[arg(long)]
+    pub deadline_us: Option<u64>,
+    /// How the orchestrator waits for frames: event, spin or hybrid.
+    #[arg(long, default_value = "event")]
+    pub wait: WaitStrategy,
+    /// Which agents the built-in launch file starts: trained (TD3 and blocker weights and a
+    /// calibrated synthetic EEG subject, made on first use and cached) or builtin (scripted
+    /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
+    #[arg(long, value_enum, default_value_t = Agents::Trained)]
+    pub agents: Agents,
+    /// Launch file naming each role's command line (default: the built-in
+    /// config/launch-trained.toml, or config/launch.toml with --agents builtin).
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms>.
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Run file to write (default: <cache dir>/runs/<run>.run).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Seconds every role may take to start and answer the first state.
+    #[arg(long, default_value_t = 30)]
+    pub startup_timeout_s: u64,
+    /// Lockstep: milliseconds an agent may take before its frame counts as missing (default:
+    /// 2000, or the `input_timeout_ms` of --faults); also how long a live environment may stay
+    /// silent.
+    #[arg(long)]
+    pub lockstep_timeout_ms: Option<u64>,
+    /// Fault-tolerance settings: restart policy per role, blocker fallback, health checks
+    /// (config/faults/*.toml). Default: config/faults/default.toml (restart on failure).
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Serve the control channel, so that `copilot swap ROLE --run RUN -- CMD` can replace a
+    /// role's process during the run.
+    #[arg(long)]
+    pub control: bool,
+    /// Also write metrics and latency as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// iceoryx2 (the runtime), or uds: the latency baseline over Unix domain sockets (lockstep,
+    /// built-in agents, no launch file, no run file).
+    #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
+    pub transport: Transport,
+}
+
+/// The compiled-in fault settings of `copilot run`.
+pub const DEFAULT_FAULTS: &str = include_str!("../../../../config/faults/default.toml");
+const DEFAULT_LOCKSTEP_TIMEOUT_MS: u64 = 2000;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Agents {
+    Trained,
+    Builtin,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    Iceoryx2,
+    Uds,
+}
+
+/// `copilot uds-role`: one role process of the UDS baseline.
+#[derive(Debug, Args)]
+pub struct UdsRoleArgs {
+    #[arg(long)]
+    pub role: copilot_shared::frames::Role,
+    #[arg(long)]
+    pub dir: PathBuf,
+    #[arg(long, default_value = "invisible")]
+    pub env: EnvVariant,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn uds_role(a: UdsRoleArgs) -> Result<()> {
+    copilot_uds::role_main(a.role, &a.dir, EnvConfig::new(a.env), a.seed)
+        .map_err(anyhow::Error::msg)
+}
+
+fn run_uds(a: &RunArgs, run: &RunName) -> Result<RunOutcome> {
+    if a.rate.is_some() {
+        bail!("--transport uds runs lockstep only: drop --rate");
+    }
+    let dir = std::env::temp_dir().join(format!("copilot-uds-{run}"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let exe = std::env::current_exe().context("locating the copilot executable")?;
+    let mut children = Vec::new();
+    let result =
+        copilot_uds::orchestrate(&dir, a.scheme, &TreeConfig::default(), a.steps, &mut || {
+            for role in ["env", "human", "td3", "blocker"] {
+                let mut cmd = std::process::Command::new(&exe);
+                copilot_runtime::rt_priority::start_children_at_original(&mut cmd);
+                let c = cmd
+                    .args(["uds-role", "--role", role, "--dir"])
+                    .arg(&dir)
+                    .args(["--env", a.env.name(), "--seed", &a.seed.to_string()])
+                    .spawn()
+                    .map_err(|e| format!("starting the uds {role}: {e}"))?;
+                children.push(c);
+            }
+            Ok(())
+        });
+    for c in children.iter_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    result.map_err(anyhow::Error::msg)
+}
+
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0)
+}
+
+pub fn run(a: RunArgs) -> Result<()> {
+    ipc::init();
+    let run = match a.run.clone() {
+        Some(r) => r,
+        None => RunName::new(&format!("r{}-{}", std::process::id(), unix_ms()))?,
+    };
+    if a.transport == Transport::Uds {
+        let outcome = run_uds(&a, &run)?;
+        println!(
+            "{} over Unix domain sockets (baseline), {} steps, lockstep",
+            a.scheme.label(),
+            outcome.steps_run
+        );
+        print!("{}", outcome.latency.table());
+        if let Some(p) = &a.json {
+            let doc = serde_json::json!({
+                "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
+                "steps": outcome.steps_run, "latency": outcome.latency.json(),
+                "metrics": outcome.metrics,
+            });
+            write_json(p, &doc)?;
+        }
+        return Ok(());
+    }
+    let mode = match a.rate {
+        None => RunMode::Lockstep,
+        Some(hz) => pacing::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
+            .map_err(anyhow::Error::msg)?,
+    };
+    let (launch, launch_text) = match (&a.launch, a.agents) {
+        (Some(p), _) => (
+            LaunchFile::load(p)?,
+            std::fs::read_to_string(p).unwrap_or_default(),
+        ),
+        (None, Agents::Trained) => (
+            LaunchFile::trained_file()?,
+            launcher::TRAINED_LAUNCH.to_string(),
+        ),
+        (None, Agents::Builtin) => (
+            LaunchFile::default_file()?,
+            launcher::DEFAULT_LAUNCH.to_string(),
+        ),
+    };
+    let cache = launcher::cache_dir();
+    let mut vars = BTreeMap::new();
+    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
+    vars.insert("run", run.to_string());
+    vars.insert("seed", a.seed.to_string());
+    vars.insert("env", a.env.name().to_string());
+    vars.insert("subject", a.subject.to_string());
+    vars.insert("steps", a.steps.to_string());
+    vars.insert("cache_dir", cache.display().to_string());
+    if launcher::ARTIFACT_PLACEHOLDERS
+        .iter()
+        .any(|p| launch_text.contains(p))
+    {
+        let art = copilot_study::defaults::prepare(&cache, a.env, a.subject, &mut |line| {
+            eprintln!("{line}")
+        })?;
+        vars.insert("td3_weights", art.td3_weights.display().to_string());
+        vars.insert("blocker_weights", art.blocker_weights.display().to_string());
+        vars.insert("calibration", art.calibration.display().to_string());
+    }
+    let cmds = launch.commands(&vars);
+    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    let record = a
+        .record
+        .clone()
+        .unwrap_or_else(|| cache.join("runs").join(format!("{run}.run")));
+    let faults = match &a.faults {
+        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
+        None => FaultConfig::parse(DEFAULT_FAULTS).map_err(anyhow::Error::msg)?,
+    };
+    let tree = TreeConfig {
+        blocker_missing: faults.blocker_missing,
+        ..TreeConfig::default()
+    };
+    let header = RunHeader {
+        run: run.to_string(),
+        scheme: a.scheme,
+        env: EnvConfig::new(a.env),
+        steps: a.steps,
+        seed: a.seed,
+        subject: a.subject,
+        tree,
+        mode,
+        wait: a.wait.name().to_string(),
+        commands: cmds
+            .iter()
+            .map(|(r, argv, _)| (r.name().to_string(), argv.clone()))
+            .collect(),
+        started_unix_ms: unix_ms(),
+    };
+    let rec = Recorder::create(&record, header)?;
+    let mut spec = RunSpec::new(run.clone(), a.scheme, a.steps);
+    spec.tree = tree;
+    spec.seed = a.seed;
+    if let RunMode::Paced {
+        rate_hz,
+        deadlines_ns,
+    } = mode
+    {
+        spec.rate_hz = Some(rate_hz);
+        spec.paced_deadline_ns = Some(deadlines_ns[0]);
+    }
+    spec.wait = a.wait;
+    spec.strict_start = true;
+    spec.quiet = false;
+    spec.control = a.control;
+    spec.startup_timeout_ms = a.startup_timeout_s.saturating_mul(1000);
+    let lockstep_ms = match (a.lockstep_timeout_ms, &a.faults) {
+        (Some(ms), _) => ms,
+        (None, Some(_)) => faults.input_timeout_ms,
+        (None, None) => DEFAULT_LOCKSTEP_TIMEOUT_MS,
+    };
+    let period_ms = spec.rate_hz.map_or(0, |hz| (4e3 / hz).ceil() as u64);
+    spec.env_timeout_ms = lockstep_ms.max(period_ms);
+    spec.faults = FaultConfig {
+        input_timeout_ms: lockstep_ms,
+        ..faults
+    };
+    for (role, argv, env) in &cmds {
+        let mut c = RoleCommand::from_argv(argv)
+            .with_context(|| format!("the launch file's {role} command is empty"))?;
+        c.env = env.clone();
+        spec.commands.insert(*role, c);
+    }
+    let out = supervised::run_full(spec, Some(rec), false)
+        .with_context(|| format!("run {run} failed"))?;
+    let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);
+    if cleaned > 0 {
+        tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
+    }
+    let path = out.run_file.clone().unwrap_or(record);
+    let outcome = RunOutcome {
+        steps_run: out.summary.steps_run,
+        metrics: out.summary.metrics,
+        latency: out.latency,
+        misses: out.summary.misses,
+        malformed: out.summary.malformed,
+        late: out.summary.late,
+        interrupted: out.interrupted,
+    };
+    let r = &out.report;
+    let m = &outcome.metrics;
+    let rows: Vec<(&str, String)> = m.figures().iter().map(|(k, v)| (*k, fmt_num(*v))).collect();
+    let mode_s = match mode {
+        RunMode::Lockstep => "lockstep".to_string(),
+        RunMode::Paced {
+            rate_hz,
+            deadlines_ns,
+        } => {
+            format!("paced {rate_hz} Hz, deadline {} us", deadlines_ns[0] / 1000)
+        }
+    };
+    print!(
+        "{}",
+        table(
+            &format!(
+                "{} on the {} grid, {} steps, seed {}, {} (run {run}, {} processes)",
+                a.scheme.label(),
+                a.env.name(),
+                outcome.steps_run,
+                a.seed,
+                mode_s,
+                cmds.len()
+            ),
+            &rows
+        )
+    );
+    print!("{}", outcome.latency.table());
+    println!(
+        "  malformed frames: human {}, td3 {}, blocker {}; late frames dropped: {}",
+        outcome.malformed[0],
+        outcome.malformed[1],
+        outcome.malformed[2],
+        outcome.late.iter().sum::<u64>()
+    );
+    let restarts: u32 = r.restarts.values().sum();
+    if r.degraded_steps > 0 || restarts > 0 || r.lost_steps > 0 || r.duplicated_steps > 0 {
+        println!(
+            "  faults: {} steps degraded, {restarts} restarts, {} lost steps, {} duplicated steps (events: copilot report {})",
+            r.degraded_steps,
+            r.lost_steps,
+            r.duplicated_steps,
+            path.display()
+        );
+    }
+    println!("run file: {}", path.display());
+    if let Some(p) = &a.json {
+        let figures: serde_json::Map<String, serde_json::Value> = m
+            .figures()
+            .iter()
+            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+            .collect();
+        let doc = serde_json::json!({
+            "run": run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
+            "steps": outcome.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
+            "metrics": figures, "latency": outcome.latency.json(),
+            "malformed": outcome.malformed, "late": outcome.late,
+            "degraded_steps": r.degraded_steps, "restarts": r.restarts,
+            "lost_steps": r.lost_steps, "duplicated_steps": r.duplicated_steps,
+            "events": r.events.len(),
+            "interrupted": outcome.interrupted, "run_file": path.display().to_string(),
+        });
+        write_json(p, &doc)?;
+    }
+    if outcome.interrupted {
+        bail!("interrupted after {} steps", outcome.steps_run);
+    }
+    Ok(())
+}

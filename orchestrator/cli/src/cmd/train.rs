@@ -1,0 +1,395 @@
+//! `copilot train`: train the machine agent (TD3, or the Double-DQN control) and the blocker for
+//! one environment variant, write their weight artifacts and the training curve, and evaluate
+//! the agent against the oracle.
+
+use super::output::{table, write_json};
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use copilot_blocker::{train_blocker_with, BlockerConfig, BlockerNet};
+use copilot_env::EnvVariant;
+use copilot_study::plots::{self, Line, LineGrid, LinePanel};
+use copilot_td3::{
+    compare_with_oracle, train_dqn_with, train_td3_with, Comparison, DqnConfig, DqnPolicy,
+    Progress, Td3Config, Td3Policy, TrainSummary,
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AgentKind {
+    /// TD3 (the paper's agent).
+    Td3,
+    /// The Double-DQN control implementation of the TD3 role.
+    Dqn,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Environment variant: visible or invisible.
+    #[arg(long)]
+    pub env: EnvVariant,
+    /// TOML file with optional [td3], [dqn] and [blocker] tables (see config/td3.toml);
+    /// anything not given keeps its default.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Which agent to train for the TD3 role.
+    #[arg(long, value_enum, default_value_t = AgentKind::Td3)]
+    pub agent: AgentKind,
+    /// Master seed of the training run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for the weights, the curve (CSV, PNG, SVG) and the summary.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Evaluation worlds (seeds) against the oracle.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    pub eval_runs: u32,
+    /// Steps per evaluation world.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub eval_steps: u64,
+    /// Skip the blocker.
+    #[arg(long)]
+    pub no_blocker: bool,
+    /// Also write every figure as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// The three tables of a config file.
+pub struct Configs {
+    pub td3: Td3Config,
+    pub dqn: DqnConfig,
+    pub blocker: BlockerConfig,
+}
+
+fn section<T: serde::de::DeserializeOwned + Default>(
+    table: &toml::Table,
+    name: &str,
+    path: &Path,
+) -> Result<T> {
+    match table.get(name) {
+        None => Ok(T::default()),
+        Some(v) => v.clone().try_into().map_err(|e: toml::de::Error| {
+            anyhow::anyhow!(
+                "{}: table [{name}]: {}; see config/td3.toml for every key and its meaning",
+                path.display(),
+                e.message()
+            )
+        }),
+    }
+}
+
+/// Read a config file: unknown tables and keys are errors that name the file and the key.
+pub fn load_configs(path: Option<&Path>) -> Result<Configs> {
+    let Some(path) = path else {
+        return Ok(Configs {
+            td3: Td3Config::default(),
+            dqn: DqnConfig::default(),
+            blocker: BlockerConfig::default(),
+        });
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the config file {}", path.display()))?;
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| anyhow::anyhow!("{}: not valid TOML: {e}", path.display()))?;
+    for key in table.keys() {
+        if !["td3", "dqn", "blocker"].contains(&key.as_str()) {
+            bail!(
+                "{}: unknown table [{key}]; a training config has [td3], [dqn] and [blocker]",
+                path.display()
+            );
+        }
+    }
+    let c = Configs {
+        td3: section(&table, "td3", path)?,
+        dqn: section(&table, "dqn", path)?,
+        blocker: section(&table, "blocker", path)?,
+    };
+    c.td3
+        .validate()
+        .with_context(|| format!("in {}", path.display()))?;
+    c.dqn
+        .validate()
+        .with_context(|| format!("in {}", path.display()))?;
+    c.blocker
+        .validate()
+        .with_context(|| format!("in {}", path.display()))?;
+    Ok(c)
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    let style =
+        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} ({elapsed})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+    pb.set_style(style);
+    pb.set_prefix(what.to_string());
+    pb
+}
+
+fn progress_message(p: &Progress) -> String {
+    match p.last_point {
+        Some(c) => format!(
+            "updates {} | validation {:.1}/{:.1} targets per 1000, {} fails",
+            p.updates, c.visible_per_1000, c.oracle_per_1000, c.fails
+        ),
+        None => format!("updates {}", p.updates),
+    }
+}
+
+/// The curve as CSV: one row per validation.
+pub fn curve_csv(s: &TrainSummary) -> String {
+    let mut out = String::from(
+        "agent,variant,seed,updates,env_steps,train_seconds,targets_per_1000,oracle_per_1000,fails,closer_per_1000\n",
+    );
+    for p in &s.curve {
+        out.push_str(&format!(
+            "{},{},{},{},{},{:.3},{:.2},{:.2},{},{:.1}\n",
+            s.agent,
+            s.variant.name(),
+            s.seed,
+            p.updates,
+            p.env_steps,
+            p.train_seconds,
+            p.visible_per_1000,
+            p.oracle_per_1000,
+            p.fails,
+            p.closer_per_1000
+        ));
+    }
+    out
+}
+
+/// A PNG/SVG of the curve: targets per 1000 greedy steps against gradient updates.
+pub fn curve_figure(s: &TrainSummary, base: &Path) -> Result<Vec<PathBuf>> {
+    let agent = s.agent.to_uppercase();
+    let pts: Vec<(f64, f64)> = s
+        .curve
+        .iter()
+        .map(|p| (p.updates as f64, p.visible_per_1000))
+        .collect();
+    let oracle: Vec<(f64, f64)> = s
+        .curve
+        .iter()
+        .map(|p| (p.updates as f64, p.oracle_per_1000))
+        .collect();
+    let bar: Vec<(f64, f64)> = oracle.iter().map(|&(x, y)| (x, 0.9 * y)).collect();
+    let fails: Vec<(f64, f64, usize)> = s
+        .curve
+        .iter()
+        .filter(|p| p.fails > 0)
+        .map(|p| (p.updates as f64, p.visible_per_1000, 3))
+        .collect();
+    let fig = LineGrid {
+        name: format!("{}-curve", s.agent),
+        title: format!(
+            "{agent} training curve, {} grid, seed {}",
+            s.variant.name(),
+            s.seed
+        ),
+        cols: 1,
+        panels: vec![LinePanel {
+            title: "greedy validation (markers: runs with a fail)".into(),
+            x_label: "gradient updates".into(),
+            y_label: "visible targets per 1000 steps".into(),
+            lines: vec![
+                Line {
+                    name: agent.clone(),
+                    points: pts,
+                    dashed: false,
+                    legend: true,
+                },
+                Line {
+                    name: "oracle".into(),
+                    points: oracle,
+                    dashed: true,
+                    legend: true,
+                },
+                Line {
+                    name: "90% of oracle".into(),
+                    points: bar,
+                    dashed: true,
+                    legend: true,
+                },
+            ],
+            markers: fails,
+            x_range: None,
+            y_range: Some((0.0, 110.0)),
+        }],
+    };
+    Ok(plots::save(&fig, base)?)
+}
+
+fn comparison_rows(c: &Comparison) -> Vec<(&'static str, String)> {
+    vec![
+        ("targets", c.agent.visible.to_string()),
+        ("oracle targets", c.oracle.visible.to_string()),
+        ("ratio", format!("{:.3}", c.ratio)),
+        ("fails", c.agent.fails.to_string()),
+        ("closer moves", c.agent.closer.to_string()),
+        ("oracle closer", c.oracle.closer.to_string()),
+        (
+            "meets bar",
+            (if c.meets_bar { "yes" } else { "no" }).to_string(),
+        ),
+    ]
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    let cfgs = load_configs(a.config.as_deref())?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("creating the output directory {}", a.out.display()))?;
+    let variant = a.env;
+
+    let (summary, cmp, weights_path) = match a.agent {
+        AgentKind::Td3 => {
+            let pb = bar(cfgs.td3.total_steps, "td3");
+            let (w, s) = train_td3_with(&cfgs.td3, variant, a.seed, &mut |p| {
+                pb.set_position(p.env_steps);
+                pb.set_message(progress_message(p));
+            })?;
+            pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
+            let path = a.out.join("td3.td3w");
+            w.save(&path)?;
+            let mut pol = Td3Policy::new(w);
+            (
+                s,
+                compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
+                path,
+            )
+        }
+        AgentKind::Dqn => {
+            let pb = bar(cfgs.dqn.total_steps, "dqn");
+            let (w, s) = train_dqn_with(&cfgs.dqn, variant, a.seed, &mut |p| {
+                pb.set_position(p.env_steps);
+                pb.set_message(progress_message(p));
+            })?;
+            pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
+            let path = a.out.join("dqn.dqnw");
+            w.save(&path)?;
+            let mut pol = DqnPolicy::new(w);
+            (
+                s,
+                compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
+                path,
+            )
+        }
+    };
+    let csv_path = a.out.join(format!("{}-curve.csv", summary.agent));
+    copilot_shared::artifact::write_atomic(&csv_path, curve_csv(&summary).as_bytes())?;
+    let figures = if summary.curve.is_empty() {
+        Vec::new()
+    } else {
+        curve_figure(&summary, &a.out.join(format!("{}-curve", summary.agent)))?
+    };
+
+    let blocker = if a.no_blocker {
+        None
+    } else {
+        let pb = bar(cfgs.blocker.updates, "blocker");
+        let (w, s) = train_blocker_with(&cfgs.blocker, variant, a.seed, &mut |p| {
+            pb.set_position(p.updates);
+            pb.set_message(format!("loss {:.2e}", p.loss));
+        })?;
+        pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
+        let path = a.out.join("blocker.blkw");
+        w.save(&path)?;
+        // Verified again from the saved artifact, which is what the copilot loads.
+        let loaded = copilot_blocker::BlockerWeights::load(&path)?;
+        let mut net = BlockerNet::new(loaded);
+        let v = copilot_blocker::verify(&mut net, 16, cfgs.blocker.verify_targets, a.seed);
+        Some((s, v, path))
+    };
+
+    let agent_label = summary.agent.to_uppercase();
+    let title = format!(
+        "{agent_label} on the {} grid, seed {}: greedy, {} worlds x {} steps against the oracle (trained {:.1} s, {} updates)",
+        variant.name(),
+        a.seed,
+        a.eval_runs,
+        a.eval_steps,
+        summary.train_seconds,
+        summary.updates
+    );
+    print!("{}", table(&title, &comparison_rows(&cmp)));
+    if let Some((s, v, _)) = &blocker {
+        let rows = vec![
+            ("cases", v.cases.to_string()),
+            ("risky moves", (v.true_blocks + v.missed).to_string()),
+            ("recall", format!("{:.4}", v.recall)),
+            ("false-block rate", format!("{:.4}", v.false_block_rate)),
+            ("threshold", format!("{:.2}", v.threshold)),
+            ("min risk (risky)", format!("{:.3}", v.min_risky)),
+            ("max risk (safe)", format!("{:.3}", v.max_safe)),
+            ("train seconds", format!("{:.1}", s.train_seconds)),
+        ];
+        print!(
+            "{}",
+            table(
+                "blocker: every player cell x every move x sampled targets",
+                &rows
+            )
+        );
+    }
+    println!("wrote {}", weights_path.display());
+    if let Some((_, _, p)) = &blocker {
+        println!("wrote {}", p.display());
+    }
+    println!("wrote {}", csv_path.display());
+    for f in &figures {
+        println!("wrote {}", f.display());
+    }
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({
+            "agent": summary.agent,
+            "env": variant.name(),
+            "seed": a.seed,
+            "weights": weights_path,
+            "evaluation": {
+                "runs": a.eval_runs, "steps": a.eval_steps,
+                "targets": cmp.agent.visible, "oracle_targets": cmp.oracle.visible,
+                "ratio": cmp.ratio, "fails": cmp.agent.fails, "closer": cmp.agent.closer,
+                "invisible_targets": cmp.agent.invisible, "meets_bar": cmp.meets_bar,
+            },
+            "training": summary,
+            "blocker": blocker.as_ref().map(|(s, v, path)| serde_json::json!({
+                "weights": path, "verification": v, "summary": s,
+            })),
+        });
+        write_json(p, &doc)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_errors_name_the_file_and_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.toml");
+        std::fs::write(&p, "[td3]\ndiscout = 0.9\n").unwrap();
+        let e = format!("{:#}", load_configs(Some(&p)).err().unwrap());
+        assert!(e.contains("bad.toml") && e.contains("discout"), "{e}");
+        std::fs::write(&p, "[tdd3]\n").unwrap();
+        let e = format!("{:#}", load_configs(Some(&p)).err().unwrap());
+        assert!(e.contains("tdd3"), "{e}");
+        std::fs::write(&p, "[td3]\ndiscount = 2.0\n").unwrap();
+        let e = format!("{:#}", load_configs(Some(&p)).err().unwrap());
+        assert!(e.contains("td3.discount"), "{e}");
+        std::fs::write(&p, "[blocker]\nthreshold = 0.4\n").unwrap();
+        assert_eq!(load_configs(Some(&p)).unwrap().blocker.threshold, 0.4);
+    }
+
+    #[test]
+    fn the_shipped_config_is_the_default() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/td3.toml");
+        let c = load_configs(Some(&p)).unwrap();
+        assert_eq!(c.td3, Td3Config::default());
+        assert_eq!(c.dqn, DqnConfig::default());
+        assert_eq!(c.blocker, BlockerConfig::default());
+    }
+}

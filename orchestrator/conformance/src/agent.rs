@@ -1,0 +1,390 @@
+//! Conformance of an agent (human, TD3, blocker): the suite publishes the agent's input as the
+//! environment would and reads its answers as the orchestrator would.
+
+use super::{wait_for_node, Checks, Options, Subject};
+use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
+use copilot_shared::frames::{
+    encode_events, BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
+};
+use copilot_shared::geometry::Move;
+use copilot_shared::ipc::{self, now_ns, Receiver, Sender};
+use copilot_shared::services::{self, RunName, ServiceSpec};
+use copilot_shared::validate::{check_timing, Expect, Timing};
+use rand::Rng;
+
+/// What the suite needs to know about a role's frames.
+trait Io {
+    type In: Frame;
+    type Out: Frame;
+    const INPUT: ServiceSpec;
+    const OUTPUT: ServiceSpec;
+    fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> Self::In;
+    /// The frame checks of docs/PROTOCOL.md for this answer.
+    fn valid(out: &Self::Out, run_id: u64) -> Result<(), String>;
+    /// Corrupt an input's payload so that it must be rejected (NaN / out of range).
+    fn garbage(f: &mut Self::In);
+}
+
+fn events(i: &StepInfo) -> u32 {
+    encode_events(
+        i.closer,
+        i.away,
+        i.visible_hit,
+        i.invisible_hit,
+        i.fail,
+        i.invisible_spawned,
+    )
+}
+
+struct HumanIo;
+impl Io for HumanIo {
+    type In = StateFrame;
+    type Out = HumanFrame;
+    const INPUT: ServiceSpec = services::STATE;
+    const OUTPUT: ServiceSpec = services::HUMAN;
+    fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> StateFrame {
+        StateFrame::new(
+            run_id,
+            step,
+            &env.full_state(),
+            info.reward,
+            events(info),
+            env.episode(),
+        )
+    }
+    fn valid(out: &HumanFrame, run_id: u64) -> Result<(), String> {
+        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    }
+    fn garbage(f: &mut StateFrame) {
+        f.reward = f32::NAN;
+        f.player_x = -7;
+    }
+}
+
+struct Td3Io;
+impl Io for Td3Io {
+    type In = ObservationFrame;
+    type Out = Td3Frame;
+    const INPUT: ServiceSpec = services::OBSERVATION;
+    const OUTPUT: ServiceSpec = services::TD3;
+    fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> ObservationFrame {
+        ObservationFrame::new(
+            run_id,
+            step,
+            &env.observation(),
+            info.reward,
+            events(info),
+            env.episode(),
+        )
+    }
+    fn valid(out: &Td3Frame, run_id: u64) -> Result<(), String> {
+        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    }
+    fn garbage(f: &mut ObservationFrame) {
+        f.reward = f32::NAN;
+        f.size = 0;
+    }
+}
+
+struct BlockerIo;
+impl Io for BlockerIo {
+    type In = ObservationFrame;
+    type Out = BlockerFrame;
+    const INPUT: ServiceSpec = services::OBSERVATION;
+    const OUTPUT: ServiceSpec = services::BLOCKER;
+    fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> ObservationFrame {
+        Td3Io::input(run_id, step, env, info)
+    }
+    fn valid(out: &BlockerFrame, run_id: u64) -> Result<(), String> {
+        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    }
+    fn garbage(f: &mut ObservationFrame) {
+        Td3Io::garbage(f)
+    }
+}
+
+/// The other side of the agent's services: one node with the input sender and the answer
+/// receiver (dropped and re-created for the orchestrator-restart check).
+struct Side<I: Io> {
+    rx: Receiver<I::Out>,
+    tx: Sender<I::In>,
+    _node: ipc::channel::IpcNode,
+}
+
+impl<I: Io> Side<I> {
+    fn open(run: &RunName, generation: u32) -> Result<Side<I>, String> {
+        // Named like the orchestrator would be, plus a generation: two harness nodes may
+        // briefly coexist while the old one is dropped.
+        let name = format!("{}conformance-{generation}", run.prefix());
+        let node = iceoryx2::prelude::NodeBuilder::new()
+            .name(&iceoryx2::prelude::NodeName::new(&name).map_err(|e| format!("{e:?}"))?)
+            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+            .create::<iceoryx2::prelude::ipc::Service>()
+            .map_err(|e| format!("creating the harness node: {e:?}"))?;
+        let rx = Receiver::<I::Out>::open(&node, run, &I::OUTPUT).map_err(|e| e.to_string())?;
+        let tx = Sender::<I::In>::open(&node, run, &I::INPUT).map_err(|e| e.to_string())?;
+        Ok(Side {
+            rx,
+            tx,
+            _node: node,
+        })
+    }
+
+    /// Answers received until `until_ns` or until `stop` says so.
+    fn collect(
+        &self,
+        s: &mut Subject,
+        until_ns: u64,
+        mut stop: impl FnMut(&I::Out) -> bool,
+    ) -> Result<Vec<(I::Out, u64)>, String> {
+        let mut got = Vec::new();
+        loop {
+            let mut done = false;
+            self.rx
+                .drain(|f| {
+                    let t = now_ns();
+                    if !done {
+                        done = stop(&f);
+                    }
+                    got.push((f, t));
+                })
+                .map_err(|e| e.to_string())?;
+            if done {
+                return Ok(got);
+            }
+            s.alive()?;
+            let now = now_ns();
+            if now >= until_ns {
+                return Ok(got);
+            }
+            copilot_shared::ipc::wait::listener_wait(
+                self.rx.listener(),
+                until_ns - now,
+                50_000_000,
+            )
+            .map_err(|e| format!("waiting for answers: {e}"))?;
+        }
+    }
+
+    /// Send `f` and wait for its answer (re-sending once: iceoryx2 0.10 can drop the first
+    /// sample between a fresh publisher and an older subscriber). Returns the answer and the
+    /// input's send stamp.
+    fn ask(
+        &self,
+        s: &mut Subject,
+        f: I::In,
+        timeout_ns: u64,
+    ) -> Result<(I::Out, u64, u64), String> {
+        let step = f.header().step;
+        for attempt in 0..2 {
+            let sent = self.tx.send(f).map_err(|e| e.to_string())?;
+            let until = now_ns()
+                + if attempt == 0 {
+                    timeout_ns / 4
+                } else {
+                    timeout_ns
+                };
+            let got = self.collect(s, until, |a| {
+                a.header().step == step && a.header().answers_ns == sent
+            })?;
+            if let Some((a, t)) = got
+                .into_iter()
+                .find(|(a, _)| a.header().step == step && a.header().answers_ns == sent)
+            {
+                return Ok((a, sent, t));
+            }
+        }
+        Err(format!(
+            "no answer to step {step} within {} ms",
+            timeout_ns / 1_000_000
+        ))
+    }
+}
+
+/// Makes a valid frame invalid in one way.
+type Corrupt<T> = Box<dyn Fn(&mut T)>;
+
+fn fmt_us(v: &[f64]) -> String {
+    let s = copilot_runtime::chaos::summary(v);
+    format!("p50 {:.0} us, max {:.0} us", s.p50, s.max)
+}
+
+fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec<f64>, String> {
+    let run_id = o.run.run_id();
+    let timeout = o.timeout_ms * 1_000_000;
+    let quiet = o.quiet_ms * 1_000_000;
+    let side = Side::<I>::open(&o.run, 0)?;
+    let node = wait_for_node(o, s);
+    if !checks.add("starts", node) {
+        return Ok(Vec::new());
+    }
+    let mut env =
+        GridEnv::new(EnvConfig::new(EnvVariant::Invisible), o.seed).map_err(|e| e.to_string())?;
+    let mut rng = copilot_shared::seed::stream(o.seed, "conformance");
+    let mut info = StepInfo::default();
+    let mut step = 0u64;
+    let mut lat = Vec::new();
+    let mut advance = |env: &mut GridEnv, info: &mut StepInfo| {
+        let m = Move::ALL[rng.random_range(0..4)];
+        *info = env.step_action(Some(m));
+    };
+
+    // Normal steps.
+    let mut failures = Vec::new();
+    let mut prev_answer_ns = 0;
+    for _ in 0..o.steps {
+        let f = I::input(run_id, step, &env, &info);
+        match side.ask(s, f, timeout) {
+            Ok((a, sent, t)) => {
+                let h = *a.header();
+                if let Err(e) = I::valid(&a, run_id) {
+                    failures.push(format!("step {step}: invalid answer: {e}"));
+                }
+                let e = Expect {
+                    step,
+                    not_before_ns: prev_answer_ns.max(sent),
+                    now_ns: t,
+                };
+                match check_timing(&h, &e) {
+                    Ok(Timing::Current) => {}
+                    other => failures.push(format!("step {step}: timestamps {other:?}")),
+                }
+                if h.received_ns < sent {
+                    failures.push(format!(
+                        "step {step}: received_ns before the input was sent"
+                    ));
+                }
+                prev_answer_ns = h.sent_ns;
+                lat.push((t - sent) as f64 / 1_000.0);
+            }
+            Err(e) => failures.push(e),
+        }
+        if failures.len() > 3 {
+            break;
+        }
+        step += 1;
+        advance(&mut env, &mut info);
+    }
+    let ok = failures.is_empty();
+    checks.add(
+        "answers-steps",
+        if ok {
+            Ok(format!("{} steps answered, {}", o.steps, fmt_us(&lat)))
+        } else {
+            Err(failures.join("; "))
+        },
+    );
+
+    // Bad inputs: none may be answered, and the agent must answer the next valid input.
+    let bad: Vec<(&str, Corrupt<I::In>)> = vec![
+        (
+            "ignores-wrong-run",
+            Box::new(|f: &mut I::In| f.header_mut().run_id ^= 0x5a5a),
+        ),
+        (
+            "ignores-wrong-version",
+            Box::new(|f: &mut I::In| f.header_mut().version = 2),
+        ),
+        (
+            "ignores-bad-magic",
+            Box::new(|f: &mut I::In| f.header_mut().magic = 0x0bad_f00d),
+        ),
+        (
+            "ignores-garbage-fields",
+            Box::new(|f: &mut I::In| I::garbage(f)),
+        ),
+    ];
+    for (name, corrupt) in bad {
+        let mut f = I::input(run_id, step, &env, &info);
+        corrupt(&mut f);
+        let sent = side.tx.send(f).map_err(|e| e.to_string())?;
+        let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == sent)?;
+        let answered = got.iter().any(|(a, _)| a.header().answers_ns == sent);
+        let r = if answered {
+            Err(format!("answered the bad input of step {step}"))
+        } else {
+            let good = I::input(run_id, step, &env, &info);
+            side.ask(s, good, timeout)
+                .map(|_| "not answered; the next valid input was".to_string())
+                .map_err(|e| format!("survived the bad input but then: {e}"))
+        };
+        checks.add(name, r);
+        step += 1;
+        advance(&mut env, &mut info);
+    }
+
+    // Out of order: a newer step, then an older one. An agent may answer both, but every
+    // answer must carry the step of the input it answers, and it must go on answering.
+    let newer = I::input(run_id, step + 5, &env, &info);
+    let older = I::input(run_id, step, &env, &info);
+    let r = (|| {
+        let (a1, _, _) = side.ask(s, newer, timeout)?;
+        let s_older = side.tx.send(older).map_err(|e| e.to_string())?;
+        let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == s_older)?;
+        for (a, _) in &got {
+            if a.header().answers_ns == s_older && a.header().step != step {
+                return Err(format!(
+                    "answered step {step} with step {}",
+                    a.header().step
+                ));
+            }
+        }
+        if a1.header().step != step + 5 {
+            return Err("answer of the newer step carries another step".into());
+        }
+        let next = I::input(run_id, step + 6, &env, &info);
+        side.ask(s, next, timeout)?;
+        Ok(format!(
+            "older step {} (answers echo their input's step)",
+            if got.is_empty() {
+                "ignored"
+            } else {
+                "answered"
+            }
+        ))
+    })();
+    checks.add("survives-out-of-order-step", r);
+    step += 7;
+    advance(&mut env, &mut info);
+
+    // Orchestrator restart: the other side disappears and a new one appears.
+    drop(side);
+    // A restarted orchestrator is away for at least a process start; without this pause the
+    // subscriber count could go down and up between two of the agent's idle checks.
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    let side = Side::<I>::open(&o.run, 1)?;
+    // The last answer (to step - 1) must reach the new subscriber from the history without a
+    // new input: iceoryx2 delivers it when the publisher next updates its connections, which
+    // an idle agent has to do by itself.
+    let last = step - 1;
+    let got = side.collect(s, now_ns() + timeout / 2, |a| a.header().step == last)?;
+    checks.add(
+        "orchestrator-restart-history",
+        if got.iter().any(|(a, _)| a.header().step == last) {
+            Ok(format!("the answer to step {last} was delivered from the history"))
+        } else {
+            Err(format!(
+                "no history sample (answer to step {last}) within {} ms: update the publisher's connections when subscribers change",
+                o.timeout_ms / 2
+            ))
+        },
+    );
+    let r = (|| {
+        s.alive()?;
+        let f = I::input(run_id, step, &env, &info);
+        let (a, _, _) = side.ask(s, f, timeout)?;
+        I::valid(&a, run_id)?;
+        Ok("answers the restarted orchestrator".to_string())
+    })();
+    checks.add("orchestrator-restart", r);
+    Ok(lat)
+}
+
+pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec<f64>, String> {
+    match o.role {
+        Role::Human => suite::<HumanIo>(o, s, checks),
+        Role::Td3 => suite::<Td3Io>(o, s, checks),
+        Role::Blocker => suite::<BlockerIo>(o, s, checks),
+        r => Err(format!("{r} is not an agent")),
+    }
+}

@@ -1,0 +1,273 @@
+//! The conformance suite: how an implementation of a role proves it can join a run. The suite
+//! starts the implementation under test on a fresh run name, plays the other side of its
+//! services exactly as the orchestrator and environment would, and reports pass/fail per check
+//! with the reason:
+//!
+//! - `starts`: its node `copilot/<run>/<role>` appears in iceoryx2's registry and its
+//!   publisher connects (a wrong type name, size or iceoryx2 version cannot connect);
+//! - `answers-steps`: a sequence of valid inputs is answered, each answer valid (frame checks of
+//!   docs/PROTOCOL.md), of the input's step, and carrying its timestamps;
+//! - bad input it must survive without answering or executing it: another run's id, an unknown
+//!   protocol version, a bad magic, NaN / out-of-range fields, an out-of-order step;
+//! - `orchestrator-restart`: the other side's node and ports go away and come back; the
+//!   implementation keeps running and answers the new one;
+//! - `sigterm`: it exits cleanly (code 0) within 2 s and leaves no dead node behind.
+
+mod agent;
+mod env;
+
+use copilot_runtime::liveness::{self, send_signal};
+use copilot_shared::frames::Role;
+use copilot_shared::ipc::now_ns;
+use copilot_shared::services::RunName;
+use serde::Serialize;
+use std::process::{Child, Command, Stdio};
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Check {
+    pub name: String,
+    pub passed: bool,
+    pub detail: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    pub role: String,
+    pub command: Vec<String>,
+    pub run: String,
+    pub checks: Vec<Check>,
+    /// Input -> answer latency of the valid steps (us), for information.
+    pub answer_us_p50: f64,
+    pub answer_us_max: f64,
+}
+
+impl Report {
+    pub fn passed(&self) -> bool {
+        !self.checks.is_empty() && self.checks.iter().all(|c| c.passed)
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub role: Role,
+    pub command: Vec<String>,
+    pub run: RunName,
+    pub steps: u64,
+    /// Longest wait for one answer.
+    pub timeout_ms: u64,
+    /// How long "no answer" is awaited after a bad input.
+    pub quiet_ms: u64,
+    pub seed: u64,
+    pub show_stderr: bool,
+}
+
+impl Options {
+    pub fn new(role: Role, command: Vec<String>, run: RunName) -> Options {
+        Options {
+            role,
+            command,
+            run,
+            steps: 20,
+            timeout_ms: 2_000,
+            quiet_ms: 100,
+            seed: 1,
+            show_stderr: false,
+        }
+    }
+}
+
+/// Collects checks as the suite goes.
+pub(crate) struct Checks(Vec<Check>);
+
+impl Checks {
+    pub(crate) fn add(&mut self, name: &str, r: Result<String, String>) -> bool {
+        let (passed, detail) = match r {
+            Ok(d) => (true, d),
+            Err(d) => (false, d),
+        };
+        if passed {
+            tracing::info!(check = name, %detail, "pass");
+        } else {
+            tracing::warn!(check = name, %detail, "FAIL");
+        }
+        self.0.push(Check {
+            name: name.into(),
+            passed,
+            detail,
+        });
+        passed
+    }
+}
+
+/// The process under test.
+pub(crate) struct Subject {
+    pub child: Child,
+    pub pidfd: liveness::PidFd,
+}
+
+impl Subject {
+    fn start(o: &Options) -> Result<Subject, String> {
+        let mut argv: Vec<String> = o
+            .command
+            .iter()
+            .map(|a| {
+                a.replace("{run}", o.run.as_str())
+                    .replace("{seed}", &o.seed.to_string())
+            })
+            .collect();
+        if !o.command.iter().any(|a| a.contains("{run}")) {
+            argv.push("--run".into());
+            argv.push(o.run.as_str().into());
+        }
+        let (prog, args) = argv
+            .split_first()
+            .ok_or("no command given: put it after --")?;
+        let child = Command::new(prog)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(if o.show_stderr {
+                Stdio::inherit()
+            } else {
+                Stdio::null()
+            })
+            .spawn()
+            .map_err(|e| format!("cannot start '{prog}': {e}"))?;
+        let pid = i32::try_from(child.id()).map_err(|e| e.to_string())?;
+        let pidfd = liveness::PidFd::open(pid).map_err(|e| e.to_string())?;
+        Ok(Subject { child, pidfd })
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.pidfd.pid()
+    }
+
+    /// Exit status if it has ended (reaps it).
+    pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    pub fn alive(&mut self) -> Result<(), String> {
+        match self.exited() {
+            None => Ok(()),
+            Some(s) => Err(format!("the process ended ({s})")),
+        }
+    }
+}
+
+impl Drop for Subject {
+    fn drop(&mut self) {
+        if self.exited().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The node of the subject's role, once it is registered.
+fn wait_for_node(o: &Options, s: &mut Subject) -> Result<String, String> {
+    let until = now_ns() + o.timeout_ms.max(5_000) * 1_000_000;
+    let name = o.run.node_name(o.role);
+    loop {
+        s.alive()?;
+        let nodes = liveness::list_run_nodes(&o.run).map_err(|e| e.to_string())?;
+        if let Some(n) = nodes.iter().find(|n| n.alive && n.name == name) {
+            return Ok(format!("node {name} alive, pid {}", n.pid));
+        }
+        if now_ns() > until {
+            let seen: Vec<&str> = nodes.iter().map(|n| n.name.as_str()).collect();
+            return Err(format!(
+                "no live node named {name} after {} ms (nodes of the run: {seen:?}); name the node copilot/<run>/<role>",
+                o.timeout_ms.max(5_000)
+            ));
+        }
+        // Registry polling at 5 ms: start-up is a one-off, and nothing to wait on exists yet.
+        liveness_sleep(5);
+    }
+}
+
+fn liveness_sleep(ms: u64) {
+    std::thread::sleep(std::time::Duration::from_millis(ms));
+}
+
+/// SIGTERM: a clean exit within 2 s, and no dead node left in the registry.
+fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, String> {
+    let t = now_ns();
+    if !send_signal(s.pid(), libc::SIGTERM) {
+        return Err("the process was already gone".into());
+    }
+    let until = t + 2_000_000_000;
+    let status = loop {
+        if let Some(st) = s.exited() {
+            break st;
+        }
+        if now_ns() > until {
+            return Err("still running 2 s after SIGTERM".into());
+        }
+        let mut p = libc::pollfd {
+            // SAFETY: the pidfd stays open for the duration of the call.
+            fd: unsafe {
+                iceoryx2::prelude::FileDescriptorBased::file_descriptor(&s.pidfd).native_handle()
+            },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd.
+        unsafe {
+            libc::poll(&mut p, 1, 100);
+        }
+    };
+    let ms = (now_ns() - t) as f64 / 1e6;
+    if status.code() != Some(0) {
+        return Err(format!(
+            "ended with {status} after SIGTERM (expected exit code 0)"
+        ));
+    }
+    let name = o.run.node_name(o.role);
+    let nodes = liveness::list_run_nodes(&o.run).map_err(|e| e.to_string())?;
+    if nodes.iter().any(|n| n.name == name) {
+        return Err(format!(
+            "exited but its node {name} is still registered (not released at exit)"
+        ));
+    }
+    Ok(format!("exit code 0 after {ms:.1} ms, node released"))
+}
+
+/// Run the suite for one implementation.
+pub fn run(o: &Options) -> Report {
+    copilot_shared::ipc::init();
+    let mut checks = Checks(Vec::new());
+    let mut lat = Vec::new();
+    match Subject::start(o) {
+        Err(e) => {
+            checks.add("starts", Err(e));
+        }
+        Ok(mut s) => {
+            let r = match o.role {
+                Role::Env => env::run(o, &mut s, &mut checks),
+                Role::Human | Role::Td3 | Role::Blocker => agent::run(o, &mut s, &mut checks),
+                Role::Orchestrator => Err("the orchestrator is not a role under test".into()),
+            };
+            match r {
+                Ok(l) => {
+                    lat = l;
+                    let sig = check_sigterm(o, &mut s);
+                    checks.add("sigterm", sig);
+                }
+                Err(e) => {
+                    checks.add("harness", Err(e));
+                }
+            }
+        }
+    }
+    let _ = liveness::cleanup_dead_nodes(&o.run);
+    let sum = copilot_runtime::chaos::summary(&lat);
+    Report {
+        role: o.role.name().into(),
+        command: o.command.clone(),
+        run: o.run.to_string(),
+        checks: checks.0,
+        answer_us_p50: sum.p50,
+        answer_us_max: sum.max,
+    }
+}

@@ -1,0 +1,180 @@
+//! Fault-tolerance settings of a run, as data (config/faults/*.toml, in the spirit of dora-rs'
+//! per-node `restart_policy` / health-check / input-timeout settings):
+//!
+//! ```toml
+//! input_timeout_ms = 50        # per-step deadline for each agent's answer
+//! health_check_ms = 200        # iceoryx2 Node::list scan for processes we did not spawn
+//! blocker_missing = "halt"     # or "unguarded"
+//! [defaults]                   # supervisor settings of every role
+//! restart = "on-failure"       # never | on-failure | always
+//! max_restarts = 5
+//! window_ms = 10000
+//! backoff_ms = 10
+//! backoff_max_ms = 1000
+//! [roles.td3]                  # per-role overrides (env, human, td3, blocker)
+//! restart = "always"
+//! ```
+
+use crate::supervisor::{RestartPolicy, SupervisorConfig};
+use copilot_core::decision_tree::BlockerMissing;
+use copilot_shared::frames::Role;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct RoleOverride {
+    restart: Option<RestartPolicy>,
+    max_restarts: Option<u32>,
+    window_ms: Option<u64>,
+    backoff_ms: Option<u64>,
+    backoff_max_ms: Option<u64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileForm {
+    #[serde(default = "default_timeout")]
+    input_timeout_ms: u64,
+    #[serde(default = "default_health")]
+    health_check_ms: u64,
+    #[serde(default)]
+    blocker_missing: BlockerMissing,
+    #[serde(default)]
+    defaults: SupervisorConfig,
+    #[serde(default)]
+    roles: BTreeMap<String, RoleOverride>,
+}
+
+fn default_timeout() -> u64 {
+    50
+}
+fn default_health() -> u64 {
+    200
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultConfig {
+    pub input_timeout_ms: u64,
+    pub health_check_ms: u64,
+    pub blocker_missing: BlockerMissing,
+    pub roles: BTreeMap<Role, SupervisorConfig>,
+}
+
+impl Default for FaultConfig {
+    fn default() -> Self {
+        FaultConfig::parse("").unwrap_or_else(|_| FaultConfig {
+            input_timeout_ms: default_timeout(),
+            health_check_ms: default_health(),
+            blocker_missing: BlockerMissing::Halt,
+            roles: BTreeMap::new(),
+        })
+    }
+}
+
+impl FaultConfig {
+    pub fn parse(text: &str) -> Result<FaultConfig, String> {
+        let f: FileForm = toml::from_str(text).map_err(|e| e.to_string())?;
+        if f.input_timeout_ms == 0 {
+            return Err("input_timeout_ms must be > 0".into());
+        }
+        f.defaults
+            .validate()
+            .map_err(|e| format!("[defaults]: {e}"))?;
+        let mut roles = BTreeMap::new();
+        for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
+            roles.insert(r, f.defaults);
+        }
+        for (name, o) in &f.roles {
+            let role: Role = name.parse().map_err(|e| format!("[roles.{name}]: {e}"))?;
+            let c = roles.get_mut(&role).ok_or_else(|| {
+                format!("[roles.{name}]: the orchestrator is not supervised by itself")
+            })?;
+            c.restart = o.restart.unwrap_or(c.restart);
+            c.max_restarts = o.max_restarts.unwrap_or(c.max_restarts);
+            c.window_ms = o.window_ms.unwrap_or(c.window_ms);
+            c.backoff_ms = o.backoff_ms.unwrap_or(c.backoff_ms);
+            c.backoff_max_ms = o.backoff_max_ms.unwrap_or(c.backoff_max_ms);
+            c.validate().map_err(|e| format!("[roles.{name}]: {e}"))?;
+        }
+        Ok(FaultConfig {
+            input_timeout_ms: f.input_timeout_ms,
+            health_check_ms: f.health_check_ms.max(1),
+            blocker_missing: f.blocker_missing,
+            roles,
+        })
+    }
+
+    pub fn load(path: &Path) -> Result<FaultConfig, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("reading fault config {}: {e}", path.display()))?;
+        FaultConfig::parse(&text).map_err(|e| {
+            format!(
+                "fault config {}: {e} (see config/faults/default.toml for the format)",
+                path.display()
+            )
+        })
+    }
+
+    pub fn role(&self, r: Role) -> SupervisorConfig {
+        self.roles.get(&r).copied().unwrap_or_default()
+    }
+
+    /// Every role restarted whatever its exit (chaos runs terminate roles cleanly too).
+    pub fn with_restart(mut self, p: RestartPolicy) -> FaultConfig {
+        for c in self.roles.values_mut() {
+            c.restart = p;
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_overrides() {
+        let c = FaultConfig::parse("").unwrap();
+        assert_eq!(c.input_timeout_ms, 50);
+        assert_eq!(c.role(Role::Td3).restart, RestartPolicy::OnFailure);
+        let c = FaultConfig::parse(
+            "input_timeout_ms = 5\nblocker_missing = \"unguarded\"\n[defaults]\nrestart = \"never\"\n[roles.td3]\nrestart = \"always\"\nmax_restarts = 2\n",
+        )
+        .unwrap();
+        assert_eq!(c.blocker_missing, BlockerMissing::Unguarded);
+        assert_eq!(c.role(Role::Td3).restart, RestartPolicy::Always);
+        assert_eq!(c.role(Role::Td3).max_restarts, 2);
+        assert_eq!(c.role(Role::Human).restart, RestartPolicy::Never);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        assert!(FaultConfig::parse("[roles.pilot]\n")
+            .unwrap_err()
+            .contains("pilot"));
+        assert!(FaultConfig::parse("[roles.orchestrator]\n")
+            .unwrap_err()
+            .contains("orchestrator"));
+        assert!(FaultConfig::parse("input_timeout_ms = 0")
+            .unwrap_err()
+            .contains("input_timeout_ms"));
+        assert!(FaultConfig::parse("bogus = 1").is_err());
+        assert!(FaultConfig::parse("[defaults]\nrestart = \"maybe\"").is_err());
+    }
+
+    #[test]
+    fn shipped_fixtures_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/faults");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                FaultConfig::load(&p).unwrap();
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
+}

@@ -1,0 +1,347 @@
+//! Starting and stopping the four role processes of a run from a launch file (TOML) that names
+//! each role's command line, so another implementation is chosen by editing the file.
+//!
+//! Placeholders in every argument: `{bin_dir}` (the directory of the running `copilot`
+//! executable), `{run}`, `{seed}`, `{env}`, `{subject}`, `{steps}`, `{cache_dir}`
+//! (`$XDG_CACHE_HOME/copilot` or `~/.cache/copilot`). The default file is
+//! `config/launch.toml`, compiled in.
+
+use copilot_shared::frames::Role;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use thiserror::Error;
+
+/// The compiled-in default launch file.
+pub const DEFAULT_LAUNCH: &str = include_str!("../../../config/launch.toml");
+/// The launch file with the learned agents (`copilot run --agents trained`).
+pub const TRAINED_LAUNCH: &str = include_str!("../../../config/launch-trained.toml");
+/// Placeholders that name trained artifacts; a launch file using any makes `copilot run`
+/// prepare them.
+pub const ARTIFACT_PLACEHOLDERS: [&str; 3] =
+    ["{td3_weights}", "{blocker_weights}", "{calibration}"];
+
+#[derive(Debug, Error)]
+pub enum LaunchError {
+    #[error("{path}: {detail}")]
+    File { path: String, detail: String },
+    #[error("launch file {path}: role '{role}': {detail}")]
+    Role {
+        path: String,
+        role: String,
+        detail: String,
+    },
+    #[error("starting {role} ({program}): {detail}")]
+    Spawn {
+        role: Role,
+        program: String,
+        detail: String,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoleSpec {
+    /// Program and arguments; placeholders are expanded.
+    pub command: Vec<String>,
+    /// Extra environment variables for the process.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub roles: BTreeMap<String, RoleSpec>,
+}
+
+/// Where trained artifacts are cached: `$XDG_CACHE_HOME/copilot`, else `~/.cache/copilot`.
+pub fn cache_dir() -> PathBuf {
+    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
+        return PathBuf::from(x).join("copilot");
+    }
+    match std::env::var_os("HOME") {
+        Some(h) => PathBuf::from(h).join(".cache").join("copilot"),
+        None => std::env::temp_dir().join("copilot-cache"),
+    }
+}
+
+/// The directory of the running executable (where the role binaries are built beside it).
+pub fn bin_dir() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+impl LaunchFile {
+    pub fn parse(text: &str, origin: &str) -> Result<LaunchFile, LaunchError> {
+        let f: LaunchFile = toml::from_str(text).map_err(|e| LaunchError::File {
+            path: origin.to_string(),
+            detail: format!("not a valid launch file: {e}"),
+        })?;
+        for (name, spec) in &f.roles {
+            let role: Role = name.parse().map_err(|d| LaunchError::Role {
+                path: origin.to_string(),
+                role: name.clone(),
+                detail: d,
+            })?;
+            if role == Role::Orchestrator {
+                return Err(LaunchError::Role {
+                    path: origin.to_string(),
+                    role: name.clone(),
+                    detail: "the orchestrator is this process; it has no command".into(),
+                });
+            }
+            if spec.command.is_empty() {
+                return Err(LaunchError::Role {
+                    path: origin.to_string(),
+                    role: name.clone(),
+                    detail: "command is empty: give the program and its arguments".into(),
+                });
+            }
+        }
+        for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
+            if !f.roles.contains_key(r.name()) {
+                return Err(LaunchError::Role {
+                    path: origin.to_string(),
+                    role: r.name().into(),
+                    detail: format!("missing: add a [roles.{}] table with a command", r.name()),
+                });
+            }
+        }
+        Ok(f)
+    }
+
+    pub fn load(path: &Path) -> Result<LaunchFile, LaunchError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LaunchError::File {
+            path: path.display().to_string(),
+            detail: format!("cannot read: {e}"),
+        })?;
+        LaunchFile::parse(&text, &path.display().to_string())
+    }
+
+    pub fn default_file() -> Result<LaunchFile, LaunchError> {
+        LaunchFile::parse(DEFAULT_LAUNCH, "config/launch.toml (built in)")
+    }
+
+    pub fn trained_file() -> Result<LaunchFile, LaunchError> {
+        LaunchFile::parse(TRAINED_LAUNCH, "config/launch-trained.toml (built in)")
+    }
+
+    /// Each role's expanded command line, in start order (env first).
+    pub fn commands(
+        &self,
+        vars: &BTreeMap<&str, String>,
+    ) -> Vec<(Role, Vec<String>, BTreeMap<String, String>)> {
+        let expand = |s: &str| {
+            let mut out = s.to_string();
+            for (k, v) in vars {
+                out = out.replace(&format!("{{{k}}}"), v);
+            }
+            out
+        };
+        [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+            .into_iter()
+            .filter_map(|r| {
+                self.roles.get(r.name()).map(|spec| {
+                    (
+                        r,
+                        spec.command.iter().map(|a| expand(a)).collect(),
+                        spec.env
+                            .iter()
+                            .map(|(k, v)| (k.clone(), expand(v)))
+                            .collect(),
+                    )
+                })
+            })
+            .collect()
+    }
+}
+
+/// The role binaries are separate packages, so `cargo run --bin copilot` does not build them.
+/// When a command's program is missing from `bin_dir` and this process was started by cargo
+/// (`CARGO` is set), build them once with the same cargo and profile; otherwise say how.
+pub fn ensure_role_binaries(
+    cmds: &[(Role, Vec<String>, BTreeMap<String, String>)],
+    bin_dir: &Path,
+) -> Result<(), LaunchError> {
+    let missing: Vec<&(Role, Vec<String>, BTreeMap<String, String>)> = cmds
+        .iter()
+        .filter(|(_, argv, _)| {
+            argv.first().is_some_and(|p| {
+                let p = Path::new(p);
+                p.starts_with(bin_dir) && !p.exists()
+            })
+        })
+        .collect();
+    let Some((role, argv, _)) = missing.first() else {
+        return Ok(());
+    };
+    let program = argv.first().cloned().unwrap_or_default();
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        return Err(LaunchError::Spawn {
+            role: *role,
+            program,
+            detail: "not found: build the role binaries with `cargo build --release --bins`".into(),
+        });
+    };
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "--bins"]);
+    for p in [
+        "copilot-env",
+        "copilot-human",
+        "copilot-td3",
+        "copilot-blocker",
+    ] {
+        cmd.args(["-p", p]);
+    }
+    if bin_dir.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
+    }
+    if let Some(target) = bin_dir.parent() {
+        cmd.env("CARGO_TARGET_DIR", target);
+    }
+    eprintln!("building the role binaries (first run): {cmd:?}");
+    let st = cmd.status().map_err(|e| LaunchError::Spawn {
+        role: *role,
+        program: program.clone(),
+        detail: format!("running cargo to build the role binaries: {e}"),
+    })?;
+    if !st.success() || !Path::new(&program).exists() {
+        return Err(LaunchError::Spawn {
+            role: *role,
+            program,
+            detail: "building the role binaries failed; run `cargo build --release --bins`".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The spawned role processes; [`Launched::shutdown`] stops them (also on drop).
+pub struct Launched {
+    pub children: Vec<(Role, Child)>,
+}
+
+impl Launched {
+    pub fn spawn(
+        cmds: &[(Role, Vec<String>, BTreeMap<String, String>)],
+    ) -> Result<Launched, LaunchError> {
+        let mut l = Launched {
+            children: Vec::new(),
+        };
+        for (role, argv, env) in cmds {
+            let Some((prog, args)) = argv.split_first() else {
+                continue;
+            };
+            let mut cmd = Command::new(prog);
+            crate::rt_priority::start_children_at_original(&mut cmd);
+            let child = cmd
+                .args(args)
+                .envs(env)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .map_err(|e| LaunchError::Spawn {
+                    role: *role,
+                    program: prog.clone(),
+                    detail: format!("{e} (is the path right? build the role binaries with `cargo build --release --bins`)"),
+                })?;
+            tracing::info!(%role, pid = child.id(), "started");
+            l.children.push((*role, child));
+        }
+        Ok(l)
+    }
+
+    /// The first role whose process has exited, with its exit code.
+    pub fn exited(&mut self) -> Option<(Role, Option<i32>)> {
+        for (r, c) in self.children.iter_mut() {
+            if let Ok(Some(st)) = c.try_wait() {
+                return Some((*r, st.code()));
+            }
+        }
+        None
+    }
+
+    /// SIGTERM every process, wait up to `grace`, SIGKILL what is left, reap all. Returns the
+    /// roles that had to be killed.
+    pub fn shutdown(&mut self, grace: std::time::Duration) -> Vec<Role> {
+        for (_, c) in self.children.iter_mut() {
+            if let Ok(None) = c.try_wait() {
+                if let Ok(pid) = i32::try_from(c.id()) {
+                    // SAFETY: kill with a pid of our own child and a valid signal number.
+                    unsafe {
+                        libc::kill(pid, libc::SIGTERM);
+                    }
+                }
+            }
+        }
+        let end = std::time::Instant::now() + grace;
+        let mut killed = Vec::new();
+        for (r, c) in self.children.iter_mut() {
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if std::time::Instant::now() < end => {
+                        std::thread::sleep(std::time::Duration::from_millis(2));
+                    }
+                    _ => {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        killed.push(*r);
+                        break;
+                    }
+                }
+            }
+        }
+        self.children.clear();
+        killed
+    }
+}
+
+impl Drop for Launched {
+    fn drop(&mut self) {
+        if !self.children.is_empty() {
+            self.shutdown(std::time::Duration::from_secs(2));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_file_parses_and_expands() {
+        let f = LaunchFile::default_file().unwrap();
+        let mut vars = BTreeMap::new();
+        vars.insert("bin_dir", "/b".to_string());
+        vars.insert("run", "r1".to_string());
+        vars.insert("seed", "5".to_string());
+        vars.insert("env", "invisible".to_string());
+        vars.insert("subject", "3".to_string());
+        vars.insert("steps", "10".to_string());
+        vars.insert("cache_dir", "/c".to_string());
+        let cmds = f.commands(&vars);
+        assert_eq!(cmds.len(), 4);
+        assert_eq!(cmds[0].0, Role::Env);
+        assert_eq!(cmds[0].1[..3], ["/b/copilot", "role", "env"]);
+        for (_, argv, _) in &cmds {
+            assert!(argv.iter().all(|a| !a.contains('{')), "{argv:?}");
+            assert!(argv.windows(2).any(|w| w[0] == "--run" && w[1] == "r1"));
+        }
+    }
+
+    #[test]
+    fn bad_files_are_named_errors() {
+        let e = LaunchFile::parse("[roles.env]\ncommand = []\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("command is empty"), "{e}");
+        let e = LaunchFile::parse("[roles.pilot]\ncommand = [\"a\"]\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("unknown role"), "{e}");
+        let e = LaunchFile::parse("[roles.env]\ncommand = [\"a\"]\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("missing"), "{e}");
+        assert!(LaunchFile::parse("roles = 3", "x.toml").is_err());
+    }
+}

@@ -1,0 +1,21 @@
+//! The supervised step loop over iceoryx2, the only multi-process loop of `copilot run`,
+//! `copilot chaos` and `copilot swap` ([`supervised`]), and what it stands on: the clock-free
+//! supervisor state machine ([`supervisor`]), pidfd liveness on the WaitSet ([`liveness`]), the
+//! control channel ([`control`]), the launcher and its launch files ([`launcher`]), fault
+//! schedules and their configuration ([`chaos`], [`fault_config`]), the environment's move log
+//! for resuming a restarted environment ([`move_log`]), step pacing ([`pacing`]) and real-time
+//! placement ([`rt_priority`]).
+//!
+//! It depends on the pure core and the run file, never on the study, plots or a model crate
+//! (`tests/tests/crate_arrows.rs` checks it).
+
+pub mod chaos;
+pub mod control;
+pub mod fault_config;
+pub mod launcher;
+pub mod liveness;
+pub mod move_log;
+pub mod pacing;
+pub mod rt_priority;
+pub mod supervised;
+pub mod supervisor;

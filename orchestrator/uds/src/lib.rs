@@ -1,0 +1,321 @@
+//! The baseline a user would otherwise write: the same lockstep loop, the same frames and the
+//! same built-in agents, but over Unix domain sockets (std's `UnixStream`, blocking reads).
+//! Only for `scripts/bench_latency.sh` (`copilot run --transport uds`): it measures what
+//! iceoryx2 buys, with the same topology (the env sends states straight to the agents).
+//!
+//! Sockets in a private directory: `env.sock` (the env accepts the human, TD3, blocker and the
+//! orchestrator; each connection starts with one byte, the peer's role code) and `orch.sock` (the
+//! orchestrator accepts the three agents, same hello). Frames are the raw `#[repr(C)]` bytes.
+
+use copilot_core::decision_tree::{decide, StepInputs, TreeConfig};
+use copilot_core::evaluator::StepRecord;
+use copilot_core::metrics::Metrics;
+use copilot_core::scheme::Scheme;
+use copilot_env::{EnvConfig, GridEnv, OraclePolicy, StepInfo, WallBlocker};
+use copilot_human::ScriptedHuman;
+use copilot_runfile::latency::Latency;
+use copilot_runfile::recorder::{StepRow, StepTimes};
+use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
+use copilot_shared::frames::{
+    encode_events, events, ActionFrame, BlockerFrame, Frame, FrameHeader, FrameKind, HumanFrame,
+    ObservationFrame, Role, StateFrame, Td3Frame,
+};
+use copilot_shared::ipc::now_ns;
+use copilot_shared::seed;
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::Path;
+
+/// What a finished (or interrupted) run of the UDS baseline produced.
+pub struct RunOutcome {
+    pub steps_run: u64,
+    pub metrics: Metrics,
+    pub latency: Latency,
+    pub misses: [u64; 3],
+    pub malformed: [u64; 3],
+    pub late: [u64; 3],
+    pub interrupted: bool,
+}
+
+type R<T> = Result<T, String>;
+
+fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
+    let t = now_ns();
+    f.header_mut().sent_ns = t;
+    // SAFETY: frames are #[repr(C)] plain old data without implicit padding (asserted against
+    // docs/PROTOCOL.md), so viewing one as bytes reads only initialised memory.
+    let bytes = unsafe {
+        std::slice::from_raw_parts((&f as *const F).cast::<u8>(), std::mem::size_of::<F>())
+    };
+    s.write_all(bytes).map_err(|e| format!("uds send: {e}"))?;
+    Ok(t)
+}
+
+fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
+    let mut buf = vec![0u8; std::mem::size_of::<F>()];
+    s.read_exact(&mut buf)
+        .map_err(|e| format!("uds receive: {e}"))?;
+    // SAFETY: every bit pattern is a valid frame (integers, floats, byte arrays); the buffer
+    // has exactly the frame's size and read_unaligned copes with its alignment.
+    Ok(unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<F>()) })
+}
+
+fn connect(path: &Path, role: Role) -> R<UnixStream> {
+    let mut tries = 0;
+    loop {
+        match UnixStream::connect(path) {
+            Ok(mut s) => {
+                s.write_all(&[role as u8])
+                    .map_err(|e| format!("uds hello: {e}"))?;
+                return Ok(s);
+            }
+            Err(e) if tries < 500 => {
+                tries += 1;
+                let _ = e;
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            Err(e) => return Err(format!("connecting to {}: {e}", path.display())),
+        }
+    }
+}
+
+/// Accept `n` connections and sort them by the hello byte.
+fn accept(l: &UnixListener, n: usize) -> R<Vec<(Role, UnixStream)>> {
+    let mut v = Vec::new();
+    for _ in 0..n {
+        let (mut s, _) = l.accept().map_err(|e| format!("uds accept: {e}"))?;
+        let mut hello = [0u8; 1];
+        s.read_exact(&mut hello)
+            .map_err(|e| format!("uds hello: {e}"))?;
+        let role = Role::from_code(hello[0]).ok_or("unknown role in hello")?;
+        v.push((role, s));
+    }
+    Ok(v)
+}
+
+fn take(v: &mut Vec<(Role, UnixStream)>, r: Role) -> R<UnixStream> {
+    let i = v
+        .iter()
+        .position(|(x, _)| *x == r)
+        .ok_or_else(|| format!("{r} did not connect"))?;
+    Ok(v.swap_remove(i).1)
+}
+
+/// One role process of the UDS baseline (the built-in implementations).
+pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
+    let run_id = 0;
+    match role {
+        Role::Env => {
+            let l = UnixListener::bind(dir.join("env.sock")).map_err(|e| e.to_string())?;
+            let mut peers = accept(&l, 4)?;
+            let mut human = take(&mut peers, Role::Human)?;
+            let mut td3 = take(&mut peers, Role::Td3)?;
+            let mut blocker = take(&mut peers, Role::Blocker)?;
+            let mut orch = take(&mut peers, Role::Orchestrator)?;
+            let mut g = GridEnv::new(env, seed::derive(seed_, "env")).map_err(|e| e.to_string())?;
+            let mut step = 0u64;
+            let mut info = StepInfo::default();
+            let mut answers = (0, 0);
+            loop {
+                let full = g.full_state();
+                let ev = encode_events(
+                    info.closer,
+                    info.away,
+                    info.visible_hit,
+                    info.invisible_hit,
+                    info.fail,
+                    info.invisible_spawned,
+                );
+                let mut s = StateFrame::new(run_id, step, &full, info.reward, ev, g.episode());
+                let mut o =
+                    ObservationFrame::new(run_id, step, &full.obs, info.reward, ev, g.episode());
+                for h in [s.header_mut(), o.header_mut()] {
+                    h.answers_ns = answers.0;
+                    h.received_ns = answers.1;
+                }
+                if send(&mut td3, o).is_err() {
+                    return Ok(()); // the run is over: the peer closed
+                }
+                if send(&mut blocker, o).is_err() {
+                    return Ok(()); // the run is over: the peer closed
+                }
+                if send(&mut human, s).is_err() {
+                    return Ok(()); // the run is over: the peer closed
+                }
+                if send(&mut orch, s).is_err() {
+                    return Ok(()); // the run is over: the peer closed
+                }
+                let a: ActionFrame = match recv(&mut orch) {
+                    Ok(a) => a,
+                    Err(_) => return Ok(()),
+                };
+                let t = now_ns();
+                info = g.step_action(a.executed(run_id).ok().flatten());
+                answers = (a.header.sent_ns, t);
+                step += 1;
+            }
+        }
+        Role::Human | Role::Td3 | Role::Blocker => {
+            let mut input = connect(&dir.join("env.sock"), role)?;
+            let mut out = connect(&dir.join("orch.sock"), role)?;
+            let mut h = ScriptedHuman::new(0.7, 0.6, seed::derive(seed_, "human"));
+            let mut t = OraclePolicy;
+            let mut b = WallBlocker;
+            loop {
+                let t_recv;
+                let (step, sent) = if role == Role::Human {
+                    let Ok(f) = recv::<StateFrame>(&mut input) else {
+                        return Ok(());
+                    };
+                    t_recv = now_ns();
+                    let s = f.full_state(run_id).map_err(|e| e.to_string())?;
+                    let mut a = HumanFrame::new(run_id, f.header.step, &h.act(&s));
+                    a.header.answers_ns = f.header.sent_ns;
+                    a.header.received_ns = t_recv;
+                    if send(&mut out, a).is_err() {
+                        return Ok(()); // the run is over: the peer closed
+                    }
+                    (f.header.step, f.header.sent_ns)
+                } else {
+                    let Ok(f) = recv::<ObservationFrame>(&mut input) else {
+                        return Ok(());
+                    };
+                    t_recv = now_ns();
+                    let o = f.observation(run_id).map_err(|e| e.to_string())?;
+                    if role == Role::Td3 {
+                        let mut a = Td3Frame::new(run_id, f.header.step, &t.act(&o));
+                        a.header.answers_ns = f.header.sent_ns;
+                        a.header.received_ns = t_recv;
+                        if send(&mut out, a).is_err() {
+                            return Ok(()); // the run is over: the peer closed
+                        }
+                    } else {
+                        let mut a = BlockerFrame::new(run_id, f.header.step, &b.assess(&o));
+                        a.header.answers_ns = f.header.sent_ns;
+                        a.header.received_ns = t_recv;
+                        if send(&mut out, a).is_err() {
+                            return Ok(()); // the run is over: the peer closed
+                        }
+                    }
+                    (f.header.step, f.header.sent_ns)
+                };
+                let _ = (step, sent);
+            }
+        }
+        Role::Orchestrator => Err("the orchestrator is not a role process".into()),
+    }
+}
+
+fn info_of(f: &StateFrame) -> StepInfo {
+    let e = f.events;
+    StepInfo {
+        reward: f.reward,
+        closer: e & events::CLOSER != 0,
+        away: e & events::AWAY != 0,
+        visible_hit: e & events::VISIBLE_HIT != 0,
+        invisible_hit: e & events::INVISIBLE_HIT != 0,
+        fail: e & events::FAIL != 0,
+        invisible_spawned: e & events::INVISIBLE_SPAWNED != 0,
+    }
+}
+
+/// The orchestrator side: bind `orch.sock`, connect to the env, run `steps` lockstep steps.
+/// `spawned` is called once the socket is bound (start the role processes there).
+pub fn orchestrate(
+    dir: &Path,
+    scheme: Scheme,
+    tree: &TreeConfig,
+    steps: u64,
+    spawned: &mut dyn FnMut() -> R<()>,
+) -> R<RunOutcome> {
+    let run_id = 0;
+    // The same real-time placement as the iceoryx2 loop, so the comparison stays fair.
+    copilot_runtime::rt_priority::lower_self();
+    let l = UnixListener::bind(dir.join("orch.sock")).map_err(|e| e.to_string())?;
+    spawned()?;
+    let mut env = connect(&dir.join("env.sock"), Role::Orchestrator)?;
+    let mut peers = accept(&l, 3)?;
+    let mut human = take(&mut peers, Role::Human)?;
+    let mut td3 = take(&mut peers, Role::Td3)?;
+    let mut blocker = take(&mut peers, Role::Blocker)?;
+    let mut metrics = Metrics::default();
+    let mut latency = Latency::new();
+    let mut pending: Option<StepRow> = None;
+    for s in 0..=steps {
+        let sf: StateFrame = recv(&mut env)?;
+        let t_state_in = now_ns();
+        if let Some(mut row) = pending.take() {
+            row.record.info = info_of(&sf);
+            row.times.env_recv = sf.header.received_ns;
+            row.times.next_state_sent = sf.header.sent_ns;
+            metrics.add(&row.record.decision, &row.record.info);
+            latency.add(&row);
+        }
+        if s == steps {
+            break;
+        }
+        let full = sf.full_state(run_id).map_err(|e| e.to_string())?;
+        let hf: HumanFrame = recv(&mut human)?;
+        let t_h = now_ns();
+        let tf: Td3Frame = recv(&mut td3)?;
+        let t_t = now_ns();
+        let bf: BlockerFrame = recv(&mut blocker)?;
+        let t_b = now_ns();
+        let hdrs: [FrameHeader; 3] = [hf.header, tf.header, bf.header];
+        let inputs = StepInputs {
+            human: hf.output(run_id).ok(),
+            td3: tf.output(run_id).ok(),
+            blocker: bf.output(run_id).ok(),
+        };
+        let t0 = now_ns();
+        let decision = decide(scheme, tree, &inputs);
+        let decide_ns = now_ns() - t0;
+        let mut af = ActionFrame {
+            header: FrameHeader::new(Role::Orchestrator, FrameKind::Action, run_id, s),
+            executed: ActionFrame::encode_move(decision.executed),
+            layer: decision.layer as u8,
+            authority: decision.authority as u8,
+            vetoed: u8::from(decision.vetoed),
+            unguarded: u8::from(decision.unguarded),
+            scheme: scheme.code(),
+            missing: 0,
+            pad0: 0,
+            release_at_ns: 0,
+        };
+        af.header.answers_ns = sf.header.sent_ns;
+        let action_sent = send(&mut env, af)?;
+        pending = Some(StepRow {
+            record: StepRecord {
+                step: s,
+                state: full,
+                inputs,
+                decision,
+                info: StepInfo::default(),
+            },
+            times: StepTimes {
+                state_sent: sf.header.sent_ns,
+                state_in: t_state_in,
+                agent_recv: hdrs.map(|h| h.received_ns),
+                agent_sent: hdrs.map(|h| h.sent_ns),
+                agent_input_sent: hdrs.map(|h| h.answers_ns),
+                agent_in: [t_h, t_t, t_b],
+                decide_ns,
+                action_sent,
+                env_recv: 0,
+                next_state_sent: 0,
+                scheduled: 0,
+            },
+            missed: 0,
+            malformed: 0,
+        });
+    }
+    Ok(RunOutcome {
+        steps_run: steps,
+        metrics,
+        latency,
+        misses: [0; 3],
+        malformed: [0; 3],
+        late: [0; 3],
+        interrupted: false,
+    })
+}
