@@ -573,31 +573,6 @@ impl ActionFrame {
     }
 }
 
-/// The environment's step events as a bit set.
-pub fn encode_events(
-    closer: bool,
-    away: bool,
-    visible_hit: bool,
-    invisible_hit: bool,
-    fail: bool,
-    invisible_spawned: bool,
-) -> u32 {
-    let mut e = 0;
-    for (on, bit) in [
-        (closer, events::CLOSER),
-        (away, events::AWAY),
-        (visible_hit, events::VISIBLE_HIT),
-        (invisible_hit, events::INVISIBLE_HIT),
-        (fail, events::FAIL),
-        (invisible_spawned, events::INVISIBLE_SPAWNED),
-    ] {
-        if on {
-            e |= bit;
-        }
-    }
-    e
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -687,7 +662,7 @@ mod tests {
             },
             invisible: Some(Pos::new(5, 6)),
         };
-        let all = encode_events(true, false, false, true, false, true);
+        let all = events::CLOSER | events::INVISIBLE_HIT | events::INVISIBLE_SPAWNED;
         let sf = StateFrame::new(1, 9, &s, 10.5, all, 2);
         assert_eq!(sf.full_state(1), Ok(s));
         let of = ObservationFrame::new(1, 9, &s.obs, 0.5, all, 2);

@@ -13,7 +13,9 @@ pub mod memory;
 pub mod nn;
 pub mod seed;
 pub mod services;
+pub mod step;
 pub mod validate;
 
 pub use agent::{BlockerOutput, HumanOutput, MachineOutput};
 pub use geometry::{FullState, Move, Observation, Pos};
+pub use step::StepInfo;

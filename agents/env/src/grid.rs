@@ -3,31 +3,8 @@
 use crate::config::{ConfigError, EnvConfig, EnvVariant};
 use copilot_shared::geometry::{FullState, Move, Observation, Pos};
 use copilot_shared::seed::ChaCha8Rng;
+pub use copilot_shared::step::StepInfo;
 use rand::Rng;
-use serde::{Deserialize, Serialize};
-
-/// What one step did: everything the metrics and the training reward need.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct StepInfo {
-    pub reward: f32,
-    /// The move reduced the Manhattan distance to the visible target (a move onto it counts).
-    pub closer: bool,
-    /// The move increased it.
-    pub away: bool,
-    pub visible_hit: bool,
-    pub invisible_hit: bool,
-    /// The move crossed the boundary: the episode ended and the player is back at the spawn cell.
-    pub fail: bool,
-    /// An invisible target appeared at the end of this step.
-    pub invisible_spawned: bool,
-}
-
-impl StepInfo {
-    /// The episode ended with this step (only a fail ends an episode).
-    pub fn terminal(&self) -> bool {
-        self.fail
-    }
-}
 
 /// The world. Deterministic given its seed: all randomness comes from its own stream.
 #[derive(Debug, Clone)]

@@ -8,12 +8,11 @@
 use crate::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use anyhow::{Context, Result};
 use clap::Parser;
-use copilot_shared::frames::{
-    encode_events, ActionFrame, Frame, ObservationFrame, Role, StateFrame,
-};
+use copilot_shared::frames::{ActionFrame, Frame, ObservationFrame, Role, StateFrame};
 use copilot_shared::ipc::{self, wait, Receiver, RoleArgs, Sender, WaitOutcome, WaitStrategy};
 use copilot_shared::seed;
 use copilot_shared::services;
+use copilot_shared::step::step_frames;
 
 #[derive(Parser)]
 #[command(
@@ -29,17 +28,6 @@ pub struct Args {
     env: EnvVariant,
 }
 
-fn info_events(i: &StepInfo) -> u32 {
-    encode_events(
-        i.closer,
-        i.away,
-        i.visible_hit,
-        i.invisible_hit,
-        i.fail,
-        i.invisible_spawned,
-    )
-}
-
 struct Publish<'a> {
     run_id: u64,
     state: &'a Sender<StateFrame>,
@@ -48,21 +36,12 @@ struct Publish<'a> {
 
 impl Publish<'_> {
     fn send(&self, env: &GridEnv, step: u64, info: &StepInfo, answers: (u64, u64)) -> Result<()> {
-        let full = env.full_state();
-        let events = info_events(info);
-        let mut s = StateFrame::new(self.run_id, step, &full, info.reward, events, env.episode());
-        let bonus = if info.invisible_hit {
-            env.config().invisible_reward
-        } else {
-            0.0
-        };
-        // The observation must not reveal the invisible target: no bonus, no invisible events.
-        let mut o = ObservationFrame::new(
+        let (mut s, mut o) = step_frames(
             self.run_id,
             step,
-            &full.obs,
-            info.reward - bonus,
-            events,
+            &env.full_state(),
+            info,
+            env.config().invisible_reward,
             env.episode(),
         );
         for h in [s.header_mut(), o.header_mut()] {

@@ -4,11 +4,12 @@
 use super::{wait_for_node, Checks, Options, Subject};
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use copilot_shared::frames::{
-    encode_events, BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
+    BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
 };
 use copilot_shared::geometry::Move;
 use copilot_shared::ipc::{self, now_ns, Receiver, Sender};
 use copilot_shared::services::{self, RunName, ServiceSpec};
+use copilot_shared::step::step_frames;
 use copilot_shared::validate::{check_timing, Expect, Timing};
 use rand::Rng;
 
@@ -25,14 +26,20 @@ trait Io {
     fn garbage(f: &mut Self::In);
 }
 
-fn events(i: &StepInfo) -> u32 {
-    encode_events(
-        i.closer,
-        i.away,
-        i.visible_hit,
-        i.invisible_hit,
-        i.fail,
-        i.invisible_spawned,
+/// The frames the environment would publish (the one builder every transport uses).
+fn frames(
+    run_id: u64,
+    step: u64,
+    env: &GridEnv,
+    info: &StepInfo,
+) -> (StateFrame, ObservationFrame) {
+    step_frames(
+        run_id,
+        step,
+        &env.full_state(),
+        info,
+        env.config().invisible_reward,
+        env.episode(),
     )
 }
 
@@ -43,14 +50,7 @@ impl Io for HumanIo {
     const INPUT: ServiceSpec = services::STATE;
     const OUTPUT: ServiceSpec = services::HUMAN;
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> StateFrame {
-        StateFrame::new(
-            run_id,
-            step,
-            &env.full_state(),
-            info.reward,
-            events(info),
-            env.episode(),
-        )
+        frames(run_id, step, env, info).0
     }
     fn valid(out: &HumanFrame, run_id: u64) -> Result<(), String> {
         out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
@@ -68,14 +68,7 @@ impl Io for Td3Io {
     const INPUT: ServiceSpec = services::OBSERVATION;
     const OUTPUT: ServiceSpec = services::TD3;
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> ObservationFrame {
-        ObservationFrame::new(
-            run_id,
-            step,
-            &env.observation(),
-            info.reward,
-            events(info),
-            env.episode(),
-        )
+        frames(run_id, step, env, info).1
     }
     fn valid(out: &Td3Frame, run_id: u64) -> Result<(), String> {
         out.output(run_id).map(|_| ()).map_err(|e| e.to_string())

@@ -30,7 +30,7 @@ use copilot_runfile::recorder::{
 };
 use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_shared::frames::{
-    events, ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
+    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
     StateFrame, Td3Frame, TelemetryFrame,
 };
 use copilot_shared::geometry::FullState;
@@ -961,7 +961,7 @@ impl Core {
             }
             if self.collect.is_none() {
                 if let Some(mut row) = self.pending.take() {
-                    row.record.info = step_info(&f);
+                    row.record.info = StepInfo::from_events(f.reward, f.events);
                     row.times.env_recv = f.header.received_ns;
                     row.times.next_state_sent = f.header.sent_ns;
                     self.complete(p, row)?;
@@ -1238,19 +1238,6 @@ fn same_state(a: &StateFrame, b: &StateFrame) -> bool {
         && a.episode == b.episode
         && a.events == b.events
         && a.reward.to_bits() == b.reward.to_bits()
-}
-
-fn step_info(s: &StateFrame) -> StepInfo {
-    let e = s.events;
-    StepInfo {
-        reward: s.reward,
-        closer: e & events::CLOSER != 0,
-        away: e & events::AWAY != 0,
-        visible_hit: e & events::VISIBLE_HIT != 0,
-        invisible_hit: e & events::INVISIBLE_HIT != 0,
-        fail: e & events::FAIL != 0,
-        invisible_spawned: e & events::INVISIBLE_SPAWNED != 0,
-    }
 }
 
 impl Core {

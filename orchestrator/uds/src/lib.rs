@@ -17,11 +17,12 @@ use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{StepRow, StepTimes};
 use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_shared::frames::{
-    encode_events, events, ActionFrame, BlockerFrame, Frame, FrameHeader, FrameKind, HumanFrame,
-    ObservationFrame, Role, StateFrame, Td3Frame,
+    ActionFrame, BlockerFrame, Frame, FrameHeader, FrameKind, HumanFrame, ObservationFrame, Role,
+    StateFrame, Td3Frame,
 };
 use copilot_shared::ipc::now_ns;
 use copilot_shared::seed;
+use copilot_shared::step::step_frames;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;
@@ -117,18 +118,14 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
             let mut info = StepInfo::default();
             let mut answers = (0, 0);
             loop {
-                let full = g.full_state();
-                let ev = encode_events(
-                    info.closer,
-                    info.away,
-                    info.visible_hit,
-                    info.invisible_hit,
-                    info.fail,
-                    info.invisible_spawned,
+                let (mut s, mut o) = step_frames(
+                    run_id,
+                    step,
+                    &g.full_state(),
+                    &info,
+                    g.config().invisible_reward,
+                    g.episode(),
                 );
-                let mut s = StateFrame::new(run_id, step, &full, info.reward, ev, g.episode());
-                let mut o =
-                    ObservationFrame::new(run_id, step, &full.obs, info.reward, ev, g.episode());
                 for h in [s.header_mut(), o.header_mut()] {
                     h.answers_ns = answers.0;
                     h.received_ns = answers.1;
@@ -206,19 +203,6 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
     }
 }
 
-fn info_of(f: &StateFrame) -> StepInfo {
-    let e = f.events;
-    StepInfo {
-        reward: f.reward,
-        closer: e & events::CLOSER != 0,
-        away: e & events::AWAY != 0,
-        visible_hit: e & events::VISIBLE_HIT != 0,
-        invisible_hit: e & events::INVISIBLE_HIT != 0,
-        fail: e & events::FAIL != 0,
-        invisible_spawned: e & events::INVISIBLE_SPAWNED != 0,
-    }
-}
-
 /// The orchestrator side: bind `orch.sock`, connect to the env, run `steps` lockstep steps.
 /// `spawned` is called once the socket is bound (start the role processes there).
 pub fn orchestrate(
@@ -245,7 +229,7 @@ pub fn orchestrate(
         let sf: StateFrame = recv(&mut env)?;
         let t_state_in = now_ns();
         if let Some(mut row) = pending.take() {
-            row.record.info = info_of(&sf);
+            row.record.info = StepInfo::from_events(sf.reward, sf.events);
             row.times.env_recv = sf.header.received_ns;
             row.times.next_state_sent = sf.header.sent_ns;
             metrics.add(&row.record.decision, &row.record.info);
