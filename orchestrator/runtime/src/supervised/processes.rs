@@ -1,0 +1,183 @@
+//! The role processes: spawning, deaths, scheduled restarts, swaps and the periodic health
+//! check (the supervisor's verdicts applied).
+
+use super::*;
+
+impl Core {
+    pub(super) fn spawn(&mut self, role: Role) -> Result<(), RunError> {
+        let Some(cmd) = self.spec.commands.get(&role).cloned() else {
+            return Ok(());
+        };
+        let child = cmd.spawn(role, &self.spec.run, self.spec.seed, self.spec.quiet)?;
+        let pid = child.id();
+        self.liveness.watch_child(role, child)?;
+        self.rebuild = true;
+        if let Some(r) = self.roles.get_mut(&role) {
+            r.awaiting_back = true;
+            r.stopped = false;
+        }
+        self.event(
+            Some(role),
+            EventKind::Spawned,
+            format!("pid {pid}: {}", cmd.display()),
+        );
+        Ok(())
+    }
+
+    pub(super) fn fault_of(&self, role: Role) -> Option<usize> {
+        self.roles.get(&role).and_then(|r| r.open_fault)
+    }
+
+    pub(super) fn on_death(&mut self, d: Death) -> Result<(), RunError> {
+        let ms_since = |t: u64| (d.detected_ns.saturating_sub(t)) as f64 / 1_000.0;
+        if let Some(i) = self.fault_of(d.role) {
+            let f = &mut self.report.faults[i];
+            if f.detection_us.is_none() {
+                f.detection_us = Some(ms_since(f.injected_ns));
+                f.how_detected = "pidfd".into();
+            }
+        }
+        self.event(
+            Some(d.role),
+            EventKind::Died,
+            format!("pid {} ({}), detected by pidfd", d.pid, d.cause),
+        );
+        self.rebuild = true;
+        if self.step == 0 && self.spec.strict_start {
+            // Dying before the first answer is a configuration error (a bad command line, a
+            // missing file): restarting would only repeat it.
+            return Err(RunError::Startup(format!(
+                "the {} process exited ({}) before answering the first state; see its messages above",
+                d.role, d.cause
+            )));
+        }
+        let Some(rs) = self.roles.get_mut(&d.role) else {
+            return Ok(());
+        };
+        rs.stopped = false;
+        let verdict = rs.supervisor.on_exit(d.detected_ns, d.cause.is_failure());
+        if !self.spec.commands.contains_key(&d.role) {
+            self.event(
+                Some(d.role),
+                EventKind::AwaitingRejoin,
+                "not started by us: waiting for a new process to join".into(),
+            );
+            return Ok(());
+        }
+        match verdict {
+            Verdict::Restart { at_ns, attempt } => {
+                rs.restart_at = Some(at_ns);
+                let delay = at_ns.saturating_sub(d.detected_ns) / 1_000;
+                self.event(
+                    Some(d.role),
+                    EventKind::RestartScheduled,
+                    format!("attempt {attempt} in {delay} us"),
+                );
+            }
+            Verdict::GiveUp { reason } => {
+                rs.gave_up = true;
+                self.report.gave_up.push(format!("{}: {reason}", d.role));
+                self.event(Some(d.role), EventKind::GaveUp, reason);
+                // Nobody restarts it, so nobody else cleans its resources up.
+                match liveness::cleanup_dead_nodes(&self.spec.run) {
+                    Ok(n) => {
+                        self.event(None, EventKind::Cleanup, format!("{n} dead nodes removed"))
+                    }
+                    Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes"),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn handle_deaths(&mut self) -> Result<(), RunError> {
+        for d in self.liveness.poll() {
+            self.on_death(d)?;
+        }
+        Ok(())
+    }
+
+    pub(super) fn due_restarts(&mut self, now: u64) -> Result<(), RunError> {
+        let due: Vec<Role> = self
+            .roles
+            .iter()
+            .filter(|(_, r)| r.restart_at.is_some_and(|t| t <= now))
+            .map(|(k, _)| *k)
+            .collect();
+        for role in due {
+            if let Some(r) = self.roles.get_mut(&role) {
+                r.restart_at = None;
+            }
+            *self.report.restarts.entry(role.name().into()).or_insert(0) += 1;
+            self.spawn(role)?;
+            if role == Role::Env {
+                self.replay_sent = Some(0);
+                self.event(
+                    Some(role),
+                    EventKind::EnvResume,
+                    format!("fast-forwarding to step {}", self.executed.len()),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn swap(&mut self, req: SwapRequest) -> Result<(), RunError> {
+        let role = req.role;
+        if let Some(mut c) = self.liveness.unwatch(role) {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.event(
+            Some(role),
+            EventKind::Swap,
+            format!("replacing with {}", req.command.display()),
+        );
+        self.spec.commands.insert(role, req.command);
+        if let Some(r) = self.roles.get_mut(&role) {
+            r.restart_at = None;
+            r.gave_up = false;
+            r.supervisor.on_exit(now_ns(), false);
+        }
+        self.report.swaps += 1;
+        self.spawn(role)?;
+        if role == Role::Env {
+            self.replay_sent = Some(0);
+        }
+        Ok(())
+    }
+
+    /// Find roles we did not spawn through the node registry, and clean up dead nodes.
+    pub(super) fn health_check(&mut self, now: u64) -> Result<(), RunError> {
+        self.next_health_ns = now + self.spec.faults.health_check_ms * 1_000_000;
+        let unspawned: Vec<Role> = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+            .into_iter()
+            .filter(|r| !self.spec.commands.contains_key(r) && !self.liveness.is_watched(*r))
+            .collect();
+        if unspawned.is_empty() {
+            return Ok(());
+        }
+        let nodes = liveness::list_run_nodes(&self.spec.run)?;
+        if nodes.iter().any(|n| !n.alive) {
+            let n = liveness::cleanup_dead_nodes(&self.spec.run)?;
+            self.event(None, EventKind::Cleanup, format!("{n} dead nodes removed"));
+        }
+        for role in unspawned {
+            let name = self.spec.run.node_name(role);
+            if let Some(n) = nodes.iter().find(|n| n.alive && n.name == name) {
+                self.liveness.watch_pid(role, n.pid)?;
+                if let Some(r) = self.roles.get_mut(&role) {
+                    r.awaiting_back = true;
+                    r.supervisor.on_exit(now, false);
+                }
+                self.rebuild = true;
+                self.event(
+                    Some(role),
+                    EventKind::Joined,
+                    format!("pid {} found in Node::list", n.pid),
+                );
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,282 @@
+//! What a supervised run is asked to do ([`RunSpec`], [`Fault`], [`RoleCommand`]) and what it
+//! reports ([`RunReport`], [`RunOutput`], [`RunError`]).
+
+use super::*;
+
+#[derive(Debug, Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Liveness(#[from] liveness::LivenessError),
+    #[error("starting the {role} process ({program}): {detail}")]
+    Spawn {
+        role: Role,
+        program: String,
+        detail: String,
+    },
+    #[error("{0}")]
+    Stalled(String),
+    #[error(transparent)]
+    Record(#[from] RecorderError),
+    #[error("start-up failed: {0}")]
+    Startup(String),
+    #[error(transparent)]
+    MoveLog(#[from] MoveLogError),
+}
+
+/// How to start one role's process. `{run}` and `{seed}` in the arguments are replaced.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoleCommand {
+    pub program: PathBuf,
+    pub args: Vec<String>,
+    /// Extra environment variables of the process.
+    pub env: BTreeMap<String, String>,
+}
+
+impl RoleCommand {
+    pub fn new(program: impl Into<PathBuf>, args: &[&str]) -> RoleCommand {
+        RoleCommand {
+            program: program.into(),
+            args: args.iter().map(|s| s.to_string()).collect(),
+            env: BTreeMap::new(),
+        }
+    }
+
+    /// `argv` as given on a command line (`CMD ARGS...`).
+    pub fn from_argv(argv: &[String]) -> Option<RoleCommand> {
+        let (p, rest) = argv.split_first()?;
+        Some(RoleCommand {
+            program: PathBuf::from(p),
+            args: rest.to_vec(),
+            env: BTreeMap::new(),
+        })
+    }
+
+    pub(super) fn spawn(
+        &self,
+        role: Role,
+        run: &RunName,
+        seed: u64,
+        quiet: bool,
+    ) -> Result<Child, RunError> {
+        let args: Vec<String> = self
+            .args
+            .iter()
+            .map(|a| {
+                a.replace("{run}", run.as_str())
+                    .replace("{seed}", &seed.to_string())
+            })
+            .collect();
+        let mut cmd = Command::new(&self.program);
+        crate::rt_priority::start_children_at_original(&mut cmd);
+        cmd.args(&args)
+            .envs(&self.env)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(if quiet {
+                Stdio::null()
+            } else {
+                Stdio::inherit()
+            })
+            .spawn()
+            .map_err(|e| RunError::Spawn {
+                role,
+                program: self.program.display().to_string(),
+                detail: e.to_string(),
+            })
+    }
+
+    pub fn display(&self) -> String {
+        let mut s = self.program.display().to_string();
+        for a in &self.args {
+            s.push(' ');
+            s.push_str(a);
+        }
+        s
+    }
+}
+
+/// The shipped roles, started as `copilot role <name>` from the `copilot` beside the running
+/// executable (`target/<profile>/`): one build of `copilot` runs every process.
+pub fn default_commands(bin_dir: &std::path::Path, env: &str) -> BTreeMap<Role, RoleCommand> {
+    let copilot = bin_dir.join("copilot");
+    let role = |name: &str, extra: &[&str]| {
+        let mut args = vec!["role", name, "--run", "{run}", "--seed", "{seed}"];
+        args.extend_from_slice(extra);
+        RoleCommand::new(copilot.clone(), &args)
+    };
+    let mut m = BTreeMap::new();
+    m.insert(Role::Env, role("env", &["--env", env]));
+    m.insert(Role::Human, role("human", &[]));
+    m.insert(Role::Td3, role("td3", &["--policy", "oracle"]));
+    m.insert(Role::Blocker, role("blocker", &[]));
+    m
+}
+
+/// A fault to inject at the start of a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL.
+    Kill,
+    /// SIGTERM (the process shuts down cleanly).
+    Term,
+    /// SIGSTOP, and SIGCONT this many steps later.
+    Stop { steps: u64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Fault {
+    pub role: Role,
+    pub step: u64,
+    pub kind: FaultKind,
+}
+
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    pub run: RunName,
+    pub scheme: Scheme,
+    pub tree: TreeConfig,
+    pub steps: u64,
+    pub seed: u64,
+    /// Paced at this rate (the environment releases each state on schedule); lockstep if None.
+    pub rate_hz: Option<f64>,
+    /// Paced: each agent's deadline after the state was published (default: the fault
+    /// config's `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
+    pub paced_deadline_ns: Option<u64>,
+    /// How the loop waits for frames.
+    pub wait: WaitStrategy,
+    /// Step 0 needs every role: one that dies before it or does not answer it within
+    /// `startup_timeout_ms` fails the run (a configuration error) instead of starting it
+    /// degraded.
+    pub strict_start: bool,
+    pub faults: FaultConfig,
+    /// Roles to spawn; a role without a command must be started by somebody else and is found
+    /// through iceoryx2's node registry.
+    pub commands: BTreeMap<Role, RoleCommand>,
+    pub schedule: Vec<Fault>,
+    /// How long step 0 waits for every role to come up.
+    pub startup_timeout_ms: u64,
+    /// How long the loop waits for a live environment before giving up.
+    pub env_timeout_ms: u64,
+    /// Silence the children's stderr.
+    pub quiet: bool,
+    /// Serve the control channel (`copilot swap`).
+    pub control: bool,
+}
+
+impl RunSpec {
+    pub fn new(run: RunName, scheme: Scheme, steps: u64) -> RunSpec {
+        RunSpec {
+            run,
+            scheme,
+            tree: TreeConfig::default(),
+            steps,
+            seed: 1,
+            rate_hz: None,
+            paced_deadline_ns: None,
+            wait: WaitStrategy::Event,
+            strict_start: false,
+            faults: FaultConfig::default(),
+            commands: BTreeMap::new(),
+            schedule: Vec::new(),
+            startup_timeout_ms: 10_000,
+            env_timeout_ms: 5_000,
+            quiet: true,
+            control: false,
+        }
+    }
+}
+
+/// One entry of the run's event log (the run file holds the same, typed: [`RunEvent`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    /// Nanoseconds since the run started (monotonic).
+    pub t_ns: u64,
+    pub step: u64,
+    pub role: Option<Role>,
+    pub kind: &'static str,
+    pub detail: String,
+}
+
+/// What happened to one injected fault.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultRecord {
+    pub fault: Fault,
+    pub injected: bool,
+    pub injected_ns: u64,
+    /// From injection to the loop noticing (pidfd wake, or the missed deadline of a stopped
+    /// process).
+    pub detection_us: Option<f64>,
+    /// From the process's end (or SIGCONT) to its first valid answer again.
+    pub back_in_loop_us: Option<f64>,
+    pub how_detected: String,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RunReport {
+    pub run: String,
+    pub scheme: String,
+    pub steps_requested: u64,
+    pub steps_done: u64,
+    pub faults: Vec<FaultRecord>,
+    /// Steps with at least one agent missing.
+    pub degraded_steps: u64,
+    /// `role:why` -> steps (why: dead, stopped, deadline, malformed, down).
+    pub degraded_by: BTreeMap<String, u64>,
+    /// role -> reason -> rejected frames.
+    pub malformed: BTreeMap<String, BTreeMap<String, u64>>,
+    /// Answers to an earlier step (after a stop, or superseded): ignored.
+    pub late_frames: u64,
+    pub restarts: BTreeMap<String, u32>,
+    pub gave_up: Vec<String>,
+    pub lost_steps: u64,
+    pub duplicated_steps: u64,
+    /// Steps of the environment re-executed in a restarted environment to reach the current
+    /// step (not part of the run: its grid had already executed them once).
+    pub env_replayed_steps: u64,
+    /// Restarted environments whose state after the replay differed from the last published.
+    pub env_resume_mismatches: u64,
+    pub halted_steps: u64,
+    pub unguarded_steps: u64,
+    pub swaps: u64,
+    /// Actions sent again because the environment had not answered within 20 ms.
+    pub action_resends: u64,
+    pub orchestrator_survived: bool,
+    pub metrics: Metrics,
+    pub events: Vec<Event>,
+    pub elapsed_s: f64,
+}
+
+impl RunReport {
+    pub fn detection_us(&self) -> Vec<f64> {
+        self.faults.iter().filter_map(|f| f.detection_us).collect()
+    }
+    pub fn back_in_loop_us(&self) -> Vec<f64> {
+        self.faults
+            .iter()
+            .filter_map(|f| f.back_in_loop_us)
+            .collect()
+    }
+}
+
+/// A swap request from the control channel, pending execution.
+pub struct SwapRequest {
+    pub role: Role,
+    pub command: RoleCommand,
+}
+
+/// What [`run_full`] produced besides the fault report.
+pub struct RunOutput {
+    pub report: RunReport,
+    /// Per-stage latency of every completed step (step 0 excluded).
+    pub latency: Latency,
+    /// The run file's summary entry.
+    pub summary: RunSummary,
+    /// Every completed step, when asked for (`keep_records`).
+    pub records: Vec<StepRecord>,
+    /// The finished run file, when recording.
+    pub run_file: Option<PathBuf>,
+    pub interrupted: bool,
+}

@@ -1,0 +1,155 @@
+//! One pass of the loop: what to wait for next, the deadlines and the environment timeout.
+
+use super::*;
+
+impl Core {
+    /// How long a live environment may stay silent: start-up at step 0.
+    pub(super) fn env_timeout_ns(&self) -> u64 {
+        let ms = if self.step == 0 {
+            self.spec.startup_timeout_ms.max(self.spec.env_timeout_ms)
+        } else {
+            self.spec.env_timeout_ms
+        };
+        ms.saturating_mul(1_000_000)
+    }
+
+    pub(super) fn env_up(&self) -> bool {
+        self.liveness.is_watched(Role::Env)
+    }
+
+    /// Everything that can be done without blocking; says how long to sleep.
+    pub(super) fn tick(&mut self, p: &Ports<'_>) -> Result<Tick, RunError> {
+        if self.pid_event {
+            self.pid_event = false;
+            self.handle_deaths()?;
+        }
+        let now = now_ns();
+        self.due_restarts(now)?;
+        if now >= self.next_health_ns {
+            self.health_check(now)?;
+        }
+        if let Some(ctl) = p.control {
+            for req in ctl.poll()? {
+                let role = req.role;
+                let cmd = req.command.display();
+                self.swap(req)?;
+                ctl.reply(&format!("{role} replaced by {cmd} at step {}", self.step))?;
+            }
+        }
+        if self.rebuild {
+            self.rebuild = false;
+            return Ok(Tick::Rebuild);
+        }
+        self.drain_state(p)?;
+        if self.step >= self.spec.steps {
+            // The state after the last action proves the environment executed it.
+            if self
+                .last_state
+                .is_some_and(|s| s.header.step == self.spec.steps)
+                || !self.env_up()
+            {
+                return Ok(Tick::Done);
+            }
+            if let Some(c) = self.collect.take() {
+                self.last_state = Some(c.state);
+                return Ok(Tick::Done);
+            }
+            return Ok(Tick::Wait(self.stall_since + self.env_timeout_ns()));
+        }
+        if self.collect.is_none() {
+            let env_down = !self.env_up();
+            // Paced: the environment holds the next state until the action's release time, so
+            // its silence only counts from then.
+            let sent_base = self
+                .last_send_ns
+                .max(self.last_action.map_or(0, |a| a.release_at_ns));
+            self.stall_since = self.stall_since.max(sent_base);
+            if now.saturating_sub(self.stall_since) > self.env_timeout_ns() && !env_down {
+                let msg = format!(
+                    "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
+                    self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.resends
+                );
+                return Err(if self.step == 0 {
+                    RunError::Startup(msg)
+                } else {
+                    RunError::Stalled(msg)
+                });
+            }
+            if !env_down && self.replay_sent.is_none() {
+                if let Some(a) = self.last_action {
+                    if now.saturating_sub(sent_base) > RESEND_NS {
+                        self.resends += 1;
+                        tracing::debug!(step = self.step, "re-sending the action");
+                        self.last_send_ns = p.action.send(a)?;
+                    }
+                }
+            }
+            let gave_up = self.roles.get(&Role::Env).is_some_and(|r| r.gave_up);
+            if env_down && gave_up {
+                return Err(RunError::Stalled(
+                    "the environment is gone and its restart policy gives up".into(),
+                ));
+            }
+            let mut until = self.stall_since + self.env_timeout_ns();
+            if let Some(t) = self.roles.get(&Role::Env).and_then(|r| r.restart_at) {
+                until = until.min(t);
+            }
+            // Before the first action (start-up) there is nothing to re-send: a resend time
+            // computed from `sent_base` = 0 lies in the past and made this loop spin.
+            let resend_at = match self.last_action {
+                Some(_) => sent_base + RESEND_NS + 1,
+                None => u64::MAX,
+            };
+            return Ok(Tick::Wait(until.min(self.next_health_ns).min(resend_at)));
+        }
+        if self.injected_for != Some(self.step) {
+            self.injected_for = Some(self.step);
+            self.inject(now);
+            // Faults are signals: a SIGKILLed process is seen by its pidfd on the next wait.
+        }
+        self.drain_agents(p)?;
+        let now = now_ns();
+        let deadline = self.collect.as_ref().map_or(now, |c| c.deadline_ns);
+        let mut waiting = false;
+        let mut all_answered = true;
+        for i in 0..3 {
+            let answered = self.collect.as_ref().is_some_and(|c| c.got[i].is_some());
+            all_answered &= answered;
+            if !answered && self.waitable(i) {
+                waiting = true;
+            }
+        }
+        let mut deadline = deadline;
+        if self.step == 0 && !self.spec.strict_start {
+            let connected = [
+                p.human.publishers() > 0,
+                p.td3.publishers() > 0,
+                p.blocker.publishers() > 0,
+            ];
+            // Start-up: once every agent's publisher is there, the agents are in their loops;
+            // from then on the normal input timeout applies. (iceoryx2 0.10 can drop the first
+            // sample of a publisher created after its subscriber, eclipse-iceoryx/iceoryx2#923:
+            // such a step is counted degraded instead of stalling the start.)
+            let all = (0..3).all(|i| connected[i] || !self.waitable(i));
+            if all {
+                let t = *self.all_connected_ns.get_or_insert(now);
+                deadline = deadline.min(t + self.spec.faults.input_timeout_ms * 1_000_000);
+            }
+        }
+        if !waiting || now >= deadline {
+            if !all_answered {
+                // Name a death that happened since the last wake-up as such.
+                self.handle_deaths()?;
+            }
+            self.finish_step(p)?;
+            return Ok(Tick::Wait(now));
+        }
+        let mut until = deadline.min(self.next_health_ns);
+        for r in self.roles.values() {
+            if let Some(t) = r.restart_at {
+                until = until.min(t);
+            }
+        }
+        Ok(Tick::Wait(until))
+    }
+}
