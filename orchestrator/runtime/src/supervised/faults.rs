@@ -12,8 +12,8 @@ impl Core {
             .copied()
             .collect();
         for f in due {
-            let pid = self.liveness.pid(f.role);
-            let i = self.report.faults.len();
+            let pid = self.procs.liveness.pid(f.role);
+            let i = self.ledger.report.faults.len();
             let (sig, name) = match f.kind {
                 FaultKind::Kill => (libc::SIGKILL, "SIGKILL"),
                 FaultKind::Term => (libc::SIGTERM, "SIGTERM"),
@@ -27,7 +27,7 @@ impl Core {
                     liveness::send_signal(p, libc::SIGCONT);
                 }
             }
-            self.report.faults.push(FaultRecord {
+            self.ledger.report.faults.push(FaultRecord {
                 fault: f,
                 injected: sent,
                 injected_ns: t,
@@ -43,11 +43,12 @@ impl Core {
                 );
                 continue;
             }
-            if let Some(r) = self.roles.get_mut(&f.role) {
+            if let Some(r) = self.procs.roles.get_mut(&f.role) {
                 r.open_fault = Some(i);
             }
             if let FaultKind::Stop { steps } = f.kind {
-                self.pending_cont
+                self.procs
+                    .pending_cont
                     .push((self.step + steps.max(1), f.role, i));
             }
             self.event(
@@ -57,16 +58,17 @@ impl Core {
             );
         }
         let conts: Vec<(u64, Role, usize)> = self
+            .procs
             .pending_cont
             .iter()
             .filter(|c| c.0 <= self.step)
             .copied()
             .collect();
-        self.pending_cont.retain(|c| c.0 > self.step);
+        self.procs.pending_cont.retain(|c| c.0 > self.step);
         for (_, role, i) in conts {
-            if let Some(pid) = self.liveness.pid(role) {
+            if let Some(pid) = self.procs.liveness.pid(role) {
                 liveness::send_signal(pid, libc::SIGCONT);
-                if let Some(r) = self.roles.get_mut(&role) {
+                if let Some(r) = self.procs.roles.get_mut(&role) {
                     r.resumed_ns = Some(now_ns());
                     r.awaiting_back = true;
                     r.open_fault = Some(i);

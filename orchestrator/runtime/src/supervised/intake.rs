@@ -7,6 +7,7 @@ impl Core {
     /// A frame that is never used: counted by reason, an event in the run file and the log.
     pub(super) fn reject(&mut self, role: Role, r: Reason, frame_step: u64) {
         *self
+            .ledger
             .report
             .malformed
             .entry(role.name().into())
@@ -14,7 +15,7 @@ impl Core {
             .entry(r.name().into())
             .or_insert(0) += 1;
         if let Some(i) = role.agent_index() {
-            self.malformed[i] += 1;
+            self.ledger.malformed[i] += 1;
             if let Some(c) = self.collect.as_mut() {
                 c.malformed |= 1 << i;
             }
@@ -35,7 +36,7 @@ impl Core {
     ) -> Option<T> {
         let expect = Expect {
             step: self.step,
-            not_before_ns: self.prev_action_ns,
+            not_before_ns: self.pacing.prev_action_ns,
             now_ns: now_ns(),
         };
         let v = match parse(f, self.run_id) {
@@ -48,12 +49,12 @@ impl Core {
         match check_timing(f.header(), &expect) {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
-                self.report.late_frames += 1;
+                self.ledger.report.late_frames += 1;
                 // History after a (re)start repeats the last answer: only a frame of the step
                 // just decided is an answer that came too late.
                 if f.header().step + 1 == self.step {
                     if let Some(i) = role.agent_index() {
-                        self.late[i] += 1;
+                        self.ledger.late[i] += 1;
                     }
                     self.event(
                         Some(role),
@@ -82,7 +83,7 @@ impl Core {
         c.got[idx] = Some(a);
         c.hdr[idx] = hdr;
         c.t_in[idx] = now;
-        let Some(rs) = self.roles.get_mut(&role) else {
+        let Some(rs) = self.procs.roles.get_mut(&role) else {
             return;
         };
         rs.stopped = false;
@@ -92,7 +93,7 @@ impl Core {
             let from_cont = rs.resumed_ns.take().map(|t| now.saturating_sub(t));
             let back = from_cont.or(down);
             if let (Some(i), Some(b)) = (rs.open_fault.take(), back) {
-                self.report.faults[i].back_in_loop_us = Some(b as f64 / 1_000.0);
+                self.ledger.report.faults[i].back_in_loop_us = Some(b as f64 / 1_000.0);
             }
             self.event(
                 Some(role),
@@ -105,41 +106,41 @@ impl Core {
     }
 
     pub(super) fn drain_agents(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
-        let mut hs = std::mem::take(&mut self.buf_human);
+        let mut hs = std::mem::take(&mut self.bufs.human);
         p.human.drain(|f| hs.push(f))?;
         for f in hs.drain(..) {
             if let Some(v) = self.take(Role::Human, &f, |f, id| f.output(id)) {
                 self.store(0, Answer::Human(v), f.header);
             }
         }
-        self.buf_human = hs;
-        let mut ts = std::mem::take(&mut self.buf_td3);
+        self.bufs.human = hs;
+        let mut ts = std::mem::take(&mut self.bufs.td3);
         p.td3.drain(|f| ts.push(f))?;
         for f in ts.drain(..) {
             if let Some(v) = self.take(Role::Td3, &f, |f, id| f.output(id)) {
                 self.store(1, Answer::Td3(v), f.header);
             }
         }
-        self.buf_td3 = ts;
-        let mut bs = std::mem::take(&mut self.buf_blocker);
+        self.bufs.td3 = ts;
+        let mut bs = std::mem::take(&mut self.bufs.blocker);
         p.blocker.drain(|f| bs.push(f))?;
         for f in bs.drain(..) {
             if let Some(v) = self.take(Role::Blocker, &f, |f, id| f.output(id)) {
                 self.store(2, Answer::Blocker(v), f.header);
             }
         }
-        self.buf_blocker = bs;
+        self.bufs.blocker = bs;
         Ok(())
     }
 
     /// Take the environment's states: the one of the current step, or replay frames of a
     /// restarted environment.
     pub(super) fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
-        let mut frames = std::mem::take(&mut self.buf_state);
+        let mut frames = std::mem::take(&mut self.bufs.state);
         p.state.drain(|f| frames.push((f, now_ns())))?;
         let r = self.take_states(p, &frames);
         frames.clear();
-        self.buf_state = frames;
+        self.bufs.state = frames;
         r
     }
 
@@ -157,31 +158,32 @@ impl Core {
                 }
             };
             let k = f.header.step;
-            let target = self.executed.len();
-            if let Some(sent) = self.replay_sent {
+            let target = self.resume.executed.len();
+            if let Some(sent) = self.resume.replay_sent {
                 if k < target {
                     // Fast-forward: the restarted environment re-executes step k as decided.
                     if k >= sent {
-                        let code = self.executed.get(k)?.ok_or_else(|| {
+                        let code = self.resume.executed.get(k)?.ok_or_else(|| {
                             RunError::Stalled(format!("the move log has no step {k}"))
                         })?;
                         self.send_action(p, k, code, None, 0, (&f, rx))?;
-                        self.replay_sent = Some(k + 1);
-                        self.report.env_replayed_steps += 1;
+                        self.resume.replay_sent = Some(k + 1);
+                        self.ledger.report.env_replayed_steps += 1;
                     }
                     continue;
                 }
                 if k == target {
-                    self.replay_sent = None;
+                    self.resume.replay_sent = None;
                     // The dead environment may have died before publishing this step (its
                     // action was decided but never executed): then there is nothing to compare.
                     let same = self
+                        .resume
                         .last_state
                         .filter(|old| old.header.step == k)
                         .is_none_or(|old| same_state(&old, &f));
                     if !same {
-                        self.report.env_resume_mismatches += 1;
-                        tracing::warn!(old = ?self.last_state, new = ?f, "resumed state differs");
+                        self.ledger.report.env_resume_mismatches += 1;
+                        tracing::warn!(old = ?self.resume.last_state, new = ?f, "resumed state differs");
                     }
                     self.event(
                         Some(Role::Env),
@@ -191,12 +193,13 @@ impl Core {
                             if same { "equals" } else { "DIFFERS from" }
                         ),
                     );
-                    if let Some(rs) = self.roles.get_mut(&Role::Env) {
+                    if let Some(rs) = self.procs.roles.get_mut(&Role::Env) {
                         if rs.awaiting_back {
                             rs.awaiting_back = false;
                             let down = rs.supervisor.on_back(rx);
                             if let (Some(i), Some(b)) = (rs.open_fault.take(), down) {
-                                self.report.faults[i].back_in_loop_us = Some(b as f64 / 1_000.0);
+                                self.ledger.report.faults[i].back_in_loop_us =
+                                    Some(b as f64 / 1_000.0);
                             }
                         }
                     }
@@ -211,16 +214,17 @@ impl Core {
                 // The history sample of a state we already used, or a duplicate.
                 if k + 1 == self.step
                     && self
+                        .resume
                         .last_state
                         .is_some_and(|s| s.header.sent_ns == f.header.sent_ns)
                 {
                     continue;
                 }
-                self.decided_twice += 1;
+                self.ledger.decided_twice += 1;
                 continue;
             }
             if k > self.step {
-                self.report.lost_steps += k - self.step;
+                self.ledger.report.lost_steps += k - self.step;
                 self.event(
                     Some(Role::Env),
                     EventKind::StepsLost,
@@ -229,13 +233,13 @@ impl Core {
                 continue;
             }
             if self.collect.is_none() {
-                if let Some(mut row) = self.pending.take() {
+                if let Some(mut row) = self.sinks.pending.take() {
                     row.record.info = StepInfo::from_events(f.reward, f.events);
                     row.times.env_recv = f.header.received_ns;
                     row.times.next_state_sent = f.header.sent_ns;
                     self.complete(p, row)?;
                 }
-                if let Some(rs) = self.roles.get_mut(&Role::Env) {
+                if let Some(rs) = self.procs.roles.get_mut(&Role::Env) {
                     if rs.awaiting_back && self.step == 0 {
                         rs.awaiting_back = false;
                     }
@@ -247,7 +251,7 @@ impl Core {
                     }
                     _ => rx + self.spec.faults.input_timeout_ms * 1_000_000,
                 };
-                self.last_state = Some(f);
+                self.resume.last_state = Some(f);
                 self.collect = Some(Collect {
                     state: f,
                     full,
@@ -257,9 +261,8 @@ impl Core {
                     hdr: [FrameHeader::default(); 3],
                     t_in: [0; 3],
                     malformed: 0,
-                    why_missing: [None, None, None],
                 });
-                self.stall_since = rx;
+                self.resume.stall_since = rx;
             }
         }
         Ok(())
@@ -268,10 +271,10 @@ impl Core {
     /// Whether agent `idx` can still answer this step (a live, unstopped process).
     pub(super) fn waitable(&mut self, idx: usize) -> bool {
         let role = AGENTS[idx];
-        let Some(pid) = self.liveness.pid(role) else {
+        let Some(pid) = self.procs.liveness.pid(role) else {
             return false;
         };
-        let stopped = self.roles.get(&role).is_some_and(|r| r.stopped);
+        let stopped = self.procs.roles.get(&role).is_some_and(|r| r.stopped);
         !(stopped && liveness::proc_state(pid) == ProcState::Stopped)
     }
 }

@@ -78,7 +78,6 @@ struct Collect {
     t_in: [u64; 3],
     /// Bit `i`: a frame of agent `i` answering this step was rejected.
     malformed: u8,
-    why_missing: [Option<String>; 3],
 }
 
 struct RoleState {
@@ -96,56 +95,91 @@ struct RoleState {
     resumed_ns: Option<u64>,
 }
 
-/// Everything the loop owns besides the iceoryx2 ports.
+/// Everything the loop owns besides the iceoryx2 ports, by concern.
 struct Core {
     spec: RunSpec,
     run_id: u64,
+    /// Monotonic start of the run.
     t0: u64,
-    liveness: Liveness,
-    roles: BTreeMap<Role, RoleState>,
-    report: RunReport,
+    /// The step being collected.
     step: u64,
     collect: Option<Collect>,
+    /// The WaitSet must be rebuilt (a role's ports or pidfd changed).
+    rebuild: bool,
+    procs: Processes,
+    resume: EnvResume,
+    pacing: Pacing,
+    ledger: Ledger,
+    sinks: Sinks,
+    bufs: Buffers,
+}
+
+/// The role processes and their supervision.
+struct Processes {
+    liveness: Liveness,
+    roles: BTreeMap<Role, RoleState>,
+    /// A pidfd fired: look for deaths before waiting again.
+    pid_event: bool,
+    next_health_ns: u64,
+    /// Stopped roles to continue: (time, role, fault index).
+    pending_cont: Vec<(u64, Role, usize)>,
+    all_connected_ns: Option<u64>,
+    /// Faults of this step have been injected.
+    injected_for: Option<u64>,
+}
+
+/// What resuming a restarted environment needs.
+struct EnvResume {
     /// Executed move code of every decided step (replayed into a restarted environment).
     executed: MoveLog,
-    prev_action_ns: u64,
     /// The last state each step index was published with by the current environment (for the
     /// resume check).
     last_state: Option<StateFrame>,
     /// A restarted environment is being fast-forwarded: replay actions below this step.
     replay_sent: Option<u64>,
-    decided_twice: u64,
-    pid_event: bool,
-    next_health_ns: u64,
-    pending_cont: Vec<(u64, Role, usize)>,
+    /// Since when the environment has not answered.
     stall_since: u64,
-    rebuild: bool,
+}
+
+/// Step timing: the paced schedule and the resends of an unanswered action.
+struct Pacing {
+    /// Paced: the monotonic time of step 0's decision; step `s` is scheduled `s` periods later.
+    anchor_ns: u64,
+    /// The last decided action, re-sent while the environment does not answer it.
+    last_action: Option<ActionFrame>,
+    last_send_ns: u64,
+    resends: u64,
+    prev_action_ns: u64,
+}
+
+/// The run's counters: one place, read by the report, the run file's summary and telemetry.
+struct Ledger {
+    report: RunReport,
+    misses: [u64; 3],
+    malformed: [u64; 3],
+    late: [u64; 3],
+    decided_twice: u64,
+    /// What was missing at the previous step (`role:why,...`; empty: nothing).
+    missing_desc: String,
+    interrupted: bool,
+}
+
+/// Where completed steps go: the run file, the latency histograms, the kept records.
+struct Sinks {
     /// The previous step, completed (reward, events, timestamps) by the next state.
     pending: Option<StepRow>,
     rec: Option<Recorder>,
     rec_err: Option<RecorderError>,
     latency: Latency,
     records: Option<Vec<StepRecord>>,
-    misses: [u64; 3],
-    malformed: [u64; 3],
-    late: [u64; 3],
-    /// Paced: the monotonic time of step 0's decision; step `s` is scheduled `s` periods later.
-    anchor_ns: u64,
-    interrupted: bool,
-    /// Reused receive buffers (no allocation per step).
-    buf_state: Vec<(StateFrame, u64)>,
-    buf_human: Vec<HumanFrame>,
-    buf_td3: Vec<Td3Frame>,
-    buf_blocker: Vec<BlockerFrame>,
-    /// The last decided action, re-sent while the environment does not answer it.
-    last_action: Option<ActionFrame>,
-    /// Faults of this step have been injected.
-    injected_for: Option<u64>,
-    resends: u64,
-    last_send_ns: u64,
-    /// What was missing at the previous step (`role:why,...`; empty: nothing).
-    missing_desc: String,
-    all_connected_ns: Option<u64>,
+}
+
+/// Reused receive buffers (no allocation per step).
+struct Buffers {
+    state: Vec<(StateFrame, u64)>,
+    human: Vec<HumanFrame>,
+    td3: Vec<Td3Frame>,
+    blocker: Vec<BlockerFrame>,
 }
 
 struct Ports<'a> {
@@ -174,7 +208,7 @@ impl Core {
             }
             None => tracing::info!(step = self.step, kind = name, %detail, "run event"),
         }
-        if let Some(rec) = self.rec.as_mut() {
+        if let Some(rec) = self.sinks.rec.as_mut() {
             let e = RunEvent {
                 t_ns: now,
                 step: self.step,
@@ -183,10 +217,10 @@ impl Core {
                 detail: detail.clone(),
             };
             if let Err(e) = rec.event(e) {
-                self.rec_err.get_or_insert(e);
+                self.sinks.rec_err.get_or_insert(e);
             }
         }
-        self.report.events.push(Event {
+        self.ledger.report.events.push(Event {
             t_ns: now.saturating_sub(self.t0),
             step: self.step,
             role,
@@ -223,48 +257,62 @@ impl Core {
         Core {
             run_id: spec.run.run_id(),
             t0,
-            liveness: Liveness::new(),
-            roles,
-            report,
             step: 0,
             collect: None,
-            // One byte per step, reserved up front (no reallocation in the loop of a normal run).
-            executed: MoveLog::new(),
-            prev_action_ns: t0,
-            last_state: None,
-            replay_sent: None,
-            decided_twice: 0,
-            pid_event: false,
-            next_health_ns: 0,
-            pending_cont: Vec::new(),
-            stall_since: t0,
             rebuild: false,
-            pending: None,
-            rec: None,
-            rec_err: None,
-            latency: Latency::new(),
-            records: None,
-            misses: [0; 3],
-            malformed: [0; 3],
-            late: [0; 3],
-            anchor_ns: t0,
-            interrupted: false,
-            buf_state: Vec::with_capacity(16),
-            buf_human: Vec::with_capacity(16),
-            buf_td3: Vec::with_capacity(16),
-            buf_blocker: Vec::with_capacity(16),
-            injected_for: None,
-            last_action: None,
-            resends: 0,
-            last_send_ns: t0,
-            missing_desc: String::new(),
-            all_connected_ns: None,
+            procs: Processes {
+                liveness: Liveness::new(),
+                roles,
+                pid_event: false,
+                next_health_ns: 0,
+                pending_cont: Vec::new(),
+                all_connected_ns: None,
+                injected_for: None,
+            },
+            resume: EnvResume {
+                executed: MoveLog::new(),
+                last_state: None,
+                replay_sent: None,
+                stall_since: t0,
+            },
+            pacing: Pacing {
+                anchor_ns: t0,
+                last_action: None,
+                last_send_ns: t0,
+                resends: 0,
+                prev_action_ns: t0,
+            },
+            ledger: Ledger {
+                report,
+                misses: [0; 3],
+                malformed: [0; 3],
+                late: [0; 3],
+                decided_twice: 0,
+                missing_desc: String::new(),
+                interrupted: false,
+            },
+            sinks: Sinks {
+                pending: None,
+                rec: None,
+                rec_err: None,
+                latency: Latency::new(),
+                records: None,
+            },
+            bufs: Buffers {
+                state: Vec::with_capacity(16),
+                human: Vec::with_capacity(16),
+                td3: Vec::with_capacity(16),
+                blocker: Vec::with_capacity(16),
+            },
             spec,
         }
     }
 
     fn close(&mut self) {
-        let killed = self.liveness.shutdown(std::time::Duration::from_secs(2));
+        let killed = self
+            .procs
+            .liveness
+            .shutdown(std::time::Duration::from_secs(2));
         for r in killed {
             self.event(
                 Some(r),
@@ -272,13 +320,13 @@ impl Core {
                 "did not exit within 2 s of SIGTERM".into(),
             );
         }
-        self.report.duplicated_steps = self.decided_twice;
-        self.report.action_resends = self.resends;
-        let done = self.report.steps_done;
-        if done < self.spec.steps && !self.interrupted {
-            self.report.lost_steps += self.spec.steps - done;
+        self.ledger.report.duplicated_steps = self.ledger.decided_twice;
+        self.ledger.report.action_resends = self.pacing.resends;
+        let done = self.ledger.report.steps_done;
+        if done < self.spec.steps && !self.ledger.interrupted {
+            self.ledger.report.lost_steps += self.spec.steps - done;
         }
-        self.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
+        self.ledger.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
     }
 }
 
@@ -328,9 +376,9 @@ pub fn run_full(
     };
     let steps = spec.steps;
     let mut core = Core::new(spec);
-    core.rec = rec;
+    core.sinks.rec = rec;
     if keep_records {
-        core.records = Some(Vec::with_capacity(
+        core.sinks.records = Some(Vec::with_capacity(
             usize::try_from(steps).unwrap_or(0).min(1 << 24),
         ));
     }
@@ -356,7 +404,7 @@ pub fn run_full(
     }
     let summary = core.summary();
     if let Err(e) = started {
-        if let Some(rec) = core.rec.take() {
+        if let Some(rec) = core.sinks.rec.take() {
             core.event(None, EventKind::Interrupted, format!("the run failed: {e}"));
             match rec.abandon() {
                 Ok(p) => tracing::warn!(file = %p.display(), "the unfinished run file is kept"),
@@ -365,42 +413,42 @@ pub fn run_full(
         }
         return Err(e);
     }
-    let kind = if core.interrupted {
+    let kind = if core.ledger.interrupted {
         EventKind::Interrupted
     } else {
         EventKind::Finished
     };
     core.event(None, kind, format!("{} steps", summary.steps_run));
-    let run_file = match core.rec.take() {
+    let run_file = match core.sinks.rec.take() {
         Some(rec) => Some(rec.finish(summary)?),
         None => None,
     };
-    if let Some(e) = core.rec_err.take() {
+    if let Some(e) = core.sinks.rec_err.take() {
         return Err(e.into());
     }
-    core.report.orchestrator_survived = true;
+    core.ledger.report.orchestrator_survived = true;
     Ok(RunOutput {
-        interrupted: core.interrupted,
-        report: core.report,
-        latency: core.latency,
+        interrupted: core.ledger.interrupted,
+        report: core.ledger.report,
+        latency: core.sinks.latency,
         summary,
-        records: core.records.unwrap_or_default(),
+        records: core.sinks.records.unwrap_or_default(),
         run_file,
     })
 }
 
 impl Core {
     fn summary(&self) -> RunSummary {
-        let r = &self.report;
+        let r = &self.ledger.report;
         let restarts = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
             .map(|role| r.restarts.get(role.name()).copied().unwrap_or(0));
         RunSummary {
             steps_run: r.metrics.steps,
             metrics: r.metrics,
-            misses: self.misses,
-            malformed: self.malformed,
-            late: self.late,
-            interrupted: self.interrupted,
+            misses: self.ledger.misses,
+            malformed: self.ledger.malformed,
+            late: self.ledger.late,
+            interrupted: self.ledger.interrupted,
             degraded_steps: r.degraded_steps,
             lost_steps: r.lost_steps,
             duplicated_steps: r.duplicated_steps,
@@ -412,11 +460,11 @@ impl Core {
 fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
     loop {
         if ipc::signals::shutdown_requested() {
-            core.interrupted = true;
+            core.ledger.interrupted = true;
             core.event(None, EventKind::Interrupted, "SIGINT/SIGTERM".into());
             return Ok(());
         }
-        let fds: Vec<(Role, PidFd)> = core.liveness.wait_fds()?;
+        let fds: Vec<(Role, PidFd)> = core.procs.liveness.wait_fds()?;
         let ws = wait::waitset()?;
         let attach = |l| {
             ws.attach_notification(l)
@@ -444,7 +492,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             );
         }
         // Deaths between `wait_fds` and the attachment are caught by the first tick.
-        core.pid_event = true;
+        core.procs.pid_event = true;
         let mut progress = (u64::MAX, false);
         let mut spin_from = 0u64;
         let mut last_pass = 0u64;
@@ -530,7 +578,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                 Err(e) => return Err(IpcError::Frame(format!("waiting: {e:?}")).into()),
             }
             if pid {
-                core.pid_event = true;
+                core.procs.pid_event = true;
                 // A dead process's pidfd stays readable: handle it now, then re-attach.
                 core.handle_deaths()?;
                 core.rebuild = true;

@@ -10,9 +10,9 @@ impl Core {
         };
         let child = cmd.spawn(role, &self.spec.run, self.spec.seed, self.spec.quiet)?;
         let pid = child.id();
-        self.liveness.watch_child(role, child)?;
+        self.procs.liveness.watch_child(role, child)?;
         self.rebuild = true;
-        if let Some(r) = self.roles.get_mut(&role) {
+        if let Some(r) = self.procs.roles.get_mut(&role) {
             r.awaiting_back = true;
             r.stopped = false;
         }
@@ -25,13 +25,13 @@ impl Core {
     }
 
     pub(super) fn fault_of(&self, role: Role) -> Option<usize> {
-        self.roles.get(&role).and_then(|r| r.open_fault)
+        self.procs.roles.get(&role).and_then(|r| r.open_fault)
     }
 
     pub(super) fn on_death(&mut self, d: Death) -> Result<(), RunError> {
         let ms_since = |t: u64| (d.detected_ns.saturating_sub(t)) as f64 / 1_000.0;
         if let Some(i) = self.fault_of(d.role) {
-            let f = &mut self.report.faults[i];
+            let f = &mut self.ledger.report.faults[i];
             if f.detection_us.is_none() {
                 f.detection_us = Some(ms_since(f.injected_ns));
                 f.how_detected = "pidfd".into();
@@ -51,7 +51,7 @@ impl Core {
                 d.role, d.cause
             )));
         }
-        let Some(rs) = self.roles.get_mut(&d.role) else {
+        let Some(rs) = self.procs.roles.get_mut(&d.role) else {
             return Ok(());
         };
         rs.stopped = false;
@@ -76,7 +76,10 @@ impl Core {
             }
             Verdict::GiveUp { reason } => {
                 rs.gave_up = true;
-                self.report.gave_up.push(format!("{}: {reason}", d.role));
+                self.ledger
+                    .report
+                    .gave_up
+                    .push(format!("{}: {reason}", d.role));
                 self.event(Some(d.role), EventKind::GaveUp, reason);
                 // Nobody restarts it, so nobody else cleans its resources up.
                 match liveness::cleanup_dead_nodes(&self.spec.run) {
@@ -91,7 +94,7 @@ impl Core {
     }
 
     pub(super) fn handle_deaths(&mut self) -> Result<(), RunError> {
-        for d in self.liveness.poll() {
+        for d in self.procs.liveness.poll() {
             self.on_death(d)?;
         }
         Ok(())
@@ -99,23 +102,29 @@ impl Core {
 
     pub(super) fn due_restarts(&mut self, now: u64) -> Result<(), RunError> {
         let due: Vec<Role> = self
+            .procs
             .roles
             .iter()
             .filter(|(_, r)| r.restart_at.is_some_and(|t| t <= now))
             .map(|(k, _)| *k)
             .collect();
         for role in due {
-            if let Some(r) = self.roles.get_mut(&role) {
+            if let Some(r) = self.procs.roles.get_mut(&role) {
                 r.restart_at = None;
             }
-            *self.report.restarts.entry(role.name().into()).or_insert(0) += 1;
+            *self
+                .ledger
+                .report
+                .restarts
+                .entry(role.name().into())
+                .or_insert(0) += 1;
             self.spawn(role)?;
             if role == Role::Env {
-                self.replay_sent = Some(0);
+                self.resume.replay_sent = Some(0);
                 self.event(
                     Some(role),
                     EventKind::EnvResume,
-                    format!("fast-forwarding to step {}", self.executed.len()),
+                    format!("fast-forwarding to step {}", self.resume.executed.len()),
                 );
             }
         }
@@ -124,7 +133,7 @@ impl Core {
 
     pub(super) fn swap(&mut self, req: SwapRequest) -> Result<(), RunError> {
         let role = req.role;
-        if let Some(mut c) = self.liveness.unwatch(role) {
+        if let Some(mut c) = self.procs.liveness.unwatch(role) {
             let _ = c.kill();
             let _ = c.wait();
         }
@@ -134,25 +143,25 @@ impl Core {
             format!("replacing with {}", req.command.display()),
         );
         self.spec.commands.insert(role, req.command);
-        if let Some(r) = self.roles.get_mut(&role) {
+        if let Some(r) = self.procs.roles.get_mut(&role) {
             r.restart_at = None;
             r.gave_up = false;
             r.supervisor.on_exit(now_ns(), false);
         }
-        self.report.swaps += 1;
+        self.ledger.report.swaps += 1;
         self.spawn(role)?;
         if role == Role::Env {
-            self.replay_sent = Some(0);
+            self.resume.replay_sent = Some(0);
         }
         Ok(())
     }
 
     /// Find roles we did not spawn through the node registry, and clean up dead nodes.
     pub(super) fn health_check(&mut self, now: u64) -> Result<(), RunError> {
-        self.next_health_ns = now + self.spec.faults.health_check_ms * 1_000_000;
+        self.procs.next_health_ns = now + self.spec.faults.health_check_ms * 1_000_000;
         let unspawned: Vec<Role> = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
             .into_iter()
-            .filter(|r| !self.spec.commands.contains_key(r) && !self.liveness.is_watched(*r))
+            .filter(|r| !self.spec.commands.contains_key(r) && !self.procs.liveness.is_watched(*r))
             .collect();
         if unspawned.is_empty() {
             return Ok(());
@@ -165,8 +174,8 @@ impl Core {
         for role in unspawned {
             let name = self.spec.run.node_name(role);
             if let Some(n) = nodes.iter().find(|n| n.alive && n.name == name) {
-                self.liveness.watch_pid(role, n.pid)?;
-                if let Some(r) = self.roles.get_mut(&role) {
+                self.procs.liveness.watch_pid(role, n.pid)?;
+                if let Some(r) = self.procs.roles.get_mut(&role) {
                     r.awaiting_back = true;
                     r.supervisor.on_exit(now, false);
                 }

@@ -3,6 +3,43 @@
 
 use super::*;
 
+/// Why an agent's answer to a step is missing (the run file's fallback events and the
+/// report's `degraded_by` name it `role:why`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Missing {
+    /// The process is not running.
+    Dead,
+    /// The process is stopped (SIGSTOP): not waited for until it continues.
+    Stopped,
+    /// It is alive but every frame it sent for this step was rejected.
+    Malformed,
+    /// It is alive and sent nothing valid before the deadline.
+    Deadline,
+}
+
+impl Missing {
+    /// The cause, from the process's state (`None`: no process) and whether a frame of it for
+    /// this step was rejected. A dead or stopped process is the cause even when forged frames
+    /// arrived in its name.
+    pub(super) fn cause(process: Option<ProcState>, rejected: bool) -> Missing {
+        match process {
+            None => Missing::Dead,
+            Some(ProcState::Stopped) => Missing::Stopped,
+            Some(_) if rejected => Missing::Malformed,
+            Some(_) => Missing::Deadline,
+        }
+    }
+
+    pub(super) fn name(self) -> &'static str {
+        match self {
+            Missing::Dead => "dead",
+            Missing::Stopped => "stopped",
+            Missing::Malformed => "malformed",
+            Missing::Deadline => "deadline",
+        }
+    }
+}
+
 impl Core {
     pub(super) fn send_action(
         &mut self,
@@ -19,9 +56,10 @@ impl Core {
         let release_at_ns = match (self.period_ns(), d) {
             (Some(period), Some(_)) => {
                 if step == 0 {
-                    self.anchor_ns = now_ns();
+                    self.pacing.anchor_ns = now_ns();
                 }
-                self.anchor_ns
+                self.pacing
+                    .anchor_ns
                     .saturating_add(period.saturating_mul(step + 1))
             }
             _ => 0,
@@ -39,7 +77,7 @@ impl Core {
             release_at_ns,
         };
         if d.is_some() {
-            self.last_action = Some(f);
+            self.pacing.last_action = Some(f);
         }
         Ok(p.action.send(f)?)
     }
@@ -52,34 +90,24 @@ impl Core {
         let mut missing = 0u8;
         let mut malformed_why = 0u8;
         let mut why_all = Vec::new();
-        let mut why_missing = c.why_missing.clone();
         for (i, slot) in c.got.iter().enumerate() {
             if slot.is_some() {
                 continue;
             }
             missing |= 1 << i;
             let role = AGENTS[i];
-            let why = match why_missing[i].take() {
-                Some(w) => w,
-                // A dead or stopped process is the cause even when forged frames arrived in
-                // its name; a live one that sent only malformed frames is "malformed".
-                None => match self.liveness.pid(role) {
-                    None => "dead".to_string(),
-                    Some(pid) if liveness::proc_state(pid) == ProcState::Stopped => {
-                        "stopped".to_string()
-                    }
-                    Some(_) if c.malformed & (1 << i) != 0 => "malformed".to_string(),
-                    Some(_) => "deadline".to_string(),
-                },
-            };
-            if why == "stopped" {
-                let first = self.roles.get(&role).is_some_and(|r| !r.stopped);
-                if let Some(r) = self.roles.get_mut(&role) {
+            let why = Missing::cause(
+                self.procs.liveness.pid(role).map(liveness::proc_state),
+                c.malformed & (1 << i) != 0,
+            );
+            if why == Missing::Stopped {
+                let first = self.procs.roles.get(&role).is_some_and(|r| !r.stopped);
+                if let Some(r) = self.procs.roles.get_mut(&role) {
                     r.stopped = true;
                 }
                 if first {
                     if let Some(fi) = self.fault_of(role) {
-                        let f = &mut self.report.faults[fi];
+                        let f = &mut self.ledger.report.faults[fi];
                         if f.detection_us.is_none() {
                             f.detection_us =
                                 Some(now.saturating_sub(f.injected_ns) as f64 / 1_000.0);
@@ -93,7 +121,7 @@ impl Core {
                     );
                 }
             }
-            if why == "deadline" {
+            if why == Missing::Deadline {
                 self.event(
                     Some(role),
                     EventKind::DeadlineMiss,
@@ -103,12 +131,12 @@ impl Core {
                     ),
                 );
             }
-            if why == "malformed" {
+            if why == Missing::Malformed {
                 malformed_why |= 1 << i;
             } else {
-                self.misses[i] += 1;
+                self.ledger.misses[i] += 1;
             }
-            why_all.push(format!("{role}:{why}"));
+            why_all.push(format!("{role}:{}", why.name()));
         }
         if self.step == 0 && self.spec.strict_start && missing != 0 {
             let names: Vec<&str> = (0..3)
@@ -139,14 +167,14 @@ impl Core {
         let decide_ns = now_ns().saturating_sub(t_decide);
         let desc = why_all.join(",");
         if missing != 0 {
-            self.report.degraded_steps += 1;
+            self.ledger.report.degraded_steps += 1;
             for w in &why_all {
-                *self.report.degraded_by.entry(w.clone()).or_insert(0) += 1;
+                *self.ledger.report.degraded_by.entry(w.clone()).or_insert(0) += 1;
             }
         }
         // One event per change of what is missing (not per degraded step): the run file
         // shows when each fallback began and ended.
-        if desc != self.missing_desc {
+        if desc != self.ledger.missing_desc {
             if missing != 0 {
                 let fallback = format!(
                     "missing {desc}: layer {}, authority {}{}",
@@ -167,20 +195,20 @@ impl Core {
                     "every agent answered again".into(),
                 );
             }
-            self.missing_desc = desc;
+            self.ledger.missing_desc = desc;
         }
         if d.executed.is_none() {
-            self.report.halted_steps += 1;
+            self.ledger.report.halted_steps += 1;
         }
         if d.unguarded {
-            self.report.unguarded_steps += 1;
+            self.ledger.report.unguarded_steps += 1;
         }
         let code = ActionFrame::encode_move(d.executed);
         let step = self.step;
         let sent = self.send_action(p, step, code, Some(&d), missing, (&c.state, c.state_rx_ns))?;
-        self.prev_action_ns = sent;
-        self.last_send_ns = sent;
-        self.executed.push(code);
+        self.pacing.prev_action_ns = sent;
+        self.pacing.last_send_ns = sent;
+        self.resume.executed.push(code);
         if step == 0 && missing == 0 {
             self.event(None, EventKind::Ready, "every role answered step 0".into());
         }
@@ -200,10 +228,13 @@ impl Core {
             }
         }
         if let (Some(period), true) = (self.period_ns(), step > 0) {
-            times.scheduled = self.anchor_ns.saturating_add(period.saturating_mul(step));
+            times.scheduled = self
+                .pacing
+                .anchor_ns
+                .saturating_add(period.saturating_mul(step));
         }
         let malformed = malformed_why;
-        self.pending = Some(StepRow {
+        self.sinks.pending = Some(StepRow {
             record: StepRecord {
                 step,
                 state: c.full,
@@ -216,8 +247,8 @@ impl Core {
             malformed,
         });
         self.step += 1;
-        self.report.steps_done = self.step;
-        if let Some(e) = self.rec_err.take() {
+        self.ledger.report.steps_done = self.step;
+        if let Some(e) = self.sinks.rec_err.take() {
             return Err(e.into());
         }
         Ok(())
@@ -225,16 +256,16 @@ impl Core {
 
     /// A step whose next state arrived: score it, record it, publish the telemetry.
     pub(super) fn complete(&mut self, p: &Ports<'_>, row: StepRow) -> Result<(), RunError> {
-        let m = &mut self.report.metrics;
+        let m = &mut self.ledger.report.metrics;
         m.add(&row.record.decision, &row.record.info);
-        self.latency.add(&row);
-        if let Some(rec) = self.rec.as_mut() {
+        self.sinks.latency.add(&row);
+        if let Some(rec) = self.sinks.rec.as_mut() {
             rec.step(row)?;
         }
-        if let Some(v) = self.records.as_mut() {
+        if let Some(v) = self.sinks.records.as_mut() {
             v.push(row.record);
         }
-        let m = &self.report.metrics;
+        let m = &self.ledger.report.metrics;
         let mut t = TelemetryFrame {
             header: FrameHeader::new(
                 Role::Orchestrator,
@@ -250,7 +281,10 @@ impl Core {
             halts: m.halts,
             reward: m.reward,
             e2e_ns: row.times.env_recv.saturating_sub(row.times.state_sent),
-            misses: self.misses.map(|m| u32::try_from(m).unwrap_or(u32::MAX)),
+            misses: self
+                .ledger
+                .misses
+                .map(|m| u32::try_from(m).unwrap_or(u32::MAX)),
             pad0: 0,
         };
         t.header.answers_ns = row.times.state_sent;
@@ -263,5 +297,37 @@ impl Core {
             .rate_hz
             .filter(|hz| hz.is_finite() && *hz > 0.0)
             .map(|hz| (1e9 / hz).round() as u64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dead_or_stopped_process_is_the_cause_even_with_rejected_frames() {
+        for rejected in [false, true] {
+            assert_eq!(Missing::cause(None, rejected), Missing::Dead);
+            assert_eq!(
+                Missing::cause(Some(ProcState::Stopped), rejected),
+                Missing::Stopped
+            );
+        }
+    }
+
+    #[test]
+    fn a_live_process_missed_its_deadline_or_sent_only_rejected_frames() {
+        let live = Some(ProcState::Running);
+        assert_eq!(Missing::cause(live, true), Missing::Malformed);
+        assert_eq!(Missing::cause(live, false), Missing::Deadline);
+        let names: Vec<_> = [
+            Missing::Dead,
+            Missing::Stopped,
+            Missing::Malformed,
+            Missing::Deadline,
+        ]
+        .map(Missing::name)
+        .to_vec();
+        assert_eq!(names, ["dead", "stopped", "malformed", "deadline"]);
     }
 }

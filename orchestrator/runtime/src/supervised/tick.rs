@@ -14,18 +14,18 @@ impl Core {
     }
 
     pub(super) fn env_up(&self) -> bool {
-        self.liveness.is_watched(Role::Env)
+        self.procs.liveness.is_watched(Role::Env)
     }
 
     /// Everything that can be done without blocking; says how long to sleep.
     pub(super) fn tick(&mut self, p: &Ports<'_>) -> Result<Tick, RunError> {
-        if self.pid_event {
-            self.pid_event = false;
+        if self.procs.pid_event {
+            self.procs.pid_event = false;
             self.handle_deaths()?;
         }
         let now = now_ns();
         self.due_restarts(now)?;
-        if now >= self.next_health_ns {
+        if now >= self.procs.next_health_ns {
             self.health_check(now)?;
         }
         if let Some(ctl) = p.control {
@@ -44,6 +44,7 @@ impl Core {
         if self.step >= self.spec.steps {
             // The state after the last action proves the environment executed it.
             if self
+                .resume
                 .last_state
                 .is_some_and(|s| s.header.step == self.spec.steps)
                 || !self.env_up()
@@ -51,23 +52,24 @@ impl Core {
                 return Ok(Tick::Done);
             }
             if let Some(c) = self.collect.take() {
-                self.last_state = Some(c.state);
+                self.resume.last_state = Some(c.state);
                 return Ok(Tick::Done);
             }
-            return Ok(Tick::Wait(self.stall_since + self.env_timeout_ns()));
+            return Ok(Tick::Wait(self.resume.stall_since + self.env_timeout_ns()));
         }
         if self.collect.is_none() {
             let env_down = !self.env_up();
             // Paced: the environment holds the next state until the action's release time, so
             // its silence only counts from then.
             let sent_base = self
+                .pacing
                 .last_send_ns
-                .max(self.last_action.map_or(0, |a| a.release_at_ns));
-            self.stall_since = self.stall_since.max(sent_base);
-            if now.saturating_sub(self.stall_since) > self.env_timeout_ns() && !env_down {
+                .max(self.pacing.last_action.map_or(0, |a| a.release_at_ns));
+            self.resume.stall_since = self.resume.stall_since.max(sent_base);
+            if now.saturating_sub(self.resume.stall_since) > self.env_timeout_ns() && !env_down {
                 let msg = format!(
                     "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
-                    self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.resends
+                    self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.pacing.resends
                 );
                 return Err(if self.step == 0 {
                     RunError::Startup(msg)
@@ -75,35 +77,37 @@ impl Core {
                     RunError::Stalled(msg)
                 });
             }
-            if !env_down && self.replay_sent.is_none() {
-                if let Some(a) = self.last_action {
+            if !env_down && self.resume.replay_sent.is_none() {
+                if let Some(a) = self.pacing.last_action {
                     if now.saturating_sub(sent_base) > RESEND_NS {
-                        self.resends += 1;
+                        self.pacing.resends += 1;
                         tracing::debug!(step = self.step, "re-sending the action");
-                        self.last_send_ns = p.action.send(a)?;
+                        self.pacing.last_send_ns = p.action.send(a)?;
                     }
                 }
             }
-            let gave_up = self.roles.get(&Role::Env).is_some_and(|r| r.gave_up);
+            let gave_up = self.procs.roles.get(&Role::Env).is_some_and(|r| r.gave_up);
             if env_down && gave_up {
                 return Err(RunError::Stalled(
                     "the environment is gone and its restart policy gives up".into(),
                 ));
             }
-            let mut until = self.stall_since + self.env_timeout_ns();
-            if let Some(t) = self.roles.get(&Role::Env).and_then(|r| r.restart_at) {
+            let mut until = self.resume.stall_since + self.env_timeout_ns();
+            if let Some(t) = self.procs.roles.get(&Role::Env).and_then(|r| r.restart_at) {
                 until = until.min(t);
             }
             // Before the first action (start-up) there is nothing to re-send: a resend time
             // computed from `sent_base` = 0 lies in the past and made this loop spin.
-            let resend_at = match self.last_action {
+            let resend_at = match self.pacing.last_action {
                 Some(_) => sent_base + RESEND_NS + 1,
                 None => u64::MAX,
             };
-            return Ok(Tick::Wait(until.min(self.next_health_ns).min(resend_at)));
+            return Ok(Tick::Wait(
+                until.min(self.procs.next_health_ns).min(resend_at),
+            ));
         }
-        if self.injected_for != Some(self.step) {
-            self.injected_for = Some(self.step);
+        if self.procs.injected_for != Some(self.step) {
+            self.procs.injected_for = Some(self.step);
             self.inject(now);
             // Faults are signals: a SIGKILLed process is seen by its pidfd on the next wait.
         }
@@ -132,7 +136,7 @@ impl Core {
             // such a step is counted degraded instead of stalling the start.)
             let all = (0..3).all(|i| connected[i] || !self.waitable(i));
             if all {
-                let t = *self.all_connected_ns.get_or_insert(now);
+                let t = *self.procs.all_connected_ns.get_or_insert(now);
                 deadline = deadline.min(t + self.spec.faults.input_timeout_ms * 1_000_000);
             }
         }
@@ -144,8 +148,8 @@ impl Core {
             self.finish_step(p)?;
             return Ok(Tick::Wait(now));
         }
-        let mut until = deadline.min(self.next_health_ns);
-        for r in self.roles.values() {
+        let mut until = deadline.min(self.procs.next_health_ns);
+        for r in self.procs.roles.values() {
             if let Some(t) = r.restart_at {
                 until = until.min(t);
             }
