@@ -4,7 +4,7 @@
 Reads a JSON file {"wilcoxon": [{"x": [...], "y": [...]}, ...], "pearson": [...]} and writes
 {"scipy": version, "wilcoxon": [{"statistic", "pvalue"} | {"error"}], "pearson": [{"r", "pvalue"} | {"error"}]}.
 Default options throughout: scipy.stats.wilcoxon(x, y) and scipy.stats.pearsonr(x, y).
-NaN is written as null. Used by orchestrator/src/stats/scipy_check.rs.
+NaN is written as null. Used by orchestrator/study/src/stats/scipy_check.rs.
 
     python stats_check.py --input cases.json --out results.json
 """

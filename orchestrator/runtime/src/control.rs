@@ -19,7 +19,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::supervised::{RoleCommand, SwapRequest};
+use crate::role_command::{RoleCommand, SwapRequest};
 
 pub const ARGV_BYTES: usize = 2048;
 pub const MESSAGE_BYTES: usize = 256;

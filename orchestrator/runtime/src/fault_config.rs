@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn shipped_fixtures_parse() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/faults");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/faults");
         let mut n = 0;
         for e in std::fs::read_dir(&dir).unwrap() {
             let p = e.unwrap().path();

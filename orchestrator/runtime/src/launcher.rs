@@ -10,7 +10,7 @@ use copilot_shared::frames::Role;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use thiserror::Error;
 
 /// The compiled-in default launch file.
@@ -32,6 +32,8 @@ pub enum LaunchError {
         role: String,
         detail: String,
     },
+    #[error("the launch file's {role} command is empty: give the program and its arguments")]
+    EmptyCommand { role: Role },
     #[error("starting {role} ({program}): {detail}")]
     Spawn {
         role: Role,
@@ -73,6 +75,23 @@ pub fn bin_dir() -> PathBuf {
         .ok()
         .and_then(|p| p.parent().map(Path::to_path_buf))
         .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// The placeholders every launch of a run expands: `{bin_dir}`, `{cache_dir}`, `{env}`,
+/// `{subject}` and `{steps}` (add `{run}`, `{seed}` and the artifacts' own where known).
+pub fn run_vars(
+    bin_dir: &Path,
+    env: &str,
+    subject: u32,
+    steps: u64,
+) -> BTreeMap<&'static str, String> {
+    let mut vars = BTreeMap::new();
+    vars.insert("bin_dir", bin_dir.display().to_string());
+    vars.insert("cache_dir", cache_dir().display().to_string());
+    vars.insert("env", env.to_string());
+    vars.insert("subject", subject.to_string());
+    vars.insert("steps", steps.to_string());
+    vars
 }
 
 impl LaunchFile {
@@ -217,96 +236,6 @@ pub fn ensure_role_binaries(
         });
     }
     Ok(())
-}
-
-/// The spawned role processes; [`Launched::shutdown`] stops them (also on drop).
-pub struct Launched {
-    pub children: Vec<(Role, Child)>,
-}
-
-impl Launched {
-    pub fn spawn(
-        cmds: &[(Role, Vec<String>, BTreeMap<String, String>)],
-    ) -> Result<Launched, LaunchError> {
-        let mut l = Launched {
-            children: Vec::new(),
-        };
-        for (role, argv, env) in cmds {
-            let Some((prog, args)) = argv.split_first() else {
-                continue;
-            };
-            let mut cmd = Command::new(prog);
-            crate::rt_priority::start_children_at_original(&mut cmd);
-            let child = cmd
-                .args(args)
-                .envs(env)
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(Stdio::inherit())
-                .spawn()
-                .map_err(|e| LaunchError::Spawn {
-                    role: *role,
-                    program: prog.clone(),
-                    detail: format!("{e} (is the path right? build the role binaries with `cargo build --release --bins`)"),
-                })?;
-            tracing::info!(%role, pid = child.id(), "started");
-            l.children.push((*role, child));
-        }
-        Ok(l)
-    }
-
-    /// The first role whose process has exited, with its exit code.
-    pub fn exited(&mut self) -> Option<(Role, Option<i32>)> {
-        for (r, c) in self.children.iter_mut() {
-            if let Ok(Some(st)) = c.try_wait() {
-                return Some((*r, st.code()));
-            }
-        }
-        None
-    }
-
-    /// SIGTERM every process, wait up to `grace`, SIGKILL what is left, reap all. Returns the
-    /// roles that had to be killed.
-    pub fn shutdown(&mut self, grace: std::time::Duration) -> Vec<Role> {
-        for (_, c) in self.children.iter_mut() {
-            if let Ok(None) = c.try_wait() {
-                if let Ok(pid) = i32::try_from(c.id()) {
-                    // SAFETY: kill with a pid of our own child and a valid signal number.
-                    unsafe {
-                        libc::kill(pid, libc::SIGTERM);
-                    }
-                }
-            }
-        }
-        let end = std::time::Instant::now() + grace;
-        let mut killed = Vec::new();
-        for (r, c) in self.children.iter_mut() {
-            loop {
-                match c.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if std::time::Instant::now() < end => {
-                        std::thread::sleep(std::time::Duration::from_millis(2));
-                    }
-                    _ => {
-                        let _ = c.kill();
-                        let _ = c.wait();
-                        killed.push(*r);
-                        break;
-                    }
-                }
-            }
-        }
-        self.children.clear();
-        killed
-    }
-}
-
-impl Drop for Launched {
-    fn drop(&mut self) {
-        if !self.children.is_empty() {
-            self.shutdown(std::time::Duration::from_secs(2));
-        }
-    }
 }
 
 #[cfg(test)]

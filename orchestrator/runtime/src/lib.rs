@@ -2,7 +2,7 @@
 //! `copilot chaos` and `copilot swap` ([`supervised`]), and what it stands on: the clock-free
 //! supervisor state machine ([`supervisor`]), pidfd liveness on the WaitSet ([`liveness`]), the
 //! control channel ([`control`]), the launcher and its launch files ([`launcher`]), fault
-//! schedules and their configuration ([`chaos`], [`fault_config`]), the environment's move log
+//! schedules and their configuration, how a role is started ([`role_command`]) ([`chaos`], [`fault_config`]), the environment's move log
 //! for resuming a restarted environment ([`move_log`]), step pacing ([`pacing`]) and real-time
 //! placement ([`rt_priority`]).
 //!
@@ -16,6 +16,7 @@ pub mod launcher;
 pub mod liveness;
 pub mod move_log;
 pub mod pacing;
+pub mod role_command;
 pub mod rt_priority;
 pub mod supervised;
 pub mod supervisor;

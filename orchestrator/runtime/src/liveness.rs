@@ -13,9 +13,8 @@
 //!   `/proc/<pid>/stat` then says whether it is stopped.
 
 use copilot_shared::frames::Role;
-use copilot_shared::ipc::now_ns;
+use copilot_shared::ipc::{nodes, now_ns};
 use copilot_shared::services::RunName;
-use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::collections::BTreeMap;
 use std::process::Child;
@@ -339,37 +338,11 @@ pub fn proc_state(pid: i32) -> ProcState {
 }
 
 /// One iceoryx2 node of a run, as the registry reports it.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct NodeEntry {
-    pub name: String,
-    pub pid: i32,
-    pub alive: bool,
-}
+pub use copilot_shared::ipc::nodes::NodeInfo as NodeEntry;
 
 /// Every node whose name starts with the run's prefix.
 pub fn list_run_nodes(run: &RunName) -> Result<Vec<NodeEntry>, LivenessError> {
-    let prefix = run.prefix();
-    let mut out = Vec::new();
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
-        let (details, alive) = match &state {
-            NodeState::Alive(v) => (v.details().clone(), true),
-            NodeState::Dead(v) => (v.details().clone(), false),
-            _ => (None, false),
-        };
-        if let Some(d) = details {
-            let name = d.name().as_str().to_string();
-            if name.starts_with(&prefix) || name == prefix.trim_end_matches('/') {
-                out.push(NodeEntry {
-                    name,
-                    pid: d.process_id().value(),
-                    alive,
-                });
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| LivenessError::NodeList(format!("{e:?}")))?;
-    Ok(out)
+    nodes::list(&run.prefix()).map_err(|e| LivenessError::NodeList(e.to_string()))
 }
 
 /// The pid of the live process whose node is `copilot/<run>/<role>`.
@@ -384,29 +357,7 @@ pub fn find_role_pid(run: &RunName, role: Role) -> Result<Option<i32>, LivenessE
 /// Remove the stale resources of every dead node of this run; returns how many were cleaned.
 /// Nodes of other runs are left to their own orchestrators.
 pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, LivenessError> {
-    let prefix = run.prefix();
-    let mut dead = Vec::new();
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(v) = state {
-            let ours = v
-                .details()
-                .as_ref()
-                .is_some_and(|d| d.name().as_str().starts_with(&prefix));
-            if ours {
-                dead.push(v);
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| LivenessError::NodeList(format!("{e:?}")))?;
-    let mut n = 0;
-    for v in dead {
-        match v.try_remove_stale_resources() {
-            Ok(()) => n += 1,
-            Err(e) => tracing::warn!(error = ?e, "removing the stale resources of a dead node"),
-        }
-    }
-    Ok(n)
+    nodes::cleanup_dead(&run.prefix()).map_err(|e| LivenessError::NodeList(e.to_string()))
 }
 
 #[cfg(test)]

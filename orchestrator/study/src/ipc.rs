@@ -417,12 +417,13 @@ mod tests {
     use crate::agents::VariantFiles;
     use crate::subjects::{subjects, DatasetSource};
 
-    fn runner(dir: &Path) -> IpcRunner {
+    /// A runner with a prefix (and so a work folder) of this test's own: `tag` names the test.
+    fn runner(dir: &Path, tag: &str) -> IpcRunner {
         let exe = dir.join("copilot");
         std::fs::write(&exe, b"").unwrap();
         IpcRunner::new(&IpcConfig {
             copilot: exe,
-            run_prefix: format!("unit{}", std::process::id()),
+            run_prefix: format!("unit{}{tag}", std::process::id()),
         })
         .unwrap()
     }
@@ -430,7 +431,7 @@ mod tests {
     #[test]
     fn launch_files_name_the_subjects_agents_and_artifacts() {
         let dir = tempfile::tempdir().unwrap();
-        let r = runner(dir.path());
+        let r = runner(dir.path(), "launch");
         let subj = subjects(&DatasetSource::SyntheticKaya, 2, Some(1)).unwrap();
         let text = r
             .launch_text(&subj[0], &MachineSide::stand_ins(), EnvVariant::Visible)
@@ -493,7 +494,7 @@ mod tests {
     #[test]
     fn a_failing_run_names_the_run_and_cleans_up() {
         let dir = tempfile::tempdir().unwrap();
-        let r = runner(dir.path());
+        let r = runner(dir.path(), "fail");
         let work = r.dir.clone();
         assert!(work.is_dir());
         let subj = subjects(&DatasetSource::SyntheticKaya, 2, Some(1)).unwrap();

@@ -6,10 +6,13 @@ use super::IpcError;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
-/// A node of the registry whose name starts with the prefix.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A node of the registry whose name starts with the prefix (the one registry view of the
+/// project: the runtime's liveness, the conformance suite and `copilot run` all read it here).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct NodeInfo {
     pub name: String,
+    /// The process that registered the node.
+    pub pid: i32,
     pub alive: bool,
 }
 
@@ -23,9 +26,13 @@ pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
             _ => (None, false),
         };
         if let Some(d) = details {
-            let name = d.name().to_string();
+            let name = d.name().as_str().to_string();
             if name.starts_with(prefix) {
-                out.push(NodeInfo { name, alive });
+                out.push(NodeInfo {
+                    name,
+                    pid: d.process_id().value(),
+                    alive,
+                });
             }
         }
         CallbackProgression::Continue

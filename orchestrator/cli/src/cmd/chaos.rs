@@ -231,20 +231,9 @@ fn launch_commands(
 ) -> Result<std::collections::BTreeMap<Role, RoleCommand>> {
     use copilot_runtime::launcher::{self, LaunchFile};
     let file = LaunchFile::load(path)?;
-    let mut vars = std::collections::BTreeMap::new();
-    vars.insert("bin_dir", bins.display().to_string());
-    vars.insert("env", a.env.clone());
-    vars.insert("subject", a.subject.to_string());
-    vars.insert("steps", a.steps.to_string());
-    vars.insert("cache_dir", launcher::cache_dir().display().to_string());
-    let mut out = std::collections::BTreeMap::new();
-    for (role, argv, env) in file.commands(&vars) {
-        let mut c = RoleCommand::from_argv(&argv)
-            .with_context(|| format!("{}: the {role} command is empty", path.display()))?;
-        c.env = env;
-        out.insert(role, c);
-    }
-    Ok(out)
+    let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps);
+    copilot_runtime::role_command::from_launch(&file, &vars)
+        .with_context(|| format!("{}", path.display()))
 }
 
 pub fn print(r: &RunReport) {

@@ -14,11 +14,11 @@ use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::launcher::{self, LaunchFile};
 use copilot_runtime::pacing;
-use copilot_runtime::supervised::{self, RoleCommand, RunSpec};
+use copilot_runtime::role_command;
+use copilot_runtime::supervised::{self, RunSpec};
 use copilot_shared::ipc::{self, WaitStrategy};
 use copilot_shared::services::RunName;
 use copilot_uds::RunOutcome;
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -204,14 +204,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         ),
     };
     let cache = launcher::cache_dir();
-    let mut vars = BTreeMap::new();
-    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
+    let mut vars = launcher::run_vars(&launcher::bin_dir(), a.env.name(), a.subject, a.steps);
     vars.insert("run", run.to_string());
     vars.insert("seed", a.seed.to_string());
-    vars.insert("env", a.env.name().to_string());
-    vars.insert("subject", a.subject.to_string());
-    vars.insert("steps", a.steps.to_string());
-    vars.insert("cache_dir", cache.display().to_string());
     if launcher::ARTIFACT_PLACEHOLDERS
         .iter()
         .any(|p| launch_text.contains(p))
@@ -281,12 +276,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         input_timeout_ms: lockstep_ms,
         ..faults
     };
-    for (role, argv, env) in &cmds {
-        let mut c = RoleCommand::from_argv(argv)
-            .with_context(|| format!("the launch file's {role} command is empty"))?;
-        c.env = env.clone();
-        spec.commands.insert(*role, c);
-    }
+    spec.commands = role_command::from_launch(&launch, &vars)?;
     let out = supervised::run_full(spec, Some(rec), false)
         .with_context(|| format!("run {run} failed"))?;
     let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);

@@ -386,7 +386,7 @@ mod tests {
 
     #[test]
     fn the_shipped_config_is_the_default() {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/td3.toml");
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/td3.toml");
         let c = load_configs(Some(&p)).unwrap();
         assert_eq!(c.td3, Td3Config::default());
         assert_eq!(c.dqn, DqnConfig::default());

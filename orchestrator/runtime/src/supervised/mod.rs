@@ -42,7 +42,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+
 use thiserror::Error;
 
 mod faults;

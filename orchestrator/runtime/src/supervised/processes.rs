@@ -8,7 +8,13 @@ impl Core {
         let Some(cmd) = self.spec.commands.get(&role).cloned() else {
             return Ok(());
         };
-        let child = cmd.spawn(role, &self.spec.run, self.spec.seed, self.spec.quiet)?;
+        let child = cmd
+            .spawn(&self.spec.run, self.spec.seed, self.spec.quiet)
+            .map_err(|e| RunError::Spawn {
+                role,
+                program: cmd.program.display().to_string(),
+                detail: e.to_string(),
+            })?;
         let pid = child.id();
         self.procs.liveness.watch_child(role, child)?;
         self.rebuild = true;

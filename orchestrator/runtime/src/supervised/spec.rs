@@ -2,6 +2,7 @@
 //! reports ([`RunReport`], [`RunOutput`], [`RunError`]).
 
 use super::*;
+pub use crate::role_command::{default_commands, RoleCommand, SwapRequest};
 
 #[derive(Debug, Error)]
 pub enum RunError {
@@ -23,95 +24,6 @@ pub enum RunError {
     Startup(String),
     #[error(transparent)]
     MoveLog(#[from] MoveLogError),
-}
-
-/// How to start one role's process. `{run}` and `{seed}` in the arguments are replaced.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RoleCommand {
-    pub program: PathBuf,
-    pub args: Vec<String>,
-    /// Extra environment variables of the process.
-    pub env: BTreeMap<String, String>,
-}
-
-impl RoleCommand {
-    pub fn new(program: impl Into<PathBuf>, args: &[&str]) -> RoleCommand {
-        RoleCommand {
-            program: program.into(),
-            args: args.iter().map(|s| s.to_string()).collect(),
-            env: BTreeMap::new(),
-        }
-    }
-
-    /// `argv` as given on a command line (`CMD ARGS...`).
-    pub fn from_argv(argv: &[String]) -> Option<RoleCommand> {
-        let (p, rest) = argv.split_first()?;
-        Some(RoleCommand {
-            program: PathBuf::from(p),
-            args: rest.to_vec(),
-            env: BTreeMap::new(),
-        })
-    }
-
-    pub(super) fn spawn(
-        &self,
-        role: Role,
-        run: &RunName,
-        seed: u64,
-        quiet: bool,
-    ) -> Result<Child, RunError> {
-        let args: Vec<String> = self
-            .args
-            .iter()
-            .map(|a| {
-                a.replace("{run}", run.as_str())
-                    .replace("{seed}", &seed.to_string())
-            })
-            .collect();
-        let mut cmd = Command::new(&self.program);
-        crate::rt_priority::start_children_at_original(&mut cmd);
-        cmd.args(&args)
-            .envs(&self.env)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(if quiet {
-                Stdio::null()
-            } else {
-                Stdio::inherit()
-            })
-            .spawn()
-            .map_err(|e| RunError::Spawn {
-                role,
-                program: self.program.display().to_string(),
-                detail: e.to_string(),
-            })
-    }
-
-    pub fn display(&self) -> String {
-        let mut s = self.program.display().to_string();
-        for a in &self.args {
-            s.push(' ');
-            s.push_str(a);
-        }
-        s
-    }
-}
-
-/// The shipped roles, started as `copilot role <name>` from the `copilot` beside the running
-/// executable (`target/<profile>/`): one build of `copilot` runs every process.
-pub fn default_commands(bin_dir: &std::path::Path, env: &str) -> BTreeMap<Role, RoleCommand> {
-    let copilot = bin_dir.join("copilot");
-    let role = |name: &str, extra: &[&str]| {
-        let mut args = vec!["role", name, "--run", "{run}", "--seed", "{seed}"];
-        args.extend_from_slice(extra);
-        RoleCommand::new(copilot.clone(), &args)
-    };
-    let mut m = BTreeMap::new();
-    m.insert(Role::Env, role("env", &["--env", env]));
-    m.insert(Role::Human, role("human", &[]));
-    m.insert(Role::Td3, role("td3", &["--policy", "oracle"]));
-    m.insert(Role::Blocker, role("blocker", &[]));
-    m
 }
 
 /// A fault to inject at the start of a step.
@@ -259,12 +171,6 @@ impl RunReport {
             .filter_map(|f| f.back_in_loop_us)
             .collect()
     }
-}
-
-/// A swap request from the control channel, pending execution.
-pub struct SwapRequest {
-    pub role: Role,
-    pub command: RoleCommand,
 }
 
 /// What [`run_full`] produced besides the fault report.

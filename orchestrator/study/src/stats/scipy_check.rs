@@ -110,7 +110,7 @@ fn wilcoxon_and_pearson_match_scipy() {
         eprintln!("COPILOT_SKIP_PY=1: SciPy cross-check skipped");
         return;
     };
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scripts/stats_check.py");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scripts/stats_check.py");
     let w = wilcoxon_cases();
     let p = pearson_cases();
     let doc = json!({

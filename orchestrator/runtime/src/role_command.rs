@@ -1,0 +1,111 @@
+//! How a role's process is started ([`RoleCommand`]): from the shipped defaults, from a launch
+//! file, or from a swap request of the control channel.
+
+use crate::launcher::{LaunchError, LaunchFile};
+use copilot_shared::frames::Role;
+use copilot_shared::services::RunName;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// How to start one role's process. `{run}` and `{seed}` in the arguments are replaced.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoleCommand {
+    pub program: PathBuf,
+    pub args: Vec<String>,
+    /// Extra environment variables of the process.
+    pub env: BTreeMap<String, String>,
+}
+
+impl RoleCommand {
+    pub fn new(program: impl Into<PathBuf>, args: &[&str]) -> RoleCommand {
+        RoleCommand {
+            program: program.into(),
+            args: args.iter().map(|s| s.to_string()).collect(),
+            env: BTreeMap::new(),
+        }
+    }
+
+    /// `argv` as given on a command line (`CMD ARGS...`).
+    pub fn from_argv(argv: &[String]) -> Option<RoleCommand> {
+        let (p, rest) = argv.split_first()?;
+        Some(RoleCommand {
+            program: PathBuf::from(p),
+            args: rest.to_vec(),
+            env: BTreeMap::new(),
+        })
+    }
+
+    /// Start the process for run `run` with `seed` (stdin and stdout closed; stderr inherited
+    /// unless `quiet`), at the priority the roles run at.
+    pub fn spawn(&self, run: &RunName, seed: u64, quiet: bool) -> std::io::Result<Child> {
+        let args: Vec<String> = self
+            .args
+            .iter()
+            .map(|a| {
+                a.replace("{run}", run.as_str())
+                    .replace("{seed}", &seed.to_string())
+            })
+            .collect();
+        let mut cmd = Command::new(&self.program);
+        crate::rt_priority::start_children_at_original(&mut cmd);
+        cmd.args(&args)
+            .envs(&self.env)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(if quiet {
+                Stdio::null()
+            } else {
+                Stdio::inherit()
+            })
+            .spawn()
+    }
+
+    pub fn display(&self) -> String {
+        let mut s = self.program.display().to_string();
+        for a in &self.args {
+            s.push(' ');
+            s.push_str(a);
+        }
+        s
+    }
+}
+
+/// The shipped roles, started as `copilot role <name>` from the `copilot` beside the running
+/// executable (`target/<profile>/`): one build of `copilot` runs every process.
+pub fn default_commands(bin_dir: &Path, env: &str) -> BTreeMap<Role, RoleCommand> {
+    let copilot = bin_dir.join("copilot");
+    let role = |name: &str, extra: &[&str]| {
+        let mut args = vec!["role", name, "--run", "{run}", "--seed", "{seed}"];
+        args.extend_from_slice(extra);
+        RoleCommand::new(copilot.clone(), &args)
+    };
+    let mut m = BTreeMap::new();
+    m.insert(Role::Env, role("env", &["--env", env]));
+    m.insert(Role::Human, role("human", &[]));
+    m.insert(Role::Td3, role("td3", &["--policy", "oracle"]));
+    m.insert(Role::Blocker, role("blocker", &[]));
+    m
+}
+
+/// A swap request from the control channel, pending execution.
+pub struct SwapRequest {
+    pub role: Role,
+    pub command: RoleCommand,
+}
+
+/// The role commands of a launch file, with its placeholders expanded from `vars` except
+/// `{run}` and `{seed}` (filled in at every start, so a restart gets its own).
+pub fn from_launch(
+    file: &LaunchFile,
+    vars: &BTreeMap<&str, String>,
+) -> Result<BTreeMap<Role, RoleCommand>, LaunchError> {
+    let mut out = BTreeMap::new();
+    for (role, argv, env) in file.commands(vars) {
+        let mut c = RoleCommand::from_argv(&argv).ok_or(LaunchError::EmptyCommand { role })?;
+        c.env = env;
+        out.insert(role, c);
+    }
+    Ok(out)
+}
