@@ -1,0 +1,324 @@
+//! The run file: every step's inputs, decision, timestamps and flags, and every event, streamed
+//! to disk while the run goes on.
+//!
+//! ```text
+//! offset size  field
+//! 0      8     magic  b"CPLTRUN\0"
+//! 8      4     format version (u32 LE), currently 2 (1: before the fault events; not read)
+//! 12     4     reserved, zero
+//! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
+//!              n bytes of bincode 2 (standard config, serde) encoding a Vec<Entry>
+//! ```
+//!
+//! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
+//! [`CHUNK_ENTRIES`] entries, so a crash loses at most the last chunk: the reader stops at a
+//! truncated or corrupt chunk and reports it. The file is written as `<path>.partial` and renamed
+//! to `<path>` when the run finishes, so a complete file never sits under the final name half
+//! written.
+
+use copilot_core::decision_tree::TreeConfig;
+use copilot_core::evaluator::StepRecord;
+use copilot_core::metrics::Metrics;
+use copilot_core::scheme::Scheme;
+use copilot_env::EnvConfig;
+use copilot_shared::frames::Role;
+use copilot_shared::validate::Reason;
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::io::{BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+mod reader;
+mod writer;
+
+pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
+pub use writer::Recorder;
+
+pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
+pub const VERSION: u32 = 2;
+pub const CHUNK_ENTRIES: usize = 1024;
+/// A chunk larger than this is corruption, not data.
+const MAX_CHUNK: u32 = 256 << 20;
+
+#[derive(Debug, Error)]
+pub enum RecorderError {
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+    #[error("{path}: not a copilot run file (bad magic)")]
+    BadMagic { path: PathBuf },
+    #[error("{path}: run file format version {found}; this build reads version {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
+    WrongVersion { path: PathBuf, found: u32 },
+    #[error("{path}: the first chunk holds no run header: {detail}")]
+    NoHeader { path: PathBuf, detail: String },
+    #[error("cannot encode a run file entry: {0}")]
+    Encode(String),
+}
+
+/// How the step loop was clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum RunMode {
+    /// As fast as the slowest participant allows.
+    Lockstep,
+    /// A fixed step rate; each agent's frame must arrive within its deadline after the state.
+    Paced {
+        rate_hz: f64,
+        /// Per agent, in `Role::AGENTS` order.
+        deadlines_ns: [u64; 3],
+    },
+}
+
+/// Everything needed to interpret and re-decide the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunHeader {
+    pub run: String,
+    pub scheme: Scheme,
+    pub env: EnvConfig,
+    pub steps: u64,
+    pub seed: u64,
+    pub subject: u32,
+    pub tree: TreeConfig,
+    pub mode: RunMode,
+    pub wait: String,
+    /// The command line of each role as launched.
+    pub commands: Vec<(String, Vec<String>)>,
+    pub started_unix_ms: u64,
+}
+
+/// Monotonic timestamps (ns) of one step; 0 where the event did not happen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct StepTimes {
+    /// The environment published this step's state.
+    pub state_sent: u64,
+    /// The orchestrator saw the state.
+    pub state_in: u64,
+    /// Per agent (`Role::AGENTS` order): received the state / published its answer / the
+    /// orchestrator received that answer.
+    pub agent_recv: [u64; 3],
+    pub agent_sent: [u64; 3],
+    /// `sent_ns` of the input each agent answered (the observation frame for TD3 and the
+    /// blocker, the state frame for the human).
+    pub agent_input_sent: [u64; 3],
+    pub agent_in: [u64; 3],
+    /// Duration of `decide`.
+    pub decide_ns: u64,
+    pub action_sent: u64,
+    /// The environment received the action.
+    pub env_recv: u64,
+    /// The environment published the next state.
+    pub next_state_sent: u64,
+    /// Paced mode: when this step's state was scheduled (0 in lockstep).
+    pub scheduled: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepRow {
+    pub record: StepRecord,
+    pub times: StepTimes,
+    /// Bit `i`: agent `Role::AGENTS[i]` missed its deadline this step.
+    pub missed: u8,
+    /// Bit `i`: agent `i`'s frame was malformed this step.
+    pub malformed: u8,
+}
+
+/// What happened. Events concerning one role carry it in [`RunEvent::role`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum EventKind {
+    /// The orchestrator started the run (before any role answered).
+    Started,
+    /// Every role answered step 0: the run proper starts.
+    Ready,
+    /// A role's process was started (first start, restart or swap).
+    Spawned,
+    /// A process nobody spawned joined the run (found in iceoryx2's node registry).
+    Joined,
+    /// Detection: the role's process died (pidfd), with its exit cause in the detail.
+    Died,
+    /// Detection: a live process missed its deadline and is stopped (SIGSTOP: a hang).
+    Unresponsive,
+    /// Detection: a live process's answer missed the step's deadline.
+    DeadlineMiss,
+    /// An answer to an earlier step arrived and was dropped.
+    Late,
+    /// Detection: a frame was rejected (treated as missing), by reason.
+    Malformed {
+        reason: Reason,
+    },
+    /// What is missing changed: the decision tree's fallback for it starts here.
+    Fallback {
+        /// Bit `i`: agent `Role::AGENTS[i]` is missing.
+        missing: u8,
+        halted: bool,
+        unguarded: bool,
+    },
+    /// Every agent answers again: the fallback ends.
+    Recovered,
+    RestartScheduled,
+    /// The restart policy gives up on the role: it stays down.
+    GaveUp,
+    /// A role that was not spawned by us died: waiting for a new process to join.
+    AwaitingRejoin,
+    /// A (re)started or continued role answered again.
+    BackInLoop,
+    /// The role's process was replaced by another command (`copilot swap`).
+    Swap,
+    /// A restarted environment is being fast-forwarded to the current step.
+    EnvResume,
+    /// The restarted environment reached the current step; `same`: its state equals the one
+    /// the dead environment published last.
+    EnvResumed {
+        same: bool,
+    },
+    /// The environment published a state ahead of the current step.
+    StepsLost,
+    /// Stale iceoryx2 resources of dead nodes were removed.
+    Cleanup,
+    /// Chaos: a scheduled fault was injected / cleared (SIGCONT) / skipped (no process).
+    FaultInjected,
+    FaultCleared,
+    FaultSkipped,
+    /// A role did not exit on SIGTERM at shutdown and was killed.
+    Killed,
+    /// SIGINT/SIGTERM stopped the run early.
+    Interrupted,
+    Finished,
+}
+
+impl EventKind {
+    /// The kebab-case name used in logs, reports and JSON.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EventKind::Started => "started",
+            EventKind::Ready => "ready",
+            EventKind::Spawned => "spawned",
+            EventKind::Joined => "joined",
+            EventKind::Died => "died",
+            EventKind::Unresponsive => "unresponsive",
+            EventKind::DeadlineMiss => "deadline-miss",
+            EventKind::Late => "late",
+            EventKind::Malformed { .. } => "malformed",
+            EventKind::Fallback { .. } => "fallback",
+            EventKind::Recovered => "recovered",
+            EventKind::RestartScheduled => "restart-scheduled",
+            EventKind::GaveUp => "gave-up",
+            EventKind::AwaitingRejoin => "awaiting-rejoin",
+            EventKind::BackInLoop => "back-in-loop",
+            EventKind::Swap => "swap",
+            EventKind::EnvResume => "env-resume",
+            EventKind::EnvResumed { .. } => "env-resumed",
+            EventKind::StepsLost => "steps-lost",
+            EventKind::Cleanup => "cleanup",
+            EventKind::FaultInjected => "fault-injected",
+            EventKind::FaultCleared => "fault-cleared",
+            EventKind::FaultSkipped => "fault-skipped",
+            EventKind::Killed => "killed",
+            EventKind::Interrupted => "interrupted",
+            EventKind::Finished => "finished",
+        }
+    }
+
+    /// Detections of a fault (death, hang, missed deadline, malformed frame).
+    pub fn is_detection(&self) -> bool {
+        matches!(
+            self,
+            EventKind::Died
+                | EventKind::Unresponsive
+                | EventKind::DeadlineMiss
+                | EventKind::Malformed { .. }
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunEvent {
+    /// Monotonic nanoseconds (the clock of every timestamp in the file).
+    pub t_ns: u64,
+    /// The step the loop was at.
+    pub step: u64,
+    pub role: Option<Role>,
+    pub kind: EventKind,
+    /// Human-readable particulars (pid, exit cause, restart attempt, ...).
+    pub detail: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub steps_run: u64,
+    pub metrics: Metrics,
+    /// Per agent, `Role::AGENTS` order.
+    pub misses: [u64; 3],
+    pub malformed: [u64; 3],
+    pub late: [u64; 3],
+    pub interrupted: bool,
+    /// Steps with at least one agent missing.
+    pub degraded_steps: u64,
+    /// Steps never executed / executed twice by the environment (both must be 0).
+    pub lost_steps: u64,
+    pub duplicated_steps: u64,
+    /// Restarts per role, in `[env, human, td3, blocker]` order.
+    pub restarts: [u32; 4],
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Entry {
+    Header(RunHeader),
+    Step(StepRow),
+    Event(RunEvent),
+    Summary(RunSummary),
+}
+
+fn cfg() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+fn io_err(path: &Path, what: &str, e: std::io::Error) -> RecorderError {
+    RecorderError::Io {
+        path: path.to_path_buf(),
+        detail: format!("{what}: {e}"),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests_support {
+    use super::*;
+    use copilot_core::decision_tree::{decide, StepInputs};
+    use copilot_env::{EnvVariant, GridEnv};
+    use copilot_shared::agent::{BlockerOutput, MachineOutput};
+
+    pub(crate) fn rows(n: u64) -> Vec<StepRow> {
+        let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Visible), 3).unwrap();
+        (0..n)
+            .map(|step| {
+                let state = env.full_state();
+                let inputs = StepInputs {
+                    human: None,
+                    td3: Some(MachineOutput {
+                        action: copilot_env::OraclePolicy::decide(&state.obs),
+                        proto: [0.0; 4],
+                    }),
+                    blocker: Some(BlockerOutput::none()),
+                };
+                let decision = decide(Scheme::Td3, &TreeConfig::default(), &inputs);
+                let info = env.step_action(decision.executed);
+                StepRow {
+                    record: StepRecord {
+                        step,
+                        state,
+                        inputs,
+                        decision,
+                        info,
+                    },
+                    times: StepTimes {
+                        state_sent: step,
+                        ..StepTimes::default()
+                    },
+                    missed: 0,
+                    malformed: 0,
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,181 @@
+//! Reading a run file back, also one cut short by a crash: chunk by chunk, stopping at the
+//! first truncated or corrupt chunk and saying so.
+
+use super::*;
+
+/// Reads a run file chunk by chunk (from disk, [`RunReader::open`], or from memory,
+/// [`RunReader::from_bytes`]).
+pub struct RunReader {
+    path: PathBuf,
+    r: Box<dyn Read + Send>,
+    chunk: std::vec::IntoIter<Entry>,
+    /// Set when the file ends inside a chunk or a chunk fails its checksum.
+    pub damaged: Option<String>,
+}
+
+impl RunReader {
+    /// Open a run file (or, when `path` does not exist, the `.partial` of an unfinished run) and
+    /// read its header.
+    pub fn open(path: &Path) -> Result<(RunHeader, RunReader), RecorderError> {
+        let path = if path.exists() {
+            path.to_path_buf()
+        } else {
+            let mut p = path.as_os_str().to_owned();
+            p.push(".partial");
+            let p = PathBuf::from(p);
+            if p.exists() {
+                p
+            } else {
+                path.to_path_buf()
+            }
+        };
+        let f = File::open(&path).map_err(|e| io_err(&path, "opening the run file", e))?;
+        RunReader::start(Box::new(BufReader::new(f)), path)
+    }
+
+    /// Reads a run file held in memory (the fuzz target `runfile`, tests); `src` names it in
+    /// errors. Same checks as [`RunReader::open`].
+    pub fn from_bytes(bytes: Vec<u8>, src: &Path) -> Result<(RunHeader, RunReader), RecorderError> {
+        RunReader::start(Box::new(std::io::Cursor::new(bytes)), src.to_path_buf())
+    }
+
+    /// Checks the file header and reads the run header from the first chunk.
+    fn start(
+        mut r: Box<dyn Read + Send>,
+        path: PathBuf,
+    ) -> Result<(RunHeader, RunReader), RecorderError> {
+        let mut head = [0u8; 16];
+        r.read_exact(&mut head)
+            .map_err(|e| io_err(&path, "reading the file header", e))?;
+        if head[..8] != MAGIC {
+            return Err(RecorderError::BadMagic { path });
+        }
+        let version = u32::from_le_bytes([head[8], head[9], head[10], head[11]]);
+        if version != VERSION {
+            return Err(RecorderError::WrongVersion {
+                path,
+                found: version,
+            });
+        }
+        let mut reader = RunReader {
+            path: path.clone(),
+            r,
+            chunk: Vec::new().into_iter(),
+            damaged: None,
+        };
+        match reader.next() {
+            Some(Entry::Header(h)) => Ok((h, reader)),
+            other => Err(RecorderError::NoHeader {
+                path,
+                detail: match (other, &reader.damaged) {
+                    (_, Some(d)) => d.clone(),
+                    (Some(_), None) => "it starts with another entry".into(),
+                    (None, None) => "the file is empty".into(),
+                },
+            }),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn read_chunk(&mut self) -> Option<Vec<Entry>> {
+        let mut lc = [0u8; 8];
+        match self.r.read_exact(&mut lc[..1]) {
+            Ok(()) => {}
+            Err(_) => return None,
+        }
+        if let Err(e) = self.r.read_exact(&mut lc[1..]) {
+            self.damaged = Some(format!("truncated chunk header: {e}"));
+            return None;
+        }
+        let len = u32::from_le_bytes([lc[0], lc[1], lc[2], lc[3]]);
+        let crc = u32::from_le_bytes([lc[4], lc[5], lc[6], lc[7]]);
+        if len > MAX_CHUNK {
+            self.damaged = Some(format!("chunk length {len} is implausible"));
+            return None;
+        }
+        // Read what is there rather than allocate the claimed length up front: a corrupt
+        // length in a short file then costs the file's size, not 256 MiB.
+        let mut payload = Vec::with_capacity((len as usize).min(1 << 20));
+        if let Err(e) = (&mut self.r).take(len as u64).read_to_end(&mut payload) {
+            self.damaged = Some(format!("chunk ({len} bytes) cannot be read: {e}"));
+            return None;
+        }
+        if payload.len() != len as usize {
+            self.damaged = Some(format!(
+                "truncated chunk: {len} bytes expected, the file ends after {}",
+                payload.len()
+            ));
+            return None;
+        }
+        if crc32fast::hash(&payload) != crc {
+            self.damaged = Some("chunk checksum mismatch".into());
+            return None;
+        }
+        // A chunk whose checksum matches can still claim a string of 2^60 bytes: decode with
+        // the artifact reader's allocation limit (16x the payload).
+        match copilot_shared::artifact::decode_payload::<Vec<Entry>>(&payload) {
+            Ok((v, _)) => Some(v),
+            Err(e) => {
+                self.damaged = Some(format!("chunk does not decode: {e}"));
+                None
+            }
+        }
+    }
+}
+
+impl Iterator for RunReader {
+    type Item = Entry;
+    fn next(&mut self) -> Option<Entry> {
+        loop {
+            if let Some(e) = self.chunk.next() {
+                return Some(e);
+            }
+            if self.damaged.is_some() {
+                return None;
+            }
+            self.chunk = self.read_chunk()?.into_iter();
+        }
+    }
+}
+
+/// A whole run file in memory (tests and small runs; `report` and `replay` stream instead).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunFile {
+    pub header: RunHeader,
+    pub steps: Vec<StepRow>,
+    pub events: Vec<RunEvent>,
+    pub summary: Option<RunSummary>,
+    pub damaged: Option<String>,
+}
+
+pub fn read_all(path: &Path) -> Result<RunFile, RecorderError> {
+    collect(RunReader::open(path)?)
+}
+
+/// [`read_all`] of a run file held in memory; `src` names it in errors.
+pub fn read_all_from_bytes(bytes: Vec<u8>, src: &Path) -> Result<RunFile, RecorderError> {
+    collect(RunReader::from_bytes(bytes, src)?)
+}
+
+fn collect((header, mut reader): (RunHeader, RunReader)) -> Result<RunFile, RecorderError> {
+    let mut f = RunFile {
+        header,
+        steps: Vec::new(),
+        events: Vec::new(),
+        summary: None,
+        damaged: None,
+    };
+    for e in reader.by_ref() {
+        match e {
+            Entry::Step(s) => f.steps.push(s),
+            Entry::Event(e) => f.events.push(e),
+            Entry::Summary(s) => f.summary = Some(s),
+            Entry::Header(_) => {}
+        }
+    }
+    f.damaged = reader.damaged.take();
+    Ok(f)
+}

@@ -1,0 +1,208 @@
+use super::tests_support::rows;
+use super::*;
+use copilot_env::EnvVariant;
+
+fn header() -> RunHeader {
+    RunHeader {
+        run: "t".into(),
+        scheme: Scheme::Td3,
+        env: EnvConfig::new(EnvVariant::Visible),
+        steps: 3000,
+        seed: 1,
+        subject: 1,
+        tree: TreeConfig::default(),
+        mode: RunMode::Lockstep,
+        wait: "event".into(),
+        commands: vec![("env".into(), vec!["copilot-env".into()])],
+        started_unix_ms: 0,
+    }
+}
+
+#[test]
+fn round_trip_and_truncation_loses_at_most_the_last_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.run");
+    let rs = rows(3000);
+    let mut rec = Recorder::create(&path, header()).unwrap();
+    for r in &rs {
+        rec.step(*r).unwrap();
+    }
+    let ev = RunEvent {
+        t_ns: 5,
+        step: 7,
+        role: Some(Role::Td3),
+        kind: EventKind::Malformed {
+            reason: Reason::BadPosterior,
+        },
+        detail: "sum 1.2".into(),
+    };
+    rec.event(ev.clone()).unwrap();
+    let summary = RunSummary {
+        steps_run: 3000,
+        metrics: Metrics::default(),
+        misses: [0, 1, 0],
+        malformed: [0; 3],
+        late: [0; 3],
+        interrupted: false,
+        degraded_steps: 1,
+        lost_steps: 0,
+        duplicated_steps: 0,
+        restarts: [0, 0, 1, 0],
+    };
+    let out = rec.finish(summary).unwrap();
+    let f = read_all(&out).unwrap();
+    assert_eq!(f.header, header());
+    assert_eq!(f.steps, rs);
+    assert_eq!(f.events, vec![ev]);
+    assert_eq!(f.summary, Some(summary));
+    assert_eq!(f.damaged, None);
+
+    // Cut the file in the middle of the last chunk: everything before it survives.
+    let bytes = std::fs::read(&out).unwrap();
+    let cut = dir.path().join("cut.run");
+    std::fs::write(&cut, &bytes[..bytes.len() - 10]).unwrap();
+    let g = read_all(&cut).unwrap();
+    assert!(g.damaged.is_some());
+    assert_eq!(g.steps.len(), 2048);
+    assert_eq!(g.steps[..], rs[..2048]);
+
+    let mut bad = bytes.clone();
+    bad[0] = b'X';
+    std::fs::write(&cut, &bad).unwrap();
+    assert!(matches!(
+        RunReader::open(&cut),
+        Err(RecorderError::BadMagic { .. })
+    ));
+    let mut bad = bytes;
+    bad[8] = 9;
+    std::fs::write(&cut, &bad).unwrap();
+    assert!(matches!(
+        RunReader::open(&cut),
+        Err(RecorderError::WrongVersion { found: 9, .. })
+    ));
+    // A file of the format before the fault events.
+    bad[8] = 1;
+    std::fs::write(&cut, &bad).unwrap();
+    let e = RunReader::open(&cut).err().unwrap().to_string();
+    assert!(
+        e.contains("version 1") && e.contains("record the run again"),
+        "{e}"
+    );
+}
+
+/// A small finished run file (3 chunks: header, 1024 + 1 steps and an event, summary).
+fn small_run(dir: &Path) -> Vec<u8> {
+    let path = dir.join("s.run");
+    let mut rec = Recorder::create(&path, header()).unwrap();
+    for r in rows(CHUNK_ENTRIES as u64 + 1) {
+        rec.step(r).unwrap();
+    }
+    rec.event(RunEvent {
+        t_ns: 1,
+        step: 2,
+        role: Some(Role::Human),
+        kind: EventKind::Died,
+        detail: "signal 9".into(),
+    })
+    .unwrap();
+    let summary = RunSummary {
+        steps_run: CHUNK_ENTRIES as u64 + 1,
+        metrics: Metrics::default(),
+        misses: [0; 3],
+        malformed: [0; 3],
+        late: [0; 3],
+        interrupted: false,
+        degraded_steps: 0,
+        lost_steps: 0,
+        duplicated_steps: 0,
+        restarts: [0; 4],
+    };
+    std::fs::read(rec.finish(summary).unwrap()).unwrap()
+}
+
+/// The file header and one chunk framing `payload` with a correct checksum.
+fn framed(payload: &[u8]) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend_from_slice(&MAGIC);
+    b.extend_from_slice(&VERSION.to_le_bytes());
+    b.extend_from_slice(&0u32.to_le_bytes());
+    b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+    b.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+    b.extend_from_slice(payload);
+    b
+}
+
+#[test]
+fn from_bytes_reads_what_the_file_reader_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = small_run(dir.path());
+    let on_disk = read_all(&dir.path().join("s.run")).unwrap();
+    let in_memory = read_all_from_bytes(bytes.clone(), Path::new("mem.run")).unwrap();
+    assert_eq!(in_memory, on_disk);
+    assert_eq!(in_memory.steps.len(), CHUNK_ENTRIES + 1);
+    let e = RunReader::from_bytes(bytes[..10].to_vec(), Path::new("mem.run"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("mem.run"), "{e}");
+}
+
+#[test]
+fn runfile_huge_string_claim_in_a_valid_chunk_is_refused() {
+    // Regression: a chunk whose CRC matches but whose payload claims a string of 2^40
+    // bytes made bincode (no limit) try to allocate it: an abort, not an error.
+    // Vec<Entry> of length 1, variant 0 (Header), `run` of length 2^40 (varint 0xfd + u64).
+    let mut payload = vec![1u8, 0u8, 0xfd];
+    payload.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    payload.extend_from_slice(b"abc");
+    let e = RunReader::from_bytes(framed(&payload), Path::new("x.run"))
+        .err()
+        .unwrap();
+    assert!(
+        matches!(&e, RecorderError::NoHeader { detail, .. } if detail.contains("does not decode")),
+        "{e}"
+    );
+}
+
+#[test]
+fn runfile_chunk_length_beyond_the_file_is_not_allocated() {
+    // A 24-byte file whose chunk claims 256 MiB: reported as truncated (the reader used to
+    // allocate the claimed length before reading).
+    let mut b = framed(&[]);
+    b[16..20].copy_from_slice(&MAX_CHUNK.to_le_bytes());
+    let e = RunReader::from_bytes(b, Path::new("x.run")).err().unwrap();
+    assert!(
+        e.to_string()
+            .contains("truncated chunk: 268435456 bytes expected, the file ends after 0"),
+        "{e}"
+    );
+}
+
+use proptest::prelude::*;
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: std::env::var("PROPTEST_CASES").ok().and_then(|c| c.parse().ok()).unwrap_or(64),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn runfile_mutations_never_panic(
+        flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 0..8),
+        cut in any::<usize>(),
+        payload in proptest::collection::vec(any::<u8>(), 0..256),
+    ) {
+        // Whole files (checksums then mostly fail) and arbitrary payloads in valid chunks
+        // (the bincode decoder itself sees the bytes).
+        static RUN: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        let mut bytes = RUN
+            .get_or_init(|| small_run(tempfile::tempdir().unwrap().path()))
+            .clone();
+        for &(i, b) in &flips {
+            let n = bytes.len();
+            bytes[i % n] = b;
+        }
+        bytes.truncate(cut % (bytes.len() + 1));
+        let _ = read_all_from_bytes(bytes, Path::new("p.run"));
+        let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
+    }
+}

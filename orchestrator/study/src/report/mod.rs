@@ -1,0 +1,260 @@
+//! Everything a study writes: per-run CSV, the tidy summary CSV, the statistics JSON, the
+//! figures and REPORT.md. Every file is written atomically.
+
+use super::analysis::{fmt_p, metric, Claim, DatasetAnalysis, METRICS};
+use super::runner::ENVS;
+use super::{DatasetResults, StudyError, StudyResults};
+use crate::plots::{
+    self, BarGrid, BarPanel, BarSeries, Heatmap, HeatmapGrid, Line, LineGrid, LinePanel,
+};
+use crate::stats::dindex::d_grid;
+use copilot_core::scheme::Scheme;
+use copilot_env::EnvVariant;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+mod figures;
+mod markdown;
+
+pub use figures::figures;
+pub use markdown::report_md;
+
+pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
+    copilot_shared::artifact::write_atomic(path, text.as_bytes()).map_err(|e| StudyError::Write {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })
+}
+
+/// The paper's reported values (quoted), for the side-by-side table: (dataset role, scheme,
+/// metric key, label, mean, sd, note).
+pub struct PaperValue {
+    pub low_set: bool,
+    pub scheme: Scheme,
+    pub metric: &'static str,
+    pub quote: &'static str,
+    pub mean: f64,
+    pub sd: Option<f64>,
+}
+
+pub const PAPER: [PaperValue; 9] = [
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::Td3,
+        metric: "approach_score",
+        quote: "TD3 visible score ~1068 (target-approaching score)",
+        mean: 1068.0,
+        sd: None,
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::CoFb,
+        metric: "visible_targets",
+        quote: "Co-FB visible 61.75 +- 18.66 (compared with targets reached)",
+        mean: 61.75,
+        sd: Some(18.66),
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::CoFb,
+        metric: "approach_score",
+        quote: "Co-FB visible 61.75 +- 18.66 (compared with the approach score)",
+        mean: 61.75,
+        sd: Some(18.66),
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::CoFb,
+        metric: "workload_pct",
+        quote: "Co-FB workload 10.81% +- 2.69%",
+        mean: 10.81,
+        sd: Some(2.69),
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::CoFb,
+        metric: "adjusted",
+        quote: "Co-FB adjusted 406.66 +- 147.28",
+        mean: 406.66,
+        sd: Some(147.28),
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::EegNb,
+        metric: "adjusted",
+        quote: "EEG-NB adjusted 148.33 +- 279.19",
+        mean: 148.33,
+        sd: Some(279.19),
+    },
+    PaperValue {
+        low_set: false,
+        scheme: Scheme::Td3,
+        metric: "adjusted",
+        quote: "TD3 adjusted 92.67 +- 5.42",
+        mean: 92.67,
+        sd: Some(5.42),
+    },
+    PaperValue {
+        low_set: true,
+        scheme: Scheme::CoFb,
+        metric: "adjusted",
+        quote: "BCI-2a Co-FB 71.18 +- 37.76",
+        mean: 71.18,
+        sd: Some(37.76),
+    },
+    PaperValue {
+        low_set: true,
+        scheme: Scheme::CoFbSp,
+        metric: "adjusted",
+        quote: "BCI-2a Co-FB-SP 139.53 +- 39.71",
+        mean: 139.53,
+        sd: Some(39.71),
+    },
+];
+
+pub(super) fn pm(mean: f64, sd: f64) -> String {
+    if mean.is_finite() {
+        format!("{mean:.2} +- {sd:.2}")
+    } else {
+        "n/a".into()
+    }
+}
+
+/// Per-run CSV.
+pub fn runs_csv(res: &StudyResults) -> String {
+    let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy\n");
+    for d in &res.datasets {
+        for r in &d.rows {
+            let m = &r.metrics;
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
+                r.dataset,
+                r.subject,
+                r.env.name(),
+                r.scheme.name(),
+                r.rep,
+                r.env_seed,
+                res.machine.machine.short(),
+                res.machine.blocker.short(),
+                m.steps,
+                m.visible,
+                m.approach_score(),
+                m.invisible,
+                m.fails,
+                m.blocks,
+                m.human_action_pct(),
+                m.workload_pct(),
+                m.closer,
+                m.away,
+                m.halts,
+                m.human_only,
+                m.td3_only,
+                m.shared,
+                r.scores.aggregated,
+                r.scores.score_human_action,
+                r.scores.score_workload,
+                r.scores.adjusted,
+                r.disparity,
+                r.exec_accuracy,
+                r.a_pp_accuracy
+            );
+        }
+    }
+    s
+}
+
+/// Tidy summary: one row per subject x env x scheme x metric (mean over repetitions).
+pub fn tidy_csv(res: &StudyResults) -> String {
+    let mut s = String::from("dataset,subject,env,scheme,metric,value\n");
+    for d in &res.datasets {
+        for v in &d.values {
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{}",
+                v.dataset,
+                v.subject,
+                v.env.name(),
+                v.scheme.name(),
+                v.metric,
+                v.value
+            );
+        }
+    }
+    s
+}
+
+/// The statistics JSON: configuration, agents, summaries, p-value matrices, d-index, claims.
+pub fn statistics_json(res: &StudyResults) -> serde_json::Value {
+    serde_json::json!({
+        "software": format!("copilot {}", env!("CARGO_PKG_VERSION")),
+        "config": res.config,
+        "agents": agents_json(res),
+        "metrics": METRICS.iter().map(|m| serde_json::json!({"key": m.key, "label": m.label, "unit": m.unit})).collect::<Vec<_>>(),
+        "datasets": res.datasets.iter().map(|d| serde_json::json!({
+            "dataset": d.analysis.dataset,
+            "source": d.source.describe(),
+            "subjects": d.subjects,
+            "analysis": d.analysis,
+        })).collect::<Vec<_>>(),
+        "claims": res.claims,
+        "timings": res.timings,
+        "runtime": res.runtime,
+    })
+}
+
+fn agents_json(res: &StudyResults) -> serde_json::Value {
+    let humans: Vec<String> = res
+        .datasets
+        .iter()
+        .flat_map(|d| d.subjects.iter().map(|s| s.human.kind().to_string()))
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    serde_json::json!({
+        "human": humans,
+        "td3_role": res.machine.machine.kind(),
+        "td3_role_is_stand_in": res.machine.machine.is_stand_in(),
+        "blocker": res.machine.blocker.kind(),
+        "blocker_is_stand_in": res.machine.blocker.is_stand_in(),
+        "notes": res.machine.notes,
+    })
+}
+
+/// Write every output into `dir`; returns the paths written.
+pub fn write_all(
+    res: &StudyResults,
+    dir: &Path,
+    command: &str,
+    progress: bool,
+) -> Result<Vec<PathBuf>, StudyError> {
+    std::fs::create_dir_all(dir).map_err(|e| StudyError::Write {
+        path: dir.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    let mut written = Vec::new();
+    let runs = dir.join("runs.csv");
+    write(&runs, &runs_csv(res))?;
+    written.push(runs);
+    let tidy = dir.join("summary.csv");
+    write(&tidy, &tidy_csv(res))?;
+    written.push(tidy);
+    let pb = super::bar(progress, res.datasets.len() as u64, "figures");
+    let mut figs = Vec::new();
+    for d in &res.datasets {
+        pb.set_message(d.analysis.dataset.clone());
+        figs.extend(figures(res, d, dir)?);
+        pb.inc(1);
+    }
+    pb.finish();
+    let stats = dir.join("statistics.json");
+    let text = serde_json::to_string_pretty(&statistics_json(res))
+        .map_err(|e| StudyError::Internal(format!("encoding the statistics JSON: {e}")))?;
+    write(&stats, &text)?;
+    written.push(stats);
+    let report = dir.join("REPORT.md");
+    write(&report, &report_md(res, command, &figs))?;
+    written.push(report);
+    written.extend(figs);
+    Ok(written)
+}
