@@ -11,7 +11,7 @@ use copilot_shared::frames::Role;
 #[test]
 fn swap_td3_during_a_run() {
     let mut s = fault_util::spec("swap", Scheme::CoFb, 600);
-    s.rate_hz = Some(400.0);
+    s.timing.rate_hz = Some(400.0);
     s.control = true;
     let run = s.run.clone();
     let h = std::thread::spawn(move || supervised::run(s));

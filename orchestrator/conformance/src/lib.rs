@@ -261,7 +261,7 @@ pub fn run(o: &Options) -> Report {
         }
     }
     let _ = liveness::cleanup_dead_nodes(&o.run);
-    let sum = copilot_runtime::chaos::summary(&lat);
+    let sum = copilot_runtime::chaos::percentiles(&lat);
     Report {
         role: o.role.name().into(),
         command: o.command.clone(),

@@ -89,16 +89,16 @@ pub fn random_schedule(n: usize, steps: u64, seed_value: u64, with_env: bool) ->
 
 /// Percentiles of a sample (linear interpolation), for the printed summary.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
-pub struct Summary {
+pub struct Percentiles {
     pub n: usize,
     pub p50: f64,
     pub p90: f64,
     pub max: f64,
 }
 
-pub fn summary(v: &[f64]) -> Summary {
+pub fn percentiles(v: &[f64]) -> Percentiles {
     if v.is_empty() {
-        return Summary::default();
+        return Percentiles::default();
     }
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
@@ -108,7 +108,7 @@ pub fn summary(v: &[f64]) -> Summary {
         let j = (i + 1).min(s.len() - 1);
         s[i] + (s[j] - s[i]) * f
     };
-    Summary {
+    Percentiles {
         n: s.len(),
         p50: q(0.5),
         p90: q(0.9),
@@ -201,9 +201,9 @@ mod tests {
 
     #[test]
     fn summary_percentiles() {
-        let s = summary(&[4.0, 1.0, 3.0, 2.0, 5.0]);
+        let s = percentiles(&[4.0, 1.0, 3.0, 2.0, 5.0]);
         assert_eq!((s.n, s.p50, s.max), (5, 3.0, 5.0));
-        assert_eq!(summary(&[]).n, 0);
+        assert_eq!(percentiles(&[]).n, 0);
     }
 
     proptest! {

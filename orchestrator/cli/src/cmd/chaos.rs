@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::decision_tree::TreeConfig;
 use copilot_core::scheme::Scheme;
-use copilot_runtime::chaos::{self, summary};
+use copilot_runtime::chaos::{self, percentiles};
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
 use copilot_shared::frames::Role;
@@ -101,11 +101,12 @@ pub fn recorder_for(
             .join("runs")
             .join(format!("{}.run", spec.run))
     });
-    let mode = match spec.rate_hz {
+    let mode = match spec.timing.rate_hz {
         None => RunMode::Lockstep,
         Some(rate_hz) => RunMode::Paced {
             rate_hz,
             deadlines_ns: [spec
+                .timing
                 .paced_deadline_ns
                 .unwrap_or(spec.faults.input_timeout_ms.saturating_mul(1_000_000));
                 3],
@@ -120,7 +121,7 @@ pub fn recorder_for(
         subject,
         tree: spec.tree,
         mode,
-        wait: spec.wait.name().to_string(),
+        wait: spec.timing.wait.name().to_string(),
         commands: spec
             .commands
             .iter()
@@ -213,7 +214,7 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
         ..TreeConfig::default()
     };
     spec.seed = a.seed;
-    spec.rate_hz = a.rate;
+    spec.timing.rate_hz = a.rate;
     spec.faults = faults;
     spec.commands = commands;
     spec.schedule = schedule;
@@ -237,8 +238,8 @@ fn launch_commands(
 }
 
 pub fn print(r: &RunReport) {
-    let det = summary(&r.detection_us());
-    let back = summary(&r.back_in_loop_us());
+    let det = percentiles(&r.detection_us());
+    let back = percentiles(&r.back_in_loop_us());
     let restarts: u32 = r.restarts.values().sum();
     let mut rows = vec![
         ("steps", format!("{}/{}", r.steps_done, r.steps_requested)),

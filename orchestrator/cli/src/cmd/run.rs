@@ -257,21 +257,21 @@ pub fn run(a: RunArgs) -> Result<()> {
         deadlines_ns,
     } = mode
     {
-        spec.rate_hz = Some(rate_hz);
-        spec.paced_deadline_ns = Some(deadlines_ns[0]);
+        spec.timing.rate_hz = Some(rate_hz);
+        spec.timing.paced_deadline_ns = Some(deadlines_ns[0]);
     }
-    spec.wait = a.wait;
+    spec.timing.wait = a.wait;
     spec.strict_start = true;
     spec.quiet = false;
     spec.control = a.control;
-    spec.startup_timeout_ms = a.startup_timeout_s.saturating_mul(1000);
+    spec.timing.startup_timeout_ms = a.startup_timeout_s.saturating_mul(1000);
     let lockstep_ms = match (a.lockstep_timeout_ms, &a.faults) {
         (Some(ms), _) => ms,
         (None, Some(_)) => faults.input_timeout_ms,
         (None, None) => DEFAULT_LOCKSTEP_TIMEOUT_MS,
     };
-    let period_ms = spec.rate_hz.map_or(0, |hz| (4e3 / hz).ceil() as u64);
-    spec.env_timeout_ms = lockstep_ms.max(period_ms);
+    let period_ms = spec.timing.rate_hz.map_or(0, |hz| (4e3 / hz).ceil() as u64);
+    spec.timing.env_timeout_ms = lockstep_ms.max(period_ms);
     spec.faults = FaultConfig {
         input_timeout_ms: lockstep_ms,
         ..faults

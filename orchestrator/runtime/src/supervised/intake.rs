@@ -244,8 +244,8 @@ impl Core {
                         rs.awaiting_back = false;
                     }
                 }
-                let deadline_ns = match (self.step, self.spec.paced_deadline_ns) {
-                    (0, _) => rx + self.spec.startup_timeout_ms * 1_000_000,
+                let deadline_ns = match (self.step, self.spec.timing.paced_deadline_ns) {
+                    (0, _) => rx + self.spec.timing.startup_timeout_ms * 1_000_000,
                     (_, Some(d)) if self.period_ns().is_some() => {
                         f.header.sent_ns.saturating_add(d)
                     }

@@ -533,7 +533,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                 progress = at;
                 spin_from = now;
             }
-            let spinning = match core.spec.wait {
+            let spinning = match core.spec.timing.wait {
                 WaitStrategy::Event => false,
                 WaitStrategy::Spin => true,
                 WaitStrategy::Hybrid { spin_ns } => now.saturating_sub(spin_from) < spin_ns,

@@ -35,11 +35,11 @@ impl Core {
     }
 
     pub(super) fn on_death(&mut self, d: Death) -> Result<(), RunError> {
-        let ms_since = |t: u64| (d.detected_ns.saturating_sub(t)) as f64 / 1_000.0;
+        let us_since = |t: u64| (d.detected_ns.saturating_sub(t)) as f64 / 1_000.0;
         if let Some(i) = self.fault_of(d.role) {
             let f = &mut self.ledger.report.faults[i];
             if f.detection_us.is_none() {
-                f.detection_us = Some(ms_since(f.injected_ns));
+                f.detection_us = Some(us_since(f.injected_ns));
                 f.how_detected = "pidfd".into();
             }
         }

@@ -52,13 +52,8 @@ pub struct RunSpec {
     pub tree: TreeConfig,
     pub steps: u64,
     pub seed: u64,
-    /// Paced at this rate (the environment releases each state on schedule); lockstep if None.
-    pub rate_hz: Option<f64>,
-    /// Paced: each agent's deadline after the state was published (default: the fault
-    /// config's `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
-    pub paced_deadline_ns: Option<u64>,
-    /// How the loop waits for frames.
-    pub wait: WaitStrategy,
+    /// How the loop is clocked and how long it waits.
+    pub timing: RunTiming,
     /// Step 0 needs every role: one that dies before it or does not answer it within
     /// `startup_timeout_ms` fails the run (a configuration error) instead of starting it
     /// degraded.
@@ -68,14 +63,38 @@ pub struct RunSpec {
     /// through iceoryx2's node registry.
     pub commands: BTreeMap<Role, RoleCommand>,
     pub schedule: Vec<Fault>,
-    /// How long step 0 waits for every role to come up.
-    pub startup_timeout_ms: u64,
-    /// How long the loop waits for a live environment before giving up.
-    pub env_timeout_ms: u64,
     /// Silence the children's stderr.
     pub quiet: bool,
     /// Serve the control channel (`copilot swap`).
     pub control: bool,
+}
+
+/// How a run is clocked and how long it waits.
+#[derive(Debug, Clone)]
+pub struct RunTiming {
+    /// Paced at this rate (the environment releases each state on schedule); lockstep if None.
+    pub rate_hz: Option<f64>,
+    /// Paced: each agent's deadline after the state was published (default: the fault
+    /// config's `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
+    pub paced_deadline_ns: Option<u64>,
+    /// How the loop waits for frames.
+    pub wait: WaitStrategy,
+    /// How long step 0 waits for every role to come up.
+    pub startup_timeout_ms: u64,
+    /// How long the loop waits for a live environment before giving up.
+    pub env_timeout_ms: u64,
+}
+
+impl Default for RunTiming {
+    fn default() -> RunTiming {
+        RunTiming {
+            rate_hz: None,
+            paced_deadline_ns: None,
+            wait: WaitStrategy::Event,
+            startup_timeout_ms: 10_000,
+            env_timeout_ms: 5_000,
+        }
+    }
 }
 
 impl RunSpec {
@@ -86,15 +105,11 @@ impl RunSpec {
             tree: TreeConfig::default(),
             steps,
             seed: 1,
-            rate_hz: None,
-            paced_deadline_ns: None,
-            wait: WaitStrategy::Event,
+            timing: RunTiming::default(),
             strict_start: false,
             faults: FaultConfig::default(),
             commands: BTreeMap::new(),
             schedule: Vec::new(),
-            startup_timeout_ms: 10_000,
-            env_timeout_ms: 5_000,
             quiet: true,
             control: false,
         }

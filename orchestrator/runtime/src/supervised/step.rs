@@ -146,7 +146,7 @@ impl Core {
             return Err(RunError::Startup(format!(
                 "no answer to the first state from: {} within {} ms ({}; check their command lines in the launch file and their stderr)",
                 names.join(", "),
-                self.spec.startup_timeout_ms,
+                self.spec.timing.startup_timeout_ms,
                 why_all.join(", ")
             )));
         }
@@ -294,6 +294,7 @@ impl Core {
 
     pub(super) fn period_ns(&self) -> Option<u64> {
         self.spec
+            .timing
             .rate_hz
             .filter(|hz| hz.is_finite() && *hz > 0.0)
             .map(|hz| (1e9 / hz).round() as u64)

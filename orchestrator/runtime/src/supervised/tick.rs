@@ -6,9 +6,12 @@ impl Core {
     /// How long a live environment may stay silent: start-up at step 0.
     pub(super) fn env_timeout_ns(&self) -> u64 {
         let ms = if self.step == 0 {
-            self.spec.startup_timeout_ms.max(self.spec.env_timeout_ms)
+            self.spec
+                .timing
+                .startup_timeout_ms
+                .max(self.spec.timing.env_timeout_ms)
         } else {
-            self.spec.env_timeout_ms
+            self.spec.timing.env_timeout_ms
         };
         ms.saturating_mul(1_000_000)
     }
