@@ -6,14 +6,16 @@
 pub mod config;
 pub mod net;
 pub mod process;
+pub mod summary;
 pub mod train;
 pub mod verify;
 pub mod weights;
 
 pub use config::BlockerConfig;
 pub use net::BlockerNet;
-pub use train::{train_blocker, train_blocker_with, BlockerProgress, BlockerSummary};
-pub use verify::{verify, Verification};
+pub use summary::{BlockerSummary, Verification};
+pub use train::{train_blocker, train_blocker_with, BlockerProgress};
+pub use verify::verify;
 pub use weights::BlockerWeights;
 
 use thiserror::Error;

@@ -4,7 +4,8 @@
 
 use crate::config::BlockerConfig;
 use crate::net::{input, BlockerNet};
-use crate::verify::{verify, Verification};
+pub use crate::summary::BlockerSummary;
+use crate::verify::verify;
 use crate::weights::BlockerWeights;
 use crate::BlockerError;
 use copilot_env::{EnvConfig, EnvVariant, GridEnv};
@@ -12,23 +13,7 @@ use copilot_shared::geometry::{Move, Observation, Pos};
 use copilot_shared::nn::{loss, Activation, Adam, AdamConfig, Mlp, MlpGrads, Workspace};
 use copilot_shared::seed;
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 use std::time::Instant;
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BlockerSummary {
-    pub variant: EnvVariant,
-    pub seed: u64,
-    pub updates: u64,
-    pub replay_transitions: u64,
-    /// Replay transitions that failed (the rare class the labelled pairs make up for).
-    pub replay_fails: u64,
-    pub labelled_pairs: u64,
-    pub labelled_risky: u64,
-    pub final_loss: f32,
-    pub train_seconds: f64,
-    pub verification: Verification,
-}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BlockerProgress {

@@ -2,29 +2,9 @@
 //! against the ground truth (a move fails iff it crosses the boundary).
 
 use crate::net::BlockerNet;
+pub use crate::summary::Verification;
 use copilot_shared::geometry::{Move, Observation, Pos};
 use rand::Rng;
-use serde::{Deserialize, Serialize};
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Verification {
-    pub threshold: f32,
-    pub cases: u64,
-    /// Risky moves vetoed / not vetoed.
-    pub true_blocks: u64,
-    pub missed: u64,
-    /// Safe moves vetoed / allowed.
-    pub false_blocks: u64,
-    pub allowed: u64,
-    /// `true_blocks / (true_blocks + missed)`: must be 1.
-    pub recall: f64,
-    /// `false_blocks / (false_blocks + allowed)`.
-    pub false_block_rate: f64,
-    /// Lowest predicted risk of a risky move and highest of a safe one: the margin around the
-    /// threshold.
-    pub min_risky: f32,
-    pub max_safe: f32,
-}
 
 pub fn verify(net: &mut BlockerNet, size: i32, targets_per_cell: u32, seed: u64) -> Verification {
     let mut rng = copilot_shared::seed::stream(seed, "blocker-verify");

@@ -1,7 +1,7 @@
 //! The blocker's weight artifact (kind `BLKW`): network, threshold, configuration and summary.
 
 use crate::config::BlockerConfig;
-use crate::train::BlockerSummary;
+use crate::summary::BlockerSummary;
 use crate::BlockerError;
 use copilot_env::EnvVariant;
 use copilot_shared::artifact;
