@@ -21,6 +21,37 @@ use copilot_shared::frames::Role;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
+use thiserror::Error;
+
+/// Why a fault configuration was refused; each says where (the file, the table) and what.
+#[derive(Debug, Error)]
+pub enum FaultConfigError {
+    #[error("{0}")]
+    Toml(String),
+    #[error("input_timeout_ms must be > 0")]
+    ZeroTimeout,
+    /// A table (`[defaults]`, `[roles.NAME]`) holds a bad value.
+    #[error("[{table}]: {detail}")]
+    Table { table: String, detail: String },
+    #[error("reading fault config {path}: {detail}")]
+    Read { path: String, detail: String },
+    /// Any of the above, in the file `path`.
+    // `inner` is printed in the message, so it is not also reported as a source.
+    #[error("fault config {path}: {inner} (see config/faults/default.toml for the format)")]
+    InFile {
+        path: String,
+        inner: Box<FaultConfigError>,
+    },
+}
+
+impl FaultConfigError {
+    fn table(table: impl Into<String>, detail: impl ToString) -> FaultConfigError {
+        FaultConfigError::Table {
+            table: table.into(),
+            detail: detail.to_string(),
+        }
+    }
+}
 
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -74,29 +105,34 @@ impl Default for FaultConfig {
 }
 
 impl FaultConfig {
-    pub fn parse(text: &str) -> Result<FaultConfig, String> {
-        let f: FileForm = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn parse(text: &str) -> Result<FaultConfig, FaultConfigError> {
+        let f: FileForm =
+            toml::from_str(text).map_err(|e| FaultConfigError::Toml(e.to_string()))?;
         if f.input_timeout_ms == 0 {
-            return Err("input_timeout_ms must be > 0".into());
+            return Err(FaultConfigError::ZeroTimeout);
         }
         f.defaults
             .validate()
-            .map_err(|e| format!("[defaults]: {e}"))?;
+            .map_err(|e| FaultConfigError::table("defaults", e))?;
         let mut roles = BTreeMap::new();
         for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
             roles.insert(r, f.defaults);
         }
         for (name, o) in &f.roles {
-            let role: Role = name.parse().map_err(|e| format!("[roles.{name}]: {e}"))?;
+            let table = || format!("roles.{name}");
+            let role: Role = name
+                .parse()
+                .map_err(|e: String| FaultConfigError::table(table(), e))?;
             let c = roles.get_mut(&role).ok_or_else(|| {
-                format!("[roles.{name}]: the orchestrator is not supervised by itself")
+                FaultConfigError::table(table(), "the orchestrator is not supervised by itself")
             })?;
             c.restart = o.restart.unwrap_or(c.restart);
             c.max_restarts = o.max_restarts.unwrap_or(c.max_restarts);
             c.window_ms = o.window_ms.unwrap_or(c.window_ms);
             c.backoff_ms = o.backoff_ms.unwrap_or(c.backoff_ms);
             c.backoff_max_ms = o.backoff_max_ms.unwrap_or(c.backoff_max_ms);
-            c.validate().map_err(|e| format!("[roles.{name}]: {e}"))?;
+            c.validate()
+                .map_err(|e| FaultConfigError::table(table(), e))?;
         }
         Ok(FaultConfig {
             input_timeout_ms: f.input_timeout_ms,
@@ -106,14 +142,14 @@ impl FaultConfig {
         })
     }
 
-    pub fn load(path: &Path) -> Result<FaultConfig, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("reading fault config {}: {e}", path.display()))?;
-        FaultConfig::parse(&text).map_err(|e| {
-            format!(
-                "fault config {}: {e} (see config/faults/default.toml for the format)",
-                path.display()
-            )
+    pub fn load(path: &Path) -> Result<FaultConfig, FaultConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| FaultConfigError::Read {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        FaultConfig::parse(&text).map_err(|e| FaultConfigError::InFile {
+            path: path.display().to_string(),
+            inner: Box::new(e),
         })
     }
 
@@ -151,15 +187,15 @@ mod tests {
 
     #[test]
     fn errors_name_the_problem() {
-        assert!(FaultConfig::parse("[roles.pilot]\n")
-            .unwrap_err()
-            .contains("pilot"));
-        assert!(FaultConfig::parse("[roles.orchestrator]\n")
-            .unwrap_err()
-            .contains("orchestrator"));
-        assert!(FaultConfig::parse("input_timeout_ms = 0")
-            .unwrap_err()
-            .contains("input_timeout_ms"));
+        let msg = |t: &str| FaultConfig::parse(t).unwrap_err().to_string();
+        assert!(msg("[roles.pilot]\n").contains("[roles.pilot]"));
+        assert!(msg("[roles.orchestrator]\n").contains("orchestrator"));
+        assert!(msg("input_timeout_ms = 0").contains("input_timeout_ms"));
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.toml");
+        std::fs::write(&p, "[roles.pilot]\n").unwrap();
+        let e = FaultConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("f.toml") && e.contains("pilot"), "{e}");
         assert!(FaultConfig::parse("bogus = 1").is_err());
         assert!(FaultConfig::parse("[defaults]\nrestart = \"maybe\"").is_err());
     }

@@ -17,8 +17,8 @@ use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{StepRow, StepTimes};
 use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_shared::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameHeader, FrameKind, HumanFrame, ObservationFrame, Role,
-    StateFrame, Td3Frame,
+    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame,
+    ObservationFrame, Role, StateFrame, Td3Frame,
 };
 use copilot_shared::ipc::now_ns;
 use copilot_shared::seed;
@@ -26,6 +26,7 @@ use copilot_shared::step::step_frames;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;
+use thiserror::Error;
 
 /// What a finished (or interrupted) run of the UDS baseline produced.
 pub struct RunOutcome {
@@ -38,7 +39,37 @@ pub struct RunOutcome {
     pub interrupted: bool,
 }
 
-type R<T> = Result<T, String>;
+/// What ended a UDS run or role early.
+#[derive(Debug, Error)]
+pub enum UdsError {
+    /// A socket operation (`what`: send, receive, hello, accept, bind) failed.
+    #[error("uds {what}: {detail}")]
+    Io { what: &'static str, detail: String },
+    #[error("connecting to {path}: {detail} (is the UDS environment running?)")]
+    Connect { path: String, detail: String },
+    #[error("unknown role code {0} in a hello")]
+    UnknownRole(u8),
+    #[error("{0} did not connect")]
+    NotConnected(Role),
+    #[error("a frame failed its checks: {0}")]
+    Frame(#[from] FrameError),
+    #[error("the environment's configuration: {0}")]
+    Env(String),
+    #[error("the orchestrator is not a role process")]
+    NotARole,
+    /// The caller's hook that starts the role processes failed.
+    #[error("starting the role processes: {0}")]
+    Spawn(String),
+}
+
+fn io(what: &'static str) -> impl FnOnce(std::io::Error) -> UdsError {
+    move |e| UdsError::Io {
+        what,
+        detail: e.to_string(),
+    }
+}
+
+type R<T> = Result<T, UdsError>;
 
 fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
     let t = now_ns();
@@ -48,14 +79,13 @@ fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
     let bytes = unsafe {
         std::slice::from_raw_parts((&f as *const F).cast::<u8>(), std::mem::size_of::<F>())
     };
-    s.write_all(bytes).map_err(|e| format!("uds send: {e}"))?;
+    s.write_all(bytes).map_err(io("send"))?;
     Ok(t)
 }
 
 fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
     let mut buf = vec![0u8; std::mem::size_of::<F>()];
-    s.read_exact(&mut buf)
-        .map_err(|e| format!("uds receive: {e}"))?;
+    s.read_exact(&mut buf).map_err(io("receive"))?;
     // SAFETY: every bit pattern is a valid frame (integers, floats, byte arrays); the buffer
     // has exactly the frame's size and read_unaligned copes with its alignment.
     Ok(unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<F>()) })
@@ -66,8 +96,7 @@ fn connect(path: &Path, role: Role) -> R<UnixStream> {
     loop {
         match UnixStream::connect(path) {
             Ok(mut s) => {
-                s.write_all(&[role as u8])
-                    .map_err(|e| format!("uds hello: {e}"))?;
+                s.write_all(&[role as u8]).map_err(io("hello"))?;
                 return Ok(s);
             }
             Err(e) if tries < 500 => {
@@ -75,7 +104,12 @@ fn connect(path: &Path, role: Role) -> R<UnixStream> {
                 let _ = e;
                 std::thread::sleep(std::time::Duration::from_millis(10));
             }
-            Err(e) => return Err(format!("connecting to {}: {e}", path.display())),
+            Err(e) => {
+                return Err(UdsError::Connect {
+                    path: path.display().to_string(),
+                    detail: e.to_string(),
+                })
+            }
         }
     }
 }
@@ -84,11 +118,10 @@ fn connect(path: &Path, role: Role) -> R<UnixStream> {
 fn accept(l: &UnixListener, n: usize) -> R<Vec<(Role, UnixStream)>> {
     let mut v = Vec::new();
     for _ in 0..n {
-        let (mut s, _) = l.accept().map_err(|e| format!("uds accept: {e}"))?;
+        let (mut s, _) = l.accept().map_err(io("accept"))?;
         let mut hello = [0u8; 1];
-        s.read_exact(&mut hello)
-            .map_err(|e| format!("uds hello: {e}"))?;
-        let role = Role::from_code(hello[0]).ok_or("unknown role in hello")?;
+        s.read_exact(&mut hello).map_err(io("hello"))?;
+        let role = Role::from_code(hello[0]).ok_or(UdsError::UnknownRole(hello[0]))?;
         v.push((role, s));
     }
     Ok(v)
@@ -98,7 +131,7 @@ fn take(v: &mut Vec<(Role, UnixStream)>, r: Role) -> R<UnixStream> {
     let i = v
         .iter()
         .position(|(x, _)| *x == r)
-        .ok_or_else(|| format!("{r} did not connect"))?;
+        .ok_or(UdsError::NotConnected(r))?;
     Ok(v.swap_remove(i).1)
 }
 
@@ -107,13 +140,14 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
     let run_id = 0;
     match role {
         Role::Env => {
-            let l = UnixListener::bind(dir.join("env.sock")).map_err(|e| e.to_string())?;
+            let l = UnixListener::bind(dir.join("env.sock")).map_err(io("bind"))?;
             let mut peers = accept(&l, 4)?;
             let mut human = take(&mut peers, Role::Human)?;
             let mut td3 = take(&mut peers, Role::Td3)?;
             let mut blocker = take(&mut peers, Role::Blocker)?;
             let mut orch = take(&mut peers, Role::Orchestrator)?;
-            let mut g = GridEnv::new(env, seed::derive(seed_, "env")).map_err(|e| e.to_string())?;
+            let mut g = GridEnv::new(env, seed::derive(seed_, "env"))
+                .map_err(|e| UdsError::Env(e.to_string()))?;
             let mut step = 0u64;
             let mut info = StepInfo::default();
             let mut answers = (0, 0);
@@ -165,7 +199,7 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
                         return Ok(());
                     };
                     t_recv = now_ns();
-                    let s = f.full_state(run_id).map_err(|e| e.to_string())?;
+                    let s = f.full_state(run_id)?;
                     let mut a = HumanFrame::new(run_id, f.header.step, &h.act(&s));
                     a.header.answers_ns = f.header.sent_ns;
                     a.header.received_ns = t_recv;
@@ -178,7 +212,7 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
                         return Ok(());
                     };
                     t_recv = now_ns();
-                    let o = f.observation(run_id).map_err(|e| e.to_string())?;
+                    let o = f.observation(run_id)?;
                     if role == Role::Td3 {
                         let mut a = Td3Frame::new(run_id, f.header.step, &t.act(&o));
                         a.header.answers_ns = f.header.sent_ns;
@@ -199,7 +233,7 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
                 let _ = (step, sent);
             }
         }
-        Role::Orchestrator => Err("the orchestrator is not a role process".into()),
+        Role::Orchestrator => Err(UdsError::NotARole),
     }
 }
 
@@ -215,7 +249,7 @@ pub fn orchestrate(
     let run_id = 0;
     // The same real-time placement as the iceoryx2 loop, so the comparison stays fair.
     copilot_runtime::rt_priority::lower_self();
-    let l = UnixListener::bind(dir.join("orch.sock")).map_err(|e| e.to_string())?;
+    let l = UnixListener::bind(dir.join("orch.sock")).map_err(io("bind"))?;
     spawned()?;
     let mut env = connect(&dir.join("env.sock"), Role::Orchestrator)?;
     let mut peers = accept(&l, 3)?;
@@ -238,7 +272,7 @@ pub fn orchestrate(
         if s == steps {
             break;
         }
-        let full = sf.full_state(run_id).map_err(|e| e.to_string())?;
+        let full = sf.full_state(run_id)?;
         let hf: HumanFrame = recv(&mut human)?;
         let t_h = now_ns();
         let tf: Td3Frame = recv(&mut td3)?;

@@ -155,8 +155,8 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
         None => RunName::new(&format!("chaos-{}", std::process::id()))?,
     };
     let faults = match &a.faults {
-        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
-        None => FaultConfig::parse(CHAOS_FAULTS).map_err(anyhow::Error::msg)?,
+        Some(p) => FaultConfig::load(p)?,
+        None => FaultConfig::parse(CHAOS_FAULTS)?,
     };
     let mut schedule: Vec<Fault> = Vec::new();
     for (list, kind) in [(&a.kill, "kill"), (&a.stop, "stop"), (&a.term, "term")] {

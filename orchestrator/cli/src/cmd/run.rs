@@ -118,8 +118,12 @@ pub struct UdsRoleArgs {
 }
 
 pub fn uds_role(a: UdsRoleArgs) -> Result<()> {
-    copilot_uds::role_main(a.role, &a.dir, EnvConfig::new(a.env), a.seed)
-        .map_err(anyhow::Error::msg)
+    Ok(copilot_uds::role_main(
+        a.role,
+        &a.dir,
+        EnvConfig::new(a.env),
+        a.seed,
+    )?)
 }
 
 fn run_uds(a: &RunArgs, run: &RunName) -> Result<RunOutcome> {
@@ -140,7 +144,7 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<RunOutcome> {
                     .arg(&dir)
                     .args(["--env", a.env.name(), "--seed", &a.seed.to_string()])
                     .spawn()
-                    .map_err(|e| format!("starting the uds {role}: {e}"))?;
+                    .map_err(|e| copilot_uds::UdsError::Spawn(format!("the uds {role}: {e}")))?;
                 children.push(c);
             }
             Ok(())
@@ -150,7 +154,7 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<RunOutcome> {
         let _ = c.wait();
     }
     let _ = std::fs::remove_dir_all(&dir);
-    result.map_err(anyhow::Error::msg)
+    Ok(result?)
 }
 
 fn unix_ms() -> u64 {
@@ -225,8 +229,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| cache.join("runs").join(format!("{run}.run")));
     let faults = match &a.faults {
-        Some(p) => FaultConfig::load(p).map_err(anyhow::Error::msg)?,
-        None => FaultConfig::parse(DEFAULT_FAULTS).map_err(anyhow::Error::msg)?,
+        Some(p) => FaultConfig::load(p)?,
+        None => FaultConfig::parse(DEFAULT_FAULTS)?,
     };
     let tree = TreeConfig {
         blocker_missing: faults.blocker_missing,
