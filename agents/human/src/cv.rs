@@ -19,7 +19,7 @@
 
 use crate::error::HumanError;
 use crate::features::{fc_bp_features, Features};
-use crate::lda::{self, ClassMeans, LinearModel, Solver};
+use crate::lda::{self, ClassMeans, LdaError, LinearModel, Solver};
 use crate::parallel::{self, Threads};
 use crate::trials::{Trials, N_CLASSES};
 use copilot_shared::seed;
@@ -242,7 +242,7 @@ impl FoldGrams {
         }
     }
 
-    fn svd_model(&self, k: usize) -> Result<LinearModel, String> {
+    fn svd_model(&self, k: usize) -> Result<LinearModel, LdaError> {
         let d = self.total_gram.nrows();
         let n_cls = self.classes.len();
         let mut counts = vec![0usize; n_cls];
@@ -261,10 +261,10 @@ impl FoldGrams {
                 }
             }
             if cnt < 2 {
-                return Err(format!(
-                    "class {} has {cnt} training trial(s); the covariance needs at least 2",
-                    self.classes[c]
-                ));
+                return Err(LdaError::TooFewTrials {
+                    class: self.classes[c],
+                    trials: cnt,
+                });
             }
             counts[c] = cnt;
             let m = &s / cnt as f64;

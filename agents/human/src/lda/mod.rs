@@ -36,6 +36,22 @@
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Why an LDA cannot be trained on the rows given.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum LdaError {
+    #[error("need at least 2 classes to train, got {0}")]
+    TooFewClasses(usize),
+    #[error("class {class} has {trials} training trial(s); the covariance needs at least 2")]
+    TooFewTrials { class: u8, trials: usize },
+    #[error("the number of trials must exceed the number of classes")]
+    TooFewRows,
+    #[error("{rows} rows but {labels} labels")]
+    LabelCount { rows: usize, labels: usize },
+    #[error("least squares failed: {0}")]
+    LeastSquares(String),
+}
 
 /// sklearn's default `tol` for the svd solver.
 pub const SVD_TOL: f64 = 1e-4;
@@ -133,15 +149,12 @@ impl ClassMeans {
     }
 
     /// Compute from rows `x` (`n x d`) and their labels.
-    pub fn from_rows(x: &DMatrix<f64>, y: &[u8]) -> Result<ClassMeans, String> {
+    pub fn from_rows(x: &DMatrix<f64>, y: &[u8]) -> Result<ClassMeans, LdaError> {
         let mut classes: Vec<u8> = y.to_vec();
         classes.sort_unstable();
         classes.dedup();
         if classes.len() < 2 {
-            return Err(format!(
-                "need at least 2 classes to train, got {}",
-                classes.len()
-            ));
+            return Err(LdaError::TooFewClasses(classes.len()));
         }
         let d = x.ncols();
         let mut means = DMatrix::zeros(classes.len(), d);
@@ -165,15 +178,15 @@ impl ClassMeans {
         })
     }
 
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), LdaError> {
         if let Some(k) = self.counts.iter().position(|&c| c < 2) {
-            return Err(format!(
-                "class {} has {} training trial(s); the covariance needs at least 2",
-                self.classes[k], self.counts[k]
-            ));
+            return Err(LdaError::TooFewTrials {
+                class: self.classes[k],
+                trials: self.counts[k],
+            });
         }
         if self.n() <= self.classes.len() {
-            return Err("the number of trials must exceed the number of classes".into());
+            return Err(LdaError::TooFewRows);
         }
         Ok(())
     }
@@ -192,9 +205,12 @@ fn class_centered(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> DMatrix<f64> {
 }
 
 /// Fit an LDA on rows `x` (`n x d`) with labels `y`.
-pub fn fit(x: &DMatrix<f64>, y: &[u8], solver: Solver) -> Result<LinearModel, String> {
+pub fn fit(x: &DMatrix<f64>, y: &[u8], solver: Solver) -> Result<LinearModel, LdaError> {
     if x.nrows() != y.len() {
-        return Err(format!("{} rows but {} labels", x.nrows(), y.len()));
+        return Err(LdaError::LabelCount {
+            rows: x.nrows(),
+            labels: y.len(),
+        });
     }
     let cm = ClassMeans::from_rows(x, y)?;
     cm.check()?;
@@ -213,7 +229,7 @@ pub fn fit(x: &DMatrix<f64>, y: &[u8], solver: Solver) -> Result<LinearModel, St
 }
 
 /// The svd solver from the within-class scatter `sum (x - mu_c)(x - mu_c)^T` (`d x d`).
-pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<LinearModel, String> {
+pub fn svd_from_scatter(cm: &ClassMeans, scatter: &DMatrix<f64>) -> Result<LinearModel, LdaError> {
     let n = cm.n() as f64;
     let d = scatter.nrows();
     let std: Vec<f64> = (0..d)
@@ -278,7 +294,7 @@ fn smallest_eigenvalue(ch: &Chol, d: usize) -> f64 {
 
 /// The svd solver on class-centred rows when features outnumber trials: eigenpairs of the
 /// `n x n` Gram matrix give the same singular values and right singular vectors.
-pub fn svd_from_centered_rows(cm: &ClassMeans, xc: &DMatrix<f64>) -> Result<LinearModel, String> {
+pub fn svd_from_centered_rows(cm: &ClassMeans, xc: &DMatrix<f64>) -> Result<LinearModel, LdaError> {
     let n = cm.n() as f64;
     let d = xc.ncols();
     let std: Vec<f64> = (0..d)
@@ -322,7 +338,7 @@ fn finish_svd(
     std: Vec<f64>,
     mt: &DMatrix<f64>,
     q: DMatrix<f64>,
-) -> Result<LinearModel, String> {
+) -> Result<LinearModel, LdaError> {
     let k = cm.classes.len();
     let n = cm.n() as f64;
     let priors = cm.priors();
@@ -373,7 +389,7 @@ fn finish_svd(
 }
 
 /// sklearn's `solver='lsqr', shrinkage='auto'`.
-fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<LinearModel, String> {
+fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<LinearModel, LdaError> {
     let d = x.ncols();
     let priors = cm.priors();
     let mut cov = DMatrix::<f64>::zeros(d, d);
@@ -443,7 +459,7 @@ fn lsqr_ledoit_wolf(x: &DMatrix<f64>, y: &[u8], cm: &ClassMeans) -> Result<Linea
             let svd = cov.svd(true, true);
             let smax = svd.singular_values.max();
             svd.solve(&mt, f64::EPSILON * smax)
-                .map_err(|e| format!("least squares failed: {e}"))?
+                .map_err(|e| LdaError::LeastSquares(e.to_string()))?
         }
     };
     let bias = DVector::from_fn(cm.classes.len(), |k, _| {

@@ -115,6 +115,14 @@ fn invalid_training_sets_are_errors() {
     assert!(fit(&x, &[0, 0, 0], Solver::Svd).is_err());
     assert!(fit(&x, &[0, 0, 1], Solver::Svd)
         .unwrap_err()
+        .to_string()
         .contains("class 1"));
-    assert!(fit(&x, &[0, 0], Solver::Svd).is_err());
+    assert_eq!(
+        fit(&x, &[0, 0], Solver::Svd).err(),
+        Some(LdaError::LabelCount { rows: 3, labels: 2 })
+    );
+    assert_eq!(
+        fit(&x, &[0, 0, 0], Solver::Svd).err(),
+        Some(LdaError::TooFewClasses(1))
+    );
 }
