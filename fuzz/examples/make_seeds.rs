@@ -6,12 +6,12 @@ use copilot_human::io::edf_writer::{self, EdfSignal};
 use copilot_human::io::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
 use copilot_human::io::mat5_writer::{self, MatValue};
 use copilot_human::Trials;
+use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
+use copilot_protocol::frames::Role;
+use copilot_protocol::geometry::Move;
 use copilot_runfile::recorder::{
     EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
 };
-use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
-use copilot_shared::frames::Role;
-use copilot_shared::geometry::Move;
 use std::path::Path;
 
 fn gdf(v1: bool, eval: bool) -> Vec<u8> {
@@ -313,7 +313,7 @@ fn main() {
         data: vec![0.5; 12],
         labels: vec![0, 3],
     };
-    let art = copilot_shared::artifact::encode(*b"TRLS", 1, &t).unwrap_or_default();
+    let art = copilot_protocol::artifact::encode(*b"TRLS", 1, &t).unwrap_or_default();
     write(&c.join("artifact"), "trials.bin", &art);
     let tmp = root.join("target").join("make_seeds");
     let _ = std::fs::create_dir_all(&tmp);

@@ -2,7 +2,7 @@
 //! epoched-trials payload as a representative serde value.
 #![no_main]
 use copilot_human::Trials;
-use copilot_shared::artifact;
+use copilot_protocol::artifact;
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -4,7 +4,7 @@
 mod fault_util;
 
 use copilot_conformance::{self as conformance, Options};
-use copilot_shared::frames::Role;
+use copilot_protocol::frames::Role;
 
 fn check(test: &str, role: Role, cmd: &[&str]) -> conformance::Report {
     let mut argv = vec![fault_util::bin(cmd[0])];

@@ -4,8 +4,8 @@
 mod common;
 
 use copilot_conformance::{self as conformance, Options};
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 
 #[test]
 fn human_replay_mode() {

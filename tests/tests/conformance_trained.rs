@@ -6,7 +6,7 @@ mod fault_util;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_env::EnvVariant;
-use copilot_shared::frames::Role;
+use copilot_protocol::frames::Role;
 
 fn passes(test: &str, role: Role, argv: Vec<String>) {
     let mut o = Options::new(role, argv, fault_util::run_name(test));

@@ -106,10 +106,10 @@ fn the_core_uses_no_ipc() {
     let mut banned: Vec<&str> = ORCHESTRATOR[1..].to_vec();
     banned.extend(MODELS);
     forbid(&m, "copilot-core", &banned);
-    // Directly: the core names no transport. (copilot-shared still carries the IPC helpers
-    // beside the protocol; docs/DESIGN.md says so.)
+    // Directly: the core names no transport. (It still reaches copilot-ipc through the
+    // environment's library, whose role process lives beside the grid; docs/DESIGN.md says so.)
     let direct = &m["copilot-core"];
-    for t in ["iceoryx2", "libc"] {
+    for t in ["copilot-ipc", "iceoryx2", "libc"] {
         assert!(!direct.contains(t), "copilot-core must not depend on {t}");
     }
 }
@@ -140,7 +140,21 @@ fn shared_uses_no_role_and_no_orchestrator() {
     let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
     banned.extend(MODELS);
     banned.push("copilot-env");
-    forbid(&m, "copilot-shared", &banned);
+    for shared in ["copilot-protocol", "copilot-ipc", "copilot-nn"] {
+        forbid(&m, shared, &banned);
+    }
+    // The protocol is plain data and checks: no IPC helpers, no networks.
+    forbid(
+        &m,
+        "copilot-protocol",
+        &["copilot-ipc", "copilot-nn", "libc", "tracing"],
+    );
+    // The MLP toolkit stands alone.
+    forbid(
+        &m,
+        "copilot-nn",
+        &["copilot-protocol", "copilot-ipc", "iceoryx2"],
+    );
 }
 
 #[test]

@@ -3,7 +3,7 @@
 use copilot_core::{EvalConfig, Evaluator, RunResult, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, RandomPolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
-use copilot_shared::seed;
+use copilot_protocol::seed;
 
 fn run(
     scheme: Scheme,
@@ -15,7 +15,7 @@ fn run(
     let mut human = ScriptedHuman::new(acc.0, acc.1, seed::derive(seed_, "human"));
     let mut oracle = OraclePolicy;
     let mut random = RandomPolicy::new(seed::derive(seed_, "td3"));
-    let td3: &mut dyn copilot_shared::agent::MachineAgent =
+    let td3: &mut dyn copilot_protocol::agent::MachineAgent =
         if random_td3 { &mut random } else { &mut oracle };
     let mut blocker = WallBlocker;
     let cfg = EvalConfig {

@@ -4,10 +4,10 @@
 mod fault_util;
 
 use copilot_core::scheme::Scheme;
+use copilot_protocol::frames::Role;
+use copilot_protocol::seed;
 use copilot_runtime::chaos;
 use copilot_runtime::supervised::{self, Fault, FaultKind};
-use copilot_shared::frames::Role;
-use copilot_shared::seed;
 use rand::Rng;
 
 fn kinds(r: &supervised::RunReport, kind: &str) -> usize {

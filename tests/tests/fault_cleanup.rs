@@ -4,8 +4,8 @@
 mod fault_util;
 
 use copilot_core::scheme::Scheme;
+use copilot_protocol::frames::Role;
 use copilot_runtime::supervised::{self, Fault, FaultKind};
-use copilot_shared::frames::Role;
 
 #[test]
 fn nothing_left_behind_after_kills() {

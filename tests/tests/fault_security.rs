@@ -4,10 +4,10 @@
 mod fault_util;
 
 use copilot_core::scheme::Scheme;
+use copilot_ipc::{self as cipc, Receiver, Sender};
+use copilot_protocol::frames::{Frame, Role, StateFrame, Td3Frame};
+use copilot_protocol::services::{self, RunName};
 use copilot_runtime::supervised::{self, Fault, FaultKind};
-use copilot_shared::frames::{Frame, Role, StateFrame, Td3Frame};
-use copilot_shared::ipc::{self as cipc, Receiver, Sender};
-use copilot_shared::services::{self, RunName};
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -76,8 +76,8 @@ fn injector(run: RunName, stop: Arc<AtomicBool>) -> u64 {
             .drain(|s| steps.push((s.header.step, s.header.sent_ns)))
             .unwrap();
         for (step, state_sent) in steps {
-            let m = copilot_shared::agent::MachineOutput {
-                action: copilot_shared::geometry::Move::Up,
+            let m = copilot_protocol::agent::MachineOutput {
+                action: copilot_protocol::geometry::Move::Up,
                 proto: [0.0, 0.0, 1.0, 0.0],
             };
             let mut f = Td3Frame::new(id, step, &m);
@@ -85,7 +85,7 @@ fn injector(run: RunName, stop: Arc<AtomicBool>) -> u64 {
             f.header.answers_ns = state_sent;
             f.header.received_ns = state_sent;
             match k % 7 {
-                0 => f.header.run_id = copilot_shared::services::run_id("another-run"),
+                0 => f.header.run_id = copilot_protocol::services::run_id("another-run"),
                 1 => f.header.version = 2,
                 2 => f.header.magic = 0,
                 3 => f.proto[1] = f32::NAN,

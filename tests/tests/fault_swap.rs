@@ -4,9 +4,9 @@
 mod fault_util;
 
 use copilot_core::scheme::Scheme;
+use copilot_protocol::frames::Role;
 use copilot_runtime::control;
 use copilot_runtime::supervised;
-use copilot_shared::frames::Role;
 
 #[test]
 fn swap_td3_during_a_run() {
@@ -57,7 +57,7 @@ fn swap_td3_during_a_run() {
     let spawned: Vec<_> = r.events.iter().filter(|e| e.kind == "spawned").collect();
     assert_eq!(spawned.len(), 5, "{spawned:?}");
     // A request for another run, or with a garbled command, is refused.
-    let other = copilot_shared::services::RunName::new("swap-nobody").unwrap();
+    let other = copilot_protocol::services::RunName::new("swap-nobody").unwrap();
     assert!(control::request_swap(
         &other,
         Role::Td3,

@@ -1,7 +1,7 @@
 //! docs/PROTOCOL.md is normative for implementations in other languages: every offset, size and
 //! type name it documents must be what Rust lays out.
 
-use copilot_shared::frames::*;
+use copilot_protocol::frames::*;
 use iceoryx2::prelude::ZeroCopySend;
 use std::collections::BTreeMap;
 use std::mem::{offset_of, size_of, size_of_val};
@@ -191,5 +191,8 @@ fn header_constants_match_the_document() {
     assert_eq!(MAGIC, 0x544C_5043);
     assert_eq!(&MAGIC.to_le_bytes(), b"CPLT");
     assert_eq!(PROTOCOL_VERSION, 1);
-    assert_eq!(copilot_shared::services::run_id(""), 0xcbf2_9ce4_8422_2325);
+    assert_eq!(
+        copilot_protocol::services::run_id(""),
+        0xcbf2_9ce4_8422_2325
+    );
 }

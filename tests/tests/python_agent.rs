@@ -9,8 +9,8 @@ mod fault_util;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_core::scheme::Scheme;
+use copilot_protocol::frames::Role;
 use copilot_runtime::supervised::{self, Fault, FaultKind, RoleCommand};
-use copilot_shared::frames::Role;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -89,7 +89,7 @@ fn python_td3_agent_in_the_loop_survives_a_kill() {
 
 #[test]
 fn python_frame_layout_matches_rust() {
-    use copilot_shared::frames::{ObservationFrame, Td3Frame};
+    use copilot_protocol::frames::{ObservationFrame, Td3Frame};
     use std::mem::{offset_of, size_of};
     let Some(py) = python() else { return };
     let dir = fault_util::repo().join("scripts/agents");

@@ -5,10 +5,10 @@
 
 mod common;
 
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use copilot_runfile::recorder::{read_all, EventKind, RunEvent};
 use copilot_runtime::liveness;
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 

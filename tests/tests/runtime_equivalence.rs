@@ -6,8 +6,8 @@ mod common;
 use copilot_core::{EvalConfig, Evaluator, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
+use copilot_protocol::seed;
 use copilot_runfile::recorder::read_all;
-use copilot_shared::seed;
 
 const STEPS: u64 = 400;
 const SEED: u64 = 11;

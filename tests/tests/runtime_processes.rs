@@ -3,8 +3,8 @@
 
 mod common;
 
+use copilot_ipc::nodes;
 use copilot_runfile::recorder::read_all;
-use copilot_shared::ipc::nodes;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

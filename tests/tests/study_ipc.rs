@@ -61,7 +61,7 @@ fn leftovers(prefix: &str) -> Vec<String> {
         }
         CallbackProgression::Continue
     });
-    for n in copilot_shared::ipc::nodes::list(prefix).unwrap() {
+    for n in copilot_ipc::nodes::list(prefix).unwrap() {
         left.push(format!("node {} (alive {})", n.name, n.alive));
     }
     left

@@ -1,9 +1,9 @@
 //! The blocker as a [`BlockerAgent`]: one batched forward pass over the four moves.
 
 use crate::weights::BlockerWeights;
-use copilot_shared::agent::{BlockerAgent, BlockerOutput};
-use copilot_shared::geometry::{Move, Observation};
-use copilot_shared::nn::{Mlp, Workspace};
+use copilot_nn::{Mlp, Workspace};
+use copilot_protocol::agent::{BlockerAgent, BlockerOutput};
+use copilot_protocol::geometry::{Move, Observation};
 
 /// Network input of `(obs, m)`: the normalised state followed by the one-hot move.
 pub fn input(obs: &Observation, m: Move, out: &mut [f32]) {

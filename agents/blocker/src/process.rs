@@ -9,10 +9,10 @@ use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use copilot_env::WallBlocker;
-use copilot_shared::agent::BlockerAgent;
-use copilot_shared::frames::{BlockerFrame, ObservationFrame, Role};
-use copilot_shared::ipc::{self, RoleArgs};
-use copilot_shared::services;
+use copilot_ipc::{self as ipc, RoleArgs};
+use copilot_protocol::agent::BlockerAgent;
+use copilot_protocol::frames::{BlockerFrame, ObservationFrame, Role};
+use copilot_protocol::services;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Model {

@@ -9,9 +9,9 @@ use crate::verify::verify;
 use crate::weights::BlockerWeights;
 use crate::BlockerError;
 use copilot_env::{EnvConfig, EnvVariant, GridEnv};
-use copilot_shared::geometry::{Move, Observation, Pos};
-use copilot_shared::nn::{loss, Activation, Adam, AdamConfig, Mlp, MlpGrads, Workspace};
-use copilot_shared::seed;
+use copilot_nn::{loss, Activation, Adam, AdamConfig, Mlp, MlpGrads, Workspace};
+use copilot_protocol::geometry::{Move, Observation, Pos};
+use copilot_protocol::seed;
 use rand::Rng;
 use std::time::Instant;
 
@@ -249,7 +249,7 @@ mod tests {
         let e = BlockerWeights::load(&p).unwrap_err().to_string();
         assert!(e.contains("checksum") && e.contains("blocker.blkw"), "{e}");
         // A TD3 artifact is not a blocker.
-        copilot_shared::artifact::save(&p, *b"TD3W", 1, &1u32).unwrap();
+        copilot_protocol::artifact::save(&p, *b"TD3W", 1, &1u32).unwrap();
         let e = BlockerWeights::load(&p).unwrap_err().to_string();
         assert!(e.contains("TD3W") && e.contains("BLKW"), "{e}");
     }

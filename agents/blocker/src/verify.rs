@@ -3,11 +3,11 @@
 
 use crate::net::BlockerNet;
 pub use crate::summary::Verification;
-use copilot_shared::geometry::{Move, Observation, Pos};
+use copilot_protocol::geometry::{Move, Observation, Pos};
 use rand::Rng;
 
 pub fn verify(net: &mut BlockerNet, size: i32, targets_per_cell: u32, seed: u64) -> Verification {
-    let mut rng = copilot_shared::seed::stream(seed, "blocker-verify");
+    let mut rng = copilot_protocol::seed::stream(seed, "blocker-verify");
     let mut v = Verification {
         threshold: net.threshold(),
         cases: 0,

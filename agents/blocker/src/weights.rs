@@ -4,8 +4,8 @@ use crate::config::BlockerConfig;
 use crate::summary::BlockerSummary;
 use crate::BlockerError;
 use copilot_env::EnvVariant;
-use copilot_shared::artifact;
-use copilot_shared::nn::Mlp;
+use copilot_nn::Mlp;
+use copilot_protocol::artifact;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

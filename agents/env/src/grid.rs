@@ -1,9 +1,9 @@
 //! The grid world itself.
 
 use crate::config::{ConfigError, EnvConfig, EnvVariant};
-use copilot_shared::geometry::{FullState, Move, Observation, Pos};
-use copilot_shared::seed::ChaCha8Rng;
-pub use copilot_shared::step::StepInfo;
+use copilot_protocol::geometry::{FullState, Move, Observation, Pos};
+use copilot_protocol::seed::ChaCha8Rng;
+pub use copilot_protocol::step::StepInfo;
 use rand::Rng;
 
 /// The world. Deterministic given its seed: all randomness comes from its own stream.
@@ -23,7 +23,7 @@ impl GridEnv {
         cfg.validate()?;
         let (sx, sy) = cfg.spawn_cell();
         let mut env = GridEnv {
-            rng: copilot_shared::seed::rng(seed),
+            rng: copilot_protocol::seed::rng(seed),
             player: Pos::new(sx, sy),
             target: Pos::new(sx, sy),
             invisible: None,
@@ -198,7 +198,7 @@ mod tests {
         let mut e = env(EnvVariant::Visible, 3);
         for _ in 0..500 {
             let o = e.observation();
-            let m = copilot_shared::geometry::shortest_path_move(o.player, o.target).unwrap();
+            let m = copilot_protocol::geometry::shortest_path_move(o.player, o.target).unwrap();
             let d = o.player.manhattan(o.target);
             let info = e.step(m);
             assert!(info.closer);
@@ -228,7 +228,7 @@ mod tests {
         let mut e = env(EnvVariant::Invisible, 5);
         let mut spawned = 0;
         let steps = 200_000;
-        let mut rng = copilot_shared::seed::rng(9);
+        let mut rng = copilot_protocol::seed::rng(9);
         for _ in 0..steps {
             let before = e.full_state().invisible;
             let m = Move::ALL[rng.random_range(0..4)];
@@ -275,7 +275,7 @@ mod tests {
     fn same_seed_same_world() {
         let mut a = env(EnvVariant::Invisible, 77);
         let mut b = env(EnvVariant::Invisible, 77);
-        let mut r = copilot_shared::seed::rng(1);
+        let mut r = copilot_protocol::seed::rng(1);
         for _ in 0..5000 {
             let m = Move::ALL[r.random_range(0..4)];
             assert_eq!(a.step(m), b.step(m));

@@ -2,9 +2,9 @@
 //! wall blocker. They are the yardsticks for the learned agents and the test doubles of the
 //! evaluator.
 
-use copilot_shared::agent::{BlockerAgent, BlockerOutput, MachineAgent, MachineOutput};
-use copilot_shared::geometry::{shortest_path_move, FullState, Move, Observation};
-use copilot_shared::seed::ChaCha8Rng;
+use copilot_protocol::agent::{BlockerAgent, BlockerOutput, MachineAgent, MachineOutput};
+use copilot_protocol::geometry::{shortest_path_move, FullState, Move, Observation};
+use copilot_protocol::seed::ChaCha8Rng;
 use rand::Rng;
 
 fn one_hot(m: Move) -> [f32; 4] {
@@ -53,7 +53,7 @@ pub struct RandomPolicy {
 impl RandomPolicy {
     pub fn new(seed: u64) -> RandomPolicy {
         RandomPolicy {
-            rng: copilot_shared::seed::rng(seed),
+            rng: copilot_protocol::seed::rng(seed),
         }
     }
 }
@@ -150,8 +150,8 @@ mod tests {
         for x in 0..16 {
             for y in 0..16 {
                 let obs = Observation {
-                    player: copilot_shared::Pos::new(x, y),
-                    target: copilot_shared::Pos::new(0, 0),
+                    player: copilot_protocol::Pos::new(x, y),
+                    target: copilot_protocol::Pos::new(0, 0),
                     size: 16,
                 };
                 let out = b.assess(&obs);

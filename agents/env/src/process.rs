@@ -8,11 +8,11 @@
 use crate::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use anyhow::{Context, Result};
 use clap::Parser;
-use copilot_shared::frames::{ActionFrame, Frame, ObservationFrame, Role, StateFrame};
-use copilot_shared::ipc::{self, wait, Receiver, RoleArgs, Sender, WaitOutcome, WaitStrategy};
-use copilot_shared::seed;
-use copilot_shared::services;
-use copilot_shared::step::step_frames;
+use copilot_ipc::{self as ipc, wait, Receiver, RoleArgs, Sender, WaitOutcome, WaitStrategy};
+use copilot_protocol::frames::{ActionFrame, Frame, ObservationFrame, Role, StateFrame};
+use copilot_protocol::seed;
+use copilot_protocol::services;
+use copilot_protocol::step::step_frames;
 
 #[derive(Parser)]
 #[command(

@@ -23,8 +23,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> Result<(), String> {
-    // As `copilot calibrate` does (see copilot_shared::memory).
-    copilot_shared::memory::keep_freed_memory();
+    // As `copilot calibrate` does (see copilot_ipc::memory).
+    copilot_ipc::memory::keep_freed_memory();
     let a: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize| {
         a.get(i)

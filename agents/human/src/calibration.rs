@@ -1,14 +1,14 @@
 //! Calibration artifacts: one subject's out-of-fold decoder outputs, which the human agent
 //! replays during a session ([`crate::replay::ReplayHuman`]).
 //!
-//! Stored with [`copilot_shared::artifact`] (kind `CALB`, format [`FORMAT_VERSION`]): magic,
+//! Stored with [`copilot_protocol::artifact`] (kind `CALB`, format [`FORMAT_VERSION`]): magic,
 //! version and checksum are verified on load, and saving is atomic.
 
 use crate::cv::{self, accuracy, argmax, DecoderConfig};
 use crate::error::HumanError;
 use crate::parallel::Threads;
 use crate::trials::{Trials, N_CLASSES};
-use copilot_shared::artifact;
+use copilot_protocol::artifact;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

@@ -22,7 +22,7 @@ use crate::features::{fc_bp_features, Features};
 use crate::lda::{self, ClassMeans, LdaError, LinearModel, Solver};
 use crate::parallel::{self, Threads};
 use crate::trials::{Trials, N_CLASSES};
-use copilot_shared::seed;
+use copilot_protocol::seed;
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -486,7 +486,7 @@ mod tests {
     #[test]
     fn gram_path_matches_direct_fits() {
         // Same posteriors whether the training scatter comes from fold Grams or a direct fit.
-        let mut r = copilot_shared::seed::rng(9);
+        let mut r = copilot_protocol::seed::rng(9);
         let (n, d) = (120, 7);
         let labels: Vec<u8> = (0..n).map(|i| (i % 4) as u8).collect();
         let data: Vec<f64> = (0..n * d)

@@ -1,6 +1,6 @@
 //! Errors of the decoding pipeline (features, LDA, cross-validation, calibration artifacts).
 
-use copilot_shared::artifact::ArtifactError;
+use copilot_protocol::artifact::ArtifactError;
 use thiserror::Error;
 
 #[derive(Debug, Error)]

@@ -138,7 +138,7 @@ mod tests {
 
     #[test]
     fn matches_the_naive_sums_for_every_tile_shape_and_tail() {
-        let mut r = copilot_shared::seed::rng(3);
+        let mut r = copilot_protocol::seed::rng(3);
         for n_ch in [2usize, 3, 4, 5, 7, 22] {
             for s in [1usize, 3, 4, 9, 750] {
                 let x: Vec<f64> = (0..n_ch * s)

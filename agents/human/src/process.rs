@@ -10,11 +10,11 @@ use crate::ScriptedHuman;
 use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
-use copilot_shared::agent::HumanAgent;
-use copilot_shared::frames::{HumanFrame, Role, StateFrame};
-use copilot_shared::ipc::{self, RoleArgs};
-use copilot_shared::seed;
-use copilot_shared::services;
+use copilot_ipc::{self as ipc, RoleArgs};
+use copilot_protocol::agent::HumanAgent;
+use copilot_protocol::frames::{HumanFrame, Role, StateFrame};
+use copilot_protocol::seed;
+use copilot_protocol::services;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Mode {

@@ -24,9 +24,9 @@
 
 use crate::calibration::{Calibration, TrialOutput};
 use crate::error::HumanError;
-use copilot_shared::agent::{HumanAgent, HumanOutput};
-use copilot_shared::geometry::{shortest_path_move, FullState, Move};
-use copilot_shared::seed::{self, ChaCha8Rng};
+use copilot_protocol::agent::{HumanAgent, HumanOutput};
+use copilot_protocol::geometry::{shortest_path_move, FullState, Move};
+use copilot_protocol::seed::{self, ChaCha8Rng};
 use rand::Rng;
 
 #[derive(Debug, Clone)]
@@ -94,7 +94,7 @@ mod tests {
     use super::*;
     use crate::calibration::{AccuracySummary, Provenance};
     use crate::cv::DecoderConfig;
-    use copilot_shared::geometry::{Observation, Pos};
+    use copilot_protocol::geometry::{Observation, Pos};
 
     fn cal(labels: &[u8]) -> Calibration {
         let trials = labels

@@ -2,9 +2,9 @@
 //! move towards the target it sees (the invisible one when present), and each of its two
 //! decoders reports that intent with a given probability, otherwise a uniformly drawn wrong move.
 
-use copilot_shared::agent::{HumanAgent, HumanOutput};
-use copilot_shared::geometry::{shortest_path_move, FullState, Move};
-use copilot_shared::seed::ChaCha8Rng;
+use copilot_protocol::agent::{HumanAgent, HumanOutput};
+use copilot_protocol::geometry::{shortest_path_move, FullState, Move};
+use copilot_protocol::seed::ChaCha8Rng;
 use rand::Rng;
 
 #[derive(Debug, Clone)]
@@ -21,7 +21,7 @@ impl ScriptedHuman {
         ScriptedHuman {
             acc_fc: acc_fc.clamp(0.0, 1.0),
             acc_bp: acc_bp.clamp(0.0, 1.0),
-            rng: copilot_shared::seed::rng(seed),
+            rng: copilot_protocol::seed::rng(seed),
         }
     }
 
@@ -77,7 +77,7 @@ impl HumanAgent for ScriptedHuman {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use copilot_shared::geometry::{Observation, Pos};
+    use copilot_protocol::geometry::{Observation, Pos};
 
     fn state() -> FullState {
         FullState {

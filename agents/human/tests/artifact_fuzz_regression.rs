@@ -2,7 +2,7 @@
 //! length prefix claims ~4 GB must be refused, not allocated.
 
 use copilot_human::Trials;
-use copilot_shared::artifact::{self, ArtifactError, MAGIC};
+use copilot_protocol::artifact::{self, ArtifactError, MAGIC};
 use std::path::Path;
 
 /// CRC-32 (IEEE), bitwise, as the envelope stores it.

@@ -59,8 +59,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 /// Over every player cell and 16 targets: how often the critic's preferred canonical action
 /// and the actor's move are closer moves, and how often they pick a wall.
 fn diagnose(w: &copilot_td3::Td3Weights) {
-    use copilot_shared::geometry::{closer_moves, Move, Observation, Pos};
-    use copilot_shared::nn::Workspace;
+    use copilot_nn::Workspace;
+    use copilot_protocol::geometry::{closer_moves, Move, Observation, Pos};
     let mut pol = Td3Policy::new(w.clone());
     let critic = &w.critic1;
     let mut ws = Workspace::new(critic, 4);
@@ -115,7 +115,7 @@ fn diagnose(w: &copilot_td3::Td3Weights) {
                 let good = closer_moves(p, t);
                 let cm = Move::argmax(&q);
                 critic_ok += u32::from(good.contains(&cm));
-                let am = copilot_shared::agent::MachineAgent::act(&mut pol, &obs).action;
+                let am = copilot_protocol::agent::MachineAgent::act(&mut pol, &obs).action;
                 actor_ok += u32::from(good.contains(&am));
                 if !good.contains(&am) {
                     let d = (p.manhattan(t) as usize).min(5);

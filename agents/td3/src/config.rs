@@ -2,7 +2,7 @@
 //! the TOML config (see config/td3.toml for the documented defaults).
 
 use crate::Td3Error;
-use copilot_shared::geometry::Move;
+use copilot_protocol::geometry::Move;
 use serde::{Deserialize, Serialize};
 
 /// How the actor's continuous output becomes one of the four moves.

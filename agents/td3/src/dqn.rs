@@ -8,9 +8,9 @@ use crate::training::{Progress, Stopwatch, TrainSummary, Validator, Verdict};
 use crate::weights::DqnWeights;
 use crate::Td3Error;
 use copilot_env::{EnvConfig, EnvVariant, GridEnv};
-use copilot_shared::geometry::Move;
-use copilot_shared::nn::{loss, Activation, Adam, AdamConfig, Mlp, MlpGrads, Workspace};
-use copilot_shared::seed::{self, ChaCha8Rng};
+use copilot_nn::{loss, Activation, Adam, AdamConfig, Mlp, MlpGrads, Workspace};
+use copilot_protocol::geometry::Move;
+use copilot_protocol::seed::{self, ChaCha8Rng};
 use rand::Rng;
 use std::time::Instant;
 

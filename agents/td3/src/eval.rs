@@ -2,7 +2,7 @@
 //! environment seeds: the quality bar of the agent and the points of its training curve.
 
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, OraclePolicy};
-use copilot_shared::agent::MachineAgent;
+use copilot_protocol::agent::MachineAgent;
 use serde::{Deserialize, Serialize};
 
 /// Master seed of the evaluation environments (fixed, so every agent meets the same worlds).
@@ -37,7 +37,7 @@ impl EvalStats {
 /// The environment seeds of the standard evaluation (`n` runs).
 pub fn eval_seeds(n: u32) -> Vec<u64> {
     (0..n)
-        .map(|i| copilot_shared::seed::derive_index(EVAL_MASTER_SEED, "eval-env", u64::from(i)))
+        .map(|i| copilot_protocol::seed::derive_index(EVAL_MASTER_SEED, "eval-env", u64::from(i)))
         .collect()
 }
 
@@ -45,7 +45,7 @@ pub fn eval_seeds(n: u32) -> Vec<u64> {
 /// from [`eval_seeds`].
 pub fn validation_seeds(train_seed: u64, n: u32) -> Vec<u64> {
     (0..n)
-        .map(|i| copilot_shared::seed::derive_index(train_seed, "validation-env", u64::from(i)))
+        .map(|i| copilot_protocol::seed::derive_index(train_seed, "validation-env", u64::from(i)))
         .collect()
 }
 

@@ -32,9 +32,9 @@ pub enum Td3Error {
     #[error(transparent)]
     Env(#[from] copilot_env::config::ConfigError),
     #[error(transparent)]
-    Nn(#[from] copilot_shared::nn::NnError),
+    Nn(#[from] copilot_nn::NnError),
     #[error(transparent)]
-    Artifact(#[from] copilot_shared::artifact::ArtifactError),
+    Artifact(#[from] copilot_protocol::artifact::ArtifactError),
     #[error("weights do not fit: {0}")]
     Mismatch(String),
 }

@@ -2,9 +2,9 @@
 
 use crate::config::ActionMapping;
 use crate::weights::{DqnWeights, Td3Weights};
-use copilot_shared::agent::{MachineAgent, MachineOutput};
-use copilot_shared::geometry::{Move, Observation};
-use copilot_shared::nn::{Mlp, Workspace};
+use copilot_nn::{Mlp, Workspace};
+use copilot_protocol::agent::{MachineAgent, MachineOutput};
+use copilot_protocol::geometry::{Move, Observation};
 
 /// The greedy TD3 actor: the move is the mapping of its proto-action.
 #[derive(Debug, Clone)]

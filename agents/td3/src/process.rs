@@ -9,11 +9,11 @@ use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
 use copilot_env::{OraclePolicy, RandomPolicy};
-use copilot_shared::agent::MachineAgent;
-use copilot_shared::frames::{ObservationFrame, Role, Td3Frame};
-use copilot_shared::ipc::{self, RoleArgs};
-use copilot_shared::seed;
-use copilot_shared::services;
+use copilot_ipc::{self as ipc, RoleArgs};
+use copilot_protocol::agent::MachineAgent;
+use copilot_protocol::frames::{ObservationFrame, Role, Td3Frame};
+use copilot_protocol::seed;
+use copilot_protocol::services;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Policy {

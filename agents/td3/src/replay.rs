@@ -1,7 +1,7 @@
 //! A fixed-capacity ring buffer of transitions, stored as flat arrays so a sampled batch is a
 //! few slice copies into the networks' column-major input matrices.
 
-use copilot_shared::seed::ChaCha8Rng;
+use copilot_protocol::seed::ChaCha8Rng;
 use nalgebra::DMatrix;
 use rand::Rng;
 
@@ -142,7 +142,7 @@ mod tests {
         let rewards: Vec<f32> = r.iter().map(|t| t.2).collect();
         assert_eq!(rewards, vec![3.0, 4.0, 2.0]);
         let mut b = Batch::new(2, 50);
-        r.sample(&mut copilot_shared::seed::rng(1), &mut b);
+        r.sample(&mut copilot_protocol::seed::rng(1), &mut b);
         for j in 0..50 {
             let v = b.r[j];
             assert!((2.0..=4.0).contains(&v));
@@ -155,7 +155,7 @@ mod tests {
 
     #[test]
     fn normal_draws_have_unit_variance() {
-        let mut rng = copilot_shared::seed::rng(3);
+        let mut rng = copilot_protocol::seed::rng(3);
         let n = 20_000;
         let xs: Vec<f32> = (0..n).map(|_| normal(&mut rng)).collect();
         let mean = xs.iter().sum::<f32>() / n as f32;

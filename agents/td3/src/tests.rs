@@ -1,8 +1,8 @@
 use crate::config::{ActionMapping, CriticAction};
 use crate::*;
 use copilot_env::EnvVariant;
-use copilot_shared::agent::MachineAgent;
-use copilot_shared::geometry::{Move, Observation, Pos};
+use copilot_protocol::agent::MachineAgent;
+use copilot_protocol::geometry::{Move, Observation, Pos};
 
 fn tiny_td3() -> Td3Config {
     Td3Config {

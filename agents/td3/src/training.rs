@@ -3,14 +3,14 @@
 
 use crate::eval::{evaluate, evaluate_oracle, validation_seeds, EvalStats, BAR_RATIO};
 use copilot_env::EnvVariant;
-use copilot_shared::agent::MachineAgent;
+use copilot_protocol::agent::MachineAgent;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
 /// The training seed of the TD3-role agent for `variant` under a run's master seed: what
 /// `copilot run`'s default artifacts and `copilot reproduce` train with.
 pub fn training_seed(master: u64, variant: EnvVariant) -> u64 {
-    copilot_shared::seed::derive(master, &format!("machine:{}", variant.name()))
+    copilot_protocol::seed::derive(master, &format!("machine:{}", variant.name()))
 }
 
 /// One point of the training curve: a greedy validation after `updates` gradient updates.

@@ -5,8 +5,8 @@ use crate::config::{DqnConfig, Td3Config};
 use crate::training::TrainSummary;
 use crate::Td3Error;
 use copilot_env::EnvVariant;
-use copilot_shared::artifact;
-use copilot_shared::nn::Mlp;
+use copilot_nn::Mlp;
+use copilot_protocol::artifact;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

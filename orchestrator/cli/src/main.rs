@@ -57,7 +57,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Calibrate(a) => {
-            copilot_shared::memory::keep_freed_memory();
+            copilot_ipc::memory::keep_freed_memory();
             cmd::calibrate::run(a)
         }
         Command::Eval(a) => cmd::eval::run(a),
@@ -69,7 +69,7 @@ fn main() -> Result<()> {
         Command::Conformance(a) => cmd::conformance::run(a),
         Command::Swap(a) => cmd::swap::run(a),
         Command::Reproduce(a) => {
-            copilot_shared::memory::keep_freed_memory();
+            copilot_ipc::memory::keep_freed_memory();
             cmd::reproduce::run(a)
         }
         Command::Train(a) => cmd::train::run(a),

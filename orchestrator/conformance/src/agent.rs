@@ -3,14 +3,14 @@
 
 use super::{wait_for_node, Checks, Options, Subject};
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
-use copilot_shared::frames::{
+use copilot_ipc::{self as ipc, now_ns, Receiver, Sender};
+use copilot_protocol::frames::{
     BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
 };
-use copilot_shared::geometry::Move;
-use copilot_shared::ipc::{self, now_ns, Receiver, Sender};
-use copilot_shared::services::{self, RunName, ServiceSpec};
-use copilot_shared::step::step_frames;
-use copilot_shared::validate::{check_timing, Expect, Timing};
+use copilot_protocol::geometry::Move;
+use copilot_protocol::services::{self, RunName, ServiceSpec};
+use copilot_protocol::step::step_frames;
+use copilot_protocol::validate::{check_timing, Expect, Timing};
 use rand::Rng;
 
 /// What the suite needs to know about a role's frames.
@@ -150,12 +150,8 @@ impl<I: Io> Side<I> {
             if now >= until_ns {
                 return Ok(got);
             }
-            copilot_shared::ipc::wait::listener_wait(
-                self.rx.listener(),
-                until_ns - now,
-                50_000_000,
-            )
-            .map_err(|e| format!("waiting for answers: {e}"))?;
+            copilot_ipc::wait::listener_wait(self.rx.listener(), until_ns - now, 50_000_000)
+                .map_err(|e| format!("waiting for answers: {e}"))?;
         }
     }
 
@@ -213,7 +209,7 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     }
     let mut env =
         GridEnv::new(EnvConfig::new(EnvVariant::Invisible), o.seed).map_err(|e| e.to_string())?;
-    let mut rng = copilot_shared::seed::stream(o.seed, "conformance");
+    let mut rng = copilot_protocol::seed::stream(o.seed, "conformance");
     let mut info = StepInfo::default();
     let mut step = 0u64;
     let mut lat = Vec::new();

@@ -2,12 +2,12 @@
 //! state and observation) and checks the grid rules that every implementation shares.
 
 use super::{wait_for_node, Checks, Options, Subject};
-use copilot_shared::frames::{
+use copilot_ipc::{self as ipc, now_ns, Receiver, Sender};
+use copilot_protocol::frames::{
     events, ActionFrame, FrameHeader, FrameKind, ObservationFrame, Role, StateFrame,
 };
-use copilot_shared::geometry::Move;
-use copilot_shared::ipc::{self, now_ns, Receiver, Sender};
-use copilot_shared::services::{self, RunName};
+use copilot_protocol::geometry::Move;
+use copilot_protocol::services::{self, RunName};
 use rand::Rng;
 
 /// Makes a valid action invalid in one way.
@@ -69,12 +69,8 @@ impl Side {
             if now >= until_ns {
                 return Ok((st, ob));
             }
-            copilot_shared::ipc::wait::listener_wait(
-                self.state.listener(),
-                until_ns - now,
-                20_000_000,
-            )
-            .map_err(|e| format!("waiting for the state: {e}"))?;
+            copilot_ipc::wait::listener_wait(self.state.listener(), until_ns - now, 20_000_000)
+                .map_err(|e| format!("waiting for the state: {e}"))?;
             self.obs.consume_events().map_err(|e| e.to_string())?;
         }
     }
@@ -126,7 +122,7 @@ fn consistent(st: &StateFrame, ob: &ObservationFrame, run_id: u64) -> Result<(),
 fn moved(before: &StateFrame, after: &StateFrame, m: Option<Move>) -> Result<(), String> {
     let (dx, dy) = match m {
         Some(m) => {
-            let p = copilot_shared::geometry::Pos::new(0, 0).step(m);
+            let p = copilot_protocol::geometry::Pos::new(0, 0).step(m);
             (p.x, p.y)
         }
         None => (0, 0),
@@ -180,7 +176,7 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
             return Ok(Vec::new());
         }
     };
-    let mut rng = copilot_shared::seed::stream(o.seed, "conformance-env");
+    let mut rng = copilot_protocol::seed::stream(o.seed, "conformance-env");
     let mut lat = Vec::new();
     let mut step = 0u64;
 

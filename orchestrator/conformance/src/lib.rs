@@ -16,10 +16,10 @@
 mod agent;
 mod env;
 
+use copilot_ipc::now_ns;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use copilot_runtime::liveness::{self, send_signal};
-use copilot_shared::frames::Role;
-use copilot_shared::ipc::now_ns;
-use copilot_shared::services::RunName;
 use serde::Serialize;
 use std::process::{Child, Command, Stdio};
 
@@ -235,7 +235,7 @@ fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, String> {
 
 /// Run the suite for one implementation.
 pub fn run(o: &Options) -> Report {
-    copilot_shared::ipc::init();
+    copilot_ipc::init();
     let mut checks = Checks(Vec::new());
     let mut lat = Vec::new();
     match Subject::start(o) {

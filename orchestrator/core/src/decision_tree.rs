@@ -6,8 +6,8 @@
 //! docs/DESIGN.md ("Decision tree").
 
 use crate::scheme::Scheme;
-use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
-use copilot_shared::geometry::Move;
+use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
+use copilot_protocol::geometry::Move;
 use serde::{Deserialize, Serialize};
 
 /// One step's inputs. `None` means the role's frame is missing this step (dead, late or

@@ -6,8 +6,8 @@ use crate::decision_tree::{decide, Decision, StepInputs, TreeConfig};
 use crate::metrics::Metrics;
 use crate::scheme::Scheme;
 use copilot_env::{EnvConfig, GridEnv, StepInfo};
-use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
-use copilot_shared::geometry::FullState;
+use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
+use copilot_protocol::geometry::FullState;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -5,7 +5,7 @@
 //! Step 0 is left out: it includes process start-up.
 
 use crate::recorder::StepRow;
-use copilot_shared::frames::Role;
+use copilot_protocol::frames::Role;
 use hdrhistogram::Histogram;
 use serde_json::{json, Value};
 

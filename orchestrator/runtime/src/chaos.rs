@@ -3,8 +3,8 @@
 //! reports.
 
 use crate::supervised::{Fault, FaultKind, RunReport};
-use copilot_shared::frames::Role;
-use copilot_shared::seed;
+use copilot_protocol::frames::Role;
+use copilot_protocol::seed;
 use rand::Rng;
 use serde::Serialize;
 

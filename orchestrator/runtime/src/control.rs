@@ -9,9 +9,9 @@
 //! are the user's files); the orchestrator only accepts requests carrying the frame magic, the
 //! protocol version and the run's id, and starts the new command itself.
 
-use copilot_shared::frames::{Role, MAGIC, PROTOCOL_VERSION};
-use copilot_shared::ipc::{now_ns, IpcError};
-use copilot_shared::services::RunName;
+use copilot_ipc::{now_ns, IpcError};
+use copilot_protocol::frames::{Role, MAGIC, PROTOCOL_VERSION};
+use copilot_protocol::services::RunName;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -321,6 +321,6 @@ pub fn request_swap(
                 "no answer from the orchestrator in time".into(),
             ));
         }
-        copilot_shared::ipc::wait::listener_wait(&listener, until - now, u64::MAX)?;
+        copilot_ipc::wait::listener_wait(&listener, until - now, u64::MAX)?;
     }
 }

@@ -17,7 +17,7 @@
 
 use crate::supervisor::{RestartPolicy, SupervisorConfig};
 use copilot_core::decision_tree::BlockerMissing;
-use copilot_shared::frames::Role;
+use copilot_protocol::frames::Role;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -6,7 +6,7 @@
 //! (`$XDG_CACHE_HOME/copilot` or `~/.cache/copilot`). The default file is
 //! `config/launch.toml`, compiled in.
 
-use copilot_shared::frames::Role;
+use copilot_protocol::frames::Role;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -12,9 +12,9 @@
 //! - the per-step deadline, for a process that is alive but does not answer (SIGSTOP, a hang):
 //!   `/proc/<pid>/stat` then says whether it is stopped.
 
-use copilot_shared::frames::Role;
-use copilot_shared::ipc::{nodes, now_ns};
-use copilot_shared::services::RunName;
+use copilot_ipc::{nodes, now_ns};
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use iceoryx2::prelude::*;
 use std::collections::BTreeMap;
 use std::process::Child;
@@ -338,7 +338,7 @@ pub fn proc_state(pid: i32) -> ProcState {
 }
 
 /// One iceoryx2 node of a run, as the registry reports it.
-pub use copilot_shared::ipc::nodes::NodeInfo as NodeEntry;
+pub use copilot_ipc::nodes::NodeInfo as NodeEntry;
 
 /// Every node whose name starts with the run's prefix.
 pub fn list_run_nodes(run: &RunName) -> Result<Vec<NodeEntry>, LivenessError> {

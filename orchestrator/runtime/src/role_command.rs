@@ -2,8 +2,8 @@
 //! file, or from a swap request of the control channel.
 
 use crate::launcher::{LaunchError, LaunchFile};
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

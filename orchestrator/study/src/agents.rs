@@ -7,7 +7,7 @@ use super::StudyError;
 use copilot_blocker::BlockerNet;
 use copilot_env::{EnvVariant, OraclePolicy, WallBlocker};
 use copilot_human::{Calibration, ReplayHuman, ScriptedHuman};
-use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
+use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_td3::{DqnPolicy, Td3Policy};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

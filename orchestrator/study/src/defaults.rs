@@ -8,7 +8,7 @@ use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, Threads};
-use copilot_shared::seed;
+use copilot_protocol::seed;
 use copilot_td3::{Progress, Td3Config, Td3Weights, TrainSummary};
 use std::path::{Path, PathBuf};
 use thiserror::Error;

@@ -20,10 +20,10 @@ use super::subjects::Subject;
 use super::StudyError;
 use copilot_core::metrics::Metrics;
 use copilot_env::EnvVariant;
+use copilot_protocol::seed;
+use copilot_protocol::services::RunName;
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::read_all;
-use copilot_shared::seed;
-use copilot_shared::services::RunName;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -264,7 +264,7 @@ impl IpcRunner {
     ) -> Result<RunRow, StudyError> {
         // `copilot reproduce --ipc` catches SIGINT/SIGTERM so that the study ends through
         // here and its work folder is removed (by Drop) instead of left behind.
-        if copilot_shared::ipc::signals::shutdown_requested() {
+        if copilot_ipc::signals::shutdown_requested() {
             return Err(StudyError::Interrupted);
         }
         let subj = runner::subject_of(job, subjects)?;
@@ -281,7 +281,7 @@ impl IpcRunner {
         );
         let launch = self.dir.join(format!("{run}.toml"));
         let record = self.dir.join(format!("{run}.run"));
-        copilot_shared::artifact::write_atomic(
+        copilot_protocol::artifact::write_atomic(
             &launch,
             self.launch_text(subj, machine, job.env)?.as_bytes(),
         )
@@ -318,7 +318,7 @@ impl IpcRunner {
             Ok(_) => read_all(&record).map_err(|e| format!("reading its run file: {e}")),
         };
         let _ = std::fs::remove_file(&record);
-        if file.is_err() && copilot_shared::ipc::signals::shutdown_requested() {
+        if file.is_err() && copilot_ipc::signals::shutdown_requested() {
             // The run failed because the same Ctrl-C reached it too.
             return Err(StudyError::Interrupted);
         }
@@ -456,7 +456,7 @@ mod tests {
             visible: dir.path().join("b-vis.blkw"),
             invisible: dir.path().join("b-inv.blkw"),
         });
-        use copilot_shared::nn::{Activation, Mlp};
+        use copilot_nn::{Activation, Mlp};
         let mut rng = seed::rng(1);
         let mlp = Mlp::new(&[8, 1], Activation::Relu, Activation::Identity, &mut rng).unwrap();
         let net = copilot_blocker::BlockerNet::from_mlp(mlp, 0.5);

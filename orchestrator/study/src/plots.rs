@@ -55,7 +55,7 @@ fn register_font() -> Result<(), PlotError> {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    copilot_shared::artifact::write_atomic(path, bytes).map_err(|e| PlotError::Write {
+    copilot_protocol::artifact::write_atomic(path, bytes).map_err(|e| PlotError::Write {
         path: path.to_path_buf(),
         detail: e.to_string(),
     })

@@ -15,7 +15,7 @@ use copilot_core::evaluator::{EvalConfig, Evaluator, StepRecord};
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
-use copilot_shared::seed;
+use copilot_protocol::seed;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;

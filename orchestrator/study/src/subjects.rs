@@ -3,9 +3,9 @@
 use super::agents::HumanSpec;
 use super::StudyError;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
-use copilot_shared::agent::HumanAgent;
-use copilot_shared::geometry::{FullState, Observation, Pos};
-use copilot_shared::seed;
+use copilot_protocol::agent::HumanAgent;
+use copilot_protocol::geometry::{FullState, Observation, Pos};
+use copilot_protocol::seed;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;

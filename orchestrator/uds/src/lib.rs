@@ -13,16 +13,16 @@ use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::{EnvConfig, GridEnv, OraclePolicy, StepInfo, WallBlocker};
 use copilot_human::ScriptedHuman;
-use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{StepRow, StepTimes};
-use copilot_shared::agent::{BlockerAgent, HumanAgent, MachineAgent};
-use copilot_shared::frames::{
+use copilot_ipc::now_ns;
+use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
+use copilot_protocol::frames::{
     ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame,
     ObservationFrame, Role, StateFrame, Td3Frame,
 };
-use copilot_shared::ipc::now_ns;
-use copilot_shared::seed;
-use copilot_shared::step::step_frames;
+use copilot_protocol::seed;
+use copilot_protocol::step::step_frames;
+use copilot_runfile::latency::Latency;
+use copilot_runfile::recorder::{StepRow, StepTimes};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;

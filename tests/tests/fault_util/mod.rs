@@ -3,9 +3,9 @@
 #![allow(dead_code)]
 
 use copilot_core::scheme::Scheme;
+use copilot_protocol::services::RunName;
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::supervised::{default_commands, RunSpec};
-use copilot_shared::services::RunName;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, Ordering};
 

@@ -659,7 +659,7 @@ mod avx2_tests {
         if !std::is_x86_feature_detected!("avx2") {
             return;
         }
-        let mut r = copilot_shared::seed::rng(11);
+        let mut r = copilot_protocol::seed::rng(11);
         let n = 75;
         let b = DMatrix::<f64>::from_fn(n, n + 9, |_, _| r.random::<f64>() - 0.5);
         let a = &b * b.transpose();

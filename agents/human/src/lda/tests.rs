@@ -13,7 +13,7 @@ mod rand_distr_free {
 }
 
 fn blobs(n_per: usize, d: usize, sep: f64, seed: u64) -> (DMatrix<f64>, Vec<u8>) {
-    let mut r = copilot_shared::seed::rng(seed);
+    let mut r = copilot_protocol::seed::rng(seed);
     let n = 4 * n_per;
     let mut x = DMatrix::zeros(n, d);
     let mut y = Vec::new();
@@ -91,7 +91,7 @@ fn separable_blobs_are_classified_and_posteriors_sum_to_one() {
 
 #[test]
 fn blocked_cholesky_matches_nalgebra_across_block_edges() {
-    let mut r = copilot_shared::seed::rng(11);
+    let mut r = copilot_protocol::seed::rng(11);
     for n in [1, 5, 31, 32, 33, 150] {
         let b = DMatrix::from_fn(n, n + 3, |_, _| normal(&mut r));
         let a = &b * b.transpose() + DMatrix::identity(n, n) * 0.1;

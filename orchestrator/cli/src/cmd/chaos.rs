@@ -6,11 +6,11 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::decision_tree::TreeConfig;
 use copilot_core::scheme::Scheme;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use copilot_runtime::chaos::{self, percentiles};
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
 use std::path::PathBuf;
 
 /// The compiled-in fault settings of chaos runs (every role restarted).
@@ -318,7 +318,7 @@ pub fn run(a: ChaosArgs) -> Result<()> {
             text.push_str(&serde_json::to_string(e)?);
             text.push('\n');
         }
-        copilot_shared::artifact::write_atomic(p, text.as_bytes())
+        copilot_protocol::artifact::write_atomic(p, text.as_bytes())
             .with_context(|| format!("writing the event log {}", p.display()))?;
     }
     let bad = chaos::verdict(&report);

@@ -5,8 +5,8 @@ use super::output::write_json;
 use anyhow::{bail, Result};
 use clap::Args;
 use copilot_conformance::{self as conformance, Options};
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]

@@ -7,9 +7,9 @@ use copilot_core::decision_tree::{TreeConfig, VetoReplacement};
 use copilot_core::{EvalConfig, Evaluator, Scheme};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, RandomPolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
-use copilot_shared::agent::{BlockerAgent, BlockerOutput, MachineAgent};
-use copilot_shared::geometry::Observation;
-use copilot_shared::seed;
+use copilot_protocol::agent::{BlockerAgent, BlockerOutput, MachineAgent};
+use copilot_protocol::geometry::Observation;
+use copilot_protocol::seed;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

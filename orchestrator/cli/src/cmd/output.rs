@@ -7,7 +7,7 @@ use std::path::Path;
 /// Write `value` as pretty JSON to `path`, atomically.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value).context("encoding JSON")?;
-    copilot_shared::artifact::write_atomic(path, text.as_bytes())
+    copilot_protocol::artifact::write_atomic(path, text.as_bytes())
         .with_context(|| format!("writing JSON to {}", path.display()))?;
     Ok(())
 }

@@ -145,7 +145,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                 .context("locating the copilot executable for the multi-process runs")?;
             ensure_role_binaries()?;
             // An interrupted study stops between runs and cleans its work folder up.
-            copilot_shared::ipc::signals::install();
+            copilot_ipc::signals::install();
             RuntimeChoice::Ipc(IpcConfig {
                 copilot,
                 run_prefix: a

@@ -10,14 +10,14 @@ use clap::Args;
 use copilot_core::decision_tree::TreeConfig;
 use copilot_core::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
+use copilot_ipc::{self as ipc, WaitStrategy};
+use copilot_protocol::services::RunName;
 use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::launcher::{self, LaunchFile};
 use copilot_runtime::pacing;
 use copilot_runtime::role_command;
 use copilot_runtime::supervised::{self, RunSpec};
-use copilot_shared::ipc::{self, WaitStrategy};
-use copilot_shared::services::RunName;
 use copilot_uds::RunOutcome;
 use std::path::PathBuf;
 
@@ -108,7 +108,7 @@ pub enum Transport {
 #[derive(Debug, Args)]
 pub struct UdsRoleArgs {
     #[arg(long)]
-    pub role: copilot_shared::frames::Role,
+    pub role: copilot_protocol::frames::Role,
     #[arg(long)]
     pub dir: PathBuf,
     #[arg(long, default_value = "invisible")]

@@ -5,9 +5,9 @@
 
 use anyhow::{bail, Result};
 use clap::Args;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
 use copilot_runtime::control;
-use copilot_shared::frames::Role;
-use copilot_shared::services::RunName;
 
 #[derive(Args, Debug)]
 pub struct SwapArgs {
@@ -29,7 +29,7 @@ pub fn run(a: SwapArgs) -> Result<()> {
     if a.role == Role::Orchestrator {
         bail!("the orchestrator cannot swap itself: give env, human, td3 or blocker");
     }
-    copilot_shared::ipc::init();
+    copilot_ipc::init();
     let msg = control::request_swap(
         &a.run,
         a.role,

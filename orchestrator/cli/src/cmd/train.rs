@@ -278,7 +278,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     };
     let csv_path = a.out.join(format!("{}-curve.csv", summary.agent));
-    copilot_shared::artifact::write_atomic(&csv_path, curve_csv(&summary).as_bytes())?;
+    copilot_protocol::artifact::write_atomic(&csv_path, curve_csv(&summary).as_bytes())?;
     let figures = if summary.curve.is_empty() {
         Vec::new()
     } else {

@@ -21,8 +21,8 @@ use copilot_core::evaluator::StepRecord;
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::EnvConfig;
-use copilot_shared::frames::Role;
-use copilot_shared::validate::Reason;
+use copilot_protocol::frames::Role;
+use copilot_protocol::validate::Reason;
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufReader, Read, Write};
@@ -283,7 +283,7 @@ pub(crate) mod tests_support {
     use super::*;
     use copilot_core::decision_tree::{decide, StepInputs};
     use copilot_env::{EnvVariant, GridEnv};
-    use copilot_shared::agent::{BlockerOutput, MachineOutput};
+    use copilot_protocol::agent::{BlockerOutput, MachineOutput};
 
     pub(crate) fn rows(n: u64) -> Vec<StepRow> {
         let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Visible), 3).unwrap();

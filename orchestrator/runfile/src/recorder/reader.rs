@@ -116,7 +116,7 @@ impl RunReader {
         }
         // A chunk whose checksum matches can still claim a string of 2^60 bytes: decode with
         // the artifact reader's allocation limit (16x the payload).
-        match copilot_shared::artifact::decode_payload::<Vec<Entry>>(&payload) {
+        match copilot_protocol::artifact::decode_payload::<Vec<Entry>>(&payload) {
             Ok((v, _)) => Some(v),
             Err(e) => {
                 self.damaged = Some(format!("chunk does not decode: {e}"));

@@ -24,19 +24,19 @@ use copilot_core::evaluator::StepRecord;
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::StepInfo;
+use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
+use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
+use copilot_protocol::frames::{
+    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
+    StateFrame, Td3Frame, TelemetryFrame,
+};
+use copilot_protocol::geometry::FullState;
+use copilot_protocol::services::{self, RunName};
+use copilot_protocol::validate::{check_timing, Expect, Reason, Timing};
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{
     EventKind, Recorder, RecorderError, RunEvent, RunSummary, StepRow, StepTimes,
 };
-use copilot_shared::agent::{BlockerOutput, HumanOutput, MachineOutput};
-use copilot_shared::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
-    StateFrame, Td3Frame, TelemetryFrame,
-};
-use copilot_shared::geometry::FullState;
-use copilot_shared::ipc::{self, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
-use copilot_shared::services::{self, RunName};
-use copilot_shared::validate::{check_timing, Expect, Reason, Timing};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
@@ -355,7 +355,7 @@ pub fn run_full(
     let action = Sender::<ActionFrame>::open(&node, &run, &services::ACTION)?;
     let telemetry = Sender::<TelemetryFrame>::open(&node, &run, &services::TELEMETRY)?;
     // The one service the orchestrator has no port on: create it before any role races for it.
-    let _observation = ipc::channel::hold::<copilot_shared::frames::ObservationFrame>(
+    let _observation = ipc::channel::hold::<copilot_protocol::frames::ObservationFrame>(
         &node,
         &run,
         &services::OBSERVATION,

@@ -20,7 +20,7 @@ pub use figures::figures;
 pub use markdown::report_md;
 
 pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
-    copilot_shared::artifact::write_atomic(path, text.as_bytes()).map_err(|e| StudyError::Write {
+    copilot_protocol::artifact::write_atomic(path, text.as_bytes()).map_err(|e| StudyError::Write {
         path: path.to_path_buf(),
         detail: e.to_string(),
     })

@@ -21,8 +21,8 @@
 //!
 //! `Ath_e = W1 + W4`, `Ath_r = W2 + W3 + W5`, `Acc_c = sum_j W_j Acc_j`.
 
-use copilot_shared::agent::HumanOutput;
-use copilot_shared::geometry::Move;
+use copilot_protocol::agent::HumanOutput;
+use copilot_protocol::geometry::Move;
 use serde::{Deserialize, Serialize};
 
 /// One decoded calibration trial: the true class and the three decoded labels.
@@ -211,14 +211,14 @@ mod tests {
     use super::*;
     use copilot_core::decision_tree::{decide, Authority, StepInputs, TreeConfig};
     use copilot_core::scheme::Scheme;
-    use copilot_shared::agent::{BlockerOutput, MachineOutput};
+    use copilot_protocol::agent::{BlockerOutput, MachineOutput};
     use rand::Rng;
 
     fn random_trials(seed: u64, n: usize, acc_fc: f64, acc_bp: f64) -> Vec<HumanOutput> {
-        let mut rng = copilot_shared::seed::rng(seed);
+        let mut rng = copilot_protocol::seed::rng(seed);
         let mut human = copilot_human::ScriptedHuman::new(acc_fc, acc_bp, seed ^ 1);
-        use copilot_shared::agent::HumanAgent;
-        use copilot_shared::geometry::{FullState, Observation, Pos};
+        use copilot_protocol::agent::HumanAgent;
+        use copilot_protocol::geometry::{FullState, Observation, Pos};
         (0..n)
             .map(|_| {
                 let p = Pos::new(rng.random_range(0..16), rng.random_range(0..16));
@@ -265,7 +265,7 @@ mod tests {
         let outs = random_trials(5, 40_000, 0.7, 0.5);
         let trials: Vec<CalTrial> = outs.iter().map(CalTrial::from_output).collect();
         let c = CalibrationCells::from_trials(&trials);
-        let mut rng = copilot_shared::seed::rng(11);
+        let mut rng = copilot_protocol::seed::rng(11);
         for (d, beta) in [(0.0, 0.0), (0.3, 0.1), (0.8, 0.02)] {
             let (mut correct, mut td3) = (0usize, 0usize);
             for h in &outs {

@@ -64,12 +64,12 @@ fn wilcoxon_cases() -> Vec<(Vec<f64>, Vec<f64>)> {
         ((1..=50).map(f64::from).collect(), vec![0.0; 50]),
         ((1..=51).map(f64::from).collect(), vec![0.0; 51]),
     ];
-    let mut rng = copilot_shared::seed::rng(20_261_212);
+    let mut rng = copilot_protocol::seed::rng(20_261_212);
     for k in 0..400 {
         let n = [1usize, 2, 3, 5, 9, 12, 13, 14, 20, 35, 50, 51, 80][k % 13];
         let discrete = k % 3 != 0;
         let shift: f64 = rng.random_range(-1.0..1.5);
-        let draw = |rng: &mut copilot_shared::seed::ChaCha8Rng| {
+        let draw = |rng: &mut copilot_protocol::seed::ChaCha8Rng| {
             if discrete {
                 f64::from(rng.random_range(0..6i32))
             } else {
@@ -90,7 +90,7 @@ fn pearson_cases() -> Vec<(Vec<f64>, Vec<f64>)> {
         (vec![1.0, 1.0, 1.0], vec![1.0, 2.0, 3.0]),
         (vec![0.1, 0.2, 0.3, 0.4], vec![0.4, 0.1, 0.3, 0.2]),
     ];
-    let mut rng = copilot_shared::seed::rng(7);
+    let mut rng = copilot_protocol::seed::rng(7);
     for k in 0..200 {
         let n = 3 + k % 25;
         let slope = rng.random_range(-2.0..2.0f64);

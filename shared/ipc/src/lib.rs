@@ -11,6 +11,7 @@
 
 pub mod channel;
 pub mod clock;
+pub mod memory;
 pub mod nodes;
 pub mod process;
 pub mod serve;

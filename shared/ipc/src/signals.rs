@@ -1,5 +1,5 @@
 //! SIGINT/SIGTERM set a flag that every wait loop checks; waits are sliced so that the flag is
-//! seen within [`crate::ipc::wait::MAX_SLICE_NS`] even when no frame arrives.
+//! seen within [`crate::wait::MAX_SLICE_NS`] even when no frame arrives.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 

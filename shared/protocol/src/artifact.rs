@@ -300,29 +300,6 @@ mod tests {
         assert!(e.to_string().contains("demo.bin"));
     }
 
-    #[test]
-    fn weights_whose_dimensions_overflow_are_a_decode_error() {
-        // Regression: `Mlp`'s checked deserialisation (the TD3, DQN and blocker weight
-        // payloads) computed `inputs * outputs` of the stored layer unchecked: 2^32 x 2^32
-        // overflowed ("attempt to multiply with overflow") instead of failing the decode.
-        use crate::nn::{Activation, LayerParams, Mlp, MlpParams};
-        let p = MlpParams {
-            layers: vec![LayerParams {
-                inputs: 1 << 32,
-                outputs: 1 << 32,
-                act: Activation::Relu,
-                w: vec![],
-                b: vec![0.0],
-            }],
-        };
-        let bytes = encode(*b"TD3W", 1, &p).unwrap();
-        let e = decode::<Mlp>(Path::new("w.bin"), *b"TD3W", 1, &bytes).unwrap_err();
-        assert!(
-            matches!(&e, ArtifactError::Decode { detail, .. } if detail.contains("more than 2^64")),
-            "{e}"
-        );
-    }
-
     proptest! {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {

@@ -1,8 +1,8 @@
 //! A publish-subscribe service paired with an event service of the same name.
 
 use super::{clock::now_ns, IpcError};
-use crate::frames::{Frame, Role};
-use crate::services::{qos, RunName, ServiceSpec};
+use copilot_protocol::frames::{Frame, Role};
+use copilot_protocol::services::{qos, RunName, ServiceSpec};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;

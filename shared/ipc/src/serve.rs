@@ -7,8 +7,8 @@ use super::channel::{open_node, Receiver, Sender};
 use super::clock::now_ns;
 use super::wait::{self, WaitOutcome, WaitStrategy};
 use super::IpcError;
-use crate::frames::{Frame, Role};
-use crate::services::{RunName, ServiceSpec};
+use copilot_protocol::frames::{Frame, Role};
+use copilot_protocol::services::{RunName, ServiceSpec};
 
 /// How often an idle process hands its last frame to subscribers that joined late.
 pub const REFRESH_NS: u64 = 10_000_000;

@@ -3,7 +3,7 @@
 //! `--seed` and `--wait`.
 
 use super::wait::WaitStrategy;
-use crate::services::RunName;
+use copilot_protocol::services::RunName;
 
 /// The arguments every role binary takes (flattened into its own clap parser).
 #[derive(Debug, Clone, clap::Args)]

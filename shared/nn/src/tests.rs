@@ -3,8 +3,8 @@ use super::*;
 use nalgebra::DMatrix;
 use rand::Rng;
 
-fn rng(seed: u64) -> crate::seed::ChaCha8Rng {
-    crate::seed::rng(seed)
+fn rng(seed: u64) -> copilot_protocol::seed::ChaCha8Rng {
+    copilot_protocol::seed::rng(seed)
 }
 
 /// `features` x `batch` random inputs, laid out as the networks take them (`batch x features`).
@@ -384,4 +384,28 @@ fn soft_update_moves_towards_the_source() {
     for (a, b) in dst.layers().iter().zip(src.layers()) {
         assert!((&a.w - &b.w).amax() < 1e-6 && (&a.b - &b.b).amax() < 1e-6);
     }
+}
+
+#[test]
+fn weights_whose_dimensions_overflow_are_a_decode_error() {
+    // Regression: `Mlp`'s checked deserialisation (the TD3, DQN and blocker weight
+    // payloads) computed `inputs * outputs` of the stored layer unchecked: 2^32 x 2^32
+    // overflowed ("attempt to multiply with overflow") instead of failing the decode.
+    use copilot_protocol::artifact::{decode, encode, ArtifactError};
+    use std::path::Path;
+    let p = MlpParams {
+        layers: vec![LayerParams {
+            inputs: 1 << 32,
+            outputs: 1 << 32,
+            act: Activation::Relu,
+            w: vec![],
+            b: vec![0.0],
+        }],
+    };
+    let bytes = encode(*b"TD3W", 1, &p).unwrap();
+    let e = decode::<Mlp>(Path::new("w.bin"), *b"TD3W", 1, &bytes).unwrap_err();
+    assert!(
+        matches!(&e, ArtifactError::Decode { detail, .. } if detail.contains("more than 2^64")),
+        "{e}"
+    );
 }
