@@ -5,8 +5,23 @@ use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
-/// Each package's normal (not dev, not build) dependencies, by name.
-fn normal_deps() -> BTreeMap<String, BTreeSet<String>> {
+/// A normal (not dev, not build) dependency as a package declares it.
+#[derive(Debug, Clone)]
+struct Dep {
+    name: String,
+    optional: bool,
+    default_features: bool,
+    features: Vec<String>,
+}
+
+/// A workspace package: its declared dependencies and its `[features]` table.
+#[derive(Debug, Clone, Default)]
+struct Package {
+    deps: Vec<Dep>,
+    features: BTreeMap<String, Vec<String>>,
+}
+
+fn packages() -> BTreeMap<String, Package> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .args([
@@ -25,6 +40,13 @@ fn normal_deps() -> BTreeMap<String, BTreeSet<String>> {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: Value = serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
+    let strings = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|x| x.as_str().map(String::from))
+            .collect()
+    };
     let mut m = BTreeMap::new();
     for p in v["packages"].as_array().expect("packages") {
         let name = p["name"].as_str().expect("name").to_string();
@@ -33,29 +55,91 @@ fn normal_deps() -> BTreeMap<String, BTreeSet<String>> {
             .expect("dependencies")
             .iter()
             .filter(|d| d["kind"].is_null())
-            .map(|d| d["name"].as_str().expect("dependency name").to_string())
+            .map(|d| Dep {
+                name: d["name"].as_str().expect("dependency name").to_string(),
+                optional: d["optional"].as_bool().unwrap_or(false),
+                default_features: d["uses_default_features"].as_bool().unwrap_or(true),
+                features: strings(&d["features"]),
+            })
             .collect();
-        m.insert(name, deps);
+        let features = p["features"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(k, v)| (k.clone(), strings(v)))
+            .collect();
+        m.insert(name, Package { deps, features });
     }
     m
 }
 
-/// Everything `krate` reaches through normal dependencies: workspace crates followed
-/// transitively, external crates as named by a workspace crate on the way.
-fn reach(m: &BTreeMap<String, BTreeSet<String>>, krate: &str) -> BTreeSet<String> {
+/// What `krate` reaches when built with `features` (plus its defaults when `default`): the
+/// workspace crates it pulls in, followed with the features each is asked for, and the external
+/// crates named on the way. An optional dependency counts only when an enabled feature turns it
+/// on (`dep:x`, `x/f` or `x`).
+fn reach_with(
+    m: &BTreeMap<String, Package>,
+    krate: &str,
+    features: &[String],
+    default: bool,
+) -> BTreeSet<String> {
     let mut seen = BTreeSet::new();
-    let mut todo = vec![krate.to_string()];
-    while let Some(k) = todo.pop() {
-        for d in m.get(&k).into_iter().flatten() {
-            if seen.insert(d.clone()) && m.contains_key(d) {
-                todo.push(d.clone());
+    let mut visited = BTreeSet::new();
+    let mut todo = vec![(krate.to_string(), features.to_vec(), default)];
+    while let Some((k, asked, default)) = todo.pop() {
+        let Some(p) = m.get(&k) else { continue };
+        // The enabled features, closed under the `[features]` table.
+        let mut on: BTreeSet<String> = asked.into_iter().collect();
+        if default && p.features.contains_key("default") {
+            on.insert("default".into());
+        }
+        let mut stack: Vec<String> = on.iter().cloned().collect();
+        while let Some(f) = stack.pop() {
+            for g in p.features.get(&f).into_iter().flatten() {
+                if on.insert(g.clone()) {
+                    stack.push(g.clone());
+                }
+            }
+        }
+        for d in &p.deps {
+            let turned_on = on.iter().any(|f| {
+                f == &format!("dep:{}", d.name)
+                    || f == &d.name
+                    || f.split_once('/')
+                        .is_some_and(|(x, _)| x.trim_end_matches('?') == d.name)
+            });
+            if d.optional && !turned_on {
+                continue;
+            }
+            seen.insert(d.name.clone());
+            let mut sub = d.features.clone();
+            for f in &on {
+                if let Some((x, g)) = f.split_once('/') {
+                    if x.trim_end_matches('?') == d.name {
+                        sub.push(g.to_string());
+                    }
+                }
+            }
+            sub.sort();
+            let key = format!("{}|{}|{}", d.name, sub.join(","), d.default_features);
+            if m.contains_key(&d.name) && visited.insert(key) {
+                todo.push((d.name.clone(), sub, d.default_features));
             }
         }
     }
     seen
 }
 
-fn forbid(m: &BTreeMap<String, BTreeSet<String>>, krate: &str, banned: &[&str]) {
+/// What `krate` reaches built as a dependency is (its default features).
+fn reach(m: &BTreeMap<String, Package>, krate: &str) -> BTreeSet<String> {
+    reach_with(m, krate, &[], true)
+}
+
+fn normal_deps() -> BTreeMap<String, Package> {
+    packages()
+}
+
+fn forbid(m: &BTreeMap<String, Package>, krate: &str, banned: &[&str]) {
     assert!(m.contains_key(krate), "{krate} is not a workspace package");
     let r = reach(m, krate);
     let bad: Vec<_> = banned.iter().filter(|b| r.contains(**b)).collect();
@@ -105,13 +189,9 @@ fn the_core_uses_no_ipc() {
     let m = normal_deps();
     let mut banned: Vec<&str> = ORCHESTRATOR[1..].to_vec();
     banned.extend(MODELS);
+    // The environment's library without its role process: no IPC helpers, no clap.
+    banned.extend(["copilot-ipc", "libc", "clap"]);
     forbid(&m, "copilot-core", &banned);
-    // Directly: the core names no transport. (It still reaches copilot-ipc through the
-    // environment's library, whose role process lives beside the grid; docs/DESIGN.md says so.)
-    let direct = &m["copilot-core"];
-    for t in ["copilot-ipc", "iceoryx2", "libc"] {
-        assert!(!direct.contains(t), "copilot-core must not depend on {t}");
-    }
 }
 
 #[test]
@@ -157,16 +237,46 @@ fn shared_uses_no_role_and_no_orchestrator() {
     );
 }
 
+fn pkg(deps: &[(&str, bool)], features: &[(&str, &[&str])]) -> Package {
+    Package {
+        deps: deps
+            .iter()
+            .map(|(n, optional)| Dep {
+                name: n.to_string(),
+                optional: *optional,
+                default_features: true,
+                features: vec![],
+            })
+            .collect(),
+        features: features
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.iter().map(|s| s.to_string()).collect()))
+            .collect(),
+    }
+}
+
 #[test]
-fn reach_follows_workspace_crates_only() {
+fn reach_follows_workspace_crates_and_the_features_asked_for() {
     let mut m = BTreeMap::new();
+    m.insert("a".to_string(), pkg(&[("b", false), ("x", false)], &[]));
     m.insert(
-        "a".to_string(),
-        BTreeSet::from(["b".to_string(), "x".to_string()]),
+        "b".to_string(),
+        pkg(
+            &[("c", false), ("ipc", true)],
+            &[("default", &["p"]), ("p", &["dep:ipc"])],
+        ),
     );
-    m.insert("b".to_string(), BTreeSet::from(["c".to_string()]));
-    m.insert("c".to_string(), BTreeSet::new());
-    let r = reach(&m, "a");
-    assert_eq!(r, BTreeSet::from(["b".into(), "c".into(), "x".into()]));
+    m.insert("c".to_string(), pkg(&[], &[]));
+    let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<BTreeSet<_>>();
+    assert_eq!(reach(&m, "a"), set(&["b", "c", "ipc", "x"]));
     assert!(reach(&m, "c").is_empty());
+    // Without b's defaults its optional dependency stays off.
+    if let Some(a) = m.get_mut("a") {
+        a.deps[0].default_features = false;
+    }
+    assert_eq!(reach(&m, "a"), set(&["b", "c", "x"]));
+    assert_eq!(
+        reach_with(&m, "b", &["p".into()], false),
+        set(&["c", "ipc"])
+    );
 }

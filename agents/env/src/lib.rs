@@ -6,6 +6,7 @@
 pub mod config;
 pub mod grid;
 pub mod policies;
+#[cfg(feature = "process")]
 pub mod process;
 
 pub use config::{EnvConfig, EnvVariant};
