@@ -135,10 +135,6 @@ fn reach(m: &BTreeMap<String, Package>, krate: &str) -> BTreeSet<String> {
     reach_with(m, krate, &[], true)
 }
 
-fn normal_deps() -> BTreeMap<String, Package> {
-    packages()
-}
-
 fn forbid(m: &BTreeMap<String, Package>, krate: &str, banned: &[&str]) {
     assert!(m.contains_key(krate), "{krate} is not a workspace package");
     let r = reach(m, krate);
@@ -162,7 +158,7 @@ const ORCHESTRATOR: [&str; 7] = [
 
 #[test]
 fn the_runtime_uses_no_study_plots_progress_bars_or_model() {
-    let m = normal_deps();
+    let m = packages();
     let mut banned = vec!["copilot-study", "plotters", "indicatif", "copilot-cli"];
     banned.extend(MODELS);
     banned.extend(["copilot-uds", "copilot-conformance"]);
@@ -171,7 +167,7 @@ fn the_runtime_uses_no_study_plots_progress_bars_or_model() {
 
 #[test]
 fn the_study_reaches_the_runtime_only_through_copilot_run_and_the_run_file() {
-    let m = normal_deps();
+    let m = packages();
     forbid(
         &m,
         "copilot-study",
@@ -186,7 +182,7 @@ fn the_study_reaches_the_runtime_only_through_copilot_run_and_the_run_file() {
 
 #[test]
 fn the_core_uses_no_ipc() {
-    let m = normal_deps();
+    let m = packages();
     let mut banned: Vec<&str> = ORCHESTRATOR[1..].to_vec();
     banned.extend(MODELS);
     // The environment's library without its role process: no IPC helpers, no clap.
@@ -196,7 +192,7 @@ fn the_core_uses_no_ipc() {
 
 #[test]
 fn roles_use_no_orchestrator_and_no_other_role() {
-    let m = normal_deps();
+    let m = packages();
     for role in [
         "copilot-env",
         "copilot-human",
@@ -216,7 +212,7 @@ fn roles_use_no_orchestrator_and_no_other_role() {
 
 #[test]
 fn shared_uses_no_role_and_no_orchestrator() {
-    let m = normal_deps();
+    let m = packages();
     let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
     banned.extend(MODELS);
     banned.push("copilot-env");

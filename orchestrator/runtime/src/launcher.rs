@@ -179,7 +179,8 @@ impl LaunchFile {
     }
 }
 
-/// The role binaries are separate packages, so `cargo run --bin copilot` does not build them.
+/// A launch file may name the role packages' own binaries (`copilot-env`, ...), which
+/// `cargo run --bin copilot` does not build (the shipped files use `copilot role` instead).
 /// When a command's program is missing from `bin_dir` and this process was started by cargo
 /// (`CARGO` is set), build them once with the same cargo and profile; otherwise say how.
 pub fn ensure_role_binaries(

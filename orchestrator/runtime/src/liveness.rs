@@ -337,11 +337,10 @@ pub fn proc_state(pid: i32) -> ProcState {
     }
 }
 
-/// One iceoryx2 node of a run, as the registry reports it.
-pub use copilot_ipc::nodes::NodeInfo as NodeEntry;
+pub use copilot_ipc::nodes::NodeInfo;
 
 /// Every node whose name starts with the run's prefix.
-pub fn list_run_nodes(run: &RunName) -> Result<Vec<NodeEntry>, LivenessError> {
+pub fn list_run_nodes(run: &RunName) -> Result<Vec<NodeInfo>, LivenessError> {
     nodes::list(&run.prefix()).map_err(|e| LivenessError::NodeList(e.to_string()))
 }
 
