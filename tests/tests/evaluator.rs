@@ -1,6 +1,6 @@
 //! The in-process evaluator with the reference agents: the figures the rules imply.
 
-use copilot_core::{EvalConfig, Evaluator, RunResult, Scheme, TreeConfig};
+use copilot_core::{EvalConfig, Evaluation, Evaluator, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, RandomPolicy, WallBlocker};
 use copilot_human::ScriptedHuman;
 use copilot_protocol::seed;
@@ -11,7 +11,7 @@ fn run(
     acc: (f64, f64),
     seed_: u64,
     random_td3: bool,
-) -> RunResult {
+) -> Evaluation {
     let mut human = ScriptedHuman::new(acc.0, acc.1, seed::derive(seed_, "human"));
     let mut oracle = OraclePolicy;
     let mut random = RandomPolicy::new(seed::derive(seed_, "td3"));

@@ -35,9 +35,9 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
     let r = supervised::run(s).expect("the orchestrator survives");
     assert!(r.orchestrator_survived);
     assert_eq!(r.steps_done, steps);
-    assert_eq!(r.lost_steps, 0, "{:?}", r.events);
-    assert_eq!(r.duplicated_steps, 0);
-    assert_eq!(r.env_resume_mismatches, 0);
+    assert_eq!(r.recovery.lost_steps, 0, "{:?}", r.events);
+    assert_eq!(r.recovery.duplicated_steps, 0);
+    assert_eq!(r.recovery.env_resume_mismatches, 0);
     assert!(chaos::verdict(&r).is_empty(), "{:?}", chaos::verdict(&r));
     assert_eq!(r.faults.len(), 4);
     for f in &r.faults {
@@ -47,10 +47,15 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
         assert!(f.back_in_loop_us.is_some(), "{f:?} never back");
     }
     for role in ["env", "human", "td3", "blocker"] {
-        assert_eq!(r.restarts.get(role), Some(&1), "{role}: {:?}", r.restarts);
+        assert_eq!(
+            r.recovery.restarts.get(role),
+            Some(&1),
+            "{role}: {:?}",
+            r.recovery.restarts
+        );
     }
     // The environment's restart replays the executed actions up to the current step.
-    assert!(r.env_replayed_steps > 0);
+    assert!(r.recovery.env_replayed_steps > 0);
     for kind in [
         "fault-injected",
         "died",
@@ -61,7 +66,7 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
         assert!(kinds(&r, kind) >= 4, "{kind}: {}", kinds(&r, kind));
     }
     assert_eq!(kinds(&r, "env-resumed"), 1);
-    assert!(r.degraded_steps > 0);
+    assert!(r.inputs.degraded_steps > 0);
     assert!(fault_util::zombie_children().is_empty());
 }
 
@@ -73,7 +78,7 @@ fn random_schedule_of_kills_stops_and_terms() {
     let planned = s.schedule.clone();
     let r = supervised::run(s).expect("the orchestrator survives");
     assert_eq!(r.steps_done, steps);
-    assert_eq!((r.lost_steps, r.duplicated_steps), (0, 0));
+    assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
     assert!(chaos::verdict(&r).is_empty(), "{:?}", chaos::verdict(&r));
     assert_eq!(r.faults.len(), planned.len());
     let stops = planned
@@ -82,14 +87,14 @@ fn random_schedule_of_kills_stops_and_terms() {
         .count();
     if stops > 0 {
         assert!(
-            r.degraded_by.keys().any(|k| k.ends_with(":stopped")),
+            r.inputs.degraded_by.keys().any(|k| k.ends_with(":stopped")),
             "{:?}",
-            r.degraded_by
+            r.inputs.degraded_by
         );
     }
     // Every degraded step has a cause per missing role.
-    let causes: u64 = r.degraded_by.values().sum();
-    assert!(causes >= r.degraded_steps);
+    let causes: u64 = r.inputs.degraded_by.values().sum();
+    assert!(causes >= r.inputs.degraded_steps);
 }
 
 #[test]
@@ -104,12 +109,21 @@ fn a_stopped_blocker_halts_the_guarded_scheme_then_returns() {
     let f = &r.faults[0];
     assert_eq!(f.how_detected, "deadline (process stopped)");
     assert!(f.back_in_loop_us.is_some());
-    let stopped = r.degraded_by.get("blocker:stopped").copied().unwrap_or(0);
-    assert!((1..=15).contains(&stopped), "{:?}", r.degraded_by);
+    let stopped = r
+        .inputs
+        .degraded_by
+        .get("blocker:stopped")
+        .copied()
+        .unwrap_or(0);
+    assert!((1..=15).contains(&stopped), "{:?}", r.inputs.degraded_by);
     // Blocker missing -> halt (the default): never an unguarded move.
-    assert!(r.halted_steps >= stopped);
-    assert_eq!(r.unguarded_steps, 0);
-    assert_eq!(r.restarts.values().sum::<u32>(), 0, "a stop is not a death");
+    assert!(r.inputs.halted_steps >= stopped);
+    assert_eq!(r.inputs.unguarded_steps, 0);
+    assert_eq!(
+        r.recovery.restarts.values().sum::<u32>(),
+        0,
+        "a stop is not a death"
+    );
 }
 
 #[test]
@@ -126,10 +140,19 @@ fn blocker_gone_for_good_runs_unguarded_and_counts_it() {
     });
     let r = supervised::run(s).expect("run");
     assert_eq!(r.steps_done, 300);
-    assert_eq!(r.gave_up.len(), 1, "{:?}", r.gave_up);
-    let dead = r.degraded_by.get("blocker:dead").copied().unwrap_or(0);
-    assert!(dead >= 240, "{:?}", r.degraded_by);
-    assert!(r.unguarded_steps >= dead, "{} < {dead}", r.unguarded_steps);
+    assert_eq!(r.recovery.gave_up.len(), 1, "{:?}", r.recovery.gave_up);
+    let dead = r
+        .inputs
+        .degraded_by
+        .get("blocker:dead")
+        .copied()
+        .unwrap_or(0);
+    assert!(dead >= 240, "{:?}", r.inputs.degraded_by);
+    assert!(
+        r.inputs.unguarded_steps >= dead,
+        "{} < {dead}",
+        r.inputs.unguarded_steps
+    );
     assert_eq!(kinds(&r, "gave-up"), 1);
 }
 

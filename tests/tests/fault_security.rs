@@ -125,7 +125,7 @@ fn forged_frames_are_rejected_by_reason_and_never_executed() {
     stop.store(true, Ordering::SeqCst);
     let sent = inj.join().unwrap();
     assert!(sent > 100, "injector sent {sent}");
-    let td3 = r.malformed.get("td3").cloned().unwrap_or_default();
+    let td3 = r.inputs.malformed.get("td3").cloned().unwrap_or_default();
     for reason in [
         "wrong-run",
         "wrong-version",
@@ -142,11 +142,11 @@ fn forged_frames_are_rejected_by_reason_and_never_executed() {
     }
     // Not one step after the kill used a TD3 answer: every one is degraded with TD3 missing
     // (the real agent may still have answered step 10 itself just before the SIGKILL).
-    let missing = r.degraded_by.get("td3:dead").copied().unwrap_or(0);
+    let missing = r.inputs.degraded_by.get("td3:dead").copied().unwrap_or(0);
     assert!(
         missing >= steps - 11,
         "td3 missing on {missing} steps: {:?}",
-        r.degraded_by
+        r.inputs.degraded_by
     );
 }
 

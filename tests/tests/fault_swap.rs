@@ -40,9 +40,9 @@ fn swap_td3_during_a_run() {
     let msg = answer.expect("the orchestrator answers the swap");
     assert!(msg.contains("td3 replaced"), "{msg}");
     let r = h.join().unwrap().expect("run");
-    assert_eq!(r.swaps, 1);
+    assert_eq!(r.recovery.swaps, 1);
     assert_eq!(r.steps_done, 600);
-    assert_eq!((r.lost_steps, r.duplicated_steps), (0, 0));
+    assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
     let swap_step = r
         .events
         .iter()

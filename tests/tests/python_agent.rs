@@ -77,14 +77,14 @@ fn python_td3_agent_in_the_loop_survives_a_kill() {
     });
     let r = supervised::run(s).expect("run");
     assert_eq!(r.steps_done, 400);
-    assert_eq!((r.lost_steps, r.duplicated_steps), (0, 0));
+    assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
     let f = &r.faults[0];
     assert_eq!(f.how_detected, "pidfd", "{f:?}");
     assert!(f.back_in_loop_us.is_some(), "{f:?}");
-    assert_eq!(r.restarts.get("td3"), Some(&1));
+    assert_eq!(r.recovery.restarts.get("td3"), Some(&1));
     // With the oracle in the TD3 role and the visible target, the TD3 scheme keeps approaching.
     assert!(r.metrics.visible > 0, "{:?}", r.metrics);
-    assert!(r.malformed.is_empty(), "{:?}", r.malformed);
+    assert!(r.inputs.malformed.is_empty(), "{:?}", r.inputs.malformed);
 }
 
 #[test]

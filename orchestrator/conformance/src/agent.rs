@@ -194,7 +194,7 @@ impl<I: Io> Side<I> {
 type Corrupt<T> = Box<dyn Fn(&mut T)>;
 
 fn fmt_us(v: &[f64]) -> String {
-    let s = copilot_runtime::chaos::percentiles(v);
+    let s = copilot_runfile::latency::percentiles(v);
     format!("p50 {:.0} us, max {:.0} us", s.p50, s.max)
 }
 

@@ -261,7 +261,7 @@ pub fn run(o: &Options) -> Report {
         }
     }
     let _ = liveness::cleanup_dead_nodes(&o.run);
-    let sum = copilot_runtime::chaos::percentiles(&lat);
+    let sum = copilot_runfile::latency::percentiles(&lat);
     Report {
         role: o.role.name().into(),
         command: o.command.clone(),

@@ -32,8 +32,9 @@ pub struct StepRecord {
     pub info: StepInfo,
 }
 
+/// What an in-process evaluation produced: every step, and the scheme's figures over them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RunResult {
+pub struct Evaluation {
     pub records: Vec<StepRecord>,
     pub metrics: Metrics,
 }
@@ -60,7 +61,7 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    pub fn run(&mut self) -> Result<RunResult, copilot_env::config::ConfigError> {
+    pub fn run(&mut self) -> Result<Evaluation, copilot_env::config::ConfigError> {
         let mut env = GridEnv::new(self.cfg.env.clone(), self.cfg.env_seed)?;
         let mut records = Vec::with_capacity(usize::try_from(self.cfg.steps).unwrap_or(0));
         let mut metrics = Metrics::default();
@@ -85,7 +86,7 @@ impl<'a> Evaluator<'a> {
                 info,
             });
         }
-        Ok(RunResult { records, metrics })
+        Ok(Evaluation { records, metrics })
     }
 }
 

@@ -7,6 +7,7 @@
 use crate::recorder::StepRow;
 use copilot_protocol::frames::Role;
 use hdrhistogram::Histogram;
+use serde::Serialize;
 use serde_json::{json, Value};
 
 /// The stages, in print order.
@@ -179,9 +180,47 @@ impl Latency {
     }
 }
 
+/// Percentiles of a sample of times (linear interpolation): fault detection and recovery times,
+/// conformance round trips.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Percentiles {
+    pub n: usize,
+    pub p50: f64,
+    pub p90: f64,
+    pub max: f64,
+}
+
+pub fn percentiles(v: &[f64]) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles::default();
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| {
+        let x = p * (s.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x.fract());
+        let j = (i + 1).min(s.len() - 1);
+        s[i] + (s[j] - s[i]) * f
+    };
+    Percentiles {
+        n: s.len(),
+        p50: q(0.5),
+        p90: q(0.9),
+        max: s[s.len() - 1],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn summary_percentiles() {
+        let s = percentiles(&[4.0, 1.0, 3.0, 2.0, 5.0]);
+        assert_eq!((s.n, s.p50, s.max), (5, 3.0, 5.0));
+        assert_eq!(percentiles(&[]).n, 0);
+    }
+
     use crate::recorder::StepTimes;
 
     #[test]

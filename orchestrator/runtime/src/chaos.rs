@@ -6,7 +6,6 @@ use crate::supervised::{Fault, FaultKind, RunReport};
 use copilot_protocol::frames::Role;
 use copilot_protocol::seed;
 use rand::Rng;
-use serde::Serialize;
 
 /// Parse `ROLE@STEP` (kill, term) or `ROLE@STEP+STEPS` (stop).
 pub fn parse_fault(s: &str, kind: &str) -> Result<Fault, String> {
@@ -87,35 +86,6 @@ pub fn random_schedule(n: usize, steps: u64, seed_value: u64, with_env: bool) ->
     out
 }
 
-/// Percentiles of a sample (linear interpolation), for the printed summary.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
-pub struct Percentiles {
-    pub n: usize,
-    pub p50: f64,
-    pub p90: f64,
-    pub max: f64,
-}
-
-pub fn percentiles(v: &[f64]) -> Percentiles {
-    if v.is_empty() {
-        return Percentiles::default();
-    }
-    let mut s = v.to_vec();
-    s.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| {
-        let x = p * (s.len() - 1) as f64;
-        let (i, f) = (x.floor() as usize, x.fract());
-        let j = (i + 1).min(s.len() - 1);
-        s[i] + (s[j] - s[i]) * f
-    };
-    Percentiles {
-        n: s.len(),
-        p50: q(0.5),
-        p90: q(0.9),
-        max: s[s.len() - 1],
-    }
-}
-
 /// Whether a chaos run kept its promises: nothing lost, nothing executed twice, the
 /// orchestrator alive, every injected fault detected.
 pub fn verdict(r: &RunReport) -> Vec<String> {
@@ -123,16 +93,19 @@ pub fn verdict(r: &RunReport) -> Vec<String> {
     if !r.orchestrator_survived {
         bad.push("the orchestrator did not survive".into());
     }
-    if r.lost_steps != 0 {
-        bad.push(format!("{} steps lost", r.lost_steps));
+    if r.recovery.lost_steps != 0 {
+        bad.push(format!("{} steps lost", r.recovery.lost_steps));
     }
-    if r.duplicated_steps != 0 {
-        bad.push(format!("{} steps executed twice", r.duplicated_steps));
+    if r.recovery.duplicated_steps != 0 {
+        bad.push(format!(
+            "{} steps executed twice",
+            r.recovery.duplicated_steps
+        ));
     }
-    if r.env_resume_mismatches != 0 {
+    if r.recovery.env_resume_mismatches != 0 {
         bad.push(format!(
             "{} environment resumes reached a different state",
-            r.env_resume_mismatches
+            r.recovery.env_resume_mismatches
         ));
     }
     for f in &r.faults {
@@ -197,13 +170,6 @@ mod tests {
         assert!(random_schedule(5, 1000, 1, false)
             .iter()
             .all(|f| f.role != Role::Env));
-    }
-
-    #[test]
-    fn summary_percentiles() {
-        let s = percentiles(&[4.0, 1.0, 3.0, 2.0, 5.0]);
-        assert_eq!((s.n, s.p50, s.max), (5, 3.0, 5.0));
-        assert_eq!(percentiles(&[]).n, 0);
     }
 
     proptest! {

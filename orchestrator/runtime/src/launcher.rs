@@ -10,7 +10,6 @@ use copilot_protocol::frames::Role;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use thiserror::Error;
 
 /// The compiled-in default launch file.
@@ -177,66 +176,6 @@ impl LaunchFile {
             })
             .collect()
     }
-}
-
-/// A launch file may name the role packages' own binaries (`copilot-env`, ...), which
-/// `cargo run --bin copilot` does not build (the shipped files use `copilot role` instead).
-/// When a command's program is missing from `bin_dir` and this process was started by cargo
-/// (`CARGO` is set), build them once with the same cargo and profile; otherwise say how.
-pub fn ensure_role_binaries(
-    cmds: &[(Role, Vec<String>, BTreeMap<String, String>)],
-    bin_dir: &Path,
-) -> Result<(), LaunchError> {
-    let missing: Vec<&(Role, Vec<String>, BTreeMap<String, String>)> = cmds
-        .iter()
-        .filter(|(_, argv, _)| {
-            argv.first().is_some_and(|p| {
-                let p = Path::new(p);
-                p.starts_with(bin_dir) && !p.exists()
-            })
-        })
-        .collect();
-    let Some((role, argv, _)) = missing.first() else {
-        return Ok(());
-    };
-    let program = argv.first().cloned().unwrap_or_default();
-    let Some(cargo) = std::env::var_os("CARGO") else {
-        return Err(LaunchError::Spawn {
-            role: *role,
-            program,
-            detail: "not found: build the role binaries with `cargo build --release --bins`".into(),
-        });
-    };
-    let mut cmd = Command::new(cargo);
-    cmd.args(["build", "--bins"]);
-    for p in [
-        "copilot-env",
-        "copilot-human",
-        "copilot-td3",
-        "copilot-blocker",
-    ] {
-        cmd.args(["-p", p]);
-    }
-    if bin_dir.file_name().is_some_and(|n| n == "release") {
-        cmd.arg("--release");
-    }
-    if let Some(target) = bin_dir.parent() {
-        cmd.env("CARGO_TARGET_DIR", target);
-    }
-    eprintln!("building the role binaries (first run): {cmd:?}");
-    let st = cmd.status().map_err(|e| LaunchError::Spawn {
-        role: *role,
-        program: program.clone(),
-        detail: format!("running cargo to build the role binaries: {e}"),
-    })?;
-    if !st.success() || !Path::new(&program).exists() {
-        return Err(LaunchError::Spawn {
-            role: *role,
-            program,
-            detail: "building the role binaries failed; run `cargo build --release --bins`".into(),
-        });
-    }
-    Ok(())
 }
 
 #[cfg(test)]

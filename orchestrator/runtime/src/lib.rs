@@ -1,9 +1,9 @@
 //! The supervised step loop over iceoryx2, the only multi-process loop of `copilot run`,
 //! `copilot chaos` and `copilot swap` ([`supervised`]), and what it stands on: the clock-free
 //! supervisor state machine ([`supervisor`]), pidfd liveness on the WaitSet ([`liveness`]), the
-//! control channel ([`control`]), the launcher and its launch files ([`launcher`]), fault
-//! schedules and their configuration, how a role is started ([`role_command`]) ([`chaos`], [`fault_config`]), the environment's move log
-//! for resuming a restarted environment ([`move_log`]), step pacing ([`pacing`]) and real-time
+//! control channel ([`control`]), launch files ([`launcher`]), how a role's process is started
+//! ([`role_command`]), fault schedules and their configuration ([`chaos`], [`fault_config`]),
+//! the environment's move log for resuming a restarted environment ([`move_log`]), step pacing ([`pacing`]) and real-time
 //! placement ([`rt_priority`]).
 //!
 //! It depends on the pure core and the run file, never on the study, plots or a model crate

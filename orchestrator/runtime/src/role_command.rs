@@ -62,6 +62,13 @@ impl RoleCommand {
             .spawn()
     }
 
+    /// The program and its arguments, as a command line's words.
+    pub fn argv(&self) -> Vec<String> {
+        let mut v = vec![self.program.display().to_string()];
+        v.extend(self.args.iter().cloned());
+        v
+    }
+
     pub fn display(&self) -> String {
         let mut s = self.program.display().to_string();
         for a in &self.args {
@@ -108,4 +115,57 @@ pub fn from_launch(
         out.insert(role, c);
     }
     Ok(out)
+}
+/// A launch file may name the role packages' own binaries (`copilot-env`, ...), which
+/// `cargo run --bin copilot` does not build (the shipped files use `copilot role` instead).
+/// When a command's program is missing from `bin_dir` and this process was started by cargo
+/// (`CARGO` is set), build them once with the same cargo and profile; otherwise say how.
+pub fn ensure_role_binaries(
+    cmds: &BTreeMap<Role, RoleCommand>,
+    bin_dir: &Path,
+) -> Result<(), LaunchError> {
+    let missing = cmds
+        .iter()
+        .find(|(_, c)| c.program.starts_with(bin_dir) && !c.program.exists());
+    let Some((role, c)) = missing else {
+        return Ok(());
+    };
+    let program = c.program.display().to_string();
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        return Err(LaunchError::Spawn {
+            role: *role,
+            program,
+            detail: "not found: build the role binaries with `cargo build --release --bins`".into(),
+        });
+    };
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "--bins"]);
+    for p in [
+        "copilot-env",
+        "copilot-human",
+        "copilot-td3",
+        "copilot-blocker",
+    ] {
+        cmd.args(["-p", p]);
+    }
+    if bin_dir.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
+    }
+    if let Some(target) = bin_dir.parent() {
+        cmd.env("CARGO_TARGET_DIR", target);
+    }
+    eprintln!("building the role binaries (first run): {cmd:?}");
+    let st = cmd.status().map_err(|e| LaunchError::Spawn {
+        role: *role,
+        program: program.clone(),
+        detail: format!("running cargo to build the role binaries: {e}"),
+    })?;
+    if !st.success() || !Path::new(&program).exists() {
+        return Err(LaunchError::Spawn {
+            role: *role,
+            program,
+            detail: "building the role binaries failed; run `cargo build --release --bins`".into(),
+        });
+    }
+    Ok(())
 }

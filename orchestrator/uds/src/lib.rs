@@ -7,8 +7,8 @@
 //! orchestrator; each connection starts with one byte, the peer's role code) and `orch.sock` (the
 //! orchestrator accepts the three agents, same hello). Frames are the raw `#[repr(C)]` bytes.
 
-use copilot_core::decision_tree::{decide, StepInputs, TreeConfig};
-use copilot_core::evaluator::StepRecord;
+use copilot_core::decision_tree::{StepInputs, TreeConfig};
+use copilot_core::kernel::{Answering, Kernel};
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::{EnvConfig, GridEnv, OraclePolicy, StepInfo, WallBlocker};
@@ -16,28 +16,17 @@ use copilot_human::ScriptedHuman;
 use copilot_ipc::now_ns;
 use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_protocol::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame,
-    ObservationFrame, Role, StateFrame, Td3Frame,
+    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, HumanFrame, ObservationFrame, Role,
+    StateFrame, Td3Frame,
 };
 use copilot_protocol::seed;
 use copilot_protocol::step::step_frames;
 use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{StepRow, StepTimes};
+use copilot_runfile::recorder::{RunSummary, StepRow, StepTimes};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;
 use thiserror::Error;
-
-/// What a finished (or interrupted) run of the UDS baseline produced.
-pub struct RunOutcome {
-    pub steps_run: u64,
-    pub metrics: Metrics,
-    pub latency: Latency,
-    pub misses: [u64; 3],
-    pub malformed: [u64; 3],
-    pub late: [u64; 3],
-    pub interrupted: bool,
-}
 
 /// What ended a UDS run or role early.
 #[derive(Debug, Error)]
@@ -245,7 +234,7 @@ pub fn orchestrate(
     tree: &TreeConfig,
     steps: u64,
     spawned: &mut dyn FnMut() -> R<()>,
-) -> R<RunOutcome> {
+) -> R<(RunSummary, Latency)> {
     let run_id = 0;
     // The same real-time placement as the iceoryx2 loop, so the comparison stays fair.
     copilot_runtime::rt_priority::lower_self();
@@ -259,6 +248,11 @@ pub fn orchestrate(
     let mut metrics = Metrics::default();
     let mut latency = Latency::new();
     let mut pending: Option<StepRow> = None;
+    let kernel = Kernel {
+        run_id,
+        scheme,
+        tree: *tree,
+    };
     for s in 0..=steps {
         let sf: StateFrame = recv(&mut env)?;
         let t_state_in = now_ns();
@@ -285,31 +279,16 @@ pub fn orchestrate(
             td3: tf.output(run_id).ok(),
             blocker: bf.output(run_id).ok(),
         };
-        let t0 = now_ns();
-        let decision = decide(scheme, tree, &inputs);
-        let decide_ns = now_ns() - t0;
-        let mut af = ActionFrame {
-            header: FrameHeader::new(Role::Orchestrator, FrameKind::Action, run_id, s),
-            executed: ActionFrame::encode_move(decision.executed),
-            layer: decision.layer as u8,
-            authority: decision.authority as u8,
-            vetoed: u8::from(decision.vetoed),
-            unguarded: u8::from(decision.unguarded),
-            scheme: scheme.code(),
-            missing: 0,
-            pad0: 0,
-            release_at_ns: 0,
+        let at = Answering {
+            state: &sf,
+            received_ns: t_state_in,
         };
-        af.header.answers_ns = sf.header.sent_ns;
-        let action_sent = send(&mut env, af)?;
+        let t0 = now_ns();
+        let decided = kernel.step(s, at, full, inputs, 0, 0);
+        let decide_ns = now_ns() - t0;
+        let action_sent = send(&mut env, decided.action)?;
         pending = Some(StepRow {
-            record: StepRecord {
-                step: s,
-                state: full,
-                inputs,
-                decision,
-                info: StepInfo::default(),
-            },
+            record: decided.record,
             times: StepTimes {
                 state_sent: sf.header.sent_ns,
                 state_in: t_state_in,
@@ -327,13 +306,18 @@ pub fn orchestrate(
             malformed: 0,
         });
     }
-    Ok(RunOutcome {
+    // No supervision here: a missing answer ends the run with an error instead.
+    let summary = RunSummary {
         steps_run: steps,
         metrics,
-        latency,
         misses: [0; 3],
         malformed: [0; 3],
         late: [0; 3],
         interrupted: false,
-    })
+        degraded_steps: 0,
+        lost_steps: 0,
+        duplicated_steps: 0,
+        restarts: [0; 4],
+    };
+    Ok((summary, latency))
 }

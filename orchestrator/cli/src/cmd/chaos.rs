@@ -8,7 +8,8 @@ use copilot_core::decision_tree::TreeConfig;
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
-use copilot_runtime::chaos::{self, percentiles};
+use copilot_runfile::latency::percentiles;
+use copilot_runtime::chaos;
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
 use std::path::PathBuf;
@@ -240,7 +241,7 @@ fn launch_commands(
 pub fn print(r: &RunReport) {
     let det = percentiles(&r.detection_us());
     let back = percentiles(&r.back_in_loop_us());
-    let restarts: u32 = r.restarts.values().sum();
+    let restarts: u32 = r.recovery.restarts.values().sum();
     let mut rows = vec![
         ("steps", format!("{}/{}", r.steps_done, r.steps_requested)),
         (
@@ -251,17 +252,20 @@ pub fn print(r: &RunReport) {
         ("detection max (us)", fmt_num(det.max)),
         ("back in loop p50 (us)", fmt_num(back.p50)),
         ("back in loop max (us)", fmt_num(back.max)),
-        ("steps degraded", r.degraded_steps.to_string()),
+        ("steps degraded", r.inputs.degraded_steps.to_string()),
         ("restarts", restarts.to_string()),
-        ("lost steps", r.lost_steps.to_string()),
-        ("duplicated steps", r.duplicated_steps.to_string()),
-        ("env steps replayed", r.env_replayed_steps.to_string()),
-        ("halted steps", r.halted_steps.to_string()),
-        ("unguarded steps", r.unguarded_steps.to_string()),
-        ("late frames", r.late_frames.to_string()),
+        ("lost steps", r.recovery.lost_steps.to_string()),
+        ("duplicated steps", r.recovery.duplicated_steps.to_string()),
+        (
+            "env steps replayed",
+            r.recovery.env_replayed_steps.to_string(),
+        ),
+        ("halted steps", r.inputs.halted_steps.to_string()),
+        ("unguarded steps", r.inputs.unguarded_steps.to_string()),
+        ("late frames", r.inputs.late_frames.to_string()),
         ("orchestrator survived", r.orchestrator_survived.to_string()),
     ];
-    let malformed: u64 = r.malformed.values().flat_map(|m| m.values()).sum();
+    let malformed: u64 = r.inputs.malformed.values().flat_map(|m| m.values()).sum();
     rows.push(("malformed frames", malformed.to_string()));
     print!(
         "{}",
@@ -287,13 +291,13 @@ pub fn print(r: &RunReport) {
             f.back_in_loop_us.map_or("-".into(), fmt_num),
         );
     }
-    if !r.degraded_by.is_empty() {
+    if !r.inputs.degraded_by.is_empty() {
         println!("degraded steps by cause:");
-        for (k, v) in &r.degraded_by {
+        for (k, v) in &r.inputs.degraded_by {
             println!("  {k:<20} {v}");
         }
     }
-    for (role, m) in &r.malformed {
+    for (role, m) in &r.inputs.malformed {
         for (why, n) in m {
             println!("  malformed {role}: {why} x{n}");
         }

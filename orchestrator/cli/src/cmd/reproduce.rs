@@ -4,6 +4,7 @@ use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use copilot_runtime::launcher::{self, LaunchFile};
+use copilot_runtime::role_command;
 use copilot_study::ipc::IpcConfig;
 use copilot_study::report::{statistics_json, write_all};
 use copilot_study::subjects::{DatasetSource, RealDataset};
@@ -88,8 +89,8 @@ pub enum AgentsArg {
 fn ensure_role_binaries() -> Result<()> {
     let mut vars = BTreeMap::new();
     vars.insert("bin_dir", launcher::bin_dir().display().to_string());
-    let cmds = LaunchFile::default_file()?.commands(&vars);
-    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    let cmds = role_command::from_launch(&LaunchFile::default_file()?, &vars)?;
+    role_command::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
     Ok(())
 }
 

@@ -12,13 +12,13 @@ use copilot_core::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
 use copilot_ipc::{self as ipc, WaitStrategy};
 use copilot_protocol::services::RunName;
-use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
+use copilot_runfile::latency::Latency;
+use copilot_runfile::recorder::{Recorder, RunHeader, RunMode, RunSummary};
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::launcher::{self, LaunchFile};
 use copilot_runtime::pacing;
 use copilot_runtime::role_command;
 use copilot_runtime::supervised::{self, RunSpec};
-use copilot_uds::RunOutcome;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -126,7 +126,7 @@ pub fn uds_role(a: UdsRoleArgs) -> Result<()> {
     )?)
 }
 
-fn run_uds(a: &RunArgs, run: &RunName) -> Result<RunOutcome> {
+fn run_uds(a: &RunArgs, run: &RunName) -> Result<(RunSummary, Latency)> {
     if a.rate.is_some() {
         bail!("--transport uds runs lockstep only: drop --rate");
     }
@@ -171,18 +171,18 @@ pub fn run(a: RunArgs) -> Result<()> {
         None => RunName::new(&format!("r{}-{}", std::process::id(), unix_ms()))?,
     };
     if a.transport == Transport::Uds {
-        let outcome = run_uds(&a, &run)?;
+        let (summary, latency) = run_uds(&a, &run)?;
         println!(
             "{} over Unix domain sockets (baseline), {} steps, lockstep",
             a.scheme.label(),
-            outcome.steps_run
+            summary.steps_run
         );
-        print!("{}", outcome.latency.table());
+        print!("{}", latency.table());
         if let Some(p) = &a.json {
             let doc = serde_json::json!({
                 "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
-                "steps": outcome.steps_run, "latency": outcome.latency.json(),
-                "metrics": outcome.metrics,
+                "steps": summary.steps_run, "latency": latency.json(),
+                "metrics": summary.metrics,
             });
             write_json(p, &doc)?;
         }
@@ -222,8 +222,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         vars.insert("blocker_weights", art.blocker_weights.display().to_string());
         vars.insert("calibration", art.calibration.display().to_string());
     }
-    let cmds = launch.commands(&vars);
-    launcher::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    // Expanded once: what the run file records is what is started.
+    let commands = role_command::from_launch(&launch, &vars)?;
+    role_command::ensure_role_binaries(&commands, &launcher::bin_dir())?;
     let record = a
         .record
         .clone()
@@ -246,9 +247,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         tree,
         mode,
         wait: a.wait.name().to_string(),
-        commands: cmds
+        commands: commands
             .iter()
-            .map(|(r, argv, _)| (r.name().to_string(), argv.clone()))
+            .map(|(r, c)| (r.name().to_string(), c.argv()))
             .collect(),
         started_unix_ms: unix_ms(),
     };
@@ -280,7 +281,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         input_timeout_ms: lockstep_ms,
         ..faults
     };
-    spec.commands = role_command::from_launch(&launch, &vars)?;
+    let n_processes = commands.len();
+    spec.commands = commands;
     let out = supervised::run_full(spec, Some(rec), false)
         .with_context(|| format!("run {run} failed"))?;
     let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);
@@ -288,17 +290,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
     }
     let path = out.run_file.clone().unwrap_or(record);
-    let outcome = RunOutcome {
-        steps_run: out.summary.steps_run,
-        metrics: out.summary.metrics,
-        latency: out.latency,
-        misses: out.summary.misses,
-        malformed: out.summary.malformed,
-        late: out.summary.late,
-        interrupted: out.interrupted,
-    };
-    let r = &out.report;
-    let m = &outcome.metrics;
+    let (summary, latency, r) = (&out.summary, &out.latency, &out.report);
+    let m = &summary.metrics;
     let rows: Vec<(&str, String)> = m.figures().iter().map(|(k, v)| (*k, fmt_num(*v))).collect();
     let mode_s = match mode {
         RunMode::Lockstep => "lockstep".to_string(),
@@ -316,29 +309,33 @@ pub fn run(a: RunArgs) -> Result<()> {
                 "{} on the {} grid, {} steps, seed {}, {} (run {run}, {} processes)",
                 a.scheme.label(),
                 a.env.name(),
-                outcome.steps_run,
+                summary.steps_run,
                 a.seed,
                 mode_s,
-                cmds.len()
+                n_processes
             ),
             &rows
         )
     );
-    print!("{}", outcome.latency.table());
+    print!("{}", latency.table());
     println!(
         "  malformed frames: human {}, td3 {}, blocker {}; late frames dropped: {}",
-        outcome.malformed[0],
-        outcome.malformed[1],
-        outcome.malformed[2],
-        outcome.late.iter().sum::<u64>()
+        summary.malformed[0],
+        summary.malformed[1],
+        summary.malformed[2],
+        summary.late.iter().sum::<u64>()
     );
-    let restarts: u32 = r.restarts.values().sum();
-    if r.degraded_steps > 0 || restarts > 0 || r.lost_steps > 0 || r.duplicated_steps > 0 {
+    let restarts: u32 = r.recovery.restarts.values().sum();
+    if r.inputs.degraded_steps > 0
+        || restarts > 0
+        || r.recovery.lost_steps > 0
+        || r.recovery.duplicated_steps > 0
+    {
         println!(
             "  faults: {} steps degraded, {restarts} restarts, {} lost steps, {} duplicated steps (events: copilot report {})",
-            r.degraded_steps,
-            r.lost_steps,
-            r.duplicated_steps,
+            r.inputs.degraded_steps,
+            r.recovery.lost_steps,
+            r.recovery.duplicated_steps,
             path.display()
         );
     }
@@ -351,18 +348,18 @@ pub fn run(a: RunArgs) -> Result<()> {
             .collect();
         let doc = serde_json::json!({
             "run": run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
-            "steps": outcome.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
-            "metrics": figures, "latency": outcome.latency.json(),
-            "malformed": outcome.malformed, "late": outcome.late,
-            "degraded_steps": r.degraded_steps, "restarts": r.restarts,
-            "lost_steps": r.lost_steps, "duplicated_steps": r.duplicated_steps,
+            "steps": summary.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
+            "metrics": figures, "latency": latency.json(),
+            "malformed": summary.malformed, "late": summary.late,
+            "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
+            "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
             "events": r.events.len(),
-            "interrupted": outcome.interrupted, "run_file": path.display().to_string(),
+            "interrupted": out.interrupted, "run_file": path.display().to_string(),
         });
         write_json(p, &doc)?;
     }
-    if outcome.interrupted {
-        bail!("interrupted after {} steps", outcome.steps_run);
+    if out.interrupted {
+        bail!("interrupted after {} steps", summary.steps_run);
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ impl Core {
         *self
             .ledger
             .report
+            .inputs
             .malformed
             .entry(role.name().into())
             .or_default()
@@ -49,7 +50,7 @@ impl Core {
         match check_timing(f.header(), &expect) {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
-                self.ledger.report.late_frames += 1;
+                self.ledger.report.inputs.late_frames += 1;
                 // History after a (re)start repeats the last answer: only a frame of the step
                 // just decided is an answer that came too late.
                 if f.header().step + 1 == self.step {
@@ -166,9 +167,9 @@ impl Core {
                         let code = self.resume.executed.get(k)?.ok_or_else(|| {
                             RunError::Stalled(format!("the move log has no step {k}"))
                         })?;
-                        self.send_action(p, k, code, None, 0, (&f, rx))?;
+                        self.send_replayed(p, k, code, (&f, rx))?;
                         self.resume.replay_sent = Some(k + 1);
-                        self.ledger.report.env_replayed_steps += 1;
+                        self.ledger.report.recovery.env_replayed_steps += 1;
                     }
                     continue;
                 }
@@ -182,7 +183,7 @@ impl Core {
                         .filter(|old| old.header.step == k)
                         .is_none_or(|old| same_state(&old, &f));
                     if !same {
-                        self.ledger.report.env_resume_mismatches += 1;
+                        self.ledger.report.recovery.env_resume_mismatches += 1;
                         tracing::warn!(old = ?self.resume.last_state, new = ?f, "resumed state differs");
                     }
                     self.event(
@@ -224,7 +225,7 @@ impl Core {
                 continue;
             }
             if k > self.step {
-                self.ledger.report.lost_steps += k - self.step;
+                self.ledger.report.recovery.lost_steps += k - self.step;
                 self.event(
                     Some(Role::Env),
                     EventKind::StepsLost,

@@ -19,8 +19,9 @@ use crate::fault_config::FaultConfig;
 use crate::liveness::{self, Death, Liveness, PidFd, ProcState};
 use crate::move_log::{MoveLog, MoveLogError};
 use crate::supervisor::{Supervisor, Verdict};
-use copilot_core::decision_tree::{decide, Decision, StepInputs, TreeConfig};
+use copilot_core::decision_tree::{StepInputs, TreeConfig};
 use copilot_core::evaluator::StepRecord;
+use copilot_core::kernel::{Answering, Kernel};
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::StepInfo;
@@ -320,11 +321,11 @@ impl Core {
                 "did not exit within 2 s of SIGTERM".into(),
             );
         }
-        self.ledger.report.duplicated_steps = self.ledger.decided_twice;
-        self.ledger.report.action_resends = self.pacing.resends;
+        self.ledger.report.recovery.duplicated_steps = self.ledger.decided_twice;
+        self.ledger.report.recovery.action_resends = self.pacing.resends;
         let done = self.ledger.report.steps_done;
         if done < self.spec.steps && !self.ledger.interrupted {
-            self.ledger.report.lost_steps += self.spec.steps - done;
+            self.ledger.report.recovery.lost_steps += self.spec.steps - done;
         }
         self.ledger.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
     }
@@ -441,7 +442,7 @@ impl Core {
     fn summary(&self) -> RunSummary {
         let r = &self.ledger.report;
         let restarts = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
-            .map(|role| r.restarts.get(role.name()).copied().unwrap_or(0));
+            .map(|role| r.recovery.restarts.get(role.name()).copied().unwrap_or(0));
         RunSummary {
             steps_run: r.metrics.steps,
             metrics: r.metrics,
@@ -449,9 +450,9 @@ impl Core {
             malformed: self.ledger.malformed,
             late: self.ledger.late,
             interrupted: self.ledger.interrupted,
-            degraded_steps: r.degraded_steps,
-            lost_steps: r.lost_steps,
-            duplicated_steps: r.duplicated_steps,
+            degraded_steps: r.inputs.degraded_steps,
+            lost_steps: r.recovery.lost_steps,
+            duplicated_steps: r.recovery.duplicated_steps,
             restarts,
         }
     }

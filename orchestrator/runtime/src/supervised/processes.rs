@@ -84,6 +84,7 @@ impl Core {
                 rs.gave_up = true;
                 self.ledger
                     .report
+                    .recovery
                     .gave_up
                     .push(format!("{}: {reason}", d.role));
                 self.event(Some(d.role), EventKind::GaveUp, reason);
@@ -121,6 +122,7 @@ impl Core {
             *self
                 .ledger
                 .report
+                .recovery
                 .restarts
                 .entry(role.name().into())
                 .or_insert(0) += 1;
@@ -154,7 +156,7 @@ impl Core {
             r.gave_up = false;
             r.supervisor.on_exit(now_ns(), false);
         }
-        self.ledger.report.swaps += 1;
+        self.ledger.report.recovery.swaps += 1;
         self.spawn(role)?;
         if role == Role::Env {
             self.resume.replay_sent = Some(0);

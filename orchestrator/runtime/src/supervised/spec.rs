@@ -141,6 +141,8 @@ pub struct FaultRecord {
     pub how_detected: String,
 }
 
+/// What a supervised run did, for `copilot chaos`, `copilot swap` and the tests. Its JSON is
+/// flat (the groups are flattened), as it was before they were grouped.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct RunReport {
     pub run: String,
@@ -148,6 +150,20 @@ pub struct RunReport {
     pub steps_requested: u64,
     pub steps_done: u64,
     pub faults: Vec<FaultRecord>,
+    #[serde(flatten)]
+    pub inputs: InputCounts,
+    #[serde(flatten)]
+    pub recovery: Recovery,
+    pub orchestrator_survived: bool,
+    pub metrics: Metrics,
+    pub events: Vec<Event>,
+    pub elapsed_s: f64,
+}
+
+/// What happened to the agents' answers: missing, rejected or late, and what the decision tree
+/// did without them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct InputCounts {
     /// Steps with at least one agent missing.
     pub degraded_steps: u64,
     /// `role:why` -> steps (why: dead, stopped, deadline, malformed, down).
@@ -156,7 +172,18 @@ pub struct RunReport {
     pub malformed: BTreeMap<String, BTreeMap<String, u64>>,
     /// Answers to an earlier step (after a stop, or superseded): ignored.
     pub late_frames: u64,
+    /// Steps whose decision executed no move.
+    pub halted_steps: u64,
+    /// Steps whose move was executed without the blocker's verdict (the decision's `unguarded`).
+    pub unguarded_steps: u64,
+}
+
+/// How the run recovered from its faults, and what that cost.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Recovery {
+    /// role -> restarts.
     pub restarts: BTreeMap<String, u32>,
+    /// `role: reason` of every role the supervisor gave up on.
     pub gave_up: Vec<String>,
     pub lost_steps: u64,
     pub duplicated_steps: u64,
@@ -165,15 +192,10 @@ pub struct RunReport {
     pub env_replayed_steps: u64,
     /// Restarted environments whose state after the replay differed from the last published.
     pub env_resume_mismatches: u64,
-    pub halted_steps: u64,
-    pub unguarded_steps: u64,
+    /// Agents swapped through the control channel.
     pub swaps: u64,
     /// Actions sent again because the environment had not answered within 20 ms.
     pub action_resends: u64,
-    pub orchestrator_survived: bool,
-    pub metrics: Metrics,
-    pub events: Vec<Event>,
-    pub elapsed_s: f64,
 }
 
 impl RunReport {

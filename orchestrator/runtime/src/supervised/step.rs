@@ -41,44 +41,48 @@ impl Missing {
 }
 
 impl Core {
-    pub(super) fn send_action(
+    /// The kernel that decides this run's steps.
+    pub(super) fn kernel(&self) -> Kernel {
+        Kernel {
+            run_id: self.run_id,
+            scheme: self.spec.scheme,
+            tree: self.spec.tree,
+        }
+    }
+
+    /// The paced release time of step `step`'s action (0: lockstep). Step 0's decision anchors
+    /// the schedule.
+    fn release_at(&mut self, step: u64) -> u64 {
+        let Some(period) = self.period_ns() else {
+            return 0;
+        };
+        if step == 0 {
+            self.pacing.anchor_ns = now_ns();
+        }
+        self.pacing
+            .anchor_ns
+            .saturating_add(period.saturating_mul(step + 1))
+    }
+
+    /// Publish a decided action (kept for resends) and return its send time.
+    fn publish_decided(&mut self, p: &Ports<'_>, f: ActionFrame) -> Result<u64, RunError> {
+        self.pacing.last_action = Some(f);
+        Ok(p.action.send(f)?)
+    }
+
+    /// Publish an action replayed into a restarted environment (`executed`: its move code).
+    pub(super) fn send_replayed(
         &mut self,
         p: &Ports<'_>,
         step: u64,
         executed: u8,
-        d: Option<&Decision>,
-        missing: u8,
-        (state, rx_ns): (&StateFrame, u64),
+        state: (&StateFrame, u64),
     ) -> Result<u64, RunError> {
-        let mut h = FrameHeader::new(Role::Orchestrator, FrameKind::Action, self.run_id, step);
-        h.answers_ns = state.header.sent_ns;
-        h.received_ns = rx_ns;
-        let release_at_ns = match (self.period_ns(), d) {
-            (Some(period), Some(_)) => {
-                if step == 0 {
-                    self.pacing.anchor_ns = now_ns();
-                }
-                self.pacing
-                    .anchor_ns
-                    .saturating_add(period.saturating_mul(step + 1))
-            }
-            _ => 0,
+        let at = Answering {
+            state: state.0,
+            received_ns: state.1,
         };
-        let f = ActionFrame {
-            header: h,
-            executed,
-            layer: d.map_or(0, |d| d.layer as u8),
-            authority: d.map_or(0, |d| d.authority as u8),
-            vetoed: d.map_or(0, |d| u8::from(d.vetoed)),
-            unguarded: d.map_or(0, |d| u8::from(d.unguarded)),
-            scheme: self.spec.scheme.code(),
-            missing,
-            pad0: 0,
-            release_at_ns,
-        };
-        if d.is_some() {
-            self.pacing.last_action = Some(f);
-        }
+        let f = self.kernel().action(step, executed, None, 0, at, 0);
         Ok(p.action.send(f)?)
     }
 
@@ -162,14 +166,29 @@ impl Core {
                 Answer::Blocker(b) => inputs.blocker = Some(*b),
             }
         }
+        let step = self.step;
+        let release_at_ns = self.release_at(step);
+        let at = Answering {
+            state: &c.state,
+            received_ns: c.state_rx_ns,
+        };
         let t_decide = now_ns();
-        let d = decide(self.spec.scheme, &self.spec.tree, &inputs);
+        let decided = self
+            .kernel()
+            .step(step, at, c.full, inputs, missing, release_at_ns);
         let decide_ns = now_ns().saturating_sub(t_decide);
+        let d = decided.record.decision;
         let desc = why_all.join(",");
         if missing != 0 {
-            self.ledger.report.degraded_steps += 1;
+            self.ledger.report.inputs.degraded_steps += 1;
             for w in &why_all {
-                *self.ledger.report.degraded_by.entry(w.clone()).or_insert(0) += 1;
+                *self
+                    .ledger
+                    .report
+                    .inputs
+                    .degraded_by
+                    .entry(w.clone())
+                    .or_insert(0) += 1;
             }
         }
         // One event per change of what is missing (not per degraded step): the run file
@@ -198,14 +217,13 @@ impl Core {
             self.ledger.missing_desc = desc;
         }
         if d.executed.is_none() {
-            self.ledger.report.halted_steps += 1;
+            self.ledger.report.inputs.halted_steps += 1;
         }
         if d.unguarded {
-            self.ledger.report.unguarded_steps += 1;
+            self.ledger.report.inputs.unguarded_steps += 1;
         }
-        let code = ActionFrame::encode_move(d.executed);
-        let step = self.step;
-        let sent = self.send_action(p, step, code, Some(&d), missing, (&c.state, c.state_rx_ns))?;
+        let code = decided.action.executed;
+        let sent = self.publish_decided(p, decided.action)?;
         self.pacing.prev_action_ns = sent;
         self.pacing.last_send_ns = sent;
         self.resume.executed.push(code);
@@ -235,13 +253,7 @@ impl Core {
         }
         let malformed = malformed_why;
         self.sinks.pending = Some(StepRow {
-            record: StepRecord {
-                step,
-                state: c.full,
-                inputs,
-                decision: d,
-                info: StepInfo::default(),
-            },
+            record: decided.record,
             times,
             missed: missing & !malformed,
             malformed,
