@@ -60,7 +60,8 @@ fn io(what: &'static str) -> impl FnOnce(std::io::Error) -> UdsError {
 
 type R<T> = Result<T, UdsError>;
 
-fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
+/// Send one frame on a baseline socket (its `sent_ns` stamped now); returns the send time.
+pub fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
     let t = now_ns();
     f.header_mut().sent_ns = t;
     // SAFETY: frames are #[repr(C)] plain old data without implicit padding (asserted against
@@ -72,7 +73,8 @@ fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
     Ok(t)
 }
 
-fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
+/// Receive one frame from a baseline socket (blocking; no checks: the caller checks it).
+pub fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
     let mut buf = vec![0u8; std::mem::size_of::<F>()];
     s.read_exact(&mut buf).map_err(io("receive"))?;
     // SAFETY: every bit pattern is a valid frame (integers, floats, byte arrays); the buffer
@@ -80,7 +82,9 @@ fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
     Ok(unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<F>()) })
 }
 
-fn connect(path: &Path, role: Role) -> R<UnixStream> {
+/// Connect to a baseline socket (`env.sock` or `orch.sock` in the run's folder) as `role`,
+/// retrying for 5 s while the listener is not up yet.
+pub fn connect(path: &Path, role: Role) -> R<UnixStream> {
     let mut tries = 0;
     loop {
         match UnixStream::connect(path) {
