@@ -3,6 +3,7 @@
 //! cached under the cache directory, keyed by everything that determines it, so the README's
 //! main command works on a fresh machine and is fast from the second run on.
 
+use crate::cache;
 use copilot_blocker::{BlockerConfig, BlockerSummary, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
@@ -28,10 +29,6 @@ pub struct DefaultArtifacts {
     pub td3_weights: PathBuf,
     pub blocker_weights: PathBuf,
     pub calibration: PathBuf,
-}
-
-fn tag(parts: &str) -> String {
-    format!("{:016x}", seed::derive(0xdef_a017, parts))
 }
 
 fn err(what: &str) -> impl Fn(String) -> DefaultsError + '_ {
@@ -91,39 +88,41 @@ pub fn prepare(
     let cv_seed = seed::derive_index(ARTIFACT_SEED, "cv:kaya", u64::from(subject));
     let calibration = cache.join(format!(
         "calibration/default-kaya-s{subject:02}-{}.calb",
-        tag(&format!(
+        cache::key(&format!(
             "kaya|{subject}|{gen_seed}|{cv_seed}|{dcfg:?}|{version}"
         ))
     ));
-    if Calibration::load(&calibration).is_ok() {
-        say(format!(
-            "EEG subject {subject}: cached {}",
-            calibration.display()
-        ));
-    } else {
-        let info = Preset::Kaya.info();
-        if subject == 0 || subject as usize > info.n_subjects {
-            return Err(err("calibration")(format!(
-                "subject {subject} does not exist in the synthetic Kaya-like set: choose 1..={}",
-                info.n_subjects
-            )));
-        }
-        let trials = synthetic::generate(Preset::Kaya, subject, gen_seed);
-        let prov = Provenance {
-            dataset: "synthetic-kaya".into(),
-            subject,
-            files: Vec::new(),
-            class_names: info.class_names.iter().map(|c| c.to_string()).collect(),
-        };
-        let cal = calibrate(&trials, &dcfg, cv_seed, prov, Threads::available())
-            .map_err(|e| err("calibration")(e.to_string()))?;
-        cal.save(&calibration)
-            .map_err(|e| err("calibration")(e.to_string()))?;
-        say(format!(
+    let (_, made) = cache::load_or_make(
+        &calibration,
+        Calibration::load,
+        || {
+            let info = Preset::Kaya.info();
+            if subject == 0 || subject as usize > info.n_subjects {
+                return Err(err("calibration")(format!(
+                    "subject {subject} does not exist in the synthetic Kaya-like set: choose 1..={}",
+                    info.n_subjects
+                )));
+            }
+            let trials = synthetic::generate(Preset::Kaya, subject, gen_seed);
+            let prov = Provenance {
+                dataset: "synthetic-kaya".into(),
+                subject,
+                files: Vec::new(),
+                class_names: info.class_names.iter().map(|c| c.to_string()).collect(),
+            };
+            let cal = calibrate(&trials, &dcfg, cv_seed, prov, Threads::available())
+                .map_err(|e| err("calibration")(e.to_string()))?;
+            Ok((cal, ()))
+        },
+        |cal, p| cal.save(p).map_err(|e| err("calibration")(e.to_string())),
+    )?;
+    say(match made {
+        None => format!("EEG subject {subject}: cached {}", calibration.display()),
+        Some(()) => format!(
             "EEG subject {subject}: calibrated (synthetic Kaya-like) -> {}",
             calibration.display()
-        ));
-    }
+        ),
+    });
     Ok(DefaultArtifacts {
         td3_weights,
         blocker_weights,
@@ -154,8 +153,7 @@ pub type CachedTd3 = Cached<Td3Weights, TrainSummary>;
 /// A blocker artifact found in or added to the cache.
 pub type CachedBlocker = Cached<BlockerWeights, BlockerSummary>;
 
-/// Load `path`, or (when it is missing or unreadable) `train` and save to `path`. A file that
-/// exists but does not load is reported and replaced, never trusted.
+/// Load `path`, or `train` and save there (see [`cache::load_or_make`]).
 fn cache_or_train<W, S, LE: std::fmt::Display, TE: std::fmt::Display, SE: std::fmt::Display>(
     path: PathBuf,
     what: &str,
@@ -163,23 +161,16 @@ fn cache_or_train<W, S, LE: std::fmt::Display, TE: std::fmt::Display, SE: std::f
     train: impl FnOnce() -> Result<(W, S), TE>,
     save: impl FnOnce(&W, &Path) -> Result<(), SE>,
 ) -> Result<Cached<W, S>, DefaultsError> {
-    match load(&path) {
-        Ok(weights) => {
-            return Ok(Cached {
-                weights,
-                path,
-                trained: None,
-            })
-        }
-        Err(e) if path.exists() => tracing::warn!("{}: {e}; training again", path.display()),
-        Err(_) => {}
-    }
-    let (weights, s) = train().map_err(|e| err(what)(e.to_string()))?;
-    save(&weights, &path).map_err(|e| err(what)(e.to_string()))?;
+    let (weights, trained) = cache::load_or_make(
+        &path,
+        load,
+        || train().map_err(|e| err(what)(e.to_string())),
+        |w, p| save(w, p).map_err(|e| err(what)(e.to_string())),
+    )?;
     Ok(Cached {
         weights,
         path,
-        trained: Some(s),
+        trained,
     })
 }
 
@@ -197,7 +188,7 @@ pub fn cached_td3(
     let td3_seed = td3_seed(master, variant);
     let key = format!("td3|{v}|{td3_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
     cache_or_train(
-        cache.join(format!("td3-{v}-{}.td3w", tag(&key))),
+        cache.join(format!("td3-{v}-{}.td3w", cache::key(&key))),
         &format!("TD3 weights ({v})"),
         Td3Weights::load,
         || copilot_td3::train_td3_with(cfg, variant, td3_seed, progress),
@@ -216,7 +207,7 @@ pub fn cached_blocker(
     let b_seed = blocker_seed(master, variant);
     let key = format!("blocker|{v}|{b_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
     cache_or_train(
-        cache.join(format!("blocker-{v}-{}.blkw", tag(&key))),
+        cache.join(format!("blocker-{v}-{}.blkw", cache::key(&key))),
         &format!("blocker weights ({v})"),
         BlockerWeights::load,
         || copilot_blocker::train_blocker(cfg, variant, b_seed),

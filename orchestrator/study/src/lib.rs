@@ -8,6 +8,7 @@
 
 pub mod agents;
 pub mod analysis;
+pub mod cache;
 pub mod defaults;
 pub mod ipc;
 pub mod plots;
@@ -384,7 +385,7 @@ mod tests {
         assert!(matches!(run_study(&cfg), Err(StudyError::Config(_))));
         let mut cfg = small(AgentChoice::Real, dir.path());
         cfg.datasets = vec![DatasetSource::Files {
-            kind: subjects::RealDataset::Kaya,
+            kind: copilot_human::io::discover::Dataset::Kaya,
             path: dir.path().join("missing"),
         }];
         let e = run_study(&cfg).unwrap_err().to_string();

@@ -4,13 +4,16 @@
 //! directory, keyed by everything that determines it, so a second run skips the work.
 
 use super::agents::{BlockerSpec, HumanSpec, MachineSide, MachineSpec, VariantFiles};
-use super::subjects::{DatasetSource, RealDataset, Subject};
+use super::subjects::{DatasetSource, Subject};
 use super::{bar, StudyError, Training};
+use crate::cache;
 use crate::defaults;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
 use copilot_blocker::BlockerNet;
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
+use copilot_human::io::bci2a::Session;
+use copilot_human::io::discover::{self, Dataset};
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Threads, Trials};
 use copilot_protocol::geometry::Move;
@@ -27,10 +30,6 @@ pub enum MachineChoice {
     Dqn,
     /// The shortest-path oracle stand-in, with the exact wall blocker.
     Oracle,
-}
-
-fn cache_tag(parts: &str) -> String {
-    format!("{:016x}", seed::derive(0x5eed, parts))
 }
 
 fn move_of(i: u8) -> Move {
@@ -51,23 +50,23 @@ fn cells_of(cal: &Calibration) -> CalibrationCells {
     CalibrationCells::from_trials(&trials)
 }
 
-/// Load a cached calibration, or compute and cache it.
+/// Load a cached calibration, or compute and cache it; `true`: it was cached.
 fn cached_calibration(
     path: &Path,
     make: impl FnOnce() -> Result<Calibration, StudyError>,
 ) -> Result<(Calibration, bool), StudyError> {
-    if path.exists() {
-        match Calibration::load(path) {
-            Ok(c) => return Ok((c, true)),
-            Err(e) => tracing::warn!("{}: {e}; recomputing", path.display()),
-        }
-    }
-    let c = make()?;
-    c.save(path).map_err(|e| StudyError::Write {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    })?;
-    Ok((c, false))
+    let (c, made) = cache::load_or_make(
+        path,
+        Calibration::load,
+        || make().map(|c| (c, ())),
+        |c, p| {
+            c.save(p).map_err(|e| StudyError::Write {
+                path: p.to_path_buf(),
+                detail: e.to_string(),
+            })
+        },
+    )?;
+    Ok((c, made.is_none()))
 }
 
 fn subject_from(
@@ -139,7 +138,7 @@ pub fn eeg_subjects(
                         }
                         let subj = (i + 1) as u32;
                         let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
-                        let tag = cache_tag(&format!(
+                        let tag = cache::key(&format!(
                             "{name}|{subj}|{gen_seed}|{cv_seed}|{dcfg:?}|{}",
                             env!("CARGO_PKG_VERSION")
                         ));
@@ -187,17 +186,18 @@ pub fn eeg_subjects(
                 .collect()
         }
         DatasetSource::Files { kind, path } => {
-            let mut files = recording_files(*kind, path)?;
+            let mut files = discover::subjects(*kind, path, Session::Training)
+                .map_err(|e| StudyError::Unavailable(format!("--path: {e}")))?;
             if let Some(l) = limit {
                 files.truncate(l);
             }
             let pb = bar(progress, files.len() as u64, &format!("calib {name}"));
             let mut out = Vec::new();
-            for (i, f) in files.iter().enumerate() {
-                let subj = (i + 1) as u32;
+            for (i, rec) in files.iter().enumerate() {
+                let (subj, f) = (rec.subject, &rec.path);
                 let trials: Trials = read_recording(*kind, f)?;
                 let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
-                let tag = cache_tag(&format!(
+                let tag = cache::key(&format!(
                     "{name}|{}|{cv_seed}|{dcfg:?}|{}",
                     f.display(),
                     env!("CARGO_PKG_VERSION")
@@ -233,64 +233,14 @@ pub fn eeg_subjects(
     }
 }
 
-/// The recordings of a real dataset under `path`: one entry per subject.
-fn recording_files(kind: RealDataset, path: &Path) -> Result<Vec<PathBuf>, StudyError> {
-    if !path.exists() {
-        return Err(StudyError::Unavailable(format!(
-            "--path {}: no such file or directory",
-            path.display()
-        )));
-    }
-    if kind == RealDataset::Eegmmidb {
-        // EEGMMIDB: the directory of one subject's EDF runs is one subject; a directory of such
-        // directories (PhysioNet's S001..S109 layout) is one subject per folder.
-        use copilot_human::io::eegmmidb;
-        if path.is_file() || eegmmidb::run_file(path, 4).is_ok() {
-            return Ok(vec![path.to_path_buf()]);
-        }
-        let mut v: Vec<PathBuf> = std::fs::read_dir(path)
-            .map_err(|e| StudyError::Unavailable(format!("{}: {e}", path.display())))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|d| d.is_dir() && eegmmidb::run_file(d, 4).is_ok())
-            .collect();
-        v.sort();
-        if v.is_empty() {
-            return Err(StudyError::Unavailable(format!(
-                "--path {}: no EEGMMIDB subject here: give a subject folder with its SxxxR04.edf .. R14.edf runs (e.g. tests/data/eegmmidb/S001) or a folder of such subject folders",
-                path.display()
-            )));
-        }
-        return Ok(v);
-    }
-    if path.is_file() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    let ext = match kind {
-        RealDataset::Kaya => "mat",
-        _ => "gdf",
-    };
-    let mut v: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(|e| StudyError::Unavailable(format!("{}: {e}", path.display())))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().is_some_and(|x| x.eq_ignore_ascii_case(ext))
-                && (kind != RealDataset::Bci2a
-                    || p.file_stem()
-                        .is_some_and(|s| s.to_string_lossy().ends_with('T')))
-        })
-        .collect();
-    v.sort();
-    Ok(v)
-}
-
-fn read_recording(kind: RealDataset, f: &Path) -> Result<Trials, StudyError> {
+fn read_recording(kind: Dataset, f: &Path) -> Result<Trials, StudyError> {
     use copilot_human::io;
     let r = match kind {
-        RealDataset::Kaya => io::kaya::read_file(f),
-        RealDataset::Bci2a => {
+        Dataset::Kaya => io::kaya::read_file(f),
+        Dataset::Bci2a => {
             io::bci2a::read_subject(f, io::bci2a::Session::Training, io::bci2a::DEFAULT_WINDOW)
         }
-        RealDataset::Eegmmidb => io::eegmmidb::read_subject(f),
+        Dataset::Eegmmidb => io::eegmmidb::read_subject(f),
     };
     r.map_err(|e| StudyError::Unavailable(format!("{}: {e}", f.display())))
 }
@@ -435,27 +385,30 @@ fn train_variant(
         }
         MachineChoice::Dqn => {
             let cfg = &training.dqn;
-            let tag = cache_tag(&format!("dqn|{}|{mseed}|{cfg:?}|{version}", v.name()));
+            let tag = cache::key(&format!("dqn|{}|{mseed}|{cfg:?}|{version}", v.name()));
             let path = cache.join(format!("dqn-{}-{tag}.dqnw", v.name()));
-            let w = match DqnWeights::load(&path) {
-                Ok(w) => w,
-                Err(_) => {
+            let (w, _) = cache::load_or_make(
+                &path,
+                DqnWeights::load,
+                || {
                     let pb =
                         multi.add(bar(progress, cfg.total_steps, &format!("DQN {}", v.name())));
-                    let (w, _s) = copilot_td3::train_dqn_with(cfg, v, mseed, &mut |p| {
+                    let trained = copilot_td3::train_dqn_with(cfg, v, mseed, &mut |p| {
                         pb.set_position(p.env_steps)
                     })
                     .map_err(|e| {
                         train_err(format!("training DQN ({})", v.name()))(e.to_string())
                     })?;
                     pb.finish();
-                    w.save(&path).map_err(|e| StudyError::Write {
-                        path: path.clone(),
+                    Ok(trained)
+                },
+                |w, p| {
+                    w.save(p).map_err(|e| StudyError::Write {
+                        path: p.to_path_buf(),
                         detail: e.to_string(),
-                    })?;
-                    w
-                }
-            };
+                    })
+                },
+            )?;
             notes.push(format!(
                 "DQN control ({}) in the TD3 role: NOT TD3",
                 v.name()

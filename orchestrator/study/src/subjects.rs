@@ -3,6 +3,7 @@
 use super::agents::HumanSpec;
 use super::StudyError;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
+use copilot_human::io::discover::Dataset;
 use copilot_protocol::agent::HumanAgent;
 use copilot_protocol::geometry::{FullState, Observation, Pos};
 use copilot_protocol::seed;
@@ -18,25 +19,7 @@ pub enum DatasetSource {
     /// The BCI-IV-2a-like synthetic preset (9 subjects, low accuracy).
     SyntheticBci2a,
     /// Real recordings.
-    Files { kind: RealDataset, path: PathBuf },
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RealDataset {
-    Kaya,
-    Bci2a,
-    Eegmmidb,
-}
-
-impl RealDataset {
-    pub fn name(self) -> &'static str {
-        match self {
-            RealDataset::Kaya => "kaya",
-            RealDataset::Bci2a => "bci2a",
-            RealDataset::Eegmmidb => "eegmmidb",
-        }
-    }
+    Files { kind: Dataset, path: PathBuf },
 }
 
 impl DatasetSource {
@@ -55,7 +38,7 @@ impl DatasetSource {
             self,
             DatasetSource::SyntheticBci2a
                 | DatasetSource::Files {
-                    kind: RealDataset::Bci2a,
+                    kind: Dataset::Bci2a,
                     ..
                 }
         )

@@ -16,6 +16,7 @@
 //! panics: any malformed input becomes an [`IoError`] naming the file and the problem.
 
 pub mod bci2a;
+pub mod discover;
 pub mod edf;
 pub mod edf_writer;
 pub mod eegmmidb;

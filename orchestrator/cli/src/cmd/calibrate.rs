@@ -2,30 +2,19 @@
 //! artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
 //! an artifact.
 
+use super::dataset_arg::DatasetArg;
 use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use copilot_human::calibration::{calibrate, Calibration, Provenance};
 use copilot_human::cv::DecoderConfig;
-use copilot_human::io::{bci2a, eegmmidb, kaya};
+use copilot_human::io::{bci2a, discover, eegmmidb, kaya};
 use copilot_human::lda::Solver;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{Threads, Trials};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Dataset {
-    /// The embedded synthetic motor-imagery generator (no files needed).
-    Synthetic,
-    /// Kaya et al. 2018 HaLT `.mat` files.
-    Kaya,
-    /// BCI Competition IV 2a `.gdf` files.
-    Bci2a,
-    /// PhysioNet EEGMMIDB EDF+ runs.
-    Eegmmidb,
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PresetArg {
@@ -51,7 +40,7 @@ pub enum SessionArg {
 pub struct CalibrateArgs {
     /// Dataset to calibrate from.
     #[arg(long, value_enum, required_unless_present = "inspect")]
-    pub dataset: Option<Dataset>,
+    pub dataset: Option<DatasetArg>,
     /// Synthetic preset (only with --dataset synthetic).
     #[arg(long, value_enum, default_value_t = PresetArg::Kaya)]
     pub preset: PresetArg,
@@ -96,33 +85,6 @@ struct Job {
     files: Vec<PathBuf>,
 }
 
-fn sorted_entries(dir: &Path, keep: impl Fn(&Path) -> bool) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot list {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| keep(p))
-        .collect();
-    v.sort();
-    Ok(v)
-}
-
-fn has_ext(p: &Path, ext: &str) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case(ext))
-}
-
-/// Subject number from a name like `S001` or `A03T.gdf`.
-fn number_in(p: &Path) -> Option<u32> {
-    let name = p.file_stem()?.to_str()?;
-    let digits: String = name
-        .chars()
-        .skip_while(|c| !c.is_ascii_digit())
-        .take_while(|c| c.is_ascii_digit())
-        .collect();
-    digits.parse().ok()
-}
-
 fn need_path(a: &CalibrateArgs, what: &str) -> Result<PathBuf> {
     match &a.path {
         Some(p) if p.exists() => Ok(p.clone()),
@@ -131,9 +93,9 @@ fn need_path(a: &CalibrateArgs, what: &str) -> Result<PathBuf> {
     }
 }
 
-fn jobs(a: &CalibrateArgs, dataset: Dataset) -> Result<Vec<Job>> {
-    let all: Vec<Job> = match dataset {
-        Dataset::Synthetic => {
+fn jobs(a: &CalibrateArgs, dataset: DatasetArg) -> Result<Vec<Job>> {
+    let all: Vec<Job> = match dataset.real() {
+        None => {
             let n = preset(a).info().n_subjects as u32;
             (1..=n)
                 .map(|subject| Job {
@@ -142,81 +104,17 @@ fn jobs(a: &CalibrateArgs, dataset: Dataset) -> Result<Vec<Job>> {
                 })
                 .collect()
         }
-        Dataset::Kaya => {
-            let p = need_path(a, "kaya")?;
-            let files = if p.is_dir() {
-                sorted_entries(&p, |f| has_ext(f, "mat"))?
-            } else {
-                vec![p.clone()]
+        Some(real) => {
+            let p = need_path(a, real.name())?;
+            let session = match a.session {
+                SessionArg::Training => bci2a::Session::Training,
+                SessionArg::Evaluation => bci2a::Session::Evaluation,
             };
-            if files.is_empty() {
-                bail!("{}: no .mat files", p.display());
-            }
-            files
+            discover::subjects(real, &p, session)?
                 .into_iter()
-                .enumerate()
-                .map(|(i, f)| Job {
-                    subject: i as u32 + 1,
-                    files: vec![f],
-                })
-                .collect()
-        }
-        Dataset::Bci2a => {
-            let p = need_path(a, "bci2a")?;
-            let letter = match a.session {
-                SessionArg::Training => "T",
-                SessionArg::Evaluation => "E",
-            };
-            if p.is_dir() {
-                let files = sorted_entries(&p, |f| {
-                    has_ext(f, "gdf")
-                        && f.file_stem()
-                            .and_then(|s| s.to_str())
-                            .is_some_and(|s| s.ends_with(letter))
-                })?;
-                if files.is_empty() {
-                    bail!("{}: no A0n{letter}.gdf files", p.display());
-                }
-                files
-                    .into_iter()
-                    .enumerate()
-                    .map(|(i, f)| Job {
-                        subject: number_in(&f).unwrap_or(i as u32 + 1),
-                        files: vec![f],
-                    })
-                    .collect()
-            } else {
-                vec![Job {
-                    subject: number_in(&p).unwrap_or(1),
-                    files: vec![p],
-                }]
-            }
-        }
-        Dataset::Eegmmidb => {
-            let p = need_path(a, "eegmmidb")?;
-            if !p.is_dir() {
-                bail!(
-                    "--path {}: give a subject folder (e.g. S001) or a folder of them",
-                    p.display()
-                );
-            }
-            let is_subject = eegmmidb::run_file(&p, 4).is_ok();
-            let dirs = if is_subject {
-                vec![p]
-            } else {
-                sorted_entries(&p, |d| d.is_dir() && eegmmidb::run_file(d, 4).is_ok())?
-            };
-            if dirs.is_empty() {
-                bail!(
-                    "{}: no EEGMMIDB subject folders (with an ...R04.edf run)",
-                    a.path.as_deref().unwrap_or(Path::new("")).display()
-                );
-            }
-            dirs.into_iter()
-                .enumerate()
-                .map(|(i, d)| Job {
-                    subject: number_in(&d).unwrap_or(i as u32 + 1),
-                    files: vec![d],
+                .map(|s| Job {
+                    subject: s.subject,
+                    files: vec![s.path],
                 })
                 .collect()
         }
@@ -252,38 +150,36 @@ fn preset(a: &CalibrateArgs) -> Preset {
     }
 }
 
-fn dataset_name(a: &CalibrateArgs, d: Dataset) -> String {
-    match d {
-        Dataset::Synthetic => format!("synthetic-{}", preset(a).name()),
-        Dataset::Kaya => "kaya".into(),
-        Dataset::Bci2a => "bci2a".into(),
-        Dataset::Eegmmidb => "eegmmidb".into(),
+fn dataset_name(a: &CalibrateArgs, d: DatasetArg) -> String {
+    match d.real() {
+        None => format!("synthetic-{}", preset(a).name()),
+        Some(real) => real.name().into(),
     }
 }
 
-fn class_names(a: &CalibrateArgs, d: Dataset) -> Vec<String> {
+fn class_names(a: &CalibrateArgs, d: DatasetArg) -> Vec<String> {
     let names: [&str; 4] = match d {
-        Dataset::Synthetic => preset(a).info().class_names,
-        Dataset::Kaya => ["left hand", "right hand", "left leg", "right leg"],
-        Dataset::Bci2a => ["left hand", "right hand", "tongue", "feet"],
-        Dataset::Eegmmidb => ["left fist", "right fist", "both fists", "both feet"],
+        DatasetArg::Synthetic => preset(a).info().class_names,
+        DatasetArg::Kaya => ["left hand", "right hand", "left leg", "right leg"],
+        DatasetArg::Bci2a => ["left hand", "right hand", "tongue", "feet"],
+        DatasetArg::Eegmmidb => ["left fist", "right fist", "both fists", "both feet"],
     };
     names.iter().map(|s| s.to_string()).collect()
 }
 
-fn load(a: &CalibrateArgs, d: Dataset, job: &Job) -> Result<Trials> {
+fn load(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Trials> {
     let file = job.files.first();
     let t = match (d, file) {
-        (Dataset::Synthetic, _) => synthetic::generate(preset(a), job.subject, a.seed),
-        (Dataset::Kaya, Some(f)) => kaya::read_file(f)?,
-        (Dataset::Bci2a, Some(f)) => {
+        (DatasetArg::Synthetic, _) => synthetic::generate(preset(a), job.subject, a.seed),
+        (DatasetArg::Kaya, Some(f)) => kaya::read_file(f)?,
+        (DatasetArg::Bci2a, Some(f)) => {
             let session = match a.session {
                 SessionArg::Training => bci2a::Session::Training,
                 SessionArg::Evaluation => bci2a::Session::Evaluation,
             };
             bci2a::read_subject(f, session, bci2a::DEFAULT_WINDOW)?
         }
-        (Dataset::Eegmmidb, Some(f)) => eegmmidb::read_subject(f)?,
+        (DatasetArg::Eegmmidb, Some(f)) => eegmmidb::read_subject(f)?,
         (_, None) => bail!("subject {}: no file to read", job.subject),
     };
     Ok(t)
@@ -458,7 +354,5 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("needs --path"), "{e}");
-        assert_eq!(number_in(Path::new("/d/A03T.gdf")), Some(3));
-        assert_eq!(number_in(Path::new("/d/S001")), Some(1));
     }
 }

@@ -3,6 +3,7 @@
 pub mod calibrate;
 pub mod chaos;
 pub mod conformance;
+pub mod dataset_arg;
 pub mod eval;
 pub mod output;
 pub mod replay;

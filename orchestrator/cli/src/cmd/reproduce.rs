@@ -1,5 +1,6 @@
 //! `copilot reproduce`: the whole study in one command (see docs/STUDY.md).
 
+use super::dataset_arg::DatasetArg;
 use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -7,23 +8,11 @@ use copilot_runtime::launcher::{self, LaunchFile};
 use copilot_runtime::role_command;
 use copilot_study::ipc::IpcConfig;
 use copilot_study::report::{statistics_json, write_all};
-use copilot_study::subjects::{DatasetSource, RealDataset};
+use copilot_study::subjects::DatasetSource;
 use copilot_study::{run_study, AgentChoice, RuntimeChoice, StudyConfig, Training};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum DatasetArg {
-    /// Both synthetic presets: Kaya-like (12 subjects) and BCI-IV-2a-like (9 subjects).
-    Synthetic,
-    /// Kaya et al. 2018 HaLT recordings (needs --path).
-    Kaya,
-    /// BCI Competition IV 2a recordings (needs --path).
-    Bci2a,
-    /// PhysioNet EEGMMIDB recordings (needs --path).
-    Eegmmidb,
-}
 
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
@@ -105,18 +94,16 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
              choose --dataset kaya|bci2a|eegmmidb to read recordings",
             p.display()
         ),
-        (kind, Some(p)) => vec![DatasetSource::Files {
-            kind: match kind {
-                DatasetArg::Kaya => RealDataset::Kaya,
-                DatasetArg::Bci2a => RealDataset::Bci2a,
-                _ => RealDataset::Eegmmidb,
-            },
-            path: p.clone(),
-        }],
-        (kind, None) => bail!(
-            "--dataset {:?} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path tests/data/eegmmidb/S001)",
-            kind
-        ),
+        (kind, path) => match (kind.real(), path) {
+            (Some(kind), Some(p)) => vec![DatasetSource::Files {
+                kind,
+                path: p.clone(),
+            }],
+            (kind, _) => bail!(
+                "--dataset {} needs --path DIR with the recordings (e.g. --dataset eegmmidb --path tests/data/eegmmidb/S001)",
+                kind.map_or("synthetic", |k| k.name())
+            ),
+        },
     };
     let cfg = StudyConfig {
         datasets,
