@@ -3,13 +3,13 @@
 //! whose predicted risk reaches a threshold. The grid is finite, so the blocker is verified
 //! exhaustively: every player cell x every move x a sample of target cells.
 
-pub mod config;
-pub mod net;
+pub(crate) mod config;
+pub(crate) mod net;
 pub mod process;
-pub mod summary;
-pub mod train;
+pub(crate) mod summary;
+pub(crate) mod train;
 pub mod verify;
-pub mod weights;
+pub(crate) mod weights;
 
 pub use config::BlockerConfig;
 pub use net::BlockerNet;

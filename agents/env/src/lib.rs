@@ -4,8 +4,8 @@
 //! ways to look at it, and they hand out the two views of the information boundary.
 
 pub mod config;
-pub mod grid;
-pub mod policies;
+pub(crate) mod grid;
+pub(crate) mod policies;
 #[cfg(feature = "process")]
 pub mod process;
 

@@ -2,18 +2,18 @@
 
 pub mod calibration;
 pub mod cv;
-pub mod error;
+pub(crate) mod error;
 pub mod features;
-pub mod gram;
+pub(crate) mod gram;
 pub mod io;
 pub mod lda;
-pub mod parallel;
+pub(crate) mod parallel;
 pub mod peer;
 pub mod process;
-pub mod replay;
-pub mod scripted;
+pub(crate) mod replay;
+pub(crate) mod scripted;
 pub mod synthetic;
-pub mod trials;
+pub(crate) mod trials;
 
 pub use calibration::{calibrate, Calibration};
 pub use cv::DecoderConfig;

@@ -3,14 +3,14 @@
 //! shared MLP/Adam code. See docs/TD3.md for what it takes to make TD3 reach targets here.
 
 pub mod config;
-pub mod dqn;
-pub mod eval;
-pub mod policy;
+pub(crate) mod dqn;
+pub(crate) mod eval;
+pub(crate) mod policy;
 pub mod process;
-pub mod replay;
-pub mod td3;
-pub mod training;
-pub mod weights;
+pub(crate) mod replay;
+pub(crate) mod td3;
+pub(crate) mod training;
+pub(crate) mod weights;
 
 #[cfg(test)]
 mod tests;

@@ -63,10 +63,6 @@ impl Replay {
         self.len
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
     pub fn push(&mut self, s: &[f32; 4], a: &[f32], r: f32, s2: &[f32; 4], done: bool) {
         let nd = if done { 0.0 } else { 1.0 };
         if self.len < self.cap {
@@ -106,18 +102,6 @@ impl Replay {
             b.not_done[j] = self.not_done[i];
         }
     }
-
-    /// Every stored transition as `(state, action, reward, terminal)`, oldest slot first.
-    pub fn iter(&self) -> impl Iterator<Item = (&[f32], &[f32], f32, bool)> + '_ {
-        (0..self.len).map(move |i| {
-            (
-                &self.s[i * 4..i * 4 + 4],
-                &self.a[i * self.a_dim..(i + 1) * self.a_dim],
-                self.r[i],
-                self.not_done[i] == 0.0,
-            )
-        })
-    }
 }
 
 /// A standard normal draw (Box-Muller; one of the pair is discarded to keep the stream simple).
@@ -139,7 +123,7 @@ mod tests {
             r.push(&[v; 4], &[v, -v], v, &[v + 1.0; 4], k == 4);
         }
         assert_eq!(r.len(), 3);
-        let rewards: Vec<f32> = r.iter().map(|t| t.2).collect();
+        let rewards: Vec<f32> = r.r.clone();
         assert_eq!(rewards, vec![3.0, 4.0, 2.0]);
         let mut b = Batch::new(2, 50);
         r.sample(&mut copilot_protocol::seed::rng(1), &mut b);

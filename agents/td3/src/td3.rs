@@ -151,14 +151,6 @@ impl Td3Learner {
         })
     }
 
-    pub fn updates(&self) -> u64 {
-        self.updates
-    }
-
-    pub fn action_dim(&self) -> usize {
-        self.a_dim
-    }
-
     /// The deterministic actor output for one state.
     pub fn act(&mut self, s: &[f32; 4], out: &mut [f32]) {
         self.ws_act.input_mut().as_mut_slice().copy_from_slice(s);

@@ -14,7 +14,7 @@ pub mod control;
 pub mod fault_config;
 pub mod launcher;
 pub mod liveness;
-pub mod move_log;
+pub(crate) mod move_log;
 pub mod pacing;
 pub mod role_command;
 pub mod rt_priority;

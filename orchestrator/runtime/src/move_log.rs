@@ -51,10 +51,6 @@ impl MoveLog {
         self.spilled + self.tail.len() as u64
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     pub fn push(&mut self, code: u8) {
         self.tail.push(code);
         if self.tail.len() >= CHUNK && !self.in_memory {

@@ -6,17 +6,17 @@
 //! evaluator) or, with `--ipc`, through the multi-process runtime ([`ipc`]); both give the same
 //! rows.
 
-pub mod agents;
-pub mod analysis;
-pub mod cache;
+pub(crate) mod agents;
+pub(crate) mod analysis;
+pub(crate) mod cache;
 pub mod defaults;
 pub mod ipc;
 pub mod plots;
-pub mod real;
+pub(crate) mod real;
 pub mod report;
-pub mod runner;
-pub mod scores;
-pub mod stats;
+pub(crate) mod runner;
+pub(crate) mod scores;
+pub(crate) mod stats;
 pub mod subjects;
 
 use agents::MachineSide;

@@ -13,7 +13,7 @@ pub mod channel;
 pub mod clock;
 pub mod memory;
 pub mod nodes;
-pub mod process;
+pub(crate) mod process;
 pub mod serve;
 pub mod signals;
 pub mod wait;

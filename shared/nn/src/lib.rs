@@ -4,9 +4,9 @@
 //! Everything is `f32` and single-threaded, so a seeded training run is bit-for-bit
 //! reproducible.
 
-pub mod adam;
+pub(crate) mod adam;
 pub mod loss;
-pub mod mlp;
+pub(crate) mod mlp;
 
 #[cfg(test)]
 mod tests;

@@ -159,21 +159,20 @@ impl Core {
                 }
             };
             let k = f.header.step;
-            let target = self.resume.executed.len();
-            if let Some(sent) = self.resume.replay_sent {
-                if k < target {
+            match replay_route(k, self.resume.replay_sent, self.resume.executed.len()) {
+                None => {}
+                Some(Replay::Skip) => continue,
+                Some(Replay::Send) => {
                     // Fast-forward: the restarted environment re-executes step k as decided.
-                    if k >= sent {
-                        let code = self.resume.executed.get(k)?.ok_or_else(|| {
-                            RunError::Stalled(format!("the move log has no step {k}"))
-                        })?;
-                        self.send_replayed(p, k, code, (&f, rx))?;
-                        self.resume.replay_sent = Some(k + 1);
-                        self.ledger.report.recovery.env_replayed_steps += 1;
-                    }
+                    let code = self.resume.executed.get(k)?.ok_or_else(|| {
+                        RunError::Stalled(format!("the move log has no step {k}"))
+                    })?;
+                    self.send_replayed(p, k, code, (&f, rx))?;
+                    self.resume.replay_sent = Some(k + 1);
+                    self.ledger.report.recovery.env_replayed_steps += 1;
                     continue;
                 }
-                if k == target {
+                Some(Replay::Reached) => {
                     self.resume.replay_sent = None;
                     // The dead environment may have died before publishing this step (its
                     // action was decided but never executed): then there is nothing to compare.
@@ -211,27 +210,23 @@ impl Core {
                     }
                 }
             }
-            if k < self.step {
-                // The history sample of a state we already used, or a duplicate.
-                if k + 1 == self.step
-                    && self
-                        .resume
-                        .last_state
-                        .is_some_and(|s| s.header.sent_ns == f.header.sent_ns)
-                {
+            let last = self.resume.last_state.map(|s| s.header.sent_ns);
+            match classify_state(k, self.step, last, f.header.sent_ns) {
+                StateRoute::Repeat => continue,
+                StateRoute::Twice => {
+                    self.ledger.decided_twice += 1;
                     continue;
                 }
-                self.ledger.decided_twice += 1;
-                continue;
-            }
-            if k > self.step {
-                self.ledger.report.recovery.lost_steps += k - self.step;
-                self.event(
-                    Some(Role::Env),
-                    EventKind::StepsLost,
-                    format!("state of step {k} while at step {}", self.step),
-                );
-                continue;
+                StateRoute::Ahead(n) => {
+                    self.ledger.report.recovery.lost_steps += n;
+                    self.event(
+                        Some(Role::Env),
+                        EventKind::StepsLost,
+                        format!("state of step {k} while at step {}", self.step),
+                    );
+                    continue;
+                }
+                StateRoute::Current => {}
             }
             if self.collect.is_none() {
                 if let Some(mut row) = self.sinks.pending.take() {
@@ -245,13 +240,13 @@ impl Core {
                         rs.awaiting_back = false;
                     }
                 }
-                let deadline_ns = match (self.step, self.spec.timing.paced_deadline_ns) {
-                    (0, _) => rx + self.spec.timing.startup_timeout_ms * 1_000_000,
-                    (_, Some(d)) if self.period_ns().is_some() => {
-                        f.header.sent_ns.saturating_add(d)
-                    }
-                    _ => rx + self.spec.faults.input_timeout_ms * 1_000_000,
+                let wait = AnswerWait {
+                    startup_ms: self.spec.timing.startup_timeout_ms,
+                    paced_deadline_ns: self.spec.timing.paced_deadline_ns,
+                    input_timeout_ms: self.spec.faults.input_timeout_ms,
                 };
+                let paced = self.period_ns().is_some();
+                let deadline_ns = wait.deadline_ns(self.step, f.header.sent_ns, rx, paced);
                 self.resume.last_state = Some(f);
                 self.collect = Some(Collect {
                     state: f,
@@ -280,6 +275,61 @@ impl Core {
     }
 }
 
+/// What a state frame of step `k` is while a restarted environment is fast-forwarded
+/// (`replay_sent`: the next step whose logged action is still to send; `logged`: how many
+/// steps the move log holds, the step it is replayed up to).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Replay {
+    /// A replayed step whose action has not been sent: send it.
+    Send,
+    /// A replayed step whose action was sent already (its history sample): ignore it.
+    Skip,
+    /// The environment has reached the run's current step: compare, then use the state.
+    Reached,
+}
+
+pub(super) fn replay_route(k: u64, replay_sent: Option<u64>, logged: u64) -> Option<Replay> {
+    let sent = replay_sent?;
+    match k.cmp(&logged) {
+        std::cmp::Ordering::Less if k >= sent => Some(Replay::Send),
+        std::cmp::Ordering::Less => Some(Replay::Skip),
+        std::cmp::Ordering::Equal => Some(Replay::Reached),
+        std::cmp::Ordering::Greater => None,
+    }
+}
+
+/// What a state of step `k` is to the loop at `step`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum StateRoute {
+    /// The history sample of the state the last step used (same send time): ignore it.
+    Repeat,
+    /// A second state of a step already decided: the environment executed a step twice.
+    Twice,
+    /// A state this many steps ahead: those steps were lost.
+    Ahead(u64),
+    /// The state of the current step.
+    Current,
+}
+
+/// `last_sent_ns`: the send time of the last state the loop used.
+pub(super) fn classify_state(
+    k: u64,
+    step: u64,
+    last_sent_ns: Option<u64>,
+    sent_ns: u64,
+) -> StateRoute {
+    if k < step {
+        if k + 1 == step && last_sent_ns == Some(sent_ns) {
+            return StateRoute::Repeat;
+        }
+        return StateRoute::Twice;
+    }
+    if k > step {
+        return StateRoute::Ahead(k - step);
+    }
+    StateRoute::Current
+}
+
 /// Whether two state frames describe the same world (timestamps aside).
 pub(super) fn same_state(a: &StateFrame, b: &StateFrame) -> bool {
     a.header.step == b.header.step
@@ -290,4 +340,60 @@ pub(super) fn same_state(a: &StateFrame, b: &StateFrame) -> bool {
         && a.episode == b.episode
         && a.events == b.events
         && a.reward.to_bits() == b.reward.to_bits()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot_protocol::geometry::{Observation, Pos};
+
+    #[test]
+    fn a_restarted_environment_is_replayed_up_to_the_logged_steps() {
+        // No replay in progress: nothing to say.
+        assert_eq!(replay_route(3, None, 5), None);
+        // Steps 0..5 logged, 2 already sent: 2, 3, 4 are sent, 0 and 1 are repeats.
+        assert_eq!(replay_route(0, Some(2), 5), Some(Replay::Skip));
+        assert_eq!(replay_route(1, Some(2), 5), Some(Replay::Skip));
+        assert_eq!(replay_route(2, Some(2), 5), Some(Replay::Send));
+        assert_eq!(replay_route(4, Some(2), 5), Some(Replay::Send));
+        // Step 5 is the run's current step: reached.
+        assert_eq!(replay_route(5, Some(5), 5), Some(Replay::Reached));
+        assert_eq!(replay_route(6, Some(5), 5), None);
+    }
+
+    #[test]
+    fn states_are_current_repeated_twice_or_ahead() {
+        assert_eq!(classify_state(4, 4, Some(9), 11), StateRoute::Current);
+        // The history sample of the state step 3 used.
+        assert_eq!(classify_state(3, 4, Some(9), 9), StateRoute::Repeat);
+        // Another state of step 3: executed twice.
+        assert_eq!(classify_state(3, 4, Some(9), 10), StateRoute::Twice);
+        assert_eq!(classify_state(1, 4, Some(9), 9), StateRoute::Twice);
+        assert_eq!(classify_state(7, 4, None, 1), StateRoute::Ahead(3));
+    }
+
+    #[test]
+    fn the_same_world_whatever_the_clocks() {
+        let full = FullState {
+            obs: Observation {
+                player: Pos::new(1, 2),
+                target: Pos::new(3, 4),
+                size: 16,
+            },
+            invisible: None,
+        };
+        let a = StateFrame::new(7, 5, &full, 1.0, 0, 2);
+        let mut b = a;
+        b.header.sent_ns = 99;
+        b.header.received_ns = 98;
+        assert!(same_state(&a, &b));
+        let mut c = a;
+        c.reward = f32::from_bits(a.reward.to_bits() + 1);
+        assert!(!same_state(&a, &c));
+        let mut d = a;
+        d.player_x += 1;
+        assert!(!same_state(&a, &d));
+        let moved = StateFrame::new(7, 6, &full, 1.0, 0, 2);
+        assert!(!same_state(&a, &moved));
+    }
 }

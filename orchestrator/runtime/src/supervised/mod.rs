@@ -18,8 +18,9 @@
 use crate::fault_config::FaultConfig;
 use crate::liveness::{self, Death, Liveness, PidFd, ProcState};
 use crate::move_log::{MoveLog, MoveLogError};
+use crate::pacing::{self, AnswerWait, RESEND_NS};
 use crate::supervisor::{Supervisor, Verdict};
-use copilot_core::decision_tree::{StepInputs, TreeConfig};
+use copilot_core::decision_tree::{Decision, StepInputs, TreeConfig};
 use copilot_core::evaluator::StepRecord;
 use copilot_core::kernel::{Answering, Kernel};
 use copilot_core::metrics::Metrics;
@@ -58,8 +59,6 @@ pub use spec::*;
 const AGENTS: [Role; 3] = Role::AGENTS;
 /// Spinning: how often the WaitSet is looked at (notifications, pidfds).
 const SPIN_PASS_NS: u64 = 200_000;
-/// How long the environment may take to answer an action before it is sent again.
-const RESEND_NS: u64 = 20_000_000;
 
 #[derive(Clone, Copy)]
 enum Answer {

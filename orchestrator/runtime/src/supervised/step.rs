@@ -59,9 +59,7 @@ impl Core {
         if step == 0 {
             self.pacing.anchor_ns = now_ns();
         }
-        self.pacing
-            .anchor_ns
-            .saturating_add(period.saturating_mul(step + 1))
+        pacing::release_at_ns(self.pacing.anchor_ns, period, step)
     }
 
     /// Publish a decided action (kept for resends) and return its send time.
@@ -193,27 +191,9 @@ impl Core {
         }
         // One event per change of what is missing (not per degraded step): the run file
         // shows when each fallback began and ended.
-        if desc != self.ledger.missing_desc {
-            if missing != 0 {
-                let fallback = format!(
-                    "missing {desc}: layer {}, authority {}{}",
-                    d.layer.name(),
-                    d.authority.name(),
-                    if d.unguarded { ", unguarded" } else { "" }
-                );
-                let kind = EventKind::Fallback {
-                    missing,
-                    halted: d.executed.is_none(),
-                    unguarded: d.unguarded,
-                };
-                self.event(None, kind, fallback);
-            } else {
-                self.event(
-                    None,
-                    EventKind::Recovered,
-                    "every agent answered again".into(),
-                );
-            }
+        if let Some((kind, detail)) = fallback_change(&self.ledger.missing_desc, &desc, missing, &d)
+        {
+            self.event(None, kind, detail);
             self.ledger.missing_desc = desc;
         }
         if d.executed.is_none() {
@@ -246,10 +226,7 @@ impl Core {
             }
         }
         if let (Some(period), true) = (self.period_ns(), step > 0) {
-            times.scheduled = self
-                .pacing
-                .anchor_ns
-                .saturating_add(period.saturating_mul(step));
+            times.scheduled = pacing::scheduled_ns(self.pacing.anchor_ns, period, step);
         }
         let malformed = malformed_why;
         self.sinks.pending = Some(StepRow {
@@ -305,12 +282,36 @@ impl Core {
     }
 
     pub(super) fn period_ns(&self) -> Option<u64> {
-        self.spec
-            .timing
-            .rate_hz
-            .filter(|hz| hz.is_finite() && *hz > 0.0)
-            .map(|hz| (1e9 / hz).round() as u64)
+        pacing::period_ns(self.spec.timing.rate_hz)
     }
+}
+
+/// The event of a change in what is missing (`prev` -> `now`, each `role:why,...`, empty:
+/// nothing): a fallback that begins or changes, or the recovery; `None` when nothing changed.
+pub(super) fn fallback_change(
+    prev: &str,
+    now: &str,
+    missing: u8,
+    d: &Decision,
+) -> Option<(EventKind, String)> {
+    if prev == now {
+        return None;
+    }
+    if missing == 0 {
+        return Some((EventKind::Recovered, "every agent answered again".into()));
+    }
+    let detail = format!(
+        "missing {now}: layer {}, authority {}{}",
+        d.layer.name(),
+        d.authority.name(),
+        if d.unguarded { ", unguarded" } else { "" }
+    );
+    let kind = EventKind::Fallback {
+        missing,
+        halted: d.executed.is_none(),
+        unguarded: d.unguarded,
+    };
+    Some((kind, detail))
 }
 
 #[cfg(test)]
@@ -342,5 +343,32 @@ mod tests {
         .map(Missing::name)
         .to_vec();
         assert_eq!(names, ["dead", "stopped", "malformed", "deadline"]);
+    }
+
+    #[test]
+    fn one_event_per_change_of_what_is_missing() {
+        let inputs = StepInputs {
+            human: None,
+            td3: None,
+            blocker: None,
+        };
+        let d = copilot_core::decide(Scheme::ALL[0], &TreeConfig::default(), &inputs);
+        assert_eq!(fallback_change("", "", 0, &d), None);
+        assert_eq!(fallback_change("td3:dead", "td3:dead", 0b010, &d), None);
+        let (kind, detail) = fallback_change("", "td3:dead", 0b010, &d).unwrap();
+        assert_eq!(
+            kind,
+            EventKind::Fallback {
+                missing: 0b010,
+                halted: d.executed.is_none(),
+                unguarded: d.unguarded,
+            }
+        );
+        assert!(detail.starts_with("missing td3:dead: layer "), "{detail}");
+        let (kind, _) = fallback_change("td3:dead", "td3:dead,blocker:stopped", 0b110, &d).unwrap();
+        assert!(matches!(kind, EventKind::Fallback { missing: 0b110, .. }));
+        let (kind, detail) = fallback_change("td3:dead", "", 0, &d).unwrap();
+        assert_eq!(kind, EventKind::Recovered);
+        assert_eq!(detail, "every agent answered again");
     }
 }

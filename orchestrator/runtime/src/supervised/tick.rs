@@ -5,15 +5,8 @@ use super::*;
 impl Core {
     /// How long a live environment may stay silent: start-up at step 0.
     pub(super) fn env_timeout_ns(&self) -> u64 {
-        let ms = if self.step == 0 {
-            self.spec
-                .timing
-                .startup_timeout_ms
-                .max(self.spec.timing.env_timeout_ms)
-        } else {
-            self.spec.timing.env_timeout_ms
-        };
-        ms.saturating_mul(1_000_000)
+        let t = &self.spec.timing;
+        pacing::env_timeout_ns(self.step, t.startup_timeout_ms, t.env_timeout_ms)
     }
 
     pub(super) fn env_up(&self) -> bool {
@@ -64,10 +57,10 @@ impl Core {
             let env_down = !self.env_up();
             // Paced: the environment holds the next state until the action's release time, so
             // its silence only counts from then.
-            let sent_base = self
-                .pacing
-                .last_send_ns
-                .max(self.pacing.last_action.map_or(0, |a| a.release_at_ns));
+            let sent_base = pacing::silence_base_ns(
+                self.pacing.last_send_ns,
+                self.pacing.last_action.map_or(0, |a| a.release_at_ns),
+            );
             self.resume.stall_since = self.resume.stall_since.max(sent_base);
             if now.saturating_sub(self.resume.stall_since) > self.env_timeout_ns() && !env_down {
                 let msg = format!(
@@ -101,10 +94,8 @@ impl Core {
             }
             // Before the first action (start-up) there is nothing to re-send: a resend time
             // computed from `sent_base` = 0 lies in the past and made this loop spin.
-            let resend_at = match self.pacing.last_action {
-                Some(_) => sent_base + RESEND_NS + 1,
-                None => u64::MAX,
-            };
+            let resend_at = pacing::resend_at_ns(self.pacing.last_action.is_some(), sent_base)
+                .unwrap_or(u64::MAX);
             return Ok(Tick::Wait(
                 until.min(self.procs.next_health_ns).min(resend_at),
             ));

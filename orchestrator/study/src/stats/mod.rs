@@ -10,8 +10,8 @@ pub mod wilcoxon;
 #[cfg(test)]
 mod scipy_check;
 
-pub use pearson::{pearsonr, PearsonResult};
-pub use wilcoxon::{wilcoxon, WilcoxonResult};
+pub use pearson::pearsonr;
+pub use wilcoxon::wilcoxon;
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
