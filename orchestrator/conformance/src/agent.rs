@@ -1,7 +1,7 @@
 //! Conformance of an agent (human, TD3, blocker): the suite publishes the agent's input as the
 //! environment would and reads its answers as the orchestrator would.
 
-use super::{wait_for_node, Checks, Options, Subject};
+use super::{harness_node, wait_for_node, CheckFailure, Checks, Options, Subject};
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use copilot_ipc::{self as ipc, now_ns, Receiver, Sender};
 use copilot_protocol::frames::{
@@ -21,7 +21,7 @@ trait Io {
     const OUTPUT: ServiceSpec;
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> Self::In;
     /// The frame checks of docs/PROTOCOL.md for this answer.
-    fn valid(out: &Self::Out, run_id: u64) -> Result<(), String>;
+    fn valid(out: &Self::Out, run_id: u64) -> Result<(), CheckFailure>;
     /// Corrupt an input's payload so that it must be rejected (NaN / out of range).
     fn garbage(f: &mut Self::In);
 }
@@ -52,8 +52,10 @@ impl Io for HumanIo {
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> StateFrame {
         frames(run_id, step, env, info).0
     }
-    fn valid(out: &HumanFrame, run_id: u64) -> Result<(), String> {
-        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    fn valid(out: &HumanFrame, run_id: u64) -> Result<(), CheckFailure> {
+        out.output(run_id)
+            .map(|_| ())
+            .map_err(|e| CheckFailure::Violation(e.to_string()))
     }
     fn garbage(f: &mut StateFrame) {
         f.reward = f32::NAN;
@@ -70,8 +72,10 @@ impl Io for Td3Io {
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> ObservationFrame {
         frames(run_id, step, env, info).1
     }
-    fn valid(out: &Td3Frame, run_id: u64) -> Result<(), String> {
-        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    fn valid(out: &Td3Frame, run_id: u64) -> Result<(), CheckFailure> {
+        out.output(run_id)
+            .map(|_| ())
+            .map_err(|e| CheckFailure::Violation(e.to_string()))
     }
     fn garbage(f: &mut ObservationFrame) {
         f.reward = f32::NAN;
@@ -88,8 +92,10 @@ impl Io for BlockerIo {
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> ObservationFrame {
         Td3Io::input(run_id, step, env, info)
     }
-    fn valid(out: &BlockerFrame, run_id: u64) -> Result<(), String> {
-        out.output(run_id).map(|_| ()).map_err(|e| e.to_string())
+    fn valid(out: &BlockerFrame, run_id: u64) -> Result<(), CheckFailure> {
+        out.output(run_id)
+            .map(|_| ())
+            .map_err(|e| CheckFailure::Violation(e.to_string()))
     }
     fn garbage(f: &mut ObservationFrame) {
         Td3Io::garbage(f)
@@ -105,17 +111,12 @@ struct Side<I: Io> {
 }
 
 impl<I: Io> Side<I> {
-    fn open(run: &RunName, generation: u32) -> Result<Side<I>, String> {
-        // Named like the orchestrator would be, plus a generation: two harness nodes may
-        // briefly coexist while the old one is dropped.
-        let name = format!("{}conformance-{generation}", run.prefix());
-        let node = iceoryx2::prelude::NodeBuilder::new()
-            .name(&iceoryx2::prelude::NodeName::new(&name).map_err(|e| format!("{e:?}"))?)
-            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
-            .create::<iceoryx2::prelude::ipc::Service>()
-            .map_err(|e| format!("creating the harness node: {e:?}"))?;
-        let rx = Receiver::<I::Out>::open(&node, run, &I::OUTPUT).map_err(|e| e.to_string())?;
-        let tx = Sender::<I::In>::open(&node, run, &I::INPUT).map_err(|e| e.to_string())?;
+    fn open(run: &RunName, generation: u32) -> Result<Side<I>, CheckFailure> {
+        let node = harness_node(run, generation)?;
+        let rx = Receiver::<I::Out>::open(&node, run, &I::OUTPUT)
+            .map_err(CheckFailure::harness("open the answer service"))?;
+        let tx = Sender::<I::In>::open(&node, run, &I::INPUT)
+            .map_err(CheckFailure::harness("open the input service"))?;
         Ok(Side {
             rx,
             tx,
@@ -129,7 +130,7 @@ impl<I: Io> Side<I> {
         s: &mut Subject,
         until_ns: u64,
         mut stop: impl FnMut(&I::Out) -> bool,
-    ) -> Result<Vec<(I::Out, u64)>, String> {
+    ) -> Result<Vec<(I::Out, u64)>, CheckFailure> {
         let mut got = Vec::new();
         loop {
             let mut done = false;
@@ -141,7 +142,7 @@ impl<I: Io> Side<I> {
                     }
                     got.push((f, t));
                 })
-                .map_err(|e| e.to_string())?;
+                .map_err(CheckFailure::harness("read the answers"))?;
             if done {
                 return Ok(got);
             }
@@ -151,7 +152,7 @@ impl<I: Io> Side<I> {
                 return Ok(got);
             }
             copilot_ipc::wait::listener_wait(self.rx.listener(), until_ns - now, 50_000_000)
-                .map_err(|e| format!("waiting for answers: {e}"))?;
+                .map_err(CheckFailure::harness("wait for answers"))?;
         }
     }
 
@@ -163,10 +164,13 @@ impl<I: Io> Side<I> {
         s: &mut Subject,
         f: I::In,
         timeout_ns: u64,
-    ) -> Result<(I::Out, u64, u64), String> {
+    ) -> Result<(I::Out, u64, u64), CheckFailure> {
         let step = f.header().step;
         for attempt in 0..2 {
-            let sent = self.tx.send(f).map_err(|e| e.to_string())?;
+            let sent = self
+                .tx
+                .send(f)
+                .map_err(CheckFailure::harness("send the input"))?;
             let until = now_ns()
                 + if attempt == 0 {
                     timeout_ns / 4
@@ -183,10 +187,10 @@ impl<I: Io> Side<I> {
                 return Ok((a, sent, t));
             }
         }
-        Err(format!(
+        Err(CheckFailure::Violation(format!(
             "no answer to step {step} within {} ms",
             timeout_ns / 1_000_000
-        ))
+        )))
     }
 }
 
@@ -198,7 +202,11 @@ fn fmt_us(v: &[f64]) -> String {
     format!("p50 {:.0} us, max {:.0} us", s.p50, s.max)
 }
 
-fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec<f64>, String> {
+fn suite<I: Io>(
+    o: &Options,
+    s: &mut Subject,
+    checks: &mut Checks,
+) -> Result<Vec<f64>, CheckFailure> {
     let run_id = o.run.run_id();
     let timeout = o.timeout_ms * 1_000_000;
     let quiet = o.quiet_ms * 1_000_000;
@@ -207,8 +215,8 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     if !checks.add("starts", node) {
         return Ok(Vec::new());
     }
-    let mut env =
-        GridEnv::new(EnvConfig::new(EnvVariant::Invisible), o.seed).map_err(|e| e.to_string())?;
+    let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Invisible), o.seed)
+        .map_err(CheckFailure::harness("build the environment of the inputs"))?;
     let mut rng = copilot_protocol::seed::stream(o.seed, "conformance");
     let mut info = StepInfo::default();
     let mut step = 0u64;
@@ -227,7 +235,9 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
             Ok((a, sent, t)) => {
                 let h = *a.header();
                 if let Err(e) = I::valid(&a, run_id) {
-                    failures.push(format!("step {step}: invalid answer: {e}"));
+                    failures.push(CheckFailure::Violation(format!(
+                        "step {step}: invalid answer: {e}"
+                    )));
                 }
                 let e = Expect {
                     step,
@@ -236,12 +246,14 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
                 };
                 match check_timing(&h, &e) {
                     Ok(Timing::Current) => {}
-                    other => failures.push(format!("step {step}: timestamps {other:?}")),
+                    other => failures.push(CheckFailure::Violation(format!(
+                        "step {step}: timestamps {other:?}"
+                    ))),
                 }
                 if h.received_ns < sent {
-                    failures.push(format!(
+                    failures.push(CheckFailure::Violation(format!(
                         "step {step}: received_ns before the input was sent"
-                    ));
+                    )));
                 }
                 prev_answer_ns = h.sent_ns;
                 lat.push((t - sent) as f64 / 1_000.0);
@@ -254,13 +266,11 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
         step += 1;
         advance(&mut env, &mut info);
     }
-    let ok = failures.is_empty();
     checks.add(
         "answers-steps",
-        if ok {
-            Ok(format!("{} steps answered, {}", o.steps, fmt_us(&lat)))
-        } else {
-            Err(failures.join("; "))
+        match CheckFailure::joined(failures) {
+            None => Ok(format!("{} steps answered, {}", o.steps, fmt_us(&lat))),
+            Some(e) => Err(e),
         },
     );
 
@@ -286,16 +296,21 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     for (name, corrupt) in bad {
         let mut f = I::input(run_id, step, &env, &info);
         corrupt(&mut f);
-        let sent = side.tx.send(f).map_err(|e| e.to_string())?;
+        let sent = side
+            .tx
+            .send(f)
+            .map_err(CheckFailure::harness("send the input"))?;
         let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == sent)?;
         let answered = got.iter().any(|(a, _)| a.header().answers_ns == sent);
         let r = if answered {
-            Err(format!("answered the bad input of step {step}"))
+            Err(CheckFailure::Violation(format!(
+                "answered the bad input of step {step}"
+            )))
         } else {
             let good = I::input(run_id, step, &env, &info);
             side.ask(s, good, timeout)
                 .map(|_| "not answered; the next valid input was".to_string())
-                .map_err(|e| format!("survived the bad input but then: {e}"))
+                .map_err(|e| e.after("survived the bad input but then"))
         };
         checks.add(name, r);
         step += 1;
@@ -308,18 +323,23 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     let older = I::input(run_id, step, &env, &info);
     let r = (|| {
         let (a1, _, _) = side.ask(s, newer, timeout)?;
-        let s_older = side.tx.send(older).map_err(|e| e.to_string())?;
+        let s_older = side
+            .tx
+            .send(older)
+            .map_err(CheckFailure::harness("send the input"))?;
         let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == s_older)?;
         for (a, _) in &got {
             if a.header().answers_ns == s_older && a.header().step != step {
-                return Err(format!(
+                return Err(CheckFailure::Violation(format!(
                     "answered step {step} with step {}",
                     a.header().step
-                ));
+                )));
             }
         }
         if a1.header().step != step + 5 {
-            return Err("answer of the newer step carries another step".into());
+            return Err(CheckFailure::violation(
+                "answer of the newer step carries another step",
+            ));
         }
         let next = I::input(run_id, step + 6, &env, &info);
         side.ask(s, next, timeout)?;
@@ -352,10 +372,10 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
         if got.iter().any(|(a, _)| a.header().step == last) {
             Ok(format!("the answer to step {last} was delivered from the history"))
         } else {
-            Err(format!(
+            Err(CheckFailure::Violation(format!(
                 "no history sample (answer to step {last}) within {} ms: update the publisher's connections when subscribers change",
                 o.timeout_ms / 2
-            ))
+            )))
         },
     );
     let r = (|| {
@@ -369,11 +389,18 @@ fn suite<I: Io>(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec
     Ok(lat)
 }
 
-pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec<f64>, String> {
+pub(super) fn run(
+    o: &Options,
+    s: &mut Subject,
+    checks: &mut Checks,
+) -> Result<Vec<f64>, CheckFailure> {
     match o.role {
         Role::Human => suite::<HumanIo>(o, s, checks),
         Role::Td3 => suite::<Td3Io>(o, s, checks),
         Role::Blocker => suite::<BlockerIo>(o, s, checks),
-        r => Err(format!("{r} is not an agent")),
+        r => Err(CheckFailure::Harness {
+            what: "run the agent suite",
+            detail: format!("{r} is not an agent"),
+        }),
     }
 }

@@ -1,7 +1,7 @@
 //! Conformance of an environment: the suite plays the orchestrator (sends actions, reads the
 //! state and observation) and checks the grid rules that every implementation shares.
 
-use super::{wait_for_node, Checks, Options, Subject};
+use super::{harness_node, wait_for_node, CheckFailure, Checks, Options, Subject};
 use copilot_ipc::{self as ipc, now_ns, Receiver, Sender};
 use copilot_protocol::frames::{
     events, ActionFrame, FrameHeader, FrameKind, ObservationFrame, Role, StateFrame,
@@ -21,18 +21,15 @@ struct Side {
 }
 
 impl Side {
-    fn open(run: &RunName, generation: u32) -> Result<Side, String> {
-        let name = format!("{}conformance-{generation}", run.prefix());
-        let node = iceoryx2::prelude::NodeBuilder::new()
-            .name(&iceoryx2::prelude::NodeName::new(&name).map_err(|e| format!("{e:?}"))?)
-            .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
-            .create::<iceoryx2::prelude::ipc::Service>()
-            .map_err(|e| format!("creating the harness node: {e:?}"))?;
-        let e = |e: ipc::IpcError| e.to_string();
+    fn open(run: &RunName, generation: u32) -> Result<Side, CheckFailure> {
+        let node = harness_node(run, generation)?;
         Ok(Side {
-            state: Receiver::open(&node, run, &services::STATE).map_err(e)?,
-            obs: Receiver::open(&node, run, &services::OBSERVATION).map_err(e)?,
-            action: Sender::open(&node, run, &services::ACTION).map_err(e)?,
+            state: Receiver::open(&node, run, &services::STATE)
+                .map_err(CheckFailure::harness("open the state service"))?,
+            obs: Receiver::open(&node, run, &services::OBSERVATION)
+                .map_err(CheckFailure::harness("open the observation service"))?,
+            action: Sender::open(&node, run, &services::ACTION)
+                .map_err(CheckFailure::harness("open the action service"))?,
             _node: node,
         })
     }
@@ -43,7 +40,7 @@ impl Side {
         s: &mut Subject,
         step: u64,
         until_ns: u64,
-    ) -> Result<(Option<StateFrame>, Option<ObservationFrame>), String> {
+    ) -> Result<(Option<StateFrame>, Option<ObservationFrame>), CheckFailure> {
         let mut st = None;
         let mut ob = None;
         loop {
@@ -53,14 +50,14 @@ impl Side {
                         st = Some(f);
                     }
                 })
-                .map_err(|e| e.to_string())?;
+                .map_err(CheckFailure::harness("read the state"))?;
             self.obs
                 .drain(|f| {
                     if f.header.step == step {
                         ob = Some(f);
                     }
                 })
-                .map_err(|e| e.to_string())?;
+                .map_err(CheckFailure::harness("read the observation"))?;
             if st.is_some() && ob.is_some() {
                 return Ok((st, ob));
             }
@@ -70,12 +67,14 @@ impl Side {
                 return Ok((st, ob));
             }
             copilot_ipc::wait::listener_wait(self.state.listener(), until_ns - now, 20_000_000)
-                .map_err(|e| format!("waiting for the state: {e}"))?;
-            self.obs.consume_events().map_err(|e| e.to_string())?;
+                .map_err(CheckFailure::harness("wait for the state"))?;
+            self.obs
+                .consume_events()
+                .map_err(CheckFailure::harness("read the observation's events"))?;
         }
     }
 
-    fn act(&self, run_id: u64, step: u64, m: Option<Move>) -> Result<u64, String> {
+    fn act(&self, run_id: u64, step: u64, m: Option<Move>) -> Result<u64, CheckFailure> {
         let f = ActionFrame {
             header: FrameHeader::new(Role::Orchestrator, FrameKind::Action, run_id, step),
             executed: ActionFrame::encode_move(m),
@@ -91,35 +90,43 @@ impl Side {
         self.send(f)
     }
 
-    fn send(&self, f: ActionFrame) -> Result<u64, String> {
-        self.action.send(f).map_err(|e| e.to_string())
+    fn send(&self, f: ActionFrame) -> Result<u64, CheckFailure> {
+        self.action
+            .send(f)
+            .map_err(CheckFailure::harness("send the action"))
     }
 }
 
 /// The state and observation of one step agree, and the observation hides the invisible
 /// target.
-fn consistent(st: &StateFrame, ob: &ObservationFrame, run_id: u64) -> Result<(), String> {
-    let full = st.full_state(run_id).map_err(|e| format!("state: {e}"))?;
+fn consistent(st: &StateFrame, ob: &ObservationFrame, run_id: u64) -> Result<(), CheckFailure> {
+    let full = st
+        .full_state(run_id)
+        .map_err(|e| CheckFailure::Violation(format!("state: {e}")))?;
     let o = ob
         .observation(run_id)
-        .map_err(|e| format!("observation: {e}"))?;
+        .map_err(|e| CheckFailure::Violation(format!("observation: {e}")))?;
     if o != full.obs {
-        return Err(format!(
+        return Err(CheckFailure::Violation(format!(
             "observation {o:?} differs from the state's {:?}",
             full.obs
-        ));
+        )));
     }
     if ob.events & !events::OBSERVATION_MASK != 0 {
-        return Err("the observation carries invisible-target events".into());
+        return Err(CheckFailure::violation(
+            "the observation carries invisible-target events",
+        ));
     }
     if st.episode != ob.episode {
-        return Err("state and observation disagree on the episode".into());
+        return Err(CheckFailure::violation(
+            "state and observation disagree on the episode",
+        ));
     }
     Ok(())
 }
 
 /// The player moved by `m`, unless the move failed (crossed the boundary) or the episode reset.
-fn moved(before: &StateFrame, after: &StateFrame, m: Option<Move>) -> Result<(), String> {
+fn moved(before: &StateFrame, after: &StateFrame, m: Option<Move>) -> Result<(), CheckFailure> {
     let (dx, dy) = match m {
         Some(m) => {
             let p = copilot_protocol::geometry::Pos::new(0, 0).step(m);
@@ -132,14 +139,18 @@ fn moved(before: &StateFrame, after: &StateFrame, m: Option<Move>) -> Result<(),
     if got == expect || after.events & events::FAIL != 0 || after.episode != before.episode {
         Ok(())
     } else {
-        Err(format!(
+        Err(CheckFailure::Violation(format!(
             "player at {got:?} after {m:?} from ({}, {}); expected {expect:?}",
             before.player_x, before.player_y
-        ))
+        )))
     }
 }
 
-pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<Vec<f64>, String> {
+pub(super) fn run(
+    o: &Options,
+    s: &mut Subject,
+    checks: &mut Checks,
+) -> Result<Vec<f64>, CheckFailure> {
     let run_id = o.run.run_id();
     let timeout = o.timeout_ms * 1_000_000;
     let quiet = o.quiet_ms * 1_000_000;
@@ -166,12 +177,12 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
         (st, ob) => {
             checks.add(
                 "publishes-step-0",
-                Err(format!(
+                Err(CheckFailure::Violation(format!(
                     "state {} / observation {} of step 0 within {} ms",
                     if st.is_some() { "seen" } else { "missing" },
                     if ob.is_some() { "seen" } else { "missing" },
                     o.timeout_ms
-                )),
+                ))),
             );
             return Ok(Vec::new());
         }
@@ -186,23 +197,23 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
                cur: &mut StateFrame,
                step: &mut u64,
                m: Option<Move>|
-     -> Result<f64, String> {
+     -> Result<f64, CheckFailure> {
         let sent = side.act(run_id, *step, m)?;
         let (st, ob) = side.wait_step(s, *step + 1, now_ns() + timeout)?;
         let (Some(st), Some(ob)) = (st, ob) else {
-            return Err(format!(
+            return Err(CheckFailure::Violation(format!(
                 "no state/observation of step {} within {} ms",
                 *step + 1,
                 o.timeout_ms
-            ));
+            )));
         };
         consistent(&st, &ob, run_id)?;
         moved(cur, &st, m)?;
         if st.header.answers_ns != sent {
-            return Err(format!(
+            return Err(CheckFailure::Violation(format!(
                 "state of step {} does not carry the action's sent_ns",
                 *step + 1
-            ));
+            )));
         }
         let us = (now_ns() - sent) as f64 / 1_000.0;
         *cur = st;
@@ -225,15 +236,13 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
             }
         }
     }
-    checks.add(
+    if !checks.add(
         "executes-steps",
-        if failures.is_empty() {
-            Ok(format!("{} actions executed by the grid rules", o.steps))
-        } else {
-            Err(failures.join("; "))
+        match CheckFailure::joined(failures) {
+            None => Ok(format!("{} actions executed by the grid rules", o.steps)),
+            Some(e) => Err(e),
         },
-    );
-    if !failures.is_empty() {
+    ) {
         return Ok(lat);
     }
 
@@ -280,15 +289,15 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
         side.send(f)?;
         let (st, _) = side.wait_step(s, step + 1, now_ns() + quiet)?;
         let r = if st.is_some() {
-            Err(format!(
+            Err(CheckFailure::Violation(format!(
                 "advanced to step {} on the bad action (a frame that must be ignored)",
                 step + 1
-            ))
+            )))
         } else {
             let m = Some(Move::ALL[rng.random_range(0..4)]);
             one(&side, s, &mut cur, &mut step, m)
                 .map(|_| "not executed; the next valid action was".to_string())
-                .map_err(|e| format!("after the bad action: {e}"))
+                .map_err(|e| e.after("after the bad action"))
         };
         let stop = r.is_err();
         checks.add(name, r);
@@ -304,7 +313,7 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
     side.act(run_id, step.saturating_sub(1), Some(Move::Up))?;
     let (st, _) = side.wait_step(s, step + 1, now_ns() + quiet)?;
     let r = if st.is_some() {
-        Err("executed an action of a past step".into())
+        Err(CheckFailure::violation("executed an action of a past step"))
     } else {
         one(&side, s, &mut cur, &mut step, Some(Move::Down))
             .map(|_| "ignored; the next valid action executed".into())
@@ -321,11 +330,15 @@ pub(super) fn run(o: &Options, s: &mut Subject, checks: &mut Checks) -> Result<V
     let side = Side::open(&o.run, 1)?;
     let r = (|| {
         let (st, _) = side.wait_step(s, step, now_ns() + timeout)?;
-        let st = st.ok_or(format!(
-            "the restarted orchestrator did not get the last state (step {step}) from the history"
-        ))?;
+        let st = st.ok_or_else(|| {
+            CheckFailure::Violation(format!(
+                "the restarted orchestrator did not get the last state (step {step}) from the history"
+            ))
+        })?;
         if (st.player_x, st.player_y) != (cur.player_x, cur.player_y) {
-            return Err("the history state differs from the last published one".to_string());
+            return Err(CheckFailure::violation(
+                "the history state differs from the last published one",
+            ));
         }
         one(&side, s, &mut cur, &mut step, Some(Move::Left))?;
         Ok(format!("resumed at step {step} from the published history"))

@@ -15,8 +15,11 @@
 
 mod agent;
 mod env;
+mod failure;
 
-use copilot_ipc::now_ns;
+pub use failure::CheckFailure;
+
+use copilot_ipc::{self as ipc, now_ns};
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
 use copilot_runtime::liveness::{self, send_signal};
@@ -80,10 +83,10 @@ impl Options {
 pub(crate) struct Checks(Vec<Check>);
 
 impl Checks {
-    pub(crate) fn add(&mut self, name: &str, r: Result<String, String>) -> bool {
+    pub(crate) fn add(&mut self, name: &str, r: Result<String, CheckFailure>) -> bool {
         let (passed, detail) = match r {
             Ok(d) => (true, d),
-            Err(d) => (false, d),
+            Err(e) => (false, e.to_string()),
         };
         if passed {
             tracing::info!(check = name, %detail, "pass");
@@ -106,7 +109,7 @@ pub(crate) struct Subject {
 }
 
 impl Subject {
-    fn start(o: &Options) -> Result<Subject, String> {
+    fn start(o: &Options) -> Result<Subject, CheckFailure> {
         let mut argv: Vec<String> = o
             .command
             .iter()
@@ -119,10 +122,11 @@ impl Subject {
             argv.push("--run".into());
             argv.push(o.run.as_str().into());
         }
-        let (prog, args) = argv
-            .split_first()
-            .ok_or("no command given: put it after --")?;
-        let child = Command::new(prog)
+        let (prog, args) = argv.split_first().ok_or(CheckFailure::Harness {
+            what: "start the command",
+            detail: "no command given: put it after --".into(),
+        })?;
+        let mut child = Command::new(prog)
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -132,10 +136,24 @@ impl Subject {
                 Stdio::null()
             })
             .spawn()
-            .map_err(|e| format!("cannot start '{prog}': {e}"))?;
-        let pid = i32::try_from(child.id()).map_err(|e| e.to_string())?;
-        let pidfd = liveness::PidFd::open(pid).map_err(|e| e.to_string())?;
-        Ok(Subject { child, pidfd })
+            .map_err(|e| CheckFailure::Harness {
+                what: "start the command",
+                detail: format!("'{prog}': {e}"),
+            })?;
+        let watched = i32::try_from(child.id())
+            .map_err(CheckFailure::harness("watch the process"))
+            .and_then(|pid| {
+                liveness::PidFd::open(pid).map_err(CheckFailure::harness("watch the process"))
+            });
+        match watched {
+            Ok(pidfd) => Ok(Subject { child, pidfd }),
+            Err(e) => {
+                // Not watched means not stopped by `Drop`: end it here.
+                let _ = child.kill();
+                let _ = child.wait();
+                Err(e)
+            }
+        }
     }
 
     pub fn pid(&self) -> i32 {
@@ -147,10 +165,10 @@ impl Subject {
         self.child.try_wait().ok().flatten()
     }
 
-    pub fn alive(&mut self) -> Result<(), String> {
+    pub fn alive(&mut self) -> Result<(), CheckFailure> {
         match self.exited() {
             None => Ok(()),
-            Some(s) => Err(format!("the process ended ({s})")),
+            Some(s) => Err(CheckFailure::Exited(s)),
         }
     }
 }
@@ -164,22 +182,45 @@ impl Drop for Subject {
     }
 }
 
+/// The suite's node for the other side of the subject's services: named like the orchestrator
+/// would be, plus a generation (two harness nodes may briefly coexist while the old one is
+/// dropped).
+pub(crate) fn harness_node(
+    run: &RunName,
+    generation: u32,
+) -> Result<ipc::channel::IpcNode, CheckFailure> {
+    let name = format!("{}conformance-{generation}", run.prefix());
+    let name = iceoryx2::prelude::NodeName::new(&name).map_err(|e| CheckFailure::Harness {
+        what: "name the harness node",
+        detail: format!("{name}: {e:?}"),
+    })?;
+    iceoryx2::prelude::NodeBuilder::new()
+        .name(&name)
+        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .map_err(|e| CheckFailure::Harness {
+            what: "create the harness node",
+            detail: format!("{e:?}"),
+        })
+}
+
 /// The node of the subject's role, once it is registered.
-fn wait_for_node(o: &Options, s: &mut Subject) -> Result<String, String> {
+fn wait_for_node(o: &Options, s: &mut Subject) -> Result<String, CheckFailure> {
     let until = now_ns() + o.timeout_ms.max(5_000) * 1_000_000;
     let name = o.run.node_name(o.role);
     loop {
         s.alive()?;
-        let nodes = liveness::list_run_nodes(&o.run).map_err(|e| e.to_string())?;
+        let nodes = liveness::list_run_nodes(&o.run)
+            .map_err(CheckFailure::harness("read the iceoryx2 registry"))?;
         if let Some(n) = nodes.iter().find(|n| n.alive && n.name == name) {
             return Ok(format!("node {name} alive, pid {}", n.pid));
         }
         if now_ns() > until {
             let seen: Vec<&str> = nodes.iter().map(|n| n.name.as_str()).collect();
-            return Err(format!(
+            return Err(CheckFailure::Violation(format!(
                 "no live node named {name} after {} ms (nodes of the run: {seen:?}); name the node copilot/<run>/<role>",
                 o.timeout_ms.max(5_000)
-            ));
+            )));
         }
         // Registry polling at 5 ms: start-up is a one-off, and nothing to wait on exists yet.
         liveness_sleep(5);
@@ -191,10 +232,10 @@ fn liveness_sleep(ms: u64) {
 }
 
 /// SIGTERM: a clean exit within 2 s, and no dead node left in the registry.
-fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, String> {
+fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, CheckFailure> {
     let t = now_ns();
     if !send_signal(s.pid(), libc::SIGTERM) {
-        return Err("the process was already gone".into());
+        return Err(CheckFailure::violation("the process was already gone"));
     }
     let until = t + 2_000_000_000;
     let status = loop {
@@ -202,7 +243,7 @@ fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, String> {
             break st;
         }
         if now_ns() > until {
-            return Err("still running 2 s after SIGTERM".into());
+            return Err(CheckFailure::violation("still running 2 s after SIGTERM"));
         }
         let mut p = libc::pollfd {
             // SAFETY: the pidfd stays open for the duration of the call.
@@ -219,16 +260,17 @@ fn check_sigterm(o: &Options, s: &mut Subject) -> Result<String, String> {
     };
     let ms = (now_ns() - t) as f64 / 1e6;
     if status.code() != Some(0) {
-        return Err(format!(
+        return Err(CheckFailure::Violation(format!(
             "ended with {status} after SIGTERM (expected exit code 0)"
-        ));
+        )));
     }
     let name = o.run.node_name(o.role);
-    let nodes = liveness::list_run_nodes(&o.run).map_err(|e| e.to_string())?;
+    let nodes = liveness::list_run_nodes(&o.run)
+        .map_err(CheckFailure::harness("read the iceoryx2 registry"))?;
     if nodes.iter().any(|n| n.name == name) {
-        return Err(format!(
+        return Err(CheckFailure::Violation(format!(
             "exited but its node {name} is still registered (not released at exit)"
-        ));
+        )));
     }
     Ok(format!("exit code 0 after {ms:.1} ms, node released"))
 }
@@ -246,7 +288,10 @@ pub fn run(o: &Options) -> Report {
             let r = match o.role {
                 Role::Env => env::run(o, &mut s, &mut checks),
                 Role::Human | Role::Td3 | Role::Blocker => agent::run(o, &mut s, &mut checks),
-                Role::Orchestrator => Err("the orchestrator is not a role under test".into()),
+                Role::Orchestrator => Err(CheckFailure::Harness {
+                    what: "test the orchestrator",
+                    detail: "it is not a role under test".into(),
+                }),
             };
             match r {
                 Ok(l) => {
