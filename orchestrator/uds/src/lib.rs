@@ -314,14 +314,7 @@ pub fn orchestrate(
     let summary = RunSummary {
         steps_run: steps,
         metrics,
-        misses: [0; 3],
-        malformed: [0; 3],
-        late: [0; 3],
-        interrupted: false,
-        degraded_steps: 0,
-        lost_steps: 0,
-        duplicated_steps: 0,
-        restarts: [0; 4],
+        ..RunSummary::default()
     };
     Ok((summary, latency))
 }

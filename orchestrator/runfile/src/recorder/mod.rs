@@ -241,7 +241,7 @@ pub struct RunEvent {
     pub detail: String,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct RunSummary {
     pub steps_run: u64,
     pub metrics: Metrics,
