@@ -3,7 +3,8 @@
 //!
 //! Placeholders in every argument: `{bin_dir}` (the directory of the running `copilot`
 //! executable), `{run}`, `{seed}`, `{env}`, `{subject}`, `{steps}`, `{cache_dir}`
-//! (`$XDG_CACHE_HOME/copilot` or `~/.cache/copilot`). The default file is
+//! (`$XDG_CACHE_HOME/copilot` or `~/.cache/copilot`) and the artifacts' `{td3_weights}`,
+//! `{blocker_weights}`, `{calibration}`; any other `{name}` is an error naming it. The default file is
 //! `config/launch.toml`, compiled in.
 
 use copilot_protocol::frames::Role;
@@ -20,6 +21,40 @@ pub const TRAINED_LAUNCH: &str = include_str!("../../../config/launch-trained.to
 /// prepare them.
 pub const ARTIFACT_PLACEHOLDERS: [&str; 3] =
     ["{td3_weights}", "{blocker_weights}", "{calibration}"];
+/// Every placeholder a launch file may use; any other `{name}` is refused when the file is read.
+pub const PLACEHOLDERS: [&str; 10] = [
+    "bin_dir",
+    "cache_dir",
+    "run",
+    "seed",
+    "env",
+    "subject",
+    "steps",
+    "td3_weights",
+    "blocker_weights",
+    "calibration",
+];
+
+/// The `{name}` placeholders (lowercase letters, digits, `_`) in `s` that are not in
+/// [`PLACEHOLDERS`].
+fn unknown_placeholders(s: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut rest = s;
+    while let Some(open) = rest.find('{') {
+        let after = &rest[open + 1..];
+        let Some(close) = after.find('}') else { break };
+        let name = &after[..close];
+        let is_name = !name.is_empty()
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_');
+        if is_name && !PLACEHOLDERS.contains(&name) {
+            out.push(name);
+        }
+        rest = if is_name { &after[close + 1..] } else { after };
+    }
+    out
+}
 
 #[derive(Debug, Error)]
 pub enum LaunchError {
@@ -119,6 +154,17 @@ impl LaunchFile {
                     detail: "command is empty: give the program and its arguments".into(),
                 });
             }
+            let texts = spec.command.iter().chain(spec.env.values());
+            if let Some(bad) = texts.flat_map(|t| unknown_placeholders(t)).next() {
+                return Err(LaunchError::Role {
+                    path: origin.to_string(),
+                    role: name.clone(),
+                    detail: format!(
+                        "unknown placeholder {{{bad}}}: the placeholders are {}",
+                        PLACEHOLDERS.map(|p| format!("{{{p}}}")).join(", ")
+                    ),
+                });
+            }
         }
         for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
             if !f.roles.contains_key(r.name()) {
@@ -201,6 +247,34 @@ mod tests {
             assert!(argv.iter().all(|a| !a.contains('{')), "{argv:?}");
             assert!(argv.windows(2).any(|w| w[0] == "--run" && w[1] == "r1"));
         }
+    }
+
+    #[test]
+    fn an_unknown_placeholder_is_refused_by_name() {
+        let file = |arg: &str, env: &str| {
+            let mut t = String::new();
+            for r in ["env", "human", "td3", "blocker"] {
+                t.push_str(&format!("[roles.{r}]\ncommand = [\"{{bin_dir}}/x\"]\n"));
+            }
+            t.push_str(&format!(
+                "[roles.td3]\ncommand = [\"p\", \"{arg}\"]\nenv = {{ K = \"{env}\" }}\n"
+            ));
+            t.replace("[roles.td3]\ncommand = [\"{bin_dir}/x\"]\n", "")
+        };
+        let e = LaunchFile::parse(&file("{bindir}/td3", "v"), "x.toml").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("unknown placeholder {bindir}"), "{msg}");
+        assert!(
+            msg.contains("role 'td3'") && msg.contains("{bin_dir}"),
+            "{msg}"
+        );
+        let e = LaunchFile::parse(&file("a", "{seeds}"), "x.toml").unwrap_err();
+        assert!(e.to_string().contains("{seeds}"), "{e}");
+        // Every known placeholder, and braces that are no placeholder, pass.
+        let all = PLACEHOLDERS.map(|p| format!("{{{p}}}")).join("-");
+        assert!(LaunchFile::parse(&file(&all, "{}"), "x.toml").is_ok());
+        assert!(LaunchFile::parse(&file("{A} {x y} {", "}{"), "x.toml").is_ok());
+        assert_eq!(unknown_placeholders("{run}{seedz}{a-b}{q}"), ["seedz", "q"]);
     }
 
     #[test]

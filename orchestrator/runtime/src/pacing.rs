@@ -9,7 +9,7 @@ use thiserror::Error;
 /// Why a paced mode cannot be built from the rate and deadline given.
 #[derive(Debug, Error, PartialEq)]
 pub enum PacingError {
-    #[error("rate {0} Hz is out of range: give a step rate in (0, 100000] Hz")]
+    #[error("rate {0} Hz is out of range: the step rate must be positive and at most 100000 Hz")]
     Rate(f64),
     #[error("deadline {deadline_ns} ns must be positive and shorter than the period ({period_ns} ns at {rate_hz} Hz)")]
     Deadline {
@@ -19,11 +19,18 @@ pub enum PacingError {
     },
 }
 
+/// A step rate every pacing command accepts: a number in (0, 100000] Hz.
+pub fn check_rate(rate_hz: f64) -> Result<f64, PacingError> {
+    if rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100_000.0 {
+        Ok(rate_hz)
+    } else {
+        Err(PacingError::Rate(rate_hz))
+    }
+}
+
 /// Per-role deadlines for a paced run at `rate_hz`: `deadline_ns`, or half a period.
 pub fn paced_mode(rate_hz: f64, deadline_ns: Option<u64>) -> Result<RunMode, PacingError> {
-    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100_000.0) {
-        return Err(PacingError::Rate(rate_hz));
-    }
+    let rate_hz = check_rate(rate_hz)?;
     let period = (1e9 / rate_hz).round() as u64;
     let d = deadline_ns.unwrap_or(period / 2);
     if d == 0 || d >= period {

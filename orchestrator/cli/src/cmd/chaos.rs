@@ -30,7 +30,7 @@ pub struct ChaosArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Paced at this many steps per second (default: lockstep).
-    #[arg(long)]
+    #[arg(long, value_parser = super::output::step_rate, allow_negative_numbers = true)]
     pub rate: Option<f64>,
     /// SIGKILL a role at a step: ROLE@STEP (repeatable).
     #[arg(long, value_name = "ROLE@STEP")]

@@ -32,6 +32,14 @@ pub fn fmt_num(v: f64) -> String {
 }
 
 /// A clap value parser for a probability in [0, 1].
+/// `--rate`: a step rate in Hz, checked the same way by every command that paces.
+pub fn step_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("'{s}' is not a number: give a step rate in Hz, e.g. 1000"))?;
+    copilot_runtime::pacing::check_rate(v).map_err(|e| e.to_string())
+}
+
 pub fn probability(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
     if (0.0..=1.0).contains(&v) {
@@ -40,5 +48,50 @@ pub fn probability(s: &str) -> Result<f64, String> {
         Err(format!(
             "{v} is not a probability: give a value in [0, 1], e.g. 0.7"
         ))
+    }
+}
+
+#[cfg(test)]
+mod rate_tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Run {
+        #[command(flatten)]
+        a: crate::cmd::run::RunArgs,
+    }
+
+    #[derive(Parser)]
+    struct Chaos {
+        #[command(flatten)]
+        a: crate::cmd::chaos::ChaosArgs,
+    }
+
+    #[test]
+    fn every_pacing_command_checks_the_rate_alike() {
+        assert_eq!(step_rate("1000"), Ok(1000.0));
+        for bad in ["0", "-100", "NaN", "inf", "100001"] {
+            let e = step_rate(bad).unwrap_err();
+            assert!(e.contains("must be positive"), "{bad}: {e}");
+        }
+        assert!(step_rate("fast").unwrap_err().contains("not a number"));
+        for (argv, what) in [
+            (["x", "--rate", "0"], "run"),
+            (["x", "--rate", "-100"], "run"),
+        ] {
+            let e = Run::try_parse_from(argv).err().map(|e| e.to_string());
+            assert!(
+                e.as_deref().is_some_and(|e| e.contains("must be positive")),
+                "{what} {argv:?}: {e:?}"
+            );
+            let e = Chaos::try_parse_from(argv).err().map(|e| e.to_string());
+            assert!(
+                e.as_deref().is_some_and(|e| e.contains("must be positive")),
+                "chaos {argv:?}: {e:?}"
+            );
+        }
+        let ok = Chaos::try_parse_from(["x", "--rate", "500"]).map(|c| c.a.rate);
+        assert_eq!(ok.ok(), Some(Some(500.0)));
     }
 }

@@ -39,7 +39,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Paced mode at this step rate (Hz); without it the run is lockstep (as fast as possible).
-    #[arg(long)]
+    #[arg(long, value_parser = super::output::step_rate, allow_negative_numbers = true)]
     pub rate: Option<f64>,
     /// Paced mode: each agent's deadline after the state is published, in microseconds
     /// (default: half a period).
