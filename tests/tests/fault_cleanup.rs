@@ -41,3 +41,73 @@ fn nothing_left_behind_after_kills() {
     assert!(nodes.is_empty(), "nodes left: {nodes:?}");
     assert!(services.is_empty(), "services left: {services:?}");
 }
+
+/// A SIGKILLed orchestrator takes its roles with it: each role process gets SIGTERM from the
+/// kernel (PR_SET_PDEATHSIG), releases its iceoryx2 resources and exits; what the dead
+/// orchestrator itself left is removed by the next cleanup.
+#[test]
+fn roles_end_with_a_killed_orchestrator() {
+    use std::time::{Duration, Instant};
+    let run = fault_util::run_name("orphans");
+    let mut orch = std::process::Command::new(fault_util::bin("copilot"))
+        .args(["run", "--agents", "builtin", "--run", run.as_str()])
+        .args(["--rate", "50", "--steps", "100000"])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("starting copilot run");
+    let roles = ["env", "human", "td3", "blocker"].map(|r| run.node_name(r.parse().unwrap()));
+    let started = Instant::now();
+    let pids = loop {
+        let nodes = copilot_runtime::liveness::list_run_nodes(&run).expect("listing nodes");
+        let pids: Vec<i32> = roles
+            .iter()
+            .filter_map(|name| nodes.iter().find(|n| n.alive && &n.name == name))
+            .map(|n| n.pid)
+            .collect();
+        if pids.len() == roles.len() {
+            break pids;
+        }
+        assert!(
+            orch.try_wait().expect("polling copilot run").is_none(),
+            "copilot run ended before its roles were up"
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "roles not up: {nodes:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    orch.kill().expect("SIGKILL");
+    orch.wait().expect("reaping copilot run");
+    let killed = Instant::now();
+    // Gone: no such process, or a zombie waiting for its new parent (init) to reap it.
+    let gone = |pid: i32| {
+        std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |st| {
+            st.rsplit_once(") ")
+                .is_some_and(|(_, rest)| rest.starts_with('Z'))
+        })
+    };
+    let mut gone_after = vec![None; pids.len()];
+    while !pids.iter().all(|&p| gone(p)) {
+        for (i, &p) in pids.iter().enumerate() {
+            if gone_after[i].is_none() && gone(p) {
+                gone_after[i] = Some(killed.elapsed());
+            }
+        }
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "roles still running 10 s after their orchestrator was killed: {:?}",
+            pids.iter().filter(|&&p| !gone(p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eprintln!(
+        "every role gone {:?} after the orchestrator's SIGKILL ({roles:?}: {gone_after:?})",
+        killed.elapsed()
+    );
+    copilot_ipc::nodes::cleanup_dead(&run.prefix()).expect("cleaning up");
+    let (services, nodes) = fault_util::leftovers(&run);
+    assert!(nodes.is_empty(), "nodes left: {nodes:?}");
+    assert!(services.is_empty(), "services left: {services:?}");
+}

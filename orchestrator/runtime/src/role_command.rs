@@ -50,6 +50,7 @@ impl RoleCommand {
             .collect();
         let mut cmd = Command::new(&self.program);
         crate::rt_priority::start_children_at_original(&mut cmd);
+        die_with_parent(&mut cmd);
         cmd.args(&args)
             .envs(&self.env)
             .stdin(Stdio::null())
@@ -76,6 +77,36 @@ impl RoleCommand {
             s.push_str(a);
         }
         s
+    }
+}
+
+/// Make the process end when the one starting it dies: PR_SET_PDEATHSIG sends it SIGTERM, which
+/// every shipped role handles by releasing its iceoryx2 node and ports, so a killed orchestrator
+/// leaves no orphans holding shared memory. The signal follows the *thread* that spawns; the
+/// step loop starts (and restarts) its roles from its own thread, which lives as long as the run.
+pub fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);
+    // SAFETY: the closure runs in the forked child before exec and makes only the
+    // async-signal-safe prctl and getppid system calls.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died between fork and prctl: then no signal would come.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::other("the starting process is gone"));
+            }
+            Ok(())
+        });
     }
 }
 

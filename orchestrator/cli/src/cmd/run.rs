@@ -139,6 +139,7 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<(RunSummary, Latency)> {
             for role in ["env", "human", "td3", "blocker"] {
                 let mut cmd = std::process::Command::new(&exe);
                 copilot_runtime::rt_priority::start_children_at_original(&mut cmd);
+                copilot_runtime::role_command::die_with_parent(&mut cmd);
                 let c = cmd
                     .args(["uds-role", "--role", role, "--dir"])
                     .arg(&dir)
