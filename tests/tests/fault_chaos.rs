@@ -55,7 +55,7 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
         );
     }
     // The environment's restart replays the executed actions up to the current step.
-    assert!(r.recovery.env_replayed_steps > 0);
+    assert!(r.recovery.env_forwarded_steps > 0);
     for kind in [
         "fault-injected",
         "died",

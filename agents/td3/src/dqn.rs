@@ -3,7 +3,7 @@
 
 use crate::config::DqnConfig;
 use crate::policy::DqnPolicy;
-use crate::replay::{Batch, Replay, STATE_DIM};
+use crate::replay_buffer::{Batch, ReplayBuffer, STATE_DIM};
 use crate::training::{Progress, Stopwatch, TrainSummary, Validator, Verdict};
 use crate::weights::DqnWeights;
 use crate::Td3Error;
@@ -79,7 +79,7 @@ impl DqnLearner {
         argmax(&row(self.ws_act.output().as_slice(), 1, 0))
     }
 
-    pub fn update(&mut self, replay: &Replay) {
+    pub fn update(&mut self, replay: &ReplayBuffer) {
         self.updates += 1;
         let c = &self.cfg;
         replay.sample(&mut self.rng, &mut self.batch);
@@ -140,7 +140,7 @@ pub fn train_dqn_with(
     let cap = cfg
         .buffer_capacity
         .min(usize::try_from(cfg.total_steps).unwrap_or(usize::MAX));
-    let mut replay = Replay::new(cap, 1);
+    let mut replay = ReplayBuffer::new(cap, 1);
     let mut validator = Validator::new(
         variant,
         seed,

@@ -7,7 +7,7 @@ pub(crate) mod dqn;
 pub(crate) mod eval;
 pub(crate) mod policy;
 pub mod process;
-pub(crate) mod replay;
+pub(crate) mod replay_buffer;
 pub(crate) mod td3;
 pub(crate) mod training;
 pub(crate) mod weights;

@@ -9,7 +9,7 @@
 
 use crate::config::{ActionMapping, CriticAction, Td3Config};
 use crate::policy::Td3Policy;
-use crate::replay::{normal, Batch, Replay, STATE_DIM};
+use crate::replay_buffer::{normal, Batch, ReplayBuffer, STATE_DIM};
 use crate::training::{Progress, Stopwatch, TrainSummary, Validator, Verdict};
 use crate::weights::Td3Weights;
 use crate::Td3Error;
@@ -160,7 +160,7 @@ impl Td3Learner {
 
     /// One TD3 iteration: a critic step on both critics, and every `policy_delay`-th time an
     /// actor step and the soft target updates.
-    pub fn update(&mut self, replay: &Replay) {
+    pub fn update(&mut self, replay: &ReplayBuffer) {
         self.updates += 1;
         let c = &self.cfg;
         replay.sample(&mut self.rng, &mut self.batch);
@@ -404,7 +404,7 @@ fn attempt_td3(
     let cap = cfg
         .buffer_capacity
         .min(usize::try_from(cfg.total_steps).unwrap_or(usize::MAX));
-    let mut replay = Replay::new(cap, learner.a_dim);
+    let mut replay = ReplayBuffer::new(cap, learner.a_dim);
     let mut ep_len = 0u64;
     let mut proto = vec![0.0f32; learner.a_dim];
     let mut stopped_early = false;
@@ -496,7 +496,7 @@ pub fn bench_updates(cfg: &Td3Config, updates: u64, seed: u64) -> Result<f64, Td
     let mut learner = Td3Learner::new(cfg, seed)?;
     let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Visible), seed)?;
     let mut rng = seed::stream(seed, "bench");
-    let mut replay = Replay::new(10_000, learner.a_dim);
+    let mut replay = ReplayBuffer::new(10_000, learner.a_dim);
     let mut proto = vec![0.0; learner.a_dim];
     for _ in 0..10_000 {
         let s = env.observation().features();

@@ -70,7 +70,7 @@ impl Kernel {
     }
 
     /// The action frame of step `step` executing `executed` (a move code). `decision` is the
-    /// decision that chose it, or `None` for an action replayed into a restarted environment
+    /// decision that chose it, or `None` for an action re-sent to fast-forward a restarted environment
     /// (its layer, authority and flags are then 0).
     pub fn action(
         &self,
@@ -163,7 +163,7 @@ mod tests {
     }
 
     #[test]
-    fn a_replayed_action_has_no_decision_fields() {
+    fn a_fast_forward_action_has_no_decision_fields() {
         let k = Kernel {
             run_id: 7,
             scheme: Scheme::ALL[0],

@@ -6,41 +6,69 @@ use crate::supervised::{Fault, FaultKind, RunReport};
 use copilot_protocol::frames::Role;
 use copilot_protocol::seed;
 use rand::Rng;
+use thiserror::Error;
+
+/// Why a `--kill`, `--term` or `--stop` value is not a fault.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum FaultSpecError {
+    #[error("'{spec}': {help}")]
+    Shape { spec: String, help: &'static str },
+    #[error("'{spec}': {detail}")]
+    Role { spec: String, detail: String },
+    #[error("'{spec}': the orchestrator is the one that must survive")]
+    Orchestrator { spec: String },
+    #[error("'{spec}': '{number}' is not a step number; {help}")]
+    Number {
+        spec: String,
+        number: String,
+        help: &'static str,
+    },
+    #[error("'{spec}': a stop lasts at least one step")]
+    EmptyStop { spec: String },
+    #[error("'{spec}': faults start at step 1 (step 0 is start-up)")]
+    StepZero { spec: String },
+    #[error("unknown fault kind '{0}': kill, term or stop")]
+    Kind(String),
+}
 
 /// Parse `ROLE@STEP` (kill, term) or `ROLE@STEP+STEPS` (stop).
-pub fn parse_fault(s: &str, kind: &str) -> Result<Fault, String> {
+pub fn parse_fault(s: &str, kind: &str) -> Result<Fault, FaultSpecError> {
     let help = match kind {
         "stop" => "expected ROLE@STEP+STEPS, e.g. blocker@700+50",
         _ => "expected ROLE@STEP, e.g. td3@500",
     };
-    let (role, at) = s.split_once('@').ok_or_else(|| format!("'{s}': {help}"))?;
-    let role: Role = role.parse().map_err(|e| format!("'{s}': {e}"))?;
+    let spec = || s.to_string();
+    let shape = || FaultSpecError::Shape { spec: spec(), help };
+    let (role, at) = s.split_once('@').ok_or_else(shape)?;
+    let role: Role = role.parse().map_err(|detail| FaultSpecError::Role {
+        spec: spec(),
+        detail,
+    })?;
     if role == Role::Orchestrator {
-        return Err(format!(
-            "'{s}': the orchestrator is the one that must survive"
-        ));
+        return Err(FaultSpecError::Orchestrator { spec: spec() });
     }
-    let num = |x: &str| -> Result<u64, String> {
-        x.parse::<u64>()
-            .map_err(|_| format!("'{s}': '{x}' is not a step number; {help}"))
+    let num = |x: &str| -> Result<u64, FaultSpecError> {
+        x.parse::<u64>().map_err(|_| FaultSpecError::Number {
+            spec: spec(),
+            number: x.to_string(),
+            help,
+        })
     };
     let (step, kind) = match kind {
         "kill" => (num(at)?, FaultKind::Kill),
         "term" => (num(at)?, FaultKind::Term),
         "stop" => {
-            let (a, d) = at.split_once('+').ok_or_else(|| format!("'{s}': {help}"))?;
+            let (a, d) = at.split_once('+').ok_or_else(shape)?;
             let steps = num(d)?;
             if steps == 0 {
-                return Err(format!("'{s}': a stop lasts at least one step"));
+                return Err(FaultSpecError::EmptyStop { spec: spec() });
             }
             (num(a)?, FaultKind::Stop { steps })
         }
-        other => return Err(format!("unknown fault kind '{other}'")),
+        other => return Err(FaultSpecError::Kind(other.to_string())),
     };
     if step == 0 {
-        return Err(format!(
-            "'{s}': faults start at step 1 (step 0 is start-up)"
-        ));
+        return Err(FaultSpecError::StepZero { spec: spec() });
     }
     Ok(Fault { role, step, kind })
 }
@@ -149,15 +177,36 @@ mod tests {
         );
         assert!(parse_fault("td3", "kill")
             .unwrap_err()
+            .to_string()
             .contains("ROLE@STEP"));
         assert!(parse_fault("pilot@3", "kill")
             .unwrap_err()
+            .to_string()
             .contains("pilot"));
-        assert!(parse_fault("td3@x", "kill").unwrap_err().contains("'x'"));
-        assert!(parse_fault("td3@5", "stop").is_err());
-        assert!(parse_fault("td3@5+0", "stop").is_err());
-        assert!(parse_fault("td3@0", "kill").is_err());
-        assert!(parse_fault("orchestrator@5", "kill").is_err());
+        assert!(parse_fault("td3@x", "kill")
+            .unwrap_err()
+            .to_string()
+            .contains("'x'"));
+        assert!(matches!(
+            parse_fault("td3@5", "stop"),
+            Err(FaultSpecError::Shape { .. })
+        ));
+        assert!(matches!(
+            parse_fault("td3@5+0", "stop"),
+            Err(FaultSpecError::EmptyStop { .. })
+        ));
+        assert!(matches!(
+            parse_fault("td3@0", "kill"),
+            Err(FaultSpecError::StepZero { .. })
+        ));
+        assert!(matches!(
+            parse_fault("orchestrator@5", "kill"),
+            Err(FaultSpecError::Orchestrator { .. })
+        ));
+        assert_eq!(
+            parse_fault("td3@5", "poke"),
+            Err(FaultSpecError::Kind("poke".into()))
+        );
     }
 
     #[test]

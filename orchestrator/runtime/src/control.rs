@@ -18,6 +18,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use thiserror::Error;
 
 use crate::role_command::{RoleCommand, SwapRequest};
 
@@ -60,7 +61,22 @@ type Pub<T> = Publisher<ipc::Service, T, ()>;
 type Sub<T> = Subscriber<ipc::Service, T, ()>;
 
 fn iox(what: &str, e: impl std::fmt::Debug) -> IpcError {
-    IpcError::Frame(format!("{what}: {e:?}"))
+    IpcError::iox(what, e)
+}
+
+/// Why a swap request got no "done".
+#[derive(Debug, Error)]
+pub enum ControlError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("no orchestrator serves run '{run}' (start it with `copilot chaos --control` or `copilot run --control`)")]
+    NoOrchestrator { run: String },
+    #[error("the command is longer than {ARGV_BYTES} bytes: shorten it (a wrapper script, fewer arguments)")]
+    TooLong,
+    #[error("the orchestrator refused: {0}")]
+    Refused(String),
+    #[error("no answer from the orchestrator within {0:?}")]
+    NoAnswer(std::time::Duration),
 }
 
 struct Pair<T: std::fmt::Debug + ZeroCopySend + 'static> {
@@ -235,7 +251,7 @@ pub fn request_swap(
     role: Role,
     argv: &[String],
     timeout: std::time::Duration,
-) -> Result<String, IpcError> {
+) -> Result<String, ControlError> {
     let node_name = format!("{}swap-client", run.prefix());
     let node = NodeBuilder::new()
         .name(&NodeName::new(&node_name).map_err(|e| iox("node name", e))?)
@@ -266,18 +282,16 @@ pub fn request_swap(
         .create()
         .map_err(|e| iox("request notifier", e))?;
     if req.ps.dynamic_config().number_of_subscribers() == 0 {
-        return Err(IpcError::Frame(format!(
-            "no orchestrator serves run '{run}' (start it with `copilot chaos --control` or `copilot run`)"
-        )));
+        return Err(ControlError::NoOrchestrator {
+            run: run.to_string(),
+        });
     }
     let mut buf = [0u8; ARGV_BYTES];
     let mut n = 0;
     for a in argv {
         let b = a.as_bytes();
         if n + b.len() + 1 > ARGV_BYTES {
-            return Err(IpcError::Frame(format!(
-                "command longer than {ARGV_BYTES} bytes"
-            )));
+            return Err(ControlError::TooLong);
         }
         buf[n..n + b.len()].copy_from_slice(b);
         n += b.len() + 1;
@@ -311,15 +325,13 @@ pub fn request_swap(
                 return if p.ok == 1 {
                     Ok(msg)
                 } else {
-                    Err(IpcError::Frame(format!("the orchestrator refused: {msg}")))
+                    Err(ControlError::Refused(msg))
                 };
             }
         }
         let now = now_ns();
         if now >= until {
-            return Err(IpcError::Frame(
-                "no answer from the orchestrator in time".into(),
-            ));
+            return Err(ControlError::NoAnswer(timeout));
         }
         copilot_ipc::wait::listener_wait(&listener, until - now, u64::MAX)?;
     }

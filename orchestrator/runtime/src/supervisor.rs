@@ -7,6 +7,7 @@
 //! period is immediate, later ones in the same window back off exponentially, capped.
 
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -55,16 +56,25 @@ impl Default for SupervisorConfig {
     }
 }
 
+/// A restart policy that cannot work.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum SupervisorConfigError {
+    #[error("window_ms must be > 0")]
+    ZeroWindow,
+    #[error("backoff_max_ms ({max}) must be >= backoff_ms ({min})")]
+    Backoff { min: u64, max: u64 },
+}
+
 impl SupervisorConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SupervisorConfigError> {
         if self.window_ms == 0 {
-            return Err("window_ms must be > 0".into());
+            return Err(SupervisorConfigError::ZeroWindow);
         }
         if self.backoff_max_ms < self.backoff_ms {
-            return Err(format!(
-                "backoff_max_ms ({}) must be >= backoff_ms ({})",
-                self.backoff_max_ms, self.backoff_ms
-            ));
+            return Err(SupervisorConfigError::Backoff {
+                min: self.backoff_ms,
+                max: self.backoff_max_ms,
+            });
         }
         Ok(())
     }
@@ -278,7 +288,16 @@ mod tests {
             backoff_max_ms: 1,
             ..SupervisorConfig::default()
         };
-        assert!(c.validate().unwrap_err().contains("backoff_max_ms"));
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("backoff_max_ms"));
+        let z = SupervisorConfig {
+            window_ms: 0,
+            ..SupervisorConfig::default()
+        };
+        assert_eq!(z.validate(), Err(SupervisorConfigError::ZeroWindow));
         assert_eq!("always".parse(), Ok(RestartPolicy::Always));
         assert!("sometimes".parse::<RestartPolicy>().is_err());
     }

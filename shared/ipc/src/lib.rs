@@ -31,8 +31,6 @@ pub enum IpcError {
     Iceoryx { what: String, detail: String },
     #[error("invalid name '{name}': {detail}")]
     Name { name: String, detail: String },
-    #[error("{0}")]
-    Frame(String),
 }
 
 impl IpcError {

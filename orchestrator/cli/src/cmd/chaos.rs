@@ -257,8 +257,8 @@ pub fn print(r: &RunReport) {
         ("lost steps", r.recovery.lost_steps.to_string()),
         ("duplicated steps", r.recovery.duplicated_steps.to_string()),
         (
-            "env steps replayed",
-            r.recovery.env_replayed_steps.to_string(),
+            "env steps fast-forwarded",
+            r.recovery.env_forwarded_steps.to_string(),
         ),
         ("halted steps", r.inputs.halted_steps.to_string()),
         ("unguarded steps", r.inputs.unguarded_steps.to_string()),

@@ -4,21 +4,10 @@ use super::*;
 
 impl Core {
     pub(super) fn inject(&mut self, now: u64) {
-        let due: Vec<Fault> = self
-            .spec
-            .schedule
-            .iter()
-            .filter(|f| f.step == self.step)
-            .copied()
-            .collect();
-        for f in due {
+        for f in due_faults(&self.spec.schedule, self.step) {
             let pid = self.procs.liveness.pid(f.role);
             let i = self.ledger.report.faults.len();
-            let (sig, name) = match f.kind {
-                FaultKind::Kill => (libc::SIGKILL, "SIGKILL"),
-                FaultKind::Term => (libc::SIGTERM, "SIGTERM"),
-                FaultKind::Stop { .. } => (libc::SIGSTOP, "SIGSTOP"),
-            };
+            let (sig, name) = signal_of(f.kind);
             let t = now_ns();
             let sent = pid.is_some_and(|p| liveness::send_signal(p, sig));
             if sent && f.kind == FaultKind::Term {
@@ -46,10 +35,8 @@ impl Core {
             if let Some(r) = self.procs.roles.get_mut(&f.role) {
                 r.open_fault = Some(i);
             }
-            if let FaultKind::Stop { steps } = f.kind {
-                self.procs
-                    .pending_cont
-                    .push((self.step + steps.max(1), f.role, i));
+            if let Some(at) = continue_at(f.kind, self.step) {
+                self.procs.pending_cont.push((at, f.role, i));
             }
             self.event(
                 Some(f.role),
@@ -57,15 +44,7 @@ impl Core {
                 format!("{name} to pid {}", pid.unwrap_or(0)),
             );
         }
-        let conts: Vec<(u64, Role, usize)> = self
-            .procs
-            .pending_cont
-            .iter()
-            .filter(|c| c.0 <= self.step)
-            .copied()
-            .collect();
-        self.procs.pending_cont.retain(|c| c.0 > self.step);
-        for (_, role, i) in conts {
+        for (_, role, i) in take_due(&mut self.procs.pending_cont, self.step) {
             if let Some(pid) = self.procs.liveness.pid(role) {
                 liveness::send_signal(pid, libc::SIGCONT);
                 if let Some(r) = self.procs.roles.get_mut(&role) {
@@ -81,5 +60,84 @@ impl Core {
             }
         }
         let _ = now;
+    }
+}
+
+/// The faults of the schedule that fall on `step`, in schedule order.
+fn due_faults(schedule: &[Fault], step: u64) -> Vec<Fault> {
+    schedule
+        .iter()
+        .filter(|f| f.step == step)
+        .copied()
+        .collect()
+}
+
+/// The signal that injects a fault of `kind`, and its name.
+fn signal_of(kind: FaultKind) -> (i32, &'static str) {
+    match kind {
+        FaultKind::Kill => (libc::SIGKILL, "SIGKILL"),
+        FaultKind::Term => (libc::SIGTERM, "SIGTERM"),
+        FaultKind::Stop { .. } => (libc::SIGSTOP, "SIGSTOP"),
+    }
+}
+
+/// The step at which a stop injected at `step` is continued (`None`: not a stop).
+fn continue_at(kind: FaultKind, step: u64) -> Option<u64> {
+    match kind {
+        FaultKind::Stop { steps } => Some(step.saturating_add(steps.max(1))),
+        _ => None,
+    }
+}
+
+/// The pending continues due at `step` (removed from `pending`), in the order they were added.
+fn take_due(pending: &mut Vec<(u64, Role, usize)>, step: u64) -> Vec<(u64, Role, usize)> {
+    let due = pending.iter().filter(|c| c.0 <= step).copied().collect();
+    pending.retain(|c| c.0 > step);
+    due
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fault(role: Role, step: u64, kind: FaultKind) -> Fault {
+        Fault { role, step, kind }
+    }
+
+    #[test]
+    fn the_faults_of_a_step_in_schedule_order() {
+        let s = [
+            fault(Role::Td3, 5, FaultKind::Kill),
+            fault(Role::Env, 9, FaultKind::Term),
+            fault(Role::Human, 5, FaultKind::Stop { steps: 3 }),
+        ];
+        assert_eq!(due_faults(&s, 5), [s[0], s[2]]);
+        assert_eq!(due_faults(&s, 9), [s[1]]);
+        assert!(due_faults(&s, 6).is_empty());
+        assert_eq!(signal_of(FaultKind::Kill), (libc::SIGKILL, "SIGKILL"));
+        assert_eq!(signal_of(FaultKind::Term), (libc::SIGTERM, "SIGTERM"));
+        assert_eq!(signal_of(s[2].kind), (libc::SIGSTOP, "SIGSTOP"));
+    }
+
+    #[test]
+    fn a_stop_is_continued_its_steps_later_and_at_least_one() {
+        assert_eq!(continue_at(FaultKind::Stop { steps: 30 }, 100), Some(130));
+        assert_eq!(continue_at(FaultKind::Stop { steps: 0 }, 100), Some(101));
+        assert_eq!(continue_at(FaultKind::Kill, 100), None);
+        assert_eq!(
+            continue_at(FaultKind::Stop { steps: 5 }, u64::MAX),
+            Some(u64::MAX)
+        );
+        let mut pending = vec![
+            (130, Role::Human, 0),
+            (101, Role::Td3, 1),
+            (200, Role::Env, 2),
+        ];
+        assert_eq!(
+            take_due(&mut pending, 130),
+            [(130, Role::Human, 0), (101, Role::Td3, 1)]
+        );
+        assert_eq!(pending, [(200, Role::Env, 2)]);
+        assert!(take_due(&mut pending, 150).is_empty());
     }
 }

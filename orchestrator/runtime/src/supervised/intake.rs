@@ -134,7 +134,7 @@ impl Core {
         Ok(())
     }
 
-    /// Take the environment's states: the one of the current step, or replay frames of a
+    /// Take the environment's states: the one of the current step, or the states of a
     /// restarted environment.
     pub(super) fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
         let mut frames = std::mem::take(&mut self.bufs.state);
@@ -159,21 +159,21 @@ impl Core {
                 }
             };
             let k = f.header.step;
-            match replay_route(k, self.resume.replay_sent, self.resume.executed.len()) {
+            match forward_route(k, self.resume.forward_sent, self.resume.executed.len()) {
                 None => {}
-                Some(Replay::Skip) => continue,
-                Some(Replay::Send) => {
+                Some(FastForward::Skip) => continue,
+                Some(FastForward::Send) => {
                     // Fast-forward: the restarted environment re-executes step k as decided.
                     let code = self.resume.executed.get(k)?.ok_or_else(|| {
                         RunError::Stalled(format!("the move log has no step {k}"))
                     })?;
-                    self.send_replayed(p, k, code, (&f, rx))?;
-                    self.resume.replay_sent = Some(k + 1);
-                    self.ledger.report.recovery.env_replayed_steps += 1;
+                    self.send_forwarded(p, k, code, (&f, rx))?;
+                    self.resume.forward_sent = Some(k + 1);
+                    self.ledger.report.recovery.env_forwarded_steps += 1;
                     continue;
                 }
-                Some(Replay::Reached) => {
-                    self.resume.replay_sent = None;
+                Some(FastForward::Reached) => {
+                    self.resume.forward_sent = None;
                     // The dead environment may have died before publishing this step (its
                     // action was decided but never executed): then there is nothing to compare.
                     let same = self
@@ -276,24 +276,24 @@ impl Core {
 }
 
 /// What a state frame of step `k` is while a restarted environment is fast-forwarded
-/// (`replay_sent`: the next step whose logged action is still to send; `logged`: how many
-/// steps the move log holds, the step it is replayed up to).
+/// (`forward_sent`: the next step whose logged action is still to send; `logged`: how many
+/// steps the move log holds, the step it is fast-forwarded to).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Replay {
-    /// A replayed step whose action has not been sent: send it.
+pub(super) enum FastForward {
+    /// A fast-forwarded step whose action has not been sent: send it.
     Send,
-    /// A replayed step whose action was sent already (its history sample): ignore it.
+    /// A fast-forwarded step whose action was sent already (its history sample): ignore it.
     Skip,
     /// The environment has reached the run's current step: compare, then use the state.
     Reached,
 }
 
-pub(super) fn replay_route(k: u64, replay_sent: Option<u64>, logged: u64) -> Option<Replay> {
-    let sent = replay_sent?;
+pub(super) fn forward_route(k: u64, forward_sent: Option<u64>, logged: u64) -> Option<FastForward> {
+    let sent = forward_sent?;
     match k.cmp(&logged) {
-        std::cmp::Ordering::Less if k >= sent => Some(Replay::Send),
-        std::cmp::Ordering::Less => Some(Replay::Skip),
-        std::cmp::Ordering::Equal => Some(Replay::Reached),
+        std::cmp::Ordering::Less if k >= sent => Some(FastForward::Send),
+        std::cmp::Ordering::Less => Some(FastForward::Skip),
+        std::cmp::Ordering::Equal => Some(FastForward::Reached),
         std::cmp::Ordering::Greater => None,
     }
 }
@@ -348,17 +348,17 @@ mod tests {
     use copilot_protocol::geometry::{Observation, Pos};
 
     #[test]
-    fn a_restarted_environment_is_replayed_up_to_the_logged_steps() {
-        // No replay in progress: nothing to say.
-        assert_eq!(replay_route(3, None, 5), None);
+    fn a_restarted_environment_is_fast_forwarded_up_to_the_logged_steps() {
+        // No fast-forward in progress: nothing to say.
+        assert_eq!(forward_route(3, None, 5), None);
         // Steps 0..5 logged, 2 already sent: 2, 3, 4 are sent, 0 and 1 are repeats.
-        assert_eq!(replay_route(0, Some(2), 5), Some(Replay::Skip));
-        assert_eq!(replay_route(1, Some(2), 5), Some(Replay::Skip));
-        assert_eq!(replay_route(2, Some(2), 5), Some(Replay::Send));
-        assert_eq!(replay_route(4, Some(2), 5), Some(Replay::Send));
+        assert_eq!(forward_route(0, Some(2), 5), Some(FastForward::Skip));
+        assert_eq!(forward_route(1, Some(2), 5), Some(FastForward::Skip));
+        assert_eq!(forward_route(2, Some(2), 5), Some(FastForward::Send));
+        assert_eq!(forward_route(4, Some(2), 5), Some(FastForward::Send));
         // Step 5 is the run's current step: reached.
-        assert_eq!(replay_route(5, Some(5), 5), Some(Replay::Reached));
-        assert_eq!(replay_route(6, Some(5), 5), None);
+        assert_eq!(forward_route(5, Some(5), 5), Some(FastForward::Reached));
+        assert_eq!(forward_route(6, Some(5), 5), None);
     }
 
     #[test]

@@ -11,7 +11,7 @@
 //! the decision tree with the missing roles as `None` (its per-role fallbacks decide); publish
 //! the action. Deaths wake the loop through pidfds attached to the same WaitSet as the frame
 //! listeners ([`crate::liveness`]); restarts follow [`crate::supervisor`]. A restarted
-//! environment is fast-forwarded to the current step by replaying the run's executed actions
+//! environment is fast-forwarded to the current step by re-sending the run's executed actions
 //! (the environment is deterministic given its seed), and the state it reaches is compared with
 //! the last state the dead one published, so no step is lost or executed twice.
 
@@ -130,13 +130,13 @@ struct Processes {
 
 /// What resuming a restarted environment needs.
 struct EnvResume {
-    /// Executed move code of every decided step (replayed into a restarted environment).
+    /// Executed move code of every decided step (re-sent to fast-forward a restarted environment).
     executed: MoveLog,
     /// The last state each step index was published with by the current environment (for the
     /// resume check).
     last_state: Option<StateFrame>,
-    /// A restarted environment is being fast-forwarded: replay actions below this step.
-    replay_sent: Option<u64>,
+    /// A restarted environment is being fast-forwarded: re-send the actions below this step.
+    forward_sent: Option<u64>,
     /// Since when the environment has not answered.
     stall_since: u64,
 }
@@ -272,7 +272,7 @@ impl Core {
             resume: EnvResume {
                 executed: MoveLog::new(),
                 last_state: None,
-                replay_sent: None,
+                forward_sent: None,
                 stall_since: t0,
             },
             pacing: Pacing {
@@ -468,7 +468,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
         let ws = wait::waitset()?;
         let attach = |l| {
             ws.attach_notification(l)
-                .map_err(|e| IpcError::Frame(format!("attaching to the WaitSet: {e:?}")))
+                .map_err(|e| IpcError::iox("attaching to the WaitSet", e))
         };
         let listeners = [
             p.state.listener(),
@@ -488,7 +488,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
         for (_, fd) in &fds {
             pguards.push(
                 ws.attach_notification(fd)
-                    .map_err(|e| IpcError::Frame(format!("attaching a pidfd: {e:?}")))?,
+                    .map_err(|e| IpcError::iox("attaching a pidfd", e))?,
             );
         }
         // Deaths between `wait_fds` and the attachment are caught by the first tick.
@@ -570,12 +570,12 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                 std::time::Duration::from_nanos(slice),
             );
             if let Some(e) = err {
-                return Err(IpcError::Frame(format!("consuming events: {e:?}")).into());
+                return Err(IpcError::iox("consuming events", e).into());
             }
             match r {
                 Ok(WaitSetRunResult::TerminationRequest) => break,
                 Ok(_) => {}
-                Err(e) => return Err(IpcError::Frame(format!("waiting: {e:?}")).into()),
+                Err(e) => return Err(IpcError::iox("waiting on the WaitSet", e).into()),
             }
             if pid {
                 core.procs.pid_event = true;

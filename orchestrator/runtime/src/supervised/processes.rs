@@ -108,14 +108,8 @@ impl Core {
     }
 
     pub(super) fn due_restarts(&mut self, now: u64) -> Result<(), RunError> {
-        let due: Vec<Role> = self
-            .procs
-            .roles
-            .iter()
-            .filter(|(_, r)| r.restart_at.is_some_and(|t| t <= now))
-            .map(|(k, _)| *k)
-            .collect();
-        for role in due {
+        let scheduled = self.procs.roles.iter().map(|(k, r)| (*k, r.restart_at));
+        for role in due_restarts(scheduled, now) {
             if let Some(r) = self.procs.roles.get_mut(&role) {
                 r.restart_at = None;
             }
@@ -128,7 +122,7 @@ impl Core {
                 .or_insert(0) += 1;
             self.spawn(role)?;
             if role == Role::Env {
-                self.resume.replay_sent = Some(0);
+                self.resume.forward_sent = Some(0);
                 self.event(
                     Some(role),
                     EventKind::EnvResume,
@@ -159,7 +153,7 @@ impl Core {
         self.ledger.report.recovery.swaps += 1;
         self.spawn(role)?;
         if role == Role::Env {
-            self.resume.replay_sent = Some(0);
+            self.resume.forward_sent = Some(0);
         }
         Ok(())
     }
@@ -167,10 +161,8 @@ impl Core {
     /// Find roles we did not spawn through the node registry, and clean up dead nodes.
     pub(super) fn health_check(&mut self, now: u64) -> Result<(), RunError> {
         self.procs.next_health_ns = now + self.spec.faults.health_check_ms * 1_000_000;
-        let unspawned: Vec<Role> = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
-            .into_iter()
-            .filter(|r| !self.spec.commands.contains_key(r) && !self.procs.liveness.is_watched(*r))
-            .collect();
+        let unspawned =
+            joinable(|r| self.spec.commands.contains_key(&r) || self.procs.liveness.is_watched(r));
         if unspawned.is_empty() {
             return Ok(());
         }
@@ -196,5 +188,50 @@ impl Core {
             }
         }
         Ok(())
+    }
+}
+
+/// The roles whose scheduled restart time has come, in role order.
+fn due_restarts(scheduled: impl Iterator<Item = (Role, Option<u64>)>, now: u64) -> Vec<Role> {
+    scheduled
+        .filter(|(_, at)| at.is_some_and(|t| t <= now))
+        .map(|(r, _)| r)
+        .collect()
+}
+
+/// The roles the health check looks for in the node registry: those we neither start nor
+/// already watch (`ours`), which may join by themselves.
+fn joinable(ours: impl Fn(Role) -> bool) -> Vec<Role> {
+    [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+        .into_iter()
+        .filter(|&r| !ours(r))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn restarts_are_due_at_their_time() {
+        let s = [
+            (Role::Env, None),
+            (Role::Human, Some(100)),
+            (Role::Td3, Some(101)),
+            (Role::Blocker, Some(50)),
+        ];
+        assert_eq!(due_restarts(s.into_iter(), 99), [Role::Blocker]);
+        assert_eq!(
+            due_restarts(s.into_iter(), 100),
+            [Role::Human, Role::Blocker]
+        );
+        assert!(due_restarts(s.into_iter(), 49).is_empty());
+    }
+
+    #[test]
+    fn only_roles_nobody_runs_are_looked_for() {
+        assert!(joinable(|_| true).is_empty());
+        assert_eq!(joinable(|r| r != Role::Td3), [Role::Td3]);
+        assert_eq!(joinable(|_| false).len(), 4);
     }
 }

@@ -189,7 +189,7 @@ pub struct Recovery {
     pub duplicated_steps: u64,
     /// Steps of the environment re-executed in a restarted environment to reach the current
     /// step (not part of the run: its grid had already executed them once).
-    pub env_replayed_steps: u64,
+    pub env_forwarded_steps: u64,
     /// Restarted environments whose state after the replay differed from the last published.
     pub env_resume_mismatches: u64,
     /// Agents swapped through the control channel.

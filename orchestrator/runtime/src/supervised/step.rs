@@ -68,8 +68,8 @@ impl Core {
         Ok(p.action.send(f)?)
     }
 
-    /// Publish an action replayed into a restarted environment (`executed`: its move code).
-    pub(super) fn send_replayed(
+    /// Publish an action re-sent to fast-forward a restarted environment (`executed`: its move code).
+    pub(super) fn send_forwarded(
         &mut self,
         p: &Ports<'_>,
         step: u64,

@@ -73,7 +73,7 @@ impl Core {
                     RunError::Stalled(msg)
                 });
             }
-            if !env_down && self.resume.replay_sent.is_none() {
+            if !env_down && self.resume.forward_sent.is_none() {
                 if let Some(a) = self.pacing.last_action {
                     if now.saturating_sub(sent_base) > RESEND_NS {
                         self.pacing.resends += 1;

@@ -8,7 +8,7 @@ use rand::Rng;
 pub const STATE_DIM: usize = 4;
 
 #[derive(Debug, Clone)]
-pub struct Replay {
+pub struct ReplayBuffer {
     cap: usize,
     a_dim: usize,
     len: usize,
@@ -42,11 +42,11 @@ impl Batch {
     }
 }
 
-impl Replay {
+impl ReplayBuffer {
     /// Storage grows as transitions arrive, so a large configured capacity costs no memory a
     /// short run never fills.
-    pub fn new(capacity: usize, a_dim: usize) -> Replay {
-        Replay {
+    pub fn new(capacity: usize, a_dim: usize) -> ReplayBuffer {
+        ReplayBuffer {
             cap: capacity.max(1),
             a_dim,
             len: 0,
@@ -117,7 +117,7 @@ mod tests {
 
     #[test]
     fn ring_overwrites_the_oldest_and_samples_what_was_stored() {
-        let mut r = Replay::new(3, 2);
+        let mut r = ReplayBuffer::new(3, 2);
         for k in 0..5 {
             let v = k as f32;
             r.push(&[v; 4], &[v, -v], v, &[v + 1.0; 4], k == 4);
