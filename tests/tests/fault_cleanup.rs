@@ -49,12 +49,22 @@ fn nothing_left_behind_after_kills() {
 fn roles_end_with_a_killed_orchestrator() {
     use std::time::{Duration, Instant};
     let run = fault_util::run_name("orphans");
+    // Killed on drop too: a failed assertion must not leave a 2000 s run (and its roles, which
+    // hold this test's output pipes) behind.
+    struct KillOnDrop(std::process::Child);
+    impl Drop for KillOnDrop {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
     let mut orch = std::process::Command::new(fault_util::bin("copilot"))
         .args(["run", "--agents", "builtin", "--run", run.as_str()])
         .args(["--rate", "50", "--steps", "100000"])
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
         .spawn()
+        .map(KillOnDrop)
         .expect("starting copilot run");
     let roles = ["env", "human", "td3", "blocker"].map(|r| run.node_name(r.parse().unwrap()));
     let started = Instant::now();
@@ -69,7 +79,7 @@ fn roles_end_with_a_killed_orchestrator() {
             break pids;
         }
         assert!(
-            orch.try_wait().expect("polling copilot run").is_none(),
+            orch.0.try_wait().expect("polling copilot run").is_none(),
             "copilot run ended before its roles were up"
         );
         assert!(
@@ -78,8 +88,8 @@ fn roles_end_with_a_killed_orchestrator() {
         );
         std::thread::sleep(Duration::from_millis(20));
     };
-    orch.kill().expect("SIGKILL");
-    orch.wait().expect("reaping copilot run");
+    orch.0.kill().expect("SIGKILL");
+    orch.0.wait().expect("reaping copilot run");
     let killed = Instant::now();
     // Gone: no such process, or a zombie waiting for its new parent (init) to reap it.
     let gone = |pid: i32| {
