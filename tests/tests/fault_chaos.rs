@@ -8,6 +8,7 @@ use copilot_protocol::frames::Role;
 use copilot_protocol::seed;
 use copilot_runtime::chaos;
 use copilot_runtime::supervised::{self, Fault, FaultKind};
+use copilot_runtime::supervisor::RestartPolicy;
 use rand::Rng;
 
 fn kinds(r: &supervised::RunReport, kind: &str) -> usize {
@@ -66,7 +67,8 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
         assert!(kinds(&r, kind) >= 4, "{kind}: {}", kinds(&r, kind));
     }
     assert_eq!(kinds(&r, "env-resumed"), 1);
-    assert!(r.inputs.degraded_steps > 0);
+    // restart-and-wait (config/faults/chaos.toml): every step waited for its roles.
+    assert_eq!(r.inputs.degraded_steps, 0, "{:?}", r.inputs.degraded_by);
     assert!(fault_util::zombie_children().is_empty());
 }
 
@@ -74,6 +76,8 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
 fn random_schedule_of_kills_stops_and_terms() {
     let steps = 1200;
     let mut s = fault_util::spec("chaos-random", Scheme::CoFbSp, steps);
+    // The fallbacks: a restarted role is not waited for.
+    s.faults = s.faults.with_restart(RestartPolicy::Always);
     s.schedule = chaos::random_schedule(10, steps, 5, true);
     let planned = s.schedule.clone();
     let r = supervised::run(s).expect("the orchestrator survives");
@@ -100,6 +104,7 @@ fn random_schedule_of_kills_stops_and_terms() {
 #[test]
 fn a_stopped_blocker_halts_the_guarded_scheme_then_returns() {
     let mut s = fault_util::spec("chaos-stop", Scheme::CoFb, 300);
+    s.faults = s.faults.with_restart(RestartPolicy::Always);
     s.schedule.push(Fault {
         role: Role::Blocker,
         step: 100,
@@ -129,9 +134,7 @@ fn a_stopped_blocker_halts_the_guarded_scheme_then_returns() {
 #[test]
 fn blocker_gone_for_good_runs_unguarded_and_counts_it() {
     let mut s = fault_util::spec("chaos-unguarded", Scheme::CoFb, 300);
-    s.faults = s
-        .faults
-        .with_restart(copilot_runtime::supervisor::RestartPolicy::Never);
+    s.faults = s.faults.with_restart(RestartPolicy::Never);
     s.tree.blocker_missing = copilot_core::decision_tree::BlockerMissing::Unguarded;
     s.schedule.push(Fault {
         role: Role::Blocker,
@@ -159,9 +162,7 @@ fn blocker_gone_for_good_runs_unguarded_and_counts_it() {
 #[test]
 fn td3_missing_falls_back_to_eeg_with_the_full_blocker() {
     let mut s = fault_util::spec("chaos-td3", Scheme::CoNb, 200);
-    s.faults = s
-        .faults
-        .with_restart(copilot_runtime::supervisor::RestartPolicy::Never);
+    s.faults = s.faults.with_restart(RestartPolicy::Never);
     s.schedule.push(Fault {
         role: Role::Td3,
         step: 20,
@@ -179,4 +180,47 @@ fn td3_missing_falls_back_to_eeg_with_the_full_blocker() {
         .events
         .iter()
         .any(|e| e.kind == "gave-up" && e.role == Some(Role::Td3)));
+}
+
+#[test]
+fn a_stopped_environment_is_detected_and_restarted() {
+    let mut s = fault_util::spec("chaos-env-stop", Scheme::CoFb, 300);
+    s.schedule.push(Fault {
+        role: Role::Env,
+        step: 100,
+        kind: FaultKind::Stop { steps: 30 },
+    });
+    let r = supervised::run(s).expect("the run ends");
+    assert_eq!(r.steps_done, 300);
+    let f = &r.faults[0];
+    assert_eq!(f.how_detected, "deadline (process stopped)", "{f:?}");
+    assert!(f.back_in_loop_us.is_some(), "{f:?}");
+    assert_eq!(r.recovery.restarts.get("env"), Some(&1));
+    assert_eq!(r.inputs.degraded_steps, 0);
+    assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
+    assert!(chaos::verdict(&r).is_empty(), "{:?}", chaos::verdict(&r));
+}
+
+#[test]
+fn a_stopped_environment_left_alone_is_continued_by_wall_time() {
+    // Without a restart, the stop's SIGCONT (due at step 130, which cannot come while the
+    // environment is stopped) is sent by wall time: 30 steps of 1 ms.
+    let mut s = fault_util::spec("chaos-env-cont", Scheme::CoFb, 300);
+    s.faults = s.faults.with_restart(RestartPolicy::OnFailure);
+    s.schedule.push(Fault {
+        role: Role::Env,
+        step: 100,
+        kind: FaultKind::Stop { steps: 30 },
+    });
+    let r = supervised::run(s).expect("the run ends");
+    assert_eq!(r.steps_done, 300);
+    let f = &r.faults[0];
+    assert_eq!(f.how_detected, "deadline (process stopped)", "{f:?}");
+    assert!(f.detection_us.is_some_and(|us| us < 1e6), "{f:?}");
+    assert_eq!(r.recovery.restarts.values().sum::<u32>(), 0);
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.kind == "fault-cleared" && e.role == Some(Role::Env)));
+    assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
 }

@@ -89,7 +89,11 @@ pub fn run(a: Args) -> Result<()> {
         a.role.wait,
         |f| {
             let s = f.full_state(run_id).map_err(|e| e.to_string())?;
-            Ok(HumanFrame::new(run_id, f.header.step, &agent.act(&s)))
+            Ok(HumanFrame::new(
+                run_id,
+                f.header.step,
+                &agent.act(f.header.step, &s),
+            ))
         },
     )?;
     Ok(())

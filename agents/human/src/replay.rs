@@ -26,7 +26,7 @@ use crate::calibration::{Calibration, TrialOutput};
 use crate::error::HumanError;
 use copilot_protocol::agent::{HumanAgent, HumanOutput};
 use copilot_protocol::geometry::{shortest_path_move, FullState, Move};
-use copilot_protocol::seed::{self, ChaCha8Rng};
+use copilot_protocol::seed;
 use rand::Rng;
 
 #[derive(Debug, Clone)]
@@ -34,7 +34,7 @@ pub struct ReplayHuman {
     trials: Vec<TrialOutput>,
     /// Trial indices per class (= move index).
     by_class: [Vec<usize>; 4],
-    rng: ChaCha8Rng,
+    seed: u64,
 }
 
 impl ReplayHuman {
@@ -64,7 +64,7 @@ impl ReplayHuman {
         Ok(ReplayHuman {
             trials: cal.trials.clone(),
             by_class,
-            rng: seed::rng(seed_),
+            seed: seed_,
         })
     }
 }
@@ -74,10 +74,11 @@ fn to_move(i: u8) -> Move {
 }
 
 impl HumanAgent for ReplayHuman {
-    fn act(&mut self, state: &FullState) -> HumanOutput {
+    fn act(&mut self, step: u64, state: &FullState) -> HumanOutput {
         let intent = shortest_path_move(state.obs.player, state.human_goal()).unwrap_or(Move::Left);
         let pool = &self.by_class[intent.index()];
-        let t = self.trials[pool[self.rng.random_range(0..pool.len())]];
+        let mut rng = seed::at_step(self.seed, step);
+        let t = self.trials[pool[rng.random_range(0..pool.len())]];
         HumanOutput {
             a_fc: to_move(t.a_fc),
             a_bp: to_move(t.a_bp),
@@ -150,9 +151,11 @@ mod tests {
         let mut h = ReplayHuman::new(&c, 3).unwrap();
         let mut h2 = ReplayHuman::new(&c, 3).unwrap();
         let mut seen = std::collections::HashSet::new();
-        for _ in 0..200 {
-            let o = h.act(&state);
-            assert_eq!(o, h2.act(&state));
+        for step in 0..200 {
+            let o = h.act(step, &state);
+            assert_eq!(o, h2.act(step, &state));
+            // A fresh process asked this step alone answers the same.
+            assert_eq!(o, ReplayHuman::new(&c, 3).unwrap().act(step, &state));
             assert_eq!(o.intent, Move::Right);
             assert!(o.gives_input);
             // The output is one of the Right-class trials' stored outputs.

@@ -11,7 +11,7 @@ use rand::Rng;
 pub struct ScriptedHuman {
     acc_fc: f64,
     acc_bp: f64,
-    rng: ChaCha8Rng,
+    seed: u64,
 }
 
 impl ScriptedHuman {
@@ -21,15 +21,15 @@ impl ScriptedHuman {
         ScriptedHuman {
             acc_fc: acc_fc.clamp(0.0, 1.0),
             acc_bp: acc_bp.clamp(0.0, 1.0),
-            rng: copilot_protocol::seed::rng(seed),
+            seed,
         }
     }
 
-    fn decode(&mut self, intent: Move, acc: f64) -> (Move, [f32; 4]) {
-        let label = if self.rng.random_bool(acc) {
+    fn decode(rng: &mut ChaCha8Rng, intent: Move, acc: f64) -> (Move, [f32; 4]) {
+        let label = if rng.random_bool(acc) {
             intent
         } else {
-            let k = self.rng.random_range(0..3);
+            let k = rng.random_range(0..3);
             Move::ALL
                 .into_iter()
                 .filter(|m| *m != intent)
@@ -38,10 +38,10 @@ impl ScriptedHuman {
         };
         // A posterior whose argmax is the decoded label: the winner takes 50-90% of the mass and
         // the rest is split at random among the others, so each of them gets less than half.
-        let top: f32 = self.rng.random_range(0.5..0.9);
+        let top: f32 = rng.random_range(0.5..0.9);
         let mut rest = [0f32; 3];
         for r in rest.iter_mut() {
-            *r = self.rng.random_range(0.05..1.0);
+            *r = rng.random_range(0.05..1.0);
         }
         let sum: f32 = rest.iter().sum();
         let mut p = [0f32; 4];
@@ -59,10 +59,11 @@ impl ScriptedHuman {
 }
 
 impl HumanAgent for ScriptedHuman {
-    fn act(&mut self, state: &FullState) -> HumanOutput {
+    fn act(&mut self, step: u64, state: &FullState) -> HumanOutput {
         let intent = shortest_path_move(state.obs.player, state.human_goal()).unwrap_or(Move::Left);
-        let (a_fc, p_fc) = self.decode(intent, self.acc_fc);
-        let (a_bp, p_bp) = self.decode(intent, self.acc_bp);
+        let mut rng = copilot_protocol::seed::at_step(self.seed, step);
+        let (a_fc, p_fc) = Self::decode(&mut rng, intent, self.acc_fc);
+        let (a_bp, p_bp) = Self::decode(&mut rng, intent, self.acc_bp);
         HumanOutput {
             a_fc,
             a_bp,
@@ -93,10 +94,10 @@ mod tests {
     #[test]
     fn accuracy_matches_and_posteriors_are_valid() {
         let mut h = ScriptedHuman::new(0.7, 0.5, 3);
-        let n = 20_000;
+        let n = 20_000u64;
         let (mut fc, mut bp) = (0, 0);
-        for _ in 0..n {
-            let out = h.act(&state());
+        for step in 0..n {
+            let out = h.act(step, &state());
             assert_eq!(out.intent, Move::Right);
             fc += usize::from(out.a_fc == out.intent);
             bp += usize::from(out.a_bp == out.intent);
@@ -118,9 +119,24 @@ mod tests {
         let mut s = state();
         s.invisible = Some(Pos::new(8, 2));
         let mut h = ScriptedHuman::new(1.0, 1.0, 0);
-        let out = h.act(&s);
+        let out = h.act(0, &s);
         assert_eq!(out.intent, Move::Up);
         assert_eq!(out.a_fc, Move::Up);
         assert!(out.gives_input);
+    }
+
+    #[test]
+    fn a_steps_answer_does_not_depend_on_the_steps_before_it() {
+        let mut first = ScriptedHuman::new(0.6, 0.6, 9);
+        let answers: Vec<HumanOutput> = (0..50).map(|k| first.act(k, &state())).collect();
+        // A fresh agent (a restart) asked from step 30 on, and one asked step 30 twice.
+        let mut restarted = ScriptedHuman::new(0.6, 0.6, 9);
+        for k in 30..50 {
+            assert_eq!(restarted.act(k, &state()), answers[k as usize]);
+        }
+        let mut twice = ScriptedHuman::new(0.6, 0.6, 9);
+        assert_eq!(twice.act(30, &state()), twice.act(30, &state()));
+        // Answers still vary from step to step.
+        assert!(answers.windows(2).any(|w| w[0] != w[1]));
     }
 }

@@ -71,7 +71,7 @@ impl<'a> Evaluator<'a> {
             // streams advance identically across schemes (paired comparisons) and across the
             // in-process and multi-process runtimes.
             let inputs = StepInputs {
-                human: Some(self.human.act(&state)),
+                human: Some(self.human.act(step, &state)),
                 td3: Some(self.td3.act(&state.obs)),
                 blocker: Some(self.blocker.assess(&state.obs)),
             };

@@ -102,16 +102,21 @@ pub fn random_schedule(n: usize, steps: u64, seed_value: u64, with_env: bool) ->
                 steps: rng.random_range(1..=20),
             },
         };
-        // The environment's stop would only pause the run; kill and term exercise its resume.
-        let kind = if role == Role::Env && matches!(kind, FaultKind::Stop { .. }) {
-            FaultKind::Kill
-        } else {
-            kind
-        };
         out.push(Fault { role, step, kind });
     }
     out.sort_by_key(|f| f.step);
     out
+}
+
+/// The wall time within which a chaos run of `steps` steps with `faults` faults must end
+/// (its watchdog): start-up, a generous 5 ms per step (or the period when paced), and per fault
+/// the environment's timeout plus the longest restart backoff.
+pub fn time_bound_ms(steps: u64, faults: usize, period_ns: Option<u64>, per_fault_ms: u64) -> u64 {
+    let step_ns = period_ns.unwrap_or(0).max(5_000_000);
+    let faults = u64::try_from(faults).unwrap_or(u64::MAX);
+    30_000u64
+        .saturating_add(steps.saturating_mul(step_ns) / 1_000_000)
+        .saturating_add(faults.saturating_mul(per_fault_ms))
 }
 
 /// Whether a chaos run kept its promises: nothing lost, nothing executed twice, the
@@ -210,6 +215,19 @@ mod tests {
     }
 
     #[test]
+    fn the_time_bound_grows_with_steps_faults_and_period() {
+        assert_eq!(time_bound_ms(0, 0, None, 6_000), 30_000);
+        assert_eq!(time_bound_ms(1000, 0, None, 6_000), 35_000);
+        assert_eq!(time_bound_ms(1000, 2, None, 6_000), 47_000);
+        // Paced at 10 Hz: 100 ms a step.
+        assert_eq!(time_bound_ms(100, 0, Some(100_000_000), 6_000), 40_000);
+        assert_eq!(
+            time_bound_ms(u64::MAX, usize::MAX, None, u64::MAX),
+            u64::MAX
+        );
+    }
+
+    #[test]
     fn random_schedules_are_seeded() {
         let a = random_schedule(8, 1000, 7, true);
         assert_eq!(a, random_schedule(8, 1000, 7, true));
@@ -219,6 +237,10 @@ mod tests {
         assert!(random_schedule(5, 1000, 1, false)
             .iter()
             .all(|f| f.role != Role::Env));
+        // The environment is stopped too.
+        assert!(random_schedule(200, 10_000, 3, true)
+            .iter()
+            .any(|f| f.role == Role::Env && matches!(f.kind, FaultKind::Stop { .. })));
     }
 
     proptest! {

@@ -5,6 +5,11 @@
 //! exit or a signal), `always` (also after a clean exit while the run still needs the role). At
 //! most `max_restarts` restarts within a sliding `window`; the first restart after a quiet
 //! period is immediate, later ones in the same window back off exponentially, capped.
+//!
+//! `restart-and-wait` restarts like `always`, and in a lockstep run the step loop also waits
+//! for the role to come back instead of deciding without it (its fallback): with agents that
+//! answer a state from the seed, the step and the state alone, the run then equals the
+//! fault-free run. A paced run cannot wait (the schedule goes on), so there it is `always`.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -16,6 +21,14 @@ pub enum RestartPolicy {
     #[default]
     OnFailure,
     Always,
+    RestartAndWait,
+}
+
+impl RestartPolicy {
+    /// Whether the step loop waits for the role (in lockstep) instead of using its fallback.
+    pub fn waits(self) -> bool {
+        self == RestartPolicy::RestartAndWait
+    }
 }
 
 impl std::str::FromStr for RestartPolicy {
@@ -25,8 +38,9 @@ impl std::str::FromStr for RestartPolicy {
             "never" => Ok(RestartPolicy::Never),
             "on-failure" => Ok(RestartPolicy::OnFailure),
             "always" => Ok(RestartPolicy::Always),
+            "restart-and-wait" => Ok(RestartPolicy::RestartAndWait),
             o => Err(format!(
-                "unknown restart policy '{o}': expected never, on-failure or always"
+                "unknown restart policy '{o}': expected never, on-failure, always or restart-and-wait"
             )),
         }
     }
@@ -126,7 +140,7 @@ impl Supervisor {
         let wanted = match self.cfg.restart {
             RestartPolicy::Never => false,
             RestartPolicy::OnFailure => failure,
-            RestartPolicy::Always => true,
+            RestartPolicy::Always | RestartPolicy::RestartAndWait => true,
         };
         if !wanted {
             return Verdict::GiveUp {
@@ -213,6 +227,10 @@ mod tests {
         let mut s = Supervisor::new(cfg(RestartPolicy::Always));
         assert!(matches!(s.on_exit(0, false), Verdict::Restart { .. }));
         assert_eq!(s.restarts(), 1);
+        let mut s = Supervisor::new(cfg(RestartPolicy::RestartAndWait));
+        assert!(matches!(s.on_exit(0, false), Verdict::Restart { .. }));
+        assert!(RestartPolicy::RestartAndWait.waits());
+        assert!(!RestartPolicy::Always.waits());
     }
 
     #[test]
@@ -299,6 +317,10 @@ mod tests {
         };
         assert_eq!(z.validate(), Err(SupervisorConfigError::ZeroWindow));
         assert_eq!("always".parse(), Ok(RestartPolicy::Always));
+        assert_eq!(
+            "restart-and-wait".parse(),
+            Ok(RestartPolicy::RestartAndWait)
+        );
         assert!("sometimes".parse::<RestartPolicy>().is_err());
     }
 }

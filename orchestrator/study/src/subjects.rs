@@ -99,20 +99,23 @@ fn stand_in_accuracies(dataset: &DatasetSource, master: u64, i: usize) -> (f64, 
 pub fn sample_calibration(human: &mut dyn HumanAgent, n: usize, seed_: u64) -> Vec<CalTrial> {
     let mut rng = seed::rng(seed_);
     (0..n)
-        .map(|_| {
+        .map(|i| {
             let p = Pos::new(rng.random_range(0..16), rng.random_range(0..16));
             let mut t = Pos::new(rng.random_range(0..16), rng.random_range(0..16));
             if t == p {
                 t = Pos::new((p.x + 1 + rng.random_range(0..15)) % 16, p.y);
             }
-            let out = human.act(&FullState {
-                obs: Observation {
-                    player: p,
-                    target: t,
-                    size: 16,
+            let out = human.act(
+                i as u64,
+                &FullState {
+                    obs: Observation {
+                        player: p,
+                        target: t,
+                        size: 16,
+                    },
+                    invisible: None,
                 },
-                invisible: None,
-            });
+            );
             CalTrial::from_output(&out)
         })
         .collect()

@@ -193,7 +193,7 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
                     };
                     t_recv = now_ns();
                     let s = f.full_state(run_id)?;
-                    let mut a = HumanFrame::new(run_id, f.header.step, &h.act(&s));
+                    let mut a = HumanFrame::new(run_id, f.header.step, &h.act(f.header.step, &s));
                     a.header.answers_ns = f.header.sent_ns;
                     a.header.received_ns = t_recv;
                     if send(&mut out, a).is_err() {

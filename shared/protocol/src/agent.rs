@@ -79,8 +79,13 @@ impl BlockerOutput {
 }
 
 /// A human agent: sees the full state (including the invisible target).
+///
+/// Contract: the answer depends only on the agent's seed, the step index and the state, never
+/// on how many states it has answered before. A restarted process (or one that saw a state
+/// twice, as a restarted environment's fast-forward republishes them) then gives the answers
+/// the first one would have given, so a run with faults can equal the fault-free run.
 pub trait HumanAgent {
-    fn act(&mut self, state: &FullState) -> HumanOutput;
+    fn act(&mut self, step: u64, state: &FullState) -> HumanOutput;
 }
 
 /// A machine policy in the TD3 role: sees only the observation.

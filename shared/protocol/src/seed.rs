@@ -36,6 +36,15 @@ pub fn stream(parent: u64, name: &str) -> ChaCha8Rng {
     rng(derive(parent, name))
 }
 
+/// The random stream of one step of an agent seeded with `seed`: ChaCha's own stream number
+/// is the step, so every step draws from an independent stream that is known without drawing
+/// the steps before it (a restarted agent answers step `k` as the first process would have).
+pub fn at_step(seed: u64, step: u64) -> ChaCha8Rng {
+    let mut r = rng(seed);
+    r.set_stream(step);
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +67,16 @@ mod tests {
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert_ne!(derive_index(1, "subject", 0), derive_index(1, "subject", 1));
+    }
+
+    #[test]
+    fn a_steps_stream_needs_no_earlier_step() {
+        let draw = |seed, step| at_step(seed, step).random::<u64>();
+        assert_eq!(draw(3, 10), draw(3, 10));
+        assert_ne!(draw(3, 10), draw(3, 11));
+        assert_ne!(draw(3, 10), draw(4, 10));
+        // Not the plain stream of the seed either (stream 0 is step 0).
+        assert_eq!(draw(3, 0), rng(3).random::<u64>());
     }
 
     #[test]

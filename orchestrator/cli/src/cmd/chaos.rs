@@ -221,6 +221,20 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
     spec.schedule = schedule;
     spec.quiet = !a.verbose;
     spec.control = a.control;
+    let per_fault_ms = spec.timing.env_timeout_ms.saturating_add(
+        spec.faults
+            .roles
+            .values()
+            .map(|c| c.backoff_max_ms)
+            .max()
+            .unwrap_or(0),
+    );
+    spec.timing.max_wall_ms = Some(chaos::time_bound_ms(
+        a.steps,
+        spec.schedule.len(),
+        copilot_runtime::pacing::period_ns(a.rate),
+        per_fault_ms,
+    ));
     Ok(spec)
 }
 
@@ -306,6 +320,15 @@ pub fn print(r: &RunReport) {
 
 pub fn run(a: ChaosArgs) -> Result<()> {
     let spec = build_spec(&a)?;
+    if let Some(ms) = spec.timing.max_wall_ms {
+        println!(
+            "chaos run {}: {} steps, {} faults; it ends within {:.0} s (its watchdog)",
+            spec.run,
+            spec.steps,
+            spec.schedule.len(),
+            ms as f64 / 1e3
+        );
+    }
     let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
     let out = supervised::run_full(spec, Some(rec), false).context("chaos run")?;
     let report = out.report;

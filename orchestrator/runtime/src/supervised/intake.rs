@@ -257,6 +257,7 @@ impl Core {
                     hdr: [FrameHeader::default(); 3],
                     t_in: [0; 3],
                     malformed: 0,
+                    held: false,
                 });
                 self.resume.stall_since = rx;
             }
@@ -264,9 +265,21 @@ impl Core {
         Ok(())
     }
 
-    /// Whether agent `idx` can still answer this step (a live, unstopped process).
+    /// Whether agent `idx` can still answer this step: a live, unstopped process that sent
+    /// nothing malformed for it (a malformed answer counts as missing at once), or a role the
+    /// loop waits for (restart-and-wait).
     pub(super) fn waitable(&mut self, idx: usize) -> bool {
         let role = AGENTS[idx];
+        if self.waits_for(role) {
+            return true;
+        }
+        if self
+            .collect
+            .as_ref()
+            .is_some_and(|c| c.malformed & (1 << idx) != 0)
+        {
+            return false;
+        }
         let Some(pid) = self.procs.liveness.pid(role) else {
             return false;
         };

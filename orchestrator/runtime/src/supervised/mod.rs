@@ -53,6 +53,7 @@ mod processes;
 mod spec;
 mod step;
 mod tick;
+mod waiting;
 
 pub use spec::*;
 
@@ -78,6 +79,8 @@ struct Collect {
     t_in: [u64; 3],
     /// Bit `i`: a frame of agent `i` answering this step was rejected.
     malformed: u8,
+    /// The deadline was moved on to wait for a role (restart-and-wait).
+    held: bool,
 }
 
 struct RoleState {
@@ -93,6 +96,8 @@ struct RoleState {
     awaiting_back: bool,
     /// The monotonic time of the last SIGCONT (a stop's "back in loop" is measured from it).
     resumed_ns: Option<u64>,
+    /// When its current process was started (a restarted role gets the start-up time to answer).
+    spawned_ns: u64,
 }
 
 /// Everything the loop owns besides the iceoryx2 ports, by concern.
@@ -121,8 +126,8 @@ struct Processes {
     /// A pidfd fired: look for deaths before waiting again.
     pid_event: bool,
     next_health_ns: u64,
-    /// Stopped roles to continue: (time, role, fault index).
-    pending_cont: Vec<(u64, Role, usize)>,
+    /// Stopped roles to continue.
+    pending_cont: Vec<faults::Continue>,
     all_connected_ns: Option<u64>,
     /// Faults of this step have been injected.
     injected_for: Option<u64>,
@@ -244,6 +249,7 @@ impl Core {
                     open_fault: None,
                     awaiting_back: false,
                     resumed_ns: None,
+                    spawned_ns: 0,
                 },
             );
         }
@@ -252,6 +258,7 @@ impl Core {
             run: spec.run.to_string(),
             scheme: spec.scheme.name().into(),
             steps_requested: spec.steps,
+            time_bound_ms: spec.timing.max_wall_ms,
             ..RunReport::default()
         };
         Core {

@@ -21,6 +21,7 @@ impl Core {
         if let Some(r) = self.procs.roles.get_mut(&role) {
             r.awaiting_back = true;
             r.stopped = false;
+            r.spawned_ns = now_ns();
         }
         self.event(
             Some(role),

@@ -24,6 +24,8 @@ pub enum RunError {
     Startup(String),
     #[error(transparent)]
     MoveLog(#[from] MoveLogError),
+    #[error("the run did not end within its bound of {bound_ms} ms (at step {step}): raise the bound or look at the run's events")]
+    Bound { bound_ms: u64, step: u64 },
 }
 
 /// A fault to inject at the start of a step.
@@ -83,6 +85,9 @@ pub struct RunTiming {
     pub startup_timeout_ms: u64,
     /// How long the loop waits for a live environment before giving up.
     pub env_timeout_ms: u64,
+    /// The run fails (`RunError::Bound`) when it lasts longer than this: a watchdog, so that
+    /// no fault schedule can hang it (`copilot chaos` prints the bound it sets).
+    pub max_wall_ms: Option<u64>,
 }
 
 impl Default for RunTiming {
@@ -93,6 +98,7 @@ impl Default for RunTiming {
             wait: WaitStrategy::Event,
             startup_timeout_ms: 10_000,
             env_timeout_ms: 5_000,
+            max_wall_ms: None,
         }
     }
 }
@@ -158,6 +164,8 @@ pub struct RunReport {
     pub metrics: Metrics,
     pub events: Vec<Event>,
     pub elapsed_s: f64,
+    /// The watchdog's bound, when the run had one ([`RunTiming::max_wall_ms`]).
+    pub time_bound_ms: Option<u64>,
 }
 
 /// What happened to the agents' answers: missing, rejected or late, and what the decision tree

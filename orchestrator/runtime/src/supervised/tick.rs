@@ -20,6 +20,14 @@ impl Core {
             self.handle_deaths()?;
         }
         let now = now_ns();
+        if let Some(ms) = self.spec.timing.max_wall_ms {
+            if now.saturating_sub(self.t0) > ms.saturating_mul(1_000_000) {
+                return Err(RunError::Bound {
+                    bound_ms: ms,
+                    step: self.step,
+                });
+            }
+        }
         self.due_restarts(now)?;
         if now >= self.procs.next_health_ns {
             self.health_check(now)?;
@@ -54,15 +62,25 @@ impl Core {
             return Ok(Tick::Wait(self.resume.stall_since + self.env_timeout_ns()));
         }
         if self.collect.is_none() {
+            self.continue_due(now);
             let env_down = !self.env_up();
             // Paced: the environment holds the next state until the action's release time, so
             // its silence only counts from then.
-            let sent_base = pacing::silence_base_ns(
-                self.pacing.last_send_ns,
-                self.pacing.last_action.map_or(0, |a| a.release_at_ns),
-            );
+            let release = self.pacing.last_action.map_or(0, |a| a.release_at_ns);
+            let sent_base = pacing::silence_base_ns(self.pacing.last_send_ns, release);
             self.resume.stall_since = self.resume.stall_since.max(sent_base);
-            if now.saturating_sub(self.resume.stall_since) > self.env_timeout_ns() && !env_down {
+            // A stop is looked for from the decided action's first send (resends do not make a
+            // stopped environment any less silent).
+            let silent_from = pacing::silence_base_ns(self.pacing.prev_action_ns, release);
+            let stop_check_at = silent_from.saturating_add(self.env_deadline_ns());
+            if !env_down && now >= stop_check_at {
+                self.env_silent(now);
+            }
+            let stopped = self.env_stopped();
+            if now.saturating_sub(self.resume.stall_since) > self.env_timeout_ns()
+                && !env_down
+                && !stopped
+            {
                 let msg = format!(
                     "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
                     self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.pacing.resends
@@ -73,7 +91,7 @@ impl Core {
                     RunError::Stalled(msg)
                 });
             }
-            if !env_down && self.resume.forward_sent.is_none() {
+            if !env_down && !stopped && self.resume.forward_sent.is_none() {
                 if let Some(a) = self.pacing.last_action {
                     if now.saturating_sub(sent_base) > RESEND_NS {
                         self.pacing.resends += 1;
@@ -96,6 +114,12 @@ impl Core {
             // computed from `sent_base` = 0 lies in the past and made this loop spin.
             let resend_at = pacing::resend_at_ns(self.pacing.last_action.is_some(), sent_base)
                 .unwrap_or(u64::MAX);
+            if now < stop_check_at {
+                until = until.min(stop_check_at);
+            }
+            if let Some(t) = self.next_wall_continue() {
+                until = until.min(t);
+            }
             return Ok(Tick::Wait(
                 until.min(self.procs.next_health_ns).min(resend_at),
             ));
@@ -118,7 +142,8 @@ impl Core {
             }
         }
         let mut deadline = deadline;
-        if self.step == 0 && !self.spec.strict_start {
+        let held = self.collect.as_ref().is_some_and(|c| c.held);
+        if self.step == 0 && !self.spec.strict_start && !held {
             let connected = [
                 p.human.publishers() > 0,
                 p.td3.publishers() > 0,
@@ -138,6 +163,9 @@ impl Core {
             if !all_answered {
                 // Name a death that happened since the last wake-up as such.
                 self.handle_deaths()?;
+                if self.hold_for_missing(now) {
+                    return Ok(Tick::Wait(now));
+                }
             }
             self.finish_step(p)?;
             return Ok(Tick::Wait(now));

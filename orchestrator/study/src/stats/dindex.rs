@@ -220,20 +220,23 @@ mod tests {
         use copilot_protocol::agent::HumanAgent;
         use copilot_protocol::geometry::{FullState, Observation, Pos};
         (0..n)
-            .map(|_| {
+            .map(|i| {
                 let p = Pos::new(rng.random_range(0..16), rng.random_range(0..16));
                 let mut t = Pos::new(rng.random_range(0..16), rng.random_range(0..16));
                 if t == p {
                     t = Pos::new((p.x + 3) % 16, p.y);
                 }
-                human.act(&FullState {
-                    obs: Observation {
-                        player: p,
-                        target: t,
-                        size: 16,
+                human.act(
+                    i as u64,
+                    &FullState {
+                        obs: Observation {
+                            player: p,
+                            target: t,
+                            size: 16,
+                        },
+                        invisible: None,
                     },
-                    invisible: None,
-                })
+                )
             })
             .collect()
     }

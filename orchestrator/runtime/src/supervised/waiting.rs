@@ -1,0 +1,244 @@
+//! Waiting for a role instead of deciding without it (`restart-and-wait`, lockstep runs only):
+//! a step whose agent is down, stopped or silent at the deadline is not decided; a stopped or
+//! hung process is killed so that its supervisor restarts it, and the step is decided once the
+//! new process answers. With agents that answer from the seed, the step and the state alone,
+//! the run is then the fault-free run. Also the environment's silence: a stopped environment is
+//! detected by its deadline like an agent, and restarted or continued by wall time.
+
+use super::*;
+use crate::supervisor::RestartPolicy;
+
+/// What the loop does about an agent that has not answered the current step by its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Overdue {
+    /// Decide without it: its fallback.
+    Fallback,
+    /// Keep waiting: it is being restarted, or it runs and may still answer.
+    Wait,
+    /// Kill it (stopped, or silent longer than a hang) and wait for its restart.
+    Kill,
+}
+
+/// `waits`: the loop waits for this role in this run; `process`: the state of its process
+/// (`None`: there is none, a restart is coming); `silent_ns`: how long it has owed the answer
+/// (since the state arrived or since it started, the later); `hang_ns`: how long a running
+/// process may stay silent before it counts as hung.
+pub(super) fn overdue(
+    waits: bool,
+    process: Option<ProcState>,
+    silent_ns: u64,
+    hang_ns: u64,
+) -> Overdue {
+    match process {
+        _ if !waits => Overdue::Fallback,
+        // Dead: its pidfd reports it and the supervisor restarts it.
+        None | Some(ProcState::Zombie | ProcState::Gone) => Overdue::Wait,
+        Some(ProcState::Stopped) => Overdue::Kill,
+        Some(_) if silent_ns >= hang_ns => Overdue::Kill,
+        Some(_) => Overdue::Wait,
+    }
+}
+
+/// What a stopped environment's policy does: restart it, or wait for the stop to end.
+pub(super) fn restarts_a_stopped_env(policy: RestartPolicy) -> bool {
+    matches!(
+        policy,
+        RestartPolicy::Always | RestartPolicy::RestartAndWait
+    )
+}
+
+impl Core {
+    /// Whether the loop waits for `role` rather than using its fallback: its policy is
+    /// `restart-and-wait`, the run is lockstep, this orchestrator starts the role (nobody else
+    /// would restart it), and its supervisor has not given up.
+    pub(super) fn waits_for(&self, role: Role) -> bool {
+        self.period_ns().is_none()
+            && self.spec.commands.contains_key(&role)
+            && !(self.step == 0 && self.spec.strict_start)
+            && self
+                .procs
+                .roles
+                .get(&role)
+                .is_some_and(|r| r.supervisor.config().restart.waits() && !r.gave_up)
+    }
+
+    /// How long a running process may stay silent before it counts as hung: the start-up time
+    /// while it has not answered since it was started.
+    fn hang_ns(&self, role: Role) -> u64 {
+        let t = &self.spec.timing;
+        let fresh = self.procs.roles.get(&role).is_some_and(|r| r.awaiting_back);
+        let ms = if fresh {
+            t.startup_timeout_ms.max(t.env_timeout_ms)
+        } else {
+            t.env_timeout_ms
+        };
+        ms.saturating_mul(1_000_000)
+    }
+
+    /// At the current step's deadline, with answers missing: kill the stopped or hung agents the
+    /// loop waits for and move the deadline on. `true`: the step keeps waiting.
+    pub(super) fn hold_for_missing(&mut self, now: u64) -> bool {
+        let Some(c) = self.collect.as_ref() else {
+            return false;
+        };
+        let (got, state_rx) = (c.got.map(|a| a.is_some()), c.state_rx_ns);
+        let mut hold = false;
+        for (i, role) in AGENTS.into_iter().enumerate() {
+            if got[i] {
+                continue;
+            }
+            let process = self.procs.liveness.pid(role).map(liveness::proc_state);
+            let since = self
+                .procs
+                .roles
+                .get(&role)
+                .map_or(state_rx, |r| r.spawned_ns.max(state_rx));
+            match overdue(
+                self.waits_for(role),
+                process,
+                now.saturating_sub(since),
+                self.hang_ns(role),
+            ) {
+                Overdue::Fallback => {}
+                Overdue::Wait => hold = true,
+                Overdue::Kill => {
+                    hold = true;
+                    let why = if process == Some(ProcState::Stopped) {
+                        "deadline (process stopped)"
+                    } else {
+                        "deadline (hung)"
+                    };
+                    self.detected(role, now, why);
+                    self.kill_to_restart(role, why);
+                }
+            }
+        }
+        if hold {
+            let timeout = self.spec.faults.input_timeout_ms.saturating_mul(1_000_000);
+            if let Some(c) = self.collect.as_mut() {
+                c.deadline_ns = now.saturating_add(timeout);
+                c.held = true;
+            }
+        }
+        hold
+    }
+
+    /// The loop noticed the role's open fault at `now`, by `how`.
+    pub(super) fn detected(&mut self, role: Role, now: u64, how: &str) {
+        if let Some(fi) = self.fault_of(role) {
+            let f = &mut self.ledger.report.faults[fi];
+            if f.detection_us.is_none() {
+                f.detection_us = Some(now.saturating_sub(f.injected_ns) as f64 / 1_000.0);
+                f.how_detected = how.into();
+            }
+        }
+    }
+
+    /// SIGKILL a stopped or hung process so that its supervisor restarts it (its pidfd reports
+    /// the death like any other).
+    fn kill_to_restart(&mut self, role: Role, why: &str) {
+        if let Some(pid) = self.procs.liveness.pid(role) {
+            liveness::send_signal(pid, libc::SIGKILL);
+        }
+        self.drop_continues(role);
+        self.event(
+            Some(role),
+            EventKind::Unresponsive,
+            format!("{why}: killed to be restarted"),
+        );
+    }
+
+    /// How long the environment may be silent before a stop is looked for: the input timeout
+    /// in lockstep, the period in a paced run.
+    pub(super) fn env_deadline_ns(&self) -> u64 {
+        self.period_ns()
+            .unwrap_or(self.spec.faults.input_timeout_ms.saturating_mul(1_000_000))
+    }
+
+    /// The environment has been silent past its deadline: a stopped process is detected (once)
+    /// and handled by its policy: killed to be restarted, or left stopped until its SIGCONT,
+    /// which then comes by wall time (its step cannot come while it is stopped).
+    pub(super) fn env_silent(&mut self, now: u64) {
+        let Some(pid) = self.procs.liveness.pid(Role::Env) else {
+            return;
+        };
+        let Some(rs) = self.procs.roles.get_mut(&Role::Env) else {
+            return;
+        };
+        if rs.stopped || liveness::proc_state(pid) != ProcState::Stopped {
+            return;
+        }
+        rs.stopped = true;
+        let policy = rs.supervisor.config().restart;
+        let why = "deadline (process stopped)";
+        self.detected(Role::Env, now, why);
+        if restarts_a_stopped_env(policy) && self.spec.commands.contains_key(&Role::Env) {
+            self.kill_to_restart(Role::Env, why);
+        } else {
+            let step_ns = self.period_ns().unwrap_or(1_000_000);
+            self.continue_by_wall_time(Role::Env, now, step_ns);
+            self.event(
+                Some(Role::Env),
+                EventKind::Unresponsive,
+                "missed its deadline: stopped; its stop ends by wall time".into(),
+            );
+        }
+    }
+
+    /// Whether the environment is known to be stopped (its silence is not a stall).
+    pub(super) fn env_stopped(&self) -> bool {
+        self.procs.roles.get(&Role::Env).is_some_and(|r| r.stopped)
+    }
+
+    /// The earliest wall-time SIGCONT pending.
+    pub(super) fn next_wall_continue(&self) -> Option<u64> {
+        self.procs
+            .pending_cont
+            .iter()
+            .filter_map(|c| c.wall_ns)
+            .min()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HANG: u64 = 5_000_000_000;
+
+    #[test]
+    fn without_the_policy_the_fallback_decides() {
+        for p in [None, Some(ProcState::Stopped), Some(ProcState::Running)] {
+            assert_eq!(overdue(false, p, HANG * 2, HANG), Overdue::Fallback);
+        }
+    }
+
+    #[test]
+    fn a_dead_role_is_awaited_a_stopped_one_killed_a_running_one_awaited_until_it_hangs() {
+        assert_eq!(overdue(true, None, HANG * 9, HANG), Overdue::Wait);
+        assert_eq!(
+            overdue(true, Some(ProcState::Stopped), 0, HANG),
+            Overdue::Kill
+        );
+        assert_eq!(
+            overdue(true, Some(ProcState::Running), HANG - 1, HANG),
+            Overdue::Wait
+        );
+        assert_eq!(
+            overdue(true, Some(ProcState::Running), HANG, HANG),
+            Overdue::Kill
+        );
+        assert_eq!(
+            overdue(true, Some(ProcState::Zombie), HANG, HANG),
+            Overdue::Wait
+        );
+    }
+
+    #[test]
+    fn a_stopped_environment_is_restarted_by_the_restarting_policies() {
+        assert!(restarts_a_stopped_env(RestartPolicy::Always));
+        assert!(restarts_a_stopped_env(RestartPolicy::RestartAndWait));
+        assert!(!restarts_a_stopped_env(RestartPolicy::OnFailure));
+        assert!(!restarts_a_stopped_env(RestartPolicy::Never));
+    }
+}
