@@ -55,8 +55,10 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
             r.recovery.restarts
         );
     }
-    // The environment's restart replays the executed actions up to the current step.
-    assert!(r.recovery.env_forwarded_steps > 0);
+    // The restarted environment resumes from its predecessor's last snapshot: at most the one
+    // step decided after that snapshot is re-executed.
+    assert_eq!(r.recovery.env_snapshot_resumes, 1);
+    assert!(r.recovery.env_forwarded_steps <= 1, "{:?}", r.recovery);
     for kind in [
         "fault-injected",
         "died",

@@ -3,6 +3,7 @@
 use crate::config::{ConfigError, EnvConfig, EnvVariant};
 use copilot_protocol::geometry::{FullState, Move, Observation, Pos};
 use copilot_protocol::seed::ChaCha8Rng;
+pub use copilot_protocol::snapshot::EnvSnapshot;
 pub use copilot_protocol::step::StepInfo;
 use rand::Rng;
 
@@ -37,6 +38,49 @@ impl GridEnv {
 
     pub fn config(&self) -> &EnvConfig {
         &self.cfg
+    }
+
+    /// The world between steps, for a restarted environment to resume from; `reward` and
+    /// `events` are what the state frame of the current step carries.
+    pub fn snapshot(&self, reward: f32, events: u32) -> EnvSnapshot {
+        EnvSnapshot {
+            step: self.steps,
+            rng_word_pos: self.rng.get_word_pos(),
+            player: self.player,
+            target: self.target,
+            invisible: self.invisible,
+            episode: self.episode,
+            reward,
+            events,
+        }
+    }
+
+    /// The world of `snap`, made by a grid with this configuration and seed: it continues
+    /// exactly as that grid would have.
+    pub fn resume(cfg: EnvConfig, seed: u64, snap: &EnvSnapshot) -> Result<GridEnv, ConfigError> {
+        let mut env = GridEnv::new(cfg, seed)?;
+        let n = env.cfg.size;
+        let mut cells = vec![("player", snap.player), ("target", snap.target)];
+        cells.extend(snap.invisible.map(|p| ("invisible target", p)));
+        if let Some((what, p)) = cells.iter().find(|(_, p)| !p.inside(n)) {
+            return Err(ConfigError::Invalid(format!(
+                "snapshot of step {}: the {what} at ({}, {}) is outside the {n}x{n} grid",
+                snap.step, p.x, p.y
+            )));
+        }
+        if snap.episode == 0 {
+            return Err(ConfigError::Invalid(format!(
+                "snapshot of step {}: episode 0 (episodes count from 1)",
+                snap.step
+            )));
+        }
+        env.rng.set_word_pos(snap.rng_word_pos);
+        env.player = snap.player;
+        env.target = snap.target;
+        env.invisible = snap.invisible;
+        env.episode = snap.episode;
+        env.steps = snap.step;
+        Ok(env)
     }
 
     /// The view TD3 and the blocker get.
@@ -162,6 +206,44 @@ mod tests {
 
     fn env(variant: EnvVariant, seed: u64) -> GridEnv {
         GridEnv::new(EnvConfig::new(variant), seed).unwrap()
+    }
+
+    #[test]
+    fn a_resumed_grid_continues_as_the_original() {
+        for variant in [EnvVariant::Visible, EnvVariant::Invisible] {
+            let mut a = env(variant, 11);
+            let mut moves = crate::RandomPolicy::new(5);
+            use copilot_protocol::agent::MachineAgent;
+            for k in 0..3000 {
+                if k == 1234 {
+                    let snap = a.snapshot(0.5, 3);
+                    assert_eq!(snap.step, 1234);
+                    let mut b = GridEnv::resume(EnvConfig::new(variant), 11, &snap).unwrap();
+                    assert_eq!(b.snapshot(0.5, 3), snap);
+                    let mut m2 = moves.clone();
+                    for _ in 0..500 {
+                        let m = m2.act(&b.observation()).action;
+                        assert_eq!(a.step(m), b.step(m));
+                        assert_eq!(a.full_state(), b.full_state());
+                        assert_eq!(a.episode(), b.episode());
+                    }
+                    break;
+                }
+                let m = moves.act(&a.observation()).action;
+                a.step(m);
+            }
+        }
+    }
+
+    #[test]
+    fn a_snapshot_outside_the_grid_is_refused() {
+        let mut snap = env(EnvVariant::Visible, 1).snapshot(0.0, 0);
+        snap.player = Pos::new(16, 0);
+        let e = GridEnv::resume(EnvConfig::new(EnvVariant::Visible), 1, &snap).unwrap_err();
+        assert!(e.to_string().contains("player at (16, 0)"), "{e}");
+        snap.player = Pos::new(1, 1);
+        snap.episode = 0;
+        assert!(GridEnv::resume(EnvConfig::new(EnvVariant::Visible), 1, &snap).is_err());
     }
 
     #[test]

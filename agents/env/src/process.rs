@@ -1,6 +1,8 @@
 //! `copilot-env`: owns the grid of one run. Publishes the full state (for the human) and the
 //! observation (for TD3 and the blocker), applies each step's action from the orchestrator and
-//! publishes the next state, at once or at the action's `release_at_ns` (paced runs).
+//! publishes the next state, at once or at the action's `release_at_ns` (paced runs). After
+//! every state it publishes its snapshot (`env/snapshot`); started with `COPILOT_ENV_RESUME`
+//! naming a resume file of its run and seed, it resumes at that file's step instead of step 0.
 //!
 //! The `copilot-env` binary and `copilot role env` (what the default launch files start, so one
 //! build of `copilot` runs every process) both call [`main`].
@@ -9,9 +11,12 @@ use crate::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use anyhow::{Context, Result};
 use clap::Parser;
 use copilot_ipc::{self as ipc, wait, Receiver, RoleArgs, Sender, WaitOutcome, WaitStrategy};
-use copilot_protocol::frames::{ActionFrame, Frame, ObservationFrame, Role, StateFrame};
+use copilot_protocol::frames::{
+    ActionFrame, Frame, ObservationFrame, Role, SnapshotFrame, StateFrame,
+};
 use copilot_protocol::seed;
 use copilot_protocol::services;
+use copilot_protocol::snapshot::{ResumeFile, RESUME_VAR};
 use copilot_protocol::step::step_frames;
 
 #[derive(Parser)]
@@ -32,6 +37,7 @@ struct Publish<'a> {
     run_id: u64,
     state: &'a Sender<StateFrame>,
     obs: &'a Sender<ObservationFrame>,
+    snapshot: &'a Sender<SnapshotFrame>,
 }
 
 impl Publish<'_> {
@@ -51,6 +57,10 @@ impl Publish<'_> {
         // Observation first: TD3 and the blocker are usually the slower answers.
         self.obs.send(o)?;
         self.state.send(s)?;
+        // Off the step's critical path: the answers are already on their way.
+        let snap = env.snapshot(s.reward, s.events);
+        self.snapshot
+            .send(SnapshotFrame::new(self.run_id, &snap, env.config().size))?;
         Ok(())
     }
 }
@@ -60,16 +70,32 @@ impl Publish<'_> {
 pub fn run(a: Args) -> Result<()> {
     ipc::init_role_process();
     let run_id = a.role.run.run_id();
-    let mut env = GridEnv::new(EnvConfig::new(a.env), seed::derive(a.role.seed, "env"))
-        .context("configuring the environment")?;
+    let grid_seed = seed::derive(a.role.seed, "env");
+    let (mut env, mut step, first) = match resume_file(run_id, a.role.seed) {
+        Some(r) => {
+            let env = GridEnv::resume(EnvConfig::new(a.env), grid_seed, &r.snapshot)
+                .context("resuming the environment from its snapshot")?;
+            let info = StepInfo::from_events(r.snapshot.reward, r.snapshot.events);
+            tracing::info!(step = r.snapshot.step, "resuming from the snapshot");
+            (env, r.snapshot.step, info)
+        }
+        None => (
+            GridEnv::new(EnvConfig::new(a.env), grid_seed)
+                .context("configuring the environment")?,
+            0,
+            StepInfo::default(),
+        ),
+    };
     let node = ipc::open_node(&a.role.run, Role::Env)?;
     let actions = Receiver::<ActionFrame>::open(&node, &a.role.run, &services::ACTION)?;
     let state = Sender::<StateFrame>::open(&node, &a.role.run, &services::STATE)?;
     let obs = Sender::<ObservationFrame>::open(&node, &a.role.run, &services::OBSERVATION)?;
+    let snapshot = Sender::<SnapshotFrame>::open(&node, &a.role.run, &services::ENV_SNAPSHOT)?;
     let publish = Publish {
         run_id,
         state: &state,
         obs: &obs,
+        snapshot: &snapshot,
     };
     let ws = wait::waitset()?;
     let guard = ws
@@ -77,8 +103,7 @@ pub fn run(a: Args) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("attaching the action listener: {e:?}"))?;
     let attached = [(&guard, actions.listener())];
 
-    let mut step = 0u64;
-    publish.send(&env, step, &StepInfo::default(), (0, 0))?;
+    publish.send(&env, step, &first, (0, 0))?;
     loop {
         let mut got: Option<(ActionFrame, u64)> = None;
         let idle_end = ipc::now_ns().saturating_add(ipc::serve::REFRESH_NS);
@@ -123,6 +148,30 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
         publish.send(&env, step, &info, (action.header.sent_ns, t_recv))?;
+    }
+}
+
+/// The resume file named by `COPILOT_ENV_RESUME`, when it is there and belongs to this run and
+/// seed. Anything else starts the grid at step 0 (with a warning): the orchestrator then
+/// fast-forwards it, so a missing or stale snapshot costs time, never correctness.
+fn resume_file(run_id: u64, seed: u64) -> Option<ResumeFile> {
+    let path = std::env::var_os(RESUME_VAR)?;
+    let path = std::path::Path::new(&path);
+    match ResumeFile::load(path) {
+        Ok(r) if r.run_id == run_id && r.seed == seed => Some(r),
+        Ok(r) => {
+            tracing::warn!(
+                file = %path.display(),
+                file_run = r.run_id,
+                file_seed = r.seed,
+                "the resume file is of another run or seed: starting at step 0"
+            );
+            None
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "no usable resume file: starting at step 0");
+            None
+        }
     }
 }
 

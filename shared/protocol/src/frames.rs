@@ -93,6 +93,7 @@ pub enum FrameKind {
     Blocker = 5,
     Action = 6,
     Telemetry = 7,
+    Snapshot = 8,
 }
 
 /// The first 48 bytes of every frame. Timestamps are `CLOCK_MONOTONIC` nanoseconds, which all
@@ -235,6 +236,33 @@ pub struct StateFrame {
     pub episode: u64,
 }
 impl_frame!(StateFrame, FrameKind::State, Role::Env);
+
+/// The environment's whole state with the state of `header.step` (env -> orchestrator), published
+/// after every state: what a restarted environment needs to resume at that step without
+/// replaying the run ([`crate::snapshot`]).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("CopilotEnvSnapshotFrameV1")]
+#[repr(C)]
+pub struct SnapshotFrame {
+    pub header: FrameHeader,
+    /// The grid's random stream position in 32-bit words: low and high 64 bits.
+    pub rng_word_pos_lo: u64,
+    pub rng_word_pos_hi: u64,
+    pub episode: u64,
+    pub player_x: i32,
+    pub player_y: i32,
+    pub target_x: i32,
+    pub target_y: i32,
+    pub size: i32,
+    pub has_invisible: u8,
+    pub pad0: [u8; 3],
+    pub invisible_x: i32,
+    pub invisible_y: i32,
+    /// The reward and events of the move that led to this step (as in its state frame).
+    pub reward: f32,
+    pub events: u32,
+}
+impl_frame!(SnapshotFrame, FrameKind::Snapshot, Role::Env);
 
 /// The observation of step `header.step` (env -> TD3, blocker): no field for the invisible
 /// target, the reward without the invisible-target bonus, and only [`events::OBSERVATION_MASK`].
@@ -425,6 +453,65 @@ impl StateFrame {
                 size: self.size,
             },
             invisible,
+        })
+    }
+}
+
+impl SnapshotFrame {
+    pub fn new(run_id: u64, s: &crate::snapshot::EnvSnapshot, size: i32) -> SnapshotFrame {
+        let inv = s.invisible.unwrap_or(Pos::new(0, 0));
+        SnapshotFrame {
+            header: FrameHeader::new(Role::Env, FrameKind::Snapshot, run_id, s.step),
+            rng_word_pos_lo: s.rng_word_pos as u64,
+            rng_word_pos_hi: (s.rng_word_pos >> 64) as u64,
+            episode: s.episode,
+            player_x: s.player.x,
+            player_y: s.player.y,
+            target_x: s.target.x,
+            target_y: s.target.y,
+            size,
+            has_invisible: u8::from(s.invisible.is_some()),
+            pad0: [0; 3],
+            invisible_x: inv.x,
+            invisible_y: inv.y,
+            reward: s.reward,
+            events: s.events,
+        }
+    }
+
+    /// The snapshot, checked like a state frame (cells inside the grid, finite reward, known
+    /// event bits).
+    pub fn snapshot(&self, run_id: u64) -> Result<crate::snapshot::EnvSnapshot, FrameError> {
+        self.header.check(run_id, Role::Env, FrameKind::Snapshot)?;
+        let mut cells = vec![
+            (self.player_x, self.player_y),
+            (self.target_x, self.target_y),
+        ];
+        let invisible = match self.has_invisible {
+            0 => None,
+            1 => {
+                cells.push((self.invisible_x, self.invisible_y));
+                Some(Pos::new(self.invisible_x, self.invisible_y))
+            }
+            _ => return Err(FrameError::BadCode),
+        };
+        check_geometry(self.size, &cells)?;
+        if !self.reward.is_finite() {
+            return Err(FrameError::NotFinite);
+        }
+        if self.events & !events::ALL != 0 {
+            return Err(FrameError::BadCode);
+        }
+        Ok(crate::snapshot::EnvSnapshot {
+            step: self.header.step,
+            rng_word_pos: u128::from(self.rng_word_pos_lo)
+                | (u128::from(self.rng_word_pos_hi) << 64),
+            player: Pos::new(self.player_x, self.player_y),
+            target: Pos::new(self.target_x, self.target_y),
+            invisible,
+            episode: self.episode,
+            reward: self.reward,
+            events: self.events,
         })
     }
 }

@@ -14,6 +14,7 @@ pub mod frames;
 pub mod geometry;
 pub mod seed;
 pub mod services;
+pub mod snapshot;
 pub mod step;
 pub mod validate;
 

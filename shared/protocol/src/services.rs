@@ -139,13 +139,28 @@ pub const ACTION: ServiceSpec = ServiceSpec {
     publisher: Role::Orchestrator,
     subscribers: &[Role::Env],
 };
+/// The environment's snapshot after each state, for resuming a restarted environment.
+pub const ENV_SNAPSHOT: ServiceSpec = ServiceSpec {
+    path: "env/snapshot",
+    publisher: Role::Env,
+    subscribers: &[Role::Orchestrator],
+};
 pub const TELEMETRY: ServiceSpec = ServiceSpec {
     path: "orchestrator/telemetry",
     publisher: Role::Orchestrator,
     subscribers: &[],
 };
 
-pub const ALL: [ServiceSpec; 7] = [STATE, OBSERVATION, HUMAN, TD3, BLOCKER, ACTION, TELEMETRY];
+pub const ALL: [ServiceSpec; 8] = [
+    STATE,
+    OBSERVATION,
+    HUMAN,
+    TD3,
+    BLOCKER,
+    ACTION,
+    TELEMETRY,
+    ENV_SNAPSHOT,
+];
 
 #[cfg(test)]
 mod tests {

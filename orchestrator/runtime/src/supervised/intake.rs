@@ -137,6 +137,16 @@ impl Core {
     /// Take the environment's states: the one of the current step, or the states of a
     /// restarted environment.
     pub(super) fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
+        let mut snaps = Vec::new();
+        p.snapshot.drain(|f| snaps.push(f))?;
+        for f in snaps {
+            match f.snapshot(self.run_id) {
+                // A snapshot can only be of a step the run has reached.
+                Ok(s) if s.step <= self.resume.executed.len() => self.resume.snapshot = Some(s),
+                Ok(_) => self.reject(Role::Env, Reason::WrongStep, f.header.step),
+                Err(e) => self.reject(Role::Env, e.into(), f.header.step),
+            }
+        }
         let mut frames = std::mem::take(&mut self.bufs.state);
         p.state.drain(|f| frames.push((f, now_ns())))?;
         let r = self.take_states(p, &frames);

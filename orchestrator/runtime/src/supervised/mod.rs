@@ -30,10 +30,11 @@ use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Receiver, Sender, WaitStr
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::{
     ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
-    StateFrame, Td3Frame, TelemetryFrame,
+    SnapshotFrame, StateFrame, Td3Frame, TelemetryFrame,
 };
 use copilot_protocol::geometry::FullState;
 use copilot_protocol::services::{self, RunName};
+use copilot_protocol::snapshot::{EnvSnapshot, ResumeFile};
 use copilot_protocol::validate::{check_timing, Expect, Reason, Timing};
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{
@@ -144,6 +145,8 @@ struct EnvResume {
     forward_sent: Option<u64>,
     /// Since when the environment has not answered.
     stall_since: u64,
+    /// The environment's last snapshot: a restarted environment resumes from it.
+    snapshot: Option<EnvSnapshot>,
 }
 
 /// Step timing: the paced schedule and the resends of an unanswered action.
@@ -189,6 +192,7 @@ struct Buffers {
 
 struct Ports<'a> {
     state: &'a Receiver<StateFrame>,
+    snapshot: &'a Receiver<SnapshotFrame>,
     human: &'a Receiver<HumanFrame>,
     td3: &'a Receiver<Td3Frame>,
     blocker: &'a Receiver<BlockerFrame>,
@@ -281,6 +285,7 @@ impl Core {
                 last_state: None,
                 forward_sent: None,
                 stall_since: t0,
+                snapshot: None,
             },
             pacing: Pacing {
                 anchor_ns: t0,
@@ -334,6 +339,12 @@ impl Core {
             self.ledger.report.recovery.lost_steps += self.spec.steps - done;
         }
         self.ledger.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
+        let _ = std::fs::remove_file(self.resume_path());
+    }
+
+    /// Where a restarted environment's resume file is written.
+    fn resume_path(&self) -> PathBuf {
+        std::env::temp_dir().join(format!("copilot-resume-{}.envs", self.spec.run))
     }
 }
 
@@ -356,6 +367,7 @@ pub fn run_full(
     let run = spec.run.clone();
     let node = ipc::open_node(&run, Role::Orchestrator)?;
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;
+    let snapshot = Receiver::<SnapshotFrame>::open(&node, &run, &services::ENV_SNAPSHOT)?;
     let human = Receiver::<HumanFrame>::open(&node, &run, &services::HUMAN)?;
     let td3 = Receiver::<Td3Frame>::open(&node, &run, &services::TD3)?;
     let blocker = Receiver::<BlockerFrame>::open(&node, &run, &services::BLOCKER)?;
@@ -374,6 +386,7 @@ pub fn run_full(
     };
     let ports = Ports {
         state: &state,
+        snapshot: &snapshot,
         human: &human,
         td3: &td3,
         blocker: &blocker,
@@ -403,7 +416,7 @@ pub fn run_full(
     })();
     core.close();
     drop(control);
-    drop((state, human, td3, blocker, action, telemetry));
+    drop((state, snapshot, human, td3, blocker, action, telemetry));
     drop(node);
     // Our own children are gone: remove whatever a SIGKILLed one left behind.
     if let Err(e) = liveness::cleanup_dead_nodes(&run) {

@@ -5,9 +5,20 @@ use super::*;
 
 impl Core {
     pub(super) fn spawn(&mut self, role: Role) -> Result<(), RunError> {
-        let Some(cmd) = self.spec.commands.get(&role).cloned() else {
+        self.spawn_with(role, None)
+    }
+
+    /// Start the role's process; `resume`: the resume file a restarted environment gets.
+    fn spawn_with(&mut self, role: Role, resume: Option<&std::path::Path>) -> Result<(), RunError> {
+        let Some(mut cmd) = self.spec.commands.get(&role).cloned() else {
             return Ok(());
         };
+        if let Some(p) = resume {
+            cmd.env.insert(
+                copilot_protocol::snapshot::RESUME_VAR.into(),
+                p.display().to_string(),
+            );
+        }
         let child = cmd
             .spawn(&self.spec.run, self.spec.seed, self.spec.quiet)
             .map_err(|e| RunError::Spawn {
@@ -121,17 +132,49 @@ impl Core {
                 .restarts
                 .entry(role.name().into())
                 .or_insert(0) += 1;
-            self.spawn(role)?;
-            if role == Role::Env {
-                self.resume.forward_sent = Some(0);
-                self.event(
-                    Some(role),
-                    EventKind::EnvResume,
-                    format!("fast-forwarding to step {}", self.resume.executed.len()),
-                );
+            if role != Role::Env {
+                self.spawn(role)?;
+                continue;
             }
+            let file = self.write_resume_file();
+            self.spawn_with(role, file.as_deref())?;
+            self.resume.forward_sent = Some(0);
+            let from = match (&file, self.resume.snapshot) {
+                (Some(_), Some(s)) => {
+                    self.ledger.report.recovery.env_snapshot_resumes += 1;
+                    format!("from its snapshot of step {}", s.step)
+                }
+                _ => "from step 0".into(),
+            };
+            self.event(
+                Some(role),
+                EventKind::EnvResume,
+                format!(
+                    "fast-forwarding {from} to step {}",
+                    self.resume.executed.len()
+                ),
+            );
         }
         Ok(())
+    }
+
+    /// Write the environment's last snapshot for its restart (`None`: there is none, or it
+    /// could not be written: the restarted environment then starts at step 0).
+    fn write_resume_file(&mut self) -> Option<PathBuf> {
+        let snapshot = self.resume.snapshot?;
+        let path = self.resume_path();
+        let file = ResumeFile {
+            run_id: self.run_id,
+            seed: self.spec.seed,
+            snapshot,
+        };
+        match file.save(&path) {
+            Ok(()) => Some(path),
+            Err(e) => {
+                tracing::warn!(error = %e, "writing the environment's resume file");
+                None
+            }
+        }
     }
 
     pub(super) fn swap(&mut self, req: SwapRequest) -> Result<(), RunError> {

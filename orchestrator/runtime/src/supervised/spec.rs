@@ -200,6 +200,8 @@ pub struct Recovery {
     pub env_forwarded_steps: u64,
     /// Restarted environments whose state after the replay differed from the last published.
     pub env_resume_mismatches: u64,
+    /// Restarted environments given a snapshot to resume from (instead of step 0).
+    pub env_snapshot_resumes: u64,
     /// Agents swapped through the control channel.
     pub swaps: u64,
     /// Actions sent again because the environment had not answered within 20 ms.
