@@ -110,3 +110,41 @@ fn with_the_fallback_policy_the_same_faults_change_the_run() {
     assert!(r.inputs.degraded_steps > 0);
     assert!(first_difference(&clean, &faulty).is_some());
 }
+
+#[test]
+fn chaos_verify_resimulates_the_grid_and_compares_with_the_fault_free_run() {
+    let dir = std::env::temp_dir().join(format!("det-verify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("chaos.json");
+    let run = fault_util::run_name("det-verify");
+    let out = std::process::Command::new(fault_util::bin_dir().join("copilot"))
+        .args(["chaos", "--steps", "500", "--env", "invisible", "--seed", "3"])
+        .args(["--kill", "env@100", "--stop", "td3@200+5", "--term", "human@300"])
+        .args(["--stop", "env@350+8", "--kill", "blocker@420", "--verify"])
+        .arg("--run")
+        .arg(run.as_str())
+        .arg("--record")
+        .arg(dir.join("chaos.run"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("it ends within"), "{text}");
+    assert!(text.contains("re-simulated grid"), "{text}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let ver = &v["verification"];
+    assert_eq!(ver["resimulation"]["steps"], 500, "{ver}");
+    assert_eq!(ver["resimulation"]["differing_steps"], 0, "{ver}");
+    assert_eq!(ver["against_fault_free"]["steps"], 500, "{ver}");
+    assert_eq!(ver["against_fault_free"]["differing_steps"], 0, "{ver}");
+    assert_eq!(ver["must_equal"], true);
+    assert_eq!(v["faults"].as_array().map(|f| f.len()), Some(5));
+    assert!(v["time_bound_ms"].as_u64().is_some());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

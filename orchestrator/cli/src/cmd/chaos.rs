@@ -4,6 +4,7 @@
 use super::output::{fmt_num, table, write_json};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use copilot_core::check;
 use copilot_core::decision_tree::TreeConfig;
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
@@ -71,6 +72,11 @@ pub struct ChaosArgs {
     /// Serve the control channel for `copilot swap`.
     #[arg(long)]
     pub control: bool,
+    /// Check the run independently: re-simulate the grid from the seed and the recorded moves
+    /// (every state and outcome must match), and run the same seed without faults and compare
+    /// every step (in lockstep under restart-and-wait they must be equal).
+    #[arg(long)]
+    pub verify: bool,
     /// Show the role processes' stderr.
     #[arg(long)]
     pub verbose: bool,
@@ -318,8 +324,94 @@ pub fn print(r: &RunReport) {
     }
 }
 
+/// What `--verify` found.
+#[derive(serde::Serialize)]
+pub struct Verification {
+    /// The grid re-simulated from the seed and the recorded executed moves.
+    pub resimulation: check::CheckOutcome,
+    /// The same seed without faults, compared step by step.
+    pub against_fault_free: check::CheckOutcome,
+    /// Whether the two runs must be equal (lockstep, every role restart-and-wait).
+    pub must_equal: bool,
+}
+
+impl Verification {
+    fn problems(&self) -> Vec<String> {
+        let mut bad = Vec::new();
+        if !self.resimulation.agrees() {
+            bad.push(format!(
+                "{} steps disagree with the re-simulated grid (first: {})",
+                self.resimulation.differing_steps,
+                self.resimulation.first.as_deref().unwrap_or("-")
+            ));
+        }
+        if self.must_equal && !self.against_fault_free.agrees() {
+            bad.push(format!(
+                "{} steps differ from the fault-free run (first: {})",
+                self.against_fault_free.differing_steps,
+                self.against_fault_free.first.as_deref().unwrap_or("-")
+            ));
+        }
+        bad
+    }
+
+    fn print(&self) {
+        let line = |name: &str, c: &check::CheckOutcome| {
+            println!(
+                "  {name:<28} {} steps, {} differ{}",
+                c.steps,
+                c.differing_steps,
+                c.first
+                    .as_ref()
+                    .map_or(String::new(), |f| format!(" (first: {f})"))
+            )
+        };
+        println!("verification:");
+        line("re-simulated grid", &self.resimulation);
+        line("fault-free run, same seed", &self.against_fault_free);
+    }
+}
+
+#[derive(serde::Serialize)]
+struct ChaosJson<'a> {
+    #[serde(flatten)]
+    report: &'a RunReport,
+    verification: Option<&'a Verification>,
+}
+
+/// `--verify`: the independent checks of a finished chaos run (its records, its spec).
+fn verify(
+    a: &ChaosArgs,
+    spec: &RunSpec,
+    records: &[copilot_core::evaluator::StepRecord],
+) -> Result<Verification> {
+    let variant: copilot_env::EnvVariant = a
+        .env
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--env {}: {e}", a.env))?;
+    let resimulation = check::resimulate(
+        records,
+        copilot_env::EnvConfig::new(variant),
+        copilot_protocol::seed::derive(spec.seed, "env"),
+    )?;
+    let mut clean = spec.clone();
+    clean.schedule.clear();
+    clean.control = false;
+    clean.run = RunName::new(&format!("{}-clean", spec.run))
+        .or_else(|_| RunName::new(&format!("chaos-clean-{}", std::process::id())))?;
+    let reference = supervised::run_full(clean, None, true).context("the fault-free run")?;
+    let must_equal = spec.timing.rate_hz.is_none()
+        && spec.faults.roles.values().all(|c| c.restart.waits());
+    Ok(Verification {
+        resimulation,
+        against_fault_free: check::compare(&reference.records, records),
+        must_equal,
+    })
+}
+
 pub fn run(a: ChaosArgs) -> Result<()> {
     let spec = build_spec(&a)?;
+    let kept = a.verify.then(|| spec.clone());
     if let Some(ms) = spec.timing.max_wall_ms {
         println!(
             "chaos run {}: {} steps, {} faults; it ends within {:.0} s (its watchdog)",
@@ -330,14 +422,27 @@ pub fn run(a: ChaosArgs) -> Result<()> {
         );
     }
     let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
-    let out = supervised::run_full(spec, Some(rec), false).context("chaos run")?;
+    let out = supervised::run_full(spec, Some(rec), a.verify).context("chaos run")?;
     let report = out.report;
     print(&report);
     if let Some(p) = &out.run_file {
         println!("run file: {}", p.display());
     }
+    let verification = match &kept {
+        Some(spec) => Some(verify(&a, spec, &out.records)?),
+        None => None,
+    };
+    if let Some(v) = &verification {
+        v.print();
+    }
     if let Some(p) = &a.json {
-        write_json(p, &report)?;
+        write_json(
+            p,
+            &ChaosJson {
+                report: &report,
+                verification: verification.as_ref(),
+            },
+        )?;
     }
     if let Some(p) = &a.events {
         let mut text = String::new();
@@ -348,7 +453,8 @@ pub fn run(a: ChaosArgs) -> Result<()> {
         copilot_protocol::artifact::write_atomic(p, text.as_bytes())
             .with_context(|| format!("writing the event log {}", p.display()))?;
     }
-    let bad = chaos::verdict(&report);
+    let mut bad = chaos::verdict(&report);
+    bad.extend(verification.iter().flat_map(|v| v.problems()));
     if !bad.is_empty() {
         bail!("chaos run failed: {}", bad.join("; "));
     }
