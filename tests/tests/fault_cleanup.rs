@@ -121,3 +121,33 @@ fn roles_end_with_a_killed_orchestrator() {
     assert!(nodes.is_empty(), "nodes left: {nodes:?}");
     assert!(services.is_empty(), "services left: {services:?}");
 }
+
+/// `copilot chaos --orchestrator-kills`: the orchestrator of a child run is SIGKILLed; every role
+/// ends, the one started by hand (not the orchestrator's child) through the orchestrator node
+/// watch, and the next run's cleanup leaves nothing of the dead run registered.
+#[test]
+fn chaos_kills_the_orchestrator_and_every_role_ends() {
+    let dir = std::env::temp_dir().join(format!("orchkill-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("kills.json");
+    let out = std::process::Command::new(fault_util::bin("copilot"))
+        .args(["chaos", "--orchestrator-kills", "2", "--json"])
+        .arg(&json)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("running copilot chaos");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rounds = v["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 2);
+    for r in rounds {
+        assert_eq!(r["gone_ms"].as_array().map(|g| g.len()), Some(4), "{r}");
+        assert_eq!(r["registered_left_after_cleanup"], 0, "{r}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -118,8 +118,23 @@ fn chaos_verify_resimulates_the_grid_and_compares_with_the_fault_free_run() {
     let json = dir.join("chaos.json");
     let run = fault_util::run_name("det-verify");
     let out = std::process::Command::new(fault_util::bin_dir().join("copilot"))
-        .args(["chaos", "--steps", "500", "--env", "invisible", "--seed", "3"])
-        .args(["--kill", "env@100", "--stop", "td3@200+5", "--term", "human@300"])
+        .args([
+            "chaos",
+            "--steps",
+            "500",
+            "--env",
+            "invisible",
+            "--seed",
+            "3",
+        ])
+        .args([
+            "--kill",
+            "env@100",
+            "--stop",
+            "td3@200+5",
+            "--term",
+            "human@300",
+        ])
         .args(["--stop", "env@350+8", "--kill", "blocker@420", "--verify"])
         .arg("--run")
         .arg(run.as_str())

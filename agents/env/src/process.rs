@@ -102,6 +102,7 @@ pub fn run(a: Args) -> Result<()> {
         .attach_notification(actions.listener())
         .map_err(|e| anyhow::anyhow!("attaching the action listener: {e:?}"))?;
     let attached = [(&guard, actions.listener())];
+    let mut watch = ipc::OrchestratorWatch::new(&a.role.run);
 
     publish.send(&env, step, &first, (0, 0))?;
     loop {
@@ -122,6 +123,10 @@ pub fn run(a: Args) -> Result<()> {
             return Ok(());
         }
         let Some((action, t_recv)) = got else {
+            if watch.orphaned(ipc::now_ns()) {
+                tracing::info!(step, "the orchestrator is gone: shutting down");
+                return Ok(());
+            }
             // Idle: a subscriber that joined late (a restarted agent) gets the last state now.
             state.refresh()?;
             obs.refresh()?;

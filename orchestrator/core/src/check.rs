@@ -46,7 +46,12 @@ pub fn resimulate(
         let state = env.full_state();
         let info = env.step_action(r.decision.executed);
         if r.step != expected {
-            out.differ(|| format!("record {k} is of step {} (records must be consecutive)", r.step));
+            out.differ(|| {
+                format!(
+                    "record {k} is of step {} (records must be consecutive)",
+                    r.step
+                )
+            });
             continue;
         }
         if r.state != state {

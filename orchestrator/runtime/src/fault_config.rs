@@ -6,7 +6,7 @@
 //! health_check_ms = 200        # iceoryx2 Node::list scan for processes we did not spawn
 //! blocker_missing = "halt"     # or "unguarded"
 //! [defaults]                   # supervisor settings of every role
-//! restart = "on-failure"       # never | on-failure | always
+//! restart = "restart-and-wait" # never | on-failure | always | restart-and-wait
 //! max_restarts = 5
 //! window_ms = 10000
 //! backoff_ms = 10
@@ -174,7 +174,7 @@ mod tests {
     fn defaults_and_overrides() {
         let c = FaultConfig::parse("").unwrap();
         assert_eq!(c.input_timeout_ms, 50);
-        assert_eq!(c.role(Role::Td3).restart, RestartPolicy::OnFailure);
+        assert_eq!(c.role(Role::Td3).restart, RestartPolicy::RestartAndWait);
         let c = FaultConfig::parse(
             "input_timeout_ms = 5\nblocker_missing = \"unguarded\"\n[defaults]\nrestart = \"never\"\n[roles.td3]\nrestart = \"always\"\nmax_restarts = 2\n",
         )

@@ -18,9 +18,10 @@ use thiserror::Error;
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
     Never,
-    #[default]
     OnFailure,
     Always,
+    /// The default: recovery that changes nothing in lockstep.
+    #[default]
     RestartAndWait,
 }
 
@@ -61,7 +62,7 @@ pub struct SupervisorConfig {
 impl Default for SupervisorConfig {
     fn default() -> Self {
         SupervisorConfig {
-            restart: RestartPolicy::OnFailure,
+            restart: RestartPolicy::RestartAndWait,
             max_restarts: 5,
             window_ms: 10_000,
             backoff_ms: 10,

@@ -13,6 +13,7 @@ pub mod channel;
 pub mod clock;
 pub mod memory;
 pub mod nodes;
+pub mod orphan;
 pub(crate) mod process;
 pub mod serve;
 pub mod signals;
@@ -20,6 +21,7 @@ pub mod wait;
 
 pub use channel::{open_node, Receiver, Sender};
 pub use clock::now_ns;
+pub use orphan::OrchestratorWatch;
 pub use process::{init_role_process, RoleArgs};
 pub use wait::{WaitOutcome, WaitStrategy};
 

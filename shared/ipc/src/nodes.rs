@@ -41,6 +41,20 @@ pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
     Ok(out)
 }
 
+/// The names of every registered service whose name starts with `prefix`.
+pub fn services(prefix: &str) -> Result<Vec<String>, IpcError> {
+    let mut out = Vec::new();
+    ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().as_str().to_string();
+        if name.starts_with(prefix) {
+            out.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::iox("listing iceoryx2 services", e))?;
+    Ok(out)
+}
+
 /// Remove the stale resources of every dead node whose name starts with `prefix`; returns how
 /// many were cleaned.
 pub fn cleanup_dead(prefix: &str) -> Result<usize, IpcError> {

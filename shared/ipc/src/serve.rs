@@ -44,6 +44,7 @@ pub fn serve<I: Frame, O: Frame>(
     let attached = [(&guard, rx.listener())];
     let mut stats = ServeStats::default();
     let mut last: Option<(u64, u64)> = None;
+    let mut watch = super::OrchestratorWatch::new(run);
     tracing::info!(role = %role, run = %run, "serving");
     loop {
         let mut newest: Option<(I, u64)> = None;
@@ -65,6 +66,10 @@ pub fn serve<I: Frame, O: Frame>(
             return Ok(stats);
         }
         if outcome == WaitOutcome::Deadline {
+            if watch.orphaned(now_ns()) {
+                tracing::info!(role = %role, answered = stats.answered, "the orchestrator is gone: shutting down");
+                return Ok(stats);
+            }
             tx.refresh()?;
         }
         let Some((frame, t_recv)) = newest else {

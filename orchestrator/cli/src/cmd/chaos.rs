@@ -72,6 +72,11 @@ pub struct ChaosArgs {
     /// Serve the control channel for `copilot swap`.
     #[arg(long)]
     pub control: bool,
+    /// Kill the orchestrator instead, N times: each round starts a child chaos run (one role
+    /// started by hand), SIGKILLs its orchestrator once it runs, and reports how long each role
+    /// lives on and what was left in /dev/shm before and after the next run's cleanup.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub orchestrator_kills: usize,
     /// Check the run independently: re-simulate the grid from the seed and the recorded moves
     /// (every state and outcome must match), and run the same seed without faults and compare
     /// every step (in lockstep under restart-and-wait they must be equal).
@@ -400,8 +405,8 @@ fn verify(
     clean.run = RunName::new(&format!("{}-clean", spec.run))
         .or_else(|_| RunName::new(&format!("chaos-clean-{}", std::process::id())))?;
     let reference = supervised::run_full(clean, None, true).context("the fault-free run")?;
-    let must_equal = spec.timing.rate_hz.is_none()
-        && spec.faults.roles.values().all(|c| c.restart.waits());
+    let must_equal =
+        spec.timing.rate_hz.is_none() && spec.faults.roles.values().all(|c| c.restart.waits());
     Ok(Verification {
         resimulation,
         against_fault_free: check::compare(&reference.records, records),
@@ -410,6 +415,9 @@ fn verify(
 }
 
 pub fn run(a: ChaosArgs) -> Result<()> {
+    if a.orchestrator_kills > 0 {
+        return super::orchestrator_kill::run(a.orchestrator_kills, a.json.as_deref());
+    }
     let spec = build_spec(&a)?;
     let kept = a.verify.then(|| spec.clone());
     if let Some(ms) = spec.timing.max_wall_ms {

@@ -5,6 +5,7 @@ pub mod chaos;
 pub mod conformance;
 pub mod dataset_arg;
 pub mod eval;
+pub mod orchestrator_kill;
 pub mod output;
 pub mod replay;
 pub mod report;

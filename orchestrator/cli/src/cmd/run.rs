@@ -72,7 +72,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub lockstep_timeout_ms: Option<u64>,
     /// Fault-tolerance settings: restart policy per role, blocker fallback, health checks
-    /// (config/faults/*.toml). Default: config/faults/default.toml (restart on failure).
+    /// (config/faults/*.toml). Default: config/faults/default.toml (restart-and-wait).
     #[arg(long)]
     pub faults: Option<PathBuf>,
     /// Serve the control channel, so that `copilot swap ROLE --run RUN -- CMD` can replace a

@@ -364,6 +364,12 @@ pub fn run_full(
 ) -> Result<RunOutput, RunError> {
     ipc::init();
     crate::rt_priority::lower_self();
+    // What killed runs left (their dead nodes' shared memory), whichever run they were.
+    match ipc::nodes::cleanup_dead("copilot/") {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(n, "removed the resources of dead nodes of earlier runs"),
+        Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes of earlier runs"),
+    }
     let run = spec.run.clone();
     let node = ipc::open_node(&run, Role::Orchestrator)?;
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;

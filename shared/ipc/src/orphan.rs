@@ -1,0 +1,90 @@
+//! A role ends with its orchestrator, whoever started it. Processes the orchestrator spawns get
+//! SIGTERM from the kernel when it dies (PR_SET_PDEATHSIG); a role started by someone else
+//! (a launch script, another terminal) watches the orchestrator's node instead: once the node
+//! `copilot/<run>/orchestrator` has been seen in the registry, its process is checked whenever
+//! the role is idle, and the role ends when it is gone.
+
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
+
+/// How often the registry is scanned while no orchestrator has been seen (a scan costs about
+/// 0.5 ms with a handful of nodes).
+const SCAN_NS: u64 = 200_000_000;
+
+/// Watches the orchestrator of one run from a role process.
+#[derive(Debug)]
+pub struct OrchestratorWatch {
+    run: RunName,
+    /// The orchestrator's process, once its node was seen alive.
+    pid: Option<i32>,
+    next_scan_ns: u64,
+}
+
+impl OrchestratorWatch {
+    pub fn new(run: &RunName) -> OrchestratorWatch {
+        OrchestratorWatch {
+            run: run.clone(),
+            pid: None,
+            next_scan_ns: 0,
+        }
+    }
+
+    /// Whether the orchestrator this role has seen is gone (`now_ns`: the monotonic clock).
+    /// Before one has been seen there is nothing to lose: the role waits for one.
+    pub fn orphaned(&mut self, now_ns: u64) -> bool {
+        if let Some(pid) = self.pid {
+            return !process_alive(pid);
+        }
+        if now_ns >= self.next_scan_ns {
+            self.next_scan_ns = now_ns.saturating_add(SCAN_NS);
+            let name = self.run.node_name(Role::Orchestrator);
+            if let Ok(nodes) = super::nodes::list(&self.run.prefix()) {
+                self.pid = nodes
+                    .iter()
+                    .find(|n| n.alive && n.name == name)
+                    .map(|n| n.pid);
+            }
+        }
+        false
+    }
+}
+
+/// A process that exists and has not exited (a zombie has exited: its parent has not reaped it).
+fn process_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .rsplit_once(") ")
+            .is_none_or(|(_, rest)| !rest.starts_with('Z') && !rest.starts_with('X')),
+        Err(_) => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_is_alive_and_an_exited_child_is_not() {
+        assert!(process_alive(std::process::id() as i32));
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id() as i32;
+        // Exited, not yet reaped: a zombie.
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert!(!process_alive(pid));
+        child.wait().unwrap();
+        assert!(!process_alive(pid));
+    }
+
+    #[test]
+    fn nothing_is_lost_before_an_orchestrator_was_seen() {
+        let run = RunName::new(&format!("orphan-test-{}", std::process::id())).unwrap();
+        let mut w = OrchestratorWatch::new(&run);
+        assert!(!w.orphaned(0));
+        assert!(!w.orphaned(u64::MAX));
+        // One seen (our own process) and then gone.
+        w.pid = Some(std::process::id() as i32);
+        assert!(!w.orphaned(1));
+        w.pid = Some(i32::MAX);
+        assert!(w.orphaned(2));
+    }
+}
