@@ -1,27 +1,33 @@
 #!/usr/bin/env bash
-# Fault-injection figures for docs/BENCHMARKS.md: detection latency of SIGKILL / SIGTERM /
-# SIGSTOP per role and the time a restarted process needs to be back in the loop, in lockstep
-# and paced at 1 kHz, with the shipped release binaries.
+# Fault figures for docs/BENCHMARKS.md, in one invocation, with the shipped release binaries:
+#   1. lockstep, 100 random faults over all roles and kinds (environment stops included) under
+#      restart-and-wait, checked with --verify: differences from the fault-free run (goal 0);
+#   2. paced at 1 kHz: detection p50/p99 and back-in-loop p50/max per role and fault kind
+#      (fixed kills of every role, then a random mix);
+#   3. orchestrator kills: time until the last role is gone, what stays registered;
+#   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M.
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
+#   BENCH_FAULTS_QUICK=1 ...                # resume at 1k and 100k only (skip the 1M-step run)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-target/bench-faults}"
 mkdir -p "$out"
 if [ -z "${COPILOT_BIN:-}" ]; then
-  cargo build --release -q -p copilot-cli -p copilot-env -p copilot-human \
-    -p copilot-td3 -p copilot-blocker --bins
+  cargo build --release -q --bins
   COPILOT_BIN=target/release/copilot
 fi
 bin_dir="$(dirname "$COPILOT_BIN")"
 run() {
   local name="$1"; shift
   echo "== $name: $*" >&2
-  "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --faults config/faults/bench.toml --json "$out/$name.json" "$@" > "$out/$name.txt"
-  cat "$out/$name.txt"
+  "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --json "$out/$name.json" "$@" > "$out/$name.txt"
+  tail -n 4 "$out/$name.txt" >&2
 }
-# Kills of each role at fixed steps: the detection distribution of SIGKILL by pidfd.
+# 1. Determinism under faults: restart-and-wait (config/faults/chaos.toml), verified.
+run lockstep-random100 --steps 20000 --seed 7 --random 100 --env invisible --verify
+# 2. Paced 1 kHz: the fallbacks; restarts at once (config/faults/bench.toml).
 kills=()
 for i in $(seq 1 10); do
   j=0
@@ -30,29 +36,66 @@ for i in $(seq 1 10); do
     j=$(( j + 1 ))
   done
 done
-run lockstep-kills --steps 4400 --seed 1 "${kills[@]}"
-run paced-1khz-kills --steps 4400 --seed 1 --rate 1000 "${kills[@]}"
-# A random mix of kills, terms and stops.
-run lockstep-random --steps 4000 --seed 7 --random 40
-python3 - "$out" <<'PY'
-import json, sys, statistics as st, os
-out = sys.argv[1]
+run paced-1khz-kills --steps 4400 --seed 1 --rate 1000 --faults config/faults/bench.toml "${kills[@]}"
+run paced-1khz-random --steps 20000 --seed 9 --rate 1000 --faults config/faults/bench.toml --random 60
+# 3. The orchestrator killed.
+echo "== orchestrator-kills" >&2
+"$COPILOT_BIN" chaos --orchestrator-kills 10 --json "$out/orchestrator-kills.json" > "$out/orchestrator-kills.txt"
+tail -n 1 "$out/orchestrator-kills.txt" >&2
+# 4. Environment resume at growing step counts.
+resume_steps=(1000 100000 1000000)
+if [ "${BENCH_FAULTS_QUICK:-0}" = "1" ]; then resume_steps=(1000 100000); fi
+for n in "${resume_steps[@]}"; do
+  run "resume-$n" --steps $(( n + 500 )) --seed 3 --kill "env@$n"
+done
+python3 - "$out" "${resume_steps[@]}" <<'PY'
+import json, sys, os
+out, resume = sys.argv[1], sys.argv[2:]
+load = lambda n: json.load(open(os.path.join(out, n + ".json")))
 def q(v, p):
     v = sorted(v)
     if not v: return float("nan")
     k = (len(v) - 1) * p
     i = int(k); j = min(i + 1, len(v) - 1)
     return v[i] + (v[j] - v[i]) * (k - i)
-print(f"{'run':<18} {'fault':<13} {'n':>3} {'det p50':>9} {'det p90':>9} {'det max':>9} {'back p50':>10} {'back max':>10}  (us)")
-for name in ["lockstep-kills", "paced-1khz-kills", "lockstep-random"]:
-    r = json.load(open(os.path.join(out, name + ".json")))
+summary = {}
+r = load("lockstep-random100")
+v = r["verification"]
+summary["lockstep_random100"] = {
+    "faults": len(r["faults"]), "detected": sum(f["detection_us"] is not None for f in r["faults"]),
+    "steps": r["steps_done"], "degraded": r["degraded_steps"], "restarts": sum(r["restarts"].values()),
+    "differences_from_fault_free": v["against_fault_free"]["differing_steps"],
+    "resimulation_differences": v["resimulation"]["differing_steps"], "elapsed_s": r["elapsed_s"],
+}
+print("lockstep, 100 random faults, restart-and-wait:", json.dumps(summary["lockstep_random100"]))
+print(f"{'run':<18} {'fault':<13} {'n':>3} {'det p50':>9} {'det p99':>9} {'det max':>9} {'back p50':>10} {'back max':>10}  (us)")
+for name in ["paced-1khz-kills", "paced-1khz-random"]:
+    r = load(name)
     groups = {}
     for f in r["faults"]:
         kind = f["fault"]["kind"] if isinstance(f["fault"]["kind"], str) else "stop"
         g = groups.setdefault(f"{f['fault']['role']}:{kind}", ([], []))
         if f["detection_us"] is not None: g[0].append(f["detection_us"])
         if f["back_in_loop_us"] is not None: g[1].append(f["back_in_loop_us"])
+    rows = {}
     for kind, (d, b) in sorted(groups.items()):
-        print(f"{name:<18} {kind:<13} {len(d):>3} {q(d,.5):>9.0f} {q(d,.9):>9.0f} {max(d) if d else float('nan'):>9.0f} {q(b,.5):>10.0f} {max(b) if b else float('nan'):>10.0f}")
+        rows[kind] = {"n": len(d), "det_p50_us": q(d, .5), "det_p99_us": q(d, .99), "det_max_us": max(d) if d else None,
+                      "back_p50_us": q(b, .5), "back_max_us": max(b) if b else None}
+        print(f"{name:<18} {kind:<13} {len(d):>3} {q(d,.5):>9.0f} {q(d,.99):>9.0f} {max(d) if d else float('nan'):>9.0f} {q(b,.5):>10.0f} {max(b) if b else float('nan'):>10.0f}")
     print(f"{'':<18} lost {r['lost_steps']}, duplicated {r['duplicated_steps']}, degraded {r['degraded_steps']}, restarts {sum(r['restarts'].values())}, survived {r['orchestrator_survived']}")
+    summary[name] = rows
+k = load("orchestrator-kills")
+summary["orchestrator_kills"] = {"n": len(k["rounds"]), "last_gone_p50_ms": k["last_gone_p50_ms"], "last_gone_max_ms": k["last_gone_max_ms"],
+    "registered_left_max": max(x["registered_left"] for x in k["rounds"]),
+    "registered_left_after_cleanup_max": max(x["registered_left_after_cleanup"] for x in k["rounds"])}
+print("orchestrator kills:", json.dumps(summary["orchestrator_kills"]))
+summary["env_resume"] = {}
+for n in resume:
+    r = load(f"resume-{n}")
+    f = r["faults"][0]
+    summary["env_resume"][n] = {"back_in_loop_ms": f["back_in_loop_us"] / 1e3 if f["back_in_loop_us"] else None,
+                                "forwarded_steps": r["env_forwarded_steps"], "snapshot_resumes": r["env_snapshot_resumes"]}
+    print(f"environment killed at step {n}: back in the loop after {summary['env_resume'][n]['back_in_loop_ms']:.1f} ms, {r['env_forwarded_steps']} steps fast-forwarded")
+json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
+print(f"summary: {os.path.join(out, 'summary.json')}")
 PY

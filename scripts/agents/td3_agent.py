@@ -170,7 +170,6 @@ def main() -> int:
     signal.signal(signal.SIGINT, on_signal)
 
     rid = run_id(a.run)
-    rng = random.Random(a.seed)
     prefix = f"copilot/{a.run}/"
     node = (iox2.NodeBuilder.new()
             .name(iox2.NodeName.new(prefix + "td3"))
@@ -221,7 +220,9 @@ def main() -> int:
             rejected += 1
             print(f"td3_agent: step {obs.header.step}: rejected ({why})", file=sys.stderr)
             continue
-        move = oracle(obs) if a.policy == "oracle" else rng.randrange(4)
+        # A step's random move depends on the seed and the step alone (docs/PROTOCOL.md, "Faults"):
+        # a restarted agent answers as the first one would have.
+        move = oracle(obs) if a.policy == "oracle" else random.Random(a.seed * 1_000_003 + obs.header.step).randrange(4)
         out = Td3Frame()
         out.header = FrameHeader(MAGIC, PROTOCOL_VERSION, ROLE_TD3, KIND_TD3, rid,
                                  obs.header.step, 0, obs.header.sent_ns, t_recv)

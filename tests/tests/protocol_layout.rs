@@ -110,6 +110,27 @@ fn rust_layouts() -> BTreeMap<String, (Layout, usize, String)> {
         ),
     );
     m.insert(
+        "SnapshotFrame".into(),
+        layout!(
+            SnapshotFrame,
+            header,
+            rng_word_pos_lo,
+            rng_word_pos_hi,
+            episode,
+            player_x,
+            player_y,
+            target_x,
+            target_y,
+            size,
+            has_invisible,
+            pad0,
+            invisible_x,
+            invisible_y,
+            reward,
+            events
+        ),
+    );
+    m.insert(
         "TelemetryFrame".into(),
         layout!(
             TelemetryFrame,

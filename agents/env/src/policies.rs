@@ -56,6 +56,14 @@ impl RandomPolicy {
             rng: copilot_protocol::seed::rng(seed),
         }
     }
+
+    /// The policy of one step: its move depends on the seed and the step alone (what a role
+    /// process needs, so that a restarted one answers as the first would have).
+    pub fn at_step(seed: u64, step: u64) -> RandomPolicy {
+        RandomPolicy {
+            rng: copilot_protocol::seed::at_step(seed, step),
+        }
+    }
 }
 
 impl MachineAgent for RandomPolicy {

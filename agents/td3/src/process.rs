@@ -48,6 +48,9 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     ipc::init_role_process();
     let run_id = a.role.run.run_id();
+    // The random policy draws each step's move from that step's stream: the answer depends on
+    // the seed, the step and the input alone, whatever the process has seen before.
+    let random_seed = matches!(a.policy, Policy::Random).then(|| seed::derive(a.role.seed, "td3"));
     let mut agent: Box<dyn MachineAgent> = match a.policy {
         Policy::Oracle => Box::new(OraclePolicy),
         Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.role.seed, "td3"))),
@@ -73,7 +76,11 @@ pub fn run(a: Args) -> Result<()> {
         a.role.wait,
         |f| {
             let o = f.observation(run_id).map_err(|e| e.to_string())?;
-            Ok(Td3Frame::new(run_id, f.header.step, &agent.act(&o)))
+            let out = match random_seed {
+                Some(s) => RandomPolicy::at_step(s, f.header.step).act(&o),
+                None => agent.act(&o),
+            };
+            Ok(Td3Frame::new(run_id, f.header.step, &out))
         },
     )?;
     Ok(())
