@@ -51,14 +51,19 @@ fn each_role_killed_at_a_random_step_loses_and_duplicates_nothing() {
         assert_eq!(
             r.recovery.restarts.get(role),
             Some(&1),
-            "{role}: {:?}",
-            r.recovery.restarts
+            "{role}: {:?}\n{:#?}",
+            r.recovery.restarts,
+            r.events
+                .iter()
+                .filter(|e| e.role.is_some_and(|x| x.name() == role))
+                .collect::<Vec<_>>()
         );
     }
-    // The restarted environment resumes from its predecessor's last snapshot: at most the one
-    // step decided after that snapshot is re-executed.
+    // The restarted environment resumes from its predecessor's last snapshot: at most the steps
+    // decided after that snapshot are re-executed, the one decided while it was down and, when
+    // it died between a state and that state's snapshot, the one before.
     assert_eq!(r.recovery.env_snapshot_resumes, 1);
-    assert!(r.recovery.env_forwarded_steps <= 1, "{:?}", r.recovery);
+    assert!(r.recovery.env_forwarded_steps <= 2, "{:?}", r.recovery);
     for kind in [
         "fault-injected",
         "died",

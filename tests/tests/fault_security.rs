@@ -141,8 +141,10 @@ fn forged_frames_are_rejected_by_reason_and_never_executed() {
         );
     }
     // Not one step after the kill used a TD3 answer: every one is degraded with TD3 missing
-    // (the real agent may still have answered step 10 itself just before the SIGKILL).
-    let missing = r.inputs.degraded_by.get("td3:dead").copied().unwrap_or(0);
+    // (the real agent may still have answered step 10 itself just before the SIGKILL). A step
+    // whose forged frame came before the death was seen counts as malformed: missing at once.
+    let count = |why: &str| r.inputs.degraded_by.get(why).copied().unwrap_or(0);
+    let missing = count("td3:dead") + count("td3:malformed");
     assert!(
         missing >= steps - 11,
         "td3 missing on {missing} steps: {:?}",
@@ -189,4 +191,41 @@ fn shared_memory_and_registry_files_are_private_to_the_user() {
 extern "C" {
     #[link_name = "geteuid"]
     fn libc_geteuid() -> u32;
+}
+
+/// A malformed answer is missing at once: the step is decided by the fallback without waiting
+/// for the deadline, under every restart policy, and counted by reason.
+#[test]
+fn a_malformed_answer_is_missing_at_once() {
+    let mut s = fault_util::spec("sec-badmagic", Scheme::CoFb, 300);
+    s.commands.insert(
+        Role::Td3,
+        copilot_runtime::supervised::RoleCommand::new(
+            fault_util::bin("copilot"),
+            &[
+                "role",
+                "td3",
+                "--run",
+                "{run}",
+                "--seed",
+                "{seed}",
+                "--bad-magic-every",
+                "10",
+            ],
+        ),
+    );
+    // restart-and-wait (chaos.toml): even the waiting policy does not wait for a malformed one.
+    assert!(s.faults.roles.values().all(|c| c.restart.waits()));
+    s.faults.input_timeout_ms = 60_000;
+    let r = copilot_runtime::supervised::run(s).expect("run");
+    assert_eq!(r.steps_done, 300);
+    assert_eq!(
+        r.inputs.malformed["td3"]["bad-magic"], 30,
+        "{:?}",
+        r.inputs.malformed
+    );
+    assert_eq!(r.inputs.degraded_by.get("td3:malformed"), Some(&30));
+    // 30 deadlines of 60 s would be 30 minutes: the steps did not wait.
+    assert!(r.elapsed_s < 120.0, "{} s", r.elapsed_s);
+    assert_eq!(r.recovery.restarts.values().sum::<u32>(), 0);
 }

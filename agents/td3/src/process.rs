@@ -41,6 +41,10 @@ pub struct Args {
     /// The weights artifact for --policy weights|dqn.
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
+    /// Testing: answer every Nth step (steps N-1, 2N-1, ...) with a frame whose magic is wrong
+    /// instead of the answer, to measure what a malformed answer costs the loop (0: never).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    bad_magic_every: u64,
 }
 
 /// Runs the process with arguments already parsed (`copilot role td3` and the `copilot-td3`
@@ -80,7 +84,11 @@ pub fn run(a: Args) -> Result<()> {
                 Some(s) => RandomPolicy::at_step(s, f.header.step).act(&o),
                 None => agent.act(&o),
             };
-            Ok(Td3Frame::new(run_id, f.header.step, &out))
+            let mut frame = Td3Frame::new(run_id, f.header.step, &out);
+            if a.bad_magic_every > 0 && f.header.step % a.bad_magic_every == a.bad_magic_every - 1 {
+                frame.header.magic = !frame.header.magic;
+            }
+            Ok(frame)
         },
     )?;
     Ok(())

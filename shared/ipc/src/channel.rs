@@ -123,12 +123,29 @@ pub fn hold<T: Frame>(
     })
 }
 
+/// A fingerprint of a service's subscriber set (a sum of mixed ids, order-free) and its size.
+fn subscriber_set<T: Frame>(
+    pubsub: &publish_subscribe::PortFactory<ipc::Service, T, ()>,
+) -> (u128, usize) {
+    let mut set = (0u128, 0usize);
+    pubsub.dynamic_config().list_subscribers(|d| {
+        let id = d.subscriber_id.value();
+        let mixed = u128::from(copilot_protocol::seed::mix64(id as u64))
+            ^ (u128::from(copilot_protocol::seed::mix64((id >> 64) as u64)) << 64);
+        set.0 = set.0.wrapping_add(mixed);
+        set.1 += 1;
+        CallbackProgression::Continue
+    });
+    set
+}
+
 /// Publishes frames of one service and wakes its listeners.
 pub struct Sender<T: Frame> {
     name: String,
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
-    known_subscribers: std::cell::Cell<usize>,
+    /// The subscriber set last seen (a fingerprint of their ids, and how many there were).
+    known_subscribers: std::cell::Cell<(u128, usize)>,
     _pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
     _event: event::PortFactory<ipc::Service>,
 }
@@ -138,20 +155,22 @@ impl<T: Frame> Sender<T> {
     /// updates its connections. A process that is idle waiting for its input calls this on
     /// every wait timeout: if subscribers came, it hands them the last frame and wakes them.
     /// Returns whether the subscriber set changed.
+    ///
+    /// The set is compared by the subscribers' ids, not their number: a restarted process's
+    /// new subscriber can appear while its dead predecessor's is cleaned up, leaving the number
+    /// unchanged, and that new subscriber would never get the last frame.
     pub fn refresh(&self) -> Result<bool, IpcError> {
-        let n = self.subscribers();
-        let before = self.known_subscribers.replace(n);
-        if n == before {
+        let now = subscriber_set(&self._pubsub);
+        let before = self.known_subscribers.replace(now);
+        if now == before {
             return Ok(false);
         }
         self.publisher
             .update_connections()
             .map_err(|e| IpcError::iox(format!("updating connections on {}", self.name), e))?;
-        if n > before {
-            self.notifier
-                .notify()
-                .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
-        }
+        self.notifier
+            .notify()
+            .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
         Ok(true)
     }
 
@@ -171,9 +190,11 @@ impl<T: Frame> Sender<T> {
             name,
             publisher,
             notifier,
-            known_subscribers: std::cell::Cell::new(
-                pubsub.dynamic_config().number_of_subscribers(),
-            ),
+            // Unknown at first: the first refresh always updates the connections, which also
+            // hands a subscriber that missed this publisher's first sample (iceoryx2 0.10 can
+            // drop the first sample of a publisher created after its subscriber, #923) the
+            // history.
+            known_subscribers: std::cell::Cell::new((u128::MAX, usize::MAX)),
             _pubsub: pubsub,
             _event: ev,
         })

@@ -275,20 +275,21 @@ impl Core {
         Ok(())
     }
 
-    /// Whether agent `idx` can still answer this step: a live, unstopped process that sent
-    /// nothing malformed for it (a malformed answer counts as missing at once), or a role the
-    /// loop waits for (restart-and-wait).
+    /// Whether agent `idx` can still answer this step: it sent nothing malformed for it (a
+    /// malformed answer counts as missing at once, whatever the policy: the agent's answer to
+    /// this state is that frame, and waiting would not change it), and it is a live, unstopped
+    /// process or a role the loop waits for (restart-and-wait).
     pub(super) fn waitable(&mut self, idx: usize) -> bool {
         let role = AGENTS[idx];
-        if self.waits_for(role) {
-            return true;
-        }
         if self
             .collect
             .as_ref()
             .is_some_and(|c| c.malformed & (1 << idx) != 0)
         {
             return false;
+        }
+        if self.waits_for(role) {
+            return true;
         }
         let Some(pid) = self.procs.liveness.pid(role) else {
             return false;

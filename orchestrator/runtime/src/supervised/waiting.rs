@@ -81,10 +81,11 @@ impl Core {
         let Some(c) = self.collect.as_ref() else {
             return false;
         };
-        let (got, state_rx) = (c.got.map(|a| a.is_some()), c.state_rx_ns);
+        let (got, state_rx, malformed) = (c.got.map(|a| a.is_some()), c.state_rx_ns, c.malformed);
         let mut hold = false;
         for (i, role) in AGENTS.into_iter().enumerate() {
-            if got[i] {
+            // A malformed answer is the agent's answer: missing at once, never waited for.
+            if got[i] || malformed & (1 << i) != 0 {
                 continue;
             }
             let process = self.procs.liveness.pid(role).map(liveness::proc_state);
