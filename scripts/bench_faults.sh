@@ -5,7 +5,9 @@
 #   2. paced at 1 kHz: detection p50/p99 and back-in-loop p50/max per role and fault kind
 #      (fixed kills of every role, then a random mix);
 #   3. orchestrator kills: time until the last role is gone, what stays registered;
-#   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M.
+#   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
+#   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
+#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms).
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
@@ -48,6 +50,10 @@ if [ "${BENCH_FAULTS_QUICK:-0}" = "1" ]; then resume_steps=(1000 100000); fi
 for n in "${resume_steps[@]}"; do
   run "resume-$n" --steps $(( n + 500 )) --seed 3 --kill "env@$n"
 done
+# 5. Malformed answers: missing at once, not after the input timeout.
+td3_cmd="$COPILOT_BIN role td3 --run {run} --seed {seed}"
+run malformed-none --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd"
+run malformed-every20 --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd --bad-magic-every 20"
 python3 - "$out" "${resume_steps[@]}" <<'PY'
 import json, sys, os
 out, resume = sys.argv[1], sys.argv[2:]
@@ -69,6 +75,7 @@ summary["lockstep_random100"] = {
 }
 print("lockstep, 100 random faults, restart-and-wait:", json.dumps(summary["lockstep_random100"]))
 print(f"{'run':<18} {'fault':<13} {'n':>3} {'det p50':>9} {'det p99':>9} {'det max':>9} {'back p50':>10} {'back max':>10}  (us)")
+kills = []
 for name in ["paced-1khz-kills", "paced-1khz-random"]:
     r = load(name)
     groups = {}
@@ -77,6 +84,7 @@ for name in ["paced-1khz-kills", "paced-1khz-random"]:
         g = groups.setdefault(f"{f['fault']['role']}:{kind}", ([], []))
         if f["detection_us"] is not None: g[0].append(f["detection_us"])
         if f["back_in_loop_us"] is not None: g[1].append(f["back_in_loop_us"])
+        if kind == "kill" and f["detection_us"] is not None: kills.append(f["detection_us"])
     rows = {}
     for kind, (d, b) in sorted(groups.items()):
         rows[kind] = {"n": len(d), "det_p50_us": q(d, .5), "det_p99_us": q(d, .99), "det_max_us": max(d) if d else None,
@@ -84,6 +92,8 @@ for name in ["paced-1khz-kills", "paced-1khz-random"]:
         print(f"{name:<18} {kind:<13} {len(d):>3} {q(d,.5):>9.0f} {q(d,.99):>9.0f} {max(d) if d else float('nan'):>9.0f} {q(b,.5):>10.0f} {max(b) if b else float('nan'):>10.0f}")
     print(f"{'':<18} lost {r['lost_steps']}, duplicated {r['duplicated_steps']}, degraded {r['degraded_steps']}, restarts {sum(r['restarts'].values())}, survived {r['orchestrator_survived']}")
     summary[name] = rows
+summary["paced_kill_detection_us"] = {"n": len(kills), "p50": q(kills, .5), "p99": q(kills, .99), "max": max(kills)}
+print(f"paced 1 kHz, every kill: n {len(kills)}, detection p50 {q(kills,.5):.0f} us, p99 {q(kills,.99):.0f} us (goal 2000), max {max(kills):.0f} us")
 k = load("orchestrator-kills")
 summary["orchestrator_kills"] = {"n": len(k["rounds"]), "last_gone_p50_ms": k["last_gone_p50_ms"], "last_gone_max_ms": k["last_gone_max_ms"],
     "registered_left_max": max(x["registered_left"] for x in k["rounds"]),
@@ -96,6 +106,11 @@ for n in resume:
     summary["env_resume"][n] = {"back_in_loop_ms": f["back_in_loop_us"] / 1e3 if f["back_in_loop_us"] else None,
                                 "forwarded_steps": r["env_forwarded_steps"], "snapshot_resumes": r["env_snapshot_resumes"]}
     print(f"environment killed at step {n}: back in the loop after {summary['env_resume'][n]['back_in_loop_ms']:.1f} ms, {r['env_forwarded_steps']} steps fast-forwarded")
+a, b = load("malformed-none"), load("malformed-every20")
+bad = sum(b["malformed"].get("td3", {}).values())
+summary["malformed"] = {"frames": bad, "elapsed_clean_s": a["elapsed_s"], "elapsed_malformed_s": b["elapsed_s"],
+                        "cost_per_frame_ms": (b["elapsed_s"] - a["elapsed_s"]) * 1e3 / max(bad, 1)}
+print(f"malformed answers: {bad} frames, {a['elapsed_s']:.3f} s clean vs {b['elapsed_s']:.3f} s: {summary['malformed']['cost_per_frame_ms']:.3f} ms per malformed frame")
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
 print(f"summary: {os.path.join(out, 'summary.json')}")
 PY

@@ -67,13 +67,13 @@ fn paced_run_leaves_no_iceoryx2_resources_behind() {
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
-    // While it runs: five nodes and fourteen services (seven pub-sub + their events).
+    // While it runs: five nodes and sixteen services (eight pub-sub + their events).
     let up = sleep_until(Duration::from_secs(20), || {
         nodes::list(&prefix).map(|n| n.len() == 5).unwrap_or(false)
     });
     assert!(up, "the five nodes of the run never appeared");
     let hashes = service_hashes(&run);
-    assert_eq!(hashes.len(), 14, "{hashes:?}");
+    assert_eq!(hashes.len(), 16, "{hashes:?}");
     assert!(child.wait().unwrap().success());
 
     assert_eq!(nodes::list(&prefix).unwrap(), vec![]);

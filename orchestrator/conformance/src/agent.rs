@@ -16,7 +16,7 @@ use rand::Rng;
 /// What the suite needs to know about a role's frames.
 trait Io {
     type In: Frame;
-    type Out: Frame;
+    type Out: Frame + PartialEq;
     const INPUT: ServiceSpec;
     const OUTPUT: ServiceSpec;
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> Self::In;
@@ -273,6 +273,38 @@ fn suite<I: Io>(
             Some(e) => Err(e),
         },
     );
+
+    // The answer to an input depends on the seed, the step and the input alone, never on what
+    // the agent saw before (docs/PROTOCOL.md, "Faults": a restarted agent must answer as the
+    // first one would have): the same input of the same step, asked again after three others,
+    // gets the same answer.
+    let r = (|| {
+        let probe = step;
+        let (first, _, _) = side.ask(s, I::input(run_id, probe, &env, &info), timeout)?;
+        let (mut e2, mut i2) = (env.clone(), info);
+        for k in 1..=3 {
+            advance(&mut e2, &mut i2);
+            side.ask(s, I::input(run_id, probe + k, &e2, &i2), timeout)?;
+        }
+        let (mut again, _, _) = side.ask(s, I::input(run_id, probe, &env, &info), timeout)?;
+        *again.header_mut() = *first.header();
+        if again == first {
+            Ok(format!(
+                "step {probe} answered the same after steps {}..={}",
+                probe + 1,
+                probe + 3
+            ))
+        } else {
+            Err(CheckFailure::Violation(format!(
+                "step {probe} asked again after other steps got another answer: the answer must depend only on the seed, the step and the input"
+            )))
+        }
+    })();
+    checks.add("answer-depends-on-step-and-input", r);
+    step += 4;
+    for _ in 0..4 {
+        advance(&mut env, &mut info);
+    }
 
     // Bad inputs: none may be answered, and the agent must answer the next valid input.
     let bad: Vec<(&str, Corrupt<I::In>)> = vec![
