@@ -24,7 +24,7 @@ bin_dir="$(dirname "$COPILOT_BIN")"
 run() {
   local name="$1"; shift
   echo "== $name: $*" >&2
-  "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --json "$out/$name.json" "$@" > "$out/$name.txt"
+  "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --json "$out/$name.json" "$@" > "$out/$name.txt" 2> "$out/$name.log"
   tail -n 4 "$out/$name.txt" >&2
 }
 # 1. Determinism under faults: restart-and-wait (config/faults/chaos.toml), verified.
