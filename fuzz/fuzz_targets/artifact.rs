@@ -1,5 +1,5 @@
 //! The artifact envelope (magic, kind, version, length, CRC, bincode payload), with the
-//! epoched-trials payload as a representative serde value.
+//! epoched-trials payload as a representative serde value, and the environment's resume file.
 #![no_main]
 use copilot_human::Trials;
 use copilot_protocol::artifact;
@@ -20,6 +20,10 @@ fuzz_target!(|data: &[u8]| {
     env.extend_from_slice(&[0u8; 4]);
     env.extend_from_slice(data);
     let _ = artifact::decode::<Trials>(src, *b"TRLS", 1, &env);
+    // The environment's resume file (an ENVS artifact) through the same envelope.
+    let _ = copilot_protocol::snapshot::ResumeFile::decode(src, data);
+    env[8..12].copy_from_slice(&copilot_protocol::snapshot::RESUME_KIND);
+    let _ = copilot_protocol::snapshot::ResumeFile::decode(src, &env);
 });
 
 /// CRC-32 (IEEE), bitwise: the fuzz crate keeps its dependencies to the crates under test.

@@ -427,25 +427,15 @@ impl StateFrame {
 
     pub fn full_state(&self, run_id: u64) -> Result<FullState, FrameError> {
         self.header.check(run_id, Role::Env, FrameKind::State)?;
-        let mut cells = vec![
-            (self.player_x, self.player_y),
-            (self.target_x, self.target_y),
-        ];
-        let invisible = match self.has_invisible {
-            0 => None,
-            1 => {
-                cells.push((self.invisible_x, self.invisible_y));
-                Some(Pos::new(self.invisible_x, self.invisible_y))
-            }
-            _ => return Err(FrameError::BadCode),
-        };
-        check_geometry(self.size, &cells)?;
-        if !self.reward.is_finite() {
-            return Err(FrameError::NotFinite);
-        }
-        if self.events & !events::ALL != 0 {
-            return Err(FrameError::BadCode);
-        }
+        let invisible = check_world(&World {
+            size: self.size,
+            player: (self.player_x, self.player_y),
+            target: (self.target_x, self.target_y),
+            has_invisible: self.has_invisible,
+            invisible: (self.invisible_x, self.invisible_y),
+            reward: self.reward,
+            events: self.events,
+        })?;
         Ok(FullState {
             obs: Observation {
                 player: Pos::new(self.player_x, self.player_y),
@@ -455,6 +445,39 @@ impl StateFrame {
             invisible,
         })
     }
+}
+
+/// The world fields a state and a snapshot frame share, as received.
+struct World {
+    size: i32,
+    player: (i32, i32),
+    target: (i32, i32),
+    has_invisible: u8,
+    invisible: (i32, i32),
+    reward: f32,
+    events: u32,
+}
+
+/// Check a received world (cells inside the grid, a 0/1 flag, a finite reward, known event
+/// bits); returns the invisible target.
+fn check_world(w: &World) -> Result<Option<Pos>, FrameError> {
+    let mut cells = vec![w.player, w.target];
+    let invisible = match w.has_invisible {
+        0 => None,
+        1 => {
+            cells.push(w.invisible);
+            Some(Pos::new(w.invisible.0, w.invisible.1))
+        }
+        _ => return Err(FrameError::BadCode),
+    };
+    check_geometry(w.size, &cells)?;
+    if !w.reward.is_finite() {
+        return Err(FrameError::NotFinite);
+    }
+    if w.events & !events::ALL != 0 {
+        return Err(FrameError::BadCode);
+    }
+    Ok(invisible)
 }
 
 impl SnapshotFrame {
@@ -483,25 +506,15 @@ impl SnapshotFrame {
     /// event bits).
     pub fn snapshot(&self, run_id: u64) -> Result<crate::snapshot::EnvSnapshot, FrameError> {
         self.header.check(run_id, Role::Env, FrameKind::Snapshot)?;
-        let mut cells = vec![
-            (self.player_x, self.player_y),
-            (self.target_x, self.target_y),
-        ];
-        let invisible = match self.has_invisible {
-            0 => None,
-            1 => {
-                cells.push((self.invisible_x, self.invisible_y));
-                Some(Pos::new(self.invisible_x, self.invisible_y))
-            }
-            _ => return Err(FrameError::BadCode),
-        };
-        check_geometry(self.size, &cells)?;
-        if !self.reward.is_finite() {
-            return Err(FrameError::NotFinite);
-        }
-        if self.events & !events::ALL != 0 {
-            return Err(FrameError::BadCode);
-        }
+        let invisible = check_world(&World {
+            size: self.size,
+            player: (self.player_x, self.player_y),
+            target: (self.target_x, self.target_y),
+            has_invisible: self.has_invisible,
+            invisible: (self.invisible_x, self.invisible_y),
+            reward: self.reward,
+            events: self.events,
+        })?;
         Ok(crate::snapshot::EnvSnapshot {
             step: self.header.step,
             rng_word_pos: u128::from(self.rng_word_pos_lo)
@@ -676,6 +689,34 @@ mod tests {
         assert_eq!(size_of::<BlockerFrame>(), 72);
         assert_eq!(size_of::<ActionFrame>(), 64);
         assert_eq!(size_of::<TelemetryFrame>(), 128);
+        assert_eq!(size_of::<SnapshotFrame>(), 112);
+    }
+
+    #[test]
+    fn a_snapshot_round_trips_and_a_bad_one_is_rejected() {
+        let snap = crate::snapshot::EnvSnapshot {
+            step: 77,
+            rng_word_pos: (3u128 << 64) | 9,
+            player: Pos::new(1, 2),
+            target: Pos::new(15, 0),
+            invisible: Some(Pos::new(4, 4)),
+            episode: 5,
+            reward: -0.5,
+            events: events::CLOSER | events::INVISIBLE_SPAWNED,
+        };
+        let f = SnapshotFrame::new(42, &snap, 16);
+        assert_eq!(f.header.step, 77);
+        assert_eq!(f.snapshot(42), Ok(snap));
+        assert_eq!(f.snapshot(43), Err(FrameError::WrongRun));
+        let mut bad = f;
+        bad.has_invisible = 2;
+        assert_eq!(bad.snapshot(42), Err(FrameError::BadCode));
+        let mut out = f;
+        out.player_x = 16;
+        assert_eq!(out.snapshot(42), Err(FrameError::BadGeometry));
+        let mut nan = f;
+        nan.reward = f32::NAN;
+        assert_eq!(nan.snapshot(42), Err(FrameError::NotFinite));
     }
 
     #[test]
