@@ -57,6 +57,7 @@ pub fn run(a: Args) -> Result<()> {
     let random_seed = matches!(a.policy, Policy::Random).then(|| seed::derive(a.role.seed, "td3"));
     let mut agent: Box<dyn MachineAgent> = match a.policy {
         Policy::Oracle => Box::new(OraclePolicy),
+        // Named here only; each step's move comes from `RandomPolicy::at_step` below.
         Policy::Random => Box::new(RandomPolicy::new(seed::derive(a.role.seed, "td3"))),
         Policy::Weights | Policy::Dqn => {
             let path = a

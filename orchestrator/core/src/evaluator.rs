@@ -67,9 +67,9 @@ impl<'a> Evaluator<'a> {
         let mut metrics = Metrics::default();
         for step in 0..self.cfg.steps {
             let state = env.full_state();
-            // Every agent answers every step, whatever the scheme needs, so that their random
-            // streams advance identically across schemes (paired comparisons) and across the
-            // in-process and multi-process runtimes.
+            // Every agent answers every step, whatever the scheme needs, as the multi-process
+            // runtime's agents do; the human draws from its stream of `step`
+            // (HumanAgent's contract), so schemes are paired comparisons.
             let inputs = StepInputs {
                 human: Some(self.human.act(step, &state)),
                 td3: Some(self.td3.act(&state.obs)),

@@ -50,7 +50,7 @@ impl OrchestratorWatch {
 }
 
 /// A process that exists and has not exited (a zombie has exited: its parent has not reaped it).
-fn process_alive(pid: i32) -> bool {
+pub fn process_alive(pid: i32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
         Ok(stat) => stat
             .rsplit_once(") ")

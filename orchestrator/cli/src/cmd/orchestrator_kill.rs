@@ -63,32 +63,45 @@ fn shm_files() -> BTreeSet<String> {
 
 /// A process that is gone: no such process, or one that has exited (a zombie).
 fn gone(pid: i32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |st| {
-        st.rsplit_once(") ")
-            .is_some_and(|(_, rest)| rest.starts_with('Z') || rest.starts_with('X'))
-    })
+    !copilot_ipc::orphan::process_alive(pid)
+}
+
+/// Start `copilot ARGS` with no stdin, stdout or stderr, killed when the guard drops.
+fn spawn_quiet(copilot: &Path, args: &[&str], what: &str) -> Result<Guard> {
+    Command::new(copilot)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .map(Guard)
+        .with_context(|| format!("starting {what}"))
 }
 
 fn round(copilot: &Path, i: usize) -> Result<KillRound> {
     let run = RunName::new(&format!("orchkill-{}-{i}", std::process::id()))?;
     let before = shm_files();
-    let child = Command::new(copilot)
-        .args(["chaos", "--steps", "100000000", "--rate", "100"])
-        .args(["--cmd", "td3=-", "--run", run.as_str()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("starting the child chaos run")?;
-    let mut child = Guard(child);
-    let td3 = Command::new(copilot)
-        .args(["role", "td3", "--run", run.as_str()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("starting the hand-started TD3 role")?;
-    let mut td3 = Guard(td3);
+    let r = run.as_str();
+    let mut child = spawn_quiet(
+        copilot,
+        &[
+            "chaos",
+            "--steps",
+            "100000000",
+            "--rate",
+            "100",
+            "--cmd",
+            "td3=-",
+            "--run",
+            r,
+        ],
+        "the child chaos run",
+    )?;
+    let mut td3 = spawn_quiet(
+        copilot,
+        &["role", "td3", "--run", r],
+        "the hand-started TD3 role",
+    )?;
     let roles = [Role::Env, Role::Human, Role::Td3, Role::Blocker].map(|r| run.node_name(r));
     let orch = run.node_name(Role::Orchestrator);
     let t = Instant::now();
@@ -122,9 +135,8 @@ fn round(copilot: &Path, i: usize) -> Result<KillRound> {
                 gone_ms[k] = Some(killed.elapsed().as_secs_f64() * 1e3);
             }
         }
-        if let Ok(Some(_)) = td3.0.try_wait() {
-            // Reaped here: /proc no longer shows it.
-        }
+        // Reap the hand-started TD3 (our child) as soon as it exits.
+        let _ = td3.0.try_wait();
         if killed.elapsed() > Duration::from_secs(10) {
             bail!("roles of {run} still running 10 s after their orchestrator's SIGKILL");
         }

@@ -137,9 +137,10 @@ impl Core {
     /// Take the environment's states: the one of the current step, or the states of a
     /// restarted environment.
     pub(super) fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
-        let mut snaps = Vec::new();
-        p.snapshot.drain(|f| snaps.push(f))?;
-        for f in snaps {
+        // Only the newest snapshot is ever used: keep that one, check only it.
+        let mut newest = None;
+        p.snapshot.drain(|f| newest = Some(f))?;
+        if let Some(f) = newest {
             match f.snapshot(self.run_id) {
                 // A snapshot can only be of a step the run has reached.
                 Ok(s) if s.step <= self.resume.executed.len() => self.resume.snapshot = Some(s),

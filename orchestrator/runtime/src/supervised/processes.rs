@@ -47,14 +47,7 @@ impl Core {
     }
 
     pub(super) fn on_death(&mut self, d: Death) -> Result<(), RunError> {
-        let us_since = |t: u64| (d.detected_ns.saturating_sub(t)) as f64 / 1_000.0;
-        if let Some(i) = self.fault_of(d.role) {
-            let f = &mut self.ledger.report.faults[i];
-            if f.detection_us.is_none() {
-                f.detection_us = Some(us_since(f.injected_ns));
-                f.how_detected = "pidfd".into();
-            }
-        }
+        self.detected(d.role, d.detected_ns, "pidfd");
         self.event(
             Some(d.role),
             EventKind::Died,

@@ -108,14 +108,7 @@ impl Core {
                     r.stopped = true;
                 }
                 if first {
-                    if let Some(fi) = self.fault_of(role) {
-                        let f = &mut self.ledger.report.faults[fi];
-                        if f.detection_us.is_none() {
-                            f.detection_us =
-                                Some(now.saturating_sub(f.injected_ns) as f64 / 1_000.0);
-                            f.how_detected = "deadline (process stopped)".into();
-                        }
-                    }
+                    self.detected(role, now, "deadline (process stopped)");
                     self.event(
                         Some(role),
                         EventKind::Unresponsive,
