@@ -32,13 +32,21 @@ fn run(
 
 #[test]
 fn td3_only_has_no_human_share_and_eeg_nb_all_of_it() {
+    use copilot_core::metrics::{HumanActionRule, WorkloadRule};
     let t = run(Scheme::Td3, EnvVariant::Invisible, (0.7, 0.6), 1, false).metrics;
     assert_eq!(t.human_action_pct(), 0.0);
-    assert_eq!(t.workload_pct(), 0.0);
+    assert_eq!(t.human_action_pct_by(HumanActionRule::Authority), 0.0);
+    assert_eq!(t.workload_pct_by(WorkloadRule::Steps), 0.0);
     assert_eq!(t.fails, 0);
     let e = run(Scheme::EegNb, EnvVariant::Invisible, (0.7, 0.6), 1, false).metrics;
     assert_eq!(e.human_action_pct(), 100.0);
-    assert_eq!(e.workload_pct(), 100.0);
+    assert_eq!(e.human_action_pct_by(HumanActionRule::Authority), 100.0);
+    assert_eq!(e.workload_pct_by(WorkloadRule::Steps), 100.0);
+    // The workload used in the scores is the share of invisible targets among those reached.
+    for m in [t, e] {
+        let want = 100.0 * m.invisible as f64 / (m.visible + m.invisible).max(1) as f64;
+        assert_eq!(m.workload_pct(), want);
+    }
 }
 
 #[test]

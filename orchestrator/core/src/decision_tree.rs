@@ -69,6 +69,9 @@ pub enum Layer {
 }
 
 impl Layer {
+    /// How many layers there are (codes 0..COUNT).
+    pub const COUNT: usize = 7;
+
     pub fn name(self) -> &'static str {
         match self {
             Layer::Td3 => "td3",

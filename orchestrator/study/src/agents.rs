@@ -4,11 +4,14 @@
 //! so a stand-in is never presented as the agent it stands in for.
 
 use super::StudyError;
-use copilot_blocker::BlockerNet;
+use copilot_blocker::{BlockerConfig, BlockerNet, BlockerSummary, BlockerWeights};
 use copilot_env::{EnvVariant, OraclePolicy, WallBlocker};
 use copilot_human::{Calibration, ReplayHuman, ScriptedHuman};
+use copilot_nn::{Activation, Mlp};
 use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
-use copilot_td3::{DqnPolicy, Td3Policy};
+use copilot_td3::{
+    DqnConfig, DqnPolicy, DqnWeights, Td3Config, Td3Policy, Td3Weights, TrainSummary,
+};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -200,5 +203,150 @@ impl MachineSide {
             machine_files: None,
             blocker_files: None,
         }
+    }
+}
+
+/// Layer widths (input first) and the activation after each layer of a stored network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetShape {
+    pub sizes: Vec<usize>,
+    pub activations: Vec<Activation>,
+}
+
+impl NetShape {
+    pub fn of(m: &Mlp) -> NetShape {
+        NetShape {
+            sizes: m.sizes(),
+            activations: m.layers().iter().map(|l| l.act).collect(),
+        }
+    }
+
+    /// The hidden layer widths.
+    pub fn hidden(&self) -> &[usize] {
+        let n = self.sizes.len();
+        if n < 2 {
+            &[]
+        } else {
+            &self.sizes[1..n - 1]
+        }
+    }
+
+    /// `4 -> 16 relu -> 8 relu -> 4 tanh`.
+    pub fn describe(&self) -> String {
+        let mut s = self
+            .sizes
+            .first()
+            .map(|n| n.to_string())
+            .unwrap_or_default();
+        for (n, a) in self.sizes.iter().skip(1).zip(&self.activations) {
+            let act = match a {
+                Activation::Identity => "linear",
+                Activation::Relu => "relu",
+                Activation::Tanh => "tanh",
+            };
+            s.push_str(&format!(" -> {n} {act}"));
+        }
+        s
+    }
+}
+
+/// The configuration a TD3-role network was trained with, as stored in its weights file.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MachineConfig {
+    Td3(Td3Config),
+    Dqn(DqnConfig),
+}
+
+/// What one variant's TD3-role weights file says about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MachineRecord {
+    pub variant: EnvVariant,
+    pub file: PathBuf,
+    pub config: MachineConfig,
+    /// The network that acts: the TD3 actor, or the DQN's Q network.
+    pub policy_net: NetShape,
+    /// Each of TD3's twin critics (None for DQN).
+    pub critic_net: Option<NetShape>,
+    /// The training summary stored in the weights (the same whether trained now or loaded
+    /// from the cache).
+    pub summary: TrainSummary,
+}
+
+/// What one variant's blocker weights file says about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlockerRecord {
+    pub variant: EnvVariant,
+    pub file: PathBuf,
+    pub config: BlockerConfig,
+    pub net: NetShape,
+    pub threshold: f32,
+    pub summary: BlockerSummary,
+}
+
+/// The configurations and training summaries of the machine side's networks, read back from
+/// the very files the runs used (empty for the stand-ins, which have none).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MachineTraining {
+    pub machine: Vec<MachineRecord>,
+    pub blocker: Vec<BlockerRecord>,
+}
+
+const VARIANTS: [EnvVariant; 2] = [EnvVariant::Visible, EnvVariant::Invisible];
+
+impl MachineSide {
+    /// Read the configuration and training summary of every network from its weights file
+    /// ([`MachineSide::machine_files`], [`MachineSide::blocker_files`]): the files the
+    /// policies were loaded from or saved to, which the multi-process runs also load.
+    pub fn training(&self) -> Result<MachineTraining, StudyError> {
+        let unreadable = |p: &Path, e: &dyn std::fmt::Display| {
+            StudyError::Unavailable(format!("reading back {}: {e}", p.display()))
+        };
+        let mut out = MachineTraining::default();
+        if let Some(files) = &self.machine_files {
+            for v in VARIANTS {
+                let p = files.get(v);
+                let rec = match &self.machine {
+                    MachineSpec::Oracle => continue,
+                    MachineSpec::Td3 { .. } => {
+                        let w = Td3Weights::load(p).map_err(|e| unreadable(p, &e))?;
+                        MachineRecord {
+                            variant: v,
+                            file: p.to_path_buf(),
+                            policy_net: NetShape::of(&w.actor),
+                            critic_net: Some(NetShape::of(&w.critic1)),
+                            config: MachineConfig::Td3(w.config),
+                            summary: w.summary,
+                        }
+                    }
+                    MachineSpec::Dqn { .. } => {
+                        let w = DqnWeights::load(p).map_err(|e| unreadable(p, &e))?;
+                        MachineRecord {
+                            variant: v,
+                            file: p.to_path_buf(),
+                            policy_net: NetShape::of(&w.q),
+                            critic_net: None,
+                            config: MachineConfig::Dqn(w.config),
+                            summary: w.summary,
+                        }
+                    }
+                };
+                out.machine.push(rec);
+            }
+        }
+        if let (Some(files), BlockerSpec::Net { .. }) = (&self.blocker_files, &self.blocker) {
+            for v in VARIANTS {
+                let p = files.get(v);
+                let w = BlockerWeights::load(p).map_err(|e| unreadable(p, &e))?;
+                out.blocker.push(BlockerRecord {
+                    variant: v,
+                    file: p.to_path_buf(),
+                    net: NetShape::of(&w.net),
+                    threshold: w.threshold,
+                    config: w.config,
+                    summary: w.summary,
+                });
+            }
+        }
+        Ok(out)
     }
 }

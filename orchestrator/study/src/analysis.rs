@@ -4,8 +4,10 @@
 
 use super::runner::{RunRow, ENVS};
 use super::subjects::Subject;
-use crate::stats::dindex::{self, CalibrationCells, DPoint};
+use crate::stats::dindex::{self, CalibrationCells, TreePoint};
+use crate::stats::paper_model::{self, PaperInputs, PaperPoint, W1Reading};
 use crate::stats::{pearsonr, wilcoxon, Summary};
+use copilot_core::metrics::{HumanActionRule, WorkloadRule};
 use copilot_core::scheme::Scheme;
 use copilot_env::EnvVariant;
 use serde::{Deserialize, Serialize};
@@ -20,8 +22,9 @@ pub struct MetricDef {
 }
 
 /// The metrics of the study, in report order. The first seven are the paper's six metrics with
-/// the visible score given both ways.
-pub const METRICS: [MetricDef; 13] = [
+/// the visible score given both ways, human action and workload under the rules that reproduce
+/// the paper's values; the other rules follow them.
+pub const METRICS: [MetricDef; 16] = [
     MetricDef {
         key: "approach_score",
         label: "Visible score (target-approaching: closer moves + targets)",
@@ -54,15 +57,33 @@ pub const METRICS: [MetricDef; 13] = [
     },
     MetricDef {
         key: "human_action_pct",
-        label: "Human action",
+        label: "Human action (paper's rule)",
         unit: "%",
-        get: |r| r.metrics.human_action_pct(),
+        get: |r| r.metrics.human_action_pct_by(HumanActionRule::Paper),
     },
     MetricDef {
         key: "workload_pct",
-        label: "Human workload",
+        label: "Human workload (N_iv / (N_v + N_iv))",
         unit: "%",
-        get: |r| r.metrics.workload_pct(),
+        get: |r| r.metrics.workload_pct_by(WorkloadRule::Swapped),
+    },
+    MetricDef {
+        key: "human_action_authority_pct",
+        label: "Human action (by authority)",
+        unit: "%",
+        get: |r| r.metrics.human_action_pct_by(HumanActionRule::Authority),
+    },
+    MetricDef {
+        key: "workload_printed_pct",
+        label: "Human workload as printed (N_v / (N_v + N_iv))",
+        unit: "%",
+        get: |r| r.metrics.workload_pct_by(WorkloadRule::Printed),
+    },
+    MetricDef {
+        key: "workload_steps_pct",
+        label: "Human workload (steps with human-only authority)",
+        unit: "%",
+        get: |r| r.metrics.workload_pct_by(WorkloadRule::Steps),
     },
     MetricDef {
         key: "aggregated",
@@ -138,7 +159,7 @@ pub struct PMatrix {
     pub method: Vec<Vec<Option<String>>>,
 }
 
-/// The d-index model of one subject.
+/// The d-index of one subject: the paper's equations (first) and the tree model (second).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SubjectDIndex {
     pub subject: String,
@@ -147,17 +168,42 @@ pub struct SubjectDIndex {
     pub p_block: f64,
     /// Measured disparity of the Co-FB runs per environment.
     pub measured_d: BTreeMap<String, f64>,
-    /// The model's Co-FB accuracy at the measured disparity, per environment.
-    pub model_acc_at_measured_d: BTreeMap<String, f64>,
+    /// The paper's Acc_c at the measured disparity, per environment.
+    pub paper_acc_at_measured_d: BTreeMap<String, f64>,
+    /// The tree model's Acc_c at the measured disparity, per environment.
+    pub tree_acc_at_measured_d: BTreeMap<String, f64>,
     /// The Co-FB runs' measured accuracy (executed = intended), per environment.
     pub run_acc_co_fb: BTreeMap<String, f64>,
     /// The EEG-NB runs' measured accuracy, per environment.
     pub run_acc_eeg_nb: BTreeMap<String, f64>,
-    pub curve: Vec<DPoint>,
+    /// The paper's equations over the d grid (`W1e = P(a_fc = a_bp)`).
+    pub paper: Vec<PaperPoint>,
+    /// The same with the other reading, `W1e = P(a_fc = a_bp = k)`.
+    pub paper_agree_correct: Vec<PaperPoint>,
+    /// The tree model over the d grid.
+    pub tree: Vec<TreePoint>,
+}
+
+/// Which d-index curve a correlation is computed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DModel {
+    Paper,
+    Tree,
+}
+
+impl DModel {
+    pub fn name(self) -> &'static str {
+        match self {
+            DModel::Paper => "paper",
+            DModel::Tree => "tree model",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Correlation {
+    pub model: DModel,
     pub d: f64,
     pub x: String,
     pub y: String,
@@ -176,6 +222,18 @@ pub struct DatasetAnalysis {
     pub pvalues: Vec<PMatrix>,
     pub dindex: Vec<SubjectDIndex>,
     pub correlations: Vec<Correlation>,
+    /// The schemes ordered by mean adjusted score under every pair of rules.
+    pub rankings: Vec<Ranking>,
+}
+
+/// The schemes of one environment ordered by mean adjusted score (best first) when the scores
+/// use `human_action` and `workload`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ranking {
+    pub env: EnvVariant,
+    pub human_action: HumanActionRule,
+    pub workload: WorkloadRule,
+    pub order: Vec<(Scheme, f64)>,
 }
 
 fn opt(v: f64) -> Option<f64> {
@@ -260,13 +318,36 @@ pub fn analyse(
     values: &[SubjectValue],
 ) -> DatasetAnalysis {
     let ids: Vec<String> = subjects.iter().map(|s| s.id.clone()).collect();
+    let (summaries, pvalues) = scheme_statistics(schemes, &ids, values);
+    let dindex = subject_dindex(subjects, rows);
+    let correlations = correlations(&dindex);
+    let rankings = rankings(schemes, &ids, rows);
+    DatasetAnalysis {
+        dataset: dataset.to_string(),
+        low_accuracy,
+        schemes: schemes.to_vec(),
+        n_subjects: subjects.len(),
+        summaries,
+        pvalues,
+        dindex,
+        correlations,
+        rankings,
+    }
+}
+
+/// Every metric's summary per scheme and its Wilcoxon p-value matrix, per environment.
+pub fn scheme_statistics(
+    schemes: &[Scheme],
+    ids: &[String],
+    values: &[SubjectValue],
+) -> (Vec<SchemeSummary>, Vec<PMatrix>) {
     let mut summaries = Vec::new();
     let mut pvalues = Vec::new();
     for env in ENVS {
         for m in METRICS.iter() {
             let cols: Vec<Vec<f64>> = schemes
                 .iter()
-                .map(|s| column(values, &ids, env, *s, m.key))
+                .map(|s| column(values, ids, env, *s, m.key))
                 .collect();
             for (s, c) in schemes.iter().zip(&cols) {
                 summaries.push(SchemeSummary {
@@ -302,18 +383,51 @@ pub fn analyse(
             });
         }
     }
-    let dindex = subject_dindex(subjects, rows);
-    let correlations = correlations(&dindex);
-    DatasetAnalysis {
-        dataset: dataset.to_string(),
-        low_accuracy,
-        schemes: schemes.to_vec(),
-        n_subjects: subjects.len(),
-        summaries,
-        pvalues,
-        dindex,
-        correlations,
+    (summaries, pvalues)
+}
+
+/// Mean adjusted score per scheme under each pair of rules: subject means over repetitions, then
+/// the mean over subjects, as for every other metric.
+fn rankings(schemes: &[Scheme], ids: &[String], rows: &[RunRow]) -> Vec<Ranking> {
+    let mut out = Vec::new();
+    for env in ENVS {
+        for ha in HumanActionRule::ALL {
+            for wl in WorkloadRule::ALL {
+                let mut order: Vec<(Scheme, f64)> = schemes
+                    .iter()
+                    .filter_map(|&sch| {
+                        let per_subject: Vec<f64> = ids
+                            .iter()
+                            .filter_map(|id| {
+                                let rs: Vec<&RunRow> = rows
+                                    .iter()
+                                    .filter(|r| &r.subject == id && r.env == env && r.scheme == sch)
+                                    .collect();
+                                let m = mean_of(&rs, |r| {
+                                    super::scores::Scores::with_rules(&r.metrics, ha, wl).adjusted
+                                });
+                                m.is_finite().then_some(m)
+                            })
+                            .collect();
+                        (!per_subject.is_empty()).then(|| {
+                            (
+                                sch,
+                                per_subject.iter().sum::<f64>() / per_subject.len() as f64,
+                            )
+                        })
+                    })
+                    .collect();
+                order.sort_by(|a, b| b.1.total_cmp(&a.1));
+                out.push(Ranking {
+                    env,
+                    human_action: ha,
+                    workload: wl,
+                    order,
+                });
+            }
+        }
     }
+    out
 }
 
 fn mean_of(rows: &[&RunRow], f: impl Fn(&RunRow) -> f64) -> f64 {
@@ -339,17 +453,11 @@ fn subject_dindex(subjects: &[Subject], rows: &[RunRow]) -> Vec<SubjectDIndex> {
                 blocks as f64 / steps as f64
             };
             let mut measured_d = BTreeMap::new();
-            let mut model = BTreeMap::new();
             let mut run_acc = BTreeMap::new();
             let mut run_eeg = BTreeMap::new();
             for env in ENVS {
                 let e: Vec<&RunRow> = co_fb.iter().copied().filter(|r| r.env == env).collect();
-                let d = mean_of(&e, |r| r.disparity);
-                measured_d.insert(env.name().to_string(), d);
-                model.insert(
-                    env.name().to_string(),
-                    dindex::evaluate(&s.calibration, d, p_block).acc_c,
-                );
+                measured_d.insert(env.name().to_string(), mean_of(&e, |r| r.disparity));
                 run_acc.insert(env.name().to_string(), mean_of(&e, |r| r.exec_accuracy));
                 let eeg: Vec<&RunRow> = rows
                     .iter()
@@ -357,44 +465,87 @@ fn subject_dindex(subjects: &[Subject], rows: &[RunRow]) -> Vec<SubjectDIndex> {
                     .collect();
                 run_eeg.insert(env.name().to_string(), mean_of(&eeg, |r| r.exec_accuracy));
             }
-            SubjectDIndex {
-                subject: s.id.clone(),
-                calibration: s.calibration,
-                p_block,
-                measured_d,
-                model_acc_at_measured_d: model,
-                run_acc_co_fb: run_acc,
-                run_acc_eeg_nb: run_eeg,
-                curve: dindex::curve(&s.calibration, p_block),
-            }
+            subject_dindex_of(&s.id, s.calibration, p_block, measured_d, run_acc, run_eeg)
         })
         .collect()
 }
 
-fn correlations(di: &[SubjectDIndex]) -> Vec<Correlation> {
+/// One subject's d-index from its calibration, its Co-FB block rate and what its runs measured.
+pub fn subject_dindex_of(
+    subject: &str,
+    calibration: CalibrationCells,
+    p_block: f64,
+    measured_d: BTreeMap<String, f64>,
+    run_acc_co_fb: BTreeMap<String, f64>,
+    run_acc_eeg_nb: BTreeMap<String, f64>,
+) -> SubjectDIndex {
+    let paper_in = PaperInputs::of(&calibration, p_block, W1Reading::Agree);
+    let alt_in = PaperInputs::of(&calibration, p_block, W1Reading::AgreeCorrect);
+    let at = |f: &dyn Fn(f64) -> f64| -> BTreeMap<String, f64> {
+        measured_d.iter().map(|(k, d)| (k.clone(), f(*d))).collect()
+    };
+    SubjectDIndex {
+        subject: subject.to_string(),
+        calibration,
+        p_block,
+        paper_acc_at_measured_d: at(&|d| paper_model::evaluate(&paper_in, d).acc_c),
+        tree_acc_at_measured_d: at(&|d| dindex::evaluate(&calibration, d, p_block).acc_c),
+        measured_d,
+        run_acc_co_fb,
+        run_acc_eeg_nb,
+        paper: paper_model::curve(&paper_in),
+        paper_agree_correct: paper_model::curve(&alt_in),
+        tree: dindex::curve(&calibration, p_block),
+    }
+}
+
+/// The three d-index quantities the paper correlates with Acc_pp.
+pub const CORRELATED: [&str; 3] = ["delta_acc", "ath_r", "ath_e"];
+
+/// The value of `y` (one of [`CORRELATED`]) at grid index `k` of one model's curve.
+pub fn dvalue(s: &SubjectDIndex, model: DModel, k: usize, y: &str) -> Option<f64> {
+    match model {
+        DModel::Paper => s.paper.get(k).and_then(|p| match y {
+            "delta_acc" => Some(p.delta_acc),
+            "ath_r" => Some(p.ath_r),
+            "ath_e" => Some(p.ath_e),
+            "acc_c" => Some(p.acc_c),
+            _ => None,
+        }),
+        DModel::Tree => s.tree.get(k).and_then(|p| match y {
+            "delta_acc" => Some(p.delta_acc),
+            "ath_r" => Some(p.ath_r),
+            "ath_e" => Some(p.ath_e),
+            "acc_c" => Some(p.acc_c),
+            _ => None,
+        }),
+    }
+}
+
+pub fn correlations(di: &[SubjectDIndex]) -> Vec<Correlation> {
     let mut out = Vec::new();
     let acc_pp: Vec<f64> = di.iter().map(|s| s.calibration.acc_pp).collect();
-    for (k, d) in dindex::d_grid().into_iter().enumerate() {
-        for (yname, f) in [
-            (
-                "delta_acc",
-                (|p: &DPoint| p.delta_acc) as fn(&DPoint) -> f64,
-            ),
-            ("ath_r", |p: &DPoint| p.ath_r),
-        ] {
-            let y: Vec<f64> = di.iter().filter_map(|s| s.curve.get(k).map(f)).collect();
-            let (r, p) = match pearsonr(&acc_pp, &y) {
-                Ok(res) => (opt(res.r), opt(res.pvalue)),
-                Err(_) => (None, None),
-            };
-            out.push(Correlation {
-                d,
-                x: "acc_pp".into(),
-                y: yname.into(),
-                n: y.len(),
-                r,
-                p,
-            });
+    for model in [DModel::Paper, DModel::Tree] {
+        for (k, d) in dindex::d_grid().into_iter().enumerate() {
+            for yname in CORRELATED {
+                let y: Vec<f64> = di
+                    .iter()
+                    .filter_map(|s| dvalue(s, model, k, yname))
+                    .collect();
+                let (r, p) = match pearsonr(&acc_pp, &y) {
+                    Ok(res) => (opt(res.r), opt(res.pvalue)),
+                    Err(_) => (None, None),
+                };
+                out.push(Correlation {
+                    model,
+                    d,
+                    x: "acc_pp".into(),
+                    y: yname.into(),
+                    n: y.len(),
+                    r,
+                    p,
+                });
+            }
         }
     }
     out
@@ -408,6 +559,12 @@ impl DatasetAnalysis {
             .map(|s| s.summary)
     }
 
+    pub fn correlation(&self, model: DModel, d: f64, y: &str) -> Option<&Correlation> {
+        self.correlations
+            .iter()
+            .find(|c| c.model == model && (c.d - d).abs() < 1e-9 && c.y == y)
+    }
+
     pub fn pvalue(&self, env: EnvVariant, metric: &str, a: Scheme, b: Scheme) -> Option<f64> {
         let m = self
             .pvalues
@@ -419,15 +576,6 @@ impl DatasetAnalysis {
     }
 }
 
-/// One of the paper's qualitative claims, evaluated on our numbers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Claim {
-    pub claim: String,
-    /// `None` when the data cannot decide it (e.g. the dataset is absent).
-    pub holds: Option<bool>,
-    pub evidence: String,
-}
-
 /// A p-value for prose: three significant digits, "n/a" when undefined.
 pub fn fmt_p(p: Option<f64>) -> String {
     match p {
@@ -435,234 +583,4 @@ pub fn fmt_p(p: Option<f64>) -> String {
         Some(p) if p < 1e-3 => format!("{p:.2e}"),
         Some(p) => format!("{p:.3}"),
     }
-}
-
-fn fmt(v: f64) -> String {
-    format!("{v:.2}")
-}
-
-/// The checklist of Section 3's claims.
-pub fn claims(main: Option<&DatasetAnalysis>, low: Option<&DatasetAnalysis>) -> Vec<Claim> {
-    let mut out = Vec::new();
-    let undecided = |c: &str, why: &str| Claim {
-        claim: c.to_string(),
-        holds: None,
-        evidence: why.to_string(),
-    };
-    let c1 = "Co-FB has the best adjusted score of the six schemes";
-    match main {
-        Some(a) => {
-            let mut ev = Vec::new();
-            let mut all = true;
-            for env in ENVS {
-                let best = Scheme::MAIN
-                    .iter()
-                    .filter_map(|s| a.summary(env, *s, "adjusted").map(|x| (*s, x.mean)))
-                    .fold(None::<(Scheme, f64)>, |b, x| match b {
-                        Some(b) if b.1 >= x.1 => Some(b),
-                        _ => Some(x),
-                    });
-                if let Some((s, v)) = best {
-                    let cofb = a.summary(env, Scheme::CoFb, "adjusted").map(|x| x.mean);
-                    all &= s == Scheme::CoFb;
-                    ev.push(format!(
-                        "{} env: best {} ({}), Co-FB {}",
-                        env.name(),
-                        s.label(),
-                        fmt(v),
-                        cofb.map(fmt).unwrap_or_default()
-                    ));
-                }
-            }
-            out.push(Claim {
-                claim: c1.into(),
-                holds: Some(all),
-                evidence: format!("{} set: {}", a.dataset, ev.join("; ")),
-            });
-        }
-        None => out.push(undecided(c1, "main dataset not run")),
-    }
-
-    let c2 = "Full blocking (EEG-FB, Co-FB) drives fails to 0";
-    let sets: Vec<&DatasetAnalysis> = main.into_iter().chain(low).collect();
-    if sets.is_empty() {
-        out.push(undecided(c2, "no dataset run"));
-    } else {
-        let mut worst = 0.0f64;
-        for a in &sets {
-            for env in ENVS {
-                for s in [Scheme::EegFb, Scheme::CoFb] {
-                    if let Some(x) = a.summary(env, s, "fails") {
-                        worst = worst.max(x.max);
-                    }
-                }
-            }
-        }
-        let nb = sets
-            .iter()
-            .filter_map(|a| a.summary(EnvVariant::Visible, Scheme::EegNb, "fails"))
-            .map(|x| x.mean)
-            .fold(0.0, f64::max);
-        out.push(Claim {
-            claim: c2.into(),
-            holds: Some(worst == 0.0),
-            evidence: format!(
-                "largest per-subject mean fails under EEG-FB/Co-FB: {}; EEG-NB (visible env) mean fails up to {}",
-                fmt(worst),
-                fmt(nb)
-            ),
-        });
-    }
-
-    let c3 = "Co-FB workload far below EEG-NB (less than half, Wilcoxon p < 0.05)";
-    match main {
-        Some(a) => {
-            let mut ok = true;
-            let mut undefined = false;
-            let mut ev = Vec::new();
-            for env in ENVS {
-                let co = a.summary(env, Scheme::CoFb, "workload_pct");
-                let eeg = a.summary(env, Scheme::EegNb, "workload_pct");
-                let p = a.pvalue(env, "workload_pct", Scheme::CoFb, Scheme::EegNb);
-                if let (Some(co), Some(eeg)) = (co, eeg) {
-                    let sig = p.is_some_and(|p| p < 0.05);
-                    undefined |= p.is_none();
-                    ok &= co.mean < 0.5 * eeg.mean && sig;
-                    ev.push(format!(
-                        "{} env: Co-FB {}% +- {} vs EEG-NB {}% (p = {})",
-                        env.name(),
-                        fmt(co.mean),
-                        fmt(co.sd),
-                        fmt(eeg.mean),
-                        fmt_p(p)
-                    ));
-                }
-            }
-            out.push(Claim {
-                claim: c3.into(),
-                // With too few subjects the test is undefined: the data cannot decide.
-                holds: if undefined { None } else { Some(ok) },
-                evidence: ev.join("; "),
-            });
-        }
-        None => out.push(undecided(c3, "main dataset not run")),
-    }
-
-    let c4 = "Co-FB accuracy (d-index model, at each subject's measured disparity) above the EEG-only accuracy Acc_pp for every subject";
-    let c5 = "Co-FB accuracy falls with d for every subject";
-    let c6 = "Acc_pp negatively correlated with dAcc = Acc_c - Acc_pp (Pearson r < 0 at every d)";
-    match main {
-        Some(a) if !a.dindex.is_empty() => {
-            let mut below = Vec::new();
-            for s in &a.dindex {
-                for (env, acc) in &s.model_acc_at_measured_d {
-                    if *acc <= s.calibration.acc_pp {
-                        below.push(format!("{} ({env})", s.subject));
-                    }
-                }
-            }
-            let run_below: Vec<String> = a
-                .dindex
-                .iter()
-                .flat_map(|s| {
-                    s.run_acc_co_fb.iter().filter_map(|(env, acc)| {
-                        let eeg = s.run_acc_eeg_nb.get(env).copied().unwrap_or(f64::NAN);
-                        (*acc <= eeg).then(|| format!("{} ({env})", s.subject))
-                    })
-                })
-                .collect();
-            out.push(Claim {
-                claim: c4.into(),
-                holds: Some(below.is_empty()),
-                evidence: format!(
-                    "{} subjects x 2 envs; model at or below Acc_pp: [{}]; in the runs themselves Co-FB executed-move accuracy at or below EEG-NB's: [{}]",
-                    a.dindex.len(),
-                    below.join(", "),
-                    run_below.join(", ")
-                ),
-            });
-            let not_falling: Vec<String> = a
-                .dindex
-                .iter()
-                .filter(|s| s.curve.windows(2).any(|w| w[1].acc_c >= w[0].acc_c))
-                .map(|s| s.subject.clone())
-                .collect();
-            let span: Vec<String> = a
-                .dindex
-                .iter()
-                .filter_map(|s| Some((s.curve.first()?.acc_c, s.curve.last()?.acc_c)))
-                .map(|(a0, a1)| format!("{a0:.2}->{a1:.2}"))
-                .collect();
-            out.push(Claim {
-                claim: c5.into(),
-                holds: Some(not_falling.is_empty()),
-                evidence: format!(
-                    "Acc_c(d=0)->Acc_c(d=1) per subject: {}; not strictly falling: [{}]",
-                    span.join(", "),
-                    not_falling.join(", ")
-                ),
-            });
-            let rs: Vec<&Correlation> = a
-                .correlations
-                .iter()
-                .filter(|c| c.y == "delta_acc")
-                .collect();
-            let all_neg = rs.iter().all(|c| c.r.is_some_and(|r| r < 0.0));
-            let undefined = rs.iter().any(|c| c.r.is_none() || c.n < 3);
-            let sig = rs.iter().filter(|c| c.p.is_some_and(|p| p < 0.05)).count();
-            let range = rs
-                .iter()
-                .filter_map(|c| c.r)
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
-                    (lo.min(r), hi.max(r))
-                });
-            out.push(Claim {
-                claim: c6.into(),
-                holds: if undefined { None } else { Some(all_neg) },
-                evidence: format!(
-                    "r from {:.3} to {:.3} over d = 0..1; p < 0.05 at {sig} of {} d values",
-                    range.0,
-                    range.1,
-                    rs.len()
-                ),
-            });
-        }
-        _ => {
-            for c in [c4, c5, c6] {
-                out.push(undecided(c, "main dataset not run"));
-            }
-        }
-    }
-
-    let c7 = "On the low-accuracy set Co-FB-SP beats Co-FB (adjusted score, invisible env)";
-    match low {
-        Some(a) => {
-            let sp = a.summary(EnvVariant::Invisible, Scheme::CoFbSp, "adjusted");
-            let fb = a.summary(EnvVariant::Invisible, Scheme::CoFb, "adjusted");
-            let p = a.pvalue(
-                EnvVariant::Invisible,
-                "adjusted",
-                Scheme::CoFbSp,
-                Scheme::CoFb,
-            );
-            match (sp, fb) {
-                (Some(sp), Some(fb)) => out.push(Claim {
-                    claim: c7.into(),
-                    holds: Some(sp.mean > fb.mean),
-                    evidence: format!(
-                        "{} set: Co-FB-SP {} +- {} vs Co-FB {} +- {} (p = {})",
-                        a.dataset,
-                        fmt(sp.mean),
-                        fmt(sp.sd),
-                        fmt(fb.mean),
-                        fmt(fb.sd),
-                        fmt_p(p)
-                    ),
-                }),
-                _ => out.push(undecided(c7, "switching schemes not run")),
-            }
-        }
-        None => out.push(undecided(c7, "low-accuracy dataset not run")),
-    }
-    out
 }

@@ -9,6 +9,7 @@
 pub(crate) mod agents;
 pub(crate) mod analysis;
 pub(crate) mod cache;
+pub(crate) mod claims;
 pub mod defaults;
 pub mod ipc;
 pub mod plots;
@@ -153,8 +154,11 @@ pub struct PhaseTime {
 pub struct StudyResults {
     pub config: StudyConfig,
     pub machine: MachineSide,
+    /// The configuration and training summary stored in each machine-side weights file (also
+    /// when loaded from the cache); empty for the stand-ins. For REPORT.md's disclosure.
+    pub machine_training: agents::MachineTraining,
     pub datasets: Vec<DatasetResults>,
-    pub claims: Vec<analysis::Claim>,
+    pub claims: Vec<claims::Claim>,
     pub timings: Vec<PhaseTime>,
     pub runtime: RuntimeSummary,
 }
@@ -221,6 +225,7 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
         &cfg.training,
         cfg.progress,
     )?;
+    let machine_training = machine.training()?;
     timings.push(PhaseTime {
         phase: "TD3 role and blocker (train or load)".into(),
         seconds: t.elapsed().as_secs_f64(),
@@ -280,7 +285,7 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
         .iter()
         .find(|d| d.source.low_accuracy())
         .map(|d| &d.analysis);
-    let claims = analysis::claims(main, low);
+    let claims = claims::claims(main, low);
     let runtime = match ipc_runner {
         None => RuntimeSummary {
             runtime: "in-process".into(),
@@ -300,6 +305,7 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
     Ok(StudyResults {
         config: cfg.clone(),
         machine,
+        machine_training,
         datasets,
         claims,
         timings,
@@ -371,7 +377,19 @@ mod tests {
         )
         .unwrap();
         assert_eq!(json["agents"]["td3_role_is_stand_in"], true);
-        assert_eq!(json["claims"].as_array().unwrap().len(), 7);
+        assert_eq!(json["claims"].as_array().unwrap().len(), 9);
+        for section in [
+            "### d-index, the paper's equations (Section 2.6)",
+            "### d-index, tree model",
+            "The two curves disagree",
+            "### Scheme ranking under each rule",
+            "### d-index values (Section 3.3)",
+        ] {
+            assert!(report.contains(section), "REPORT.md lacks {section:?}");
+        }
+        let kaya = &json["datasets"][0]["analysis"]["dindex"][0];
+        assert_eq!(kaya["paper"].as_array().unwrap().len(), 11);
+        assert_eq!(kaya["tree"].as_array().unwrap().len(), 11);
         // Same seed, same numbers.
         let again = run_study(&cfg).unwrap();
         assert_eq!(report::runs_csv(&again), report::runs_csv(&res));

@@ -4,11 +4,14 @@
 //!   ([`Metrics::aggregated`]; "visible" counts targets reached, not the approach score);
 //! - score_human_action = aggregated * (1 + human action fraction);
 //! - score_workload = aggregated * (2 - workload fraction);
+//!   (human action and workload under the rules that reproduce the paper's values,
+//!   [`HumanActionRule::CHOSEN`] and [`WorkloadRule::CHOSEN`]; [`Scores::with_rules`] gives the
+//!   scores under any other pair, for the rankings in REPORT.md);
 //! - adjusted = the mean of the two. Both weightings reward the same aggregate; averaging them
 //!   gives each the same weight and keeps the adjusted score on the aggregate's scale (a scheme
 //!   with no human action and no workload scores 1.5 x its aggregate).
 
-use copilot_core::metrics::Metrics;
+use copilot_core::metrics::{HumanActionRule, Metrics, WorkloadRule};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -21,7 +24,16 @@ pub struct Scores {
 
 impl Scores {
     pub fn of(m: &Metrics) -> Scores {
-        Scores::from_parts(m.aggregated(), m.human_action_pct(), m.workload_pct())
+        Scores::with_rules(m, HumanActionRule::CHOSEN, WorkloadRule::CHOSEN)
+    }
+
+    /// The scores when human action and workload are counted by `ha` and `wl`.
+    pub fn with_rules(m: &Metrics, ha: HumanActionRule, wl: WorkloadRule) -> Scores {
+        Scores::from_parts(
+            m.aggregated(),
+            m.human_action_pct_by(ha),
+            m.workload_pct_by(wl),
+        )
     }
 
     /// From the aggregate and the two percentages (0-100).

@@ -36,7 +36,7 @@ pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;

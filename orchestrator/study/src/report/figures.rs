@@ -137,74 +137,97 @@ pub fn figures(
         );
     }
     if !a.dindex.is_empty() {
-        let per_subject = |f: fn(&crate::stats::dindex::DPoint) -> f64, legend: bool| {
+        let k_of = |d: f64| d_grid().iter().position(|g| (g - d).abs() < 1e-9);
+        let per_subject = |model: DModel, y: &'static str, dashed: bool, legend: bool| {
             a.dindex
                 .iter()
                 .map(|s| Line {
                     name: s.subject.clone(),
-                    points: s.curve.iter().map(|p| (p.d, f(p))).collect(),
-                    dashed: false,
+                    points: d_grid()
+                        .into_iter()
+                        .filter_map(|d| Some((d, dvalue(s, model, k_of(d)?, y)?)))
+                        .collect(),
+                    dashed,
                     legend,
                 })
                 .collect::<Vec<_>>()
         };
+        let panel = |title: String, y_label: &str, lines: Vec<Line>, unit: bool| LinePanel {
+            title,
+            x_label: "disparity d = P(a_r != intended move)".into(),
+            y_label: y_label.into(),
+            lines,
+            markers: Vec::new(),
+            x_range: Some((0.0, 1.0)),
+            y_range: unit.then_some((0.0, 1.0)),
+        };
+        let mut authority = per_subject(DModel::Paper, "ath_e", false, false);
+        authority.extend(per_subject(DModel::Paper, "ath_r", true, false));
         let fig = LineGrid {
             name: format!("dindex_{name}"),
             title: format!(
-                "{name}: d-index model of Co-FB (P(b=1) from the runs, decoders from calibration)"
+                "{name}: d-index, the paper's equations (Section 2.6; top) and the tree model (bottom); P(b=1) from the runs, decoders from calibration"
             ),
             cols: 3,
             panels: vec![
-                LinePanel {
-                    title: "Co-FB accuracy Acc_c against disparity d".into(),
-                    x_label: "disparity d = P(a_r != intended move)".into(),
-                    y_label: "Acc_c (fraction of correct moves)".into(),
-                    lines: per_subject(|p| p.acc_c, true),
-                    markers: Vec::new(),
-                    x_range: Some((0.0, 1.0)),
-                    y_range: Some((0.0, 1.0)),
-                },
-                LinePanel {
-                    title: "Accuracy gain dAcc = Acc_c - Acc_pp".into(),
-                    x_label: "disparity d".into(),
-                    y_label: "dAcc (fraction)".into(),
-                    lines: per_subject(|p| p.delta_acc, false),
-                    markers: Vec::new(),
-                    x_range: Some((0.0, 1.0)),
-                    y_range: None,
-                },
-                LinePanel {
-                    title: "TD3 control authority Ath_r (Ath_e = 1 - Ath_r)".into(),
-                    x_label: "disparity d".into(),
-                    y_label: "Ath_r (fraction of steps)".into(),
-                    lines: per_subject(|p| p.ath_r, false),
-                    markers: Vec::new(),
-                    x_range: Some((0.0, 1.0)),
-                    y_range: Some((0.0, 1.0)),
-                },
+                panel(
+                    "Paper: Co-FB accuracy Acc_c".into(),
+                    "Acc_c",
+                    per_subject(DModel::Paper, "acc_c", false, true),
+                    true,
+                ),
+                panel(
+                    "Paper: gain dAcc = Acc_c - Acc_pp".into(),
+                    "dAcc",
+                    per_subject(DModel::Paper, "delta_acc", false, false),
+                    false,
+                ),
+                panel(
+                    "Paper: Ath_e (solid), Ath_r (dashed)".into(),
+                    "authority",
+                    authority,
+                    false,
+                ),
+                panel(
+                    "Tree model: Co-FB accuracy".into(),
+                    "Acc_c (tree model)",
+                    per_subject(DModel::Tree, "acc_c", false, false),
+                    true,
+                ),
+                panel(
+                    "Tree model: gain over Acc_pp".into(),
+                    "dAcc (tree model)",
+                    per_subject(DModel::Tree, "delta_acc", false, false),
+                    false,
+                ),
+                panel(
+                    "Tree model: TD3 authority (human = 1 - it)".into(),
+                    "Ath_r (tree model)",
+                    per_subject(DModel::Tree, "ath_r", false, false),
+                    true,
+                ),
             ],
         };
         out.extend(plots::save(&fig, &dir.join(format!("dindex_{name}"))).map_err(pe)?);
         let picks = [0usize, 5, 10];
-        let scatter = |f: fn(&crate::stats::dindex::DPoint) -> f64, y: &str| {
+        let xs: Vec<f64> = a.dindex.iter().map(|s| s.calibration.acc_pp).collect();
+        let scatter = |y: &str| {
             let mut markers = Vec::new();
             let mut lines = Vec::new();
             for (ci, &k) in picks.iter().enumerate() {
-                let xs: Vec<f64> = a.dindex.iter().map(|s| s.calibration.acc_pp).collect();
                 let ys: Vec<f64> = a
                     .dindex
                     .iter()
-                    .filter_map(|s| s.curve.get(k).map(f))
+                    .filter_map(|s| dvalue(s, DModel::Paper, k, y))
                     .collect();
                 for (x, yv) in xs.iter().zip(&ys) {
                     markers.push((*x, *yv, ci));
                 }
                 let d = d_grid()[k];
-                let corr = a
-                    .correlations
-                    .iter()
-                    .find(|c| (c.d - d).abs() < 1e-9 && c.y == y);
-                let (r, p) = corr.map(|c| (c.r, c.p)).unwrap_or((None, None));
+                let (r, p) = a
+                    .correlation(DModel::Paper, d, y)
+                    .map(|c| (c.r, c.p))
+                    .unwrap_or((None, None));
                 lines.push(Line {
                     name: format!(
                         "d = {d:.1}: r = {}, p = {}",
@@ -218,33 +241,28 @@ pub fn figures(
             }
             (markers, lines)
         };
-        let (m1, l1) = scatter(|p| p.delta_acc, "delta_acc");
-        let (m2, l2) = scatter(|p| p.ath_r, "ath_r");
+        let scatter_panel = |title: &str, y_label: &str, y: &str| {
+            let (markers, lines) = scatter(y);
+            LinePanel {
+                title: title.into(),
+                x_label: "Acc_pp (fused EEG accuracy, fraction)".into(),
+                y_label: y_label.into(),
+                lines,
+                markers,
+                x_range: None,
+                y_range: None,
+            }
+        };
         let fig = LineGrid {
             name: format!("correlation_{name}"),
             title: format!(
-                "{name}: Pearson correlation across subjects (least-squares lines; one dot per subject)"
+                "{name}: Pearson correlation across subjects, the paper's equations (least-squares lines; one dot per subject)"
             ),
-            cols: 2,
+            cols: 3,
             panels: vec![
-                LinePanel {
-                    title: "EEG accuracy vs Co-FB accuracy gain".into(),
-                    x_label: "Acc_pp (fused EEG accuracy, fraction)".into(),
-                    y_label: "dAcc = Acc_c - Acc_pp".into(),
-                    lines: l1,
-                    markers: m1,
-                    x_range: None,
-                    y_range: None,
-                },
-                LinePanel {
-                    title: "EEG accuracy vs TD3 control authority".into(),
-                    x_label: "Acc_pp (fused EEG accuracy, fraction)".into(),
-                    y_label: "Ath_r (fraction of steps)".into(),
-                    lines: l2,
-                    markers: m2,
-                    x_range: None,
-                    y_range: None,
-                },
+                scatter_panel("EEG accuracy vs Co-FB gain", "dAcc = Acc_c - Acc_pp", "delta_acc"),
+                scatter_panel("EEG accuracy vs TD3 authority", "Ath_r", "ath_r"),
+                scatter_panel("EEG accuracy vs human authority", "Ath_e", "ath_e"),
             ],
         };
         out.extend(plots::save(&fig, &dir.join(format!("correlation_{name}"))).map_err(pe)?);

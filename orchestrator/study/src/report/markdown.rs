@@ -2,7 +2,12 @@
 //! p-values and how the runs were executed.
 
 use super::figures::env_label;
+use super::paper_values::{PaperSet, PAPER, PAPER_D};
 use super::*;
+use crate::analysis::SubjectDIndex;
+use crate::stats::dindex::TreePoint;
+use crate::stats::paper_model::PaperPoint;
+use crate::stats::Summary;
 
 pub(super) fn claims_md(claims: &[Claim]) -> String {
     let mut s = String::from("| claim | holds here | evidence |\n|---|---|---|\n");
@@ -22,37 +27,171 @@ pub(super) fn claims_md(claims: &[Claim]) -> String {
     s
 }
 
+/// Where our dataset is not the paper's (another dataset, or a synthetic stand-in), the
+/// side-by-side rows say so.
+fn dataset_note(set: PaperSet, ours: Option<&DatasetResults>) -> String {
+    let Some(d) = ours else {
+        return "not run".into();
+    };
+    let name = d.source.name();
+    match &d.source {
+        crate::subjects::DatasetSource::Files { .. } if set.ours().contains(&name) => {
+            format!("`{name}` (recordings)")
+        }
+        crate::subjects::DatasetSource::Files { .. } => {
+            format!("`{name}` (**not the paper's dataset**)")
+        }
+        _ => format!("`{name}` (synthetic stand-in, not recordings)"),
+    }
+}
+
+/// Within the paper's SD of its mean (or equal to a value reported without SD).
+fn verdict(ours: f64, mean: f64, sd: Option<f64>) -> &'static str {
+    if !ours.is_finite() {
+        return "n/a";
+    }
+    match sd {
+        Some(sd) if (ours - mean).abs() <= sd => "within SD",
+        Some(_) => "outside SD",
+        None if (ours - mean).abs() < 0.005 => "equal",
+        None => "differs",
+    }
+}
+
 pub(super) fn paper_table(res: &StudyResults) -> String {
     let mut s = String::from(
-        "| paper (quoted) | paper | ours, visible-only env | ours, env with invisible targets |\n|---|---|---|---|\n",
+        "| § | the paper reports | paper's dataset | our dataset | our metric | env | ours | verdict |\n|---|---|---|---|---|---|---|---|\n",
     );
     for p in &PAPER {
-        let set = if p.low_set {
-            res.low_set()
-        } else {
-            res.main_set()
-        };
-        let cell = |env| {
-            set.and_then(|d| d.analysis.summary(env, p.scheme, p.metric))
-                .map(|x| pm(x.mean, x.sd))
-                .unwrap_or_else(|| "not run".into())
-        };
-        let paper = match p.sd {
-            Some(sd) => format!("{:.2} +- {sd:.2}", p.mean),
-            None => format!("~{:.0}", p.mean),
+        let set = match p.set {
+            PaperSet::Main => res.main_set(),
+            PaperSet::Low => res.low_set(),
         };
         let ours_metric = metric(p.metric).map(|m| m.label).unwrap_or(p.metric);
-        let _ = writeln!(
-            s,
-            "| {} [{} / {}] | {paper} | {} | {} |",
-            p.quote,
-            set.map(|d| d.analysis.dataset.as_str()).unwrap_or("-"),
-            ours_metric,
-            cell(EnvVariant::Visible),
-            cell(EnvVariant::Invisible)
-        );
+        let envs: Vec<EnvVariant> = match p.env {
+            Some(e) => vec![e],
+            None => ENVS.to_vec(),
+        };
+        for env in envs {
+            let sum = set.and_then(|d| d.analysis.summary(env, p.scheme, p.metric));
+            let (cell, v) = match sum {
+                Some(x) => (pm(x.mean, x.sd), verdict(x.mean, p.mean, p.sd)),
+                None => ("not run".into(), "n/a"),
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {}{} | {cell} | {v} |",
+                p.section,
+                p.what,
+                p.set.describe(),
+                dataset_note(p.set, set),
+                ours_metric,
+                env_label(env),
+                if p.env.is_none() {
+                    " (paper: not stated)"
+                } else {
+                    ""
+                },
+            );
+        }
     }
     s
+}
+
+/// Mean and SD over subjects of one d-index value at grid index `k`, in percent.
+fn d_summary(a: &DatasetAnalysis, f: &dyn Fn(&SubjectDIndex) -> Option<f64>) -> Summary {
+    let v: Vec<f64> = a.dindex.iter().filter_map(f).map(|x| 100.0 * x).collect();
+    Summary::of(&v)
+}
+
+fn median_r(a: &DatasetAnalysis, model: DModel, y: &str) -> Option<f64> {
+    crate::claims::median(
+        d_grid()
+            .into_iter()
+            .filter_map(|d| a.correlation(model, d, y).and_then(|c| c.r))
+            .collect(),
+    )
+}
+
+/// Our value of one of the paper's d-index numbers under `model`.
+fn d_value_cell(a: &DatasetAnalysis, key: &str, model: DModel) -> String {
+    let at = |s: &SubjectDIndex, k: usize, y: &str| dvalue(s, model, k, y);
+    let pct = |x: Summary| pm(x.mean, x.sd);
+    let r = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
+    let extreme = |low: bool| {
+        let pick = a.dindex.iter().min_by(|x, y| {
+            let o = x.calibration.acc_pp.total_cmp(&y.calibration.acc_pp);
+            if low {
+                o
+            } else {
+                o.reverse()
+            }
+        });
+        match pick {
+            Some(s) => format!(
+                "{}: Acc_pp {:.2}%, dAcc(0.5) {:.2}%",
+                s.subject,
+                100.0 * s.calibration.acc_pp,
+                100.0 * at(s, 5, "delta_acc").unwrap_or(f64::NAN)
+            ),
+            None => "n/a".into(),
+        }
+    };
+    match key {
+        "delta_acc_d0" => pct(d_summary(a, &|s| at(s, 0, "delta_acc"))),
+        "delta_acc_d1" => pct(d_summary(a, &|s| at(s, 10, "delta_acc"))),
+        "ath_diff_d0" => pct(d_summary(a, &|s| {
+            Some(at(s, 0, "ath_e")? - at(s, 0, "ath_r")?)
+        })),
+        "ath_diff_d1" => pct(d_summary(a, &|s| {
+            Some(at(s, 10, "ath_e")? - at(s, 10, "ath_r")?)
+        })),
+        "r_acc_pp_delta_acc" => r(median_r(a, model, "delta_acc")),
+        "r_acc_pp_ath_r" => {
+            let c = a.correlation(model, 0.5, "ath_r");
+            format!(
+                "r = {}, p = {}",
+                r(c.and_then(|c| c.r)),
+                fmt_p(c.and_then(|c| c.p))
+            )
+        }
+        "low_acc_pp_subject" => extreme(true),
+        "high_acc_pp_subject" => extreme(false),
+        _ => "n/a".into(),
+    }
+}
+
+/// The paper's d-index numbers beside ours, under the paper's equations and the tree model.
+pub(super) fn paper_d_table(res: &StudyResults) -> String {
+    let mut s = String::from("| the paper reports (Section 3.3) | paper | ours, paper's equations | ours, tree model |\n|---|---|---|---|\n");
+    for p in &PAPER_D {
+        let paper = match p.sd {
+            Some(sd) => format!("{:.2} +- {sd:.2}", p.mean),
+            None => format!("{:.2}", p.mean),
+        };
+        let (ours_p, ours_t) = if p.key == "low_set_acc_pp" {
+            let v = res
+                .low_set()
+                .map(|d| pm_pct(d_summary(&d.analysis, &|s| Some(s.calibration.acc_pp))))
+                .unwrap_or_else(|| "not run".into());
+            (v.clone(), v)
+        } else {
+            match res.main_set() {
+                Some(d) if !d.analysis.dindex.is_empty() => (
+                    d_value_cell(&d.analysis, p.key, DModel::Paper),
+                    d_value_cell(&d.analysis, p.key, DModel::Tree),
+                ),
+                _ => ("not run".into(), "not run".into()),
+            }
+        };
+        let _ = writeln!(s, "| {} | {paper} | {ours_p} | {ours_t} |", p.what);
+    }
+    s.push_str("\nAuthority difference = Ath_e - Ath_r (the paper does not give its sign). Every value is in percent except the correlations.\n");
+    s
+}
+
+fn pm_pct(x: Summary) -> String {
+    pm(x.mean, x.sd)
 }
 
 pub(super) fn scheme_table(a: &DatasetAnalysis, env: EnvVariant, keys: &[&str]) -> String {
@@ -85,62 +224,136 @@ pub(super) fn scheme_table(a: &DatasetAnalysis, env: EnvVariant, keys: &[&str]) 
     s
 }
 
-pub(super) fn dindex_table(a: &DatasetAnalysis) -> String {
-    let mut s = String::from("| subject | Acc_fc | Acc_bp | Acc_pp | P(a_fc=a_bp) | Acc_e1 | Acc_e2 | P(b=1) | d measured (vis / inv) | Acc_c model at measured d (vis / inv) | Co-FB run accuracy (vis / inv) | EEG-NB run accuracy (vis / inv) | Acc_c d=0 / 0.5 / 1 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+fn two(m: &std::collections::BTreeMap<String, f64>) -> String {
+    format!(
+        "{:.3} / {:.3}",
+        m.get("visible").copied().unwrap_or(f64::NAN),
+        m.get("invisible").copied().unwrap_or(f64::NAN)
+    )
+}
+
+/// Per subject: the paper's inputs and its equations at d = 0, 0.5, 1 and at the measured d.
+pub(super) fn dindex_paper_table(a: &DatasetAnalysis) -> String {
+    let mut s = String::from("| subject | Acc_pp | W1e = P(a_fc = a_bp) | Acc_e1 = P(a_fc = k or a_bp = k) | Acc_e2 = P(a_pp = k) | P(b=1) | d measured (vis / inv) | Acc_c at measured d (vis / inv) | Acc_c d=0 / 0.5 / 1 | dAcc d=0 / 1 | Ath_e d=0 / 1 | Ath_r d=0 / 1 |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for d in &a.dindex {
         let c = &d.calibration;
-        let two = |m: &std::collections::BTreeMap<String, f64>| {
-            format!(
-                "{:.3} / {:.3}",
-                m.get("visible").copied().unwrap_or(f64::NAN),
-                m.get("invisible").copied().unwrap_or(f64::NAN)
-            )
-        };
-        let at = |k: usize| d.curve.get(k).map(|p| p.acc_c).unwrap_or(f64::NAN);
+        let at = |k: usize, f: fn(&PaperPoint) -> f64| d.paper.get(k).map(f).unwrap_or(f64::NAN);
         let _ = writeln!(
             s,
-            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.4} | {} | {} | {} | {} | {:.3} / {:.3} / {:.3} |",
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.4} | {} | {} | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} |",
             d.subject,
-            c.acc_fc,
-            c.acc_bp,
             c.acc_pp,
             c.p_agree,
-            c.acc_e1,
-            c.acc_e2,
+            c.acc_union,
+            c.acc_pp,
             d.p_block,
             two(&d.measured_d),
-            two(&d.model_acc_at_measured_d),
-            two(&d.run_acc_co_fb),
-            two(&d.run_acc_eeg_nb),
-            at(0),
-            at(5),
-            at(10)
+            two(&d.paper_acc_at_measured_d),
+            at(0, |p| p.acc_c),
+            at(5, |p| p.acc_c),
+            at(10, |p| p.acc_c),
+            at(0, |p| p.delta_acc),
+            at(10, |p| p.delta_acc),
+            at(0, |p| p.ath_e),
+            at(10, |p| p.ath_e),
+            at(0, |p| p.ath_r),
+            at(10, |p| p.ath_r),
         );
     }
     s
 }
 
-pub(super) fn correlation_table(a: &DatasetAnalysis) -> String {
-    let mut s =
-        String::from("| d | r(Acc_pp, dAcc) | p | r(Acc_pp, Ath_r) | p |\n|---|---|---|---|---|\n");
-    for d in d_grid() {
-        let get = |y: &str| {
-            a.correlations
-                .iter()
-                .find(|c| (c.d - d).abs() < 1e-9 && c.y == y)
-                .map(|c| (c.r, c.p))
-                .unwrap_or((None, None))
-        };
-        let (r1, p1) = get("delta_acc");
-        let (r2, p2) = get("ath_r");
-        let r = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
+/// Per subject: the tree model's cells, its Acc_c, and the runs' own accuracies.
+pub(super) fn dindex_tree_table(a: &DatasetAnalysis) -> String {
+    let mut s = String::from("| subject | Acc_fc | Acc_bp | Acc_pp | P(a_fc = a_bp) | P(a_fc = I given agreement) | P(a_pp = I given disagreement) | Acc_c at measured d (vis / inv) | Co-FB run accuracy (vis / inv) | EEG-NB run accuracy (vis / inv) | Acc_c d=0 / 0.5 / 1 | Ath_r d=0 / 1 |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for d in &a.dindex {
+        let c = &d.calibration;
+        let at = |k: usize, f: fn(&TreePoint) -> f64| d.tree.get(k).map(f).unwrap_or(f64::NAN);
         let _ = writeln!(
             s,
-            "| {d:.1} | {} | {} | {} | {} |",
-            r(r1),
-            fmt_p(p1),
-            r(r2),
-            fmt_p(p2)
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} | {} | {} | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} |",
+            d.subject,
+            c.acc_fc,
+            c.acc_bp,
+            c.acc_pp,
+            c.p_agree,
+            c.acc_agree,
+            c.acc_pp_disagree,
+            two(&d.tree_acc_at_measured_d),
+            two(&d.run_acc_co_fb),
+            two(&d.run_acc_eeg_nb),
+            at(0, |p| p.acc_c),
+            at(5, |p| p.acc_c),
+            at(10, |p| p.acc_c),
+            at(0, |p| p.ath_r),
+            at(10, |p| p.ath_r),
+        );
+    }
+    s
+}
+
+/// One sentence on where the two curves disagree, from the numbers.
+pub(super) fn dindex_disagreement(a: &DatasetAnalysis) -> String {
+    let mean = |f: &dyn Fn(&SubjectDIndex) -> Option<f64>| {
+        let v: Vec<f64> = a.dindex.iter().filter_map(f).collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let p0 = mean(&|s| dvalue(s, DModel::Paper, 0, "acc_c"));
+    let p1 = mean(&|s| dvalue(s, DModel::Paper, 10, "acc_c"));
+    let t0 = mean(&|s| dvalue(s, DModel::Tree, 0, "acc_c"));
+    let t1 = mean(&|s| dvalue(s, DModel::Tree, 10, "acc_c"));
+    let sum0 = mean(&|s| {
+        Some(dvalue(s, DModel::Paper, 0, "ath_e")? + dvalue(s, DModel::Paper, 0, "ath_r")?)
+    });
+    format!(
+        "The two curves disagree: the mean Acc_c goes from {p0:.3} (d = 0) to {p1:.3} (d = 1) under the paper's equations and from {t0:.3} to {t1:.3} in the tree model, because the paper credits the human with Acc_e1 = P(a_fc = k or a_bp = k) wherever TD3 agrees with a decoder while the tree model lets a wrong a_r pick the wrong decoder; and the paper's authorities are not shares (mean Ath_e + Ath_r = {sum0:.3} at d = 0) where the tree model's sum to 1 by construction, so in the tree model the two authorities cannot both fall. The tree model's accuracy falls with d for every calibration (a property of the model, not a result), so it is not a claim.\n"
+    )
+}
+
+pub(super) fn correlation_table(a: &DatasetAnalysis) -> String {
+    let mut s = String::from("| d | paper: r(Acc_pp, dAcc) | p | r(Acc_pp, Ath_r) | p | r(Acc_pp, Ath_e) | p | tree model: r(Acc_pp, dAcc) | p | r(Acc_pp, Ath_r) | p |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let r = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
+    for d in d_grid() {
+        let _ = write!(s, "| {d:.1} |");
+        for (model, y) in [
+            (DModel::Paper, "delta_acc"),
+            (DModel::Paper, "ath_r"),
+            (DModel::Paper, "ath_e"),
+            (DModel::Tree, "delta_acc"),
+            (DModel::Tree, "ath_r"),
+        ] {
+            let c = a.correlation(model, d, y);
+            let _ = write!(
+                s,
+                " {} | {} |",
+                r(c.and_then(|c| c.r)),
+                fmt_p(c.and_then(|c| c.p))
+            );
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The scheme ranking by mean adjusted score under every pair of human-action and workload rules.
+pub(super) fn rankings_md(a: &DatasetAnalysis) -> String {
+    let mut s = String::from("| human action rule | workload rule | env | ranking by mean adjusted score |\n|---|---|---|---|\n");
+    for r in &a.rankings {
+        let chosen =
+            r.human_action == HumanActionRule::CHOSEN && r.workload == WorkloadRule::CHOSEN;
+        let order: Vec<String> = r
+            .order
+            .iter()
+            .map(|(sch, v)| format!("{} {v:.1}", sch.label()))
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {}{} | {} | {} | {} |",
+            r.human_action.name(),
+            if chosen { " (used)" } else { "" },
+            r.workload.name(),
+            r.env.name(),
+            order.join(" > ")
         );
     }
     s
@@ -268,14 +481,18 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
         s,
         "- seeds: every run's environment and agent streams derive from (master seed, dataset, subject, repetition, environment), not from the scheme: all schemes of a subject see the same targets and decoder noise (paired design)."
     );
+    s.push_str(&super::disclosure::disclosure_section(res));
     let _ = writeln!(s, "\n## Metric definitions\n");
     let _ = writeln!(s, "- **Visible score** is reported two ways: *targets reached* (`visible_targets`) and the *target-approaching score* (`approach_score` = closer moves + targets; a move onto the target counts as both). The paper's TD3 visible score of ~1068 in 1000 steps exceeds the ~93 targets an oracle can reach, so the paper's visible score is the approach score.");
-    let _ = writeln!(s, "- human action = 100 N_human / (N_human + N_td3), a step where the executed move had shared authority counts for both; workload = 100 x (steps decided by the human's decoded command alone) / steps (TD3 0 %, EEG-NB 100 %).");
+    let _ = writeln!(s, "- **Human action** (`human_action_pct`, the paper's rule, used in the scores): 100 N_ae / (N_ae + N_ar) where every step the copilot tree or the EEG decoder decides (agreement, arbitration, fused layers) is a human action and only a veto's TD3 replacement and a step the scheme gives to TD3 count for TD3 (fallbacks for neither). It reproduces the paper's Co-FB 99.56% = 100 - 4.42 blocks / 10 and its Co-NB similar to EEG-NB. Second rule, `human_action_authority_pct`: by the executed move's authority, a shared step for both.");
+    let _ = writeln!(s, "- **Human workload** (`workload_pct`, used in the scores): 100 N_iv / (N_v + N_iv), the printed formula with the two counts swapped (N_v visible, N_iv invisible targets reached); on the paper's Co-FB means it gives 10.6% against the reported 10.81%, where the printed 100 N_v / (N_v + N_iv) (`workload_printed_pct`) gives 89.4%. Third rule, `workload_steps_pct`: steps decided by the human's command alone over all steps (the only rule that gives the paper's TD3 0% and EEG-NB 100% by construction). docs/STUDY.md compares the three on the paper's numbers.");
     let _ = writeln!(s, "- aggregated = 1 x visible targets + 10 x invisible targets - 10 x fails - 5 x blocks; score_human_action = aggregated x (1 + human action fraction); score_workload = aggregated x (2 - workload fraction); **adjusted = mean of the two**.");
     let _ = writeln!(s, "- Mean +- SD over subjects (sample SD, n - 1), each subject the mean over its repetitions. Statistics: two-sided Wilcoxon signed-rank across subjects with SciPy 1.17.1 defaults; Pearson r with its t-test p.\n");
     let _ = writeln!(s, "## Paper vs ours\n");
-    let _ = writeln!(s, "The paper does not state for each figure which environment it comes from, so both are shown.\n");
+    let _ = writeln!(s, "Every number the paper reports for the metrics of Sections 3.1-3.4. A pair printed for the environments with and without invisible targets is read as (visible-only, invisible) (docs/STUDY.md); a value given without an environment is compared with both. Verdict: within the paper's SD of its mean, or equal to a value printed without SD.\n");
     s.push_str(&paper_table(res));
+    let _ = writeln!(s, "\n### d-index values (Section 3.3)\n");
+    s.push_str(&paper_d_table(res));
     let _ = writeln!(s, "\n## The paper's qualitative claims, evaluated here\n");
     s.push_str(&claims_md(&res.claims));
     for d in &res.datasets {
@@ -319,10 +536,19 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
             s.push_str(&pvalue_rows(a, env));
             s.push('\n');
         }
-        let _ = writeln!(s, "### d-index (Section 2.6; model in docs/STUDY.md)\n");
-        s.push_str(&dindex_table(a));
-        let _ = writeln!(s, "\nPearson correlation across subjects:\n");
-        s.push_str(&correlation_table(a));
+        let _ = writeln!(s, "### Scheme ranking under each rule\n");
+        let _ = writeln!(s, "What depends on the rules for human action and workload: the schemes by mean adjusted score when the scores use each pair of rules.\n");
+        s.push_str(&rankings_md(a));
+        if !a.dindex.is_empty() {
+            let _ = writeln!(s, "\n### d-index, the paper's equations (Section 2.6)\n");
+            s.push_str(&dindex_paper_table(a));
+            let _ = writeln!(s, "\n### d-index, tree model (docs/STUDY.md)\n");
+            s.push_str(&dindex_tree_table(a));
+            s.push('\n');
+            s.push_str(&dindex_disagreement(a));
+            let _ = writeln!(s, "\nPearson correlation across subjects:\n");
+            s.push_str(&correlation_table(a));
+        }
     }
     let _ = writeln!(s, "\n## Files\n");
     let _ = writeln!(s, "- `runs.csv`: one row per run; `summary.csv`: tidy (dataset, subject, env, scheme, metric, value), subject means over repetitions; `statistics.json`: everything above including every p-value matrix and d-index curve.");

@@ -1,20 +1,24 @@
 //! Everything a study writes: per-run CSV, the tidy summary CSV, the statistics JSON, the
 //! figures and REPORT.md. Every file is written atomically.
 
-use super::analysis::{fmt_p, metric, Claim, DatasetAnalysis, METRICS};
+use super::analysis::{dvalue, fmt_p, metric, DModel, DatasetAnalysis, METRICS};
+use super::claims::Claim;
 use super::runner::ENVS;
 use super::{DatasetResults, StudyError, StudyResults};
 use crate::plots::{
     self, BarGrid, BarPanel, BarSeries, Heatmap, HeatmapGrid, Line, LineGrid, LinePanel,
 };
 use crate::stats::dindex::d_grid;
+use copilot_core::metrics::{HumanActionRule, WorkloadRule};
 use copilot_core::scheme::Scheme;
 use copilot_env::EnvVariant;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+mod disclosure;
 mod figures;
 mod markdown;
+pub mod paper_values;
 
 pub use figures::figures;
 pub use markdown::report_md;
@@ -26,92 +30,6 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
     })
 }
 
-/// The paper's reported values (quoted), for the side-by-side table: (dataset role, scheme,
-/// metric key, label, mean, sd, note).
-pub struct PaperValue {
-    pub low_set: bool,
-    pub scheme: Scheme,
-    pub metric: &'static str,
-    pub quote: &'static str,
-    pub mean: f64,
-    pub sd: Option<f64>,
-}
-
-pub const PAPER: [PaperValue; 9] = [
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::Td3,
-        metric: "approach_score",
-        quote: "TD3 visible score ~1068 (target-approaching score)",
-        mean: 1068.0,
-        sd: None,
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::CoFb,
-        metric: "visible_targets",
-        quote: "Co-FB visible 61.75 +- 18.66 (compared with targets reached)",
-        mean: 61.75,
-        sd: Some(18.66),
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::CoFb,
-        metric: "approach_score",
-        quote: "Co-FB visible 61.75 +- 18.66 (compared with the approach score)",
-        mean: 61.75,
-        sd: Some(18.66),
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::CoFb,
-        metric: "workload_pct",
-        quote: "Co-FB workload 10.81% +- 2.69%",
-        mean: 10.81,
-        sd: Some(2.69),
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::CoFb,
-        metric: "adjusted",
-        quote: "Co-FB adjusted 406.66 +- 147.28",
-        mean: 406.66,
-        sd: Some(147.28),
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::EegNb,
-        metric: "adjusted",
-        quote: "EEG-NB adjusted 148.33 +- 279.19",
-        mean: 148.33,
-        sd: Some(279.19),
-    },
-    PaperValue {
-        low_set: false,
-        scheme: Scheme::Td3,
-        metric: "adjusted",
-        quote: "TD3 adjusted 92.67 +- 5.42",
-        mean: 92.67,
-        sd: Some(5.42),
-    },
-    PaperValue {
-        low_set: true,
-        scheme: Scheme::CoFb,
-        metric: "adjusted",
-        quote: "BCI-2a Co-FB 71.18 +- 37.76",
-        mean: 71.18,
-        sd: Some(37.76),
-    },
-    PaperValue {
-        low_set: true,
-        scheme: Scheme::CoFbSp,
-        metric: "adjusted",
-        quote: "BCI-2a Co-FB-SP 139.53 +- 39.71",
-        mean: 139.53,
-        sd: Some(39.71),
-    },
-];
-
 pub(super) fn pm(mean: f64, sd: f64) -> String {
     if mean.is_finite() {
         format!("{mean:.2} +- {sd:.2}")
@@ -122,13 +40,13 @@ pub(super) fn pm(mean: f64, sd: f64) -> String {
 
 /// Per-run CSV.
 pub fn runs_csv(res: &StudyResults) -> String {
-    let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy\n");
+    let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,human_action_authority_pct,workload_printed_pct,workload_steps_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy\n");
     for d in &res.datasets {
         for r in &d.rows {
             let m = &r.metrics;
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
                 r.dataset,
                 r.subject,
                 r.env.name(),
@@ -145,6 +63,9 @@ pub fn runs_csv(res: &StudyResults) -> String {
                 m.blocks,
                 m.human_action_pct(),
                 m.workload_pct(),
+                m.human_action_pct_by(HumanActionRule::Authority),
+                m.workload_pct_by(WorkloadRule::Printed),
+                m.workload_pct_by(WorkloadRule::Steps),
                 m.closer,
                 m.away,
                 m.halts,

@@ -1,5 +1,7 @@
-//! The disparity d-index of Section 2.6: how control authority and accuracy of the Co-FB tree
-//! depend on the disparity `d` between the TD3 action and the human's intention.
+//! The "tree model" of the disparity d-index: an explicit probability model of the Co-FB tree,
+//! the second curve beside the paper's printed equations ([`super::paper_model`]). It shares the
+//! paper's inputs (calibration, `P(b = 1)`, the d grid) but not its weights: its leaves and
+//! quantities have their own names so that none is mistaken for the paper's `W` or `Acc_e`.
 //!
 //! The model (derived and discussed in docs/STUDY.md, "d-index"):
 //! - `I` is the intended move. TD3 does not see the EEG, so given `I` its action `a_r` is
@@ -11,15 +13,16 @@
 //!   (measured in the Co-FB runs), independently of the leaf; the vetoed action is replaced by
 //!   `a_r` (the paper's rule, [`copilot_core::decision_tree::VetoReplacement::Td3`]).
 //!
-//! The five leaves of the Co-FB tree and their weights:
-//! - `W1`: `a_fc == a_bp`, executed unblocked (EEG authority);
-//! - `W2`: decoders disagree, `a_r == a_fc` (TD3 arbitrates);
-//! - `W3`: decoders disagree, `a_r == a_bp` (TD3 arbitrates);
-//! - `W4`: decoders disagree, `a_r` equals neither, `a_pp` executed (EEG authority);
-//! - `W5 = beta`: vetoed, `a_r` executed (TD3 authority), split into `W5e`, the vetoed EEG
-//!   decisions of leaves 1 and 4, and `W5r`, the vetoed arbitrations of leaves 2 and 3.
+//! The five leaves of the Co-FB tree and their probabilities:
+//! - `leaf_agree`: `a_fc == a_bp`, executed unblocked (EEG authority);
+//! - `leaf_arb_fc`: decoders disagree, `a_r == a_fc` (TD3 arbitrates);
+//! - `leaf_arb_bp`: decoders disagree, `a_r == a_bp` (TD3 arbitrates);
+//! - `leaf_fused`: decoders disagree, `a_r` equals neither, `a_pp` executed (EEG authority);
+//! - `leaf_veto = beta`: vetoed, `a_r` executed (TD3 authority), split into `veto_eeg`, the
+//!   vetoed EEG decisions of the agree and fused leaves, and `veto_arb`, the vetoed arbitrations.
 //!
-//! `Ath_e = W1 + W4`, `Ath_r = W2 + W3 + W5`, `Acc_c = sum_j W_j Acc_j`.
+//! `Ath_e = leaf_agree + leaf_fused`, `Ath_r = 1 - Ath_e`, `Acc_c = sum over leaves of their
+//! correct mass`.
 
 use copilot_protocol::agent::HumanOutput;
 use copilot_protocol::geometry::Move;
@@ -55,10 +58,12 @@ pub struct CalibrationCells {
     pub acc_pp: f64,
     /// `P(a_fc = a_bp)`.
     pub p_agree: f64,
-    /// `Acc_e1 = P(a_fc = I | a_fc = a_bp)`.
-    pub acc_e1: f64,
-    /// `Acc_e2 = P(a_pp = I | a_fc != a_bp)`.
-    pub acc_e2: f64,
+    /// `P(a_fc = I or a_bp = I)`: the paper's `Acc_e1`.
+    pub acc_union: f64,
+    /// `P(a_fc = I | a_fc = a_bp)`: accuracy when the decoders agree (tree model only).
+    pub acc_agree: f64,
+    /// `P(a_pp = I | a_fc != a_bp)`: fused accuracy when they disagree (tree model only).
+    pub acc_pp_disagree: f64,
     /// `P(a_fc = a_bp = I)`.
     pub agree_correct: f64,
     /// `P(a_fc != a_bp, a_fc = I)`.
@@ -92,12 +97,13 @@ impl CalibrationCells {
             acc_bp: frac(&|t| t.a_bp == t.intent),
             acc_pp: frac(&|t| t.a_pp == t.intent),
             p_agree,
-            acc_e1: if p_agree > 0.0 {
+            acc_union: frac(&|t| t.a_fc == t.intent || t.a_bp == t.intent),
+            acc_agree: if p_agree > 0.0 {
                 agree_correct / p_agree
             } else {
                 0.0
             },
-            acc_e2: if p_agree < 1.0 {
+            acc_pp_disagree: if p_agree < 1.0 {
                 dis_pp / (1.0 - p_agree)
             } else {
                 0.0
@@ -115,17 +121,17 @@ impl CalibrationCells {
     }
 }
 
-/// The model evaluated at one disparity.
+/// The tree model evaluated at one disparity: leaf probabilities after the blocker.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct DPoint {
+pub struct TreePoint {
     pub d: f64,
-    pub w1: f64,
-    pub w2: f64,
-    pub w3: f64,
-    pub w4: f64,
-    pub w5: f64,
-    pub w5e: f64,
-    pub w5r: f64,
+    pub leaf_agree: f64,
+    pub leaf_arb_fc: f64,
+    pub leaf_arb_bp: f64,
+    pub leaf_fused: f64,
+    pub leaf_veto: f64,
+    pub veto_eeg: f64,
+    pub veto_arb: f64,
     pub ath_e: f64,
     pub ath_r: f64,
     /// Co-FB accuracy: probability that the executed move is the intended one.
@@ -134,8 +140,8 @@ pub struct DPoint {
     pub delta_acc: f64,
 }
 
-/// Evaluate the model at disparity `d` with block rate `beta`.
-pub fn evaluate(c: &CalibrationCells, d: f64, beta: f64) -> DPoint {
+/// Evaluate the tree model at disparity `d` with block rate `beta`.
+pub fn evaluate(c: &CalibrationCells, d: f64, beta: f64) -> TreePoint {
     let d = d.clamp(0.0, 1.0);
     let beta = beta.clamp(0.0, 1.0);
     let third = d / 3.0;
@@ -151,15 +157,15 @@ pub fn evaluate(c: &CalibrationCells, d: f64, beta: f64) -> DPoint {
     let k4 = 2.0 * third * (c.dis_fc_pp + c.dis_bp_pp) + (1.0 - 2.0 * third) * c.dis_none_pp;
     let keep = 1.0 - beta;
     let acc_c = keep * (k1 + k2 + k3 + k4) + beta * (1.0 - d);
-    DPoint {
+    TreePoint {
         d,
-        w1: keep * l1,
-        w2: keep * l2,
-        w3: keep * l3,
-        w4: keep * l4,
-        w5: beta,
-        w5e: beta * (l1 + l4),
-        w5r: beta * (l2 + l3),
+        leaf_agree: keep * l1,
+        leaf_arb_fc: keep * l2,
+        leaf_arb_bp: keep * l3,
+        leaf_fused: keep * l4,
+        leaf_veto: beta,
+        veto_eeg: beta * (l1 + l4),
+        veto_arb: beta * (l2 + l3),
         ath_e: keep * (l1 + l4),
         ath_r: keep * (l2 + l3) + beta,
         acc_c,
@@ -172,8 +178,8 @@ pub fn d_grid() -> Vec<f64> {
     (0..=10).map(|i| f64::from(i) / 10.0).collect()
 }
 
-/// The model over the whole d grid.
-pub fn curve(c: &CalibrationCells, beta: f64) -> Vec<DPoint> {
+/// The tree model over the whole d grid.
+pub fn curve(c: &CalibrationCells, beta: f64) -> Vec<TreePoint> {
     d_grid().into_iter().map(|d| evaluate(c, d, beta)).collect()
 }
 
@@ -253,9 +259,9 @@ mod tests {
                 assert!((p.acc_c - acc).abs() < 1e-12, "d {d} beta {beta}");
                 assert!((p.ath_e - ath_e).abs() < 1e-12);
                 assert!((p.ath_r - ath_r).abs() < 1e-12);
-                let w = p.w1 + p.w2 + p.w3 + p.w4 + p.w5;
+                let w = p.leaf_agree + p.leaf_arb_fc + p.leaf_arb_bp + p.leaf_fused + p.leaf_veto;
                 assert!((w - 1.0).abs() < 1e-12);
-                assert!((p.w5e + p.w5r - p.w5).abs() < 1e-12);
+                assert!((p.veto_eeg + p.veto_arb - p.leaf_veto).abs() < 1e-12);
                 assert!((p.ath_e + p.ath_r - 1.0).abs() < 1e-12);
             }
         }
@@ -313,11 +319,20 @@ mod tests {
         }
     }
 
+    /// A property of the tree model, not a result: its Acc_c is linear in d with a negative slope
+    /// for every calibration (docs/STUDY.md), so this test checks the algebra.
     #[test]
     fn accuracy_falls_with_disparity() {
         let outs = random_trials(9, 5000, 0.55, 0.4);
         let trials: Vec<CalTrial> = outs.iter().map(CalTrial::from_output).collect();
         let c = CalibrationCells::from_trials(&trials);
+        let union = trials
+            .iter()
+            .filter(|t| t.a_fc == t.intent || t.a_bp == t.intent)
+            .count() as f64
+            / trials.len() as f64;
+        assert!((c.acc_union - union).abs() < 1e-12);
+        assert!((c.acc_union - (c.agree_correct + c.dis_fc + c.dis_bp)).abs() < 1e-12);
         let pts = curve(&c, 0.05);
         for w in pts.windows(2) {
             assert!(w[1].acc_c < w[0].acc_c);

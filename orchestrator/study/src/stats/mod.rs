@@ -3,6 +3,7 @@
 //! disparity d-index model of the Co-FB tree.
 
 pub mod dindex;
+pub mod paper_model;
 pub mod pearson;
 pub mod special;
 pub mod wilcoxon;
