@@ -335,6 +335,11 @@ pub fn analyse(
     }
 }
 
+/// Fewest subjects for a Wilcoxon p-value to be reported.
+pub const MIN_PAIRED: usize = 2;
+/// Fewest subjects for a Pearson correlation (with n = 2 it is always +-1).
+pub const MIN_CORRELATED: usize = 3;
+
 /// Every metric's summary per scheme and its Wilcoxon p-value matrix, per environment.
 pub fn scheme_statistics(
     schemes: &[Scheme],
@@ -363,7 +368,8 @@ pub fn scheme_statistics(
             let mut me = vec![vec![None; k]; k];
             for i in 0..k {
                 for j in 0..k {
-                    if i == j {
+                    // With one subject the test says nothing (p = 1 whatever the data): n/a.
+                    if i == j || cols[i].len() < MIN_PAIRED {
                         continue;
                     }
                     if let Ok(w) = wilcoxon(&cols[i], &cols[j]) {
@@ -533,8 +539,8 @@ pub fn correlations(di: &[SubjectDIndex]) -> Vec<Correlation> {
                     .filter_map(|s| dvalue(s, model, k, yname))
                     .collect();
                 let (r, p) = match pearsonr(&acc_pp, &y) {
-                    Ok(res) => (opt(res.r), opt(res.pvalue)),
-                    Err(_) => (None, None),
+                    Ok(res) if y.len() >= MIN_CORRELATED => (opt(res.r), opt(res.pvalue)),
+                    _ => (None, None),
                 };
                 out.push(Correlation {
                     model,

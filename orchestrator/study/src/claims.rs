@@ -117,8 +117,8 @@ fn best_adjusted(main: Option<&DatasetAnalysis>) -> Claim {
         ));
     }
     let mut evidence = format!("{} set: {}", a.dataset, ev.join("; "));
-    let holds = if floor >= ALPHA_STRONG && ok {
-        // Every mean is in favour but no test with this few subjects can reach p < 0.001.
+    let holds = if floor >= ALPHA_STRONG {
+        // No test with this few subjects can reach p < 0.001: the data cannot decide.
         evidence.push_str(&format!(
             "; with n = {} the smallest attainable p is {}, so p < 0.001 cannot be shown",
             a.n_subjects,
@@ -189,7 +189,7 @@ fn workload(main: Option<&DatasetAnalysis>) -> Claim {
         evidence: format!(
             "Co-FB {}% +- {} vs EEG-NB {}% (p = {})",
             fmt(co.mean),
-            fmt(co.sd),
+            co.sd_text(),
             fmt(eeg.mean),
             fmt_p(p)
         ),
@@ -416,9 +416,9 @@ fn switching(low: Option<&DatasetAnalysis>) -> Claim {
                 "{} set: Co-FB-SP {} +- {} vs Co-FB {} +- {} (p = {})",
                 a.dataset,
                 fmt(sp.mean),
-                fmt(sp.sd),
+                sp.sd_text(),
                 fmt(fb.mean),
-                fmt(fb.sd),
+                fb.sd_text(),
                 fmt_p(p)
             ),
         },

@@ -396,6 +396,47 @@ mod tests {
     }
 
     #[test]
+    fn one_subject_gives_n_a_statistics_and_undecided_claims() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = small(AgentChoice::StandIn, dir.path());
+        cfg.subjects = Some(1);
+        let res = run_study(&cfg).unwrap();
+        report::write_all(&res, dir.path(), "test", false).unwrap();
+        let report = std::fs::read_to_string(dir.path().join("REPORT.md")).unwrap();
+        assert!(
+            report.contains("Too few subjects for the statistics"),
+            "{report}"
+        );
+        assert!(report.contains("+- n/a (n = 1)"));
+        assert!(
+            !report.contains("+- 0.00 |"),
+            "an SD of one subject printed as 0"
+        );
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("statistics.json")).unwrap(),
+        )
+        .unwrap();
+        let a = &json["datasets"][0]["analysis"];
+        for m in a["pvalues"].as_array().unwrap() {
+            for row in m["p"].as_array().unwrap() {
+                assert!(row.as_array().unwrap().iter().all(|p| p.is_null()), "{m}");
+            }
+        }
+        assert!(a["summaries"][0]["summary"]["sd"].is_null());
+        assert!(a["correlations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["r"].is_null()));
+        for c in json["claims"].as_array().unwrap() {
+            let text = c["claim"].as_str().unwrap();
+            if text.contains("Wilcoxon") || text.contains("correlated") {
+                assert!(c["holds"].is_null(), "{c}");
+            }
+        }
+    }
+
+    #[test]
     fn bad_configuration_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let mut cfg = small(AgentChoice::StandIn, dir.path());

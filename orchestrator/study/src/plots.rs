@@ -205,7 +205,8 @@ fn draw_bar_panel<DB: DrawingBackend>(
     let (lo, mut hi) = finite_range(p.series.iter().flat_map(|s| {
         s.mean_sd
             .iter()
-            .flat_map(|(m, sd)| [m + sd, m - sd])
+            // The mean alone too: with one subject the SD is undefined (NaN).
+            .flat_map(|(m, sd)| [*m, m + sd, m - sd])
             .chain(s.points.iter().flatten().copied())
             .collect::<Vec<_>>()
     }));

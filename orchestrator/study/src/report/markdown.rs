@@ -75,7 +75,7 @@ pub(super) fn paper_table(res: &StudyResults) -> String {
         for env in envs {
             let sum = set.and_then(|d| d.analysis.summary(env, p.scheme, p.metric));
             let (cell, v) = match sum {
-                Some(x) => (pm(x.mean, x.sd), verdict(x.mean, p.mean, p.sd)),
+                Some(x) => (x.pm(), verdict(x.mean, p.mean, p.sd)),
                 None => ("not run".into(), "n/a"),
             };
             let _ = writeln!(
@@ -116,7 +116,7 @@ fn median_r(a: &DatasetAnalysis, model: DModel, y: &str) -> Option<f64> {
 /// Our value of one of the paper's d-index numbers under `model`.
 fn d_value_cell(a: &DatasetAnalysis, key: &str, model: DModel) -> String {
     let at = |s: &SubjectDIndex, k: usize, y: &str| dvalue(s, model, k, y);
-    let pct = |x: Summary| pm(x.mean, x.sd);
+    let pct = |x: Summary| x.pm();
     let r = |v: Option<f64>| v.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into());
     let extreme = |low: bool| {
         let pick = a.dindex.iter().min_by(|x, y| {
@@ -191,7 +191,7 @@ pub(super) fn paper_d_table(res: &StudyResults) -> String {
 }
 
 fn pm_pct(x: Summary) -> String {
-    pm(x.mean, x.sd)
+    x.pm()
 }
 
 pub(super) fn scheme_table(a: &DatasetAnalysis, env: EnvVariant, keys: &[&str]) -> String {
@@ -213,10 +213,7 @@ pub(super) fn scheme_table(a: &DatasetAnalysis, env: EnvVariant, keys: &[&str]) 
     for sch in &a.schemes {
         let _ = write!(s, "| {} |", sch.label());
         for k in keys {
-            let cell = a
-                .summary(env, *sch, k)
-                .map(|x| pm(x.mean, x.sd))
-                .unwrap_or_default();
+            let cell = a.summary(env, *sch, k).map(|x| x.pm()).unwrap_or_default();
             let _ = write!(s, " {cell} |");
         }
         s.push('\n');
@@ -428,6 +425,18 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
             "> **Stand-in agents.** At least one role below is a stand-in, not the paper's agent. Numbers from a stand-in say how the copilot tree behaves with that stand-in; they are not a reproduction of the paper's agent. In particular, results labelled \"TD3\" as a *scheme* use whatever policy fills the TD3 role: here **{}**.\n",
             res.machine.machine.short()
         );
+    }
+    for d in &res.datasets {
+        let n = d.analysis.n_subjects;
+        if n < crate::analysis::MIN_CORRELATED {
+            let _ = writeln!(
+                s,
+                "> **Too few subjects for the statistics.** Dataset `{}` has n = {n} subject(s): SDs need n >= 2, Wilcoxon p-values n >= {} (p < 0.05 can only be reached with n >= 6, p < 0.001 with n >= 11), Pearson correlations n >= {}. Below they are \"n/a\", grey in the figures and null in statistics.json, and the claims that need them are undecided.\n",
+                d.analysis.dataset,
+                crate::analysis::MIN_PAIRED,
+                crate::analysis::MIN_CORRELATED
+            );
+        }
     }
     let _ = writeln!(s, "## Configuration and provenance\n");
     let _ = writeln!(s, "- command: `{command}`");

@@ -30,14 +30,6 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
     })
 }
 
-pub(super) fn pm(mean: f64, sd: f64) -> String {
-    if mean.is_finite() {
-        format!("{mean:.2} +- {sd:.2}")
-    } else {
-        "n/a".into()
-    }
-}
-
 /// Per-run CSV.
 pub fn runs_csv(res: &StudyResults) -> String {
     let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,human_action_authority_pct,workload_printed_pct,workload_steps_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy\n");

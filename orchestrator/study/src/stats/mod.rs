@@ -40,13 +40,34 @@ pub enum StatsError {
 pub struct Summary {
     pub n: usize,
     pub mean: f64,
-    /// Sample standard deviation (n - 1 in the denominator); 0 for a single value.
+    /// Sample standard deviation (n - 1 in the denominator); NaN (JSON null) for fewer than two
+    /// values, where it is undefined.
     pub sd: f64,
     pub min: f64,
     pub max: f64,
 }
 
 impl Summary {
+    /// "mean +- sd" for tables, "mean +- n/a (n = 1)" where the SD is undefined.
+    pub fn pm(&self) -> String {
+        if !self.mean.is_finite() {
+            "n/a".into()
+        } else if self.sd.is_finite() {
+            format!("{:.2} +- {:.2}", self.mean, self.sd)
+        } else {
+            format!("{:.2} +- n/a (n = {})", self.mean, self.n)
+        }
+    }
+
+    /// The SD for prose: "n/a (n = 1)" where it is undefined.
+    pub fn sd_text(&self) -> String {
+        if self.sd.is_finite() {
+            format!("{:.2}", self.sd)
+        } else {
+            format!("n/a (n = {})", self.n)
+        }
+    }
+
     pub fn of(v: &[f64]) -> Summary {
         let n = v.len();
         if n == 0 {
@@ -62,7 +83,7 @@ impl Summary {
         let sd = if n > 1 {
             (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
         } else {
-            0.0
+            f64::NAN
         };
         Summary {
             n,
@@ -84,7 +105,7 @@ mod tests {
         assert_eq!(s.mean, 5.0);
         assert!((s.sd - (32.0f64 / 7.0).sqrt()).abs() < 1e-15);
         assert_eq!((s.min, s.max), (2.0, 9.0));
-        assert_eq!(Summary::of(&[3.0]).sd, 0.0);
+        assert!(Summary::of(&[3.0]).sd.is_nan());
         assert!(Summary::of(&[]).mean.is_nan());
     }
 }
