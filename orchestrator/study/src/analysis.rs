@@ -24,7 +24,7 @@ pub struct MetricDef {
 /// The metrics of the study, in report order. The first seven are the paper's six metrics with
 /// the visible score given both ways, human action and workload under the rules that reproduce
 /// the paper's values; the other rules follow them.
-pub const METRICS: [MetricDef; 16] = [
+pub const METRICS: [MetricDef; 18] = [
     MetricDef {
         key: "approach_score",
         label: "Visible score (target-approaching: closer moves + targets)",
@@ -117,9 +117,21 @@ pub const METRICS: [MetricDef; 16] = [
     },
     MetricDef {
         key: "disparity",
-        label: "Measured disparity (TD3-role action != intent)",
+        label: "Measured disparity (TD3-role action != intended move; the d-index's d)",
         unit: "fraction of steps",
         get: |r| r.disparity,
+    },
+    MetricDef {
+        key: "exec_accuracy_shortest",
+        label: "Executed move is a shortest-path move",
+        unit: "fraction of steps",
+        get: |r| r.exec_accuracy_shortest,
+    },
+    MetricDef {
+        key: "disparity_shortest",
+        label: "Disparity against every shortest-path move (TD3-role action not one of them)",
+        unit: "fraction of steps",
+        get: |r| r.disparity_shortest,
     },
 ];
 

@@ -384,6 +384,7 @@ mod tests {
             "The two curves disagree",
             "### Scheme ranking under each rule",
             "### d-index values (Section 3.3)",
+            "### Calibration of every subject",
         ] {
             assert!(report.contains(section), "REPORT.md lacks {section:?}");
         }

@@ -88,7 +88,9 @@ fn subject_from(
         s.fused,
         if cached { ", loaded from cache" } else { "" }
     );
+    let fold_seed = Some(cal.seed);
     Ok(Subject {
+        fold_seed,
         dataset: dataset.to_string(),
         id: format!("{dataset}-s{n:02}"),
         calibration: cells_of(&cal),

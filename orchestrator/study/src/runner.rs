@@ -15,6 +15,7 @@ use copilot_core::evaluator::{EvalConfig, Evaluator, StepRecord};
 use copilot_core::metrics::Metrics;
 use copilot_core::scheme::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
+use copilot_protocol::geometry::closer_moves;
 use copilot_protocol::seed;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -41,10 +42,16 @@ pub struct RunRow {
     pub metrics: Metrics,
     pub scores: Scores,
     /// Fraction of steps whose TD3-role action differed from the human's intended move: the
-    /// measured disparity d of this run.
+    /// measured disparity d of this run, the one the d-index uses (the tree compares moves: a
+    /// TD3 action that is another shortest-path move still disagrees with the decoders).
     pub disparity: f64,
+    /// Fraction of steps whose TD3-role action was not a shortest-path move towards the human's
+    /// goal: disparity with the intent read as the set of equally good moves.
+    pub disparity_shortest: f64,
     /// Fraction of steps whose executed move was the intended one.
     pub exec_accuracy: f64,
+    /// Fraction of steps whose executed move was a shortest-path move towards the human's goal.
+    pub exec_accuracy_shortest: f64,
     /// Fraction of steps whose fused EEG decision a_pp was the intended one.
     pub a_pp_accuracy: f64,
 }
@@ -131,6 +138,7 @@ pub fn row_of(
     metrics: Metrics,
 ) -> RunRow {
     let (mut differ, mut exec_ok, mut pp_ok, mut n) = (0u64, 0u64, 0u64, 0u64);
+    let (mut differ_set, mut exec_ok_set) = (0u64, 0u64);
     for r in records {
         let (Some(h), Some(t)) = (r.inputs.human, r.inputs.td3) else {
             continue;
@@ -139,6 +147,12 @@ pub fn row_of(
         differ += u64::from(t.action != h.intent);
         exec_ok += u64::from(r.decision.executed == Some(h.intent));
         pp_ok += u64::from(h.a_pp() == h.intent);
+        let mut good = closer_moves(r.state.obs.player, r.state.human_goal());
+        if good.is_empty() {
+            good.push(h.intent);
+        }
+        differ_set += u64::from(!good.contains(&t.action));
+        exec_ok_set += u64::from(r.decision.executed.is_some_and(|m| good.contains(&m)));
     }
     let frac = |k: u64| if n == 0 { 0.0 } else { k as f64 / n as f64 };
     RunRow {
@@ -151,7 +165,9 @@ pub fn row_of(
         metrics,
         scores: Scores::of(&metrics),
         disparity: frac(differ),
+        disparity_shortest: frac(differ_set),
         exec_accuracy: frac(exec_ok),
+        exec_accuracy_shortest: frac(exec_ok_set),
         a_pp_accuracy: frac(pp_ok),
     }
 }
@@ -228,6 +244,69 @@ mod tests {
         ] {
             assert_ne!(a, b);
         }
+    }
+
+    #[test]
+    fn another_shortest_path_move_disagrees_with_the_intent_but_not_with_the_set() {
+        use copilot_core::decision_tree::{decide, StepInputs, TreeConfig};
+        use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
+        use copilot_protocol::geometry::{FullState, Move, Observation, Pos};
+        let subj = subjects(&DatasetSource::SyntheticBci2a, 5, None).unwrap();
+        // The goal is up and to the right: Right (the intent) and Up are both shortest-path moves.
+        let state = FullState {
+            obs: Observation {
+                player: Pos::new(5, 5),
+                target: Pos::new(8, 3),
+                size: 16,
+            },
+            invisible: None,
+        };
+        let record = |td3: Move| {
+            let inputs = StepInputs {
+                human: Some(HumanOutput {
+                    a_fc: Move::Right,
+                    a_bp: Move::Right,
+                    p_fc: [0.0, 1.0, 0.0, 0.0],
+                    p_bp: [0.0, 1.0, 0.0, 0.0],
+                    gives_input: true,
+                    intent: Move::Right,
+                }),
+                td3: Some(MachineOutput {
+                    action: td3,
+                    proto: [0.0; 4],
+                }),
+                blocker: Some(BlockerOutput::from_risk([0.0; 4], 0.5)),
+            };
+            StepRecord {
+                step: 0,
+                state,
+                decision: decide(Scheme::Td3, &TreeConfig::default(), &inputs),
+                inputs,
+                info: Default::default(),
+            }
+        };
+        let job = Job {
+            subject: 0,
+            env: EnvVariant::Visible,
+            scheme: Scheme::Td3,
+            rep: 0,
+        };
+        let rows: Vec<RunRow> = [Move::Up, Move::Left]
+            .into_iter()
+            .map(|m| row_of(&job, &subj[0], 1, &[record(m)], Metrics::default()))
+            .collect();
+        // Up: another shortest-path move.
+        assert_eq!((rows[0].disparity, rows[0].disparity_shortest), (1.0, 0.0));
+        assert_eq!(
+            (rows[0].exec_accuracy, rows[0].exec_accuracy_shortest),
+            (0.0, 1.0)
+        );
+        // Left: away from the goal under both definitions.
+        assert_eq!((rows[1].disparity, rows[1].disparity_shortest), (1.0, 1.0));
+        assert_eq!(
+            (rows[1].exec_accuracy, rows[1].exec_accuracy_shortest),
+            (0.0, 0.0)
+        );
     }
 
     #[test]

@@ -70,6 +70,9 @@ pub struct Subject {
     pub calibration: CalibrationCells,
     /// Where the calibration numbers come from.
     pub calibration_source: String,
+    /// The seed of the calibration's fold assignment (`copilot calibrate --seed` with it gives
+    /// the same accuracies); None for the scripted stand-in, which has no folds.
+    pub fold_seed: Option<u64>,
     /// The calibration artifact the replayed human was loaded from (or saved to), which the
     /// multi-process runtime hands to its human process; None for the scripted stand-in.
     #[serde(skip)]
@@ -158,6 +161,7 @@ pub fn subjects(
                 "{trials_per_subject} decoded trials of the stand-in human on random states (FC acc {acc_fc:.3}, BP acc {acc_bp:.3})"
             ),
             calibration_file: None,
+            fold_seed: None,
         });
     }
     Ok(out)

@@ -332,6 +332,29 @@ pub(super) fn correlation_table(a: &DatasetAnalysis) -> String {
     s
 }
 
+/// Every subject's calibration under the names `copilot calibrate` prints, with its fold seed.
+pub(super) fn calibration_table(d: &DatasetResults) -> String {
+    let mut s = String::from("### Calibration of every subject\n\n10-fold out-of-fold accuracies of the two LDA decoders and their fused posterior, as `copilot calibrate` prints them; `copilot calibrate --seed <fold seed>` on the same files gives the same numbers.\n\n| subject | trials | fold seed | FC | BP | fused | source |\n|---|---|---|---|---|---|---|\n");
+    for x in &d.subjects {
+        let c = &x.calibration;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {} |",
+            x.id,
+            c.n_trials,
+            x.fold_seed
+                .map(|v| v.to_string())
+                .unwrap_or_else(|| "- (stand-in: no folds)".into()),
+            c.acc_fc,
+            c.acc_bp,
+            c.acc_pp,
+            x.calibration_source.replace('|', "/")
+        );
+    }
+    s.push('\n');
+    s
+}
+
 /// The scheme ranking by mean adjusted score under every pair of human-action and workload rules.
 pub(super) fn rankings_md(a: &DatasetAnalysis) -> String {
     let mut s = String::from("| human action rule | workload rule | env | ranking by mean adjusted score |\n|---|---|---|---|\n");
@@ -511,6 +534,7 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
             "\n## Dataset `{}` ({} subjects)\n",
             a.dataset, a.n_subjects
         );
+        s.push_str(&calibration_table(d));
         for env in ENVS {
             let _ = writeln!(s, "### Metrics, {}\n", env_label(env));
             s.push_str(&scheme_table(
@@ -524,6 +548,26 @@ pub fn report_md(res: &StudyResults, command: &str, figures: &[PathBuf]) -> Stri
                     "blocks",
                     "human_action_pct",
                     "workload_pct",
+                ],
+            ));
+            let _ = writeln!(
+                s,
+                "\n### Human action, workload and agreement under every rule, {}\n",
+                env_label(env)
+            );
+            s.push_str(&scheme_table(
+                a,
+                env,
+                &[
+                    "human_action_pct",
+                    "human_action_authority_pct",
+                    "workload_pct",
+                    "workload_printed_pct",
+                    "workload_steps_pct",
+                    "exec_accuracy",
+                    "exec_accuracy_shortest",
+                    "disparity",
+                    "disparity_shortest",
                 ],
             ));
             let _ = writeln!(s, "\n### Scores, {}\n", env_label(env));

@@ -32,13 +32,13 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
 
 /// Per-run CSV.
 pub fn runs_csv(res: &StudyResults) -> String {
-    let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,human_action_authority_pct,workload_printed_pct,workload_steps_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy\n");
+    let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,human_action_authority_pct,workload_printed_pct,workload_steps_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy,disparity_shortest,exec_accuracy_shortest\n");
     for d in &res.datasets {
         for r in &d.rows {
             let m = &r.metrics;
             let _ = writeln!(
                 s,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6}",
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.6}",
                 r.dataset,
                 r.subject,
                 r.env.name(),
@@ -70,7 +70,9 @@ pub fn runs_csv(res: &StudyResults) -> String {
                 r.scores.adjusted,
                 r.disparity,
                 r.exec_accuracy,
-                r.a_pp_accuracy
+                r.a_pp_accuracy,
+                r.disparity_shortest,
+                r.exec_accuracy_shortest
             );
         }
     }
