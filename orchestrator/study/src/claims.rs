@@ -82,6 +82,14 @@ fn best_adjusted(main: Option<&DatasetAnalysis>) -> Claim {
     let Some(a) = main else {
         return undecided(c, "main dataset not run");
     };
+    let missing: Vec<&str> = Scheme::MAIN
+        .iter()
+        .filter(|s| !a.schemes.contains(s))
+        .map(|s| s.label())
+        .collect();
+    if !missing.is_empty() {
+        return undecided(c, &format!("not run: {}", missing.join(", ")));
+    }
     let floor = min_wilcoxon_p(a.n_subjects);
     let mut ok = true;
     let mut undefined = false;

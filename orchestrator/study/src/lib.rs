@@ -23,6 +23,7 @@ pub mod subjects;
 use agents::MachineSide;
 use analysis::{DatasetAnalysis, SubjectValue};
 use copilot_blocker::BlockerConfig;
+use copilot_core::scheme::Scheme;
 use copilot_td3::{DqnConfig, Td3Config};
 use runner::RunRow;
 use serde::{Deserialize, Serialize};
@@ -64,6 +65,8 @@ pub struct StudyConfig {
     pub training: Training,
     /// Which runtime executes the runs.
     pub runtime: RuntimeChoice,
+    /// Only these schemes (of those each dataset runs); None: all of them.
+    pub schemes: Option<Vec<Scheme>>,
 }
 
 /// The training configuration of the machine side (`copilot train --config` format).
@@ -129,6 +132,27 @@ impl StudyConfig {
         }
         if let RuntimeChoice::Ipc(c) = &self.runtime {
             c.validate()?;
+        }
+        if let Some(list) = &self.schemes {
+            if list.is_empty() {
+                return Err(StudyError::Config(
+                    "--schemes is empty: name at least one scheme (or leave it out for all)".into(),
+                ));
+            }
+            let any_low = self.datasets.iter().any(|d| d.low_accuracy());
+            for s in list {
+                if !runner::schemes_for(any_low).contains(s) {
+                    return Err(StudyError::Config(format!(
+                        "--schemes {}: the switching schemes co-fb-sp and eeg-nb-sc run only on the low-accuracy set (bci2a); choose from {}",
+                        s.name(),
+                        runner::schemes_for(any_low)
+                            .iter()
+                            .map(|x| x.name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )));
+                }
+            }
         }
         Ok(())
     }
@@ -239,7 +263,10 @@ pub fn run_study(cfg: &StudyConfig) -> Result<StudyResults, StudyError> {
     let mut datasets = Vec::new();
     for (d, subj) in cfg.datasets.iter().zip(all_subjects) {
         let t = Instant::now();
-        let schemes = runner::schemes_for(d.low_accuracy());
+        let schemes: Vec<Scheme> = runner::schemes_for(d.low_accuracy())
+            .into_iter()
+            .filter(|s| cfg.schemes.as_ref().is_none_or(|l| l.contains(s)))
+            .collect();
         let jobs = runner::jobs(subj.len(), &schemes, cfg.seeds_per_subject);
         let label = match ipc_runner {
             None => format!("runs {}", d.name()),
@@ -331,6 +358,7 @@ mod tests {
             subjects: None,
             training: Training::default(),
             runtime: RuntimeChoice::InProcess,
+            schemes: None,
         }
     }
 
@@ -435,6 +463,30 @@ mod tests {
                 assert!(c["holds"].is_null(), "{c}");
             }
         }
+    }
+
+    #[test]
+    fn schemes_choose_the_runs_and_undecide_what_needs_the_others() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = small(AgentChoice::StandIn, dir.path());
+        cfg.subjects = Some(3);
+        cfg.schemes = Some(vec![Scheme::CoFb, Scheme::EegNb]);
+        let res = run_study(&cfg).unwrap();
+        for d in &res.datasets {
+            assert_eq!(d.analysis.schemes, vec![Scheme::EegNb, Scheme::CoFb]);
+            assert_eq!(d.rows.len(), 3 * 2 * 2);
+        }
+        let best = &res.claims[0];
+        assert!(best.claim.starts_with("Co-FB significantly outperforms"));
+        assert_eq!(best.holds, None, "{best:?}");
+        assert!(best.evidence.contains("not run: TD3"), "{best:?}");
+        // A switching scheme without the low-accuracy set, or an empty list, is refused.
+        cfg.datasets = vec![DatasetSource::SyntheticKaya];
+        cfg.schemes = Some(vec![Scheme::CoFbSp]);
+        let e = run_study(&cfg).unwrap_err().to_string();
+        assert!(e.contains("co-fb-sp") && e.contains("low-accuracy"), "{e}");
+        cfg.schemes = Some(Vec::new());
+        assert!(matches!(run_study(&cfg), Err(StudyError::Config(_))));
     }
 
     #[test]

@@ -65,6 +65,11 @@ pub struct ReproduceArgs {
     /// Cache for calibrations and trained weights (default: <out>/cache).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+    /// Only these schemes, comma-separated (td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb; co-fb-sp
+    /// and eeg-nb-sc on the low-accuracy set); default: all. Claims about a scheme not run are
+    /// undecided.
+    #[arg(long, value_delimiter = ',')]
+    pub schemes: Option<Vec<copilot_core::scheme::Scheme>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -128,6 +133,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                 blocker: c.blocker,
             }
         },
+        schemes: a.schemes.clone(),
         runtime: if a.ipc {
             let copilot = std::env::current_exe()
                 .context("locating the copilot executable for the multi-process runs")?;

@@ -918,6 +918,7 @@ mod tests {
             subjects: Some(2),
             training: Training::default(),
             runtime: crate::RuntimeChoice::InProcess,
+            schemes: None,
         };
         let res = crate::run_study(&cfg).unwrap();
         assert_eq!(res.machine_training, MachineTraining::default());
