@@ -22,7 +22,9 @@ pub struct ReplayArgs {
 pub fn run(a: ReplayArgs) -> Result<()> {
     let (h, mut reader) = RunReader::open(&a.run)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
+    let mut has_summary = false;
     for e in reader.by_ref() {
+        has_summary |= matches!(e, Entry::Summary(_));
         if let Entry::Step(row) = e {
             n += 1;
             if row.missed != 0 || row.malformed != 0 {
@@ -34,6 +36,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             }
         }
     }
+    let damage = super::report::damage_of(&a.run, reader.damaged.as_deref(), has_summary, n);
+    if let Some(d) = &damage {
+        println!("{d}");
+    }
     println!(
         "replayed {n} steps of run {} ({}): {} decisions match, {} differ ({degraded} degraded steps among them)",
         h.run,
@@ -41,14 +47,11 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         n - bad.len() as u64,
         bad.len()
     );
-    if let Some(d) = &reader.damaged {
-        println!("  run file damaged after {n} steps: {d}");
-    }
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "run": h.run, "scheme": h.scheme.name(), "steps": n,
             "mismatches": bad.len(), "degraded_steps": degraded, "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
-            "damaged": reader.damaged,
+            "damaged": reader.damaged, "complete": damage.is_none(),
         });
         write_json(p, &doc)?;
     }
@@ -59,5 +62,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             &bad[..bad.len().min(10)]
         );
     }
-    Ok(())
+    match damage {
+        Some(d) => bail!("{d}"),
+        None => Ok(()),
+    }
 }

@@ -2,12 +2,12 @@
 //! fault events (detections, fallbacks, recoveries, restarts, swaps) counted per kind and role.
 
 use super::output::{fmt_num, table, write_json};
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::Args;
 use copilot_core::Metrics;
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{Entry, EventKind, RunEvent, RunReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct ReportArgs {
@@ -66,6 +66,16 @@ pub fn run(a: ReportArgs) -> Result<()> {
             Entry::Header(_) => {}
         }
     }
+    // Damage first: a reader must not take the figures below for a whole run.
+    let damage = damage_of(
+        &a.run,
+        reader.damaged.as_deref(),
+        summary.is_some(),
+        metrics.steps,
+    );
+    if let Some(d) = &damage {
+        println!("{d}");
+    }
     let rows: Vec<(&str, String)> = metrics
         .figures()
         .iter()
@@ -116,12 +126,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
             s.degraded_steps, s.lost_steps, s.duplicated_steps, s.restarts
         );
     }
-    let complete = summary.is_some() && reader.damaged.is_none();
-    if let Some(d) = &reader.damaged {
-        println!("  run file damaged after {} steps: {d}", metrics.steps);
-    } else if summary.is_none() {
-        println!("  run file has no summary: the run did not finish");
-    }
+    let complete = damage.is_none();
     if let Some(p) = &a.json {
         let figures: serde_json::Map<String, serde_json::Value> = metrics
             .figures()
@@ -143,5 +148,29 @@ pub fn run(a: ReportArgs) -> Result<()> {
         });
         write_json(p, &doc)?;
     }
-    Ok(())
+    match damage {
+        Some(d) => bail!("{d}"),
+        None => Ok(()),
+    }
+}
+
+/// What is wrong with a run file that is not whole: damaged (truncated or corrupt after some
+/// chunks) or without its summary (the run did not finish); None for a whole file.
+pub fn damage_of(
+    path: &Path,
+    damaged: Option<&str>,
+    has_summary: bool,
+    steps: u64,
+) -> Option<String> {
+    match (damaged, has_summary) {
+        (Some(d), _) => Some(format!(
+            "run file {} damaged after {steps} steps: {d}; {steps} complete steps recovered",
+            path.display()
+        )),
+        (None, false) => Some(format!(
+            "run file {} has no summary: the run did not finish (a .partial file or a killed run); {steps} complete steps recovered",
+            path.display()
+        )),
+        (None, true) => None,
+    }
 }
