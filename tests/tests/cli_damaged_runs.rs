@@ -10,7 +10,7 @@ use std::process::Output;
 fn record(dir: &Path, steps: u64) -> std::path::PathBuf {
     let path = dir.join("whole.run");
     let out = common::copilot()
-        .args(["run", "--agents", "builtin", "--scheme", "co-fb"])
+        .args(["run", "--agents", "stand-in", "--scheme", "co-fb"])
         .args([
             "--steps",
             &steps.to_string(),

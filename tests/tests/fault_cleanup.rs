@@ -59,7 +59,7 @@ fn roles_end_with_a_killed_orchestrator() {
         }
     }
     let mut orch = std::process::Command::new(fault_util::bin("copilot"))
-        .args(["run", "--agents", "builtin", "--run", run.as_str()])
+        .args(["run", "--agents", "stand-in", "--run", run.as_str()])
         .args(["--rate", "50", "--steps", "100000"])
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())

@@ -44,7 +44,7 @@ fn a_killed_agent_is_detected_restarted_and_recorded() {
     let steps = 1500;
     let mut child = common::copilot()
         .args([
-            "run", "--agents", "builtin", "--scheme", "co-fb", "--rate", "250",
+            "run", "--agents", "stand-in", "--scheme", "co-fb", "--rate", "250",
         ])
         .args([
             "--deadline-us",

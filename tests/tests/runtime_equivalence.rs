@@ -39,7 +39,7 @@ fn lockstep_runs_match_the_evaluator_for_every_scheme() {
             .args([
                 "run",
                 "--agents",
-                "builtin",
+                "stand-in",
                 "--scheme",
                 scheme.name(),
                 "--env",
@@ -87,7 +87,7 @@ fn report_prints_metrics_and_latency_and_writes_json() {
     let run = common::run_name("report");
     let st = common::copilot()
         .args([
-            "run", "--agents", "builtin", "--steps", "200", "--run", &run, "--record",
+            "run", "--agents", "stand-in", "--steps", "200", "--run", &run, "--record",
         ])
         .arg(&path)
         .output()

@@ -60,7 +60,7 @@ fn paced_run_leaves_no_iceoryx2_resources_behind() {
     let prefix = format!("copilot/{run}/");
     let mut child = common::copilot()
         .args([
-            "run", "--agents", "builtin", "--rate", "200", "--steps", "400", "--run", &run,
+            "run", "--agents", "stand-in", "--rate", "200", "--steps", "400", "--run", &run,
             "--record",
         ])
         .arg(&path)

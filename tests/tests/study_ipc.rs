@@ -141,7 +141,7 @@ fn ipc_study_equals_in_process_study_with_trained_agents() {
 
 #[test]
 fn ipc_study_equals_in_process_study_with_dqn_and_stand_ins() {
-    compare("real-dqn", "1", "100");
+    compare("trained-dqn", "1", "100");
     compare("stand-in", "1", "100");
 }
 

@@ -23,9 +23,9 @@ pub struct ChaosArgs {
     #[arg(long, default_value = "co-fb")]
     pub scheme: Scheme,
     /// visible or invisible.
-    #[arg(long, default_value = "visible")]
+    #[arg(long, default_value = "invisible")]
     pub env: String,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
     /// Master seed of the agents and of `--random`.
     #[arg(long, default_value_t = 1)]

@@ -15,7 +15,7 @@ pub struct ConformanceArgs {
     #[arg(long)]
     pub role: Role,
     /// Valid steps to drive before the bad-input checks.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
     /// Longest wait for one answer (ms).
     #[arg(long, default_value_t = 2000)]

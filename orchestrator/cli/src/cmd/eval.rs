@@ -40,10 +40,10 @@ pub struct EvalArgs {
     #[arg(long, default_value = "co-fb")]
     pub scheme: Scheme,
     /// Environment variant: visible or invisible.
-    #[arg(long, default_value = "visible")]
+    #[arg(long, default_value = "invisible")]
     pub env: EnvVariant,
     /// Number of steps of the fixed-length session.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
     /// Master seed; every random stream is derived from it.
     #[arg(long, default_value_t = 1)]

@@ -31,6 +31,26 @@ pub fn fmt_num(v: f64) -> String {
     }
 }
 
+/// Most steps any command runs (`--steps`).
+pub const MAX_STEPS: u64 = 100_000_000;
+
+/// `--steps`: a positive whole number of steps, checked the same way by every command.
+pub fn step_count(s: &str) -> Result<u64, String> {
+    let v: i128 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a whole number: give a number of steps, e.g. 1000"))?;
+    if v <= 0 {
+        return Err(format!(
+            "{v} steps: the number of steps must be positive, e.g. 1000"
+        ));
+    }
+    match u64::try_from(v) {
+        Ok(n) if n <= MAX_STEPS => Ok(n),
+        _ => Err(format!("{v} steps: at most {MAX_STEPS} steps per run")),
+    }
+}
+
 /// A clap value parser for a probability in [0, 1].
 /// `--rate`: a step rate in Hz, checked the same way by every command that paces.
 pub fn step_rate(s: &str) -> Result<f64, String> {

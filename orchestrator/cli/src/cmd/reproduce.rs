@@ -32,7 +32,7 @@ pub struct ReproduceArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub seeds_per_subject: u32,
     /// Steps per run.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
     /// Worker threads for the runs (with --ipc: concurrent multi-process runs).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=256))]
@@ -58,9 +58,10 @@ pub struct ReproduceArgs {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
-    /// Agents: real (EEG human, TD3, learned blocker), real-dqn (the DQN control in the TD3
-    /// role), stand-in (scripted human, oracle, wall rule).
-    #[arg(long, value_enum, default_value_t = AgentsArg::Real)]
+    /// Agents: trained (EEG human, TD3, learned blocker), trained-dqn (the DQN control in the
+    /// TD3 role), stand-in (scripted human, oracle, wall rule); the same words as `copilot run
+    /// --agents`.
+    #[arg(long, value_enum, default_value_t = AgentsArg::Trained)]
     pub agents: AgentsArg,
     /// Cache for calibrations and trained weights (default: <out>/cache).
     #[arg(long)]
@@ -74,8 +75,10 @@ pub struct ReproduceArgs {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum AgentsArg {
-    Real,
-    RealDqn,
+    #[value(alias = "real")]
+    Trained,
+    #[value(alias = "real-dqn")]
+    TrainedDqn,
     StandIn,
 }
 
@@ -119,8 +122,8 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         workers: usize::try_from(a.workers).unwrap_or(2),
         progress: !a.quiet,
         agents: match a.agents {
-            AgentsArg::Real => AgentChoice::Real,
-            AgentsArg::RealDqn => AgentChoice::RealDqn,
+            AgentsArg::Trained => AgentChoice::Real,
+            AgentsArg::TrainedDqn => AgentChoice::RealDqn,
             AgentsArg::StandIn => AgentChoice::StandIn,
         },
         cache_dir: a.cache.clone().unwrap_or_else(|| a.out.join("cache")),

@@ -33,7 +33,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1)]
     pub subject: u32,
     /// Number of steps.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
     /// Master seed; every role derives its own stream from it.
     #[arg(long, default_value_t = 1)]
@@ -49,12 +49,12 @@ pub struct RunArgs {
     #[arg(long, default_value = "event")]
     pub wait: WaitStrategy,
     /// Which agents the built-in launch file starts: trained (TD3 and blocker weights and a
-    /// calibrated synthetic EEG subject, made on first use and cached) or builtin (scripted
+    /// calibrated synthetic EEG subject, made on first use and cached) or stand-in (scripted
     /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
     #[arg(long, value_enum, default_value_t = Agents::Trained)]
     pub agents: Agents,
     /// Launch file naming each role's command line (default: the built-in
-    /// config/launch-trained.toml, or config/launch.toml with --agents builtin).
+    /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
     #[arg(long)]
     pub launch: Option<PathBuf>,
     /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms>.
@@ -92,10 +92,14 @@ pub struct RunArgs {
 pub const DEFAULT_FAULTS: &str = include_str!("../../../../config/faults/default.toml");
 const DEFAULT_LOCKSTEP_TIMEOUT_MS: u64 = 2000;
 
+/// Which agents fill the roles; the same words as `copilot reproduce --agents`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Agents {
+    /// TD3 and blocker weights and a calibrated synthetic EEG subject.
     Trained,
-    Builtin,
+    /// Scripted human, oracle in the TD3 role, exact wall blocker (`builtin` before).
+    #[value(alias = "builtin")]
+    StandIn,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -203,7 +207,7 @@ pub fn run(a: RunArgs) -> Result<()> {
             LaunchFile::trained_file()?,
             launcher::TRAINED_LAUNCH.to_string(),
         ),
-        (None, Agents::Builtin) => (
+        (None, Agents::StandIn) => (
             LaunchFile::default_file()?,
             launcher::DEFAULT_LAUNCH.to_string(),
         ),
