@@ -11,6 +11,7 @@ pub(crate) mod parallel;
 pub mod peer;
 pub mod process;
 pub(crate) mod replay;
+pub mod run_kind;
 pub(crate) mod scripted;
 pub mod synthetic;
 pub(crate) mod trials;

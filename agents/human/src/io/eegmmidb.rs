@@ -9,6 +9,10 @@
 //! Trial window: relative to the annotation onset, by default 0..4 s (640 samples, the
 //! imagery period minus its ragged last 0.1-0.2 s). Channel names are cleaned of the dots that
 //! pad them to four characters ("C3.." -> "C3"); a subset can be chosen by name.
+//!
+//! The rest (T0) periods between the trials are read on request ([`read_rest_with`]) with the
+//! same window and channels, labelled by the kind of their run ([`run_kind_label`]), for the
+//! run-kind control of [`crate::run_kind`].
 
 use super::edf::{self, EdfFile};
 use super::{check_epoch_budget, check_finite, read_bytes, window_start, IoError, Window};
@@ -106,23 +110,7 @@ pub fn read_subject_with(dir: &Path, opts: &Options) -> Result<Trials, IoError> 
         let t = run_from_bytes(&bytes, ff, opts, &path)?;
         all = Some(match all {
             None => t,
-            Some(mut acc) => {
-                if acc.channels != t.channels || acc.fs != t.fs || acc.n_samples != t.n_samples {
-                    return Err(IoError::Inconsistent {
-                        path,
-                        detail: format!(
-                            "channels/rate ({} channels, {} Hz) differ from the earlier runs ({} channels, {} Hz)",
-                            t.channels.len(),
-                            t.fs,
-                            acc.channels.len(),
-                            acc.fs
-                        ),
-                    });
-                }
-                acc.data.extend_from_slice(&t.data);
-                acc.labels.extend_from_slice(&t.labels);
-                acc
-            }
+            Some(acc) => append(acc, t, path)?,
         });
     }
     all.ok_or_else(|| IoError::NotFound {
@@ -137,6 +125,78 @@ pub fn run_from_bytes(
     fists_feet_run: bool,
     opts: &Options,
     src: &Path,
+) -> Result<Trials, IoError> {
+    epochs_from_bytes(bytes, opts, src, "T1/T2", |text| {
+        class_of(text, fists_feet_run)
+    })
+}
+
+/// Label of a rest (T0) period by the kind of its run: 0 for a left/right-fist run (4/8/12),
+/// 1 for a fists/feet run (6/10/14).
+pub fn run_kind_label(fists_feet_run: bool) -> u8 {
+    u8::from(fists_feet_run)
+}
+
+/// The rest (T0) periods of one run held in memory, epoched with the same window and channels
+/// as the imagery trials, each labelled [`run_kind_label`]`(fists_feet_run)`.
+pub fn rest_from_bytes(
+    bytes: &[u8],
+    fists_feet_run: bool,
+    opts: &Options,
+    src: &Path,
+) -> Result<Trials, IoError> {
+    let label = run_kind_label(fists_feet_run);
+    epochs_from_bytes(bytes, opts, src, "T0", |text| {
+        (text.trim() == "T0").then_some(label)
+    })
+}
+
+/// The rest (T0) periods of the six imagery runs of the subject in `dir`, labelled by run kind
+/// ([`run_kind_label`]), in run order 4, 6, 8, 10, 12, 14.
+pub fn read_rest_with(dir: &Path, opts: &Options) -> Result<Trials, IoError> {
+    let mut all: Option<Trials> = None;
+    for (run, ff) in RUNS {
+        let path = run_file(dir, run)?;
+        let bytes = read_bytes(&path)?;
+        let t = rest_from_bytes(&bytes, ff, opts, &path)?;
+        all = Some(match all {
+            None => t,
+            Some(acc) => append(acc, t, path)?,
+        });
+    }
+    all.ok_or_else(|| IoError::NotFound {
+        path: dir.to_path_buf(),
+        detail: "no imagery runs".into(),
+    })
+}
+
+/// `acc` followed by the trials of `t` (read from `path`), which must have the same shape.
+fn append(mut acc: Trials, t: Trials, path: PathBuf) -> Result<Trials, IoError> {
+    if acc.channels != t.channels || acc.fs != t.fs || acc.n_samples != t.n_samples {
+        return Err(IoError::Inconsistent {
+            path,
+            detail: format!(
+                "channels/rate ({} channels, {} Hz) differ from the earlier runs ({} channels, {} Hz)",
+                t.channels.len(),
+                t.fs,
+                acc.channels.len(),
+                acc.fs
+            ),
+        });
+    }
+    acc.data.extend_from_slice(&t.data);
+    acc.labels.extend_from_slice(&t.labels);
+    Ok(acc)
+}
+
+/// The epochs of every annotation `label_of` maps to a label; `what` names the annotations in
+/// the error when there is none.
+fn epochs_from_bytes(
+    bytes: &[u8],
+    opts: &Options,
+    src: &Path,
+    what: &str,
+    label_of: impl Fn(&str) -> Option<u8>,
 ) -> Result<Trials, IoError> {
     let f = edf::parse(bytes, src)?;
     let eeg: Vec<usize> = (0..f.signals.len())
@@ -209,14 +269,14 @@ pub fn run_from_bytes(
     let n_fit = f
         .annotations
         .iter()
-        .filter(|a| class_of(&a.text, fists_feet_run).is_some() && fits(a.onset).is_some())
+        .filter(|a| label_of(&a.text).is_some() && fits(a.onset).is_some())
         .count();
     let values = check_epoch_budget(n_fit, sel.len(), len, total, src)?;
     let mut data = Vec::with_capacity(values);
     let mut labels = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for a in &f.annotations {
-        let Some(class) = class_of(&a.text, fists_feet_run) else {
+        let Some(class) = label_of(&a.text) else {
             continue;
         };
         let Some(start) = fits(a.onset) else {
@@ -237,7 +297,7 @@ pub fn run_from_bytes(
     if labels.is_empty() {
         return Err(IoError::NotFound {
             path: src.to_path_buf(),
-            detail: "no T1/T2 trial in this run".into(),
+            detail: format!("no {what} trial in this run"),
         });
     }
     Ok(Trials {

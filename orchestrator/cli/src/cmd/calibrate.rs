@@ -1,6 +1,7 @@
 //! `copilot calibrate`: decode one or more subjects with 10-fold CV and write one calibration
 //! artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
-//! an artifact.
+//! an artifact. For EEGMMIDB it adds the run-kind control (`copilot_human::run_kind`): is the
+//! run a trial came from decodable from the rest periods, and the two within-run accuracies.
 
 use super::dataset_arg::DatasetArg;
 use super::output::write_json;
@@ -10,6 +11,7 @@ use copilot_human::calibration::{calibrate, Calibration, Provenance};
 use copilot_human::cv::DecoderConfig;
 use copilot_human::io::{bci2a, discover, eegmmidb, kaya};
 use copilot_human::lda::Solver;
+use copilot_human::run_kind::run_kind_control;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{Threads, Trials};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -242,8 +244,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             .with_context(|| format!("{name} subject {}", job.subject))?;
         let file = out.join(format!("{name}-s{:02}.calb", job.subject));
         cal.save(&file)?;
+        let control = match (dataset, job.files.first()) {
+            (DatasetArg::Eegmmidb, Some(dir)) => Some(
+                run_kind_control(dir, &cfg, a.seed, threads)
+                    .with_context(|| format!("{name} subject {}", job.subject))?,
+            ),
+            _ => None,
+        };
         let secs = t0.elapsed().as_secs_f64();
-        rows.push((job.subject, file, cal.summary, secs));
+        rows.push((job.subject, file, cal.summary, secs, control));
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -257,7 +266,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     println!("  subject  trials     FC     BP  fused  seconds  artifact");
     let n = rows.len().max(1) as f64;
     let (mut mfc, mut mbp, mut mfu) = (0.0, 0.0, 0.0);
-    for (s, f, sum, secs) in &rows {
+    for (s, f, sum, secs, _) in &rows {
         println!(
             "  {s:>7}  {:>6}  {:.3}  {:.3}  {:.3}  {secs:>7.2}  {}",
             sum.n_trials,
@@ -271,13 +280,19 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         mfu += sum.fused / n;
     }
     println!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
+    for (s, _, _, _, control) in &rows {
+        if let Some(c) = control {
+            print!("subject {s} {}", c.describe());
+        }
+    }
     if let Some(p) = &a.json {
         let subjects: Vec<serde_json::Value> = rows
             .iter()
-            .map(|(s, f, sum, secs)| {
+            .map(|(s, f, sum, secs, control)| {
                 serde_json::json!({
                     "subject": s, "artifact": f.display().to_string(), "n_trials": sum.n_trials,
                     "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": secs,
+                    "run_kind_control": control,
                 })
             })
             .collect();
@@ -333,6 +348,40 @@ mod tests {
             doc["subjects"][0]["fused"],
             serde_json::json!(cal.summary.fused)
         );
+        assert!(doc["subjects"][0]["run_kind_control"].is_null());
+    }
+
+    #[test]
+    fn eegmmidb_reports_the_run_kind_control() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cal");
+        let json = dir.path().join("acc.json");
+        let s001 =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eegmmidb/S001");
+        let cli = Cli::try_parse_from([
+            "calibrate",
+            "--dataset",
+            "eegmmidb",
+            "--path",
+            s001.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(cli.a).unwrap();
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let c = &doc["subjects"][0]["run_kind_control"];
+        assert_eq!(c["folds"], 10);
+        assert_eq!(
+            c["left_right"]["n_trials"].as_u64().unwrap()
+                + c["fists_feet"]["n_trials"].as_u64().unwrap(),
+            doc["subjects"][0]["n_trials"].as_u64().unwrap()
+        );
+        assert!(c["run_kind"]["n_trials"].as_u64().unwrap() > 0);
+        assert!(c["verdict"].as_str().unwrap().starts_with("rest periods"));
     }
 
     #[test]
