@@ -104,3 +104,70 @@ fn a_missing_file_is_an_error_without_a_backtrace() {
     );
     assert!(!stderr.contains("backtrace"), "{stderr}");
 }
+
+#[test]
+fn runs_lists_the_recorded_runs_and_report_finds_them_by_name() {
+    let cache = tempfile::tempdir().unwrap();
+    let name = common::run_name("listed");
+    let out = common::copilot()
+        .args([
+            "run", "--agents", "stand-in", "--steps", "200", "--run", &name,
+        ])
+        .env("XDG_CACHE_HOME", cache.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let runs = cache.path().join("copilot").join("runs");
+    assert!(runs.join(format!("{name}.run")).is_file());
+    // A run that did not finish leaves a .partial.
+    let whole = std::fs::read(runs.join(format!("{name}.run"))).unwrap();
+    let partial = runs.join("left-behind.run.partial");
+    std::fs::write(&partial, &whole[..whole.len() / 2]).unwrap();
+    let json = cache.path().join("runs.json");
+    let out = common::copilot()
+        .args(["runs", "--json"])
+        .arg(&json)
+        .env("XDG_CACHE_HOME", cache.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let listed = v["runs"].as_array().unwrap();
+    let find = |n: &str| listed.iter().find(|r| r["name"] == n).cloned();
+    let whole_row = find(&name).expect("the recorded run is listed");
+    assert_eq!(whole_row["steps"], 200);
+    assert_eq!(whole_row["status"], "complete");
+    assert_eq!(whole_row["scheme"], "co-fb");
+    let left = find("left-behind").expect("the partial run is listed");
+    assert_ne!(left["status"], "complete");
+    // report and replay accept the name.
+    for cmd in ["report", "replay"] {
+        let out = common::copilot()
+            .args([cmd, &name])
+            .env("XDG_CACHE_HOME", cache.path())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{cmd} {name}: {}", text(&out.stderr));
+    }
+    let out = common::copilot()
+        .args(["report", "no-such-run"])
+        .env("XDG_CACHE_HOME", cache.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("copilot runs"),
+        "{}",
+        text(&out.stderr)
+    );
+    // --clean-partial removes only the .partial.
+    let out = common::copilot()
+        .args(["runs", "--clean-partial"])
+        .env("XDG_CACHE_HOME", cache.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(!partial.exists());
+    assert!(runs.join(format!("{name}.run")).is_file());
+}

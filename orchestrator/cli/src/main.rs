@@ -28,6 +28,8 @@ enum Command {
     Report(cmd::report::ReportArgs),
     /// Re-decide every recorded step and confirm the recorded decisions.
     Replay(cmd::replay::ReplayArgs),
+    /// List the recorded runs (name, date, scheme, steps, status); clean up partial ones.
+    Runs(cmd::runs::RunsArgs),
     /// One role process of the Unix-domain-socket latency baseline (`run --transport uds`).
     #[command(hide = true)]
     UdsRole(cmd::run::UdsRoleArgs),
@@ -79,6 +81,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::Report(a) => cmd::report::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Runs(a) => cmd::runs::run(a),
         Command::UdsRole(a) => cmd::run::uds_role(a),
         Command::Chaos(a) => cmd::chaos::run(a),
         Command::Conformance(a) => cmd::conformance::run(a),

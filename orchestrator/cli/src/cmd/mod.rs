@@ -12,5 +12,6 @@ pub mod report;
 pub mod reproduce;
 pub mod role;
 pub mod run;
+pub mod runs;
 pub mod swap;
 pub mod train;

@@ -12,7 +12,8 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// The run file written by `copilot run`.
+    /// The run file written by `copilot run`, or a run name recorded in the runs folder
+    /// (`copilot runs` lists them).
     pub run: PathBuf,
     /// Also write the result as JSON to this file.
     #[arg(long)]
@@ -20,7 +21,8 @@ pub struct ReplayArgs {
 }
 
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let (h, mut reader) = RunReader::open(&a.run)?;
+    let path = super::runs::resolve(&a.run)?;
+    let (h, mut reader) = RunReader::open(&path)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
     let mut has_summary = false;
     for e in reader.by_ref() {
@@ -36,7 +38,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             }
         }
     }
-    let damage = super::report::damage_of(&a.run, reader.damaged.as_deref(), has_summary, n);
+    let damage = super::report::damage_of(&path, reader.damaged.as_deref(), has_summary, n);
     if let Some(d) = &damage {
         println!("{d}");
     }

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct ReportArgs {
-    /// The run file written by `copilot run`.
+    /// The run file written by `copilot run`, or a run name recorded in the runs folder
+    /// (`copilot runs` lists them).
     pub run: PathBuf,
     /// Also write the report as JSON to this file.
     #[arg(long)]
@@ -39,7 +40,8 @@ fn event_json(e: &RunEvent, t0: u64) -> serde_json::Value {
 }
 
 pub fn run(a: ReportArgs) -> Result<()> {
-    let (h, mut reader) = RunReader::open(&a.run)?;
+    let path = super::runs::resolve(&a.run)?;
+    let (h, mut reader) = RunReader::open(&path)?;
     let mut metrics = Metrics::default();
     let mut latency = Latency::new();
     // kind -> role ("-" for the run as a whole) -> count.
@@ -68,7 +70,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
     }
     // Damage first: a reader must not take the figures below for a whole run.
     let damage = damage_of(
-        &a.run,
+        &path,
         reader.damaged.as_deref(),
         summary.is_some(),
         metrics.steps,

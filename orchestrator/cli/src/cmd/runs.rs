@@ -1,0 +1,198 @@
+//! `copilot runs`: the recorded runs of the runs folder (`<cache dir>/runs`, where `copilot run`
+//! records by default), newest first, with their scheme, grid, steps and status; `--clean-partial`
+//! removes what failed or killed runs left (`.partial` files). Also resolves a run name given
+//! to `copilot report` or `copilot replay`.
+
+use super::output::write_json;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use copilot_runfile::recorder::{Entry, RunReader};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Args)]
+pub struct RunsArgs {
+    /// The runs folder (default: <cache dir>/runs).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Remove the `.partial` files of runs that did not finish.
+    #[arg(long)]
+    pub clean_partial: bool,
+    /// Also write the list as JSON to this file.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Where `copilot run` records by default.
+pub fn runs_dir() -> PathBuf {
+    copilot_runtime::launcher::cache_dir().join("runs")
+}
+
+/// A run file given as a path, or as a run name recorded in the runs folder.
+pub fn resolve(arg: &Path) -> Result<PathBuf> {
+    if arg.exists() {
+        return Ok(arg.to_path_buf());
+    }
+    let dir = runs_dir();
+    let name = arg.to_string_lossy();
+    for candidate in [format!("{name}.run"), format!("{name}.run.partial")] {
+        let p = dir.join(&candidate);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "{}: no such run file, and no run named '{name}' in {} (`copilot runs` lists the recorded runs)",
+        arg.display(),
+        dir.display()
+    )
+}
+
+/// One recorded run as listed.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Listed {
+    pub name: String,
+    pub file: String,
+    /// Last modification, UTC, `YYYY-MM-DD HH:MM:SS`.
+    pub modified_utc: String,
+    pub scheme: Option<String>,
+    pub env: Option<String>,
+    pub steps: u64,
+    /// `complete`, `partial` (no summary: did not finish), `damaged: ...` or `unreadable: ...`.
+    pub status: String,
+}
+
+fn list_one(path: &Path) -> Listed {
+    let file = path.display().to_string();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = name
+        .trim_end_matches(".partial")
+        .trim_end_matches(".run")
+        .to_string();
+    let modified_utc = std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| utc(d.as_secs()))
+        .unwrap_or_else(|| "?".into());
+    let mut out = Listed {
+        name,
+        file,
+        modified_utc,
+        scheme: None,
+        env: None,
+        steps: 0,
+        status: String::new(),
+    };
+    match RunReader::open(path) {
+        Err(e) => out.status = format!("unreadable: {e}"),
+        Ok((h, mut reader)) => {
+            out.scheme = Some(h.scheme.name().to_string());
+            out.env = Some(h.env.variant.name().to_string());
+            let mut summary = false;
+            for e in reader.by_ref() {
+                match e {
+                    Entry::Step(_) => out.steps += 1,
+                    Entry::Summary(_) => summary = true,
+                    _ => {}
+                }
+            }
+            out.status = match (&reader.damaged, summary) {
+                (Some(d), _) => format!("damaged: {d}"),
+                (None, false) => "partial".into(),
+                (None, true) => "complete".into(),
+            };
+        }
+    }
+    out
+}
+
+/// `YYYY-MM-DD HH:MM:SS` of seconds since the epoch (UTC; civil-from-days, H. Hinnant).
+pub fn utc(secs: u64) -> String {
+    let days = i64::try_from(secs / 86_400).unwrap_or(i64::MAX / 2);
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+pub fn run(a: RunsArgs) -> Result<()> {
+    let dir = a.dir.clone().unwrap_or_else(runs_dir);
+    let mut listed = Vec::new();
+    if dir.is_dir() {
+        let entries =
+            std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))?;
+        for e in entries {
+            let p = e
+                .with_context(|| format!("reading {}", dir.display()))?
+                .path();
+            let n = p.to_string_lossy();
+            if n.ends_with(".run") || n.ends_with(".run.partial") {
+                listed.push(list_one(&p));
+            }
+        }
+    }
+    listed.sort_by(|x, y| {
+        y.modified_utc
+            .cmp(&x.modified_utc)
+            .then(x.name.cmp(&y.name))
+    });
+    println!("runs in {} ({}):", dir.display(), listed.len());
+    println!(
+        "  {:<32} {:<19} {:<9} {:<9} {:>9}  status",
+        "name", "modified (UTC)", "scheme", "grid", "steps"
+    );
+    for r in &listed {
+        println!(
+            "  {:<32} {:<19} {:<9} {:<9} {:>9}  {}",
+            r.name,
+            r.modified_utc,
+            r.scheme.as_deref().unwrap_or("-"),
+            r.env.as_deref().unwrap_or("-"),
+            r.steps,
+            r.status
+        );
+    }
+    let mut removed = Vec::new();
+    if a.clean_partial {
+        for r in listed.iter().filter(|r| r.file.ends_with(".partial")) {
+            std::fs::remove_file(&r.file).with_context(|| format!("removing {}", r.file))?;
+            removed.push(r.file.clone());
+        }
+        println!("removed {} .partial file(s)", removed.len());
+    }
+    if let Some(p) = &a.json {
+        write_json(
+            p,
+            &serde_json::json!({"dir": dir.display().to_string(), "runs": listed, "removed": removed}),
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_dates_by_hand() {
+        assert_eq!(utc(0), "1970-01-01 00:00:00");
+        // 2000-02-29 12:34:56 (a leap day of a century leap year).
+        assert_eq!(utc(951_827_696), "2000-02-29 12:34:56");
+        assert_eq!(utc(1_797_724_800), "2026-12-20 00:00:00");
+    }
+}
