@@ -91,6 +91,7 @@ fn subject_from(
     let fold_seed = Some(cal.seed);
     Ok(Subject {
         fold_seed,
+        run_kind_control: None,
         dataset: dataset.to_string(),
         id: format!("{dataset}-s{n:02}"),
         calibration: cells_of(&cal),
@@ -220,7 +221,25 @@ pub fn eeg_subjects(
                     )
                     .map_err(calib_err(format!("calibrating {}", f.display())))
                 })?;
-                out.push(subject_from(name, subj, cal, cached, &cpath)?);
+                let mut subject = subject_from(name, subj, cal, cached, &cpath)?;
+                if *kind == Dataset::Eegmmidb {
+                    // Same features, LDA and folds as the calibration (issue 13's control).
+                    subject.run_kind_control = Some(
+                        copilot_human::run_kind::run_kind_control(
+                            f,
+                            &dcfg,
+                            cv_seed,
+                            Threads::available(),
+                        )
+                        .map_err(|e| {
+                            StudyError::Unavailable(format!(
+                                "{}: run-kind control: {e}",
+                                f.display()
+                            ))
+                        })?,
+                    );
+                }
+                out.push(subject);
                 pb.inc(1);
             }
             pb.finish();
@@ -439,4 +458,41 @@ fn train_variant(
         machine_file,
         blocker_file: path,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The EEGMMIDB subject in the tree gets the run-kind control, and REPORT.md's calibration
+    /// section shows it with its verdict.
+    #[test]
+    fn eegmmidb_subjects_carry_the_run_kind_control() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = DatasetSource::Files {
+            kind: Dataset::Eegmmidb,
+            path: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eegmmidb/S001"),
+        };
+        let subjects = eeg_subjects(&src, 1, dir.path(), 1, false, None).unwrap();
+        assert_eq!(subjects.len(), 1);
+        let c = subjects[0].run_kind_control.clone().expect("the control");
+        assert_eq!(
+            c.run_kind.n_trials,
+            c.run_kind.per_class[0] + c.run_kind.per_class[1]
+        );
+        assert!(!c.verdict.is_empty());
+        assert_eq!(subjects[0].fold_seed, Some(c.seed));
+        let analysis = crate::analysis::analyse("eegmmidb", false, &[], &subjects, &[], &[]);
+        let d = crate::DatasetResults {
+            source: src,
+            subjects,
+            rows: Vec::new(),
+            values: Vec::new(),
+            analysis,
+        };
+        let md = crate::report::calibration_table(&d);
+        assert!(md.contains("Run-kind control, eegmmidb-s01"), "{md}");
+        assert!(md.contains(&c.verdict), "{md}");
+        assert!(md.contains("run kind from the rest (T0) periods"), "{md}");
+    }
 }

@@ -73,6 +73,8 @@ pub struct Subject {
     /// The seed of the calibration's fold assignment (`copilot calibrate --seed` with it gives
     /// the same accuracies); None for the scripted stand-in, which has no folds.
     pub fold_seed: Option<u64>,
+    /// EEGMMIDB only: whether the rest periods reveal the run kind (docs/STUDY.md).
+    pub run_kind_control: Option<copilot_human::run_kind::RunKindControl>,
     /// The calibration artifact the replayed human was loaded from (or saved to), which the
     /// multi-process runtime hands to its human process; None for the scripted stand-in.
     #[serde(skip)]
@@ -162,6 +164,7 @@ pub fn subjects(
             ),
             calibration_file: None,
             fold_seed: None,
+            run_kind_control: None,
         });
     }
     Ok(out)

@@ -333,7 +333,7 @@ pub(super) fn correlation_table(a: &DatasetAnalysis) -> String {
 }
 
 /// Every subject's calibration under the names `copilot calibrate` prints, with its fold seed.
-pub(super) fn calibration_table(d: &DatasetResults) -> String {
+pub(crate) fn calibration_table(d: &DatasetResults) -> String {
     let mut s = String::from("### Calibration of every subject\n\n10-fold out-of-fold accuracies of the two LDA decoders and their fused posterior, as `copilot calibrate` prints them; `copilot calibrate --seed <fold seed>` on the same files gives the same numbers.\n\n| subject | trials | fold seed | FC | BP | fused | source |\n|---|---|---|---|---|---|---|\n");
     for x in &d.subjects {
         let c = &x.calibration;
@@ -352,6 +352,30 @@ pub(super) fn calibration_table(d: &DatasetResults) -> String {
         );
     }
     s.push('\n');
+    for x in &d.subjects {
+        if let Some(c) = &x.run_kind_control {
+            let _ = writeln!(
+                s,
+                "**Run-kind control, {}** (EEGMMIDB's four classes come from two kinds of runs; the same features, LDA and folds):\n\n| problem | trials (class 0 / 1) | FC | BP | fused | chance |\n|---|---|---|---|---|---|",
+                x.id
+            );
+            for (what, a) in [
+                ("run kind from the rest (T0) periods", &c.run_kind),
+                ("left vs right fist (R04/R08/R12 trials)", &c.left_right),
+                (
+                    "both fists vs both feet (R06/R10/R14 trials)",
+                    &c.fists_feet,
+                ),
+            ] {
+                let _ = writeln!(
+                    s,
+                    "| {what} | {} ({} / {}) | {:.3} | {:.3} | {:.3} | {:.3} |",
+                    a.n_trials, a.per_class[0], a.per_class[1], a.fc, a.bp, a.fused, a.chance
+                );
+            }
+            let _ = writeln!(s, "\n{}\n", c.verdict);
+        }
+    }
     s
 }
 

@@ -21,6 +21,8 @@ mod markdown;
 pub mod paper_values;
 
 pub use figures::figures;
+#[cfg(test)]
+pub(crate) use markdown::calibration_table;
 pub use markdown::report_md;
 
 pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
