@@ -3,7 +3,8 @@
 #   1. lockstep, 100 random faults over all roles and kinds (environment stops included) under
 #      restart-and-wait, checked with --verify: differences from the fault-free run (goal 0);
 #   2. paced at 1 kHz: detection p50/p99 and back-in-loop p50/max per role and fault kind
-#      (fixed kills of every role, then a random mix);
+#      (fixed kills of every role, then a random mix), and beside it the kernel's floor:
+#      SIGKILL to pidfd readable for a role process, measured by scripts/kill_floor.py alone;
 #   3. orchestrator kills: time until the last role is gone, what stays registered;
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
@@ -40,6 +41,8 @@ for i in $(seq 1 10); do
 done
 run paced-1khz-kills --steps 4400 --seed 1 --rate 1000 --faults config/faults/bench.toml "${kills[@]}"
 run paced-1khz-random --steps 20000 --seed 9 --rate 1000 --faults config/faults/bench.toml --random 60
+echo "== kill-floor" >&2
+python3 scripts/kill_floor.py "$COPILOT_BIN" --trials 20 --json "$out/kill-floor.json" >&2
 # 3. The orchestrator killed.
 echo "== orchestrator-kills" >&2
 "$COPILOT_BIN" chaos --orchestrator-kills 10 --json "$out/orchestrator-kills.json" > "$out/orchestrator-kills.txt"
@@ -94,6 +97,9 @@ for name in ["paced-1khz-kills", "paced-1khz-random"]:
     summary[name] = rows
 summary["paced_kill_detection_us"] = {"n": len(kills), "p50": q(kills, .5), "p99": q(kills, .99), "max": max(kills)}
 print(f"paced 1 kHz, every kill: n {len(kills)}, detection p50 {q(kills,.5):.0f} us, p99 {q(kills,.99):.0f} us (goal 2000), max {max(kills):.0f} us")
+floor = load("kill-floor")
+summary["kill_floor_us"] = floor
+print(f"the kernel's floor, SIGKILL -> pidfd readable (no orchestrator): role process p50 {floor['role_process']['p50_us']:.0f} us, p99 {floor['role_process']['p99_us']:.0f} us; sleep process p50 {floor['sleep_process']['p50_us']:.0f} us")
 k = load("orchestrator-kills")
 summary["orchestrator_kills"] = {"n": len(k["rounds"]), "last_gone_p50_ms": k["last_gone_p50_ms"], "last_gone_max_ms": k["last_gone_max_ms"],
     "registered_left_max": max(x["registered_left"] for x in k["rounds"]),
