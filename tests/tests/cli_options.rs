@@ -75,3 +75,95 @@ fn one_env_default_and_one_agents_vocabulary() {
     let (_, err) = run(&["run", "--agents", "builtin", "--steps", "0"]);
     assert!(!err.contains("invalid value 'builtin'"), "{err}");
 }
+
+#[test]
+fn a_real_subject_runs_from_its_calibration_file_and_the_run_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/eegmmidb/S001");
+    let out = common::copilot()
+        .args(["calibrate", "--dataset", "eegmmidb", "--path"])
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cal = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "calb"))
+        .expect("a calibration artifact");
+    // The stand-in launch file has no {calibration}: the file would be ignored, so it is refused.
+    let (ok, err) = run(&[
+        "run",
+        "--agents",
+        "stand-in",
+        "--steps",
+        "5",
+        "--calibration",
+        cal.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("no {calibration} placeholder"), "{err}");
+    // A launch file whose human replays {calibration}; the other roles are the stand-ins.
+    let launch = dir.path().join("launch.toml");
+    std::fs::write(
+        &launch,
+        r#"[roles.env]
+command = ["{bin_dir}/copilot", "role", "env", "--run", "{run}", "--seed", "{seed}", "--env", "{env}"]
+[roles.human]
+command = ["{bin_dir}/copilot", "role", "human", "--run", "{run}", "--seed", "{seed}", "--mode", "replay", "--artifact", "{calibration}"]
+[roles.td3]
+command = ["{bin_dir}/copilot", "role", "td3", "--run", "{run}", "--seed", "{seed}", "--policy", "oracle"]
+[roles.blocker]
+command = ["{bin_dir}/copilot", "role", "blocker", "--run", "{run}", "--seed", "{seed}", "--model", "wall"]
+"#,
+    )
+    .unwrap();
+    let json = dir.path().join("run.json");
+    let out = common::copilot()
+        .args([
+            "run",
+            "--steps",
+            "50",
+            "--run",
+            &common::run_name("realsubject"),
+        ])
+        .arg("--launch")
+        .arg(&launch)
+        .arg("--calibration")
+        .arg(&cal)
+        .arg("--record")
+        .arg(dir.path().join("r.run"))
+        .arg("--json")
+        .arg(&json)
+        .env("XDG_CACHE_HOME", dir.path().join("cache"))
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let human = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("human"))
+        .unwrap_or_default();
+    assert!(human.contains(cal.to_str().unwrap()), "{stdout}");
+    // Nothing synthetic was calibrated or trained for this run.
+    assert!(
+        !stderr.contains("EEG subject") && !stderr.contains("TD3 ("),
+        "{stderr}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["artifacts"]["calibration"], cal.to_str().unwrap());
+    assert!(v["commands"]["human"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|a| a == cal.to_str().unwrap()));
+}

@@ -46,9 +46,20 @@ pub fn prepare(
     subject: u32,
     say: &mut dyn FnMut(String),
 ) -> Result<DefaultArtifacts, DefaultsError> {
-    let version = env!("CARGO_PKG_VERSION");
-    let v = variant.name();
+    Ok(DefaultArtifacts {
+        td3_weights: prepare_td3(cache, variant, say)?,
+        blocker_weights: prepare_blocker(cache, variant, say)?,
+        calibration: prepare_calibration(cache, subject, say)?,
+    })
+}
 
+/// The default TD3 weights of `variant` (trained on first use).
+pub fn prepare_td3(
+    cache: &Path,
+    variant: EnvVariant,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf, DefaultsError> {
+    let v = variant.name();
     let td3 = cached_td3(
         cache,
         variant,
@@ -67,7 +78,16 @@ pub fn prepare(
             td3_weights.display()
         )),
     }
+    Ok(td3_weights)
+}
 
+/// The default blocker weights of `variant` (trained on first use).
+pub fn prepare_blocker(
+    cache: &Path,
+    variant: EnvVariant,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf, DefaultsError> {
+    let v = variant.name();
     let blocker = cached_blocker(cache, variant, ARTIFACT_SEED, &BlockerConfig::default())?;
     let blocker_weights = blocker.path;
     match blocker.trained {
@@ -82,7 +102,16 @@ pub fn prepare(
             blocker_weights.display()
         )),
     }
+    Ok(blocker_weights)
+}
 
+/// The default calibrated synthetic EEG subject (calibrated on first use).
+pub fn prepare_calibration(
+    cache: &Path,
+    subject: u32,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf, DefaultsError> {
+    let version = env!("CARGO_PKG_VERSION");
     let dcfg = DecoderConfig::default();
     let gen_seed = seed::derive(ARTIFACT_SEED, "synthetic:kaya");
     let cv_seed = seed::derive_index(ARTIFACT_SEED, "cv:kaya", u64::from(subject));
@@ -123,11 +152,7 @@ pub fn prepare(
             calibration.display()
         ),
     });
-    Ok(DefaultArtifacts {
-        td3_weights,
-        blocker_weights,
-        calibration,
-    })
+    Ok(calibration)
 }
 
 /// The TD3 training seed of `variant` under a master seed.

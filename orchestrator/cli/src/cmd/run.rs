@@ -53,6 +53,18 @@ pub struct RunArgs {
     /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
     #[arg(long, value_enum, default_value_t = Agents::Trained)]
     pub agents: Agents,
+    /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
+    /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default: a
+    /// calibrated synthetic subject, made on first use.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// TD3 weights for the TD3 role (`{td3_weights}`; `copilot train --out DIR` writes them);
+    /// default: trained on the embedded defaults on first use.
+    #[arg(long)]
+    pub td3_weights: Option<PathBuf>,
+    /// Blocker weights (`{blocker_weights}`); default: trained on first use.
+    #[arg(long)]
+    pub blocker_weights: Option<PathBuf>,
     /// Launch file naming each role's command line (default: the built-in
     /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
     #[arg(long)]
@@ -216,20 +228,21 @@ pub fn run(a: RunArgs) -> Result<()> {
     let mut vars = launcher::run_vars(&launcher::bin_dir(), a.env.name(), a.subject, a.steps);
     vars.insert("run", run.to_string());
     vars.insert("seed", a.seed.to_string());
-    if launcher::ARTIFACT_PLACEHOLDERS
-        .iter()
-        .any(|p| launch_text.contains(p))
-    {
-        let art = copilot_study::defaults::prepare(&cache, a.env, a.subject, &mut |line| {
-            eprintln!("{line}")
-        })?;
-        vars.insert("td3_weights", art.td3_weights.display().to_string());
-        vars.insert("blocker_weights", art.blocker_weights.display().to_string());
-        vars.insert("calibration", art.calibration.display().to_string());
+    let artifacts = artifacts(&a, &launch_text, &cache)?;
+    for (name, path) in &artifacts {
+        vars.insert(name, path.display().to_string());
     }
     // Expanded once: what the run file records is what is started.
     let commands = role_command::from_launch(&launch, &vars)?;
     role_command::ensure_role_binaries(&commands, &launcher::bin_dir())?;
+    // What runs, from the real command lines (not from what the defaults would have been).
+    println!("roles (as started):");
+    for (r, c) in &commands {
+        println!("  {:<8} {}", r.name(), c.argv().join(" "));
+    }
+    for (name, path) in &artifacts {
+        println!("  artifact {name}: {}", path.display());
+    }
     let record = a
         .record
         .clone()
@@ -287,6 +300,10 @@ pub fn run(a: RunArgs) -> Result<()> {
         ..faults
     };
     let n_processes = commands.len();
+    let command_lines: serde_json::Map<String, serde_json::Value> = commands
+        .iter()
+        .map(|(r, c)| (r.name().to_string(), serde_json::json!(c.argv())))
+        .collect();
     spec.commands = commands;
     let out = supervised::run_full(spec, Some(rec), false)
         .with_context(|| format!("run {run} failed"))?;
@@ -360,6 +377,8 @@ pub fn run(a: RunArgs) -> Result<()> {
             "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
             "events": r.events.len(),
             "interrupted": out.interrupted, "run_file": path.display().to_string(),
+            "commands": command_lines,
+            "artifacts": artifacts.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v.display().to_string()))).collect::<serde_json::Map<_, _>>(),
         });
         write_json(p, &doc)?;
     }
@@ -367,4 +386,52 @@ pub fn run(a: RunArgs) -> Result<()> {
         bail!("interrupted after {} steps", summary.steps_run);
     }
     Ok(())
+}
+
+/// The artifact files the launch file's placeholders name: the ones given on the command line
+/// (checked to load), the defaults (made on first use) for the rest, and nothing the launch file
+/// does not use. A file given for a placeholder the launch file lacks is an error: no role
+/// would read it.
+fn artifacts(
+    a: &RunArgs,
+    launch_text: &str,
+    cache: &std::path::Path,
+) -> Result<Vec<(&'static str, PathBuf)>> {
+    let given = [
+        ("calibration", &a.calibration),
+        ("td3_weights", &a.td3_weights),
+        ("blocker_weights", &a.blocker_weights),
+    ];
+    let mut out = Vec::new();
+    for (name, file) in given {
+        let placeholder = format!("{{{name}}}");
+        let used = launch_text.contains(&placeholder);
+        let flag = format!("--{}", name.replace('_', "-"));
+        match (file, used) {
+            (Some(p), false) => bail!(
+                "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
+                p.display()
+            ),
+            (Some(p), true) => {
+                let loaded = match name {
+                    "calibration" => copilot_human::Calibration::load(p).map(|_| ()).map_err(|e| e.to_string()),
+                    "td3_weights" => copilot_td3::Td3Weights::load(p).map(|_| ()).map_err(|e| e.to_string()),
+                    _ => copilot_blocker::BlockerWeights::load(p).map(|_| ()).map_err(|e| e.to_string()),
+                };
+                loaded.map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
+                out.push((name, p.clone()));
+            }
+            (None, true) => {
+                let say = &mut |line: String| eprintln!("{line}");
+                let p = match name {
+                    "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
+                    "td3_weights" => copilot_study::defaults::prepare_td3(cache, a.env, say)?,
+                    _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
+                };
+                out.push((name, p));
+            }
+            (None, false) => {}
+        }
+    }
+    Ok(out)
 }
