@@ -111,16 +111,12 @@ pub fn prepare_calibration(
     subject: u32,
     say: &mut dyn FnMut(String),
 ) -> Result<PathBuf, DefaultsError> {
-    let version = env!("CARGO_PKG_VERSION");
     let dcfg = DecoderConfig::default();
-    let gen_seed = seed::derive(ARTIFACT_SEED, "synthetic:kaya");
-    let cv_seed = seed::derive_index(ARTIFACT_SEED, "cv:kaya", u64::from(subject));
-    let calibration = cache.join(format!(
-        "calibration/default-kaya-s{subject:02}-{}.calb",
-        cache::key(&format!(
-            "kaya|{subject}|{gen_seed}|{cv_seed}|{dcfg:?}|{version}"
-        ))
-    ));
+    let SyntheticCalibration {
+        path: calibration,
+        gen_seed,
+        cv_seed,
+    } = synthetic_calibration(cache, "kaya", subject, ARTIFACT_SEED, &dcfg);
     let (_, made) = cache::load_or_make(
         &calibration,
         Calibration::load,
@@ -153,6 +149,42 @@ pub fn prepare_calibration(
         ),
     });
     Ok(calibration)
+}
+
+/// Where a synthetic subject's calibration is cached, and the seeds it is made from.
+pub struct SyntheticCalibration {
+    pub path: PathBuf,
+    /// Seed of the synthetic trials of the whole preset.
+    pub gen_seed: u64,
+    /// Seed of the subject's fold assignment.
+    pub cv_seed: u64,
+}
+
+/// The cache file of synthetic subject `subject` (1-based) of preset `name` under `master`:
+/// `copilot run`'s default human and subject `subject` of `copilot reproduce` with the same
+/// master seed are one file, made once.
+pub fn synthetic_calibration(
+    cache: &Path,
+    name: &str,
+    subject: u32,
+    master: u64,
+    dcfg: &DecoderConfig,
+) -> SyntheticCalibration {
+    let gen_seed = seed::derive(master, &format!("synthetic:{name}"));
+    let cv_seed = seed::derive_index(
+        master,
+        &format!("cv:{name}"),
+        u64::from(subject.saturating_sub(1)),
+    );
+    let tag = cache::key(&format!(
+        "{name}|{subject}|{gen_seed}|{cv_seed}|{dcfg:?}|{}",
+        env!("CARGO_PKG_VERSION")
+    ));
+    SyntheticCalibration {
+        path: cache.join(format!("calibration/{name}-s{subject:02}-{tag}.calb")),
+        gen_seed,
+        cv_seed,
+    }
 }
 
 /// The TD3 training seed of `variant` under a master seed.
@@ -238,4 +270,24 @@ pub fn cached_blocker(
         || copilot_blocker::train_blocker(cfg, variant, b_seed),
         BlockerWeights::save,
     )
+}
+
+#[cfg(test)]
+mod shared_cache_tests {
+    use super::*;
+
+    /// `copilot run`'s default subject is subject 1 of the study's Kaya-like set under master
+    /// seed 1: the same file, so neither calibrates what the other already did.
+    #[test]
+    fn the_default_subject_is_the_studys_first_subject() {
+        let cache = Path::new("/c");
+        let dcfg = DecoderConfig::default();
+        let run = synthetic_calibration(cache, "kaya", 1, ARTIFACT_SEED, &dcfg);
+        assert_eq!(run.cv_seed, seed::derive_index(1, "cv:kaya", 0));
+        assert_eq!(run.gen_seed, seed::derive(1, "synthetic:kaya"));
+        assert!(run.path.starts_with("/c/calibration"));
+        let other = synthetic_calibration(cache, "kaya", 2, ARTIFACT_SEED, &dcfg);
+        assert_ne!(run.path, other.path);
+        assert_ne!(run.cv_seed, other.cv_seed);
+    }
 }

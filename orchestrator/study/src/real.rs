@@ -139,13 +139,10 @@ pub fn eeg_subjects(
                         if i >= n {
                             break;
                         }
-                        let subj = (i + 1) as u32;
-                        let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
-                        let tag = cache::key(&format!(
-                            "{name}|{subj}|{gen_seed}|{cv_seed}|{dcfg:?}|{}",
-                            env!("CARGO_PKG_VERSION")
-                        ));
-                        let path = cache.join(format!("calibration/{name}-s{subj:02}-{tag}.calb"));
+                        let subj = u32::try_from(i + 1).unwrap_or(u32::MAX);
+                        let file =
+                            defaults::synthetic_calibration(cache, name, subj, master, &dcfg);
+                        let (path, cv_seed) = (file.path, file.cv_seed);
                         let r = cached_calibration(&path, || {
                             let trials = synthetic::generate(preset, subj, gen_seed);
                             calibrate(

@@ -65,6 +65,10 @@ pub struct RunArgs {
     /// Blocker weights (`{blocker_weights}`); default: trained on first use.
     #[arg(long)]
     pub blocker_weights: Option<PathBuf>,
+    /// Artifact cache (default: $XDG_CACHE_HOME/copilot, else ~/.cache/copilot; shared with
+    /// `copilot reproduce`); runs are recorded under <cache>/runs unless --record is given.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
     /// Launch file naming each role's command line (default: the built-in
     /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
     #[arg(long)]
@@ -224,7 +228,7 @@ pub fn run(a: RunArgs) -> Result<()> {
             launcher::DEFAULT_LAUNCH.to_string(),
         ),
     };
-    let cache = launcher::cache_dir();
+    let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
     let mut vars = launcher::run_vars(&launcher::bin_dir(), a.env.name(), a.subject, a.steps);
     vars.insert("run", run.to_string());
     vars.insert("seed", a.seed.to_string());
