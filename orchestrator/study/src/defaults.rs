@@ -47,26 +47,35 @@ pub fn prepare(
     say: &mut dyn FnMut(String),
 ) -> Result<DefaultArtifacts, DefaultsError> {
     Ok(DefaultArtifacts {
-        td3_weights: prepare_td3(cache, variant, say)?,
+        td3_weights: prepare_td3(cache, variant, false, say)?,
         blocker_weights: prepare_blocker(cache, variant, say)?,
         calibration: prepare_calibration(cache, subject, say)?,
     })
 }
 
-/// The default TD3 weights of `variant` (trained on first use).
+/// The default TD3 weights of `variant` (trained on first use, with a progress bar on a
+/// terminal when `show_progress`: attempt, updates, the last validation, the attempt's ETA).
 pub fn prepare_td3(
     cache: &Path,
     variant: EnvVariant,
+    show_progress: bool,
     say: &mut dyn FnMut(String),
 ) -> Result<PathBuf, DefaultsError> {
     let v = variant.name();
-    let td3 = cached_td3(
-        cache,
-        variant,
-        ARTIFACT_SEED,
-        &Td3Config::default(),
-        &mut |_| {},
-    )?;
+    let cfg = Td3Config::default();
+    let pb = training_bar(show_progress, cfg.total_steps, &format!("TD3 {v}"));
+    let (mut attempt, mut last) = (1u32, 0u64);
+    let td3 = cached_td3(cache, variant, ARTIFACT_SEED, &cfg, &mut |p| {
+        // Each attempt counts its environment steps from 0 again.
+        if p.env_steps < last {
+            attempt += 1;
+        }
+        last = p.env_steps;
+        pb.set_length(p.total_steps);
+        pb.set_position(p.env_steps);
+        pb.set_message(progress_message(attempt, cfg.max_attempts, p));
+    })?;
+    pb.finish_and_clear();
     let td3_weights = td3.path;
     match td3.trained {
         None => say(format!("TD3 ({v}): cached {}", td3_weights.display())),
@@ -79,6 +88,44 @@ pub fn prepare_td3(
         )),
     }
     Ok(td3_weights)
+}
+
+/// A progress bar for a training phase; hidden unless `show` and stderr is a terminal.
+pub fn training_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal as _;
+    if !show || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{prefix:>12} [{bar:30}] {pos}/{len} env steps, {msg} ({elapsed}, this attempt ETA {eta})",
+    ) {
+        b.set_style(style.progress_chars("=> "));
+    }
+    b.set_prefix(what.to_string());
+    b
+}
+
+/// "attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98)".
+pub fn progress_message(attempt: u32, max_attempts: u32, p: &Progress) -> String {
+    let val = p
+        .last_point
+        .map(|c| {
+            let ratio = if c.oracle_per_1000 > 0.0 {
+                c.visible_per_1000 / c.oracle_per_1000
+            } else {
+                0.0
+            };
+            format!(
+                ", validation {:.1} of the oracle's {:.1} targets per 1000 ({ratio:.2}), {} fails",
+                c.visible_per_1000, c.oracle_per_1000, c.fails
+            )
+        })
+        .unwrap_or_default();
+    format!(
+        "attempt {attempt}/{max_attempts}, {} updates{val}",
+        p.updates
+    )
 }
 
 /// The default blocker weights of `variant` (trained on first use).
@@ -289,5 +336,43 @@ mod shared_cache_tests {
         let other = synthetic_calibration(cache, "kaya", 2, ARTIFACT_SEED, &dcfg);
         assert_ne!(run.path, other.path);
         assert_ne!(run.cv_seed, other.cv_seed);
+    }
+}
+
+#[cfg(test)]
+mod progress_tests {
+    use super::*;
+
+    #[test]
+    fn the_progress_line_names_the_attempt_updates_and_validation() {
+        let p = Progress {
+            env_steps: 5000,
+            total_steps: 60_000,
+            updates: 41_000,
+            last_point: Some(copilot_td3::CurvePoint {
+                updates: 40_000,
+                env_steps: 4000,
+                train_seconds: 3.0,
+                visible_per_1000: 61.0,
+                oracle_per_1000: 62.5,
+                fails: 0,
+                closer_per_1000: 900.0,
+            }),
+        };
+        let m = progress_message(2, 32, &p);
+        assert_eq!(
+            m,
+            "attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98), 0 fails"
+        );
+        let none = Progress {
+            last_point: None,
+            ..p
+        };
+        assert_eq!(
+            progress_message(1, 32, &none),
+            "attempt 1/32, 41000 updates"
+        );
+        // Off a terminal (as in tests) the bar is hidden.
+        assert!(training_bar(true, 10, "x").is_hidden());
     }
 }

@@ -65,6 +65,9 @@ pub struct RunArgs {
     /// Blocker weights (`{blocker_weights}`); default: trained on first use.
     #[arg(long)]
     pub blocker_weights: Option<PathBuf>,
+    /// No progress bars (they are shown only on a terminal anyway).
+    #[arg(long)]
+    pub quiet: bool,
     /// Artifact cache (default: $XDG_CACHE_HOME/copilot, else ~/.cache/copilot; shared with
     /// `copilot reproduce`); runs are recorded under <cache>/runs unless --record is given.
     #[arg(long)]
@@ -429,7 +432,9 @@ fn artifacts(
                 let say = &mut |line: String| eprintln!("{line}");
                 let p = match name {
                     "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
-                    "td3_weights" => copilot_study::defaults::prepare_td3(cache, a.env, say)?,
+                    "td3_weights" => {
+                        copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?
+                    }
                     _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
                 };
                 out.push((name, p));
