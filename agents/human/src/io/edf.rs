@@ -119,13 +119,30 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
         path: src.to_path_buf(),
         detail,
     };
+    // What the file is comes first: a file that is not EDF at all is not a truncated one.
+    const MAGIC: &[u8; 8] = b"0       ";
+    let head = &bytes[..bytes.len().min(8)];
+    if head.first().is_some_and(|b| !b.is_ascii_digit()) || bytes.is_empty() {
+        return Err(fmt(format!(
+            "not an EDF file: it begins with {:?}, an EDF or EDF+ file with \"0\" and 7 spaces (a GDF, BDF or MAT file has its own --dataset)",
+            String::from_utf8_lossy(head)
+        )));
+    }
     if bytes.len() < 256 {
+        if head != &MAGIC[..head.len()] {
+            return Err(IoError::Version {
+                path: src.to_path_buf(),
+                format: FORMAT,
+                found: text(head),
+                accepted: "\"0\" (EDF and EDF+)",
+            });
+        }
         return Err(trunc(format!(
             "{} bytes; the header alone is 256",
             bytes.len()
         )));
     }
-    if &bytes[..8] != b"0       " {
+    if &bytes[..8] != MAGIC {
         return Err(IoError::Version {
             path: src.to_path_buf(),
             format: FORMAT,

@@ -821,6 +821,24 @@ fn eegmmidb_run_classes_window_and_channels() {
 }
 
 #[test]
+fn a_file_that_is_not_edf_is_said_to_be_so() {
+    for junk in [&b"hello, this is a text file"[..], b"PK\x03\x04zip", b"", b"\xffBIOSEMI"] {
+        let e = edf::parse(junk, src()).unwrap_err();
+        assert!(
+            matches!(e, IoError::Format { .. }) && e.to_string().contains("not an EDF file"),
+            "{junk:?}: {e}"
+        );
+        assert!(!e.to_string().contains("download it again"), "{e}");
+    }
+    // A real EDF cut short is still truncated.
+    let bytes = edf_run(16, 2, &[(0.0, "T1")]);
+    assert!(matches!(
+        edf::parse(&bytes[..100], src()),
+        Err(IoError::Truncated { .. })
+    ));
+}
+
+#[test]
 fn edf_bad_headers() {
     let bytes = edf_run(16, 2, &[(0.0, "T1")]);
     let mut v = bytes.clone();
