@@ -822,7 +822,12 @@ fn eegmmidb_run_classes_window_and_channels() {
 
 #[test]
 fn a_file_that_is_not_edf_is_said_to_be_so() {
-    for junk in [&b"hello, this is a text file"[..], b"PK\x03\x04zip", b"", b"\xffBIOSEMI"] {
+    for junk in [
+        &b"hello, this is a text file"[..],
+        b"PK\x03\x04zip",
+        b"",
+        b"\xffBIOSEMI",
+    ] {
         let e = edf::parse(junk, src()).unwrap_err();
         assert!(
             matches!(e, IoError::Format { .. }) && e.to_string().contains("not an EDF file"),
