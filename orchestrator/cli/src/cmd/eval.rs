@@ -119,10 +119,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     );
     print!("{}", table(&title, &rows));
     if let Some(p) = &a.json {
-        let obj: serde_json::Map<String, serde_json::Value> = figures
-            .iter()
-            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
-            .collect();
+        let obj = super::output::metrics_json(&figures);
         let doc = serde_json::json!({
             "scheme": a.scheme.name(), "env": a.env.name(), "steps": a.steps, "seed": a.seed,
             "td3_role": td3.name(), "blocker": blocker.name(), "metrics": obj,

@@ -31,6 +31,49 @@ pub fn fmt_num(v: f64) -> String {
     }
 }
 
+/// The metrics as a JSON object: counts as integers, percentages and sums as numbers.
+pub fn metrics_json(figures: &[(&'static str, f64)]) -> serde_json::Value {
+    figures
+        .iter()
+        .map(|(k, v)| {
+            // Every figure but the percentages and the reward is a count of steps or events.
+            let count = !k.ends_with("_pct") && *k != "reward";
+            let value = if count && v.fract() == 0.0 && v.abs() < 9.0e15 {
+                serde_json::json!(*v as i64)
+            } else {
+                serde_json::json!(v)
+            };
+            (k.to_string(), value)
+        })
+        .collect::<serde_json::Map<_, _>>()
+        .into()
+}
+
+/// A run's mode as a structured JSON value: `{"kind": "lockstep"}` or `{"kind": "paced",
+/// "rate_hz": 100, "deadline_us": {"human": .., "td3": .., "blocker": ..}}`.
+pub fn mode_json(mode: &copilot_runfile::recorder::RunMode) -> serde_json::Value {
+    match mode {
+        copilot_runfile::recorder::RunMode::Lockstep => serde_json::json!({"kind": "lockstep"}),
+        copilot_runfile::recorder::RunMode::Paced {
+            rate_hz,
+            deadlines_ns,
+        } => serde_json::json!({
+            "kind": "paced", "rate_hz": rate_hz,
+            "deadline_us": per_agent(&deadlines_ns.map(|d| d / 1000)),
+        }),
+    }
+}
+
+/// A per-agent array (`Role::AGENTS` order: human, td3, blocker) keyed by role.
+pub fn per_agent<T: serde::Serialize>(v: &[T; 3]) -> serde_json::Value {
+    serde_json::json!({"human": v[0], "td3": v[1], "blocker": v[2]})
+}
+
+/// A per-role array (`[env, human, td3, blocker]`) keyed by role.
+pub fn per_role<T: serde::Serialize>(v: &[T; 4]) -> serde_json::Value {
+    serde_json::json!({"env": v[0], "human": v[1], "td3": v[2], "blocker": v[3]})
+}
+
 /// Most steps any command runs (`--steps`).
 pub const MAX_STEPS: u64 = 100_000_000;
 
@@ -113,5 +156,36 @@ mod rate_tests {
         }
         let ok = Chaos::try_parse_from(["x", "--rate", "500"]).map(|c| c.a.rate);
         assert_eq!(ok.ok(), Some(Some(500.0)));
+    }
+}
+
+#[cfg(test)]
+mod json_tests {
+    use super::*;
+
+    #[test]
+    fn counts_are_integers_and_modes_and_roles_are_structured() {
+        let j = metrics_json(&[
+            ("steps", 1000.0),
+            ("human_action_pct", 99.5),
+            ("reward", 12.0),
+        ]);
+        assert_eq!(
+            j.to_string(),
+            r#"{"human_action_pct":99.5,"reward":12.0,"steps":1000}"#
+        );
+        let m = copilot_runfile::recorder::RunMode::Paced {
+            rate_hz: 100.0,
+            deadlines_ns: [5_000_000, 4_000_000, 3_000_000],
+        };
+        assert_eq!(
+            mode_json(&m),
+            serde_json::json!({"kind": "paced", "rate_hz": 100.0, "deadline_us": {"human": 5000, "td3": 4000, "blocker": 3000}})
+        );
+        assert_eq!(
+            mode_json(&copilot_runfile::recorder::RunMode::Lockstep),
+            serde_json::json!({"kind": "lockstep"})
+        );
+        assert_eq!(per_role(&[1, 2, 3, 4])["td3"], 3);
     }
 }

@@ -130,21 +130,19 @@ pub fn run(a: ReportArgs) -> Result<()> {
     }
     let complete = damage.is_none();
     if let Some(p) = &a.json {
-        let figures: serde_json::Map<String, serde_json::Value> = metrics
-            .figures()
-            .iter()
-            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
-            .collect();
+        let figures = super::output::metrics_json(&metrics.figures());
         let doc = serde_json::json!({
             "run": h.run, "scheme": h.scheme.name(), "env": h.env.variant.name(), "seed": h.seed,
-            "mode": format!("{:?}", h.mode), "metrics": figures, "latency": latency.json(),
+            "mode": super::output::mode_json(&h.mode), "metrics": figures, "latency": latency.json(),
             "event_counts": counts,
             "events": events.iter().map(|e| event_json(e, t0)).collect::<Vec<_>>(),
             "summary": summary.map(|s| serde_json::json!({
-                "steps_run": s.steps_run, "misses": s.misses, "malformed": s.malformed,
-                "late": s.late, "interrupted": s.interrupted, "degraded_steps": s.degraded_steps,
+                "steps_run": s.steps_run, "misses": super::output::per_agent(&s.misses),
+                "malformed": super::output::per_agent(&s.malformed),
+                "late": super::output::per_agent(&s.late), "interrupted": s.interrupted,
+                "degraded_steps": s.degraded_steps,
                 "lost_steps": s.lost_steps, "duplicated_steps": s.duplicated_steps,
-                "restarts": {"env": s.restarts[0], "human": s.restarts[1], "td3": s.restarts[2], "blocker": s.restarts[3]},
+                "restarts": super::output::per_role(&s.restarts),
             })),
             "complete": complete, "damaged": reader.damaged,
         });

@@ -370,16 +370,13 @@ pub fn run(a: RunArgs) -> Result<()> {
     }
     println!("run file: {}", path.display());
     if let Some(p) = &a.json {
-        let figures: serde_json::Map<String, serde_json::Value> = m
-            .figures()
-            .iter()
-            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
-            .collect();
+        let figures = super::output::metrics_json(&m.figures());
         let doc = serde_json::json!({
             "run": run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
-            "steps": summary.steps_run, "seed": a.seed, "mode": mode_s, "wait": a.wait.name(),
+            "steps": summary.steps_run, "seed": a.seed, "mode": super::output::mode_json(&mode), "wait": a.wait.name(),
             "metrics": figures, "latency": latency.json(),
-            "malformed": summary.malformed, "late": summary.late,
+            "malformed": super::output::per_agent(&summary.malformed),
+            "late": super::output::per_agent(&summary.late),
             "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
             "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
             "events": r.events.len(),
