@@ -63,19 +63,16 @@ pub fn prepare_td3(
 ) -> Result<PathBuf, DefaultsError> {
     let v = variant.name();
     let cfg = Td3Config::default();
-    let pb = training_bar(show_progress, cfg.total_steps, &format!("TD3 {v}"));
-    let (mut attempt, mut last) = (1u32, 0u64);
+    let mut shown = TrainingProgress::new(
+        show_progress,
+        cfg.total_steps,
+        cfg.max_attempts,
+        &format!("TD3 {v}"),
+    );
     let td3 = cached_td3(cache, variant, ARTIFACT_SEED, &cfg, &mut |p| {
-        // Each attempt counts its environment steps from 0 again.
-        if p.env_steps < last {
-            attempt += 1;
-        }
-        last = p.env_steps;
-        pb.set_length(p.total_steps);
-        pb.set_position(p.env_steps);
-        pb.set_message(progress_message(attempt, cfg.max_attempts, p));
+        shown.update(p)
     })?;
-    pb.finish_and_clear();
+    shown.bar.finish_and_clear();
     let td3_weights = td3.path;
     match td3.trained {
         None => say(format!("TD3 ({v}): cached {}", td3_weights.display())),
@@ -98,7 +95,7 @@ pub fn training_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar 
     }
     let b = indicatif::ProgressBar::new(len);
     if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{prefix:>12} [{bar:30}] {pos}/{len} env steps, {msg} ({elapsed}, this attempt ETA {eta})",
+        "{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({elapsed}, ETA {eta})",
     ) {
         b.set_style(style.progress_chars("=> "));
     }
@@ -106,7 +103,38 @@ pub fn training_bar(show: bool, len: u64, what: &str) -> indicatif::ProgressBar 
     b
 }
 
-/// "attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98)".
+/// The progress of one training on a terminal: the attempt (each counts its environment steps
+/// from 0 again), the updates and the last validation.
+pub struct TrainingProgress {
+    pub bar: indicatif::ProgressBar,
+    attempt: u32,
+    max_attempts: u32,
+    last: u64,
+}
+
+impl TrainingProgress {
+    pub fn new(show: bool, len: u64, max_attempts: u32, what: &str) -> TrainingProgress {
+        TrainingProgress {
+            bar: training_bar(show, len, what),
+            attempt: 1,
+            max_attempts,
+            last: 0,
+        }
+    }
+
+    pub fn update(&mut self, p: &Progress) {
+        if p.env_steps < self.last {
+            self.attempt += 1;
+        }
+        self.last = p.env_steps;
+        self.bar.set_length(p.total_steps);
+        self.bar.set_position(p.env_steps);
+        self.bar
+            .set_message(progress_message(self.attempt, self.max_attempts, p));
+    }
+}
+
+/// "env steps of attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98)".
 pub fn progress_message(attempt: u32, max_attempts: u32, p: &Progress) -> String {
     let val = p
         .last_point
@@ -123,7 +151,7 @@ pub fn progress_message(attempt: u32, max_attempts: u32, p: &Progress) -> String
         })
         .unwrap_or_default();
     format!(
-        "attempt {attempt}/{max_attempts}, {} updates{val}",
+        "env steps of attempt {attempt}/{max_attempts}, {} updates{val}",
         p.updates
     )
 }
@@ -362,7 +390,7 @@ mod progress_tests {
         let m = progress_message(2, 32, &p);
         assert_eq!(
             m,
-            "attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98), 0 fails"
+            "env steps of attempt 2/32, 41000 updates, validation 61.0 of the oracle's 62.5 targets per 1000 (0.98), 0 fails"
         );
         let none = Progress {
             last_point: None,
@@ -370,7 +398,7 @@ mod progress_tests {
         };
         assert_eq!(
             progress_message(1, 32, &none),
-            "attempt 1/32, 41000 updates"
+            "env steps of attempt 1/32, 41000 updates"
         );
         // Off a terminal (as in tests) the bar is hidden.
         assert!(training_bar(true, 10, "x").is_hidden());

@@ -7,12 +7,12 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use copilot_blocker::{train_blocker_with, BlockerConfig, BlockerNet};
 use copilot_env::EnvVariant;
+use copilot_study::defaults::{training_bar, TrainingProgress};
 use copilot_study::plots::{self, Line, LineGrid, LinePanel};
 use copilot_td3::{
     compare_with_oracle, train_dqn_with, train_td3_with, Comparison, DqnConfig, DqnPolicy,
-    Progress, Td3Config, Td3Policy, TrainSummary,
+    Td3Config, Td3Policy, TrainSummary,
 };
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -53,6 +53,9 @@ pub struct TrainArgs {
     /// Also write every figure as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// No progress bars (they are shown only on a terminal anyway).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// The three tables of a config file.
@@ -116,27 +119,6 @@ pub fn load_configs(path: Option<&Path>) -> Result<Configs> {
         .validate()
         .with_context(|| format!("in {}", path.display()))?;
     Ok(c)
-}
-
-fn bar(len: u64, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    let style =
-        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} ({elapsed})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> ");
-    pb.set_style(style);
-    pb.set_prefix(what.to_string());
-    pb
-}
-
-fn progress_message(p: &Progress) -> String {
-    match p.last_point {
-        Some(c) => format!(
-            "updates {} | validation {:.1}/{:.1} targets per 1000, {} fails",
-            p.updates, c.visible_per_1000, c.oracle_per_1000, c.fails
-        ),
-        None => format!("updates {}", p.updates),
-    }
 }
 
 /// The curve as CSV: one row per validation.
@@ -245,12 +227,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
 
     let (summary, cmp, weights_path) = match a.agent {
         AgentKind::Td3 => {
-            let pb = bar(cfgs.td3.total_steps, "td3");
-            let (w, s) = train_td3_with(&cfgs.td3, variant, a.seed, &mut |p| {
-                pb.set_position(p.env_steps);
-                pb.set_message(progress_message(p));
-            })?;
-            pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
+            let mut shown =
+                TrainingProgress::new(!a.quiet, cfgs.td3.total_steps, cfgs.td3.max_attempts, "td3");
+            let (w, s) = train_td3_with(&cfgs.td3, variant, a.seed, &mut |p| shown.update(p))?;
+            shown
+                .bar
+                .finish_with_message(format!("done in {:.1} s", s.train_seconds));
             let path = a.out.join("td3.td3w");
             w.save(&path)?;
             let mut pol = Td3Policy::new(w);
@@ -261,12 +243,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
             )
         }
         AgentKind::Dqn => {
-            let pb = bar(cfgs.dqn.total_steps, "dqn");
-            let (w, s) = train_dqn_with(&cfgs.dqn, variant, a.seed, &mut |p| {
-                pb.set_position(p.env_steps);
-                pb.set_message(progress_message(p));
-            })?;
-            pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
+            let mut shown = TrainingProgress::new(!a.quiet, cfgs.dqn.total_steps, 1, "dqn");
+            let (w, s) = train_dqn_with(&cfgs.dqn, variant, a.seed, &mut |p| shown.update(p))?;
+            shown
+                .bar
+                .finish_with_message(format!("done in {:.1} s", s.train_seconds));
             let path = a.out.join("dqn.dqnw");
             w.save(&path)?;
             let mut pol = DqnPolicy::new(w);
@@ -288,10 +269,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let blocker = if a.no_blocker {
         None
     } else {
-        let pb = bar(cfgs.blocker.updates, "blocker");
+        let pb = training_bar(!a.quiet, cfgs.blocker.updates, "blocker");
         let (w, s) = train_blocker_with(&cfgs.blocker, variant, a.seed, &mut |p| {
             pb.set_position(p.updates);
-            pb.set_message(format!("loss {:.2e}", p.loss));
+            pb.set_message(format!("updates, loss {:.2e}", p.loss));
         })?;
         pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
         let path = a.out.join("blocker.blkw");
