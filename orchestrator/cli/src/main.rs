@@ -1,7 +1,7 @@
 //! `copilot`: the command-line front end of the whole system.
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 mod cmd;
 
@@ -59,7 +59,10 @@ fn main() -> std::process::ExitCode {
         // Colour codes only for a person at a terminal, never into a log file or a pipe.
         .with_ansi(std::io::stderr().is_terminal())
         .init();
-    let cli = Cli::parse();
+    let cli = match parse_args(std::env::args_os()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     match dispatch(cli.command) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -69,6 +72,50 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The command line, with one rule for negative numbers everywhere: every option value reaches
+/// its parser (so `--steps -5` is not taken for a flag), and a negative number where a count is
+/// expected is "must be positive", whatever the option.
+fn parse_args<I, T>(args: I) -> Result<Cli, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let mut cmd = Cli::command();
+    let names: Vec<String> = cmd
+        .get_subcommands()
+        .map(|c| c.get_name().to_string())
+        .collect();
+    for n in names {
+        cmd = cmd.mut_subcommand(n, |sc| sc.allow_negative_numbers(true));
+    }
+    let matches = cmd
+        .try_get_matches_from_mut(args)
+        .map_err(|e| positive(e, &mut cmd))?;
+    Cli::from_arg_matches(&matches).map_err(|e| e.format(&mut cmd))
+}
+
+/// A usage error about a negative number given to a count, said plainly.
+fn positive(e: clap::Error, cmd: &mut clap::Command) -> clap::Error {
+    use clap::error::{ContextKind, ContextValue, ErrorKind};
+    let value = match e.get(ContextKind::InvalidValue) {
+        Some(ContextValue::String(v)) => v.clone(),
+        _ => return e,
+    };
+    let arg = match e.get(ContextKind::InvalidArg) {
+        Some(ContextValue::String(a)) => a.clone(),
+        _ => return e,
+    };
+    let negative = value.trim().starts_with('-') && value.trim()[1..].parse::<f64>().is_ok();
+    // A parser that already says why (`--steps`, `--rate`) keeps its own words.
+    if e.kind() == ErrorKind::ValueValidation && negative && !e.to_string().contains("positive") {
+        return cmd.error(
+            ErrorKind::ValueValidation,
+            format!("{arg} {value}: the value must be positive"),
+        );
+    }
+    e
 }
 
 fn dispatch(command: Command) -> Result<()> {
@@ -92,5 +139,38 @@ fn dispatch(command: Command) -> Result<()> {
         }
         Command::Train(a) => cmd::train::run(a),
         Command::Role(a) => cmd::role::run(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(args: &[&str]) -> String {
+        match parse_args(std::iter::once("copilot").chain(args.iter().copied())) {
+            Ok(_) => String::from("accepted"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn negative_counts_are_said_to_be_negative() {
+        for (args, what) in [
+            (&["reproduce", "--workers", "-5"][..], "--workers"),
+            (&["run", "--seed", "-1"][..], "--seed"),
+            (&["run", "--deadline-us", "-20"][..], "--deadline-us"),
+            (&["chaos", "--random", "-3"][..], "--random"),
+        ] {
+            let e = err(args);
+            assert!(
+                e.contains("must be positive")
+                    && e.contains(what)
+                    && !e.contains("unexpected argument"),
+                "{args:?}: {e}"
+            );
+        }
+        // A value that is not a number stays the parser's own error.
+        assert!(err(&["reproduce", "--workers", "many"]).contains("many"));
+        assert_eq!(err(&["reproduce", "--workers", "3"]), "accepted");
     }
 }
