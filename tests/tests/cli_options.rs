@@ -167,3 +167,47 @@ command = ["{bin_dir}/copilot", "role", "blocker", "--run", "{run}", "--seed", "
         .iter()
         .any(|a| a == cal.to_str().unwrap()));
 }
+
+#[test]
+fn every_command_that_prints_figures_documents_its_json_and_logs_without_colour_off_a_terminal() {
+    for cmd in [
+        "calibrate",
+        "eval",
+        "run",
+        "runs",
+        "report",
+        "replay",
+        "chaos",
+        "conformance",
+        "reproduce",
+        "train",
+    ] {
+        let out = common::copilot().args([cmd, "--help"]).output().unwrap();
+        let help = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            help.contains("--json"),
+            "{cmd} --help has no --json: {help}"
+        );
+    }
+    // Info logs of a short run, into a pipe: no colour codes.
+    let out = common::copilot()
+        .args([
+            "run",
+            "--agents",
+            "stand-in",
+            "--steps",
+            "5",
+            "--run",
+            &common::run_name("nocolour"),
+        ])
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("INFO"), "no log line to check: {stderr}");
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "colour codes in a pipe: {stderr:?}"
+    );
+}

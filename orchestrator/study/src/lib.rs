@@ -413,6 +413,8 @@ mod tests {
             "### Scheme ranking under each rule",
             "### d-index values (Section 3.3)",
             "### Calibration of every subject",
+            "(synthetic stand-in, not recordings)",
+            "| verdict |",
         ] {
             assert!(report.contains(section), "REPORT.md lacks {section:?}");
         }

@@ -32,6 +32,32 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
     })
 }
 
+/// Rewrites every number of `v` that is an f32 widened to f64 (0.30000001192092896) as the
+/// f32's own shortest decimal (0.3): configurations hold f32s, and JSON should show what was
+/// configured, not the widening. A value computed in f64 is left alone unless it is exactly an
+/// f32, in which case the two decimals denote the same f32.
+pub fn without_f32_noise(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Number(n) => {
+            if let Some(x) = n.as_f64().filter(|x| x.is_finite() && x.fract() != 0.0) {
+                let f = x as f32;
+                if f64::from(f) == x {
+                    if let Some(short) = format!("{f}")
+                        .parse::<f64>()
+                        .ok()
+                        .and_then(serde_json::Number::from_f64)
+                    {
+                        *n = short;
+                    }
+                }
+            }
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_f32_noise),
+        serde_json::Value::Object(o) => o.values_mut().for_each(without_f32_noise),
+        _ => {}
+    }
+}
+
 /// Per-run CSV.
 pub fn runs_csv(res: &StudyResults) -> String {
     let mut s = String::from("dataset,subject,env,scheme,rep,env_seed,td3_role,blocker,steps,visible_targets,approach_score,invisible_targets,fails,blocks,human_action_pct,workload_pct,human_action_authority_pct,workload_printed_pct,workload_steps_pct,closer,away,halts,human_only,td3_only,shared,aggregated,score_human_action,score_workload,adjusted,disparity,exec_accuracy,a_pp_accuracy,disparity_shortest,exec_accuracy_shortest\n");
@@ -165,7 +191,9 @@ pub fn write_all(
     }
     pb.finish();
     let stats = dir.join("statistics.json");
-    let text = serde_json::to_string_pretty(&statistics_json(res))
+    let mut doc = statistics_json(res);
+    without_f32_noise(&mut doc);
+    let text = serde_json::to_string_pretty(&doc)
         .map_err(|e| StudyError::Internal(format!("encoding the statistics JSON: {e}")))?;
     write(&stats, &text)?;
     written.push(stats);
@@ -174,4 +202,21 @@ pub fn write_all(
     written.push(report);
     written.extend(figs);
     Ok(written)
+}
+
+#[cfg(test)]
+mod json_tests {
+    use super::*;
+
+    #[test]
+    fn f32_widening_noise_is_removed_and_f64_values_are_kept() {
+        let mut v = serde_json::json!({
+            "lr": 0.001f32, "threshold": [0.3f32], "mean": 0.32521500000000003, "n": 12, "half": 0.5
+        });
+        without_f32_noise(&mut v);
+        assert_eq!(
+            v.to_string(),
+            r#"{"half":0.5,"lr":0.001,"mean":0.32521500000000003,"n":12,"threshold":[0.3]}"#
+        );
+    }
 }
