@@ -11,21 +11,14 @@ use copilot_conformance::{self as conformance, Options};
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
 use copilot_runtime::supervised::{self, Fault, FaultKind, RoleCommand};
-use std::path::PathBuf;
 use std::process::Command;
 
 /// The venv's python with iceoryx2 importable, or None when skipped.
 fn python() -> Option<String> {
-    if std::env::var("COPILOT_SKIP_PY").is_ok_and(|v| v == "1") {
-        eprintln!("COPILOT_SKIP_PY=1: Python agent tests skipped");
+    if copilot_human::venv::skipped("Python agent tests") {
         return None;
     }
-    let venv = std::env::var("COPILOT_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| {
-            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
-        });
-    let py = venv.join("bin/python");
+    let py = copilot_human::venv::python_path();
     let ok = Command::new(&py)
         .args([
             "-c",

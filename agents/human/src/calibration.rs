@@ -78,6 +78,31 @@ pub fn calibrate(
     threads: Threads,
 ) -> Result<Calibration, HumanError> {
     let r = cv::decode(trials, cfg, seed, threads)?;
+    from_decode(trials, cfg, seed, provenance, &r)
+}
+
+/// The calibration of a decoding run `r` of `trials` (what [`calibrate`] packages; callers
+/// that also want the `f64` posteriors, e.g. for [`crate::diagnostics`], decode once with
+/// [`cv::decode`] and call this).
+pub fn from_decode(
+    trials: &Trials,
+    cfg: &DecoderConfig,
+    seed: u64,
+    provenance: Provenance,
+    r: &cv::DecodeResult,
+) -> Result<Calibration, HumanError> {
+    let n = trials.n_trials();
+    if r.p_fc.len() != n || r.p_bp.len() != n || r.fold.len() != n {
+        return Err(HumanError::BadTrials {
+            what: "calibration".into(),
+            detail: format!(
+                "{n} trials, {} FC and {} BP posteriors, {} fold indices",
+                r.p_fc.len(),
+                r.p_bp.len(),
+                r.fold.len()
+            ),
+        });
+    }
     let fused = cv::fuse(&r.p_fc, &r.p_bp);
     let to32 = |p: &[f64; N_CLASSES]| p.map(|v| v as f32);
     let outputs = (0..trials.n_trials())

@@ -2,6 +2,7 @@
 
 pub mod calibration;
 pub mod cv;
+pub mod diagnostics;
 pub(crate) mod error;
 pub mod features;
 pub(crate) mod gram;
@@ -9,12 +10,14 @@ pub mod io;
 pub mod lda;
 pub(crate) mod parallel;
 pub mod peer;
+pub mod preprocess;
 pub mod process;
 pub(crate) mod replay;
 pub mod run_kind;
 pub(crate) mod scripted;
 pub mod synthetic;
 pub(crate) mod trials;
+pub mod venv;
 
 pub use calibration::{calibrate, Calibration};
 pub use cv::DecoderConfig;

@@ -18,25 +18,8 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The venv's python, or None when the Python checks are explicitly skipped.
 fn python() -> Option<PathBuf> {
-    if std::env::var("COPILOT_SKIP_PY").as_deref() == Ok("1") {
-        eprintln!("COPILOT_SKIP_PY=1: Python cross-check skipped");
-        return None;
-    }
-    let venv = std::env::var("COPILOT_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| {
-            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
-        });
-    let py = venv.join("bin/python");
-    assert!(
-        py.exists(),
-        "{} missing: run scripts/test.sh (or scripts/setup_venv.sh) to create the pinned venv, \
-         or set COPILOT_SKIP_PY=1 to skip the Python cross-checks",
-        py.display()
-    );
-    Some(py)
+    copilot_human::venv::cross_check_python("Python cross-check")
 }
 
 fn run(py: &Path, args: &[&str]) {

@@ -20,16 +20,10 @@ fn repo_root() -> PathBuf {
 
 /// The venv's python, or None when the test should be skipped.
 fn python() -> Option<PathBuf> {
-    if std::env::var("COPILOT_SKIP_PY").as_deref() == Ok("1") {
-        eprintln!("note: COPILOT_SKIP_PY=1: skipping the scikit-learn cross-check");
+    if copilot_human::venv::skipped("the scikit-learn cross-check") {
         return None;
     }
-    let venv = std::env::var("COPILOT_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| {
-            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
-        });
-    let py = venv.join("bin/python");
+    let py = copilot_human::venv::python_path();
     let out = Command::new(&py)
         .args([
             "-c",
@@ -48,7 +42,7 @@ fn python() -> Option<PathBuf> {
         }
         _ => panic!(
             "no Python venv with numpy/scipy/scikit-learn at {} (set COPILOT_VENV): run scripts/test.sh, which installs scripts/requirements.txt, or set COPILOT_SKIP_PY=1 to skip",
-            venv.display()
+            py.display()
         ),
     }
 }

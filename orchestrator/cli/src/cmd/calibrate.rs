@@ -2,16 +2,24 @@
 //! artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
 //! an artifact. For EEGMMIDB it adds the run-kind control (`copilot_human::run_kind`): is the
 //! run a trial came from decodable from the rest periods, and the two within-run accuracies.
+//!
+//! Per subject it also prints and writes what a researcher needs to judge the decoder
+//! (`copilot_human::diagnostics`): per-fold accuracies and their spread, the fused confusion
+//! matrix, the chance levels, Cohen's kappa, a label-permutation test (`--permutations`), and
+//! optionally every out-of-fold posterior (`--posteriors-csv`). `--channels`, `--window` and
+//! `--bandpass` choose the data the features see (`copilot_human::preprocess`).
 
 use super::dataset_arg::DatasetArg;
 use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use copilot_human::calibration::{calibrate, Calibration, Provenance};
-use copilot_human::cv::DecoderConfig;
-use copilot_human::io::{bci2a, discover, eegmmidb, kaya};
+use copilot_human::calibration::{self, Calibration, Provenance};
+use copilot_human::cv::{self, DecoderConfig};
+use copilot_human::diagnostics::{self, Diagnostics, PermutationTest};
+use copilot_human::io::{bci2a, discover, eegmmidb, kaya, Window};
 use copilot_human::lda::Solver;
-use copilot_human::run_kind::run_kind_control;
+use copilot_human::preprocess::{self, BandPass};
+use copilot_human::run_kind::{control_from_trials, RunKindControl};
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{Threads, Trials};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -79,6 +87,70 @@ pub struct CalibrateArgs {
     /// Print a summary of an existing artifact instead of calibrating.
     #[arg(long, conflicts_with_all = ["dataset", "out"])]
     pub inspect: Option<PathBuf>,
+    /// Label permutations of the permutation test of the fused accuracy (0: no test). Each
+    /// re-runs the whole cross-validation; seeds derive from --seed.
+    #[arg(long, default_value_t = DEFAULT_PERMUTATIONS, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub permutations: u32,
+    /// Also write every trial's out-of-fold labels and posteriors (FC, BP, fused) as CSV.
+    #[arg(long)]
+    pub posteriors_csv: Option<PathBuf>,
+    /// Channels the features use, comma-separated names (case-insensitive; default: all the
+    /// reader keeps), e.g. C3,Cz,C4.
+    #[arg(long, value_delimiter = ',')]
+    pub channels: Option<Vec<String>>,
+    /// Trial window START:END in seconds after the cue, inside the trial (eegmmidb 0:4.1,
+    /// bci2a 0:4, kaya 0:1, synthetic 0:1 or 0:3). Default: the reader's (eegmmidb 0:4,
+    /// bci2a 1:4, kaya and synthetic the whole trial).
+    #[arg(long, value_parser = seconds_range, allow_hyphen_values = true)]
+    pub window: Option<(f64, f64)>,
+    /// Zero-phase Butterworth band-pass LO:HI in Hz, applied to each trial's window before
+    /// the features (0 < LO < HI < Nyquist). Default: no filter.
+    #[arg(long, value_parser = hz_range, allow_hyphen_values = true)]
+    pub bandpass: Option<(f64, f64)>,
+    /// Order of the band-pass per edge (the filter's order is twice this, and it runs twice).
+    #[arg(long, default_value_t = preprocess::DEFAULT_ORDER as u32, value_parser = clap::value_parser!(u32).range(1..=preprocess::MAX_ORDER as i64), requires = "bandpass")]
+    pub bandpass_order: u32,
+}
+
+/// Default of `--permutations`.
+pub const DEFAULT_PERMUTATIONS: u32 = 100;
+
+/// The cued imagery period of an EEGMMIDB trial: every T1/T2 annotation of the imagery runs
+/// lasts 4.1 s (S001: all 90).
+pub const EEGMMIDB_TRIAL_S: f64 = 4.1;
+
+/// The imagery period of a BCI IV 2a trial: from the cue (t = 2 s) until the fixation cross
+/// disappears (t = 6 s).
+pub const BCI2A_TRIAL_S: f64 = 4.0;
+
+fn pair(s: &str, unit: &str, example: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("'{s}': give {unit} as A:B, e.g. {example}");
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let a: f64 = a.trim().parse().map_err(|_| bad())?;
+    let b: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(a.is_finite() && b.is_finite()) {
+        return Err(bad());
+    }
+    if a >= b {
+        return Err(format!("'{s}': the start {a} must be below the end {b}"));
+    }
+    Ok((a, b))
+}
+
+/// `--window START:END` (seconds).
+fn seconds_range(s: &str) -> Result<(f64, f64), String> {
+    pair(s, "a window in seconds after the cue", "0.5:3.5")
+}
+
+/// `--bandpass LO:HI` (Hz).
+fn hz_range(s: &str) -> Result<(f64, f64), String> {
+    let (lo, hi) = pair(s, "band edges in Hz", "8:30")?;
+    if lo <= 0.0 {
+        return Err(format!(
+            "'{s}': the low edge must be above 0 Hz (a band-pass, not a low-pass)"
+        ));
+    }
+    Ok((lo, hi))
 }
 
 /// One subject to load: its number, a label for files, and how to get its trials.
@@ -169,6 +241,48 @@ fn class_names(a: &CalibrateArgs, d: DatasetArg) -> Vec<String> {
     names.iter().map(|s| s.to_string()).collect()
 }
 
+/// The trial period (seconds after the cue) `--window` must lie in, and whether the reader
+/// places the window itself (else the epoch it returns, which starts at the cue, is cropped).
+fn trial_period(a: &CalibrateArgs, d: DatasetArg) -> (f64, bool) {
+    match d {
+        DatasetArg::Synthetic => {
+            let i = preset(a).info();
+            (i.n_samples as f64 / i.fs, false)
+        }
+        DatasetArg::Kaya => (kaya::TRIAL_S, false),
+        DatasetArg::Bci2a => (BCI2A_TRIAL_S, true),
+        DatasetArg::Eegmmidb => (EEGMMIDB_TRIAL_S, true),
+    }
+}
+
+/// `--window` as a reader window (datasets whose reader places it).
+fn reader_window(a: &CalibrateArgs, default: Window) -> Window {
+    match a.window {
+        Some((start, end)) => Window {
+            offset_s: start,
+            length_s: end - start,
+        },
+        None => default,
+    }
+}
+
+/// Checks `--window` against the dataset's trial before anything is read.
+fn check_window(a: &CalibrateArgs, d: DatasetArg) -> Result<()> {
+    if let Some((start, end)) = a.window {
+        let (trial_s, _) = trial_period(a, d);
+        preprocess::check_window(start, end, trial_s)
+            .with_context(|| format!("--window {start}:{end} for --dataset {}", d_name(d)))?;
+    }
+    Ok(())
+}
+
+fn d_name(d: DatasetArg) -> &'static str {
+    match d.real() {
+        None => "synthetic",
+        Some(r) => r.name(),
+    }
+}
+
 fn load(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Trials> {
     let file = job.files.first();
     let t = match (d, file) {
@@ -179,12 +293,167 @@ fn load(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Trials> {
                 SessionArg::Training => bci2a::Session::Training,
                 SessionArg::Evaluation => bci2a::Session::Evaluation,
             };
-            bci2a::read_subject(f, session, bci2a::DEFAULT_WINDOW)?
+            bci2a::read_subject(f, session, reader_window(a, bci2a::DEFAULT_WINDOW))?
         }
-        (DatasetArg::Eegmmidb, Some(f)) => eegmmidb::read_subject(f)?,
+        (DatasetArg::Eegmmidb, Some(f)) => eegmmidb::read_subject_with(f, &eegmmidb_options(a))?,
         (_, None) => bail!("subject {}: no file to read", job.subject),
     };
+    let (_, reader_places_window) = trial_period(a, d);
+    let t = match a.window {
+        Some((start, end)) if !reader_places_window => preprocess::crop(&t, start, end)?,
+        _ => t,
+    };
+    preprocess_trials(a, t)
+}
+
+fn eegmmidb_options(a: &CalibrateArgs) -> eegmmidb::Options {
+    eegmmidb::Options {
+        window: reader_window(a, eegmmidb::DEFAULT_WINDOW),
+        channels: None,
+    }
+}
+
+fn bandpass(a: &CalibrateArgs) -> Option<BandPass> {
+    a.bandpass.map(|(lo_hz, hi_hz)| BandPass {
+        lo_hz,
+        hi_hz,
+        order: a.bandpass_order as usize,
+    })
+}
+
+/// `--channels`, then `--bandpass` (the window is the reader's or already cropped).
+fn preprocess_trials(a: &CalibrateArgs, t: Trials) -> Result<Trials> {
+    let t = match &a.channels {
+        Some(names) => preprocess::select_channels(&t, names).context("--channels")?,
+        None => t,
+    };
+    let t = match bandpass(a) {
+        Some(bp) => preprocess::bandpass(&t, &bp, threads(a)).context("--bandpass")?,
+        None => t,
+    };
     Ok(t)
+}
+
+fn threads(a: &CalibrateArgs) -> Threads {
+    a.threads
+        .and_then(|n| Threads::new(n as usize))
+        .unwrap_or_default()
+}
+
+/// The EEGMMIDB run-kind control on the same window, channels and filter as the calibration
+/// (`imagery` is the calibration's preprocessed trials).
+fn run_kind(
+    a: &CalibrateArgs,
+    dir: &std::path::Path,
+    imagery: &Trials,
+    cfg: &DecoderConfig,
+) -> Result<RunKindControl> {
+    let rest = eegmmidb::read_rest_with(dir, &eegmmidb_options(a))?;
+    let rest = preprocess_trials(a, rest)?;
+    Ok(control_from_trials(
+        &rest,
+        imagery,
+        cfg,
+        a.seed,
+        threads(a),
+    )?)
+}
+
+/// Everything computed for one subject.
+struct Row {
+    subject: u32,
+    file: PathBuf,
+    cal: Calibration,
+    diag: Diagnostics,
+    perm: Option<PermutationTest>,
+    perm_secs: f64,
+    secs: f64,
+    control: Option<RunKindControl>,
+}
+
+fn print_diagnostics(r: &Row, names: &[String]) {
+    let d = &r.diag;
+    println!(
+        "subject {}: {} trials, {} channels, {} samples/trial",
+        r.subject,
+        r.cal.summary.n_trials,
+        r.cal.channels.len(),
+        r.cal.n_samples
+    );
+    println!(
+        "  accuracy over {} folds      mean     SD    min    max",
+        d.fold_sizes.len()
+    );
+    for (name, f) in [("FC", &d.fc), ("BP", &d.bp), ("fused", &d.fused)] {
+        let s = &f.spread;
+        println!(
+            "    {name:<22}  {:.3}  {:.3}  {:.3}  {:.3}",
+            s.mean, s.sd, s.min, s.max
+        );
+    }
+    let kappa = d
+        .kappa_fused
+        .map_or("undefined".to_string(), |k| format!("{k:.3}"));
+    println!(
+        "  chance: majority class {:.3}, 1/k {:.3} (k = {}); Cohen's kappa (fused) {kappa}",
+        d.chance.majority, d.chance.uniform, d.chance.n_classes
+    );
+    match &r.perm {
+        Some(p) => {
+            let null = diagnostics::spread(&p.null_fused);
+            println!(
+                "  permutation test, {} label shuffles: fused p = {:.4} (observed {:.3}; null mean {:.3}, max {:.3}); FC p = {:.4}, BP p = {:.4}; {:.1} s",
+                p.n_permutations,
+                p.p_fused,
+                p.observed_fused,
+                null.map_or(f64::NAN, |s| s.mean),
+                null.map_or(f64::NAN, |s| s.max),
+                p.p_fc,
+                p.p_bp,
+                r.perm_secs
+            );
+        }
+        None => println!("  permutation test: not run (--permutations 0)"),
+    }
+    println!("  confusion matrix of the fused decoder (rows: true class, columns: decoded):");
+    let w = names.iter().map(|n| n.len()).max().unwrap_or(0).max(6);
+    let mut head = format!("    {:<w$}", "");
+    for n in names {
+        head.push_str(&format!("  {n:>w$}"));
+    }
+    println!("{head}");
+    for (c, row) in d.confusion_fused.iter().enumerate() {
+        let name = names.get(c).map_or("?", |s| s.as_str());
+        let mut line = format!("    {name:<w$}");
+        for v in row {
+            line.push_str(&format!("  {v:>w$}"));
+        }
+        println!("{line}");
+    }
+}
+
+fn diagnostics_json(r: &Row, names: &[String]) -> serde_json::Value {
+    let d = &r.diag;
+    serde_json::json!({
+        "per_fold": {
+            "n_trials": d.fold_sizes,
+            "fc": d.fc.per_fold, "bp": d.bp.per_fold, "fused": d.fused.per_fold,
+        },
+        "fold_spread": {"fc": d.fc.spread, "bp": d.bp.spread, "fused": d.fused.spread},
+        "confusion_fused": {
+            "classes": names, "rows": "true class", "columns": "decoded class",
+            "counts": d.confusion_fused,
+        },
+        "chance": d.chance,
+        "kappa_fused": d.kappa_fused,
+        "permutation": r.perm.as_ref().map(|p| serde_json::json!({
+            "n_permutations": p.n_permutations, "seed": p.seed,
+            "p_fused": p.p_fused, "p_fc": p.p_fc, "p_bp": p.p_bp,
+            "observed": {"fc": p.observed_fc, "bp": p.observed_bp, "fused": p.observed_fused},
+            "null_fused": p.null_fused, "null_fc": p.null_fc, "null_bp": p.null_bp,
+            "seconds": r.perm_secs,
+        })),
+    })
 }
 
 pub fn run(a: CalibrateArgs) -> Result<()> {
@@ -208,6 +477,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     let (Some(dataset), Some(out)) = (a.dataset, a.out.clone()) else {
         bail!("give --dataset and --out, or --inspect FILE");
     };
+    check_window(&a, dataset)?;
     let cfg = DecoderConfig {
         solver: match a.solver {
             SolverArg::Svd => Solver::Svd,
@@ -215,10 +485,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         },
         folds: a.folds as usize,
     };
-    let threads = a
-        .threads
-        .and_then(|n| Threads::new(n as usize))
-        .unwrap_or_default();
+    let threads = threads(&a);
     let jobs = jobs(&a, dataset)?;
     let name = dataset_name(&a, dataset);
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -228,7 +495,9 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     ) {
         bar.set_style(style);
     }
-    let mut rows = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
+    let mut csv = format!("{}\n", diagnostics::CSV_HEADER);
+    let names = class_names(&a, dataset);
     for job in &jobs {
         bar.set_message(format!("subject {}", job.subject));
         let t0 = Instant::now();
@@ -240,19 +509,56 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             files: job.files.iter().map(|f| f.display().to_string()).collect(),
             class_names: class_names(&a, dataset),
         };
-        let cal = calibrate(&trials, &cfg, a.seed, prov, threads)
-            .with_context(|| format!("{name} subject {}", job.subject))?;
+        let ctx = || format!("{name} subject {}", job.subject);
+        let decoded = cv::decode(&trials, &cfg, a.seed, threads).with_context(ctx)?;
+        let cal =
+            calibration::from_decode(&trials, &cfg, a.seed, prov, &decoded).with_context(ctx)?;
         let file = out.join(format!("{name}-s{:02}.calb", job.subject));
         cal.save(&file)?;
+        let diag = diagnostics::diagnose(&trials.labels, &decoded).with_context(ctx)?;
+        if a.posteriors_csv.is_some() {
+            csv.push_str(
+                &diagnostics::posteriors_csv(job.subject, &trials.labels, &decoded)
+                    .with_context(ctx)?,
+            );
+        }
+        let t_perm = Instant::now();
+        let perm = match a.permutations {
+            0 => None,
+            n => {
+                bar.set_message(format!("subject {}, {n} permutations", job.subject));
+                let s = &cal.summary;
+                Some(
+                    diagnostics::permutation_test(
+                        &trials,
+                        &cfg,
+                        a.seed,
+                        (s.fc, s.bp, s.fused),
+                        n as usize,
+                        threads,
+                    )
+                    .with_context(ctx)?,
+                )
+            }
+        };
+        let perm_secs = t_perm.elapsed().as_secs_f64();
         let control = match (dataset, job.files.first()) {
-            (DatasetArg::Eegmmidb, Some(dir)) => Some(
-                run_kind_control(dir, &cfg, a.seed, threads)
-                    .with_context(|| format!("{name} subject {}", job.subject))?,
-            ),
+            (DatasetArg::Eegmmidb, Some(dir)) => {
+                Some(run_kind(&a, dir, &trials, &cfg).with_context(ctx)?)
+            }
             _ => None,
         };
         let secs = t0.elapsed().as_secs_f64();
-        rows.push((job.subject, file, cal.summary, secs, control));
+        rows.push(Row {
+            subject: job.subject,
+            file,
+            cal,
+            diag,
+            perm,
+            perm_secs,
+            secs,
+            control,
+        });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -266,7 +572,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     println!("  subject  trials     FC     BP  fused  seconds  artifact");
     let n = rows.len().max(1) as f64;
     let (mut mfc, mut mbp, mut mfu) = (0.0, 0.0, 0.0);
-    for (s, f, sum, secs, _) in &rows {
+    for Row {
+        subject: s,
+        file: f,
+        cal,
+        secs,
+        ..
+    } in &rows
+    {
+        let sum = &cal.summary;
         println!(
             "  {s:>7}  {:>6}  {:.3}  {:.3}  {:.3}  {secs:>7.2}  {}",
             sum.n_trials,
@@ -280,26 +594,56 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         mfu += sum.fused / n;
     }
     println!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
-    for (s, _, _, _, control) in &rows {
-        if let Some(c) = control {
-            print!("subject {s} {}", c.describe());
+    for r in &rows {
+        print_diagnostics(r, &names);
+    }
+    for r in &rows {
+        if let Some(c) = &r.control {
+            print!("subject {} {}", r.subject, c.describe());
         }
+    }
+    if let Some(p) = &a.posteriors_csv {
+        copilot_protocol::artifact::write_atomic(p, csv.as_bytes())
+            .with_context(|| format!("writing the posteriors CSV {}", p.display()))?;
+        println!("posteriors: {}", p.display());
     }
     if let Some(p) = &a.json {
         let subjects: Vec<serde_json::Value> = rows
             .iter()
-            .map(|(s, f, sum, secs, control)| {
-                serde_json::json!({
-                    "subject": s, "artifact": f.display().to_string(), "n_trials": sum.n_trials,
-                    "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": secs,
-                    "run_kind_control": control,
-                })
+            .map(|r| {
+                let sum = &r.cal.summary;
+                let mut v = serde_json::json!({
+                    "subject": r.subject, "artifact": r.file.display().to_string(),
+                    "n_trials": sum.n_trials, "per_class": sum.per_class,
+                    "channels": r.cal.channels, "n_samples": r.cal.n_samples, "fs": r.cal.fs,
+                    "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": r.secs,
+                    "run_kind_control": r.control,
+                });
+                if let (Some(obj), serde_json::Value::Object(extra)) =
+                    (v.as_object_mut(), diagnostics_json(r, &names))
+                {
+                    obj.extend(extra);
+                }
+                v
             })
             .collect();
         write_json(
             p,
             &serde_json::json!({
                 "dataset": name, "seed": a.seed, "solver": cfg.solver.name(), "folds": cfg.folds,
+                "permutations": a.permutations,
+                "preprocessing": {
+                    "window_s": a.window.map(|(s, e)| [s, e]),
+                    "window_placed_by": if a.window.is_none() { "reader default" }
+                        else if trial_period(&a, dataset).1 { "reader" } else { "crop of the epoch" },
+                    "channels": a.channels,
+                    "bandpass": bandpass(&a).map(|b| serde_json::json!({
+                        "lo_hz": b.lo_hz, "hi_hz": b.hi_hz, "order_per_edge": b.order,
+                        "kind": "zero-phase Butterworth (sosfiltfilt)",
+                    })),
+                },
+                "class_names": names,
+                "posteriors_csv": a.posteriors_csv.as_ref().map(|p| p.display().to_string()),
                 "subjects": subjects,
                 "mean": {"fc": mfc, "bp": mbp, "fused": mfu},
             }),
@@ -332,6 +676,8 @@ mod tests {
             "2",
             "--seed",
             "4",
+            "--permutations",
+            "0",
             "--out",
             out.to_str().unwrap(),
             "--json",
@@ -364,6 +710,8 @@ mod tests {
             "eegmmidb",
             "--path",
             s001.to_str().unwrap(),
+            "--permutations",
+            "0",
             "--out",
             out.to_str().unwrap(),
             "--json",
@@ -382,6 +730,210 @@ mod tests {
         );
         assert!(c["run_kind"]["n_trials"].as_u64().unwrap() > 0);
         assert!(c["verdict"].as_str().unwrap().starts_with("rest periods"));
+    }
+
+    #[test]
+    fn synthetic_diagnostics_are_written_and_consistent() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cal");
+        let json = dir.path().join("acc.json");
+        let csv = dir.path().join("post.csv");
+        let cli = Cli::try_parse_from([
+            "calibrate",
+            "--dataset",
+            "synthetic",
+            "--subjects",
+            "3,5",
+            "--seed",
+            "2",
+            "--permutations",
+            "4",
+            "--threads",
+            "2",
+            "--posteriors-csv",
+            csv.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(cli.a).unwrap();
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(doc["permutations"], 4);
+        assert!(doc["preprocessing"]["bandpass"].is_null());
+        assert_eq!(doc["class_names"].as_array().unwrap().len(), 4);
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], diagnostics::CSV_HEADER);
+        let mut csv_rows = 1;
+        for (k, s) in doc["subjects"].as_array().unwrap().iter().enumerate() {
+            let n = s["n_trials"].as_u64().unwrap() as usize;
+            let num = |v: &serde_json::Value| v.as_f64().unwrap();
+            // Confusion matrix: n trials, its diagonal is the fused accuracy.
+            let m = &s["confusion_fused"]["counts"];
+            let cells: Vec<u64> = (0..4)
+                .flat_map(|r| (0..4).map(move |c| (r, c)))
+                .map(|(r, c)| m[r][c].as_u64().unwrap())
+                .collect();
+            assert_eq!(cells.iter().sum::<u64>() as usize, n);
+            let diag: u64 = (0..4).map(|c| cells[c * 5]).sum();
+            assert_eq!(diag as f64 / n as f64, num(&s["fused"]));
+            assert_eq!(s["confusion_fused"]["classes"], doc["class_names"]);
+            // Per-fold accuracies: one per fold, sizes summing to n, spread consistent.
+            let per = s["per_fold"]["fused"].as_array().unwrap();
+            assert_eq!(per.len(), 10);
+            let sizes: u64 = s["per_fold"]["n_trials"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .sum();
+            assert_eq!(sizes as usize, n);
+            for d in ["fc", "bp", "fused"] {
+                let sp = &s["fold_spread"][d];
+                let v: Vec<f64> = s["per_fold"][d]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(num)
+                    .collect();
+                let mean = v.iter().sum::<f64>() / v.len() as f64;
+                assert!((num(&sp["mean"]) - mean).abs() < 1e-12);
+                assert!(num(&sp["min"]) <= num(&sp["mean"]) && num(&sp["mean"]) <= num(&sp["max"]));
+                assert!(num(&sp["sd"]) >= 0.0);
+            }
+            let kappa = num(&s["kappa_fused"]);
+            assert!((-1.0..=1.0).contains(&kappa), "{kappa}");
+            assert_eq!(num(&s["chance"]["uniform"]), 0.25);
+            assert_eq!(num(&s["chance"]["majority"]), 0.25);
+            // Permutation test: p in (0, 1] and the formula on the null it reports.
+            let p = &s["permutation"];
+            let p_fused = num(&p["p_fused"]);
+            assert!(p_fused > 0.0 && p_fused <= 1.0);
+            let null: Vec<f64> = p["null_fused"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(num)
+                .collect();
+            assert_eq!(null.len(), 4);
+            let at_least = null.iter().filter(|&&v| v >= num(&s["fused"])).count();
+            assert_eq!(p_fused, (1 + at_least) as f64 / 5.0);
+            assert_eq!(num(&p["observed"]["fused"]), num(&s["fused"]));
+            // The CSV rows of this subject match its artifact.
+            let cal =
+                Calibration::load(std::path::Path::new(s["artifact"].as_str().unwrap())).unwrap();
+            for (i, t) in cal.trials.iter().enumerate() {
+                let f: Vec<&str> = lines[csv_rows + i].split(',').collect();
+                assert_eq!(f.len(), 19);
+                assert_eq!(f[0], s["subject"].to_string());
+                assert_eq!(f[1], i.to_string());
+                let ints: Vec<u8> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
+                assert_eq!(ints, [t.fold, t.label, t.a_fc, t.a_bp, t.a_pp], "trial {i}");
+                let p_fc0: f64 = f[7].parse().unwrap();
+                assert_eq!(p_fc0 as f32, t.p_fc[0]);
+            }
+            csv_rows += n;
+            assert!(k < 2);
+        }
+        assert_eq!(lines.len(), csv_rows);
+    }
+
+    #[test]
+    fn channels_window_and_bandpass_shape_the_trials() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cal");
+        let json = dir.path().join("acc.json");
+        let cli = Cli::try_parse_from([
+            "calibrate",
+            "--dataset",
+            "synthetic",
+            "--subjects",
+            "1",
+            "--permutations",
+            "0",
+            "--channels",
+            "c3,CZ,C4,Fz",
+            "--window",
+            "0.25:0.75",
+            "--bandpass",
+            "8:30",
+            "--bandpass-order",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ])
+        .unwrap();
+        run(cli.a).unwrap();
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let s = &doc["subjects"][0];
+        assert_eq!(s["channels"], serde_json::json!(["C3", "Cz", "C4", "Fz"]));
+        assert_eq!(s["n_samples"], 100);
+        assert!(s["permutation"].is_null());
+        let pre = &doc["preprocessing"];
+        assert_eq!(pre["window_s"], serde_json::json!([0.25, 0.75]));
+        assert_eq!(pre["window_placed_by"], "crop of the epoch");
+        assert_eq!(pre["bandpass"]["order_per_edge"], 2);
+        assert!(s["fused"].as_f64().unwrap() > 0.25);
+    }
+
+    #[test]
+    fn bad_channels_windows_and_bands_are_named() {
+        let base = [
+            "c",
+            "--dataset",
+            "synthetic",
+            "--subjects",
+            "1",
+            "--out",
+            "/tmp/x",
+        ];
+        let with = |extra: &[&str]| {
+            let mut v: Vec<&str> = base.to_vec();
+            v.extend_from_slice(extra);
+            Cli::try_parse_from(v)
+        };
+        let err = |extra: &[&str]| run(with(extra).unwrap().a).unwrap_err();
+        let e = format!("{:#}", err(&["--window", "0.5:1.5"]));
+        assert!(e.contains("outside the trial (0:1 s"), "{e}");
+        let e = format!("{:#}", err(&["--window=-0.5:0.5"]));
+        assert!(e.contains("outside the trial"), "{e}");
+        let e = format!("{:#}", err(&["--channels", "C3,Xx9"]));
+        assert!(
+            e.contains("unknown channel \"Xx9\"") && e.contains("Cz"),
+            "{e}"
+        );
+        let e = format!("{:#}", err(&["--bandpass", "8:120"]));
+        assert!(e.contains("below Nyquist (100 Hz"), "{e}");
+        // Parse errors: low >= high, a zero low edge, a malformed window.
+        let e = with(&["--bandpass", "30:8"]).err().unwrap().to_string();
+        assert!(e.contains("must be below the end"), "{e}");
+        let e = with(&["--bandpass", "0:8"]).err().unwrap().to_string();
+        assert!(e.contains("above 0 Hz"), "{e}");
+        let e = with(&["--window", "1-2"]).err().unwrap().to_string();
+        assert!(e.contains("e.g. 0.5:3.5"), "{e}");
+        assert!(with(&["--bandpass-order", "3"]).is_err());
+        // EEGMMIDB's trial is 4.1 s: checked before anything is read.
+        let e = run(Cli::try_parse_from([
+            "c",
+            "--dataset",
+            "eegmmidb",
+            "--path",
+            "/",
+            "--window",
+            "1:5",
+            "--out",
+            "/tmp/x",
+        ])
+        .unwrap()
+        .a)
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("0:4.1 s"), "{e:#}");
     }
 
     #[test]

@@ -12,15 +12,10 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn python() -> Option<PathBuf> {
-    if std::env::var("COPILOT_SKIP_PY").is_ok_and(|v| v == "1") {
+    if copilot_human::venv::skipped("the SciPy cross-check of Wilcoxon and Pearson") {
         return None;
     }
-    let venv = std::env::var("COPILOT_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| {
-            PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/copilot/venv")
-        });
-    let py = venv.join("bin/python");
+    let py = copilot_human::venv::python_path();
     assert!(
         py.exists(),
         "{} not found: run scripts/test.sh (it creates the venv from scripts/requirements.txt), \
