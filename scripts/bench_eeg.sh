@@ -97,7 +97,7 @@ KAYA_JSON="null"
 if [ -n "$KAYA_FILE" ]; then
   echo "calibrating $KAYA_FILE ..." >&2
   /usr/bin/time -v -o "$TMP/time.txt" target/release/copilot calibrate --dataset kaya \
-    --path "$KAYA_FILE" --seed "$SEED" --out "$TMP/kaya-cal" > "$TMP/kaya.txt"
+    --path "$KAYA_FILE" --seed "$SEED" --permutations 0 --out "$TMP/kaya-cal" > "$TMP/kaya.txt"
   rss=$(awk -F': ' '/Maximum resident set size/ {print $2}' "$TMP/time.txt")
   size=$(stat -c %s "$KAYA_FILE")
   KAYA_JSON=$(python3 -c "import json,sys; s,r=int(sys.argv[1]),int(sys.argv[2])*1024; print(json.dumps({'file': sys.argv[3], 'file_mib': s/2**20, 'peak_rss_mib': r/2**20, 'rss_over_file': r/s}))" "$size" "$rss" "$KAYA_FILE")

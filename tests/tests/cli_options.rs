@@ -81,7 +81,14 @@ fn a_real_subject_runs_from_its_calibration_file_and_the_run_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/eegmmidb/S001");
     let out = common::copilot()
-        .args(["calibrate", "--dataset", "eegmmidb", "--path"])
+        .args([
+            "calibrate",
+            "--permutations",
+            "0",
+            "--dataset",
+            "eegmmidb",
+            "--path",
+        ])
         .arg(&data)
         .arg("--out")
         .arg(dir.path())

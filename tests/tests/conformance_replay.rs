@@ -17,6 +17,8 @@ fn human_replay_mode() {
             "synthetic",
             "--subjects",
             "1",
+            "--permutations",
+            "0",
             "--out",
         ])
         .arg(dir.path())
