@@ -17,10 +17,6 @@ use thiserror::Error;
 pub const DEFAULT_LAUNCH: &str = include_str!("../../../config/launch.toml");
 /// The launch file with the learned agents (`copilot run --agents trained`).
 pub const TRAINED_LAUNCH: &str = include_str!("../../../config/launch-trained.toml");
-/// Placeholders that name trained artifacts; a launch file using any makes `copilot run`
-/// prepare them.
-pub const ARTIFACT_PLACEHOLDERS: [&str; 3] =
-    ["{td3_weights}", "{blocker_weights}", "{calibration}"];
 /// Every placeholder a launch file may use; any other `{name}` is refused when the file is read.
 pub const PLACEHOLDERS: [&str; 10] = [
     "bin_dir",

@@ -23,34 +23,11 @@ pub enum DefaultsError {
     Prepare { what: String, detail: String },
 }
 
-/// Paths of the three artifacts the default launch file names.
-#[derive(Debug, Clone)]
-pub struct DefaultArtifacts {
-    pub td3_weights: PathBuf,
-    pub blocker_weights: PathBuf,
-    pub calibration: PathBuf,
-}
-
 fn err(what: &str) -> impl Fn(String) -> DefaultsError + '_ {
     move |detail| DefaultsError::Prepare {
         what: what.to_string(),
         detail,
     }
-}
-
-/// Make (or find in `cache`) the artifacts for `variant` and EEG `subject` (1-based, synthetic
-/// Kaya-like preset). `say` receives one line per artifact made or reused.
-pub fn prepare(
-    cache: &Path,
-    variant: EnvVariant,
-    subject: u32,
-    say: &mut dyn FnMut(String),
-) -> Result<DefaultArtifacts, DefaultsError> {
-    Ok(DefaultArtifacts {
-        td3_weights: prepare_td3(cache, variant, false, say)?,
-        blocker_weights: prepare_blocker(cache, variant, say)?,
-        calibration: prepare_calibration(cache, subject, say)?,
-    })
 }
 
 /// The default TD3 weights of `variant` (trained on first use, with a progress bar on a

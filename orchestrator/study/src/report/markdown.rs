@@ -98,7 +98,7 @@ pub(super) fn paper_table(res: &StudyResults) -> String {
     s
 }
 
-/// Mean and SD over subjects of one d-index value at grid index `k`, in percent.
+/// Mean and SD over subjects of one per-subject value (a fraction), in percent.
 fn d_summary(a: &DatasetAnalysis, f: &dyn Fn(&SubjectDIndex) -> Option<f64>) -> Summary {
     let v: Vec<f64> = a.dindex.iter().filter_map(f).map(|x| 100.0 * x).collect();
     Summary::of(&v)
@@ -172,7 +172,7 @@ pub(super) fn paper_d_table(res: &StudyResults) -> String {
         let (ours_p, ours_t) = if p.key == "low_set_acc_pp" {
             let v = res
                 .low_set()
-                .map(|d| pm_pct(d_summary(&d.analysis, &|s| Some(s.calibration.acc_pp))))
+                .map(|d| d_summary(&d.analysis, &|s| Some(s.calibration.acc_pp)).pm())
                 .unwrap_or_else(|| "not run".into());
             (v.clone(), v)
         } else {
@@ -188,10 +188,6 @@ pub(super) fn paper_d_table(res: &StudyResults) -> String {
     }
     s.push_str("\nAuthority difference = Ath_e - Ath_r (the paper does not give its sign). Every value is in percent except the correlations.\n");
     s
-}
-
-fn pm_pct(x: Summary) -> String {
-    x.pm()
 }
 
 pub(super) fn scheme_table(a: &DatasetAnalysis, env: EnvVariant, keys: &[&str]) -> String {
