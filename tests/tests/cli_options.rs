@@ -218,3 +218,93 @@ fn every_command_that_prints_figures_documents_its_json_and_logs_without_colour_
         "colour codes in a pipe: {stderr:?}"
     );
 }
+
+/// `copilot train` feeds and reads the one artifact cache: the second call with the same master
+/// seed, grid and config loads what the first trained (same bytes), `--retrain` trains again,
+/// and both report the training seed that `run` and `reproduce` derive from the master seed.
+#[test]
+fn train_shares_the_artifact_cache_and_derives_the_training_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "[td3]\ntotal_steps = 500\nwarmup_steps = 300\nbatch_size = 16\neval_every = 200\n\
+         eval_steps = 50\neval_seeds = 1\nmax_attempts = 1\n\
+         [blocker]\nupdates = 50\nreplay_steps = 500\nlabelled_pairs = 64\nverify_targets = 2\n",
+    )
+    .unwrap();
+    let cache = dir.path().join("cache");
+    let train = |out: &str, extra: &[&str]| {
+        let out_dir = dir.path().join(out);
+        let json = dir.path().join(format!("{out}.json"));
+        let mut args = vec![
+            "train".to_string(),
+            "--env".into(),
+            "visible".into(),
+            "--seed".into(),
+            "3".into(),
+            "--config".into(),
+            cfg.display().to_string(),
+            "--cache".into(),
+            cache.display().to_string(),
+            "--out".into(),
+            out_dir.display().to_string(),
+            "--eval-runs".into(),
+            "1".into(),
+            "--eval-steps".into(),
+            "20".into(),
+            "--json".into(),
+            json.display().to_string(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = common::copilot().args(&args).output().unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(
+            o.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let w = copilot_td3::Td3Weights::load(&out_dir.join("td3.td3w")).unwrap();
+        (stdout, v, w)
+    };
+    let (first, v1, w1) = train("a", &[]);
+    assert!(first.contains("TD3: trained now"), "{first}");
+    assert!(first.contains("blocker: trained now"), "{first}");
+    assert_eq!(v1["cached"], false);
+    let seed = v1["training_seed"].as_u64().unwrap();
+    assert_ne!(seed, 3, "the master seed is not the training seed");
+    assert!(first.contains(&format!("training seed {seed}")), "{first}");
+    let cached: Vec<_> = std::fs::read_dir(&cache)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(
+        cached.iter().any(|f| f.starts_with("td3-visible-"))
+            && cached.iter().any(|f| f.starts_with("blocker-visible-")),
+        "{cached:?}"
+    );
+
+    let (second, v2, w2) = train("b", &[]);
+    assert!(second.contains("TD3: loaded from the cache"), "{second}");
+    assert!(
+        second.contains("blocker: loaded from the cache"),
+        "{second}"
+    );
+    assert_eq!(v2["cached"], true);
+    assert_eq!(
+        w1, w2,
+        "the cached weights are the trained ones, summary included"
+    );
+
+    let (third, v3, w3) = train("c", &["--retrain"]);
+    assert!(third.contains("TD3: trained now"), "{third}");
+    assert_eq!(v3["cached"], false);
+    // Same master seed, same training seed: retraining gives the same networks (only the
+    // wall-clock seconds of the summary differ).
+    assert_eq!(
+        (&w1.actor, &w1.critic1, &w1.critic2),
+        (&w3.actor, &w3.critic1, &w3.critic2)
+    );
+}

@@ -4,13 +4,13 @@
 //! main command works on a fresh machine and is fast from the second run on.
 
 use crate::cache;
-use copilot_blocker::{BlockerConfig, BlockerSummary, BlockerWeights};
+use copilot_blocker::{BlockerConfig, BlockerProgress, BlockerSummary, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, Threads};
 use copilot_protocol::seed;
-use copilot_td3::{Progress, Td3Config, Td3Weights, TrainSummary};
+use copilot_td3::{DqnConfig, DqnWeights, Progress, Td3Config, Td3Weights, TrainSummary};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -140,7 +140,13 @@ pub fn prepare_blocker(
     say: &mut dyn FnMut(String),
 ) -> Result<PathBuf, DefaultsError> {
     let v = variant.name();
-    let blocker = cached_blocker(cache, variant, ARTIFACT_SEED, &BlockerConfig::default())?;
+    let blocker = cached_blocker(
+        cache,
+        variant,
+        ARTIFACT_SEED,
+        &BlockerConfig::default(),
+        &mut |_| {},
+    )?;
     let blocker_weights = blocker.path;
     match blocker.trained {
         None => say(format!(
@@ -261,6 +267,8 @@ pub struct Cached<W, S> {
 pub type CachedTd3 = Cached<Td3Weights, TrainSummary>;
 /// A blocker artifact found in or added to the cache.
 pub type CachedBlocker = Cached<BlockerWeights, BlockerSummary>;
+/// A Double-DQN artifact found in or added to the cache.
+pub type CachedDqn = Cached<DqnWeights, TrainSummary>;
 
 /// Load `path`, or `train` and save there (see [`cache::load_or_make`]).
 fn cache_or_train<W, S, LE: std::fmt::Display, TE: std::fmt::Display, SE: std::fmt::Display>(
@@ -283,9 +291,58 @@ fn cache_or_train<W, S, LE: std::fmt::Display, TE: std::fmt::Display, SE: std::f
     })
 }
 
+/// The cache file `<kind>-<variant>-<key>.<ext>` of an artifact trained from `seed` with
+/// `cfg`: the key covers everything that determines it, the crate version included.
+fn cache_path(
+    cache: &Path,
+    (kind, ext): (&str, &str),
+    variant: EnvVariant,
+    seed: u64,
+    cfg: &dyn std::fmt::Debug,
+) -> PathBuf {
+    let v = variant.name();
+    let key = format!("{kind}|{v}|{seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
+    cache.join(format!("{kind}-{v}-{}.{ext}", cache::key(&key)))
+}
+
+/// Where the TD3 weights for `variant` trained with `cfg` from `master` are cached.
+pub fn td3_cache_path(cache: &Path, variant: EnvVariant, master: u64, cfg: &Td3Config) -> PathBuf {
+    cache_path(
+        cache,
+        ("td3", "td3w"),
+        variant,
+        td3_seed(master, variant),
+        cfg,
+    )
+}
+
+/// Where the Double-DQN control's weights are cached (same training seed as TD3's: the control
+/// sees the same worlds).
+pub fn dqn_cache_path(cache: &Path, variant: EnvVariant, master: u64, cfg: &DqnConfig) -> PathBuf {
+    cache_path(
+        cache,
+        ("dqn", "dqnw"),
+        variant,
+        td3_seed(master, variant),
+        cfg,
+    )
+}
+
+/// Where the blocker weights are cached.
+pub fn blocker_cache_path(
+    cache: &Path,
+    variant: EnvVariant,
+    master: u64,
+    cfg: &BlockerConfig,
+) -> PathBuf {
+    let seed = blocker_seed(master, variant);
+    cache_path(cache, ("blocker", "blkw"), variant, seed, cfg)
+}
+
 /// The TD3 weights for `variant` trained with `cfg` from `master`: loaded from `cache` if a
-/// file keyed by everything that determines them is there, else trained and saved. `copilot run`
-/// and `copilot reproduce` both come through here, so one master seed gives one agent.
+/// file keyed by everything that determines them is there, else trained and saved. `copilot run`,
+/// `copilot train` and `copilot reproduce` all come through here, so one master seed gives one
+/// agent.
 pub fn cached_td3(
     cache: &Path,
     variant: EnvVariant,
@@ -293,15 +350,29 @@ pub fn cached_td3(
     cfg: &Td3Config,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<CachedTd3, DefaultsError> {
-    let v = variant.name();
-    let td3_seed = td3_seed(master, variant);
-    let key = format!("td3|{v}|{td3_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
     cache_or_train(
-        cache.join(format!("td3-{v}-{}.td3w", cache::key(&key))),
-        &format!("TD3 weights ({v})"),
+        td3_cache_path(cache, variant, master, cfg),
+        &format!("TD3 weights ({})", variant.name()),
         Td3Weights::load,
-        || copilot_td3::train_td3_with(cfg, variant, td3_seed, progress),
+        || copilot_td3::train_td3_with(cfg, variant, td3_seed(master, variant), progress),
         Td3Weights::save,
+    )
+}
+
+/// The Double-DQN control's weights, cached like [`cached_td3`].
+pub fn cached_dqn(
+    cache: &Path,
+    variant: EnvVariant,
+    master: u64,
+    cfg: &DqnConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<CachedDqn, DefaultsError> {
+    cache_or_train(
+        dqn_cache_path(cache, variant, master, cfg),
+        &format!("DQN weights ({})", variant.name()),
+        DqnWeights::load,
+        || copilot_td3::train_dqn_with(cfg, variant, td3_seed(master, variant), progress),
+        DqnWeights::save,
     )
 }
 
@@ -311,15 +382,20 @@ pub fn cached_blocker(
     variant: EnvVariant,
     master: u64,
     cfg: &BlockerConfig,
+    progress: &mut dyn FnMut(&BlockerProgress),
 ) -> Result<CachedBlocker, DefaultsError> {
-    let v = variant.name();
-    let b_seed = blocker_seed(master, variant);
-    let key = format!("blocker|{v}|{b_seed}|{cfg:?}|{}", env!("CARGO_PKG_VERSION"));
     cache_or_train(
-        cache.join(format!("blocker-{v}-{}.blkw", cache::key(&key))),
-        &format!("blocker weights ({v})"),
+        blocker_cache_path(cache, variant, master, cfg),
+        &format!("blocker weights ({})", variant.name()),
         BlockerWeights::load,
-        || copilot_blocker::train_blocker(cfg, variant, b_seed),
+        || {
+            copilot_blocker::train_blocker_with(
+                cfg,
+                variant,
+                blocker_seed(master, variant),
+                progress,
+            )
+        },
         BlockerWeights::save,
     )
 }

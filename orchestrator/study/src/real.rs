@@ -18,7 +18,7 @@ use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Threads, Trials};
 use copilot_protocol::geometry::Move;
 use copilot_protocol::seed;
-use copilot_td3::{DqnPolicy, DqnWeights, Td3Policy};
+use copilot_td3::{DqnPolicy, Td3Policy};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -263,10 +263,6 @@ fn read_recording(kind: Dataset, f: &Path) -> Result<Trials, StudyError> {
     r.map_err(|e| StudyError::Unavailable(format!("{}: {e}", f.display())))
 }
 
-fn train_err(what: String) -> impl Fn(String) -> StudyError {
-    move |e| StudyError::Unavailable(format!("{what}: {e}"))
-}
-
 /// Train (or load from the cache) the TD3-role policy and the blocker for both variants.
 pub fn machine_side(
     choice: MachineChoice,
@@ -366,8 +362,6 @@ fn train_variant(
     progress: bool,
 ) -> Result<TrainedVariant, StudyError> {
     let mut notes = Vec::new();
-    let version = env!("CARGO_PKG_VERSION");
-    let mseed = defaults::td3_seed(master, v);
     let (machine, machine_file) = match choice {
         MachineChoice::Td3 | MachineChoice::Oracle => {
             let cfg = &training.td3;
@@ -403,30 +397,12 @@ fn train_variant(
         }
         MachineChoice::Dqn => {
             let cfg = &training.dqn;
-            let tag = cache::key(&format!("dqn|{}|{mseed}|{cfg:?}|{version}", v.name()));
-            let path = cache.join(format!("dqn-{}-{tag}.dqnw", v.name()));
-            let (w, _) = cache::load_or_make(
-                &path,
-                DqnWeights::load,
-                || {
-                    let pb =
-                        multi.add(bar(progress, cfg.total_steps, &format!("DQN {}", v.name())));
-                    let trained = copilot_td3::train_dqn_with(cfg, v, mseed, &mut |p| {
-                        pb.set_position(p.env_steps)
-                    })
-                    .map_err(|e| {
-                        train_err(format!("training DQN ({})", v.name()))(e.to_string())
-                    })?;
-                    pb.finish();
-                    Ok(trained)
-                },
-                |w, p| {
-                    w.save(p).map_err(|e| StudyError::Write {
-                        path: p.to_path_buf(),
-                        detail: e.to_string(),
-                    })
-                },
-            )?;
+            let pb = multi.add(bar(progress, cfg.total_steps, &format!("DQN {}", v.name())));
+            let got =
+                defaults::cached_dqn(cache, v, master, cfg, &mut |p| pb.set_position(p.env_steps))
+                    .map_err(|e| StudyError::Unavailable(e.to_string()))?;
+            pb.finish_and_clear();
+            let (w, path) = (got.weights, got.path);
             notes.push(format!(
                 "DQN control ({}) in the TD3 role: NOT TD3",
                 v.name()
@@ -434,7 +410,7 @@ fn train_variant(
             (MachineAgentBox::Dqn(DqnPolicy::new(w)), path)
         }
     };
-    let got = defaults::cached_blocker(cache, v, master, &training.blocker)
+    let got = defaults::cached_blocker(cache, v, master, &training.blocker, &mut |_| {})
         .map_err(|e| StudyError::Unavailable(e.to_string()))?;
     let path = got.path;
     notes.push(match &got.trained {

@@ -7,7 +7,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use copilot_blocker::{train_blocker_with, BlockerConfig, BlockerNet};
 use copilot_env::EnvVariant;
-use copilot_study::defaults::{training_bar, TrainingProgress};
+use copilot_runtime::launcher;
+use copilot_study::defaults::{self, training_bar, TrainingProgress};
 use copilot_study::plots::{self, Line, LineGrid, LinePanel};
 use copilot_td3::{
     compare_with_oracle, train_dqn_with, train_td3_with, Comparison, DqnConfig, DqnPolicy,
@@ -35,9 +36,18 @@ pub struct TrainArgs {
     /// Which agent to train for the TD3 role.
     #[arg(long, value_enum, default_value_t = AgentKind::Td3)]
     pub agent: AgentKind,
-    /// Master seed of the training run.
+    /// Master seed: the agent is trained from the seed `copilot run` and `copilot reproduce`
+    /// derive from the same master seed (printed), so all three share one cached artifact.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Artifact cache shared with `copilot run` and `copilot reproduce` (default:
+    /// $XDG_CACHE_HOME/copilot, else ~/.cache/copilot). Weights already there for the same
+    /// master seed, grid and config are loaded instead of trained again.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Train again even when the cache has the weights, and replace them there.
+    #[arg(long)]
+    pub retrain: bool,
     /// Directory for the weights, the curve (CSV, PNG, SVG) and the summary.
     #[arg(long)]
     pub out: PathBuf,
@@ -219,42 +229,123 @@ fn comparison_rows(c: &Comparison) -> Vec<(&'static str, String)> {
     ]
 }
 
+/// What the cache gave: made now, or loaded (trained by an earlier command).
+fn origin(trained_now: bool, path: &Path) -> String {
+    if trained_now {
+        format!("trained now, saved to the cache as {}", path.display())
+    } else {
+        format!("loaded from the cache {} (trained earlier)", path.display())
+    }
+}
+
+/// Load `cached` from the cache or make it; with `retrain`, make it whatever the cache holds and
+/// replace the cached file only once the new one is complete (the save is atomic).
+fn fresh_or_cached<W, S, P>(
+    retrain: bool,
+    path: PathBuf,
+    progress: &mut P,
+    train: impl FnOnce(&mut P) -> Result<(W, S)>,
+    save: impl FnOnce(&W, &Path) -> Result<()>,
+    cached: impl FnOnce(&mut P) -> Result<defaults::Cached<W, S>>,
+) -> Result<defaults::Cached<W, S>> {
+    if !retrain {
+        return cached(progress);
+    }
+    let (weights, s) = train(progress)?;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the cache directory {}", dir.display()))?;
+    }
+    save(&weights, &path)?;
+    Ok(defaults::Cached {
+        weights,
+        path,
+        trained: Some(s),
+    })
+}
+
 pub fn run(a: TrainArgs) -> Result<()> {
     let cfgs = load_configs(a.config.as_deref())?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("creating the output directory {}", a.out.display()))?;
     let variant = a.env;
+    let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
+    let seed = defaults::td3_seed(a.seed, variant);
 
-    let (summary, cmp, weights_path) = match a.agent {
+    let (summary, cmp, weights_path, from) = match a.agent {
         AgentKind::Td3 => {
             let mut shown =
                 TrainingProgress::new(!a.quiet, cfgs.td3.total_steps, cfgs.td3.max_attempts, "td3");
-            let (w, s) = train_td3_with(&cfgs.td3, variant, a.seed, &mut |p| shown.update(p))?;
+            let got = fresh_or_cached(
+                a.retrain,
+                defaults::td3_cache_path(&cache, variant, a.seed, &cfgs.td3),
+                &mut shown,
+                |sh| {
+                    Ok(train_td3_with(&cfgs.td3, variant, seed, &mut |p| {
+                        sh.update(p)
+                    })?)
+                },
+                |w, p| Ok(w.save(p)?),
+                |sh| {
+                    Ok(defaults::cached_td3(
+                        &cache,
+                        variant,
+                        a.seed,
+                        &cfgs.td3,
+                        &mut |p| sh.update(p),
+                    )?)
+                },
+            )?;
+            let from = origin(got.trained.is_some(), &got.path);
+            let s = got.weights.summary.clone();
             shown
                 .bar
                 .finish_with_message(format!("done in {:.1} s", s.train_seconds));
             let path = a.out.join("td3.td3w");
-            w.save(&path)?;
-            let mut pol = Td3Policy::new(w);
+            got.weights.save(&path)?;
+            let mut pol = Td3Policy::new(got.weights);
             (
                 s,
                 compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
                 path,
+                from,
             )
         }
         AgentKind::Dqn => {
             let mut shown = TrainingProgress::new(!a.quiet, cfgs.dqn.total_steps, 1, "dqn");
-            let (w, s) = train_dqn_with(&cfgs.dqn, variant, a.seed, &mut |p| shown.update(p))?;
+            let got = fresh_or_cached(
+                a.retrain,
+                defaults::dqn_cache_path(&cache, variant, a.seed, &cfgs.dqn),
+                &mut shown,
+                |sh| {
+                    Ok(train_dqn_with(&cfgs.dqn, variant, seed, &mut |p| {
+                        sh.update(p)
+                    })?)
+                },
+                |w, p| Ok(w.save(p)?),
+                |sh| {
+                    Ok(defaults::cached_dqn(
+                        &cache,
+                        variant,
+                        a.seed,
+                        &cfgs.dqn,
+                        &mut |p| sh.update(p),
+                    )?)
+                },
+            )?;
+            let from = origin(got.trained.is_some(), &got.path);
+            let s = got.weights.summary.clone();
             shown
                 .bar
                 .finish_with_message(format!("done in {:.1} s", s.train_seconds));
             let path = a.out.join("dqn.dqnw");
-            w.save(&path)?;
-            let mut pol = DqnPolicy::new(w);
+            got.weights.save(&path)?;
+            let mut pol = DqnPolicy::new(got.weights);
             (
                 s,
                 compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
                 path,
+                from,
             )
         }
     };
@@ -270,32 +361,54 @@ pub fn run(a: TrainArgs) -> Result<()> {
         None
     } else {
         let pb = training_bar(!a.quiet, cfgs.blocker.updates, "blocker");
-        let (w, s) = train_blocker_with(&cfgs.blocker, variant, a.seed, &mut |p| {
+        let b_seed = defaults::blocker_seed(a.seed, variant);
+        let mut shown = |p: &copilot_blocker::BlockerProgress| {
             pb.set_position(p.updates);
             pb.set_message(format!("updates, loss {:.2e}", p.loss));
-        })?;
+        };
+        let got = fresh_or_cached(
+            a.retrain,
+            defaults::blocker_cache_path(&cache, variant, a.seed, &cfgs.blocker),
+            &mut shown,
+            |sh| Ok(train_blocker_with(&cfgs.blocker, variant, b_seed, sh)?),
+            |w, p| Ok(w.save(p)?),
+            |sh| {
+                Ok(defaults::cached_blocker(
+                    &cache,
+                    variant,
+                    a.seed,
+                    &cfgs.blocker,
+                    sh,
+                )?)
+            },
+        )?;
+        let from = origin(got.trained.is_some(), &got.path);
+        let s = got.weights.summary.clone();
         pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
         let path = a.out.join("blocker.blkw");
-        w.save(&path)?;
+        got.weights.save(&path)?;
         // Verified again from the saved artifact, which is what the copilot loads.
         let loaded = copilot_blocker::BlockerWeights::load(&path)?;
         let mut net = BlockerNet::new(loaded);
-        let v = copilot_blocker::verify(&mut net, 16, cfgs.blocker.verify_targets, a.seed);
-        Some((s, v, path))
+        let v = copilot_blocker::verify(&mut net, 16, cfgs.blocker.verify_targets, b_seed);
+        Some((s, v, path, from))
     };
 
     let agent_label = summary.agent.to_uppercase();
     let title = format!(
-        "{agent_label} on the {} grid, seed {}: greedy, {} worlds x {} steps against the oracle (trained {:.1} s, {} updates)",
+        "{agent_label} on the {} grid, master seed {} (training seed {seed}): greedy, {} worlds x {} steps against the oracle (trained {:.1} s, {} updates, {} attempt(s))",
         variant.name(),
         a.seed,
         a.eval_runs,
         a.eval_steps,
         summary.train_seconds,
-        summary.updates
+        summary.updates,
+        summary.attempts
     );
     print!("{}", table(&title, &comparison_rows(&cmp)));
-    if let Some((s, v, _)) = &blocker {
+    println!("{agent_label}: {from}");
+    if let Some((s, v, _, bfrom)) = &blocker {
+        println!("blocker: {bfrom}");
         let rows = vec![
             ("cases", v.cases.to_string()),
             ("risky moves", (v.true_blocks + v.missed).to_string()),
@@ -315,7 +428,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         );
     }
     println!("wrote {}", weights_path.display());
-    if let Some((_, _, p)) = &blocker {
+    if let Some((_, _, p, _)) = &blocker {
         println!("wrote {}", p.display());
     }
     println!("wrote {}", csv_path.display());
@@ -327,7 +440,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
             "agent": summary.agent,
             "env": variant.name(),
             "seed": a.seed,
+            "training_seed": seed,
             "weights": weights_path,
+            "cached": !from.starts_with("trained now"),
             "evaluation": {
                 "runs": a.eval_runs, "steps": a.eval_steps,
                 "targets": cmp.agent.visible, "oracle_targets": cmp.oracle.visible,
@@ -335,7 +450,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 "invisible_targets": cmp.agent.invisible, "meets_bar": cmp.meets_bar,
             },
             "training": summary,
-            "blocker": blocker.as_ref().map(|(s, v, path)| serde_json::json!({
+            "blocker": blocker.as_ref().map(|(s, v, path, _)| serde_json::json!({
                 "weights": path, "verification": v, "summary": s,
             })),
         });
