@@ -663,33 +663,41 @@ mod tests {
         a: CalibrateArgs,
     }
 
-    #[test]
-    fn synthetic_subject_round_trips_through_an_artifact() {
-        let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("cal");
-        let json = dir.path().join("acc.json");
-        let cli = Cli::try_parse_from([
-            "calibrate",
-            "--dataset",
-            "synthetic",
-            "--subjects",
-            "2",
-            "--seed",
-            "4",
-            "--permutations",
-            "0",
+    /// Run `calibrate ARGS --out DIR/cal --json DIR/acc.json` and return the JSON document.
+    fn calibrate_into(dir: &std::path::Path, args: &[&str]) -> serde_json::Value {
+        let out = dir.join("cal");
+        let json = dir.join("acc.json");
+        let mut v = vec!["calibrate"];
+        v.extend_from_slice(args);
+        v.extend([
             "--out",
             out.to_str().unwrap(),
             "--json",
             json.to_str().unwrap(),
-        ])
-        .unwrap();
-        run(cli.a).unwrap();
-        let cal = Calibration::load(&out.join("synthetic-kaya-s02.calb")).unwrap();
+        ]);
+        run(Cli::try_parse_from(v).unwrap().a).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn synthetic_subject_round_trips_through_an_artifact() {
+        let dir = tempfile::tempdir().unwrap();
+        let doc = calibrate_into(
+            dir.path(),
+            &[
+                "--dataset",
+                "synthetic",
+                "--subjects",
+                "2",
+                "--seed",
+                "4",
+                "--permutations",
+                "0",
+            ],
+        );
+        let cal = Calibration::load(&dir.path().join("cal/synthetic-kaya-s02.calb")).unwrap();
         assert_eq!(cal.provenance.subject, 2);
         assert_eq!(cal.summary.n_trials, 600);
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         assert_eq!(
             doc["subjects"][0]["fused"],
             serde_json::json!(cal.summary.fused)
@@ -700,27 +708,19 @@ mod tests {
     #[test]
     fn eegmmidb_reports_the_run_kind_control() {
         let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("cal");
-        let json = dir.path().join("acc.json");
         let s001 =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eegmmidb/S001");
-        let cli = Cli::try_parse_from([
-            "calibrate",
-            "--dataset",
-            "eegmmidb",
-            "--path",
-            s001.to_str().unwrap(),
-            "--permutations",
-            "0",
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-            json.to_str().unwrap(),
-        ])
-        .unwrap();
-        run(cli.a).unwrap();
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let doc = calibrate_into(
+            dir.path(),
+            &[
+                "--dataset",
+                "eegmmidb",
+                "--path",
+                s001.to_str().unwrap(),
+                "--permutations",
+                "0",
+            ],
+        );
         let c = &doc["subjects"][0]["run_kind_control"];
         assert_eq!(c["folds"], 10);
         assert_eq!(
@@ -735,32 +735,24 @@ mod tests {
     #[test]
     fn synthetic_diagnostics_are_written_and_consistent() {
         let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("cal");
-        let json = dir.path().join("acc.json");
         let csv = dir.path().join("post.csv");
-        let cli = Cli::try_parse_from([
-            "calibrate",
-            "--dataset",
-            "synthetic",
-            "--subjects",
-            "3,5",
-            "--seed",
-            "2",
-            "--permutations",
-            "4",
-            "--threads",
-            "2",
-            "--posteriors-csv",
-            csv.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-            json.to_str().unwrap(),
-        ])
-        .unwrap();
-        run(cli.a).unwrap();
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let doc = calibrate_into(
+            dir.path(),
+            &[
+                "--dataset",
+                "synthetic",
+                "--subjects",
+                "3,5",
+                "--seed",
+                "2",
+                "--permutations",
+                "4",
+                "--threads",
+                "2",
+                "--posteriors-csv",
+                csv.to_str().unwrap(),
+            ],
+        );
         assert_eq!(doc["permutations"], 4);
         assert!(doc["preprocessing"]["bandpass"].is_null());
         assert_eq!(doc["class_names"].as_array().unwrap().len(), 4);
@@ -844,33 +836,25 @@ mod tests {
     #[test]
     fn channels_window_and_bandpass_shape_the_trials() {
         let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("cal");
-        let json = dir.path().join("acc.json");
-        let cli = Cli::try_parse_from([
-            "calibrate",
-            "--dataset",
-            "synthetic",
-            "--subjects",
-            "1",
-            "--permutations",
-            "0",
-            "--channels",
-            "c3,CZ,C4,Fz",
-            "--window",
-            "0.25:0.75",
-            "--bandpass",
-            "8:30",
-            "--bandpass-order",
-            "2",
-            "--out",
-            out.to_str().unwrap(),
-            "--json",
-            json.to_str().unwrap(),
-        ])
-        .unwrap();
-        run(cli.a).unwrap();
-        let doc: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let doc = calibrate_into(
+            dir.path(),
+            &[
+                "--dataset",
+                "synthetic",
+                "--subjects",
+                "1",
+                "--permutations",
+                "0",
+                "--channels",
+                "c3,CZ,C4,Fz",
+                "--window",
+                "0.25:0.75",
+                "--bandpass",
+                "8:30",
+                "--bandpass-order",
+                "2",
+            ],
+        );
         let s = &doc["subjects"][0];
         assert_eq!(s["channels"], serde_json::json!(["C3", "Cz", "C4", "Fz"]));
         assert_eq!(s["n_samples"], 100);
