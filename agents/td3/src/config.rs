@@ -2,7 +2,7 @@
 //! the TOML config (see config/td3.toml for the documented defaults).
 
 use crate::Td3Error;
-use copilot_protocol::geometry::Move;
+use copilot_protocol::geometry::{Move, Observation};
 use serde::{Deserialize, Serialize};
 
 /// How the actor's continuous output becomes one of the four moves.
@@ -52,6 +52,55 @@ pub enum CriticAction {
     Softmax,
 }
 
+/// What the actor and the critics see of the state: the paper's four coordinates (player x,
+/// y, target x, y), scaled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateEncoding {
+    /// `coordinate / (size - 1)`, in [0, 1]: one cell is 1/15.
+    Unit,
+    /// `(coordinate - c) / c` with `c = (size - 1) / 2`, in [-1, 1]: zero-centred, one cell is
+    /// 2/15.
+    Centered,
+    /// `coordinate - c`: cells from the centre, in [-7.5, 7.5]: one cell is 1.
+    Cells,
+}
+
+impl StateEncoding {
+    pub fn encode(self, obs: &Observation) -> [f32; 4] {
+        if self == StateEncoding::Unit {
+            return obs.features();
+        }
+        let c = (obs.size.max(2) - 1) as f32 / 2.0;
+        let k = if self == StateEncoding::Centered {
+            1.0 / c
+        } else {
+            1.0
+        };
+        let f = |v: i32| (v as f32 - c) * k;
+        [
+            f(obs.player.x),
+            f(obs.player.y),
+            f(obs.target.x),
+            f(obs.target.y),
+        ]
+    }
+}
+
+/// How the actor's gradient passes the softmax of [`CriticAction::Softmax`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorGradient {
+    /// The exact chain rule: `dQ/dp_k = s_k (dQ/ds_k - sum_i s_i dQ/ds_i) / T`. It vanishes
+    /// once the proto-action is clear (`s` near one-hot), so a state whose move the actor has
+    /// settled wrongly no longer moves the actor.
+    Exact,
+    /// The softmax's Jacobian replaced by the identity, centred over the moves: `dQ/dp_k =
+    /// dQ/ds_k - mean_i dQ/ds_i`. Every state pulls the actor towards the critic's best move
+    /// with the same weight, settled or not.
+    StraightThrough,
+}
+
 /// TD3 (Fujimoto et al. 2018). Defaults: the official implementation's values with the
 /// paper's 16-8 networks, plus the changes documented in docs/TD3.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +142,10 @@ pub struct Td3Config {
     pub critic_action: CriticAction,
     /// Temperature of [`CriticAction::Softmax`].
     pub critic_temperature: f32,
+    /// How the actor's gradient passes that softmax.
+    pub actor_gradient: ActorGradient,
+    /// How the state's four coordinates are scaled for the networks.
+    pub state: StateEncoding,
     /// Greedy validation every this many gradient updates (0: never); one curve point each.
     pub eval_every: u64,
     /// Steps per validation run.
@@ -140,6 +193,10 @@ impl Default for Td3Config {
             // Changed from the raw proto-action.
             critic_action: CriticAction::Softmax,
             critic_temperature: 0.1,
+            actor_gradient: ActorGradient::Exact,
+            // Changed from unit: with one cell = 1/15 a first attempt learns for 4 in 20
+            // master seeds on the visible grid; in cells, 20 in 20 (docs/TD3.md, change 6).
+            state: StateEncoding::Cells,
             eval_every: 2_500,
             eval_steps: 1_000,
             eval_seeds: 10,

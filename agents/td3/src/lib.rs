@@ -8,6 +8,7 @@ pub(crate) mod eval;
 pub(crate) mod policy;
 pub mod process;
 pub(crate) mod replay_buffer;
+pub mod sweep;
 pub(crate) mod td3;
 pub(crate) mod training;
 pub(crate) mod weights;
@@ -15,7 +16,7 @@ pub(crate) mod weights;
 #[cfg(test)]
 mod tests;
 
-pub use config::{ActionMapping, DqnConfig, Td3Config};
+pub use config::{ActionMapping, ActorGradient, DqnConfig, StateEncoding, Td3Config};
 pub use dqn::{train_dqn, train_dqn_with};
 pub use eval::{compare_with_oracle, Comparison, EvalStats};
 pub use policy::{DqnPolicy, Td3Policy};

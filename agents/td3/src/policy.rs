@@ -1,6 +1,6 @@
 //! Trained policies in the TD3 role, as [`MachineAgent`]s.
 
-use crate::config::ActionMapping;
+use crate::config::{ActionMapping, StateEncoding};
 use crate::weights::{DqnWeights, Td3Weights};
 use copilot_nn::{Mlp, Workspace};
 use copilot_protocol::agent::{MachineAgent, MachineOutput};
@@ -11,17 +11,23 @@ use copilot_protocol::geometry::{Move, Observation};
 pub struct Td3Policy {
     actor: Mlp,
     mapping: ActionMapping,
+    state: StateEncoding,
     ws: Workspace,
 }
 
 impl Td3Policy {
     pub fn new(w: Td3Weights) -> Td3Policy {
-        Td3Policy::from_mlp(w.actor, w.config.mapping)
+        Td3Policy::from_mlp(w.actor, w.config.mapping, w.config.state)
     }
 
-    pub fn from_mlp(actor: Mlp, mapping: ActionMapping) -> Td3Policy {
+    pub fn from_mlp(actor: Mlp, mapping: ActionMapping, state: StateEncoding) -> Td3Policy {
         let ws = Workspace::new(&actor, 1);
-        Td3Policy { actor, mapping, ws }
+        Td3Policy {
+            actor,
+            mapping,
+            state,
+            ws,
+        }
     }
 
     /// The raw actor output for an observation.
@@ -29,7 +35,7 @@ impl Td3Policy {
         self.ws
             .input_mut()
             .as_mut_slice()
-            .copy_from_slice(&obs.features());
+            .copy_from_slice(&self.state.encode(obs));
         self.actor.forward(&mut self.ws);
         self.ws.output().as_slice().to_vec()
     }
@@ -40,7 +46,7 @@ impl MachineAgent for Td3Policy {
         self.ws
             .input_mut()
             .as_mut_slice()
-            .copy_from_slice(&obs.features());
+            .copy_from_slice(&self.state.encode(obs));
         self.actor.forward(&mut self.ws);
         let mut proto = [0.0; 4];
         self.mapping.scores(self.ws.output().as_slice(), &mut proto);

@@ -7,7 +7,7 @@
 //! buffer stores that noisy proto-action (not a one-hot), so the critics learn `Q(s, proto)`
 //! and the actor climbs its gradient.
 
-use crate::config::{ActionMapping, CriticAction, Td3Config};
+use crate::config::{ActionMapping, ActorGradient, CriticAction, Td3Config};
 use crate::policy::Td3Policy;
 use crate::replay_buffer::{normal, Batch, ReplayBuffer, STATE_DIM};
 use crate::training::{Progress, Stopwatch, TrainSummary, Validator, Verdict};
@@ -231,6 +231,14 @@ impl Td3Learner {
             let dst = self.ws_actor.d_output_mut().as_mut_slice();
             match self.enc {
                 Encoding::Identity => dst.copy_from_slice(dq),
+                Encoding::Softmax(_) if c.actor_gradient == ActorGradient::StraightThrough => {
+                    for j in 0..n {
+                        let mean = (0..ad).map(|k| dq[k * n + j]).sum::<f32>() / ad as f32;
+                        for k in 0..ad {
+                            dst[k * n + j] = dq[k * n + j] - mean;
+                        }
+                    }
+                }
                 Encoding::Softmax(t) => {
                     // d softmax(p/t)_i / d p_k = s_i (delta_ik - s_k) / t.
                     for j in 0..n {
@@ -413,7 +421,7 @@ fn attempt_td3(
     totals.episodes += 1;
 
     for t in 0..cfg.total_steps {
-        let s = env.observation().features();
+        let s = cfg.state.encode(&env.observation());
         if t < cfg.warmup_steps || explore.random::<f32>() < cfg.random_action_prob {
             uniform_action(&mut explore, &mut proto);
         } else {
@@ -425,7 +433,7 @@ fn attempt_td3(
         let info = env.step(mapping.to_move(&proto));
         // After a fail the environment has already respawned; the terminal transition does not
         // bootstrap, so its next state is irrelevant.
-        let s2 = env.observation().features();
+        let s2 = cfg.state.encode(&env.observation());
         replay.push(&s, &proto, info.reward * cfg.reward_scale, &s2, info.fail);
         totals.fails += u64::from(info.fail);
         totals.visible += u64::from(info.visible_hit);
@@ -445,7 +453,7 @@ fn attempt_td3(
                 totals.updates = updates0 + learner.updates;
                 if cfg.eval_every > 0 && learner.updates.is_multiple_of(cfg.eval_every) {
                     let t0 = Instant::now();
-                    let mut pol = Td3Policy::from_mlp(learner.actor.clone(), mapping);
+                    let mut pol = Td3Policy::from_mlp(learner.actor.clone(), mapping, cfg.state);
                     let (p, verdict) = validator.validate(
                         &mut pol,
                         totals.updates,
@@ -499,14 +507,14 @@ pub fn bench_updates(cfg: &Td3Config, updates: u64, seed: u64) -> Result<f64, Td
     let mut replay = ReplayBuffer::new(10_000, learner.a_dim);
     let mut proto = vec![0.0; learner.a_dim];
     for _ in 0..10_000 {
-        let s = env.observation().features();
+        let s = cfg.state.encode(&env.observation());
         uniform_action(&mut rng, &mut proto);
         let info = env.step(cfg.mapping.to_move(&proto));
         replay.push(
             &s,
             &proto,
             info.reward,
-            &env.observation().features(),
+            &cfg.state.encode(&env.observation()),
             info.fail,
         );
     }

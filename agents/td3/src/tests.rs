@@ -1,4 +1,4 @@
-use crate::config::{ActionMapping, CriticAction};
+use crate::config::{ActionMapping, ActorGradient, CriticAction, StateEncoding};
 use crate::*;
 use copilot_env::EnvVariant;
 use copilot_protocol::agent::MachineAgent;
@@ -42,6 +42,15 @@ fn same_seed_same_weights_bit_for_bit() {
             mapping: ActionMapping::Dir2,
             critic_action: CriticAction::Proto,
             episode_limit: 50,
+            ..tiny_td3()
+        },
+        Td3Config {
+            state: StateEncoding::Unit,
+            actor_gradient: ActorGradient::StraightThrough,
+            ..tiny_td3()
+        },
+        Td3Config {
+            state: StateEncoding::Centered,
             ..tiny_td3()
         },
     ]
@@ -268,4 +277,54 @@ fn a_short_myopic_dqn_learns_to_chase_targets() {
     let (w, _) = train_dqn(&cfg, EnvVariant::Visible, 2).unwrap();
     let c = compare_with_oracle(&mut DqnPolicy::new(w), EnvVariant::Visible, 3, 300);
     assert!(c.ratio > 0.5 && c.agent.fails <= 1, "{c:?}");
+}
+
+#[test]
+fn state_encodings_scale_the_four_coordinates() {
+    let obs = Observation {
+        player: Pos::new(0, 15),
+        target: Pos::new(8, 7),
+        size: 16,
+    };
+    assert_eq!(StateEncoding::Unit.encode(&obs), obs.features());
+    assert_eq!(
+        StateEncoding::Centered.encode(&obs),
+        [-1.0, 1.0, 0.5 / 7.5, -0.5 / 7.5]
+    );
+    assert_eq!(StateEncoding::Cells.encode(&obs), [-7.5, 7.5, 0.5, -0.5]);
+    // One cell apart: 1/15, 2/15 and 1 apart.
+    let next = Observation {
+        player: Pos::new(1, 15),
+        ..obs
+    };
+    for (e, step) in [
+        (StateEncoding::Unit, 1.0 / 15.0),
+        (StateEncoding::Centered, 2.0 / 15.0),
+        (StateEncoding::Cells, 1.0),
+    ] {
+        let d = e.encode(&next)[0] - e.encode(&obs)[0];
+        assert!((d - step).abs() < 1e-6, "{e:?}: {d}");
+    }
+}
+
+/// The policy reads its state encoding from the weights file: a cells-trained actor run on
+/// unit features would act on a different state.
+#[test]
+fn the_policy_uses_the_trained_state_encoding() {
+    let (w, _) = train_td3(&tiny_td3(), EnvVariant::Visible, 3).unwrap();
+    assert_eq!(w.config.state, StateEncoding::Cells);
+    let obs = Observation {
+        player: Pos::new(3, 4),
+        target: Pos::new(12, 9),
+        size: 16,
+    };
+    let mut ws = copilot_nn::Workspace::new(&w.actor, 1);
+    ws.input_mut()
+        .as_mut_slice()
+        .copy_from_slice(&StateEncoding::Cells.encode(&obs));
+    w.actor.forward(&mut ws);
+    let direct = ws.output().as_slice().to_vec();
+    let mut p = Td3Policy::new(w);
+    assert_eq!(p.proto(&obs), direct);
+    assert_eq!(p.act(&obs).proto.to_vec(), direct);
 }

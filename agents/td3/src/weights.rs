@@ -12,7 +12,8 @@ use std::path::Path;
 
 pub const TD3_KIND: [u8; 4] = *b"TD3W";
 pub const DQN_KIND: [u8; 4] = *b"DQNW";
-pub const WEIGHTS_VERSION: u32 = 1;
+/// 2: the config gained `actor_gradient` and `state` (version-1 files no longer load).
+pub const WEIGHTS_VERSION: u32 = 2;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Td3Weights {

@@ -14,4 +14,5 @@ pub mod role;
 pub mod run;
 pub mod runs;
 pub mod swap;
+pub mod sweep;
 pub mod train;

@@ -10,6 +10,7 @@ use copilot_env::EnvVariant;
 use copilot_runtime::launcher;
 use copilot_study::defaults::{self, training_bar, TrainingProgress};
 use copilot_study::plots::{self, Line, LineGrid, LinePanel};
+use copilot_td3::sweep::SweepAgent;
 use copilot_td3::{
     compare_with_oracle, train_dqn_with, train_td3_with, Comparison, DqnConfig, DqnPolicy,
     Td3Config, Td3Policy, TrainSummary,
@@ -26,9 +27,9 @@ pub enum AgentKind {
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Environment variant: visible or invisible.
-    #[arg(long)]
-    pub env: EnvVariant,
+    /// Environment variant: visible or invisible (with --sweep: only this grid; default both).
+    #[arg(long, required_unless_present = "sweep")]
+    pub env: Option<EnvVariant>,
     /// TOML file with optional [td3], [dqn] and [blocker] tables (see config/td3.toml);
     /// anything not given keeps its default.
     #[arg(long)]
@@ -63,6 +64,14 @@ pub struct TrainArgs {
     /// Also write every figure as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Instead of one agent: train master seeds 1..=N on each grid, first attempt only, evaluate
+    /// each against the oracle and write the table (sweep-<agent>.csv), the learning curves
+    /// (sweep-<agent>-curves.csv, .png, .svg) and, with --json, both as JSON.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub sweep: Option<u64>,
+    /// Seeds trained at once by --sweep (each on its own thread; 1 keeps the seconds per core).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub jobs: u64,
     /// No progress bars (they are shown only on a terminal anyway).
     #[arg(long)]
     pub quiet: bool,
@@ -266,9 +275,40 @@ fn fresh_or_cached<W, S, P>(
 
 pub fn run(a: TrainArgs) -> Result<()> {
     let cfgs = load_configs(a.config.as_deref())?;
+    if let Some(n) = a.sweep {
+        let agent = match a.agent {
+            AgentKind::Td3 => SweepAgent::Td3(cfgs.td3),
+            AgentKind::Dqn => SweepAgent::Dqn(cfgs.dqn),
+        };
+        let grids = match a.env {
+            Some(v) => vec![v],
+            None => vec![EnvVariant::Visible, EnvVariant::Invisible],
+        };
+        let jobs = usize::try_from(a.jobs).unwrap_or(1);
+        let got = super::sweep::run_sweep(
+            &agent,
+            &grids,
+            n,
+            (a.eval_runs, a.eval_steps),
+            jobs,
+            &a.out,
+            a.json.as_deref(),
+            a.quiet,
+        )?;
+        print!(
+            "{}",
+            super::sweep::summary_table(agent.name(), &got.summaries)
+        );
+        for f in &got.files {
+            println!("wrote {}", f.display());
+        }
+        return Ok(());
+    }
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("creating the output directory {}", a.out.display()))?;
-    let variant = a.env;
+    let Some(variant) = a.env else {
+        bail!("--env is required unless --sweep is given");
+    };
     let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
     let seed = defaults::td3_seed(a.seed, variant);
 

@@ -10,7 +10,7 @@ use crate::agents::{
     NetShape,
 };
 use crate::Training;
-use copilot_td3::config::{ActionMapping, CriticAction};
+use copilot_td3::config::{ActionMapping, ActorGradient, CriticAction, StateEncoding};
 use copilot_td3::{DqnConfig, Td3Config, TrainSummary};
 use std::fmt::Write as _;
 
@@ -205,6 +205,18 @@ fn td3_reference_changes(c: &Td3Config) -> Vec<String> {
             c.critic_temperature
         ));
     }
+    if c.state != StateEncoding::Unit {
+        v.push(format!(
+            "`state = \"{}\"`: the paper's four coordinates, scaled {} (the reference scales them to [0, 1]; the paper states the coordinates, not their scale); docs/TD3.md, change 6",
+            state_name(c.state),
+            state_scale_md(c.state)
+        ));
+    }
+    if c.actor_gradient == ActorGradient::StraightThrough {
+        v.push(
+            "`actor_gradient = \"straight_through\"` (the reference differentiates exactly)".into(),
+        );
+    }
     if c.policy_delay != r.policy_delay {
         v.push(format!(
             "`policy_delay = {}` (reference {})",
@@ -224,6 +236,22 @@ fn td3_reference_changes(c: &Td3Config) -> Vec<String> {
         ));
     }
     v
+}
+
+fn state_name(e: StateEncoding) -> &'static str {
+    match e {
+        StateEncoding::Unit => "unit",
+        StateEncoding::Centered => "centered",
+        StateEncoding::Cells => "cells",
+    }
+}
+
+fn state_scale_md(e: StateEncoding) -> &'static str {
+    match e {
+        StateEncoding::Unit => "to [0, 1] (coordinate / 15)",
+        StateEncoding::Centered => "to [-1, 1] ((coordinate - 7.5) / 7.5)",
+        StateEncoding::Cells => "in cells from the centre (coordinate - 7.5, in [-7.5, 7.5])",
+    }
 }
 
 fn list_md(s: &mut String, items: &[String]) {
@@ -276,7 +304,8 @@ fn td3_md(s: &mut String, first: &MachineRecord, all: &[MachineRecord], study: &
         (
             "actor input",
             format!(
-                "the normalised state (px, py, tx, ty): {} features",
+                "the state (px, py, tx, ty) scaled {}: {} features",
+                state_scale_md(c.state),
                 first.policy_net.sizes.first().copied().unwrap_or(0)
             ),
             format!("\"{Q_STATE}\" (Section 2.5)"),
@@ -863,7 +892,11 @@ mod tests {
             .save(&file(name))
             .unwrap();
         }
-        let policy = Box::new(Td3Policy::from_mlp(actor.clone(), ActionMapping::Argmax4));
+        let policy = Box::new(Td3Policy::from_mlp(
+            actor.clone(),
+            ActionMapping::Argmax4,
+            copilot_td3::StateEncoding::Unit,
+        ));
         let net = Box::new(BlockerNet::from_mlp(bnet.clone(), blocker.threshold));
         let side = MachineSide {
             machine: MachineSpec::Td3 {
