@@ -70,9 +70,10 @@ OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${PIN[@]}" "$VENV/bi
 
 if [ "$TRAIN" = 1 ]; then
   for v in visible invisible; do
-    echo "training TD3 ($v, seed $SEED) ..." >&2
+    echo "training TD3 ($v, master seed $SEED) ..." >&2
+    # An empty cache of its own: the benchmark times a training, never a cache hit.
     "${PIN[@]}" target/release/copilot train --env "$v" --seed "$SEED" --agent td3 --no-blocker \
-      --out "$TMP/$v" --json "$TMP/train-$v.json" > "$TMP/train-$v.txt"
+      --cache "$TMP/cache" --out "$TMP/$v" --json "$TMP/train-$v.json" > "$TMP/train-$v.txt"
   done
 fi
 

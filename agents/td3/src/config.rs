@@ -201,7 +201,10 @@ impl Default for Td3Config {
             eval_steps: 1_000,
             eval_seeds: 10,
             keep_best: true,
-            early_stop_ratio: 0.97,
+            // Was 0.97: with the state in cells one first attempt in 20 (invisible) stopped at
+            // 0.97 on its validation worlds and scored 0.88 on the evaluation worlds; at 0.99,
+            // 20 in 20 on both grids (docs/TD3.md).
+            early_stop_ratio: 0.99,
             // Was 4: a 50k-update attempt reaches the bar for only some seeds (1 in 6 and 1 in 8
             // for two visible seeds), so restarts go on until one does (docs/TD3.md).
             max_attempts: 32,
