@@ -111,19 +111,6 @@ pub struct SweepSummary {
     pub median_ratio: f64,
 }
 
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 /// The q-quantile (0..=1, linear interpolation) of `v`; `None` when empty.
 pub fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
     if v.is_empty() {
@@ -157,9 +144,9 @@ pub fn summarise(rows: &[SweepRow]) -> Vec<SweepSummary> {
                 successes: ok.len(),
                 success_rate: ok.len() as f64 / of.len().max(1) as f64,
                 max_seconds: secs.iter().copied().reduce(f64::max),
-                median_seconds: median(&mut secs),
-                median_updates: median(&mut ups),
-                median_ratio: median(&mut ratios).unwrap_or(0.0),
+                median_seconds: quantile(&mut secs, 0.5),
+                median_updates: quantile(&mut ups, 0.5),
+                median_ratio: quantile(&mut ratios, 0.5).unwrap_or(0.0),
             }
         })
         .collect()
