@@ -421,6 +421,17 @@ pub struct LinePanel {
 }
 
 /// Line (and scatter) panels side by side.
+/// A tick label: at most two decimals, trailing zeros dropped (`10000`, `0.5`, `0.25`).
+fn tick(x: f64) -> String {
+    let s = format!("{x:.2}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
 pub struct LineGrid {
     pub name: String,
     pub title: String,
@@ -490,6 +501,9 @@ fn draw_line_panel<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(&p.x_label)
         .y_desc(&p.y_label)
+        // Few ticks, no ".0" on whole numbers: update counts like 10000 fit side by side.
+        .x_labels(6)
+        .x_label_formatter(&|x| tick(*x))
         .label_style(("sans-serif", 12))
         .axis_desc_style(("sans-serif", 13))
         .light_line_style(BLACK.mix(0.05))
@@ -537,6 +551,16 @@ fn draw_line_panel<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_have_no_trailing_zeros() {
+        assert_eq!(tick(10000.0), "10000");
+        assert_eq!(tick(0.5), "0.5");
+        assert_eq!(tick(0.25), "0.25");
+        assert_eq!(tick(0.0), "0");
+        assert_eq!(tick(-0.001), "0");
+        assert_eq!(tick(2.5e4), "25000");
+    }
 
     #[test]
     fn every_figure_kind_writes_png_and_svg() {
