@@ -6,14 +6,17 @@
 
 use crate::cv::{self, accuracy, argmax, DecoderConfig};
 use crate::error::HumanError;
+use crate::model::DecoderModels;
 use crate::parallel::Threads;
+use crate::recipe::Recipe;
 use crate::trials::{Trials, N_CLASSES};
 use copilot_protocol::artifact;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub const KIND: [u8; 4] = *b"CALB";
-pub const FORMAT_VERSION: u32 = 1;
+/// 2: the decoders' models and the trials' recipe are stored (for the online decoder).
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Where the trials came from; filled in by the caller of [`calibrate`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -26,6 +29,9 @@ pub struct Provenance {
     pub files: Vec<String>,
     /// Names of classes 0..4 in this dataset (what drives Left, Right, Up, Down).
     pub class_names: Vec<String>,
+    /// How the trials were made (`None`: trials given by the caller, which nothing can
+    /// re-read; such a calibration can be replayed but not streamed by the EEG source).
+    pub recipe: Option<Recipe>,
 }
 
 /// The decoders' out-of-fold outputs for one trial.
@@ -34,7 +40,7 @@ pub struct TrialOutput {
     /// True class (= move index).
     pub label: u8,
     /// The cross-validation fold the trial was held out in.
-    pub fold: u8,
+    pub fold: u16,
     pub a_fc: u8,
     pub a_bp: u8,
     /// Argmax of the fused (f64) posterior.
@@ -67,6 +73,8 @@ pub struct Calibration {
     pub decoder: DecoderConfig,
     pub trials: Vec<TrialOutput>,
     pub summary: AccuracySummary,
+    /// The decoders behind the outputs (fold models and all-trials models).
+    pub models: DecoderModels,
 }
 
 /// Decode `trials` with 10-fold CV (folds from `seed`) and package the outputs.
@@ -105,10 +113,16 @@ pub fn from_decode(
     }
     let fused = cv::fuse(&r.p_fc, &r.p_bp);
     let to32 = |p: &[f64; N_CLASSES]| p.map(|v| v as f32);
+    let fold = r
+        .fold
+        .iter()
+        .map(|&k| u16::try_from(k))
+        .collect::<Result<Vec<u16>, _>>()
+        .map_err(|_| HumanError::Config("more than 65535 folds".into()))?;
     let outputs = (0..trials.n_trials())
         .map(|i| TrialOutput {
             label: trials.labels[i],
-            fold: r.fold[i] as u8,
+            fold: fold[i],
             a_fc: argmax(&r.p_fc[i]),
             a_bp: argmax(&r.p_bp[i]),
             a_pp: argmax(&fused[i]),
@@ -136,6 +150,7 @@ pub fn from_decode(
             bp: accuracy(&r.p_bp, &trials.labels),
             fused: accuracy(&fused, &trials.labels),
         },
+        models: r.models.clone(),
     })
 }
 
@@ -166,7 +181,26 @@ impl Calibration {
                 self.summary.n_trials
             ));
         }
+        for (name, m) in [("FC", &self.models.fc), ("BP", &self.models.bp)] {
+            m.validate().map_err(|e| format!("{name} decoder: {e}"))?;
+        }
+        let d_fc = crate::features::n_fc(self.channels.len());
+        let d_bp = crate::features::n_bp(self.channels.len());
+        if self.models.fc.n_features() != d_fc || self.models.bp.n_features() != d_bp {
+            return Err(format!(
+                "decoders read {} FC and {} BP features; {} channels give {d_fc} and {d_bp}",
+                self.models.fc.n_features(),
+                self.models.bp.n_features(),
+                self.channels.len()
+            ));
+        }
         for (i, t) in self.trials.iter().enumerate() {
+            let held_out = |m: &crate::model::FeatureModels| {
+                matches!(m.folds.get(t.fold as usize), Some(Some(_)))
+            };
+            if !(held_out(&self.models.fc) && held_out(&self.models.bp)) {
+                return Err(format!("trial {i}: fold {} has no stored model", t.fold));
+            }
             let labels = [t.label, t.a_fc, t.a_bp, t.a_pp];
             if labels.iter().any(|&l| l as usize >= N_CLASSES) {
                 return Err(format!("trial {i}: class index outside 0..{N_CLASSES}"));
@@ -254,6 +288,7 @@ mod tests {
                 .iter()
                 .map(|s| s.to_string())
                 .collect(),
+            recipe: None,
         };
         calibrate(&t, &DecoderConfig::default(), 7, prov, Threads::ONE).unwrap()
     }

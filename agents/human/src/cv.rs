@@ -20,6 +20,7 @@
 use crate::error::HumanError;
 use crate::features::{fc_bp_features, Features};
 use crate::lda::{self, ClassMeans, LdaError, LinearModel, Solver};
+use crate::model::{DecoderModels, FeatureModels, StoredLda};
 use crate::parallel::{self, Threads};
 use crate::trials::{Trials, N_CLASSES};
 use copilot_protocol::seed;
@@ -90,6 +91,27 @@ pub fn oof_posteriors(
     solver: Solver,
     threads: Threads,
 ) -> Result<Vec<[f64; N_CLASSES]>, HumanError> {
+    Ok(oof_fit(f, labels, fold, solver, threads)?.posteriors)
+}
+
+/// What one feature set's cross-validation produces: the out-of-fold posteriors and the
+/// models that made them (the z-score and one LDA per fold), which the online decoder reuses.
+#[derive(Debug, Clone)]
+pub struct OofFit {
+    pub posteriors: Vec<[f64; N_CLASSES]>,
+    pub scale: Standardiser,
+    /// Per fold, the LDA fitted on the other folds (`None` for a fold with no trial).
+    pub folds: Vec<Option<LinearModel>>,
+}
+
+/// [`oof_posteriors`] with the models kept.
+pub fn oof_fit(
+    f: &Features,
+    labels: &[u8],
+    fold: &[usize],
+    solver: Solver,
+    threads: Threads,
+) -> Result<OofFit, HumanError> {
     if f.n_rows != labels.len() || fold.len() != labels.len() {
         return Err(HumanError::BadTrials {
             what: "cross-validation".into(),
@@ -107,7 +129,7 @@ pub fn oof_posteriors(
             detail: format!("class label {l} outside 0..{N_CLASSES}"),
         });
     }
-    let z = standardise(f);
+    let (z, scale) = standardise(f);
     let k_folds = fold.iter().copied().max().map_or(0, |m| m + 1);
     let mut out = vec![[0.0; N_CLASSES]; labels.len()];
     let min_train = (0..k_folds)
@@ -122,11 +144,11 @@ pub fn oof_posteriors(
     };
     // One LDA per fold, each on its own thread; the held-out posteriors are written in fold
     // order afterwards, so the result does not depend on which thread ran which fold.
-    type Held = Result<Vec<(usize, [f64; N_CLASSES])>, HumanError>;
+    type Held = Result<Option<(LinearModel, Vec<(usize, [f64; N_CLASSES])>)>, HumanError>;
     let per_fold = parallel::map_indexed(k_folds, threads, |k| -> Held {
         let test: Vec<usize> = (0..labels.len()).filter(|&i| fold[i] == k).collect();
         if test.is_empty() {
-            return Ok(Vec::new());
+            return Ok(None);
         }
         let model = match &grams {
             Some(g) => g.svd_model(k),
@@ -139,7 +161,7 @@ pub fn oof_posteriors(
         }
         .map_err(|e| HumanError::Lda(format!("fold {k}: {e}")))?;
         let mut row = vec![0.0; z.ncols()];
-        Ok(test
+        let held = test
             .into_iter()
             .map(|i| {
                 for (dst, &v) in row.iter_mut().zip(z.row(i).iter()) {
@@ -149,14 +171,35 @@ pub fn oof_posteriors(
                 write_posterior(&model, &row, &mut p);
                 (i, p)
             })
-            .collect::<Vec<_>>())
+            .collect::<Vec<_>>();
+        Ok(Some((model, held)))
     });
-    for rows in per_fold {
-        for (i, p) in rows? {
-            out[i] = p;
+    let mut folds = Vec::with_capacity(k_folds);
+    for r in per_fold {
+        match r? {
+            Some((model, rows)) => {
+                for (i, p) in rows {
+                    out[i] = p;
+                }
+                folds.push(Some(model));
+            }
+            None => folds.push(None),
         }
     }
-    Ok(out)
+    Ok(OofFit {
+        posteriors: out,
+        scale,
+        folds,
+    })
+}
+
+/// The posterior of one standardised feature row under `model`, columns indexed by class
+/// label: the arithmetic of [`oof_fit`]'s held-out rows, so an online decode of a calibration
+/// trial gives its out-of-fold posterior bit for bit.
+pub fn posterior(model: &LinearModel, row: &[f64]) -> [f64; N_CLASSES] {
+    let mut p = [0.0; N_CLASSES];
+    write_posterior(model, row, &mut p);
+    p
 }
 
 fn write_posterior(model: &LinearModel, row: &[f64], out: &mut [f64; N_CLASSES]) {
@@ -166,21 +209,49 @@ fn write_posterior(model: &LinearModel, row: &[f64], out: &mut [f64; N_CLASSES])
     }
 }
 
+/// A column-wise z-score: the mean and population SD of each feature over the calibration
+/// trials (an SD of 0 marks a constant or non-finite column, which is only centred).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standardiser {
+    pub mean: Vec<f64>,
+    pub sd: Vec<f64>,
+}
+
+impl Standardiser {
+    /// Standardise the rows of `z` in place, with the same operations (and so the same bits)
+    /// as the calibration's own z-score.
+    pub fn apply(&self, z: &mut DMatrix<f64>) {
+        for (j, (&mean, &sd)) in self.mean.iter().zip(&self.sd).enumerate().take(z.ncols()) {
+            let mut col = z.column_mut(j);
+            col.add_scalar_mut(-mean);
+            if sd > 0.0 {
+                col /= sd;
+            }
+        }
+    }
+}
+
 /// Column-wise z-score with the mean and population std of all rows (constant columns are
-/// only centred).
-fn standardise(f: &Features) -> DMatrix<f64> {
+/// only centred), and the statistics used.
+fn standardise(f: &Features) -> (DMatrix<f64>, Standardiser) {
     let (n, d) = (f.n_rows, f.n_cols);
     let mut z = DMatrix::from_row_slice(n, d, &f.data);
+    let mut scale = Standardiser {
+        mean: vec![0.0; d],
+        sd: vec![0.0; d],
+    };
     for j in 0..d {
         let mut col = z.column_mut(j);
         let mean = col.sum() / n as f64;
         col.add_scalar_mut(-mean);
         let sd = (col.norm_squared() / n as f64).sqrt();
+        scale.mean[j] = mean;
         if sd > 0.0 && sd.is_finite() {
             col /= sd;
+            scale.sd[j] = sd;
         }
     }
-    z
+    (z, scale)
 }
 
 /// Per-fold sufficient statistics: the uncentred Gram matrix and the class sums of each fold,
@@ -299,6 +370,8 @@ pub struct DecodeResult {
     pub fold: Vec<usize>,
     pub p_fc: Vec<[f64; N_CLASSES]>,
     pub p_bp: Vec<[f64; N_CLASSES]>,
+    /// The models behind the posteriors (and the all-trials ones), for the online decoder.
+    pub models: DecoderModels,
     pub timing: Timing,
 }
 
@@ -345,20 +418,48 @@ pub fn decode_with_folds(
             return Err(HumanError::NonFinite { what: name.into() });
         }
     }
-    let p_fc = oof_posteriors(&ffc, &trials.labels, &fold, cfg.solver, threads)?;
+    let (p_fc, fc) = fit_models(&ffc, &trials.labels, &fold, cfg.solver, threads)?;
     let t3 = Instant::now();
-    let p_bp = oof_posteriors(&fbp, &trials.labels, &fold, cfg.solver, threads)?;
+    let (p_bp, bp) = fit_models(&fbp, &trials.labels, &fold, cfg.solver, threads)?;
     let t4 = Instant::now();
     Ok(DecodeResult {
         fold,
         p_fc,
         p_bp,
+        models: DecoderModels { fc, bp },
         timing: Timing {
             features: (t2 - t0).as_secs_f64(),
             cv_fc: (t3 - t2).as_secs_f64(),
             cv_bp: (t4 - t3).as_secs_f64(),
         },
     })
+}
+
+/// One feature set's out-of-fold posteriors and its stored models (the fold models of
+/// [`oof_fit`] and an LDA of all trials).
+fn fit_models(
+    f: &Features,
+    labels: &[u8],
+    fold: &[usize],
+    solver: Solver,
+    threads: Threads,
+) -> Result<(Vec<[f64; N_CLASSES]>, FeatureModels), HumanError> {
+    let r = oof_fit(f, labels, fold, solver, threads)?;
+    let (z, _) = standardise(f);
+    let all =
+        lda::fit(&z, labels, solver).map_err(|e| HumanError::Lda(format!("all trials: {e}")))?;
+    Ok((
+        r.posteriors,
+        FeatureModels {
+            scale: r.scale,
+            folds: r
+                .folds
+                .iter()
+                .map(|m| m.as_ref().map(StoredLda::from))
+                .collect(),
+            all: StoredLda::from(&all),
+        },
+    ))
 }
 
 /// Shape and value checks every decoder input must pass.
@@ -506,7 +607,7 @@ mod tests {
         };
         let fold = stratified_folds(&labels, 10, 1).unwrap();
         let a = oof_posteriors(&f, &labels, &fold, Solver::Svd, Threads::ONE).unwrap();
-        let z = standardise(&f);
+        let (z, _) = standardise(&f);
         for k in 0..10 {
             let train: Vec<usize> = (0..n).filter(|&i| fold[i] != k).collect();
             let y: Vec<u8> = train.iter().map(|&i| labels[i]).collect();

@@ -1,5 +1,6 @@
 //! Errors of the decoding pipeline (features, LDA, cross-validation, calibration artifacts).
 
+use crate::io::IoError;
 use copilot_protocol::artifact::ArtifactError;
 use thiserror::Error;
 
@@ -22,4 +23,6 @@ pub enum HumanError {
     Config(String),
     #[error(transparent)]
     Artifact(#[from] ArtifactError),
+    #[error(transparent)]
+    Io(#[from] IoError),
 }

@@ -29,25 +29,27 @@ use copilot_protocol::geometry::{shortest_path_move, FullState, Move};
 use copilot_protocol::seed;
 use rand::Rng;
 
+/// Which calibration trial the human "performs" at a step: one of the intended class, drawn
+/// from the step's own seeded stream, so any process asked about a step draws the same trial.
+/// The replayed human and the EEG source draw through this one function.
 #[derive(Debug, Clone)]
-pub struct ReplayHuman {
-    trials: Vec<TrialOutput>,
+pub struct TrialDraw {
     /// Trial indices per class (= move index).
     by_class: [Vec<usize>; 4],
     seed: u64,
 }
 
-impl ReplayHuman {
-    /// Fails when the calibration has no trial of some class: every move must be expressible.
-    pub fn new(cal: &Calibration, seed_: u64) -> Result<ReplayHuman, HumanError> {
+impl TrialDraw {
+    /// Fails when the labels have no trial of some class: every move must be expressible.
+    pub fn new(labels: &[u8], seed_: u64) -> Result<TrialDraw, HumanError> {
         let mut by_class: [Vec<usize>; 4] = Default::default();
-        for (i, t) in cal.trials.iter().enumerate() {
-            match by_class.get_mut(t.label as usize) {
+        for (i, &l) in labels.iter().enumerate() {
+            match by_class.get_mut(l as usize) {
                 Some(v) => v.push(i),
                 None => {
                     return Err(HumanError::BadTrials {
                         what: "calibration".into(),
-                        detail: format!("trial {i} has class {} outside 0..4", t.label),
+                        detail: format!("trial {i} has class {l} outside 0..4"),
                     })
                 }
             }
@@ -61,24 +63,51 @@ impl ReplayHuman {
                 ),
             });
         }
-        Ok(ReplayHuman {
-            trials: cal.trials.clone(),
+        Ok(TrialDraw {
             by_class,
             seed: seed_,
         })
     }
+
+    /// The trial performed at `step` when the human intends `intent`.
+    pub fn pick(&self, step: u64, intent: Move) -> usize {
+        let pool = &self.by_class[intent.index()];
+        let mut rng = seed::at_step(self.seed, step);
+        pool[rng.random_range(0..pool.len())]
+    }
 }
 
-fn to_move(i: u8) -> Move {
+/// The move the simulated human intends in `state`: the shortest path towards the target it
+/// sees (the invisible one when present).
+pub fn intent(state: &FullState) -> Move {
+    shortest_path_move(state.obs.player, state.human_goal()).unwrap_or(Move::Left)
+}
+
+#[derive(Debug, Clone)]
+pub struct ReplayHuman {
+    trials: Vec<TrialOutput>,
+    draw: TrialDraw,
+}
+
+impl ReplayHuman {
+    /// Fails when the calibration has no trial of some class: every move must be expressible.
+    pub fn new(cal: &Calibration, seed_: u64) -> Result<ReplayHuman, HumanError> {
+        let labels: Vec<u8> = cal.trials.iter().map(|t| t.label).collect();
+        Ok(ReplayHuman {
+            trials: cal.trials.clone(),
+            draw: TrialDraw::new(&labels, seed_)?,
+        })
+    }
+}
+
+pub(crate) fn to_move(i: u8) -> Move {
     Move::from_index(i as usize).unwrap_or(Move::Left)
 }
 
 impl HumanAgent for ReplayHuman {
     fn act(&mut self, step: u64, state: &FullState) -> HumanOutput {
-        let intent = shortest_path_move(state.obs.player, state.human_goal()).unwrap_or(Move::Left);
-        let pool = &self.by_class[intent.index()];
-        let mut rng = seed::at_step(self.seed, step);
-        let t = self.trials[pool[rng.random_range(0..pool.len())]];
+        let intent = intent(state);
+        let t = self.trials[self.draw.pick(step, intent)];
         HumanOutput {
             a_fc: to_move(t.a_fc),
             a_bp: to_move(t.a_bp),
@@ -133,6 +162,7 @@ mod tests {
                 bp: 0.0,
                 fused: 0.0,
             },
+            models: crate::model::DecoderModels::empty(),
         }
     }
 

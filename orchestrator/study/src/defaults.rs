@@ -7,7 +7,8 @@ use crate::cache;
 use copilot_blocker::{BlockerConfig, BlockerProgress, BlockerSummary, BlockerWeights};
 use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
-use copilot_human::synthetic::{self, Preset};
+use copilot_human::recipe::{Recipe, Recording};
+use copilot_human::synthetic::Preset;
 use copilot_human::{calibrate, Calibration, DecoderConfig, Threads};
 use copilot_protocol::seed;
 use copilot_td3::{DqnConfig, DqnWeights, Progress, Td3Config, Td3Weights, TrainSummary};
@@ -186,12 +187,16 @@ pub fn prepare_calibration(
                     info.n_subjects
                 )));
             }
-            let trials = synthetic::generate(Preset::Kaya, subject, gen_seed);
+            let recipe = Recipe::plain(Recording::synthetic(Preset::Kaya, subject, gen_seed));
+            let trials = recipe
+                .trials(Threads::ONE)
+                .map_err(|e| err("calibration")(e.to_string()))?;
             let prov = Provenance {
                 dataset: "synthetic-kaya".into(),
                 subject,
                 files: Vec::new(),
                 class_names: info.class_names.iter().map(|c| c.to_string()).collect(),
+                recipe: Some(recipe),
             };
             let cal = calibrate(&trials, &dcfg, cv_seed, prov, Threads::available())
                 .map_err(|e| err("calibration")(e.to_string()))?;

@@ -14,6 +14,7 @@ use copilot_env::EnvVariant;
 use copilot_human::calibration::Provenance;
 use copilot_human::io::bci2a::Session;
 use copilot_human::io::discover::{self, Dataset};
+use copilot_human::recipe::{Recipe, Recording};
 use copilot_human::synthetic::{self, Preset};
 use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Threads, Trials};
 use copilot_protocol::geometry::Move;
@@ -144,6 +145,8 @@ pub fn eeg_subjects(
                             defaults::synthetic_calibration(cache, name, subj, master, &dcfg);
                         let (path, cv_seed) = (file.path, file.cv_seed);
                         let r = cached_calibration(&path, || {
+                            let recipe =
+                                Recipe::plain(Recording::synthetic(preset, subj, gen_seed));
                             let trials = synthetic::generate(preset, subj, gen_seed);
                             calibrate(
                                 &trials,
@@ -158,6 +161,7 @@ pub fn eeg_subjects(
                                         .iter()
                                         .map(|c| c.to_string())
                                         .collect(),
+                                    recipe: Some(recipe),
                                 },
                                 // The workers already spread the subjects over the cores.
                                 Threads::ONE,
@@ -195,7 +199,10 @@ pub fn eeg_subjects(
             let mut out = Vec::new();
             for (i, rec) in files.iter().enumerate() {
                 let (subj, f) = (rec.subject, &rec.path);
-                let trials: Trials = read_recording(*kind, f)?;
+                let recipe = Recipe::plain(Recording::of(*kind, f, false));
+                let trials: Trials = recipe
+                    .raw_trials()
+                    .map_err(|e| StudyError::Unavailable(format!("{}: {e}", f.display())))?;
                 let cv_seed = seed::derive_index(master, &format!("cv:{name}"), i as u64);
                 let tag = cache::key(&format!(
                     "{name}|{}|{cv_seed}|{dcfg:?}|{}",
@@ -213,6 +220,7 @@ pub fn eeg_subjects(
                             subject: subj,
                             files: vec![f.display().to_string()],
                             class_names: Vec::new(),
+                            recipe: Some(recipe.clone()),
                         },
                         Threads::available(),
                     )
@@ -249,18 +257,6 @@ pub fn eeg_subjects(
             Ok(out)
         }
     }
-}
-
-fn read_recording(kind: Dataset, f: &Path) -> Result<Trials, StudyError> {
-    use copilot_human::io;
-    let r = match kind {
-        Dataset::Kaya => io::kaya::read_file(f),
-        Dataset::Bci2a => {
-            io::bci2a::read_subject(f, io::bci2a::Session::Training, io::bci2a::DEFAULT_WINDOW)
-        }
-        Dataset::Eegmmidb => io::eegmmidb::read_subject(f),
-    };
-    r.map_err(|e| StudyError::Unavailable(format!("{}: {e}", f.display())))
 }
 
 /// Train (or load from the cache) the TD3-role policy and the blocker for both variants.

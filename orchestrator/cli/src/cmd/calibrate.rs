@@ -16,11 +16,12 @@ use clap::{Args, ValueEnum};
 use copilot_human::calibration::{self, Calibration, Provenance};
 use copilot_human::cv::{self, DecoderConfig};
 use copilot_human::diagnostics::{self, Diagnostics, PermutationTest};
-use copilot_human::io::{bci2a, discover, eegmmidb, kaya, Window};
+use copilot_human::io::{bci2a, discover, eegmmidb};
 use copilot_human::lda::Solver;
 use copilot_human::preprocess::{self, BandPass};
+use copilot_human::recipe::{Recipe, Recording};
 use copilot_human::run_kind::{control_from_trials, RunKindControl};
-use copilot_human::synthetic::{self, Preset};
+use copilot_human::synthetic::Preset;
 use copilot_human::{Threads, Trials};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -114,14 +115,6 @@ pub struct CalibrateArgs {
 
 /// Default of `--permutations`.
 pub const DEFAULT_PERMUTATIONS: u32 = 100;
-
-/// The cued imagery period of an EEGMMIDB trial: every T1/T2 annotation of the imagery runs
-/// lasts 4.1 s (S001: all 90).
-pub const EEGMMIDB_TRIAL_S: f64 = 4.1;
-
-/// The imagery period of a BCI IV 2a trial: from the cue (t = 2 s) until the fixation cross
-/// disappears (t = 6 s).
-pub const BCI2A_TRIAL_S: f64 = 4.0;
 
 fn pair(s: &str, unit: &str, example: &str) -> Result<(f64, f64), String> {
     let bad = || format!("'{s}': give {unit} as A:B, e.g. {example}");
@@ -241,36 +234,35 @@ fn class_names(a: &CalibrateArgs, d: DatasetArg) -> Vec<String> {
     names.iter().map(|s| s.to_string()).collect()
 }
 
-/// The trial period (seconds after the cue) `--window` must lie in, and whether the reader
-/// places the window itself (else the epoch it returns, which starts at the cue, is cropped).
-fn trial_period(a: &CalibrateArgs, d: DatasetArg) -> (f64, bool) {
-    match d {
-        DatasetArg::Synthetic => {
-            let i = preset(a).info();
-            (i.n_samples as f64 / i.fs, false)
-        }
-        DatasetArg::Kaya => (kaya::TRIAL_S, false),
-        DatasetArg::Bci2a => (BCI2A_TRIAL_S, true),
-        DatasetArg::Eegmmidb => (EEGMMIDB_TRIAL_S, true),
-    }
-}
-
-/// `--window` as a reader window (datasets whose reader places it).
-fn reader_window(a: &CalibrateArgs, default: Window) -> Window {
-    match a.window {
-        Some((start, end)) => Window {
-            offset_s: start,
-            length_s: end - start,
-        },
-        None => default,
-    }
+/// The recipe of a subject's trials: the recording, then `--window`, `--channels` and
+/// `--bandpass` (`copilot_human::recipe`, which the artifact stores).
+fn recipe(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Recipe> {
+    let recording = match (d.real(), job.files.first()) {
+        (None, _) => Recording::synthetic(preset(a), job.subject, a.seed),
+        (Some(kind), Some(f)) => Recording::of(kind, f, a.session == SessionArg::Evaluation),
+        (Some(_), None) => bail!("subject {}: no file to read", job.subject),
+    };
+    Ok(Recipe {
+        recording,
+        window: a.window,
+        channels: a.channels.clone(),
+        bandpass: a.bandpass.map(|(lo_hz, hi_hz)| BandPass {
+            lo_hz,
+            hi_hz,
+            order: a.bandpass_order as usize,
+        }),
+    })
 }
 
 /// Checks `--window` against the dataset's trial before anything is read.
 fn check_window(a: &CalibrateArgs, d: DatasetArg) -> Result<()> {
+    let probe = Job {
+        subject: 1,
+        files: vec![PathBuf::new()],
+    };
     if let Some((start, end)) = a.window {
-        let (trial_s, _) = trial_period(a, d);
-        preprocess::check_window(start, end, trial_s)
+        recipe(a, d, &probe)?
+            .check_window()
             .with_context(|| format!("--window {start}:{end} for --dataset {}", d_name(d)))?;
     }
     Ok(())
@@ -283,55 +275,17 @@ fn d_name(d: DatasetArg) -> &'static str {
     }
 }
 
-fn load(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Trials> {
-    let file = job.files.first();
-    let t = match (d, file) {
-        (DatasetArg::Synthetic, _) => synthetic::generate(preset(a), job.subject, a.seed),
-        (DatasetArg::Kaya, Some(f)) => kaya::read_file(f)?,
-        (DatasetArg::Bci2a, Some(f)) => {
-            let session = match a.session {
-                SessionArg::Training => bci2a::Session::Training,
-                SessionArg::Evaluation => bci2a::Session::Evaluation,
-            };
-            bci2a::read_subject(f, session, reader_window(a, bci2a::DEFAULT_WINDOW))?
-        }
-        (DatasetArg::Eegmmidb, Some(f)) => eegmmidb::read_subject_with(f, &eegmmidb_options(a))?,
-        (_, None) => bail!("subject {}: no file to read", job.subject),
+/// `--channels`, `--window` and `--bandpass` applied: the trials the features see.
+fn load(a: &CalibrateArgs, recipe: &Recipe) -> Result<Trials> {
+    let raw = recipe.raw_trials()?;
+    let what = match (&recipe.channels, &recipe.bandpass) {
+        (Some(_), None) => "--channels",
+        (None, Some(_)) => "--bandpass",
+        _ => "--channels / --bandpass",
     };
-    let (_, reader_places_window) = trial_period(a, d);
-    let t = match a.window {
-        Some((start, end)) if !reader_places_window => preprocess::crop(&t, start, end)?,
-        _ => t,
-    };
-    preprocess_trials(a, t)
-}
-
-fn eegmmidb_options(a: &CalibrateArgs) -> eegmmidb::Options {
-    eegmmidb::Options {
-        window: reader_window(a, eegmmidb::DEFAULT_WINDOW),
-        channels: None,
-    }
-}
-
-fn bandpass(a: &CalibrateArgs) -> Option<BandPass> {
-    a.bandpass.map(|(lo_hz, hi_hz)| BandPass {
-        lo_hz,
-        hi_hz,
-        order: a.bandpass_order as usize,
-    })
-}
-
-/// `--channels`, then `--bandpass` (the window is the reader's or already cropped).
-fn preprocess_trials(a: &CalibrateArgs, t: Trials) -> Result<Trials> {
-    let t = match &a.channels {
-        Some(names) => preprocess::select_channels(&t, names).context("--channels")?,
-        None => t,
-    };
-    let t = match bandpass(a) {
-        Some(bp) => preprocess::bandpass(&t, &bp, threads(a)).context("--bandpass")?,
-        None => t,
-    };
-    Ok(t)
+    recipe
+        .preprocess(raw, threads(a))
+        .with_context(|| format!("applying {what}"))
 }
 
 fn threads(a: &CalibrateArgs) -> Threads {
@@ -344,12 +298,17 @@ fn threads(a: &CalibrateArgs) -> Threads {
 /// (`imagery` is the calibration's preprocessed trials).
 fn run_kind(
     a: &CalibrateArgs,
+    recipe: &Recipe,
     dir: &std::path::Path,
     imagery: &Trials,
     cfg: &DecoderConfig,
 ) -> Result<RunKindControl> {
-    let rest = eegmmidb::read_rest_with(dir, &eegmmidb_options(a))?;
-    let rest = preprocess_trials(a, rest)?;
+    let options = eegmmidb::Options {
+        window: recipe.reader_window(eegmmidb::DEFAULT_WINDOW),
+        channels: None,
+    };
+    let rest = eegmmidb::read_rest_with(dir, &options)?;
+    let rest = recipe.preprocess(rest, threads(a))?;
     Ok(control_from_trials(
         &rest,
         imagery,
@@ -501,13 +460,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     for job in &jobs {
         bar.set_message(format!("subject {}", job.subject));
         let t0 = Instant::now();
+        let recipe = recipe(&a, dataset, job)?;
         let trials =
-            load(&a, dataset, job).with_context(|| format!("{name} subject {}", job.subject))?;
+            load(&a, &recipe).with_context(|| format!("{name} subject {}", job.subject))?;
         let prov = Provenance {
             dataset: name.clone(),
             subject: job.subject,
             files: job.files.iter().map(|f| f.display().to_string()).collect(),
             class_names: class_names(&a, dataset),
+            recipe: Some(recipe.clone()),
         };
         let ctx = || format!("{name} subject {}", job.subject);
         let decoded = cv::decode(&trials, &cfg, a.seed, threads).with_context(ctx)?;
@@ -544,7 +505,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
         let perm_secs = t_perm.elapsed().as_secs_f64();
         let control = match (dataset, job.files.first()) {
             (DatasetArg::Eegmmidb, Some(dir)) => {
-                Some(run_kind(&a, dir, &trials, &cfg).with_context(ctx)?)
+                Some(run_kind(&a, &recipe, dir, &trials, &cfg).with_context(ctx)?)
             }
             _ => None,
         };
@@ -607,6 +568,15 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
             .with_context(|| format!("writing the posteriors CSV {}", p.display()))?;
         println!("posteriors: {}", p.display());
     }
+    let probe = recipe(
+        &a,
+        dataset,
+        &Job {
+            subject: 1,
+            files: vec![PathBuf::new()],
+        },
+    )?;
+    let placed_by_reader = probe.trial_period()?.1;
     if let Some(p) = &a.json {
         let subjects: Vec<serde_json::Value> = rows
             .iter()
@@ -635,9 +605,9 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
                 "preprocessing": {
                     "window_s": a.window.map(|(s, e)| [s, e]),
                     "window_placed_by": if a.window.is_none() { "reader default" }
-                        else if trial_period(&a, dataset).1 { "reader" } else { "crop of the epoch" },
+                        else if placed_by_reader { "reader" } else { "crop of the epoch" },
                     "channels": a.channels,
-                    "bandpass": bandpass(&a).map(|b| serde_json::json!({
+                    "bandpass": probe.bandpass.map(|b| serde_json::json!({
                         "lo_hz": b.lo_hz, "hi_hz": b.hi_hz, "order_per_edge": b.order,
                         "kind": "zero-phase Butterworth (sosfiltfilt)",
                     })),
