@@ -292,6 +292,11 @@ pub fn run(o: &Options) -> Report {
                     what: "test the orchestrator",
                     detail: "it is not a role under test".into(),
                 }),
+                Role::Eeg => Err(CheckFailure::Harness {
+                    what: "test the EEG source",
+                    detail: "the suite has no EEG-source checks yet; the online human's                              cross-process test covers it"
+                        .into(),
+                }),
             };
             match r {
                 Ok(l) => {

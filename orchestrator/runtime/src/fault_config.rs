@@ -115,7 +115,7 @@ impl FaultConfig {
             .validate()
             .map_err(|e| FaultConfigError::table("defaults", e))?;
         let mut roles = BTreeMap::new();
-        for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
+        for r in Role::PROCESSES {
             roles.insert(r, f.defaults);
         }
         for (name, o) in &f.roles {

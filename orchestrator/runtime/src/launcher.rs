@@ -190,7 +190,8 @@ impl LaunchFile {
         LaunchFile::parse(TRAINED_LAUNCH, "config/launch-trained.toml (built in)")
     }
 
-    /// Each role's expanded command line, in start order (env first).
+    /// Each role's expanded command line, in start order (env first, then the optional EEG
+    /// source before the human that reads it).
     pub fn commands(
         &self,
         vars: &BTreeMap<&str, String>,
@@ -202,7 +203,7 @@ impl LaunchFile {
             }
             out
         };
-        [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+        Role::PROCESSES
             .into_iter()
             .filter_map(|r| {
                 self.roles.get(r.name()).map(|spec| {

@@ -44,7 +44,7 @@ pub enum UdsError {
     Frame(#[from] FrameError),
     #[error("the environment's configuration: {0}")]
     Env(String),
-    #[error("the orchestrator is not a role process")]
+    #[error("the orchestrator and the EEG source are not roles of the UDS baseline")]
     NotARole,
     /// The caller's hook that starts the role processes failed.
     #[error("starting the role processes: {0}")]
@@ -226,7 +226,7 @@ pub fn role_main(role: Role, dir: &Path, env: EnvConfig, seed_: u64) -> R<()> {
                 let _ = (step, sent);
             }
         }
-        Role::Orchestrator => Err(UdsError::NotARole),
+        Role::Orchestrator | Role::Eeg => Err(UdsError::NotARole),
     }
 }
 

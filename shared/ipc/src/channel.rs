@@ -44,7 +44,7 @@ const OPEN_RETRY_PAUSE: std::time::Duration = std::time::Duration::from_millis(2
 /// seen with every process on one CPU under SCHED_FIFO, where the creator gets no CPU while the
 /// others retry). The race ends as soon as the creator finishes, so a short retry loop turns it
 /// into a delay; a lasting error (wrong QoS, permissions) still comes back, 50 ms later.
-fn open_with_retry<F, E>(
+pub(crate) fn open_with_retry<F, E>(
     what: impl Fn() -> String,
     mut open: impl FnMut() -> Result<F, E>,
 ) -> Result<F, IpcError>
@@ -86,7 +86,10 @@ fn open_pubsub<T: Frame>(
     )
 }
 
-fn open_event(node: &IpcNode, name: &str) -> Result<event::PortFactory<ipc::Service>, IpcError> {
+pub(crate) fn open_event(
+    node: &IpcNode,
+    name: &str,
+) -> Result<event::PortFactory<ipc::Service>, IpcError> {
     let sname = service_name(name)?;
     open_with_retry(
         || format!("opening event service {name}"),

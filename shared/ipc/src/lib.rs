@@ -9,6 +9,7 @@
 //! (`SignalHandlingMode::Disabled`): its handler would swallow signals once the process stops
 //! polling.
 
+pub mod block;
 pub mod channel;
 pub mod clock;
 pub mod memory;

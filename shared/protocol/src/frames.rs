@@ -30,18 +30,25 @@ pub enum Role {
     Td3 = 3,
     Blocker = 4,
     Orchestrator = 5,
+    /// The EEG source: the amplifier (a recording, the generator, a live stream) in front of the
+    /// online human agent. Optional: only runs whose human decodes EEG in the loop start it.
+    Eeg = 6,
 }
 
 impl Role {
     /// The three agents whose frames the orchestrator merges, in the order of every per-agent
     /// array (misses, telemetry).
     pub const AGENTS: [Role; 3] = [Role::Human, Role::Td3, Role::Blocker];
-    pub const ALL: [Role; 5] = [
+    /// The role processes an orchestrator may start, in start order (the EEG source before the
+    /// human that reads it).
+    pub const PROCESSES: [Role; 5] = [Role::Env, Role::Eeg, Role::Human, Role::Td3, Role::Blocker];
+    pub const ALL: [Role; 6] = [
         Role::Env,
         Role::Human,
         Role::Td3,
         Role::Blocker,
         Role::Orchestrator,
+        Role::Eeg,
     ];
 
     pub fn from_code(c: u8) -> Option<Role> {
@@ -55,6 +62,7 @@ impl Role {
             Role::Td3 => "td3",
             Role::Blocker => "blocker",
             Role::Orchestrator => "orchestrator",
+            Role::Eeg => "eeg",
         }
     }
 
@@ -77,7 +85,9 @@ impl std::str::FromStr for Role {
             .into_iter()
             .find(|r| r.name() == s)
             .ok_or_else(|| {
-                format!("unknown role '{s}': expected env, human, td3, blocker or orchestrator")
+                format!(
+                    "unknown role '{s}': expected env, human, td3, blocker, orchestrator or eeg"
+                )
             })
     }
 }
@@ -94,6 +104,7 @@ pub enum FrameKind {
     Action = 6,
     Telemetry = 7,
     Snapshot = 8,
+    EegBlock = 9,
 }
 
 /// The first 48 bytes of every frame. Timestamps are `CLOCK_MONOTONIC` nanoseconds, which all
@@ -141,6 +152,8 @@ pub enum FrameError {
     BadGeometry,
     #[error("unknown layer, authority or scheme code")]
     BadCode,
+    #[error("EEG block: channel or sample count, sampling rate or length inconsistent")]
+    BadBlock,
 }
 
 impl FrameHeader {
@@ -296,7 +309,10 @@ pub struct HumanFrame {
     pub intent: u8,
     pub p_fc: [f32; 4],
     pub p_bp: [f32; 4],
-    pub pad0: u32,
+    /// With an EEG source in front of the human (the online human): the source's time from
+    /// the state published to its EEG block published, in ns (saturating). 0: the human
+    /// answered the state itself.
+    pub source_ns: u32,
 }
 impl_frame!(HumanFrame, FrameKind::Human, Role::Human);
 
@@ -583,7 +599,7 @@ impl HumanFrame {
             intent: move_code(h.intent),
             p_fc: h.p_fc,
             p_bp: h.p_bp,
-            pad0: 0,
+            source_ns: 0,
         }
     }
 

@@ -10,6 +10,7 @@
 
 pub mod agent;
 pub mod artifact;
+pub mod eeg;
 pub mod frames;
 pub mod geometry;
 pub mod seed;

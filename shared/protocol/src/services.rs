@@ -112,7 +112,8 @@ pub mod qos {
 pub const STATE: ServiceSpec = ServiceSpec {
     path: "env/state",
     publisher: Role::Env,
-    subscribers: &[Role::Human, Role::Orchestrator],
+    // The EEG source plays the simulated human's brain: it sees what the human sees.
+    subscribers: &[Role::Human, Role::Orchestrator, Role::Eeg],
 };
 pub const OBSERVATION: ServiceSpec = ServiceSpec {
     path: "env/observation",
@@ -144,6 +145,14 @@ pub const ENV_SNAPSHOT: ServiceSpec = ServiceSpec {
     path: "env/snapshot",
     publisher: Role::Env,
     subscribers: &[Role::Orchestrator],
+};
+/// Raw EEG blocks, source -> online human (a slice service with the block header as its user
+/// header; see [`crate::eeg`]). Not in [`ALL`]: only runs with an EEG source open it, and its
+/// payload type differs from the frames'.
+pub const EEG: ServiceSpec = ServiceSpec {
+    path: "eeg/block",
+    publisher: Role::Eeg,
+    subscribers: &[Role::Human],
 };
 pub const TELEMETRY: ServiceSpec = ServiceSpec {
     path: "orchestrator/telemetry",

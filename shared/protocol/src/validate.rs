@@ -75,6 +75,8 @@ impl From<FrameError> for Reason {
             FrameError::BadRisk => Reason::BadRisk,
             FrameError::BadGeometry => Reason::BadGeometry,
             FrameError::BadCode => Reason::BadCode,
+            // Only the online human reads EEG blocks; its counts are out of range.
+            FrameError::BadBlock => Reason::OutOfRange,
         }
     }
 }

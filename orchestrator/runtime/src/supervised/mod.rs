@@ -242,7 +242,7 @@ impl Core {
 impl Core {
     fn new(spec: RunSpec) -> Core {
         let mut roles = BTreeMap::new();
-        for r in [Role::Env, Role::Human, Role::Td3, Role::Blocker] {
+        for r in Role::PROCESSES {
             roles.insert(
                 r,
                 RoleState {

@@ -1,0 +1,197 @@
+//! The simulated EEG source: the human's brain and amplifier. It alone sees the full state;
+//! for each step it "performs" a recorded calibration trial of the intended class (drawn as the
+//! replayed human draws it, [`TrialDraw`]) and emits that trial's window of raw EEG. The
+//! decoder downstream sees only the EEG.
+
+use crate::calibration::Calibration;
+use crate::error::HumanError;
+use crate::online::{Decoded, OnlineDecoder};
+use crate::replay::{intent, to_move, TrialDraw};
+use crate::trials::Trials;
+use copilot_protocol::agent::{HumanAgent, HumanOutput};
+use copilot_protocol::geometry::{FullState, Move};
+
+/// One step's window, as the source emits it.
+#[derive(Debug, Clone, Copy)]
+pub struct StepWindow<'a> {
+    /// The calibration trial performed.
+    pub trial: usize,
+    /// `channels x samples`, channel-major.
+    pub samples: &'a [f32],
+    pub intent: Move,
+    pub gives_input: bool,
+}
+
+/// The recorded trials of a calibration, ready to be streamed.
+#[derive(Debug, Clone)]
+pub struct EegSource {
+    trials: Trials,
+    draw: TrialDraw,
+}
+
+impl EegSource {
+    /// Re-reads the calibration's trials through its recipe and checks they are the ones it
+    /// was calibrated on (same count, labels, channels and length). `seed`: the human's seed.
+    pub fn new(cal: &Calibration, seed: u64) -> Result<EegSource, HumanError> {
+        let recipe = cal
+            .provenance
+            .recipe
+            .as_ref()
+            .ok_or_else(|| HumanError::BadTrials {
+                what: "calibration".into(),
+                detail: "it does not record how its trials were made, so no source can stream \
+                     them; calibrate from a dataset with `copilot calibrate`"
+                    .into(),
+            })?;
+        let trials = recipe.stream_trials()?;
+        let labels: Vec<u8> = cal.trials.iter().map(|t| t.label).collect();
+        let same = trials.labels == labels
+            && trials.channels == cal.channels
+            && trials.n_samples == cal.n_samples
+            && trials.fs == cal.fs;
+        if !same {
+            return Err(HumanError::BadTrials {
+                what: "EEG source".into(),
+                detail: format!(
+                    "the recording now gives {} trials of {} channels x {} samples at {} Hz; \
+                     the calibration has {} of {} x {} at {} Hz (the files changed since it \
+                     was made: calibrate again)",
+                    trials.n_trials(),
+                    trials.n_channels(),
+                    trials.n_samples,
+                    trials.fs,
+                    labels.len(),
+                    cal.channels.len(),
+                    cal.n_samples,
+                    cal.fs
+                ),
+            });
+        }
+        Ok(EegSource {
+            draw: TrialDraw::new(&labels, seed)?,
+            trials,
+        })
+    }
+
+    pub fn channels(&self) -> &[String] {
+        &self.trials.channels
+    }
+
+    pub fn fs(&self) -> f64 {
+        self.trials.fs
+    }
+
+    /// Samples per channel of a window.
+    pub fn window_samples(&self) -> usize {
+        self.trials.n_samples
+    }
+
+    /// The window the human produces at `step` in `state`.
+    pub fn window(&self, step: u64, state: &FullState) -> StepWindow<'_> {
+        let intent = intent(state);
+        let trial = self.draw.pick(step, intent);
+        let per = self.trials.n_channels() * self.trials.n_samples;
+        StepWindow {
+            trial,
+            samples: &self.trials.data[trial * per..(trial + 1) * per],
+            intent,
+            gives_input: state.invisible.is_some(),
+        }
+    }
+}
+
+/// The human's answer from a decoded window.
+pub fn output(d: &Decoded, intent: Move, gives_input: bool) -> HumanOutput {
+    HumanOutput {
+        a_fc: to_move(d.a_fc),
+        a_bp: to_move(d.a_bp),
+        p_fc: d.p_fc,
+        p_bp: d.p_bp,
+        gives_input,
+        intent,
+    }
+}
+
+/// The source and the online decoder in one process: what the EEG source and the online human
+/// processes compute together, without the transport. Equal to the replayed human step for
+/// step (tested), which is what makes an online run reproduce an offline one.
+#[derive(Debug, Clone)]
+pub struct OnlineHuman {
+    source: EegSource,
+    decoder: OnlineDecoder,
+}
+
+impl OnlineHuman {
+    pub fn new(cal: &Calibration, seed: u64) -> Result<OnlineHuman, HumanError> {
+        Ok(OnlineHuman {
+            source: EegSource::new(cal, seed)?,
+            decoder: OnlineDecoder::new(cal)?,
+        })
+    }
+}
+
+impl HumanAgent for OnlineHuman {
+    fn act(&mut self, step: u64, state: &FullState) -> HumanOutput {
+        let w = self.source.window(step, state);
+        match self.decoder.decode(w.samples, Some(w.trial)) {
+            Ok(d) => output(&d, w.intent, w.gives_input),
+            // Unreachable for a source built from the same calibration (same shapes, finite
+            // samples); a uniform posterior on Left keeps the step well-formed regardless.
+            Err(e) => {
+                tracing::error!(error = %e, step, "decoding the EEG window");
+                let p = [0.25; 4];
+                output(
+                    &Decoded {
+                        a_fc: 0,
+                        a_bp: 0,
+                        p_fc: p,
+                        p_bp: p,
+                    },
+                    w.intent,
+                    w.gives_input,
+                )
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::{calibrate, Provenance};
+    use crate::cv::DecoderConfig;
+    use crate::parallel::Threads;
+    use crate::recipe::{Recipe, Recording};
+    use crate::synthetic::Preset;
+    use crate::ReplayHuman;
+    use copilot_protocol::geometry::{Observation, Pos};
+
+    #[test]
+    fn the_online_human_equals_the_replayed_one_step_for_step() {
+        let recipe = Recipe::plain(Recording::synthetic(Preset::Kaya, 3, 11));
+        let trials = recipe.trials(Threads::ONE).unwrap();
+        let prov = Provenance {
+            recipe: Some(recipe),
+            ..Provenance::default()
+        };
+        let cal = calibrate(&trials, &DecoderConfig::default(), 5, prov, Threads::ONE).unwrap();
+        let mut online = OnlineHuman::new(&cal, 42).unwrap();
+        let mut replay = ReplayHuman::new(&cal, 42).unwrap();
+        for step in 0..300u64 {
+            let x = (step % 16) as i32;
+            let state = FullState {
+                obs: Observation {
+                    player: Pos::new(x, (step / 16 % 16) as i32),
+                    target: Pos::new(15 - x, 3),
+                    size: 16,
+                },
+                invisible: (step % 3 == 0).then(|| Pos::new(2, 2)),
+            };
+            assert_eq!(
+                online.act(step, &state),
+                replay.act(step, &state),
+                "step {step}"
+            );
+        }
+    }
+}
