@@ -225,6 +225,7 @@ fn run_file(dir: &Path, mode: RunMode, steps: u64, finish: bool) -> Vec<u8> {
                 } else {
                     t
                 },
+                human_source_ns: 0,
             },
             missed: if blocker.is_none() { 0b100 } else { 0 },
             malformed: 0,

@@ -82,6 +82,21 @@ fn rust_layouts() -> BTreeMap<String, (Layout, usize, String)> {
             intent,
             p_fc,
             p_bp,
+            source_ns
+        ),
+    );
+    m.insert(
+        "EegBlockHeader".into(),
+        layout!(
+            copilot_protocol::eeg::EegBlockHeader,
+            header,
+            first_sample,
+            fs,
+            channels,
+            flags,
+            intent,
+            trial,
+            samples,
             pad0
         ),
     );

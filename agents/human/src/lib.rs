@@ -3,6 +3,7 @@
 pub mod calibration;
 pub mod cv;
 pub mod diagnostics;
+pub mod eeg_process;
 pub(crate) mod error;
 pub mod features;
 pub(crate) mod gram;
@@ -10,6 +11,7 @@ pub mod io;
 pub mod lda;
 pub mod model;
 pub mod online;
+pub(crate) mod online_process;
 pub(crate) mod parallel;
 pub mod peer;
 pub mod preprocess;

@@ -5,6 +5,7 @@
 //! build of `copilot` runs every process) both call [`main`].
 
 use crate::calibration::Calibration;
+use crate::online::OnlineDecoder;
 use crate::replay::ReplayHuman;
 use crate::ScriptedHuman;
 use anyhow::Context;
@@ -23,6 +24,10 @@ enum Mode {
     /// Replays the out-of-fold decoder outputs of a calibration artifact (`copilot calibrate`):
     /// each step draws a calibration trial of the intended class.
     Replay,
+    /// Decodes raw EEG in the loop: reads the EEG source's blocks (`copilot role eeg`) into a
+    /// ring buffer and, at the end of each window, runs the calibration artifact's FC and BP
+    /// decoders on it. Sees no state, only EEG.
+    Online,
 }
 
 fn probability(s: &str) -> Result<f64, String> {
@@ -51,7 +56,8 @@ pub struct Args {
     /// Scripted mode: accuracy of the band-power decoder.
     #[arg(long, default_value_t = 0.6, value_parser = probability)]
     acc_bp: f64,
-    /// Replay mode: the calibration artifact (CALB) to draw trials from.
+    /// Replay and online modes: the calibration artifact (CALB) to draw trials from / whose
+    /// decoders to run.
     #[arg(long)]
     artifact: Option<std::path::PathBuf>,
 }
@@ -67,6 +73,7 @@ pub fn run(a: Args) -> Result<()> {
             a.acc_bp,
             seed::derive(a.role.seed, "human"),
         )),
+        Mode::Online => return serve_online(&a),
         Mode::Replay => {
             let path = a
                 .artifact
@@ -97,6 +104,18 @@ pub fn run(a: Args) -> Result<()> {
         },
     )?;
     Ok(())
+}
+
+/// `--mode online`: the artifact's decoders on the EEG source's blocks.
+fn serve_online(a: &Args) -> Result<()> {
+    let path = a.artifact.as_ref().context(
+        "--mode online needs --artifact FILE (the calibration artifact the EEG source streams)",
+    )?;
+    let cal = Calibration::load(path)
+        .with_context(|| format!("loading the calibration artifact {}", path.display()))?;
+    let decoder = OnlineDecoder::new(&cal)
+        .with_context(|| format!("using the decoders of {}", path.display()))?;
+    crate::online_process::serve(&a.role, decoder)
 }
 
 /// The process's entry point: parses the command line of `copilot-human`.

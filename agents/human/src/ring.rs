@@ -39,7 +39,7 @@ impl SampleRing {
     /// Append a sample-major block (`block.len() / channels` samples of every channel).
     /// Returns `false`, changing nothing, when the block is not a whole number of samples.
     pub fn push_interleaved(&mut self, block: &[f32]) -> bool {
-        if self.channels == 0 || block.len() % self.channels != 0 {
+        if self.channels == 0 || !block.len().is_multiple_of(self.channels) {
             return false;
         }
         for frame in block.chunks_exact(self.channels) {

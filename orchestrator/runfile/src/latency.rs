@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 
 /// The stages, in print order.
-pub const STAGES: [(&str, &str); 12] = [
+pub const STAGES: [(&str, &str); 15] = [
     (
         "state->human",
         "state published -> received by the human agent",
@@ -42,6 +42,20 @@ pub const STAGES: [(&str, &str); 12] = [
         "state published -> next state published (lockstep cycle)",
     ),
     ("jitter", "paced: next state published - its scheduled time"),
+    // With an EEG source in front of the human (the online human), these replace
+    // compute.human, and state->human covers the whole chain state -> block -> human.
+    (
+        "state->eeg-block",
+        "state published -> the EEG source's block published",
+    ),
+    (
+        "eeg-block->human",
+        "EEG block published -> received by the online human",
+    ),
+    (
+        "decode.human",
+        "online human: block received -> answer published (window, features, LDAs)",
+    ),
 ];
 
 pub struct Latency {
@@ -92,6 +106,15 @@ impl Latency {
         self.steps += 1;
         let t = &row.times;
         for i in 0..3 {
+            if i == 0 && t.human_source_ns > 0 {
+                // The human answered an EEG block that answered the state.
+                let block = delta(t.agent_recv[0], t.agent_input_sent[0]);
+                self.rec(0, delta(t.agent_recv[0], t.state_sent));
+                self.rec(12, Some(t.human_source_ns));
+                self.rec(13, block);
+                self.rec(14, delta(t.agent_sent[0], t.agent_recv[0]));
+                continue;
+            }
             self.rec(i, delta(t.agent_recv[i], t.agent_input_sent[i]));
             self.rec(3 + i, delta(t.agent_sent[i], t.agent_recv[i]));
         }
@@ -241,6 +264,7 @@ mod tests {
                 env_recv: b + 50_000,
                 next_state_sent: b + 60_000,
                 scheduled: 0,
+                human_source_ns: 0,
             };
             r.missed = if k == 2 { 0b010 } else { 0 };
             l.add(&r);
@@ -254,5 +278,38 @@ mod tests {
         assert_eq!(l.histogram("all-three-in").unwrap().len(), 1);
         assert!(l.table().contains("end-to-end"));
         assert_eq!(l.json()["stages"]["action->env"]["n"], 2);
+    }
+
+    #[test]
+    fn an_eeg_source_splits_the_human_s_latency() {
+        let mut l = Latency::new();
+        for (k, mut r) in crate::recorder::tests_support::rows(3)
+            .into_iter()
+            .enumerate()
+        {
+            let b = 1_000_000 * (k as u64 + 1);
+            // State at b, block published at b + 4 us, received at b + 10 us, answer at b + 30 us.
+            r.times = StepTimes {
+                state_sent: b,
+                agent_recv: [b + 10_000, b + 20_000, b + 20_000],
+                agent_sent: [b + 30_000, b + 21_000, b + 21_000],
+                agent_input_sent: [b + 4_000, b, b],
+                human_source_ns: 4_000,
+                ..StepTimes::default()
+            };
+            l.add(&r);
+        }
+        let p50 = |stage: &str| {
+            let h = l.histogram(stage).unwrap();
+            (h.len(), h.value_at_quantile(0.5))
+        };
+        let near = |(n, v): (u64, u64), want: u64| n == 2 && (v as f64 - want as f64).abs() < 20.0;
+        assert!(near(p50("state->eeg-block"), 4_000));
+        assert!(near(p50("eeg-block->human"), 6_000));
+        assert!(near(p50("decode.human"), 20_000));
+        assert!(near(p50("state->human"), 10_000));
+        assert_eq!(l.histogram("compute.human").unwrap().len(), 0);
+        assert!(near(p50("compute.td3"), 1_000));
+        assert!(l.table().contains("decode.human"));
     }
 }

@@ -17,6 +17,8 @@ use thiserror::Error;
 pub const DEFAULT_LAUNCH: &str = include_str!("../../../config/launch.toml");
 /// The launch file with the learned agents (`copilot run --agents trained`).
 pub const TRAINED_LAUNCH: &str = include_str!("../../../config/launch-trained.toml");
+/// The learned agents with the online human and its EEG source (`copilot run --human online`).
+pub const ONLINE_LAUNCH: &str = include_str!("../../../config/launch-online.toml");
 /// Every placeholder a launch file may use; any other `{name}` is refused when the file is read.
 pub const PLACEHOLDERS: [&str; 10] = [
     "bin_dir",
@@ -188,6 +190,10 @@ impl LaunchFile {
 
     pub fn trained_file() -> Result<LaunchFile, LaunchError> {
         LaunchFile::parse(TRAINED_LAUNCH, "config/launch-trained.toml (built in)")
+    }
+
+    pub fn online_file() -> Result<LaunchFile, LaunchError> {
+        LaunchFile::parse(ONLINE_LAUNCH, "config/launch-online.toml (built in)")
     }
 
     /// Each role's expanded command line, in start order (env first, then the optional EEG

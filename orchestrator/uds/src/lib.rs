@@ -305,6 +305,7 @@ pub fn orchestrate(
                 env_recv: 0,
                 next_state_sent: 0,
                 scheduled: 0,
+                human_source_ns: 0,
             },
             missed: 0,
             malformed: 0,

@@ -37,19 +37,16 @@ pub fn serve<I: Frame, O: Frame>(
     // Subscriber before publisher: once the orchestrator sees our publisher, we see its inputs.
     let rx = Receiver::<I>::open(&node, run, input)?;
     let tx = Sender::<O>::open(&node, run, output)?;
-    let ws = wait::waitset()?;
-    let guard = ws
-        .attach_notification(rx.listener())
-        .map_err(|e| IpcError::iox("attaching the input listener", e))?;
-    let attached = [(&guard, rx.listener())];
     let mut stats = ServeStats::default();
     let mut last: Option<(u64, u64)> = None;
-    let mut watch = super::OrchestratorWatch::new(run);
-    tracing::info!(role = %role, run = %run, "serving");
-    loop {
-        let mut newest: Option<(I, u64)> = None;
-        let idle_end = now_ns().saturating_add(REFRESH_NS);
-        let outcome = wait::wait_until(&ws, &attached, strategy, idle_end, || {
+    let skipped = std::cell::Cell::new(0u64);
+    run_loop(
+        run,
+        role,
+        rx.listener(),
+        strategy,
+        || {
+            let mut newest: Option<(I, u64)> = None;
             let mut got = 0u64;
             rx.drain(|f: I| {
                 let h = f.header();
@@ -58,38 +55,80 @@ pub fn serve<I: Frame, O: Frame>(
                     newest = Some((f, now_ns()));
                 }
             })?;
-            stats.skipped += got.saturating_sub(1);
+            skipped.set(skipped.get() + got.saturating_sub(1));
+            if let Some((f, _)) = &newest {
+                let h = f.header();
+                last = Some((h.step, h.sent_ns));
+            }
+            Ok(newest)
+        },
+        || tx.refresh().map(|_| ()),
+        |(frame, t_recv)| {
+            let h = *frame.header();
+            match answer(&frame) {
+                Ok(mut reply) => {
+                    let rh = reply.header_mut();
+                    rh.step = h.step;
+                    rh.answers_ns = h.sent_ns;
+                    rh.received_ns = t_recv;
+                    tx.send(reply)?;
+                    stats.answered += 1;
+                }
+                Err(reason) => {
+                    stats.rejected += 1;
+                    tracing::warn!(role = %role, step = h.step, %reason, "input frame rejected");
+                }
+            }
+            Ok(())
+        },
+    )?;
+    stats.skipped = skipped.get();
+    tracing::info!(role = %role, answered = stats.answered, "stopped");
+    Ok(stats)
+}
+
+/// The loop of every role process: sleep on `listener` (with `strategy`) until `poll` (which
+/// drains the input) has something, hand it to `answer`; on every idle period call `on_idle`
+/// (hand late subscribers the last output). Returns on SIGINT/SIGTERM, or when the
+/// orchestrator that started the process is gone.
+pub fn run_loop<X>(
+    run: &RunName,
+    role: Role,
+    listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    strategy: WaitStrategy,
+    mut poll: impl FnMut() -> Result<Option<X>, IpcError>,
+    mut on_idle: impl FnMut() -> Result<(), IpcError>,
+    mut answer: impl FnMut(X) -> Result<(), IpcError>,
+) -> Result<(), IpcError> {
+    let ws = wait::waitset()?;
+    let guard = ws
+        .attach_notification(listener)
+        .map_err(|e| IpcError::iox("attaching the input listener", e))?;
+    let attached = [(&guard, listener)];
+    let mut watch = super::OrchestratorWatch::new(run);
+    tracing::info!(role = %role, run = %run, "serving");
+    loop {
+        let mut newest: Option<X> = None;
+        let idle_end = now_ns().saturating_add(REFRESH_NS);
+        let outcome = wait::wait_until(&ws, &attached, strategy, idle_end, || {
+            if let Some(x) = poll()? {
+                newest = Some(x);
+            }
             Ok(newest.is_some())
         })?;
         if outcome == WaitOutcome::Shutdown {
-            tracing::info!(role = %role, answered = stats.answered, "shutting down");
-            return Ok(stats);
+            tracing::info!(role = %role, "shutting down");
+            return Ok(());
         }
         if outcome == WaitOutcome::Deadline {
             if watch.orphaned(now_ns()) {
-                tracing::info!(role = %role, answered = stats.answered, "the orchestrator is gone: shutting down");
-                return Ok(stats);
+                tracing::info!(role = %role, "the orchestrator is gone: shutting down");
+                return Ok(());
             }
-            tx.refresh()?;
+            on_idle()?;
         }
-        let Some((frame, t_recv)) = newest else {
-            continue;
-        };
-        let h = *frame.header();
-        last = Some((h.step, h.sent_ns));
-        match answer(&frame) {
-            Ok(mut reply) => {
-                let rh = reply.header_mut();
-                rh.step = h.step;
-                rh.answers_ns = h.sent_ns;
-                rh.received_ns = t_recv;
-                tx.send(reply)?;
-                stats.answered += 1;
-            }
-            Err(reason) => {
-                stats.rejected += 1;
-                tracing::warn!(role = %role, step = h.step, %reason, "input frame rejected");
-            }
+        if let Some(x) = newest {
+            answer(x)?;
         }
     }
 }

@@ -792,8 +792,15 @@ mod tests {
                 assert_eq!(f.len(), 19);
                 assert_eq!(f[0], s["subject"].to_string());
                 assert_eq!(f[1], i.to_string());
-                let ints: Vec<u8> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
-                assert_eq!(ints, [t.fold, t.label, t.a_fc, t.a_bp, t.a_pp], "trial {i}");
+                let ints: Vec<u16> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
+                let want = [
+                    t.fold,
+                    t.label.into(),
+                    t.a_fc.into(),
+                    t.a_bp.into(),
+                    t.a_pp.into(),
+                ];
+                assert_eq!(ints, want, "trial {i}");
                 let p_fc0: f64 = f[7].parse().unwrap();
                 assert_eq!(p_fc0 as f32, t.p_fc[0]);
             }

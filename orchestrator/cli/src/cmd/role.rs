@@ -1,4 +1,4 @@
-//! `copilot role <env|human|td3|blocker> [ARGS]`: one role process, the same code as the role's
+//! `copilot role <env|human|td3|blocker|eeg> [ARGS]`: one role process, the same code as the role's
 //! own binary (`copilot-env`, ...). The default launch files start the roles this way so that
 //! the one build of `copilot` that `cargo run --bin copilot` makes runs every process; they are
 //! still separate processes, and a launch file can name any other program instead.
@@ -12,6 +12,8 @@ pub enum RoleName {
     Human,
     Td3,
     Blocker,
+    /// The EEG source in front of the online human.
+    Eeg,
 }
 
 impl RoleName {
@@ -22,6 +24,7 @@ impl RoleName {
             RoleName::Human => "copilot-human",
             RoleName::Td3 => "copilot-td3",
             RoleName::Blocker => "copilot-blocker",
+            RoleName::Eeg => "copilot-eeg",
         }
     }
 }
@@ -48,6 +51,9 @@ pub fn run(a: RoleArgs) -> Result<()> {
         RoleName::Td3 => copilot_td3::process::run(copilot_td3::process::Args::parse_from(argv)),
         RoleName::Blocker => {
             copilot_blocker::process::run(copilot_blocker::process::Args::parse_from(argv))
+        }
+        RoleName::Eeg => {
+            copilot_human::eeg_process::run(copilot_human::eeg_process::Args::parse_from(argv))
         }
     }
 }

@@ -53,6 +53,12 @@ pub struct RunArgs {
     /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
     #[arg(long, value_enum, default_value_t = Agents::Trained)]
     pub agents: Agents,
+    /// The human of the built-in trained launch file: replay (the calibration's out-of-fold
+    /// outputs) or online (a fifth process, the EEG source, streams the calibration's raw EEG
+    /// and the human decodes every window in the loop: config/launch-online.toml). Ignored
+    /// with --launch.
+    #[arg(long, value_enum, default_value_t = HumanArg::Replay)]
+    pub human: HumanArg,
     /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
     /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default: a
     /// calibrated synthetic subject, made on first use.
@@ -119,6 +125,13 @@ pub enum Agents {
     /// Scripted human, oracle in the TD3 role, exact wall blocker (`builtin` before).
     #[value(alias = "builtin")]
     StandIn,
+}
+
+/// How the trained launch file's human decodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HumanArg {
+    Replay,
+    Online,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -217,10 +230,17 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(hz) => pacing::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
             .map_err(anyhow::Error::msg)?,
     };
+    if a.human == HumanArg::Online && a.agents == Agents::StandIn && a.launch.is_none() {
+        bail!("--human online runs with the trained agents: drop --agents stand-in");
+    }
     let (launch, launch_text) = match (&a.launch, a.agents) {
         (Some(p), _) => (
             LaunchFile::load(p)?,
             std::fs::read_to_string(p).unwrap_or_default(),
+        ),
+        (None, Agents::Trained) if a.human == HumanArg::Online => (
+            LaunchFile::online_file()?,
+            launcher::ONLINE_LAUNCH.to_string(),
         ),
         (None, Agents::Trained) => (
             LaunchFile::trained_file()?,

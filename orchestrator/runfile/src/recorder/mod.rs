@@ -36,7 +36,8 @@ pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-pub const VERSION: u32 = 3;
+/// 4: step times record the EEG source's time (`human_source_ns`).
+pub const VERSION: u32 = 4;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;
@@ -109,6 +110,10 @@ pub struct StepTimes {
     pub next_state_sent: u64,
     /// Paced mode: when this step's state was scheduled (0 in lockstep).
     pub scheduled: u64,
+    /// With an EEG source in front of the human (the online human): the source's time from the
+    /// state published to its EEG block published; `agent_input_sent[0]` is then the block's
+    /// send time. 0: the human answered the state itself.
+    pub human_source_ns: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

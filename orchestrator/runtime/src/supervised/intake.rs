@@ -111,7 +111,11 @@ impl Core {
         p.human.drain(|f| hs.push(f))?;
         for f in hs.drain(..) {
             if let Some(v) = self.take(Role::Human, &f, |f, id| f.output(id)) {
+                let first = self.collect.as_ref().is_some_and(|c| c.got[0].is_none());
                 self.store(0, Answer::Human(v), f.header);
+                if let (true, Some(c)) = (first, self.collect.as_mut()) {
+                    c.human_source_ns = f.source_ns;
+                }
             }
         }
         self.bufs.human = hs;
@@ -266,6 +270,7 @@ impl Core {
                     deadline_ns,
                     got: [None; 3],
                     hdr: [FrameHeader::default(); 3],
+                    human_source_ns: 0,
                     t_in: [0; 3],
                     malformed: 0,
                     held: false,

@@ -78,6 +78,8 @@ struct Collect {
     /// Header and arrival time of each answer taken.
     hdr: [FrameHeader; 3],
     t_in: [u64; 3],
+    /// The human's `source_ns` (its EEG source's state -> block time; 0 without a source).
+    human_source_ns: u32,
     /// Bit `i`: a frame of agent `i` answering this step was rejected.
     malformed: u8,
     /// The deadline was moved on to wait for a role (restart-and-wait).

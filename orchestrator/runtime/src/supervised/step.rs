@@ -208,6 +208,7 @@ impl Core {
             state_in: c.state_rx_ns,
             decide_ns,
             action_sent: sent,
+            human_source_ns: u64::from(c.human_source_ns),
             ..StepTimes::default()
         };
         for i in 0..3 {

@@ -1,0 +1,111 @@
+//! The online human's loop: EEG blocks in, one decoded answer per window out.
+//!
+//! Each block is checked (run, counts, rate, length), its samples go into the ring buffer,
+//! and a block that ends a window has the newest window decoded at once. The answer's header
+//! says what it answers: `answers_ns` is the block's `sent_ns`, `received_ns` when the block
+//! arrived, and `source_ns` the source's time from the state to the block, so the orchestrator
+//! splits the human's latency into state -> EEG block, EEG block -> human and decode.
+
+use crate::online::OnlineDecoder;
+use crate::ring::SampleRing;
+use crate::source::output;
+use anyhow::Result;
+use copilot_ipc::block::BlockReceiver;
+use copilot_ipc::serve::run_loop;
+use copilot_ipc::{self as ipc, now_ns, RoleArgs, Sender};
+use copilot_protocol::eeg::BlockInfo;
+use copilot_protocol::frames::{HumanFrame, Role};
+use copilot_protocol::geometry::Move;
+use copilot_protocol::services;
+
+/// A window ready to decode: its samples (channel-major) and the block that ended it.
+struct Pending {
+    info: BlockInfo,
+    sent_ns: u64,
+    state_sent_ns: u64,
+    received_ns: u64,
+    window: Vec<f32>,
+}
+
+/// Serve the online human on `role.run` until SIGTERM or the orchestrator's exit.
+pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
+    let run_id = role.run.run_id();
+    let node = ipc::open_node(&role.run, Role::Human)?;
+    let rx = BlockReceiver::open(&node, &role.run, &services::EEG)?;
+    let tx = Sender::<HumanFrame>::open(&node, &role.run, &services::HUMAN)?;
+    let n = decoder.n_samples();
+    let mut ring = SampleRing::new(decoder.n_channels(), n.saturating_mul(2));
+    let mut rejected = 0u64;
+    let mut last_step: Option<(u64, u64)> = None;
+    run_loop(
+        &role.run,
+        Role::Human,
+        rx.listener(),
+        role.wait,
+        || {
+            let mut ready: Option<Pending> = None;
+            rx.drain(|h, samples| {
+                let t = now_ns();
+                let info = match h.check(run_id, samples.len()) {
+                    Ok(i) if i.channels == decoder.n_channels() && i.fs == decoder.fs() => i,
+                    Ok(i) => {
+                        rejected += 1;
+                        tracing::warn!(
+                            channels = i.channels,
+                            fs = i.fs,
+                            "EEG block of another montage (the decoder needs {} channels at {} Hz)",
+                            decoder.n_channels(),
+                            decoder.fs()
+                        );
+                        return;
+                    }
+                    Err(e) => {
+                        rejected += 1;
+                        tracing::warn!(reason = %e, "EEG block rejected");
+                        return;
+                    }
+                };
+                if last_step == Some((info.step, h.header.sent_ns)) {
+                    return; // the history sample we already used
+                }
+                last_step = Some((info.step, h.header.sent_ns));
+                ring.push_interleaved(samples);
+                if !info.window_end {
+                    return;
+                }
+                let mut window = ready.take().map(|p| p.window).unwrap_or_default();
+                if ring.window_into(n, &mut window) {
+                    ready = Some(Pending {
+                        info,
+                        sent_ns: h.header.sent_ns,
+                        state_sent_ns: h.header.answers_ns,
+                        received_ns: t,
+                        window,
+                    });
+                }
+            })?;
+            Ok(ready)
+        },
+        || tx.refresh().map(|_| ()),
+        |p| {
+            let trial = p.info.trial.map(|t| t as usize);
+            match decoder.decode(&p.window, trial) {
+                Ok(d) => {
+                    let out = output(&d, p.info.intent.unwrap_or(Move::Left), p.info.gives_input);
+                    let mut f = HumanFrame::new(run_id, p.info.step, &out);
+                    f.header.answers_ns = p.sent_ns;
+                    f.header.received_ns = p.received_ns;
+                    f.source_ns = u32::try_from(p.sent_ns.saturating_sub(p.state_sent_ns))
+                        .unwrap_or(u32::MAX);
+                    tx.send(f)?;
+                }
+                Err(e) => tracing::warn!(step = p.info.step, error = %e, "decoding the window"),
+            }
+            Ok(())
+        },
+    )?;
+    if rejected > 0 {
+        tracing::warn!(rejected, "EEG blocks rejected during the run");
+    }
+    Ok(())
+}

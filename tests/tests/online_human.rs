@@ -1,0 +1,116 @@
+//! The online human on real EEG: EEGMMIDB S001 from the tree is calibrated, then a lockstep
+//! run streams its raw windows from the EEG source process (`copilot role eeg`) to the human
+//! process, which decodes every window in the loop. The run records exactly the steps of the
+//! run whose human replays the calibration's out-of-fold outputs, and its latency splits the
+//! human's time into state -> EEG block, EEG block -> human and decode.
+
+mod common;
+
+use copilot_runfile::recorder::read_all;
+use std::path::{Path, PathBuf};
+
+const STEPS: u64 = 150;
+const SEED: u64 = 5;
+
+/// A launch file with the given human (and, for the online human, the EEG source), the oracle
+/// in the TD3 role and the exact wall blocker.
+fn launch(dir: &Path, online: bool) -> PathBuf {
+    let role = |name: &str, args: &str| {
+        format!(
+            "[roles.{name}]\ncommand = [\"{{bin_dir}}/copilot\", \"role\", \"{name}\", \"--run\", \"{{run}}\", \"--seed\", \"{{seed}}\"{args}]\n"
+        )
+    };
+    let mut text = role("env", ", \"--env\", \"{env}\"");
+    text += &role("td3", ", \"--policy\", \"oracle\"");
+    text += &role("blocker", ", \"--model\", \"wall\"");
+    if online {
+        text += &role("eeg", ", \"--artifact\", \"{calibration}\"");
+        text += &role(
+            "human",
+            ", \"--mode\", \"online\", \"--artifact\", \"{calibration}\"",
+        );
+    } else {
+        text += &role(
+            "human",
+            ", \"--mode\", \"replay\", \"--artifact\", \"{calibration}\"",
+        );
+    }
+    let path = dir.join(if online { "online.toml" } else { "replay.toml" });
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn run(dir: &Path, cal: &Path, online: bool) -> (PathBuf, serde_json::Value) {
+    let tag = if online { "online" } else { "replay" };
+    let record = dir.join(format!("{tag}.run"));
+    let json = dir.join(format!("{tag}.json"));
+    let out = common::copilot()
+        .args(["run", "--scheme", "co-fb", "--env", "invisible", "--quiet"])
+        .args(["--steps", &STEPS.to_string(), "--seed", &SEED.to_string()])
+        .arg("--launch")
+        .arg(launch(dir, online))
+        .arg("--calibration")
+        .arg(cal)
+        .args(["--run", &common::run_name(tag), "--record"])
+        .arg(&record)
+        .arg("--json")
+        .arg(&json)
+        .arg("--cache")
+        .arg(dir.join("cache"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{tag}: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (record, doc)
+}
+
+#[test]
+fn online_decoding_of_s001_records_the_replayed_runs_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/eegmmidb/S001");
+    let out = common::copilot()
+        .args(["calibrate", "--dataset", "eegmmidb", "--permutations", "0"])
+        .arg("--path")
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cal = dir.path().join("eegmmidb-s01.calb");
+
+    let (online_file, online_json) = run(dir.path(), &cal, true);
+    let (replay_file, _) = run(dir.path(), &cal, false);
+    let online = read_all(&online_file).unwrap();
+    let replay = read_all(&replay_file).unwrap();
+    assert_eq!(online.damaged, None);
+    assert_eq!(online.steps.len() as u64, STEPS);
+    assert!(
+        online.header.commands.iter().any(|(r, _)| r == "eeg"),
+        "{:?}",
+        online.header.commands
+    );
+    for (a, b) in online.steps.iter().zip(&replay.steps) {
+        assert_eq!(a.record, b.record, "step {} differs", b.record.step);
+        assert!(a.times.human_source_ns > 0, "step {}", a.record.step);
+        assert_eq!(b.times.human_source_ns, 0);
+    }
+    assert_eq!(online.summary.unwrap().misses, [0; 3]);
+
+    // Every step after the first has the three online stages.
+    let stages = &online_json["latency"]["stages"];
+    for stage in ["state->eeg-block", "eeg-block->human", "decode.human"] {
+        assert_eq!(stages[stage]["n"], STEPS - 1, "{stage}: {stages}");
+        assert!(stages[stage]["p50_us"].as_f64().unwrap() > 0.0, "{stage}");
+    }
+    assert!(stages["compute.human"].is_null(), "{stages}");
+}
