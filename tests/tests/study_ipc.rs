@@ -73,6 +73,11 @@ fn read(p: &Path) -> String {
 
 /// Runs the same small study in-process and with `--ipc` and compares them.
 fn compare(agents: &str, subjects: &str, steps: &str) {
+    compare_with(agents, subjects, steps, &[]);
+}
+
+/// [`compare`] with more arguments for the multi-process study.
+fn compare_with(agents: &str, subjects: &str, steps: &str, ipc_extra: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("train.toml");
     std::fs::write(&cfg, SMALL_TRAINING).unwrap();
@@ -96,6 +101,7 @@ fn compare(agents: &str, subjects: &str, steps: &str) {
     let prefix = common::run_name("study");
     let mut ipc_args = common_args.to_vec();
     ipc_args.extend(["--ipc", "--ipc-prefix", &prefix]);
+    ipc_args.extend_from_slice(ipc_extra);
     let stdout = reproduce(&b, &ipc_args);
     assert!(stdout.contains("multi-process (iceoryx2)"), "{stdout}");
 
@@ -122,6 +128,8 @@ fn compare(agents: &str, subjects: &str, steps: &str) {
     let ipc = &sb["runtime"]["ipc"];
     let runs = (n * 2 * 14) as u64;
     assert_eq!(ipc["runs"], runs);
+    let online = ipc_extra.windows(2).any(|w| w == ["--human", "online"]);
+    assert_eq!(ipc["processes_per_run"], if online { 5 } else { 4 });
     assert_eq!(ipc["deadline_misses"], 0);
     assert!(ipc["end_to_end_p50_us"].as_f64().unwrap() > 0.0);
     let steps: u64 = steps.parse().unwrap();
@@ -137,6 +145,13 @@ fn compare(agents: &str, subjects: &str, steps: &str) {
 #[test]
 fn ipc_study_equals_in_process_study_with_trained_agents() {
     compare("real", "2", "150");
+}
+
+#[test]
+fn an_online_decoding_study_equals_the_replayed_one() {
+    // Every EEG subject's human decodes its calibration's raw windows in the loop, streamed by
+    // a fifth process: the per-run rows are the in-process (replayed) study's.
+    compare_with("real", "1", "100", &["--human", "online"]);
 }
 
 #[test]

@@ -34,7 +34,8 @@ use std::time::Instant;
 /// What the report says about this runtime.
 pub const DESCRIPTION: &str = "every run is one lockstep `copilot run` (the orchestrator's step loop) with four role processes (`copilot role env|human|td3|blocker`) started from a launch file naming the same artifacts and seeds as the in-process agents";
 
-/// The processes of one run besides the orchestrator.
+/// The processes of one run besides the orchestrator (a fifth, the EEG source, runs in front of
+/// an online human).
 pub const ROLE_PROCESSES: u32 = 4;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,6 +45,11 @@ pub struct IpcConfig {
     pub copilot: PathBuf,
     /// Run names are `<prefix>-<dataset>-<index>`.
     pub run_prefix: String,
+    /// Replayed EEG subjects decode online instead: each such run adds the EEG source process
+    /// (`copilot role eeg`), which streams the calibration's raw windows, and the human runs
+    /// the calibration's decoders on them (`--mode online`). The runs equal the replayed ones.
+    #[serde(default)]
+    pub online: bool,
 }
 
 impl IpcConfig {
@@ -203,12 +209,14 @@ impl IpcRunner {
                 s("--acc-bp"),
                 acc_bp.to_string(),
             ],
-            HumanSpec::Replay(_) => vec![
-                s("--mode"),
-                s("replay"),
-                s("--artifact"),
-                utf8(&self.calibration_file(subj)?)?,
-            ],
+            HumanSpec::Replay(_) => {
+                let cal = utf8(&self.calibration_file(subj)?)?;
+                if self.cfg.online {
+                    roles.insert("eeg", role("eeg", &[s("--artifact"), cal.clone()]));
+                }
+                let mode = if self.cfg.online { "online" } else { "replay" };
+                vec![s("--mode"), s(mode), s("--artifact"), cal]
+            }
         };
         roles.insert("human", role("human", &human));
         let weights = |what: &str| -> Result<String, StudyError> {
@@ -389,7 +397,7 @@ impl IpcRunner {
         IpcStats {
             runs: t.runs,
             steps: t.steps,
-            processes_per_run: ROLE_PROCESSES,
+            processes_per_run: ROLE_PROCESSES + u32::from(self.cfg.online),
             run_process_seconds: t.seconds,
             latency_steps: json.0,
             end_to_end_p50_us: lat[0],
@@ -424,6 +432,7 @@ mod tests {
         IpcRunner::new(&IpcConfig {
             copilot: exe,
             run_prefix: format!("unit{}{tag}", std::process::id()),
+            online: false,
         })
         .unwrap()
     }
@@ -480,6 +489,7 @@ mod tests {
         let c = IpcConfig {
             copilot: dir.path().join("nope"),
             run_prefix: "p".into(),
+            online: false,
         };
         assert!(c.validate().unwrap_err().to_string().contains("nope"));
         let exe = dir.path().join("copilot");
@@ -487,6 +497,7 @@ mod tests {
         let c = IpcConfig {
             copilot: exe,
             run_prefix: "bad/prefix".into(),
+            online: false,
         };
         assert!(matches!(c.validate(), Err(StudyError::Config(_))));
     }

@@ -48,6 +48,11 @@ pub struct ReproduceArgs {
     /// With --ipc: run names are <prefix>-<dataset>-<index> (default: s<pid>).
     #[arg(long, requires = "ipc")]
     pub ipc_prefix: Option<String>,
+    /// With --ipc: how the EEG subjects' human decodes. replay: the calibration's out-of-fold
+    /// outputs; online: an EEG source process streams each calibration's raw windows and the
+    /// human decodes every one in the loop (five role processes per run). runs.csv is the same.
+    #[arg(long, value_enum, default_value_t = super::run::HumanArg::Replay, requires = "ipc")]
+    pub human: super::run::HumanArg,
     /// Training configuration of the TD3 role and the blocker ([td3], [dqn], [blocker] tables
     /// as in config/td3.toml; default: the built-in defaults).
     #[arg(long)]
@@ -151,6 +156,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                     .ipc_prefix
                     .clone()
                     .unwrap_or_else(|| format!("s{}", std::process::id())),
+                online: a.human == super::run::HumanArg::Online,
             })
         } else {
             RuntimeChoice::InProcess
