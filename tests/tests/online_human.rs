@@ -69,16 +69,15 @@ fn run(dir: &Path, cal: &Path, online: bool) -> (PathBuf, serde_json::Value) {
     (record, doc)
 }
 
-#[test]
-fn online_decoding_of_s001_records_the_replayed_runs_steps() {
-    let dir = tempfile::tempdir().unwrap();
+/// The S001 calibration artifact, made in `dir`.
+fn calibrate(dir: &Path) -> PathBuf {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/eegmmidb/S001");
     let out = common::copilot()
         .args(["calibrate", "--dataset", "eegmmidb", "--permutations", "0"])
         .arg("--path")
         .arg(&data)
         .arg("--out")
-        .arg(dir.path())
+        .arg(dir)
         .output()
         .unwrap();
     assert!(
@@ -86,8 +85,13 @@ fn online_decoding_of_s001_records_the_replayed_runs_steps() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let cal = dir.path().join("eegmmidb-s01.calb");
+    dir.join("eegmmidb-s01.calb")
+}
 
+#[test]
+fn online_decoding_of_s001_records_the_replayed_runs_steps() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = calibrate(dir.path());
     let (online_file, online_json) = run(dir.path(), &cal, true);
     let (replay_file, _) = run(dir.path(), &cal, false);
     let online = read_all(&online_file).unwrap();
@@ -113,4 +117,51 @@ fn online_decoding_of_s001_records_the_replayed_runs_steps() {
         assert!(stages[stage]["p50_us"].as_f64().unwrap() > 0.0, "{stage}");
     }
     assert!(stages["compute.human"].is_null(), "{stages}");
+}
+
+/// Killing the EEG source, and stopping it, costs the run nothing under restart-and-wait: the
+/// killed source is restarted through its pidfd, the stopped one is killed at the human's
+/// deadline and restarted (the human, silent through no fault of its own, is waited for), and
+/// every step equals the fault-free run's.
+#[test]
+fn a_killed_or_stopped_eeg_source_is_restarted_and_the_run_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = calibrate(dir.path());
+    let launch = std::fs::read_to_string(launch(dir.path(), true))
+        .unwrap()
+        .replace("{calibration}", cal.to_str().unwrap());
+    let launch_file = dir.path().join("chaos.toml");
+    std::fs::write(&launch_file, launch).unwrap();
+    let json = dir.path().join("chaos.json");
+    let faults = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/faults/default.toml");
+    let out = common::copilot()
+        .args(["chaos", "--steps", "400", "--seed", "3", "--verify"])
+        .args(["--kill", "eeg@100", "--stop", "eeg@250+5"])
+        .arg("--launch")
+        .arg(&launch_file)
+        .arg("--faults")
+        .arg(&faults)
+        .args(["--run", &common::run_name("eeg-chaos"), "--record"])
+        .arg(dir.path().join("chaos.run"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("fault-free run, same seed    400 steps, 0 differ"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("by deadline (EEG source stopped)"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(doc["restarts"]["eeg"], 2, "{doc}");
 }

@@ -47,7 +47,37 @@ pub(super) fn restarts_a_stopped_env(policy: RestartPolicy) -> bool {
     )
 }
 
+/// The EEG source in front of the human, as the loop sees it when the human's answer is late.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum SourceState {
+    /// The run has no EEG source.
+    None,
+    Running,
+    /// Stopped (SIGSTOP): killed so that its supervisor restarts it.
+    Stopped,
+    /// Dead or restarting: its pidfd reports it and the supervisor restarts it.
+    Down,
+}
+
+/// The source's state from its process's (`None`: no process, a restart is coming).
+pub(super) fn source_state(process: Option<ProcState>) -> SourceState {
+    match process {
+        None | Some(ProcState::Zombie | ProcState::Gone) => SourceState::Down,
+        Some(ProcState::Stopped) => SourceState::Stopped,
+        Some(_) => SourceState::Running,
+    }
+}
+
 impl Core {
+    /// The EEG source's state, when this run starts one: a human fed by a stopped or dead source
+    /// is silent through no fault of its own, so the source is handled and the human waited for.
+    pub(super) fn source_of_human(&self) -> SourceState {
+        if !self.spec.commands.contains_key(&Role::Eeg) {
+            return SourceState::None;
+        }
+        source_state(self.procs.liveness.pid(Role::Eeg).map(liveness::proc_state))
+    }
+
     /// Whether the loop waits for `role` rather than using its fallback: its policy is
     /// `restart-and-wait`, the run is lockstep, this orchestrator starts the role (nobody else
     /// would restart it), and its supervisor has not given up.
@@ -87,6 +117,23 @@ impl Core {
             // A malformed answer is the agent's answer: missing at once, never waited for.
             if got[i] || malformed & (1 << i) != 0 {
                 continue;
+            }
+            if role == Role::Human && self.waits_for(Role::Human) {
+                match self.source_of_human() {
+                    SourceState::Down => {
+                        // The human has nothing to answer: wait for the source's restart.
+                        hold = true;
+                        continue;
+                    }
+                    SourceState::Stopped => {
+                        hold = true;
+                        let why = "deadline (EEG source stopped)";
+                        self.detected(Role::Eeg, now, why);
+                        self.kill_to_restart(Role::Eeg, why);
+                        continue;
+                    }
+                    SourceState::Running | SourceState::None => {}
+                }
             }
             let process = self.procs.liveness.pid(role).map(liveness::proc_state);
             let since = self
@@ -206,6 +253,15 @@ mod tests {
     use super::*;
 
     const HANG: u64 = 5_000_000_000;
+
+    #[test]
+    fn a_stopped_eeg_source_is_restarted_a_dead_one_awaited() {
+        assert_eq!(source_state(None), SourceState::Down);
+        assert_eq!(source_state(Some(ProcState::Zombie)), SourceState::Down);
+        assert_eq!(source_state(Some(ProcState::Gone)), SourceState::Down);
+        assert_eq!(source_state(Some(ProcState::Stopped)), SourceState::Stopped);
+        assert_eq!(source_state(Some(ProcState::Running)), SourceState::Running);
+    }
 
     #[test]
     fn without_the_policy_the_fallback_decides() {
