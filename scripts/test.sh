@@ -17,5 +17,6 @@ fi
 # Two cores: keep the build and the test runner from oversubscribing the machine.
 export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
 # The workspace's default members: everything but the fuzz targets (scripts/fuzz.sh runs those).
-cargo build --bins
+# With the live LSL source, as the cross-process tests build the binaries (tests/tests/common).
+cargo build --bins --features copilot-cli/lsl
 cargo test -- --test-threads="${COPILOT_TEST_THREADS:-2}"

@@ -41,7 +41,15 @@ fn launch(dir: &Path, online: bool) -> PathBuf {
 }
 
 fn run(dir: &Path, cal: &Path, online: bool) -> (PathBuf, serde_json::Value) {
-    let tag = if online { "online" } else { "replay" };
+    run_with(dir, cal, online, &[])
+}
+
+fn run_with(dir: &Path, cal: &Path, online: bool, extra: &[&str]) -> (PathBuf, serde_json::Value) {
+    let tag = match (online, extra.is_empty()) {
+        (true, true) => "online",
+        (false, _) => "replay",
+        (true, false) => "online-paced",
+    };
     let record = dir.join(format!("{tag}.run"));
     let json = dir.join(format!("{tag}.json"));
     let out = common::copilot()
@@ -57,6 +65,7 @@ fn run(dir: &Path, cal: &Path, online: bool) -> (PathBuf, serde_json::Value) {
         .arg(&json)
         .arg("--cache")
         .arg(dir.join("cache"))
+        .args(extra)
         .output()
         .unwrap();
     assert!(
@@ -117,6 +126,28 @@ fn online_decoding_of_s001_records_the_replayed_runs_steps() {
         assert!(stages[stage]["p50_us"].as_f64().unwrap() > 0.0, "{stage}");
     }
     assert!(stages["compute.human"].is_null(), "{stages}");
+}
+
+/// Paced at 100 Hz the source streams S001 at its own 160 Hz (1 or 2 samples a step after a
+/// priming window) and the human decodes a sliding window every step: the run completes with
+/// every step decided and the online stages measured.
+#[test]
+fn a_paced_online_run_streams_at_the_sampling_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = calibrate(dir.path());
+    let (file, json) = run_with(dir.path(), &cal, true, &["--rate", "100"]);
+    let f = read_all(&file).unwrap();
+    assert_eq!(f.steps.len() as u64, STEPS);
+    let decoded = f
+        .steps
+        .iter()
+        .filter(|s| s.times.human_source_ns > 0)
+        .count();
+    // A slow step may miss its deadline; nearly all are decoded online.
+    assert!(decoded as u64 >= STEPS * 9 / 10, "{decoded} of {STEPS}");
+    let stages = &json["latency"]["stages"];
+    assert!(stages["decode.human"]["n"].as_u64().unwrap() >= STEPS * 9 / 10 - 1);
+    assert!(stages["jitter"]["n"].as_u64().unwrap() > 0, "{stages}");
 }
 
 /// Killing the EEG source, and stopping it, costs the run nothing under restart-and-wait: the

@@ -9,6 +9,8 @@ pub mod features;
 pub(crate) mod gram;
 pub mod io;
 pub mod lda;
+#[cfg(feature = "lsl")]
+pub mod lsl_source;
 pub mod model;
 pub mod online;
 pub(crate) mod online_process;

@@ -6,7 +6,7 @@
 //! arrived, and `source_ns` the source's time from the state to the block, so the orchestrator
 //! splits the human's latency into state -> EEG block, EEG block -> human and decode.
 
-use crate::online::OnlineDecoder;
+use crate::online::{Decoded, OnlineDecoder};
 use crate::ring::SampleRing;
 use crate::source::output;
 use anyhow::Result;
@@ -24,8 +24,14 @@ struct Pending {
     sent_ns: u64,
     state_sent_ns: u64,
     received_ns: u64,
+    /// Samples in the ring when the window was taken: the window's identity.
+    written: u64,
+    /// Empty when the window is the last decoded one (a block without new samples).
     window: Vec<f32>,
 }
+
+/// The last window decoded: samples in the ring then, the trial hint, the outputs.
+type LastDecode = Option<(u64, Option<u32>, Decoded)>;
 
 /// Serve the online human on `role.run` until SIGTERM or the orchestrator's exit.
 pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
@@ -37,6 +43,7 @@ pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
     let mut ring = SampleRing::new(decoder.n_channels(), n.saturating_mul(2));
     let mut rejected = 0u64;
     let mut last_step: Option<(u64, u64)> = None;
+    let last: std::cell::RefCell<LastDecode> = std::cell::RefCell::new(None);
     run_loop(
         &role.run,
         Role::Human,
@@ -73,24 +80,42 @@ pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
                 if !info.window_end {
                     return;
                 }
+                let written = ring.written();
                 let mut window = ready.take().map(|p| p.window).unwrap_or_default();
-                if ring.window_into(n, &mut window) {
-                    ready = Some(Pending {
-                        info,
-                        sent_ns: h.header.sent_ns,
-                        state_sent_ns: h.header.answers_ns,
-                        received_ns: t,
-                        window,
-                    });
+                let same =
+                    matches!(*last.borrow(), Some((w, tr, _)) if w == written && tr == info.trial);
+                if same {
+                    window.clear();
+                } else if !ring.window_into(n, &mut window) {
+                    return; // less than a window streamed so far
                 }
+                ready = Some(Pending {
+                    info,
+                    sent_ns: h.header.sent_ns,
+                    state_sent_ns: h.header.answers_ns,
+                    received_ns: t,
+                    written,
+                    window,
+                });
             })?;
             Ok(ready)
         },
         || tx.refresh().map(|_| ()),
         |p| {
             let trial = p.info.trial.map(|t| t as usize);
-            match decoder.decode(&p.window, trial) {
+            let cached = match *last.borrow() {
+                Some((w, tr, d)) if p.window.is_empty() && w == p.written && tr == p.info.trial => {
+                    Some(d)
+                }
+                _ => None,
+            };
+            let decoded = match cached {
+                Some(d) => Ok(d),
+                None => decoder.decode(&p.window, trial),
+            };
+            match decoded {
                 Ok(d) => {
+                    *last.borrow_mut() = Some((p.written, p.info.trial, d));
                     let out = output(&d, p.info.intent.unwrap_or(Move::Left), p.info.gives_input);
                     let mut f = HumanFrame::new(run_id, p.info.step, &out);
                     f.header.answers_ns = p.sent_ns;

@@ -100,6 +100,117 @@ impl EegSource {
     }
 }
 
+/// A run of consecutive samples of one trial: `len` samples from `offset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Segment {
+    pub trial: usize,
+    pub offset: usize,
+    pub len: usize,
+}
+
+/// What the source streams at one step of a paced run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamBlock {
+    /// The samples, oldest first (empty when none fell due this step).
+    pub segments: Vec<Segment>,
+    /// The trial the newest streamed sample belongs to.
+    pub trial: usize,
+    pub intent: Move,
+    pub gives_input: bool,
+}
+
+impl StreamBlock {
+    pub fn samples(&self) -> usize {
+        self.segments.iter().map(|s| s.len).sum()
+    }
+}
+
+/// The source of a paced run: the recording at its own sampling rate. Step `s` streams the
+/// samples due in its period, `floor(fs (s + 1) / rate) - floor(fs s / rate)` (a function of the
+/// step, so the same for any timing); the first step also streams one whole window before
+/// them (the amplifier ran before the run started, and the decoder needs a full window).
+///
+/// What the human performs: the trial it is in the middle of, as long as it still intends that
+/// trial's class; when the intent changes, or the trial's samples run out, it starts a new
+/// trial of the intended class (drawn for that step, as the replayed human draws).
+#[derive(Debug, Clone)]
+pub struct StreamPlayer {
+    fs: f64,
+    rate: f64,
+    /// The trial being performed and the next sample of it.
+    current: Option<(usize, usize)>,
+    /// The trial of the newest sample streamed.
+    newest: usize,
+}
+
+impl StreamPlayer {
+    /// Fails unless `rate` and the source's rate are positive and finite.
+    pub fn new(source: &EegSource, rate_hz: f64) -> Result<StreamPlayer, HumanError> {
+        let fs = source.fs();
+        if !(rate_hz.is_finite() && rate_hz > 0.0 && fs.is_finite() && fs > 0.0) {
+            return Err(HumanError::Config(format!(
+                "a step rate of {rate_hz} Hz and a sampling rate of {fs} Hz: both must be positive"
+            )));
+        }
+        Ok(StreamPlayer {
+            fs,
+            rate: rate_hz,
+            current: None,
+            newest: 0,
+        })
+    }
+
+    /// Samples streamed by the end of step `s` (not counting the priming window).
+    fn due(&self, s: u64) -> u64 {
+        (self.fs * s as f64 / self.rate).floor() as u64
+    }
+
+    /// The block of `step` in `state`.
+    pub fn step(&mut self, source: &EegSource, step: u64, state: &FullState) -> StreamBlock {
+        let intent = intent(state);
+        let n = source.window_samples();
+        let mut todo = (self.due(step + 1) - self.due(step)) as usize;
+        if self.current.is_none() {
+            todo += n;
+        }
+        let class_of = |t: usize| source.trials.labels.get(t).copied();
+        let mut segments = Vec::new();
+        loop {
+            let (t, off) = match self.current {
+                Some((t, off)) if off < n && class_of(t) == Some(intent.index() as u8) => (t, off),
+                _ => (source.draw.pick(step, intent), 0),
+            };
+            if todo == 0 {
+                self.current = Some((t, off));
+                break;
+            }
+            let len = todo.min(n - off);
+            segments.push(Segment {
+                trial: t,
+                offset: off,
+                len,
+            });
+            todo -= len;
+            self.current = Some((t, off + len));
+            self.newest = t;
+        }
+        StreamBlock {
+            segments,
+            trial: self.newest,
+            intent,
+            gives_input: state.invisible.is_some(),
+        }
+    }
+}
+
+impl EegSource {
+    /// Channel-major samples of trial `t` (`channels x window_samples`).
+    pub fn trial(&self, t: usize) -> &[f32] {
+        let per = self.trials.n_channels() * self.trials.n_samples;
+        &self.trials.data[t * per..(t + 1) * per]
+    }
+}
+
 /// The human's answer from a decoded window.
 pub fn output(d: &Decoded, intent: Move, gives_input: bool) -> HumanOutput {
     HumanOutput {
@@ -165,6 +276,53 @@ mod tests {
     use crate::synthetic::Preset;
     use crate::ReplayHuman;
     use copilot_protocol::geometry::{Observation, Pos};
+
+    #[test]
+    fn a_paced_stream_plays_the_recording_at_its_own_rate() {
+        let recipe = Recipe::plain(Recording::synthetic(Preset::Kaya, 2, 4));
+        let trials = recipe.trials(Threads::ONE).unwrap();
+        let prov = Provenance {
+            recipe: Some(recipe),
+            ..Provenance::default()
+        };
+        let cal = calibrate(&trials, &DecoderConfig::default(), 5, prov, Threads::ONE).unwrap();
+        let src = EegSource::new(&cal, 7).unwrap();
+        let n = src.window_samples();
+        // 200 Hz at 30 steps/s: 6.67 samples per step.
+        let mut p = StreamPlayer::new(&src, 30.0).unwrap();
+        let state = |x: i32| FullState {
+            obs: Observation {
+                player: Pos::new(x, 5),
+                target: Pos::new(15, 5),
+                size: 16,
+            },
+            invisible: None,
+        };
+        let mut total = 0;
+        let mut prev: Option<StreamBlock> = None;
+        for step in 0..120u64 {
+            let b = p.step(&src, step, &state(3));
+            total += b.samples();
+            // Contiguous: a trial is played from where it stopped, whole trials in between.
+            if let (Some(a), Some(first)) = (&prev, b.segments.first()) {
+                let last = a.segments.last().unwrap();
+                if first.trial == last.trial {
+                    assert_eq!(first.offset, last.offset + last.len);
+                } else {
+                    assert_eq!((first.offset, last.offset + last.len), (0, n));
+                }
+            }
+            assert_eq!(cal.trials[b.trial].label, Move::Right.index() as u8);
+            prev = Some(b);
+        }
+        assert_eq!(total, n + (200.0 * 120.0 / 30.0) as usize);
+        // A new intent starts a new trial of its class at once.
+        let b = p.step(&src, 120, &state(15));
+        assert_eq!(b.intent, Move::Left);
+        assert_eq!(b.segments[0].offset, 0);
+        assert_eq!(cal.trials[b.trial].label, Move::Left.index() as u8);
+        assert!(StreamPlayer::new(&src, 0.0).is_err());
+    }
 
     #[test]
     fn the_online_human_equals_the_replayed_one_step_for_step() {

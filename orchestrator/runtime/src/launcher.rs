@@ -20,8 +20,9 @@ pub const TRAINED_LAUNCH: &str = include_str!("../../../config/launch-trained.to
 /// The learned agents with the online human and its EEG source (`copilot run --human online`).
 pub const ONLINE_LAUNCH: &str = include_str!("../../../config/launch-online.toml");
 /// Every placeholder a launch file may use; any other `{name}` is refused when the file is read.
-pub const PLACEHOLDERS: [&str; 10] = [
+pub const PLACEHOLDERS: [&str; 11] = [
     "bin_dir",
+    "rate",
     "cache_dir",
     "run",
     "seed",
@@ -110,14 +111,17 @@ pub fn bin_dir() -> PathBuf {
 }
 
 /// The placeholders every launch of a run expands: `{bin_dir}`, `{cache_dir}`, `{env}`,
-/// `{subject}` and `{steps}` (add `{run}`, `{seed}` and the artifacts' own where known).
+/// `{subject}`, `{steps}` and `{rate}` (the step rate in Hz, 0 in lockstep; add `{run}`,
+/// `{seed}` and the artifacts' own where known).
 pub fn run_vars(
     bin_dir: &Path,
     env: &str,
     subject: u32,
     steps: u64,
+    rate_hz: Option<f64>,
 ) -> BTreeMap<&'static str, String> {
     let mut vars = BTreeMap::new();
+    vars.insert("rate", rate_hz.unwrap_or(0.0).to_string());
     vars.insert("bin_dir", bin_dir.display().to_string());
     vars.insert("cache_dir", cache_dir().display().to_string());
     vars.insert("env", env.to_string());

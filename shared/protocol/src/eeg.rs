@@ -46,7 +46,8 @@ pub struct EegBlockHeader {
     /// decoder uses it to pick the fold model that held that trial out (as the
     /// cross-validation did), never to read its label.
     pub trial: u32,
-    /// Samples per channel in this block.
+    /// Samples per channel in this block; 0 in a paced stream's step that no sample fell in
+    /// (the window is unchanged).
     pub samples: u32,
     pub pad0: u32,
 }
@@ -105,7 +106,7 @@ impl EegBlockHeader {
         if self.channels == 0 || self.channels > MAX_CHANNELS {
             return None;
         }
-        if self.samples == 0 || self.samples > MAX_BLOCK_SAMPLES {
+        if self.samples > MAX_BLOCK_SAMPLES {
             return None;
         }
         usize::from(self.channels).checked_mul(usize::try_from(self.samples).ok()?)
@@ -181,6 +182,10 @@ mod tests {
         let live = EegBlockHeader::new(7, 0, 0, 160.0, 2, 1, 0, None, None);
         let i = live.check(7, 2).unwrap();
         assert_eq!((i.intent, i.trial), (None, None));
+        // A step with no new sample: an empty block.
+        let tick = EegBlockHeader::new(7, 9, 5, 160.0, 2, 0, flags::WINDOW_END, None, None);
+        assert_eq!(tick.check(7, 0).unwrap().samples, 0);
+        assert_eq!(tick.check(7, 2), Err(FrameError::BadBlock));
     }
 
     proptest! {

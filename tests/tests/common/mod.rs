@@ -46,6 +46,9 @@ pub fn bin_dir() -> PathBuf {
             "-p",
             "copilot-cli",
             "--bins",
+            // The test crate has the live LSL source (tests/Cargo.toml), so its binaries do too.
+            "--features",
+            "copilot-cli/lsl",
         ]);
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");

@@ -258,7 +258,7 @@ fn launch_commands(
 ) -> Result<std::collections::BTreeMap<Role, RoleCommand>> {
     use copilot_runtime::launcher::{self, LaunchFile};
     let file = LaunchFile::load(path)?;
-    let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps);
+    let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps, a.rate);
     copilot_runtime::role_command::from_launch(&file, &vars)
         .with_context(|| format!("{}", path.display()))
 }

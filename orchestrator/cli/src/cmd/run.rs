@@ -252,7 +252,13 @@ pub fn run(a: RunArgs) -> Result<()> {
         ),
     };
     let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
-    let mut vars = launcher::run_vars(&launcher::bin_dir(), a.env.name(), a.subject, a.steps);
+    let mut vars = launcher::run_vars(
+        &launcher::bin_dir(),
+        a.env.name(),
+        a.subject,
+        a.steps,
+        a.rate,
+    );
     vars.insert("run", run.to_string());
     vars.insert("seed", a.seed.to_string());
     let artifacts = artifacts(&a, &launch_text, &cache)?;
