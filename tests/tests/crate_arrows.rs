@@ -162,6 +162,8 @@ fn the_runtime_uses_no_study_plots_progress_bars_or_model() {
     let mut banned = vec!["copilot-study", "plotters", "indicatif", "copilot-cli"];
     banned.extend(MODELS);
     banned.extend(["copilot-uds", "copilot-conformance"]);
+    // Nor the tools beside it: the export, the live view, the bridge.
+    banned.extend(["copilot-export", "copilot-top", "copilot-bridge"]);
     forbid(&m, "copilot-runtime", &banned);
 }
 
@@ -231,6 +233,17 @@ fn shared_uses_no_role_and_no_orchestrator() {
         "copilot-nn",
         &["copilot-protocol", "copilot-ipc", "iceoryx2"],
     );
+}
+
+#[test]
+fn the_bridge_moves_frames_only_and_zenoh_stays_out_of_the_copilot_binary() {
+    let m = packages();
+    let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
+    banned.extend(MODELS);
+    banned.push("copilot-env");
+    forbid(&m, "copilot-bridge", &banned);
+    // `copilot bridge` runs the bridge's own binary: the README's build never compiles Zenoh.
+    forbid(&m, "copilot-cli", &["zenoh", "copilot-bridge"]);
 }
 
 fn pkg(deps: &[(&str, bool)], features: &[(&str, &[&str])]) -> Package {

@@ -196,3 +196,56 @@ fn a_killed_or_stopped_eeg_source_is_restarted_and_the_run_unchanged() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(doc["restarts"]["eeg"], 2, "{doc}");
 }
+
+/// The README's `copilot run --human online` with nothing else: the built-in online launch file
+/// calibrates EEGMMIDB S001 from the tree on first use (cached after), and the lockstep Co-FB
+/// run streams and decodes its EEG with the trained agents, latency table included.
+#[test]
+fn the_default_online_run_calibrates_and_streams_s001_from_the_tree() {
+    let dir = tempfile::tempdir().unwrap();
+    let go = |tag: &str| {
+        let json = dir.path().join(format!("{tag}.json"));
+        let record = dir.path().join(format!("{tag}.run"));
+        let out = common::copilot()
+            .args(["run", "--human", "online", "--quiet", "--steps", "60"])
+            .args(["--run", &common::run_name(tag), "--record"])
+            .arg(&record)
+            .arg("--json")
+            .arg(&json)
+            .arg("--cache")
+            .arg(dir.path().join("cache"))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(
+            out.status.success(),
+            "{tag}: {}\n{stderr}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        (stderr, doc, read_all(&record).unwrap())
+    };
+    let (first, doc, file) = go("default-online");
+    assert!(
+        first.contains("EEG subject S001: calibrated from"),
+        "{first}"
+    );
+    assert_eq!(file.steps.len(), 60);
+    let eeg = file
+        .header
+        .commands
+        .iter()
+        .find(|(r, _)| r == "eeg")
+        .expect("an EEG source");
+    assert!(
+        eeg.1.iter().any(|a| a.contains("eegmmidb-s01")),
+        "{:?}",
+        eeg.1
+    );
+    let decode = &doc["latency"]["stages"]["decode.human"];
+    assert_eq!(decode["n"], 59, "{doc}");
+    assert!(decode["p99_us"].as_f64().unwrap() > 0.0);
+    let (second, _, _) = go("default-online-again");
+    assert!(second.contains("EEG subject S001: cached"), "{second}");
+}

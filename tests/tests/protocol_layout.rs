@@ -159,7 +159,16 @@ fn rust_layouts() -> BTreeMap<String, (Layout, usize, String)> {
             reward,
             e2e_ns,
             misses,
-            pad0
+            pad0,
+            steps_requested,
+            degraded,
+            scheme,
+            role_state,
+            pad1,
+            restarts,
+            malformed,
+            stage_ns,
+            pad2
         ),
     );
     m

@@ -28,6 +28,8 @@ enum Command {
     Report(cmd::report::ReportArgs),
     /// Re-decide every recorded step and confirm the recorded decisions.
     Replay(cmd::replay::ReplayArgs),
+    /// Export a recorded run as tables (Parquet, CSV, JSON Lines): steps and events.
+    Export(cmd::export::ExportArgs),
     /// List the recorded runs (name, date, scheme, steps, status); clean up partial ones.
     Runs(cmd::runs::RunsArgs),
     /// One role process of the Unix-domain-socket latency baseline (`run --transport uds`).
@@ -46,6 +48,13 @@ enum Command {
     /// Run one role process (env, human, td3, blocker), as its own binary would; the default
     /// launch files start the roles this way.
     Role(cmd::role::RoleArgs),
+    /// Forward a role's frames between iceoryx2 here and Zenoh, so the role runs on another
+    /// host (runs the `copilot-bridge` binary beside this one; `copilot bridge --help`).
+    #[command(disable_help_flag = true)]
+    Bridge(cmd::bridge::BridgeArgs),
+    /// A live view of a running run: roles, latency p50/p99 per stage, step rate (--once: one
+    /// snapshot for scripts).
+    Top(cmd::top::TopArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -128,6 +137,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::Report(a) => cmd::report::run(a),
         Command::Replay(a) => cmd::replay::run(a),
+        Command::Export(a) => cmd::export::run(a),
         Command::Runs(a) => cmd::runs::run(a),
         Command::UdsRole(a) => cmd::run::uds_role(a),
         Command::Chaos(a) => cmd::chaos::run(a),
@@ -139,6 +149,8 @@ fn dispatch(command: Command) -> Result<()> {
         }
         Command::Train(a) => cmd::train::run(a),
         Command::Role(a) => cmd::role::run(a),
+        Command::Top(a) => cmd::top::run(a),
+        Command::Bridge(a) => cmd::bridge::run(a),
     }
 }
 

@@ -1,9 +1,9 @@
 //! iceoryx2: the project's EEG block service. The publisher loans a slice of `size / 4` f32,
 //! writes every value in place and sends; the subscriber sleeps on the block listener (a
-//! WaitSet, as every role process does) and reads each block where it lies in shared memory.
+//! WaitSet, as every role process does; `--receive spin` polls instead) and reads each block where it lies in shared memory.
 //! Every measurement is its own run name, so a fresh service sized for its payload.
 
-use crate::stats::{self, Recorder, Report};
+use crate::stats::{self, Receive, Recorder, Report};
 use crate::{wire, ChildArgs, PubParams};
 use anyhow::{anyhow, bail, Result};
 use copilot_ipc::block::{BlockReceiver, BlockSender};
@@ -51,7 +51,10 @@ pub fn subscribe(a: &ChildArgs) -> Result<Report> {
         let outcome = wait::wait_until(
             &ws,
             &attached,
-            WaitStrategy::Event,
+            match a.receive {
+                Receive::Event => WaitStrategy::Event,
+                Receive::Spin => WaitStrategy::Spin,
+            },
             now_ns() + 20_000_000,
             || {
                 rx.drain(|h, v| {

@@ -18,7 +18,7 @@ mod zen;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde::Serialize;
-use stats::{Crossover, Report, Touch};
+use stats::{Crossover, Receive, Report, Touch};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -104,6 +104,10 @@ struct BenchArgs {
     /// How much of each payload the subscriber reads.
     #[arg(long, value_enum, default_value_t = Touch::Page)]
     touch: Touch,
+    /// How the iceoryx2 and socket subscribers wait: `event` (sleep until woken, as the role
+    /// processes do) or `spin` (poll; takes a core).
+    #[arg(long, value_enum, default_value_t = Receive::Event)]
+    receive: Receive,
     /// Write every figure to this JSON file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -126,6 +130,8 @@ pub struct ChildArgs {
     warmup: u64,
     #[arg(long, value_enum)]
     touch: Touch,
+    #[arg(long, value_enum)]
+    receive: Receive,
 }
 
 impl ChildArgs {
@@ -148,6 +154,8 @@ impl ChildArgs {
             &self.warmup.to_string(),
             "--touch",
             touch,
+            "--receive",
+            self.receive.name(),
         ]
         .map(String::from)
         .to_vec()
@@ -397,7 +405,7 @@ fn measure(
     messages: u64,
     warmup: u64,
     period_ns: u64,
-    touch: Touch,
+    (touch, receive): (Touch, Receive),
     tag: &str,
 ) -> Result<Report> {
     let name = format!("pb{}-{tag}-{}-{size}", std::process::id(), transport.name());
@@ -408,6 +416,7 @@ fn measure(
         messages,
         warmup,
         touch,
+        receive,
     };
     let report = run_pair(&args, period_ns);
     match transport {
@@ -587,8 +596,16 @@ fn bench_main(a: BenchArgs) -> Result<()> {
                     t.name(),
                     stats::size_label(size)
                 );
-                let rep = measure(t, size, messages, warmup, period, a.touch, &mode[..1])
-                    .with_context(|| format!("{} {mode} at {size} B", t.name()))?;
+                let rep = measure(
+                    t,
+                    size,
+                    messages,
+                    warmup,
+                    period,
+                    (a.touch, a.receive),
+                    &mode[..1],
+                )
+                .with_context(|| format!("{} {mode} at {size} B", t.name()))?;
                 rows.push(row(t, mode, size, rep));
             }
         }
@@ -654,8 +671,12 @@ fn bench_main(a: BenchArgs) -> Result<()> {
     };
 
     println!(
-        "\none-way latency, paced at {} Hz (receive -> payload read and checked)",
-        a.rate
+        "\none-way latency, paced at {} Hz (receive -> payload read and checked; subscribers {})",
+        a.rate,
+        match a.receive {
+            Receive::Event => "sleep until woken",
+            Receive::Spin => "spin (Zenoh: its own threads)",
+        }
     );
     print_table(&rows, "paced");
     if !a.no_unpaced {
@@ -705,6 +726,7 @@ fn bench_main(a: BenchArgs) -> Result<()> {
                 "rate_hz": a.rate,
                 "unpaced": !a.no_unpaced,
                 "touch": a.touch,
+                "receive": a.receive,
                 "header_bytes": std::mem::size_of::<copilot_protocol::eeg::EegBlockHeader>(),
             },
             "machine": {

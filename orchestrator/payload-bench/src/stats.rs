@@ -67,6 +67,27 @@ pub enum Touch {
     All,
 }
 
+/// How the subscriber waits for the next payload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Receive {
+    /// Sleep until woken (iceoryx2: the block listener on a WaitSet; the socket: a blocking
+    /// read), as every role process does.
+    Event,
+    /// Poll without sleeping (iceoryx2: the subscriber; the socket: non-blocking reads). Takes a
+    /// core; Zenoh delivers from its own runtime threads either way.
+    Spin,
+}
+
+impl Receive {
+    pub fn name(self) -> &'static str {
+        match self {
+            Receive::Event => "event",
+            Receive::Spin => "spin",
+        }
+    }
+}
+
 /// Values per 4 KiB page.
 const PAGE_VALUES: usize = 1024;
 

@@ -1,8 +1,9 @@
 //! The Unix-domain-socket baseline: a stream socket carrying, per block, a 4-byte length, the
 //! 80-byte header and the payload, written with one `write_all` from a reused buffer; the
-//! subscriber reads each block with blocking reads into its own reused buffer.
+//! subscriber reads each block with blocking reads (`--receive spin`: non-blocking reads,
+//! polled) into its own reused buffer.
 
-use crate::stats::{self, Recorder, Report};
+use crate::stats::{self, Receive, Recorder, Report};
 use crate::wire::{self, HEADER};
 use crate::{ChildArgs, PubParams};
 use anyhow::{anyhow, bail, Context, Result};
@@ -51,11 +52,14 @@ pub fn subscribe(a: &ChildArgs) -> Result<Report> {
     crate::announce_ready(&path.display().to_string())?;
     let (mut s, _) = listener.accept().context("accepting the publisher")?;
     let _ = std::fs::remove_file(&path);
+    let spin = a.receive == Receive::Spin;
+    s.set_nonblocking(spin)
+        .context("setting the socket's blocking mode")?;
     let mut rec = Recorder::new(a.warmup).map_err(|e| anyhow!(e))?;
     let mut buf = vec![0u8; HEADER + a.size];
     while rec.received < a.messages {
         let mut len = [0u8; 4];
-        match s.read_exact(&mut len) {
+        match read_full(&mut s, &mut len) {
             Ok(()) => {}
             // The publisher closed the socket: nothing more comes.
             Err(e) if e.kind() == ErrorKind::UnexpectedEof => break,
@@ -68,12 +72,25 @@ pub fn subscribe(a: &ChildArgs) -> Result<Report> {
                 HEADER + a.size
             );
         }
-        s.read_exact(&mut buf[..n])
-            .context("reading from the socket")?;
+        read_full(&mut s, &mut buf[..n]).context("reading from the socket")?;
         let h = wire::get_header(&buf[..n]).ok_or_else(|| anyhow!("a short frame"))?;
         let t = stats::touch_bytes(h.header.step, &buf[HEADER..n], a.touch);
         let now = now_ns();
         rec.record(h.header.step, h.header.sent_ns, now, t, n - HEADER);
     }
     Ok(rec.report(a.messages))
+}
+
+/// `read_exact` that, on a non-blocking socket, polls until the bytes are there.
+fn read_full(s: &mut UnixStream, mut buf: &mut [u8]) -> std::io::Result<()> {
+    while !buf.is_empty() {
+        match s.read(buf) {
+            Ok(0) => return Err(ErrorKind::UnexpectedEof.into()),
+            Ok(n) => buf = &mut buf[n..],
+            Err(e) if e.kind() == ErrorKind::WouldBlock => std::hint::spin_loop(),
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
 }

@@ -104,32 +104,8 @@ impl Latency {
             return;
         }
         self.steps += 1;
-        let t = &row.times;
-        for i in 0..3 {
-            if i == 0 && t.human_source_ns > 0 {
-                // The human answered an EEG block that answered the state.
-                let block = delta(t.agent_recv[0], t.agent_input_sent[0]);
-                self.rec(0, delta(t.agent_recv[0], t.state_sent));
-                self.rec(12, Some(t.human_source_ns));
-                self.rec(13, block);
-                self.rec(14, delta(t.agent_sent[0], t.agent_recv[0]));
-                continue;
-            }
-            self.rec(i, delta(t.agent_recv[i], t.agent_input_sent[i]));
-            self.rec(3 + i, delta(t.agent_sent[i], t.agent_recv[i]));
-        }
-        if row.missed == 0 && row.malformed == 0 {
-            let last = t.agent_in.iter().copied().max().unwrap_or(0);
-            self.rec(6, delta(last, t.state_sent));
-        }
-        self.rec(7, Some(t.decide_ns));
-        self.rec(8, delta(t.env_recv, t.action_sent));
-        self.rec(9, delta(t.env_recv, t.state_sent));
-        if t.scheduled == 0 {
-            self.rec(10, delta(t.next_state_sent, t.state_sent));
-        } else {
-            // Early and late both count: the magnitude of the deviation.
-            self.rec(11, Some(t.state_sent.abs_diff(t.scheduled)));
+        for (i, v) in stage_values(row).into_iter().enumerate() {
+            self.rec(i, v);
         }
     }
 
@@ -201,6 +177,39 @@ impl Latency {
             "deadline_misses": {"human": self.misses[0], "td3": self.misses[1], "blocker": self.misses[2]},
         })
     }
+}
+
+/// One step's value of every stage in [`STAGES`] order, ns (`None`: not measured this step).
+/// What [`Latency::add`] records, and what the live telemetry carries per step.
+pub fn stage_values(row: &StepRow) -> [Option<u64>; STAGES.len()] {
+    let mut v = [None; STAGES.len()];
+    let t = &row.times;
+    for i in 0..3 {
+        if i == 0 && t.human_source_ns > 0 {
+            // The human answered an EEG block that answered the state.
+            v[0] = delta(t.agent_recv[0], t.state_sent);
+            v[12] = Some(t.human_source_ns);
+            v[13] = delta(t.agent_recv[0], t.agent_input_sent[0]);
+            v[14] = delta(t.agent_sent[0], t.agent_recv[0]);
+            continue;
+        }
+        v[i] = delta(t.agent_recv[i], t.agent_input_sent[i]);
+        v[3 + i] = delta(t.agent_sent[i], t.agent_recv[i]);
+    }
+    if row.missed == 0 && row.malformed == 0 {
+        let last = t.agent_in.iter().copied().max().unwrap_or(0);
+        v[6] = delta(last, t.state_sent);
+    }
+    v[7] = Some(t.decide_ns);
+    v[8] = delta(t.env_recv, t.action_sent);
+    v[9] = delta(t.env_recv, t.state_sent);
+    if t.scheduled == 0 {
+        v[10] = delta(t.next_state_sent, t.state_sent);
+    } else {
+        // Early and late both count: the magnitude of the deviation.
+        v[11] = Some(t.state_sent.abs_diff(t.scheduled));
+    }
+    v
 }
 
 /// Percentiles of a sample of times (linear interpolation): fault detection and recovery times,

@@ -214,6 +214,116 @@ pub fn prepare_calibration(
     Ok(calibration)
 }
 
+/// The EEGMMIDB subject folder the tree ships (`tests/data/eegmmidb/S001`, PhysioNet, ODC-By):
+/// the online human's default recording. Looked up under the current directory, then under
+/// the checkout this binary was built from; `None` when neither has it.
+pub fn tree_eegmmidb_subject() -> Option<PathBuf> {
+    const REL: &str = "tests/data/eegmmidb/S001";
+    let built_from = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(REL);
+    [PathBuf::from(REL), built_from]
+        .into_iter()
+        .find(|p| p.join("S001R04.edf").is_file())
+}
+
+/// The calibration of an EEGMMIDB subject folder `dir` (made on first use, as `copilot
+/// calibrate --dataset eegmmidb --path DIR --seed 1` makes it): cached under a key of every
+/// file's name, length and CRC-32, so an edited recording is calibrated again.
+pub fn prepare_eegmmidb_calibration(
+    cache: &Path,
+    dir: &Path,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf, DefaultsError> {
+    let dcfg = DecoderConfig::default();
+    let fail = err("EEGMMIDB calibration");
+    let subject = eegmmidb_subject_number(dir).ok_or_else(|| {
+        fail(format!(
+            "{}: not an EEGMMIDB subject folder (its name must be SNNN, e.g. S001)",
+            dir.display()
+        ))
+    })?;
+    let dir = dir
+        .canonicalize()
+        .map_err(|e| fail(format!("{}: {e}", dir.display())))?;
+    let fingerprint = folder_fingerprint(&dir).map_err(&fail)?;
+    let tag = cache::key(&format!(
+        "eegmmidb|{}|{fingerprint}|{ARTIFACT_SEED}|{dcfg:?}|{}",
+        dir.display(),
+        env!("CARGO_PKG_VERSION")
+    ));
+    let calibration = cache.join(format!("calibration/eegmmidb-s{subject:02}-{tag}.calb"));
+    let (_, made) = cache::load_or_make(
+        &calibration,
+        Calibration::load,
+        || {
+            let recipe = Recipe::plain(Recording::Eegmmidb { dir: dir.clone() });
+            let trials = recipe
+                .trials(Threads::available())
+                .map_err(|e| fail(format!("{}: {e}", dir.display())))?;
+            let prov = Provenance {
+                dataset: "eegmmidb".into(),
+                subject,
+                files: vec![dir.display().to_string()],
+                class_names: ["left fist", "right fist", "both fists", "both feet"]
+                    .map(String::from)
+                    .to_vec(),
+                recipe: Some(recipe),
+            };
+            let cal = calibrate(&trials, &dcfg, ARTIFACT_SEED, prov, Threads::available())
+                .map_err(|e| fail(e.to_string()))?;
+            Ok((cal, ()))
+        },
+        |cal, p| cal.save(p).map_err(|e| fail(e.to_string())),
+    )?;
+    say(match made {
+        None => format!(
+            "EEG subject S{subject:03}: cached {}",
+            calibration.display()
+        ),
+        Some(()) => format!(
+            "EEG subject S{subject:03}: calibrated from {} -> {}",
+            dir.display(),
+            calibration.display()
+        ),
+    });
+    Ok(calibration)
+}
+
+/// `S001` -> 1.
+fn eegmmidb_subject_number(dir: &Path) -> Option<u32> {
+    let name = dir.file_name()?.to_str()?;
+    let digits = name.strip_prefix('S')?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    digits.parse().ok().filter(|&n| n > 0)
+}
+
+/// Every file's name, length and CRC-32, in name order.
+fn folder_fingerprint(dir: &Path) -> Result<String, String> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    let mut out = String::new();
+    for f in files {
+        let bytes = std::fs::read(&f).map_err(|e| format!("{}: {e}", f.display()))?;
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default();
+        out.push_str(&format!(
+            "{name}:{}:{:08x};",
+            bytes.len(),
+            crc32fast::hash(&bytes)
+        ));
+    }
+    Ok(out)
+}
+
 /// Where a synthetic subject's calibration is cached, and the seeds it is made from.
 pub struct SyntheticCalibration {
     pub path: PathBuf,
@@ -410,6 +520,32 @@ mod shared_cache_tests {
     use super::*;
 
     /// `copilot run`'s default subject is subject 1 of the study's Kaya-like set under master
+    #[test]
+    fn eegmmidb_subject_folders_are_numbered_by_name() {
+        assert_eq!(eegmmidb_subject_number(Path::new("/d/S001")), Some(1));
+        assert_eq!(eegmmidb_subject_number(Path::new("S109")), Some(109));
+        for bad in ["S000", "S", "s001", "S01x", "R04"] {
+            assert_eq!(eegmmidb_subject_number(Path::new(bad)), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_tree_ships_the_default_eegmmidb_subject() {
+        let dir = tree_eegmmidb_subject().expect("tests/data/eegmmidb/S001 in the checkout");
+        assert!(dir.join("S001R04.edf").is_file());
+    }
+
+    #[test]
+    fn a_changed_recording_changes_the_fingerprint() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("a.edf"), b"abc").unwrap();
+        let one = folder_fingerprint(d.path()).unwrap();
+        assert_eq!(one, folder_fingerprint(d.path()).unwrap());
+        std::fs::write(d.path().join("a.edf"), b"abd").unwrap();
+        assert_ne!(one, folder_fingerprint(d.path()).unwrap());
+        assert!(folder_fingerprint(&d.path().join("missing")).is_err());
+    }
+
     /// seed 1: the same file, so neither calibrates what the other already did.
     #[test]
     fn the_default_subject_is_the_studys_first_subject() {

@@ -16,8 +16,8 @@ use copilot_human::ScriptedHuman;
 use copilot_ipc::now_ns;
 use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_protocol::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, HumanFrame, ObservationFrame, Role,
-    StateFrame, Td3Frame,
+    frame_bytes, frame_from_bytes, ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader,
+    HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
 };
 use copilot_protocol::seed;
 use copilot_protocol::step::step_frames;
@@ -64,12 +64,7 @@ type R<T> = Result<T, UdsError>;
 pub fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
     let t = now_ns();
     f.header_mut().sent_ns = t;
-    // SAFETY: frames are #[repr(C)] plain old data without implicit padding (asserted against
-    // docs/PROTOCOL.md), so viewing one as bytes reads only initialised memory.
-    let bytes = unsafe {
-        std::slice::from_raw_parts((&f as *const F).cast::<u8>(), std::mem::size_of::<F>())
-    };
-    s.write_all(bytes).map_err(io("send"))?;
+    s.write_all(frame_bytes(&f)).map_err(io("send"))?;
     Ok(t)
 }
 
@@ -77,9 +72,10 @@ pub fn send<F: Frame>(s: &mut UnixStream, mut f: F) -> R<u64> {
 pub fn recv<F: Frame>(s: &mut UnixStream) -> R<F> {
     let mut buf = vec![0u8; std::mem::size_of::<F>()];
     s.read_exact(&mut buf).map_err(io("receive"))?;
-    // SAFETY: every bit pattern is a valid frame (integers, floats, byte arrays); the buffer
-    // has exactly the frame's size and read_unaligned copes with its alignment.
-    Ok(unsafe { std::ptr::read_unaligned(buf.as_ptr().cast::<F>()) })
+    frame_from_bytes(&buf).ok_or_else(|| UdsError::Io {
+        what: "receive",
+        detail: "a frame of the wrong size".into(),
+    })
 }
 
 /// Connect to a baseline socket (`env.sock` or `orch.sock` in the run's folder) as `role`,

@@ -15,7 +15,12 @@ pub type IpcNode = Node<ipc::Service>;
 
 /// The node of `role` in `run`, named `copilot/<run>/<role>` (visible in `Node::list`).
 pub fn open_node(run: &RunName, role: Role) -> Result<IpcNode, IpcError> {
-    let name = run.node_name(role);
+    open_named_node(&run.node_name(role))
+}
+
+/// A node of another name (a bridge's second thread), with the same settings.
+pub fn open_named_node(name: &str) -> Result<IpcNode, IpcError> {
+    let name = name.to_string();
     let node_name = NodeName::new(&name).map_err(|e| IpcError::Name {
         name: name.clone(),
         detail: format!("{e:?}"),
@@ -207,6 +212,13 @@ impl<T: Frame> Sender<T> {
     pub fn send(&self, mut frame: T) -> Result<u64, IpcError> {
         let t = now_ns();
         frame.header_mut().sent_ns = t;
+        self.forward(frame)?;
+        Ok(t)
+    }
+
+    /// Publish `frame` as it is (its `sent_ns` untouched: a bridge passing on another host's
+    /// frame), notify.
+    pub fn forward(&self, frame: T) -> Result<(), IpcError> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -218,7 +230,7 @@ impl<T: Frame> Sender<T> {
         self.notifier
             .notify()
             .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
-        Ok(t)
+        Ok(())
     }
 
     pub fn name(&self) -> &str {

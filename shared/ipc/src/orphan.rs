@@ -18,14 +18,22 @@ pub struct OrchestratorWatch {
     /// The orchestrator's process, once its node was seen alive.
     pid: Option<i32>,
     next_scan_ns: u64,
+    scan_ns: u64,
 }
 
 impl OrchestratorWatch {
     pub fn new(run: &RunName) -> OrchestratorWatch {
+        OrchestratorWatch::scanning_every(run, SCAN_NS)
+    }
+
+    /// A watch that scans every `scan_ns` until it has seen the orchestrator: a process that
+    /// may start before a short run (a bridge) must not scan past the whole run.
+    pub fn scanning_every(run: &RunName, scan_ns: u64) -> OrchestratorWatch {
         OrchestratorWatch {
             run: run.clone(),
             pid: None,
             next_scan_ns: 0,
+            scan_ns,
         }
     }
 
@@ -36,7 +44,7 @@ impl OrchestratorWatch {
             return !process_alive(pid);
         }
         if now_ns >= self.next_scan_ns {
-            self.next_scan_ns = now_ns.saturating_add(SCAN_NS);
+            self.next_scan_ns = now_ns.saturating_add(self.scan_ns);
             let name = self.run.node_name(Role::Orchestrator);
             if let Ok(nodes) = super::nodes::list(&self.run.prefix()) {
                 self.pid = nodes

@@ -14,7 +14,9 @@ use thiserror::Error;
 
 /// `b"CPLT"` read as a little-endian u32.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"CPLT");
-/// Bumped whenever any frame's layout or meaning changes; part of every type name.
+/// Bumped whenever the header's layout or meaning changes (every frame's); one frame's new
+/// layout gets a new type name version instead (`CopilotTelemetryFrameV2`), which iceoryx2
+/// checks when a service is opened.
 pub const PROTOCOL_VERSION: u16 = 1;
 /// `executed` value of an [`ActionFrame`] that holds still.
 pub const HOLD: u8 = 255;
@@ -213,6 +215,27 @@ macro_rules! impl_frame {
     };
 }
 
+/// A frame's bytes as they lie in memory: what the Unix-socket baseline and the Zenoh bridge
+/// carry.
+pub fn frame_bytes<F: Frame>(f: &F) -> &[u8] {
+    // SAFETY: frames are #[repr(C)] plain old data without implicit padding (asserted against
+    // docs/PROTOCOL.md by the layout tests), so viewing one as bytes reads only initialised
+    // memory, for exactly its size.
+    unsafe { std::slice::from_raw_parts((f as *const F).cast::<u8>(), std::mem::size_of::<F>()) }
+}
+
+/// The frame whose bytes are `b`, or `None` when `b` is not exactly a frame's size. No checks
+/// beyond the size: the receiver checks the header and the fields.
+pub fn frame_from_bytes<F: Frame>(b: &[u8]) -> Option<F> {
+    if b.len() != std::mem::size_of::<F>() {
+        return None;
+    }
+    // SAFETY: every bit pattern is a valid frame (integers, floats and byte arrays only; moves
+    // are u8 codes checked by the receiver); the length is exactly the frame's size and
+    // read_unaligned copes with any alignment of `b`.
+    Some(unsafe { std::ptr::read_unaligned(b.as_ptr().cast::<F>()) })
+}
+
 /// Step events, as bits of the state/observation `events` field.
 pub mod events {
     pub const CLOSER: u32 = 1 << 0;
@@ -364,9 +387,12 @@ pub struct ActionFrame {
 }
 impl_frame!(ActionFrame, FrameKind::Action, Role::Orchestrator);
 
-/// Per-step live telemetry (orchestrator -> any monitor): running totals.
+/// Per-step live telemetry (orchestrator -> any monitor, e.g. `copilot top`): running totals,
+/// the state of every role process and this step's latency per stage.
+///
+/// Version 2: the first 128 bytes are version 1's fields at the same offsets; the rest is new.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("CopilotTelemetryFrameV1")]
+#[type_name("CopilotTelemetryFrameV2")]
 #[repr(C)]
 pub struct TelemetryFrame {
     pub header: FrameHeader,
@@ -382,6 +408,83 @@ pub struct TelemetryFrame {
     /// Deadline misses so far, per agent in `Role::AGENTS` order.
     pub misses: [u32; 3],
     pub pad0: u32,
+    /// The steps the run was asked for (the run ends after step `steps_requested - 1`).
+    pub steps_requested: u64,
+    /// Steps decided with at least one agent's answer missing, so far.
+    pub degraded: u64,
+    /// The scheme's code (as in [`ActionFrame::scheme`]).
+    pub scheme: u8,
+    /// Per role process in [`TelemetryFrame::ROLES`] order: a [`role_state`] code.
+    pub role_state: [u8; 5],
+    pub pad1: [u8; 2],
+    /// Restarts so far, per role process in [`TelemetryFrame::ROLES`] order.
+    pub restarts: [u32; 5],
+    /// Rejected (malformed) frames so far, per role process in [`TelemetryFrame::ROLES`] order.
+    pub malformed: [u32; 5],
+    /// This step's latency per stage in ns (saturating at `u32::MAX`), in the order of the run
+    /// file's latency table (`copilot_runfile::latency::STAGES`); 0: not measured this step
+    /// (a measured 0 is sent as 1). All 0 at step 0, which the latency table leaves out too.
+    pub stage_ns: [u32; TELEMETRY_STAGES],
+    pub pad2: u32,
+}
+
+/// The latency stages a [`TelemetryFrame`] carries (`copilot_runfile::latency::STAGES`).
+pub const TELEMETRY_STAGES: usize = 15;
+
+/// [`TelemetryFrame::role_state`] codes.
+pub mod role_state {
+    /// The run has no such process (e.g. no EEG source in front of a replayed human).
+    pub const ABSENT: u8 = 0;
+    /// Its process is running.
+    pub const ALIVE: u8 = 1;
+    /// Its process is dead: being restarted, or given up on.
+    pub const DOWN: u8 = 2;
+    /// Its process is stopped (SIGSTOP) and missed its deadline.
+    pub const STOPPED: u8 = 3;
+}
+
+impl TelemetryFrame {
+    /// The order of the per-role arrays.
+    pub const ROLES: [Role; 5] = Role::PROCESSES;
+
+    /// A frame of step `step` with every count, code and latency zero.
+    pub fn new(run_id: u64, step: u64) -> TelemetryFrame {
+        TelemetryFrame {
+            header: FrameHeader::new(Role::Orchestrator, FrameKind::Telemetry, run_id, step),
+            visible: 0,
+            invisible: 0,
+            fails: 0,
+            blocks: 0,
+            closer: 0,
+            halts: 0,
+            reward: 0.0,
+            e2e_ns: 0,
+            misses: [0; 3],
+            pad0: 0,
+            steps_requested: 0,
+            degraded: 0,
+            scheme: 0,
+            role_state: [role_state::ABSENT; 5],
+            pad1: [0; 2],
+            restarts: [0; 5],
+            malformed: [0; 5],
+            stage_ns: [0; TELEMETRY_STAGES],
+            pad2: 0,
+        }
+    }
+
+    /// Check a received frame: header (run, sender), a finite reward, known role states.
+    pub fn check(&self, run_id: u64) -> Result<(), FrameError> {
+        self.header
+            .check(run_id, Role::Orchestrator, FrameKind::Telemetry)?;
+        if !self.reward.is_finite() {
+            return Err(FrameError::NotFinite);
+        }
+        if self.role_state.iter().any(|s| *s > role_state::STOPPED) {
+            return Err(FrameError::BadCode);
+        }
+        Ok(())
+    }
 }
 impl_frame!(TelemetryFrame, FrameKind::Telemetry, Role::Orchestrator);
 
@@ -704,7 +807,7 @@ mod tests {
         assert_eq!(size_of::<Td3Frame>(), 72);
         assert_eq!(size_of::<BlockerFrame>(), 72);
         assert_eq!(size_of::<ActionFrame>(), 64);
-        assert_eq!(size_of::<TelemetryFrame>(), 128);
+        assert_eq!(size_of::<TelemetryFrame>(), 256);
         assert_eq!(size_of::<SnapshotFrame>(), 112);
     }
 
@@ -746,12 +849,31 @@ mod tests {
                 Td3Frame::type_name(),
                 BlockerFrame::type_name(),
                 ActionFrame::type_name(),
-                TelemetryFrame::type_name(),
             ]
         };
         for n in names {
             assert!(n.starts_with("Copilot") && n.ends_with("FrameV1"), "{n}");
         }
+        // SAFETY: as above.
+        let telemetry = unsafe { TelemetryFrame::type_name() };
+        assert_eq!(telemetry, "CopilotTelemetryFrameV2");
+    }
+
+    #[test]
+    fn a_telemetry_frame_is_checked() {
+        let f = TelemetryFrame::new(9, 4);
+        assert_eq!(f.check(9), Ok(()));
+        assert_eq!(f.check(10), Err(FrameError::WrongRun));
+        let mut bad = f;
+        bad.role_state[1] = 4;
+        assert_eq!(bad.check(9), Err(FrameError::BadCode));
+        let mut bad = f;
+        bad.reward = f64::INFINITY;
+        assert_eq!(bad.check(9), Err(FrameError::NotFinite));
+        let mut bad = f;
+        bad.header.role = Role::Env as u8;
+        assert_eq!(bad.check(9), Err(FrameError::WrongSender));
+        assert_eq!(TelemetryFrame::ROLES[0], Role::Env);
     }
 
     fn human() -> HumanOutput {

@@ -45,6 +45,8 @@ pub fn bin_dir() -> PathBuf {
             "copilot-blocker",
             "-p",
             "copilot-cli",
+            "-p",
+            "copilot-bridge",
             "--bins",
             // The test crate has the live LSL source (tests/Cargo.toml), so its binaries do too.
             "--features",
@@ -67,4 +69,9 @@ pub fn bin_dir() -> PathBuf {
 
 pub fn copilot() -> Command {
     Command::new(bin_dir().join("copilot"))
+}
+
+/// The Zenoh bridge (`copilot bridge` runs this binary).
+pub fn bridge() -> Command {
+    Command::new(bin_dir().join("copilot-bridge"))
 }

@@ -11,6 +11,7 @@ use copilot_core::decision_tree::TreeConfig;
 use copilot_core::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
 use copilot_ipc::{self as ipc, WaitStrategy};
+use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{Recorder, RunHeader, RunMode, RunSummary};
@@ -60,10 +61,15 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = HumanArg::Replay)]
     pub human: HumanArg,
     /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
-    /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default: a
-    /// calibrated synthetic subject, made on first use.
+    /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default:
+    /// a calibrated synthetic subject (--human online: the --eeg subject), made on first use.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// --human online without --calibration: the EEGMMIDB subject folder (SNNN) the human is
+    /// calibrated on and the EEG source streams (calibrated on first use and cached); default:
+    /// the tree's tests/data/eegmmidb/S001.
+    #[arg(long, conflicts_with = "calibration")]
+    pub eeg: Option<PathBuf>,
     /// TD3 weights for the TD3 role (`{td3_weights}`; `copilot train --out DIR` writes them);
     /// default: trained on the embedded defaults on first use.
     #[arg(long)]
@@ -91,6 +97,11 @@ pub struct RunArgs {
     /// Seconds every role may take to start and answer the first state.
     #[arg(long, default_value_t = 30)]
     pub startup_timeout_s: u64,
+    /// A role that runs elsewhere (repeatable): not started from the launch file; the run
+    /// waits for it to join, e.g. through `copilot bridge --side orchestrator --role ROLE` for a
+    /// role on another host (docs/DESIGN.md "Deployment").
+    #[arg(long, value_parser = remote_role)]
+    pub remote: Vec<Role>,
     /// Lockstep: milliseconds an agent may take before its frame counts as missing (default:
     /// 2000, or the `input_timeout_ms` of --faults); also how long a live environment may stay
     /// silent.
@@ -230,6 +241,12 @@ pub fn run(a: RunArgs) -> Result<()> {
         Some(hz) => pacing::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
             .map_err(anyhow::Error::msg)?,
     };
+    if let (Some(d), false) = (&a.eeg, a.human == HumanArg::Online && a.launch.is_none()) {
+        bail!(
+            "--eeg {}: only the built-in online human reads a recording; add --human online (and drop --launch)",
+            d.display()
+        );
+    }
     if a.human == HumanArg::Online && a.agents == Agents::StandIn && a.launch.is_none() {
         bail!("--human online runs with the trained agents: drop --agents stand-in");
     }
@@ -266,12 +283,18 @@ pub fn run(a: RunArgs) -> Result<()> {
         vars.insert(name, path.display().to_string());
     }
     // Expanded once: what the run file records is what is started.
-    let commands = role_command::from_launch(&launch, &vars)?;
+    let mut commands = role_command::from_launch(&launch, &vars)?;
+    for r in &a.remote {
+        commands.remove(r);
+    }
     role_command::ensure_role_binaries(&commands, &launcher::bin_dir())?;
     // What runs, from the real command lines (not from what the defaults would have been).
     println!("roles (as started):");
     for (r, c) in &commands {
         println!("  {:<8} {}", r.name(), c.argv().join(" "));
+    }
+    for r in &a.remote {
+        println!("  {:<8} (remote: waits for it to join)", r.name());
     }
     for (name, path) in &artifacts {
         println!("  artifact {name}: {}", path.display());
@@ -418,6 +441,26 @@ pub fn run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// The default calibration of the online human: the --eeg subject folder, else the tree's
+/// EEGMMIDB S001.
+fn online_calibration(
+    a: &RunArgs,
+    cache: &std::path::Path,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf> {
+    let dir = match &a.eeg {
+        Some(d) => d.clone(),
+        None => copilot_study::defaults::tree_eegmmidb_subject().ok_or_else(|| {
+            anyhow::anyhow!(
+                "--human online: no --calibration or --eeg given, and the default recording tests/data/eegmmidb/S001 is not under the current directory or the checkout this binary was built from (run from the checkout, give --eeg DIR with an EEGMMIDB subject folder, or --calibration FILE from `copilot calibrate`)"
+            )
+        })?,
+    };
+    Ok(copilot_study::defaults::prepare_eegmmidb_calibration(
+        cache, &dir, say,
+    )?)
+}
+
 /// The artifact files the launch file's placeholders name: the ones given on the command line
 /// (checked to load), the defaults (made on first use) for the rest, and nothing the launch file
 /// does not use. A file given for a placeholder the launch file lacks is an error: no role
@@ -454,6 +497,9 @@ fn artifacts(
             (None, true) => {
                 let say = &mut |line: String| eprintln!("{line}");
                 let p = match name {
+                    "calibration" if a.human == HumanArg::Online && a.launch.is_none() => {
+                        online_calibration(a, cache, say)?
+                    }
                     "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
                     "td3_weights" => {
                         copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?
@@ -466,4 +512,12 @@ fn artifacts(
         }
     }
     Ok(out)
+}
+
+/// `--remote ROLE`: a role the orchestrator can wait for (not the orchestrator itself).
+fn remote_role(s: &str) -> Result<Role, String> {
+    [Role::Env, Role::Human, Role::Td3, Role::Blocker]
+        .into_iter()
+        .find(|r| r.name() == s)
+        .ok_or_else(|| format!("'{s}': choose env, human, td3 or blocker"))
 }

@@ -29,8 +29,8 @@ use copilot_env::StepInfo;
 use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, FrameKind, HumanFrame, Role,
-    SnapshotFrame, StateFrame, Td3Frame, TelemetryFrame,
+    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, HumanFrame, Role, SnapshotFrame,
+    StateFrame, Td3Frame, TelemetryFrame,
 };
 use copilot_protocol::geometry::FullState;
 use copilot_protocol::services::{self, RunName};

@@ -2,6 +2,11 @@
 //! its resends, and the step's completion into the counters, recorder and telemetry.
 
 use super::*;
+use copilot_protocol::frames::{role_state, TELEMETRY_STAGES};
+use copilot_runfile::latency::{stage_values, STAGES};
+
+// The telemetry frame carries every stage of the latency table.
+const _: () = assert!(STAGES.len() == TELEMETRY_STAGES);
 
 /// Why an agent's answer to a step is missing (the run file's fallback events and the
 /// report's `degraded_by` name it `role:why`).
@@ -248,31 +253,52 @@ impl Core {
         if let Some(v) = self.sinks.records.as_mut() {
             v.push(row.record);
         }
-        let m = &self.ledger.report.metrics;
-        let mut t = TelemetryFrame {
-            header: FrameHeader::new(
-                Role::Orchestrator,
-                FrameKind::Telemetry,
-                self.run_id,
-                row.record.step,
-            ),
-            visible: m.visible,
-            invisible: m.invisible,
-            fails: m.fails,
-            blocks: m.blocks,
-            closer: m.closer,
-            halts: m.halts,
-            reward: m.reward,
-            e2e_ns: row.times.env_recv.saturating_sub(row.times.state_sent),
-            misses: self
-                .ledger
-                .misses
-                .map(|m| u32::try_from(m).unwrap_or(u32::MAX)),
-            pad0: 0,
-        };
-        t.header.answers_ns = row.times.state_sent;
+        let t = self.telemetry(&row);
         p.telemetry.send(t)?;
         Ok(())
+    }
+
+    /// The telemetry of a completed step: the running totals, every role process's state and
+    /// the step's latency per stage (the latency table's stages; none at step 0).
+    fn telemetry(&self, row: &StepRow) -> TelemetryFrame {
+        let sat = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
+        let m = &self.ledger.report.metrics;
+        let inputs = &self.ledger.report.inputs;
+        let mut t = TelemetryFrame::new(self.run_id, row.record.step);
+        t.visible = m.visible;
+        t.invisible = m.invisible;
+        t.fails = m.fails;
+        t.blocks = m.blocks;
+        t.closer = m.closer;
+        t.halts = m.halts;
+        t.reward = m.reward;
+        t.e2e_ns = row.times.env_recv.saturating_sub(row.times.state_sent);
+        t.misses = self.ledger.misses.map(sat);
+        t.steps_requested = self.spec.steps;
+        t.degraded = inputs.degraded_steps;
+        t.scheme = self.spec.scheme.code();
+        for (i, role) in TelemetryFrame::ROLES.into_iter().enumerate() {
+            t.role_state[i] = if !self.spec.commands.contains_key(&role) {
+                role_state::ABSENT
+            } else if self.procs.roles.get(&role).is_some_and(|r| r.stopped) {
+                role_state::STOPPED
+            } else if self.procs.liveness.is_watched(role) {
+                role_state::ALIVE
+            } else {
+                role_state::DOWN
+            };
+            let name = role.name();
+            let recovery = &self.ledger.report.recovery;
+            t.restarts[i] = recovery.restarts.get(name).copied().unwrap_or(0);
+            t.malformed[i] = sat(inputs.malformed.get(name).map_or(0, |r| r.values().sum()));
+        }
+        if row.record.step > 0 {
+            for (out, v) in t.stage_ns.iter_mut().zip(stage_values(row)) {
+                *out = v.map_or(0, |v| sat(v.max(1)));
+            }
+        }
+        t.header.answers_ns = row.times.state_sent;
+        t
     }
 
     pub(super) fn period_ns(&self) -> Option<u64> {

@@ -32,6 +32,18 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
     })
 }
 
+/// The table of a CSV the study writes as Parquet beside it (`runs.parquet`, `summary.parquet`):
+/// the same columns and values, each column typed (int64, float64, bool or string).
+pub(super) fn write_parquet(path: &Path, csv: &str) -> Result<(), StudyError> {
+    let err = |e: copilot_export::ExportError| StudyError::Write {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let batch = copilot_export::csv_text_to_batch(csv).map_err(err)?;
+    let software = format!("copilot {}", env!("CARGO_PKG_VERSION"));
+    copilot_export::write_parquet(path, &batch, &[("copilot.software", software)]).map_err(err)
+}
+
 /// Rewrites every number of `v` that is an f32 widened to f64 (0.30000001192092896) as the
 /// f32's own shortest decimal (0.3): configurations hold f32s, and JSON should show what was
 /// configured, not the widening. A value computed in f64 is left alone unless it is exactly an
@@ -176,12 +188,14 @@ pub fn write_all(
         detail: e.to_string(),
     })?;
     let mut written = Vec::new();
-    let runs = dir.join("runs.csv");
-    write(&runs, &runs_csv(res))?;
-    written.push(runs);
-    let tidy = dir.join("summary.csv");
-    write(&tidy, &tidy_csv(res))?;
-    written.push(tidy);
+    for (name, text) in [("runs", runs_csv(res)), ("summary", tidy_csv(res))] {
+        let csv = dir.join(format!("{name}.csv"));
+        write(&csv, &text)?;
+        written.push(csv);
+        let parquet = dir.join(format!("{name}.parquet"));
+        write_parquet(&parquet, &text)?;
+        written.push(parquet);
+    }
     let pb = super::bar(progress, res.datasets.len() as u64, "figures");
     let mut figs = Vec::new();
     for d in &res.datasets {
@@ -207,6 +221,21 @@ pub fn write_all(
 #[cfg(test)]
 mod json_tests {
     use super::*;
+
+    #[test]
+    fn a_csv_table_is_written_as_parquet_beside_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("summary.parquet");
+        write_parquet(
+            &p,
+            "dataset,subject,env,scheme,metric,value\nkaya,1,visible,co-fb,fails,0.5\n",
+        )
+        .unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert!(bytes.starts_with(b"PAR1") && bytes.ends_with(b"PAR1"));
+        let err = write_parquet(&dir.path().join("x.parquet"), "a,b\n1\n").unwrap_err();
+        assert!(err.to_string().contains("x.parquet"), "{err}");
+    }
 
     #[test]
     fn f32_widening_noise_is_removed_and_f64_values_are_kept() {
