@@ -15,6 +15,7 @@
 #   MESSAGES=2000 LARGE_MESSAGES=200 (per size; sizes >= 1 MiB use LARGE_MESSAGES) RATE=1000
 #   SIZES=256,1KiB,... (default: the sweep above) TRANSPORTS=iceoryx2,uds,zenoh,zenoh-shm
 #   TOUCH=page|all (how much of a payload the subscriber reads) BIN_DIR=target/release
+#   RECEIVE=event|spin (how the iceoryx2 and socket subscribers wait; default event)
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -25,10 +26,12 @@ MESSAGES=${MESSAGES:-2000}
 LARGE_MESSAGES=${LARGE_MESSAGES:-200}
 RATE=${RATE:-1000}
 TOUCH=${TOUCH:-page}
+RECEIVE=${RECEIVE:-event}
 BIN_DIR=${BIN_DIR:-${CARGO_TARGET_DIR:-target}/release}
 BENCH="$BIN_DIR/copilot-payload-bench"
 cargo build --release -p copilot-payload-bench
 ARGS=(--messages "$MESSAGES" --large-messages "$LARGE_MESSAGES" --rate "$RATE" --touch "$TOUCH"
+      --receive "$RECEIVE"
       --json "$OUT")
 if [ -n "${SIZES:-}" ]; then ARGS+=(--sizes "$SIZES"); fi
 if [ -n "${TRANSPORTS:-}" ]; then ARGS+=(--transports "$TRANSPORTS"); fi
