@@ -16,7 +16,14 @@ fi
 
 # Two cores: keep the build and the test runner from oversubscribing the machine.
 export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
-# The workspace's default members: everything but the fuzz targets (scripts/fuzz.sh runs those).
-# With the live LSL source, as the cross-process tests build the binaries (tests/tests/common).
-cargo build --bins --features copilot-cli/lsl
-cargo test -- --test-threads="${COPILOT_TEST_THREADS:-2}"
+# The workspace's default members (everything but the fuzz targets and the payload benchmark),
+# built once: the binaries the cross-process tests start, the tests and the examples in one
+# feature resolution, the one `cargo test` uses (tests/tests/common/mod.rs, BUILD_ARGS), so that
+# `cargo test` compiles nothing more. With the live LSL source.
+phase() { printf '[test.sh] %s: %s s\n' "$1" "$(( $(date +%s) - $2 ))"; }
+t0=$(date +%s)
+cargo build --bins --tests --examples --features copilot-cli/lsl
+phase build "$t0"
+t1=$(date +%s)
+cargo test --no-fail-fast --features copilot-cli/lsl -- --test-threads="${COPILOT_TEST_THREADS:-2}"
+phase tests "$t1"

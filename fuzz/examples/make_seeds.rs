@@ -1,11 +1,11 @@
 //! Writes the fuzz seed corpus: small valid files of every format, made by the project's test
 //! writers. `cargo run --manifest-path fuzz/Cargo.toml --example make_seeds -- fuzz`
 use copilot_core::{decide, Metrics, Scheme, StepInputs, StepRecord, TreeConfig};
-use copilot_human::io::edf::Annotation;
-use copilot_human::io::edf_writer::{self, EdfSignal};
-use copilot_human::io::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
-use copilot_human::io::mat5_writer::{self, MatValue};
-use copilot_human::Trials;
+use copilot_decoder::Trials;
+use copilot_eeg_files::edf::Annotation;
+use copilot_eeg_files::edf_writer::{self, EdfSignal};
+use copilot_eeg_files::gdf_writer::{self, GdfSpec, Samples, WChannel, WEvent};
+use copilot_eeg_files::mat5_writer::{self, MatValue};
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::Role;
 use copilot_protocol::geometry::Move;
@@ -334,14 +334,14 @@ fn main() {
 
 /// The new targets' seeds must be valid inputs, or the fuzzer starts from rejections.
 fn check_seeds(corpus: &Path) {
-    use copilot_human::io::eegmmidb;
+    use copilot_eeg_files::eegmmidb;
     use copilot_runfile::recorder;
     let read = |t: &str, n: &str| {
         std::fs::read(corpus.join(t).join(n)).unwrap_or_else(|e| panic!("{t}/{n}: {e}"))
     };
     for n in ["run.edf", "run_negative_onset.edf"] {
         let opts = eegmmidb::Options {
-            window: copilot_human::io::Window {
+            window: copilot_eeg_files::Window {
                 offset_s: 0.0,
                 length_s: 1.0,
             },

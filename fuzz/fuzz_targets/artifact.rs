@@ -1,7 +1,7 @@
 //! The artifact envelope (magic, kind, version, length, CRC, bincode payload), with the
 //! epoched-trials payload as a representative serde value, and the environment's resume file.
 #![no_main]
-use copilot_human::Trials;
+use copilot_decoder::Trials;
 use copilot_protocol::artifact;
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;

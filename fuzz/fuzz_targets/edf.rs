@@ -1,6 +1,6 @@
 //! EDF/EDF+ parser and the EEGMMIDB epoching on top of it.
 #![no_main]
-use copilot_human::io::{edf, eegmmidb, Window};
+use copilot_eeg_files::{edf, eegmmidb, Window};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

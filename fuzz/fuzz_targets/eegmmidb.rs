@@ -5,7 +5,7 @@
 //! annotations only (PhysioNet's separate `.edf.event` files are not read), so the annotation
 //! TALs are the event input here.
 #![no_main]
-use copilot_human::io::{edf, eegmmidb, Window};
+use copilot_eeg_files::{edf, eegmmidb, Window};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 
@@ -44,7 +44,7 @@ fuzz_target!(|data: &[u8]| {
 });
 
 /// What every reader promises of its trials (consumers index them by these numbers).
-fn check(t: &copilot_human::Trials) {
+fn check(t: &copilot_decoder::Trials) {
     assert!(t.n_samples > 0 && t.n_channels() > 0 && t.n_trials() > 0);
     assert_eq!(t.data.len(), t.n_trials() * t.n_channels() * t.n_samples);
     for i in 0..t.n_trials() {

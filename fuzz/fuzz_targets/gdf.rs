@@ -1,7 +1,7 @@
 //! GDF parser and the BCI IV 2a epoching on top of it, both sessions.
 #![no_main]
-use copilot_human::io::bci2a::{self, Session};
-use copilot_human::io::gdf;
+use copilot_eeg_files::bci2a::{self, Session};
+use copilot_eeg_files::gdf;
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

@@ -1,6 +1,6 @@
 //! MAT level-5 parser, the Kaya reader, and the BCI IV 2a label reader.
 #![no_main]
-use copilot_human::io::{bci2a, kaya, mat5};
+use copilot_eeg_files::{bci2a, kaya, mat5};
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 

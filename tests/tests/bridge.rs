@@ -5,7 +5,7 @@
 //! bridges and the remote role end by themselves. Killing the remote side's bridge mid-run is a
 //! lost link: the deadline catches it and the fallback policy carries the run to its end.
 
-mod common;
+use crate::common;
 
 use copilot_protocol::frames::Role;
 use copilot_runfile::recorder::{read_all, EventKind, RunFile};

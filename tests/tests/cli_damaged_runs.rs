@@ -2,7 +2,7 @@
 //! steps that could be recovered, a non-zero exit, and an error without a backtrace even with
 //! RUST_BACKTRACE set.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Output;

@@ -1,7 +1,7 @@
 //! One CLI convention: `--steps` and `--rate` are checked the same way by every command, with
 //! the same words; `--env` has one default; `--agents` one vocabulary.
 
-mod common;
+use crate::common;
 
 fn run(args: &[&str]) -> (bool, String) {
     let out = common::copilot()

@@ -1,7 +1,7 @@
 //! Every shipped implementation of a role passes the conformance suite, and the suite fails an
 //! implementation that breaks the protocol.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_protocol::frames::Role;

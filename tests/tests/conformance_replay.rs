@@ -1,7 +1,7 @@
 //! The EEG agent in replay mode (`copilot-human --mode replay --artifact CALB`) passes the
 //! conformance suite, with a small calibration artifact made here by `copilot calibrate`.
 
-mod common;
+use crate::common;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_protocol::frames::Role;

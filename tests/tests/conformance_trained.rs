@@ -2,7 +2,7 @@
 //! --model weights`) pass the conformance suite too. Tiny networks are trained here, in
 //! seconds: the suite tests the protocol, not the policy's quality.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_env::EnvVariant;

@@ -146,6 +146,8 @@ fn forbid(m: &BTreeMap<String, Package>, krate: &str, banned: &[&str]) {
 }
 
 const MODELS: [&str; 3] = ["copilot-human", "copilot-td3", "copilot-blocker"];
+/// The human role's libraries beside `copilot-human` (agents/human/): its files and its decoder.
+const HUMAN_LIBS: [&str; 2] = ["copilot-eeg-files", "copilot-decoder"];
 const ORCHESTRATOR: [&str; 7] = [
     "copilot-core",
     "copilot-runfile",
@@ -204,6 +206,9 @@ fn roles_use_no_orchestrator_and_no_other_role() {
         let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
         // TD3 and the blocker may use the environment's library, to train.
         banned.extend(MODELS.iter().filter(|r| **r != role));
+        if role != "copilot-human" {
+            banned.extend(HUMAN_LIBS);
+        }
         if role == "copilot-env" || role == "copilot-human" {
             banned.push("copilot-env");
         }
@@ -218,7 +223,13 @@ fn shared_uses_no_role_and_no_orchestrator() {
     let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
     banned.extend(MODELS);
     banned.push("copilot-env");
-    for shared in ["copilot-protocol", "copilot-ipc", "copilot-nn"] {
+    banned.extend(HUMAN_LIBS);
+    for shared in [
+        "copilot-protocol",
+        "copilot-ipc",
+        "copilot-nn",
+        "copilot-testkit",
+    ] {
         forbid(&m, shared, &banned);
     }
     // The protocol is plain data and checks: no IPC helpers, no networks.
@@ -232,6 +243,60 @@ fn shared_uses_no_role_and_no_orchestrator() {
         &m,
         "copilot-nn",
         &["copilot-protocol", "copilot-ipc", "iceoryx2"],
+    );
+}
+
+#[test]
+fn the_human_libraries_have_one_job_each() {
+    let m = packages();
+    let mut banned: Vec<&str> = ORCHESTRATOR.to_vec();
+    banned.extend(MODELS);
+    // (iceoryx2 they reach through the protocol's frame derive only: DESIGN.md, "Crate map".)
+    banned.extend(["copilot-env", "copilot-ipc", "copilot-testkit"]);
+    // The decoder takes arrays and a recipe: it reads no dataset file.
+    let mut decoder = banned.clone();
+    decoder.extend(["copilot-eeg-files", "flate2"]);
+    forbid(&m, "copilot-decoder", &decoder);
+    // The files know nothing of decoding.
+    let mut files = banned;
+    files.extend(["copilot-decoder", "nalgebra", "rustfft"]);
+    forbid(&m, "copilot-eeg-files", &files);
+}
+
+#[test]
+fn test_support_is_never_a_normal_dependency() {
+    let m = packages();
+    for (name, p) in &m {
+        assert!(
+            p.deps.iter().all(|d| d.name != "copilot-testkit"),
+            "{name} depends on copilot-testkit outside [dev-dependencies]"
+        );
+    }
+}
+
+#[test]
+fn the_copilot_binary_links_no_arrow_parquet_or_terminal_ui() {
+    let m = packages();
+    // `copilot export` and `copilot top` run their own binaries (orchestrator/cli/src/cmd/
+    // sibling.rs): the README's first command compiles none of these.
+    forbid(
+        &m,
+        "copilot-cli",
+        &[
+            "copilot-export",
+            "copilot-top",
+            "parquet",
+            "arrow-array",
+            "arrow-schema",
+            "ratatui",
+            "crossterm",
+        ],
+    );
+    // Nor does the study it runs.
+    forbid(
+        &m,
+        "copilot-study",
+        &["copilot-export", "parquet", "arrow-array"],
     );
 }
 

@@ -6,7 +6,7 @@
 //! The Python part needs the pinned virtual environment (scripts/test.sh creates it at
 //! ${COPILOT_VENV:-$HOME/.cache/copilot/venv}); COPILOT_SKIP_PY=1 skips it.
 
-mod common;
+use crate::common;
 
 use copilot_export::{run_events, step_rows, Format};
 use copilot_runfile::recorder::read_all;
@@ -135,7 +135,7 @@ fn an_export_in_every_format_equals_the_run_file_and_pandas_reads_them_all() {
     assert_eq!(step_line.as_object().unwrap().len(), pq_cols.len() + 1);
 
     // The example script, through the pinned venv.
-    let Some(py) = copilot_human::venv::cross_check_python("analyse_run.py") else {
+    let Some(py) = copilot_testkit::cross_check_python("analyse_run.py") else {
         return;
     };
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/examples/analyse_run.py");

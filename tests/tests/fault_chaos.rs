@@ -1,7 +1,7 @@
 //! Chaos: every role killed (and stopped, and terminated) at random steps across a run; the
 //! figures the chaos report promises are checked.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
@@ -12,7 +12,7 @@ use copilot_runtime::supervisor::RestartPolicy;
 use rand::Rng;
 
 fn kinds(r: &supervised::RunReport, kind: &str) -> usize {
-    r.events.iter().filter(|e| e.kind == kind).count()
+    r.events.iter().filter(|e| e.kind.name() == kind).count()
 }
 
 #[test]
@@ -180,13 +180,13 @@ fn td3_missing_falls_back_to_eeg_with_the_full_blocker() {
     let fb = r
         .events
         .iter()
-        .find(|e| e.kind == "fallback" && e.step >= 20 && e.detail.contains("td3:dead"))
+        .find(|e| e.kind.name() == "fallback" && e.step >= 20 && e.detail.contains("td3:dead"))
         .expect("a fallback event");
     assert!(fb.detail.contains("authority human"), "{}", fb.detail);
     assert!(r
         .events
         .iter()
-        .any(|e| e.kind == "gave-up" && e.role == Some(Role::Td3)));
+        .any(|e| e.kind.name() == "gave-up" && e.role == Some(Role::Td3)));
 }
 
 #[test]
@@ -228,6 +228,6 @@ fn a_stopped_environment_left_alone_is_continued_by_wall_time() {
     assert!(r
         .events
         .iter()
-        .any(|e| e.kind == "fault-cleared" && e.role == Some(Role::Env)));
+        .any(|e| e.kind.name() == "fault-cleared" && e.role == Some(Role::Env)));
     assert_eq!((r.recovery.lost_steps, r.recovery.duplicated_steps), (0, 0));
 }

@@ -1,7 +1,7 @@
 //! After a run with deaths: no zombie processes, and no iceoryx2 node or service of the run
 //! left in the registry (the stale resources of SIGKILLed processes are removed).
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;

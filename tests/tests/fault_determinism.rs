@@ -2,7 +2,7 @@
 //! stops of every role (the environment included) leave every step record equal to the
 //! fault-free run of the same seed.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_core::evaluator::StepRecord;
 use copilot_core::scheme::Scheme;
@@ -15,7 +15,8 @@ const STEPS: u64 = 900;
 fn spec(test: &str) -> RunSpec {
     let mut s = fault_util::spec(test, Scheme::CoFbSp, STEPS);
     // The invisible grid: the human's hidden target and its random appearances matter.
-    s.commands = default_commands(&fault_util::bin_dir(), "invisible");
+    s.commands =
+        default_commands(&fault_util::bin_dir(), "invisible").expect("the built-in launch file");
     s.seed = 5;
     assert!(
         s.faults.roles.values().all(|c| c.restart.waits()),

@@ -1,7 +1,7 @@
 //! A process of another run, or of another protocol version or frame type, can neither join nor
 //! inject into a run.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_core::scheme::Scheme;
 use copilot_ipc::{self as cipc, Receiver, Sender};

@@ -1,7 +1,7 @@
 //! Live swap: replace the TD3 role's process through the control channel during a run; the
 //! other processes keep running and no step is lost.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
@@ -11,7 +11,7 @@ use copilot_runtime::supervised;
 #[test]
 fn swap_td3_during_a_run() {
     let mut s = fault_util::spec("swap", Scheme::CoFb, 600);
-    s.timing.rate_hz = Some(400.0);
+    s.timing.paced = Some(copilot_runtime::pacing::Paced::at_rate(400.0));
     s.control = true;
     let run = s.run.clone();
     let h = std::thread::spawn(move || supervised::run(s));
@@ -46,15 +46,18 @@ fn swap_td3_during_a_run() {
     let swap_step = r
         .events
         .iter()
-        .find(|e| e.kind == "swap")
+        .find(|e| e.kind.name() == "swap")
         .map(|e| e.step)
         .expect("swap event");
-    assert!(r
+    assert!(r.events.iter().any(|e| e.kind.name() == "back-in-loop"
+        && e.role == Some(Role::Td3)
+        && e.step >= swap_step));
+    // Only TD3 was (re)started: the others kept their first process.
+    let spawned: Vec<_> = r
         .events
         .iter()
-        .any(|e| e.kind == "back-in-loop" && e.role == Some(Role::Td3) && e.step >= swap_step));
-    // Only TD3 was (re)started: the others kept their first process.
-    let spawned: Vec<_> = r.events.iter().filter(|e| e.kind == "spawned").collect();
+        .filter(|e| e.kind.name() == "spawned")
+        .collect();
     assert_eq!(spawned.len(), 5, "{spawned:?}");
     // A request for another run, or with a garbled command, is refused.
     let other = copilot_protocol::services::RunName::new("swap-nobody").unwrap();

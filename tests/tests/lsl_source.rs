@@ -8,9 +8,9 @@
 //! Needs the pinned virtual environment (scripts/test.sh creates it at
 //! ${COPILOT_VENV:-$HOME/.cache/copilot/venv}); COPILOT_SKIP_PY=1 skips these tests.
 
-mod common;
+use crate::common;
 
-use copilot_human::io::{edf, eegmmidb};
+use copilot_eeg_files::{edf, eegmmidb};
 use copilot_ipc::block::BlockReceiver;
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::{self, RunName};
@@ -80,10 +80,10 @@ impl Drop for Proc {
 
 /// The venv's python with pylsl==1.18.6 importable, or None when skipped.
 fn python() -> Option<PathBuf> {
-    if copilot_human::venv::skipped("LSL source tests") {
+    if copilot_testkit::skipped("LSL source tests") {
         return None;
     }
-    let py = copilot_human::venv::python_path();
+    let py = copilot_testkit::python_path();
     let ok = Command::new(&py)
         .args([
             "-c",
@@ -287,7 +287,7 @@ fn lsl_stream_of_s001_arrives_as_the_readers_samples_bit_for_bit() {
 fn a_missing_stream_is_an_error_naming_it() {
     // No Python needed, but the same switch as the other LSL test keeps COPILOT_SKIP_PY runs
     // free of LSL network traffic.
-    if copilot_human::venv::skipped("LSL source tests") {
+    if copilot_testkit::skipped("LSL source tests") {
         return;
     }
     let run = common::run_name("lsl-missing");

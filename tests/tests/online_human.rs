@@ -4,7 +4,7 @@
 //! run whose human replays the calibration's out-of-fold outputs, and its latency splits the
 //! human's time into state -> EEG block, EEG block -> human and decode.
 
-mod common;
+use crate::common;
 
 use copilot_runfile::recorder::read_all;
 use std::path::{Path, PathBuf};

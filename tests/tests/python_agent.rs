@@ -5,7 +5,7 @@
 //! Needs the pinned virtual environment (scripts/test.sh creates it at
 //! ${COPILOT_VENV:-$HOME/.cache/copilot/venv}); COPILOT_SKIP_PY=1 skips these tests.
 
-mod fault_util;
+use crate::common::faults as fault_util;
 
 use copilot_conformance::{self as conformance, Options};
 use copilot_core::scheme::Scheme;
@@ -15,10 +15,10 @@ use std::process::Command;
 
 /// The venv's python with iceoryx2 importable, or None when skipped.
 fn python() -> Option<String> {
-    if copilot_human::venv::skipped("Python agent tests") {
+    if copilot_testkit::skipped("Python agent tests") {
         return None;
     }
-    let py = copilot_human::venv::python_path();
+    let py = copilot_testkit::python_path();
     let ok = Command::new(&py)
         .args([
             "-c",

@@ -3,7 +3,7 @@
 //! no step lost or executed twice; `copilot replay` confirms every decision, degraded ones
 //! included. `copilot chaos --record` writes the same kind of run file.
 
-mod common;
+use crate::common;
 
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;

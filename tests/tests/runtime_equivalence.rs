@@ -1,7 +1,7 @@
 //! The multi-process lockstep run records exactly the in-process evaluator's steps, for every
 //! scheme; `copilot replay` confirms every decision; `copilot report` reads the file.
 
-mod common;
+use crate::common;
 
 use copilot_core::{EvalConfig, Evaluator, Scheme, TreeConfig};
 use copilot_env::{EnvConfig, EnvVariant, OraclePolicy, WallBlocker};

@@ -1,7 +1,7 @@
 //! Process-level behaviour of the runtime: paced runs, clean shutdown of every role on SIGTERM,
 //! and no iceoryx2 resources of a run left behind.
 
-mod common;
+use crate::common;
 
 use copilot_ipc::nodes;
 use copilot_runfile::recorder::read_all;

@@ -4,7 +4,7 @@
 //! for the stand-ins; it says which runtime produced the numbers and leaves no iceoryx2
 //! resources behind.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -4,7 +4,7 @@
 //! mode). Also: a run name nobody publishes under is said plainly, with a non-zero exit.
 //! Every wait below polls with sleeps and has a generous bound; nothing asserts a duration.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};

@@ -5,7 +5,7 @@
 //! leaked the invisible target's reward bonus to TD3 and the blocker, so the actions chase the
 //! invisible target and the test asks for hits of it.
 
-mod common;
+use crate::common;
 
 use copilot_core::kernel::{Answering, Kernel};
 use copilot_core::{Scheme, TreeConfig};

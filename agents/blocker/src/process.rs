@@ -63,7 +63,7 @@ pub fn run(a: Args) -> Result<()> {
         &services::BLOCKER,
         a.role.wait,
         |f| {
-            let o = f.observation(run_id).map_err(|e| e.to_string())?;
+            let o = f.observation(run_id)?;
             Ok(BlockerFrame::new(run_id, f.header.step, &agent.assess(&o)))
         },
     )?;

@@ -2,11 +2,11 @@
 //! FC and BP features, and the 10-fold out-of-fold posteriors of each feature set, on one
 //! thread.
 //! `cargo bench -p copilot-human --bench features`.
-use copilot_human::cv::{oof_posteriors, stratified_folds};
-use copilot_human::features::{bp_features, fc_features};
-use copilot_human::lda::Solver;
+use copilot_decoder::cv::{oof_posteriors, stratified_folds};
+use copilot_decoder::features::{bp_features, fc_features};
+use copilot_decoder::lda::Solver;
+use copilot_decoder::Threads;
 use copilot_human::synthetic::{generate, Preset};
-use copilot_human::Threads;
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::time::Duration;

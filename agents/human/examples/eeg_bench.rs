@@ -4,11 +4,11 @@
 //! the peer's `--input DIR` format. `eeg_bench run DIR [svd|lsqr] [THREADS]`: decode those
 //! trials on those folds with THREADS threads (default 1) and print one JSON line with the
 //! accuracies and wall-clock seconds per stage (file reading excluded, as in the peer).
-use copilot_human::cv::{accuracy, decode_with_folds, fuse, stratified_folds, DecoderConfig};
-use copilot_human::lda::Solver;
-use copilot_human::peer;
+use copilot_decoder::cv::{accuracy, decode_with_folds, fuse, stratified_folds, DecoderConfig};
+use copilot_decoder::lda::Solver;
+use copilot_decoder::Threads;
+use copilot_eeg_files::peer;
 use copilot_human::synthetic::{generate, Preset};
-use copilot_human::Threads;
 use std::path::Path;
 use std::process::ExitCode;
 

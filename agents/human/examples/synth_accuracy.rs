@@ -1,9 +1,9 @@
 //! Per-subject 10-fold accuracies of the synthetic presets (for tuning the generator).
 //! `cargo run --release -p copilot-human --example synth_accuracy -- kaya 1`
-use copilot_human::cv::{accuracy, decode, fuse, DecoderConfig};
-use copilot_human::lda::Solver;
+use copilot_decoder::cv::{accuracy, decode, fuse, DecoderConfig};
+use copilot_decoder::lda::Solver;
+use copilot_decoder::Threads;
 use copilot_human::synthetic::{generate, subject_params, Preset};
-use copilot_human::Threads;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

@@ -9,10 +9,10 @@
 //!
 //! The `copilot-eeg` binary and `copilot role eeg` both call [`main`]/[`run`].
 
-use crate::calibration::Calibration;
 use crate::source::{EegSource, StreamPlayer};
 use anyhow::{Context, Result};
 use clap::Parser;
+use copilot_decoder::calibration::Calibration;
 use copilot_ipc::block::{write_interleaved, BlockSender};
 use copilot_ipc::serve::run_loop;
 use copilot_ipc::{self as ipc, now_ns, Receiver, RoleArgs};

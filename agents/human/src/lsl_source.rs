@@ -117,6 +117,18 @@ pub mod ffi {
     }
 
     /// A loaded liblsl and its functions. The functions are valid while `_lib` lives.
+    /// Why liblsl could not be used: not loadable, or a symbol of lsl_c.h missing.
+    #[derive(Debug, thiserror::Error)]
+    pub enum LoadError {
+        #[error("{0}")]
+        Open(libloading::Error),
+        #[error("{name}: {source}")]
+        Symbol {
+            name: &'static str,
+            source: libloading::Error,
+        },
+    }
+
     pub struct Lib {
         pub api: Api,
         pub path: String,
@@ -125,15 +137,19 @@ pub mod ffi {
 
     impl Lib {
         /// Load `name` (a path, or a file name the dynamic loader searches for).
-        pub fn load(name: &std::ffi::OsStr) -> Result<Lib, String> {
+        pub fn load(name: &std::ffi::OsStr) -> Result<Lib, LoadError> {
             // SAFETY: loading a shared library runs its initialisers; liblsl's only set up its
             // own globals. The symbols below are declared with lsl_c.h's signatures.
             unsafe {
-                let lib = libloading::Library::new(name).map_err(|e| e.to_string())?;
+                let lib = libloading::Library::new(name).map_err(LoadError::Open)?;
                 macro_rules! sym {
                     ($name:literal) => {
-                        *lib.get(concat!($name, "\0").as_bytes())
-                            .map_err(|e| format!("{}: {e}", $name))?
+                        *lib.get(concat!($name, "\0").as_bytes()).map_err(|source| {
+                            LoadError::Symbol {
+                                name: $name,
+                                source,
+                            }
+                        })?
                     };
                 }
                 let api = Api {
@@ -505,12 +521,8 @@ pub fn run(role: &RoleArgs, live: &LiveArgs) -> Result<()> {
             None,
             None,
         );
-        tx.send_with(h, len, |dst| {
-            for (d, &v) in dst.iter_mut().zip(block) {
-                d.write(v);
-            }
-        })
-        .with_context(|| format!("publishing the block at sample {first_sample}"))?;
+        tx.send_from_fn(h, len, |i| block.get(i).copied().unwrap_or(0.0))
+            .with_context(|| format!("publishing the block at sample {first_sample}"))?;
         published += 1;
         if watch.orphaned(now_ns()) {
             tracing::info!("the orchestrator is gone: shutting down");

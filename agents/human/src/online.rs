@@ -2,7 +2,7 @@
 //! at a time, inside the step loop.
 //!
 //! A window is `channels x samples` f32, channel-major, on the calibration's channels (the
-//! EEG source streams those, [`crate::recipe::Recipe::stream_trials`]). The decoder band-passes
+//! EEG source streams those, [`crate::trials_of::RecipeTrials::stream_trials`]). The decoder band-passes
 //! it as the calibration did, computes the FC and BP features of that one trial, z-scores them
 //! with the calibration's statistics and takes each LDA's posterior.
 //!
@@ -12,15 +12,16 @@
 //! with the online human equals the run that replays them. Any other window (a live stream)
 //! is decoded by the LDA of all calibration trials.
 
-use crate::calibration::Calibration;
-use crate::cv::{self, Standardiser};
-use crate::error::HumanError;
-use crate::features::fc_bp_features;
-use crate::lda::LinearModel;
-use crate::model::FeatureModels;
-use crate::parallel::Threads;
-use crate::recipe::Recipe;
-use crate::trials::{Trials, N_CLASSES};
+use copilot_decoder::calibration::Calibration;
+use copilot_decoder::cv;
+use copilot_decoder::features::fc_bp_features;
+use copilot_decoder::lda::LinearModel;
+use copilot_decoder::model::FeatureModels;
+use copilot_decoder::recipe::Recipe;
+use copilot_decoder::scale::Standardiser;
+use copilot_decoder::Threads;
+use copilot_decoder::{DecoderError, Inconsistent};
+use copilot_decoder::{Trials, N_CLASSES};
 use nalgebra::DMatrix;
 
 /// One feature set's decoder, ready to apply.
@@ -32,18 +33,18 @@ struct SetDecoder {
 }
 
 impl SetDecoder {
-    fn new(m: &FeatureModels, what: &str) -> Result<SetDecoder, HumanError> {
+    fn new(m: &FeatureModels, what: &str) -> Result<SetDecoder, DecoderError> {
         let d = m.n_features();
-        let bad = |detail: String| HumanError::BadTrials {
+        let bad = |e: Inconsistent| DecoderError::BadTrials {
             what: format!("calibration {what} decoder"),
-            detail,
+            detail: e.to_string(),
         };
         m.validate().map_err(bad)?;
         let folds = m
             .folds
             .iter()
             .map(|f| f.as_ref().map(|f| f.to_model(d)).transpose())
-            .collect::<Result<Vec<_>, String>>()
+            .collect::<Result<Vec<_>, Inconsistent>>()
             .map_err(bad)?;
         Ok(SetDecoder {
             scale: m.scale.clone(),
@@ -89,20 +90,20 @@ pub struct OnlineDecoder {
 impl OnlineDecoder {
     /// Fails for a calibration that does not record its recipe (made from trials nothing can
     /// re-read) or whose models are inconsistent.
-    pub fn new(cal: &Calibration) -> Result<OnlineDecoder, HumanError> {
+    pub fn new(cal: &Calibration) -> Result<OnlineDecoder, DecoderError> {
         let recipe = cal
             .provenance
             .recipe
             .clone()
-            .ok_or_else(|| HumanError::BadTrials {
+            .ok_or_else(|| DecoderError::BadTrials {
                 what: "calibration".into(),
                 detail: "it does not record how its trials were made (a calibration of hand-made \
                      trials); calibrate from a dataset with `copilot calibrate`"
                     .into(),
             })?;
-        cal.validate().map_err(|detail| HumanError::BadTrials {
+        cal.validate().map_err(|e| DecoderError::BadTrials {
             what: "calibration".into(),
-            detail,
+            detail: e.to_string(),
         })?;
         Ok(OnlineDecoder {
             recipe,
@@ -131,10 +132,10 @@ impl OnlineDecoder {
 
     /// Decode one window (`channels x samples`, channel-major). `trial`: the calibration
     /// trial it replays, if any (its fold's model decodes it; else the all-trials model).
-    pub fn decode(&self, window: &[f32], trial: Option<usize>) -> Result<Decoded, HumanError> {
+    pub fn decode(&self, window: &[f32], trial: Option<usize>) -> Result<Decoded, DecoderError> {
         let want = self.n_channels() * self.n_samples;
         if window.len() != want {
-            return Err(HumanError::BadTrials {
+            return Err(DecoderError::BadTrials {
                 what: "EEG window".into(),
                 detail: format!(
                     "{} samples, the decoder needs {} channels x {} samples = {want}",
@@ -145,7 +146,7 @@ impl OnlineDecoder {
             });
         }
         if let Some(i) = window.iter().position(|v| !v.is_finite()) {
-            return Err(HumanError::BadTrials {
+            return Err(DecoderError::BadTrials {
                 what: "EEG window".into(),
                 detail: format!(
                     "non-finite sample on channel {}",
@@ -177,11 +178,12 @@ impl OnlineDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{calibrate, Provenance};
-    use crate::cv::DecoderConfig;
-    use crate::preprocess::BandPass;
-    use crate::recipe::Recording;
     use crate::synthetic::Preset;
+    use crate::trials_of::{RecipeTrials, RecordingOf};
+    use copilot_decoder::calibration::{calibrate, Provenance};
+    use copilot_decoder::cv::DecoderConfig;
+    use copilot_decoder::preprocess::BandPass;
+    use copilot_decoder::recipe::Recording;
 
     fn calibrated(recipe: Recipe) -> (Calibration, Trials) {
         let stream = recipe.stream_trials().unwrap();

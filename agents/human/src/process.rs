@@ -4,13 +4,13 @@
 //! The `copilot-human` binary and `copilot role human` (what the default launch files start, so one
 //! build of `copilot` runs every process) both call [`main`].
 
-use crate::calibration::Calibration;
 use crate::online::OnlineDecoder;
 use crate::replay::ReplayHuman;
 use crate::ScriptedHuman;
 use anyhow::Context;
 use anyhow::Result;
 use clap::{Parser, ValueEnum};
+use copilot_decoder::calibration::Calibration;
 use copilot_ipc::{self as ipc, RoleArgs};
 use copilot_protocol::agent::HumanAgent;
 use copilot_protocol::frames::{HumanFrame, Role, StateFrame};
@@ -95,7 +95,7 @@ pub fn run(a: Args) -> Result<()> {
         &services::HUMAN,
         a.role.wait,
         |f| {
-            let s = f.full_state(run_id).map_err(|e| e.to_string())?;
+            let s = f.full_state(run_id)?;
             Ok(HumanFrame::new(
                 run_id,
                 f.header.step,

@@ -22,8 +22,8 @@
 //! leg) drive Down, and the remaining class drives Up. The two leg classes of Kaya are barely
 //! separable, so Up/Down errors dominate there, as in the paper.
 
-use crate::calibration::{Calibration, TrialOutput};
-use crate::error::HumanError;
+use copilot_decoder::calibration::{Calibration, TrialOutput};
+use copilot_decoder::DecoderError;
 use copilot_protocol::agent::{HumanAgent, HumanOutput};
 use copilot_protocol::geometry::{shortest_path_move, FullState, Move};
 use copilot_protocol::seed;
@@ -41,13 +41,13 @@ pub struct TrialDraw {
 
 impl TrialDraw {
     /// Fails when the labels have no trial of some class: every move must be expressible.
-    pub fn new(labels: &[u8], seed_: u64) -> Result<TrialDraw, HumanError> {
+    pub fn new(labels: &[u8], seed_: u64) -> Result<TrialDraw, DecoderError> {
         let mut by_class: [Vec<usize>; 4] = Default::default();
         for (i, &l) in labels.iter().enumerate() {
             match by_class.get_mut(l as usize) {
                 Some(v) => v.push(i),
                 None => {
-                    return Err(HumanError::BadTrials {
+                    return Err(DecoderError::BadTrials {
                         what: "calibration".into(),
                         detail: format!("trial {i} has class {l} outside 0..4"),
                     })
@@ -55,7 +55,7 @@ impl TrialDraw {
             }
         }
         if let Some(m) = Move::ALL.iter().find(|m| by_class[m.index()].is_empty()) {
-            return Err(HumanError::BadTrials {
+            return Err(DecoderError::BadTrials {
                 what: "calibration".into(),
                 detail: format!(
                     "no trial of class {} (move {m}); the replayed human needs all four classes",
@@ -91,7 +91,7 @@ pub struct ReplayHuman {
 
 impl ReplayHuman {
     /// Fails when the calibration has no trial of some class: every move must be expressible.
-    pub fn new(cal: &Calibration, seed_: u64) -> Result<ReplayHuman, HumanError> {
+    pub fn new(cal: &Calibration, seed_: u64) -> Result<ReplayHuman, DecoderError> {
         let labels: Vec<u8> = cal.trials.iter().map(|t| t.label).collect();
         Ok(ReplayHuman {
             trials: cal.trials.clone(),
@@ -122,9 +122,33 @@ impl HumanAgent for ReplayHuman {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{AccuracySummary, Provenance};
-    use crate::cv::DecoderConfig;
+    use copilot_decoder::calibration::{AccuracySummary, Provenance};
+    use copilot_decoder::cv::DecoderConfig;
+    use copilot_decoder::model::{DecoderModels, FeatureModels, StoredLda};
+    use copilot_decoder::scale::Standardiser;
     use copilot_protocol::geometry::{Observation, Pos};
+
+    /// Models of no features (for tests of code that never decodes).
+    fn empty_models() -> DecoderModels {
+        let lda = StoredLda {
+            classes: vec![0, 1, 2, 3],
+            center: vec![],
+            coef: vec![],
+            bias: vec![0.0; 4],
+        };
+        let f = FeatureModels {
+            scale: Standardiser {
+                mean: vec![],
+                sd: vec![],
+            },
+            folds: vec![Some(lda.clone())],
+            all: lda,
+        };
+        DecoderModels {
+            fc: f.clone(),
+            bp: f,
+        }
+    }
 
     fn cal(labels: &[u8]) -> Calibration {
         let trials = labels
@@ -162,7 +186,7 @@ mod tests {
                 bp: 0.0,
                 fused: 0.0,
             },
-            models: crate::model::DecoderModels::empty(),
+            models: empty_models(),
         }
     }
 

@@ -21,11 +21,11 @@
 //! FC, BP and fused run-kind accuracies exceeds `p0 + 2 SD` (one-sided, about 2.3 % false
 //! alarms per decoder on data without a run-kind signal).
 
-use crate::cv::{self, accuracy, DecoderConfig};
-use crate::error::HumanError;
-use crate::io::{eegmmidb, IoError};
-use crate::parallel::Threads;
-use crate::trials::Trials;
+use copilot_decoder::cv::{self, accuracy, DecoderConfig};
+use copilot_decoder::DecoderError;
+use copilot_decoder::Threads;
+use copilot_decoder::Trials;
+use copilot_eeg_files::{eegmmidb, IoError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
@@ -41,7 +41,7 @@ pub enum RunKindError {
     Decode {
         what: &'static str,
         #[source]
-        source: HumanError,
+        source: DecoderError,
     },
 }
 
@@ -132,7 +132,7 @@ pub fn control_from_trials(
     };
     let wrap = |what: &'static str| move |source| RunKindError::Decode { what, source };
     if let Some(&l) = rest.labels.iter().find(|&&l| l > 1) {
-        return Err(wrap("rest periods")(HumanError::BadTrials {
+        return Err(wrap("rest periods")(DecoderError::BadTrials {
             what: "rest periods".into(),
             detail: format!("run-kind label {l}, expected 0 or 1"),
         }));
@@ -182,13 +182,13 @@ fn two_class_accuracy(
     cfg: &DecoderConfig,
     seed: u64,
     threads: Threads,
-) -> Result<TwoClassAccuracy, HumanError> {
+) -> Result<TwoClassAccuracy, DecoderError> {
     let mut per_class = [0usize; 2];
     for &l in &t.labels {
         match per_class.get_mut(usize::from(l)) {
             Some(c) => *c += 1,
             None => {
-                return Err(HumanError::BadTrials {
+                return Err(DecoderError::BadTrials {
                     what: "2-class problem".into(),
                     detail: format!("label {l}, expected 0 or 1"),
                 })
@@ -197,7 +197,7 @@ fn two_class_accuracy(
     }
     // The folds refuse a class with fewer trials than folds, but only among the classes present.
     if let Some(class) = per_class.iter().position(|&c| c == 0) {
-        return Err(HumanError::TooFewTrials {
+        return Err(DecoderError::TooFewTrials {
             what: "2-class problem".into(),
             class: class as u8,
             count: 0,
@@ -219,13 +219,13 @@ fn two_class_accuracy(
 }
 
 /// The trials of classes `pair[0]` and `pair[1]`, relabelled 0 and 1, in their order.
-fn select_pair(t: &Trials, pair: [u8; 2]) -> Result<Trials, HumanError> {
+fn select_pair(t: &Trials, pair: [u8; 2]) -> Result<Trials, DecoderError> {
     cv::check_trials(t)?;
     let per = t
         .n_channels()
         .checked_mul(t.n_samples)
         .filter(|&p| p > 0)
-        .ok_or_else(|| HumanError::BadTrials {
+        .ok_or_else(|| DecoderError::BadTrials {
             what: "trials".into(),
             detail: format!(
                 "{} channels x {} samples per trial",

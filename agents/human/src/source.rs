@@ -3,11 +3,13 @@
 //! replayed human draws it, [`TrialDraw`]) and emits that trial's window of raw EEG. The
 //! decoder downstream sees only the EEG.
 
-use crate::calibration::Calibration;
 use crate::error::HumanError;
 use crate::online::{Decoded, OnlineDecoder};
 use crate::replay::{intent, to_move, TrialDraw};
-use crate::trials::Trials;
+use crate::trials_of::RecipeTrials;
+use copilot_decoder::calibration::Calibration;
+use copilot_decoder::DecoderError;
+use copilot_decoder::Trials;
 use copilot_protocol::agent::{HumanAgent, HumanOutput};
 use copilot_protocol::geometry::{FullState, Move};
 
@@ -37,7 +39,7 @@ impl EegSource {
             .provenance
             .recipe
             .as_ref()
-            .ok_or_else(|| HumanError::BadTrials {
+            .ok_or_else(|| DecoderError::BadTrials {
                 what: "calibration".into(),
                 detail: "it does not record how its trials were made, so no source can stream \
                      them; calibrate from a dataset with `copilot calibrate`"
@@ -50,7 +52,7 @@ impl EegSource {
             && trials.n_samples == cal.n_samples
             && trials.fs == cal.fs;
         if !same {
-            return Err(HumanError::BadTrials {
+            return Err(DecoderError::BadTrials {
                 what: "EEG source".into(),
                 detail: format!(
                     "the recording now gives {} trials of {} channels x {} samples at {} Hz; \
@@ -65,7 +67,8 @@ impl EegSource {
                     cal.n_samples,
                     cal.fs
                 ),
-            });
+            }
+            .into());
         }
         Ok(EegSource {
             draw: TrialDraw::new(&labels, seed)?,
@@ -148,9 +151,10 @@ impl StreamPlayer {
     pub fn new(source: &EegSource, rate_hz: f64) -> Result<StreamPlayer, HumanError> {
         let fs = source.fs();
         if !(rate_hz.is_finite() && rate_hz > 0.0 && fs.is_finite() && fs > 0.0) {
-            return Err(HumanError::Config(format!(
+            return Err(DecoderError::Config(format!(
                 "a step rate of {rate_hz} Hz and a sampling rate of {fs} Hz: both must be positive"
-            )));
+            ))
+            .into());
         }
         Ok(StreamPlayer {
             fs,
@@ -269,12 +273,13 @@ impl HumanAgent for OnlineHuman {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::{calibrate, Provenance};
-    use crate::cv::DecoderConfig;
-    use crate::parallel::Threads;
-    use crate::recipe::{Recipe, Recording};
     use crate::synthetic::Preset;
+    use crate::trials_of::RecordingOf;
     use crate::ReplayHuman;
+    use copilot_decoder::calibration::{calibrate, Provenance};
+    use copilot_decoder::cv::DecoderConfig;
+    use copilot_decoder::recipe::{Recipe, Recording};
+    use copilot_decoder::Threads;
     use copilot_protocol::geometry::{Observation, Pos};
 
     #[test]

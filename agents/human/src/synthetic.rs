@@ -45,8 +45,8 @@
 //!
 //! Deterministic: the same `(preset, subject, seed)` gives the same bits.
 
-use crate::trials::Trials;
 use copilot_protocol::seed::{self, ChaCha8Rng};
+use copilot_protocol::trials::Trials;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rustfft::num_complex::Complex;

@@ -5,12 +5,12 @@
 //! Needs the pinned Python venv (`scripts/test.sh` installs it): `$COPILOT_VENV`, default
 //! `$HOME/.cache/copilot/venv`. `COPILOT_SKIP_PY=1` skips with a note.
 
-use copilot_human::cv::{decode, DecoderConfig};
-use copilot_human::features::{bp_features, fc_features, Features};
-use copilot_human::lda::Solver;
-use copilot_human::peer;
+use copilot_decoder::cv::{decode, DecoderConfig};
+use copilot_decoder::features::{bp_features, fc_features, Features};
+use copilot_decoder::lda::Solver;
+use copilot_decoder::Threads;
+use copilot_eeg_files::peer;
 use copilot_human::synthetic::{generate, subject_params, Preset};
-use copilot_human::Threads;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -20,10 +20,10 @@ fn repo_root() -> PathBuf {
 
 /// The venv's python, or None when the test should be skipped.
 fn python() -> Option<PathBuf> {
-    if copilot_human::venv::skipped("the scikit-learn cross-check") {
+    if copilot_testkit::skipped("the scikit-learn cross-check") {
         return None;
     }
-    let py = copilot_human::venv::python_path();
+    let py = copilot_testkit::python_path();
     let out = Command::new(&py)
         .args([
             "-c",
@@ -185,7 +185,7 @@ fn band_edges_match_scipy_for_other_lengths() {
             })
             .map(|i| t.data[i])
             .collect();
-        let tt = copilot_human::Trials {
+        let tt = copilot_decoder::Trials {
             fs,
             channels: t.channels.clone(),
             n_samples: s,

@@ -3,9 +3,9 @@
 //! fused 10-fold accuracy, BCI-IV-2a-like subjects stay around 30-35%, and functional
 //! connectivity carries information of its own.
 
-use copilot_human::cv::{accuracy, decode, fuse, DecoderConfig};
+use copilot_decoder::cv::{accuracy, decode, fuse, DecoderConfig};
+use copilot_decoder::Threads;
 use copilot_human::synthetic::{generate, Preset};
-use copilot_human::Threads;
 
 /// (fc, bp, fused) per subject.
 fn accuracies(preset: Preset, seed: u64) -> Vec<(f64, f64, f64)> {

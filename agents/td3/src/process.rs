@@ -80,7 +80,7 @@ pub fn run(a: Args) -> Result<()> {
         &services::TD3,
         a.role.wait,
         |f| {
-            let o = f.observation(run_id).map_err(|e| e.to_string())?;
+            let o = f.observation(run_id)?;
             let out = match random_seed {
                 Some(s) => RandomPolicy::at_step(s, f.header.step).act(&o),
                 None => agent.act(&o),

@@ -74,19 +74,23 @@ impl ClockShift {
     }
 }
 
+/// Why an imported sample is not published.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ImportError {
+    #[error("{got} bytes where a {want}-byte frame belongs")]
+    Size { got: usize, want: usize },
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+}
+
 /// Checks an imported sample and makes it the frame to publish: exactly one frame of `T`, of
 /// this run, from the sender and of the kind `T` is published by.
-pub fn import<T: Frame>(bytes: &[u8], run_id: u64, shift: Option<i64>) -> Result<T, String> {
-    let mut f: T = frame_from_bytes(bytes).ok_or_else(|| {
-        format!(
-            "{} bytes where a {}-byte frame belongs",
-            bytes.len(),
-            std::mem::size_of::<T>()
-        )
+pub fn import<T: Frame>(bytes: &[u8], run_id: u64, shift: Option<i64>) -> Result<T, ImportError> {
+    let mut f: T = frame_from_bytes(bytes).ok_or(ImportError::Size {
+        got: bytes.len(),
+        want: std::mem::size_of::<T>(),
     })?;
-    f.header()
-        .check(run_id, T::SENDER, T::KIND)
-        .map_err(|e: FrameError| e.to_string())?;
+    f.header().check(run_id, T::SENDER, T::KIND)?;
     if let Some(off) = shift {
         clock::translate(f.header_mut(), off);
     }
@@ -257,7 +261,7 @@ impl<T: Frame> InPort for In<T> {
             Err(why) => {
                 tracing::warn!(service = %self.stats.service, %why, "sample dropped");
                 self.stats.dropped += 1;
-                self.stats.last_drop = Some(why);
+                self.stats.last_drop = Some(why.to_string());
             }
         }
         Ok(())
@@ -389,6 +393,7 @@ mod tests {
         let bytes = frame_bytes(&f);
         assert!(import::<Td3Frame>(&bytes[1..], 42, None)
             .unwrap_err()
+            .to_string()
             .contains("bytes where a"));
         assert!(import::<Td3Frame>(bytes, 43, None).is_err(), "another run");
         // A TD3 frame's bytes on the blocker's key: wrong size or wrong sender, never published.

@@ -46,10 +46,10 @@ fn main() -> Result<()> {
     copilot_ipc::init_role_process();
     let a = Args::parse();
     let run_name = RunName::new(&a.run).map_err(|e| anyhow!("--run: {e}"))?;
-    let role = Role::ALL
-        .into_iter()
-        .find(|r| r.name() == a.role)
-        .ok_or_else(|| anyhow!("--role {}: choose env, human, td3 or blocker", a.role))?;
+    let role: Role = a
+        .role
+        .parse()
+        .map_err(|e| anyhow!("--role {}: {e}", a.role))?;
     let spec = BridgeSpec {
         run: run_name,
         role,

@@ -28,8 +28,10 @@ enum Command {
     Report(cmd::report::ReportArgs),
     /// Re-decide every recorded step and confirm the recorded decisions.
     Replay(cmd::replay::ReplayArgs),
-    /// Export a recorded run as tables (Parquet, CSV, JSON Lines): steps and events.
-    Export(cmd::export::ExportArgs),
+    /// Export a recorded run as tables (Parquet, CSV, JSON Lines): steps and events (runs the
+    /// `copilot-export` binary beside this one; `copilot export --help`).
+    #[command(disable_help_flag = true)]
+    Export(cmd::sibling::SiblingArgs),
     /// List the recorded runs (name, date, scheme, steps, status); clean up partial ones.
     Runs(cmd::runs::RunsArgs),
     /// One role process of the Unix-domain-socket latency baseline (`run --transport uds`).
@@ -51,23 +53,15 @@ enum Command {
     /// Forward a role's frames between iceoryx2 here and Zenoh, so the role runs on another
     /// host (runs the `copilot-bridge` binary beside this one; `copilot bridge --help`).
     #[command(disable_help_flag = true)]
-    Bridge(cmd::bridge::BridgeArgs),
+    Bridge(cmd::sibling::SiblingArgs),
     /// A live view of a running run: roles, latency p50/p99 per stage, step rate (--once: one
-    /// snapshot for scripts).
-    Top(cmd::top::TopArgs),
+    /// snapshot for scripts; runs the `copilot-top` binary beside this one).
+    #[command(disable_help_flag = true)]
+    Top(cmd::sibling::SiblingArgs),
 }
 
 fn main() -> std::process::ExitCode {
-    use std::io::IsTerminal as _;
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        // Colour codes only for a person at a terminal, never into a log file or a pipe.
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
+    copilot_ipc::init_logging();
     let cli = match parse_args(std::env::args_os()) {
         Ok(cli) => cli,
         Err(e) => e.exit(),
@@ -137,7 +131,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::Report(a) => cmd::report::run(a),
         Command::Replay(a) => cmd::replay::run(a),
-        Command::Export(a) => cmd::export::run(a),
+        Command::Export(a) => cmd::sibling::exec("export", a),
         Command::Runs(a) => cmd::runs::run(a),
         Command::UdsRole(a) => cmd::run::uds_role(a),
         Command::Chaos(a) => cmd::chaos::run(a),
@@ -149,8 +143,8 @@ fn dispatch(command: Command) -> Result<()> {
         }
         Command::Train(a) => cmd::train::run(a),
         Command::Role(a) => cmd::role::run(a),
-        Command::Top(a) => cmd::top::run(a),
-        Command::Bridge(a) => cmd::bridge::run(a),
+        Command::Top(a) => cmd::sibling::exec("top", a),
+        Command::Bridge(a) => cmd::sibling::exec("bridge", a),
     }
 }
 

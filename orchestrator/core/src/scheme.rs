@@ -88,17 +88,24 @@ impl std::fmt::Display for Scheme {
     }
 }
 
+/// A scheme name that names no scheme.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown scheme '{0}': expected one of {names}", names = scheme_names())]
+pub struct UnknownScheme(pub String);
+
+fn scheme_names() -> String {
+    let names: Vec<&str> = Scheme::ALL.iter().map(|x| x.name()).collect();
+    names.join(", ")
+}
+
 impl std::str::FromStr for Scheme {
-    type Err = String;
+    type Err = UnknownScheme;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let l = s.to_ascii_lowercase();
         Scheme::ALL
             .into_iter()
             .find(|x| x.name() == l)
-            .ok_or_else(|| {
-                let names: Vec<&str> = Scheme::ALL.iter().map(|x| x.name()).collect();
-                format!("unknown scheme '{s}': expected one of {}", names.join(", "))
-            })
+            .ok_or_else(|| UnknownScheme(s.to_string()))
     }
 }
 
@@ -113,7 +120,12 @@ mod tests {
             assert_eq!(s.label().parse::<Scheme>(), Ok(s));
             assert_eq!(Scheme::from_code(s.code()), Some(s));
         }
-        assert!("co-xx".parse::<Scheme>().unwrap_err().contains("co-fb"));
+        let e = "co-xx".parse::<Scheme>().unwrap_err();
+        assert_eq!(e, UnknownScheme("co-xx".into()));
+        assert!(e
+            .to_string()
+            .starts_with("unknown scheme 'co-xx': expected one of "));
+        assert!(e.to_string().contains("co-fb"), "{e}");
         assert_eq!(Scheme::from_code(8), None);
     }
 }

@@ -332,10 +332,8 @@ impl<'a> RowView<'a> {
         let role = match self.opt_str("role")? {
             None => None,
             Some(s) => Some(
-                Role::ALL
-                    .into_iter()
-                    .find(|r| r.name() == s)
-                    .ok_or_else(|| self.bad("role", &format!("{s:?} is not a role")))?,
+                s.parse::<Role>()
+                    .map_err(|e| self.bad("role", &e.to_string()))?,
             ),
         };
         let name = self.str("kind")?;

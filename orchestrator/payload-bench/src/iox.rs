@@ -11,7 +11,6 @@ use copilot_ipc::wait::{self, WaitOutcome, WaitStrategy};
 use copilot_ipc::{now_ns, open_node};
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::{RunName, EEG};
-use std::mem::MaybeUninit;
 
 fn run_name(name: &str) -> Result<RunName> {
     RunName::new(name).map_err(|e| anyhow!("run name {name}: {e:?}"))
@@ -25,11 +24,7 @@ pub fn publish(p: &PubParams) -> Result<Box<dyn std::any::Any>> {
     let tx = BlockSender::open(&node, &run, &EEG, len)?;
     crate::pace(p, |seq| {
         let header = wire::header(run.run_id(), seq, len);
-        tx.send_with(header, len, |dst: &mut [MaybeUninit<f32>]| {
-            for (i, v) in dst.iter_mut().enumerate() {
-                v.write(stats::pattern(seq, i));
-            }
-        })?;
+        tx.send_from_fn(header, len, |i| stats::pattern(seq, i))?;
         Ok(())
     })?;
     Ok(Box::new((tx, node)))

@@ -40,9 +40,9 @@ pub fn parse_fault(s: &str, kind: &str) -> Result<Fault, FaultSpecError> {
     let spec = || s.to_string();
     let shape = || FaultSpecError::Shape { spec: spec(), help };
     let (role, at) = s.split_once('@').ok_or_else(shape)?;
-    let role: Role = role.parse().map_err(|detail| FaultSpecError::Role {
+    let role: Role = role.parse().map_err(|e| FaultSpecError::Role {
         spec: spec(),
-        detail,
+        detail: format!("{e}"),
     })?;
     if role == Role::Orchestrator {
         return Err(FaultSpecError::Orchestrator { spec: spec() });

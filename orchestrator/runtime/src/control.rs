@@ -60,8 +60,23 @@ pub struct ControlReply {
 type Pub<T> = Publisher<ipc::Service, T, ()>;
 type Sub<T> = Subscriber<ipc::Service, T, ()>;
 
-fn iox(what: &str, e: impl std::fmt::Debug) -> IpcError {
+fn iox(what: &str, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
     IpcError::iox(what, e)
+}
+
+/// Why the orchestrator refused a control request (its "not done" reply says this).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+enum Rejected {
+    #[error("unknown protocol version")]
+    Version,
+    #[error("request for another run")]
+    OtherRun,
+    #[error("unknown operation {0}")]
+    Operation(u32),
+    #[error("unknown role code {0}")]
+    RoleCode(u8),
+    #[error("empty command")]
+    EmptyCommand,
 }
 
 /// Why a swap request got no "done".
@@ -182,34 +197,34 @@ impl ControlServer {
             self.last_nonce.set(r.nonce);
             match self.parse(&r) {
                 Ok(req) => out.push(req),
-                Err(msg) => {
-                    tracing::warn!(%msg, "control request rejected");
-                    self.send(r.nonce, false, &msg)?;
+                Err(why) => {
+                    tracing::warn!(%why, "control request rejected");
+                    self.send(r.nonce, false, &why.to_string())?;
                 }
             }
         }
     }
 
-    fn parse(&self, r: &ControlRequest) -> Result<SwapRequest, String> {
+    fn parse(&self, r: &ControlRequest) -> Result<SwapRequest, Rejected> {
         if r.magic != MAGIC || r.version != PROTOCOL_VERSION {
-            return Err("unknown protocol version".into());
+            return Err(Rejected::Version);
         }
         if r.run_id != self.run_id {
-            return Err("request for another run".into());
+            return Err(Rejected::OtherRun);
         }
         if r.op != OP_SWAP {
-            return Err(format!("unknown operation {}", r.op));
+            return Err(Rejected::Operation(r.op));
         }
         let role = Role::from_code(r.role)
             .filter(|r| *r != Role::Orchestrator)
-            .ok_or_else(|| format!("unknown role code {}", r.role))?;
+            .ok_or(Rejected::RoleCode(r.role))?;
         let len = (r.argv_len as usize).min(ARGV_BYTES);
         let argv: Vec<String> = r.argv[..len]
             .split(|b| *b == 0)
             .filter(|s| !s.is_empty())
             .map(|s| String::from_utf8_lossy(s).into_owned())
             .collect();
-        let command = RoleCommand::from_argv(&argv).ok_or("empty command")?;
+        let command = RoleCommand::from_argv(&argv).ok_or(Rejected::EmptyCommand)?;
         Ok(SwapRequest { role, command })
     }
 

@@ -122,7 +122,9 @@ impl FaultConfig {
             let table = || format!("roles.{name}");
             let role: Role = name
                 .parse()
-                .map_err(|e: String| FaultConfigError::table(table(), e))?;
+                .map_err(|e: copilot_protocol::frames::UnknownRole| {
+                    FaultConfigError::table(table(), e)
+                })?;
             let c = roles.get_mut(&role).ok_or_else(|| {
                 FaultConfigError::table(table(), "the orchestrator is not supervised by itself")
             })?;

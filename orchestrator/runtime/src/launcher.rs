@@ -91,16 +91,8 @@ pub struct LaunchFile {
     pub roles: BTreeMap<String, RoleSpec>,
 }
 
-/// Where trained artifacts are cached: `$XDG_CACHE_HOME/copilot`, else `~/.cache/copilot`.
-pub fn cache_dir() -> PathBuf {
-    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
-        return PathBuf::from(x).join("copilot");
-    }
-    match std::env::var_os("HOME") {
-        Some(h) => PathBuf::from(h).join(".cache").join("copilot"),
-        None => std::env::temp_dir().join("copilot-cache"),
-    }
-}
+/// Where trained artifacts are cached (the one definition: the run file crate's, which resolves runs).
+pub use copilot_runfile::folder::cache_dir;
 
 /// The directory of the running executable (where the role binaries are built beside it).
 pub fn bin_dir() -> PathBuf {
@@ -137,11 +129,15 @@ impl LaunchFile {
             detail: format!("not a valid launch file: {e}"),
         })?;
         for (name, spec) in &f.roles {
-            let role: Role = name.parse().map_err(|d| LaunchError::Role {
-                path: origin.to_string(),
-                role: name.clone(),
-                detail: d,
-            })?;
+            let role: Role = name
+                .parse()
+                .map_err(
+                    |d: copilot_protocol::frames::UnknownRole| LaunchError::Role {
+                        path: origin.to_string(),
+                        role: name.clone(),
+                        detail: d.to_string(),
+                    },
+                )?;
             if role == Role::Orchestrator {
                 return Err(LaunchError::Role {
                     path: origin.to_string(),

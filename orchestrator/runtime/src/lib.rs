@@ -4,7 +4,8 @@
 //! control channel ([`control`]), launch files ([`launcher`]), how a role's process is started
 //! ([`role_command`]), fault schedules and their configuration ([`chaos`], [`fault_config`]),
 //! the environment's move log for resuming a restarted environment ([`move_log`]), step pacing ([`pacing`]) and real-time
-//! placement ([`rt_priority`]).
+//! placement ([`rt_priority`]); `copilot run`'s assembly of one run from its options
+//! ([`session`]).
 //!
 //! It depends on the pure core and the run file, never on the study, plots or a model crate
 //! (`tests/tests/crate_arrows.rs` checks it).
@@ -18,5 +19,6 @@ pub(crate) mod move_log;
 pub mod pacing;
 pub mod role_command;
 pub mod rt_priority;
+pub mod session;
 pub mod supervised;
 pub mod supervisor;

@@ -28,8 +28,34 @@ pub fn check_rate(rate_hz: f64) -> Result<f64, PacingError> {
     }
 }
 
-/// Per-role deadlines for a paced run at `rate_hz`: `deadline_ns`, or half a period.
-pub fn paced_mode(rate_hz: f64, deadline_ns: Option<u64>) -> Result<RunMode, PacingError> {
+/// How a paced run is clocked: its step rate and the agents' deadline (a run without one is
+/// lockstep). The one pacing type of the loop ([`crate::supervised::RunTiming::paced`]); the
+/// run file's [`RunMode`] is derived from it ([`run_mode`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Paced {
+    pub rate_hz: f64,
+    /// Each agent's deadline after the state was published (`None`: the fault config's
+    /// `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
+    pub deadline_ns: Option<u64>,
+}
+
+impl Paced {
+    /// Paced at `rate_hz`, the answers awaited as in lockstep.
+    pub fn at_rate(rate_hz: f64) -> Paced {
+        Paced {
+            rate_hz,
+            deadline_ns: None,
+        }
+    }
+
+    /// The step period (`None`: a rate that is not a positive number, run as lockstep).
+    pub fn period_ns(&self) -> Option<u64> {
+        period_ns(Some(self.rate_hz))
+    }
+}
+
+/// A paced run at `rate_hz` whose agents' deadline is `deadline_ns`, or half a period.
+pub fn paced_mode(rate_hz: f64, deadline_ns: Option<u64>) -> Result<Paced, PacingError> {
     let rate_hz = check_rate(rate_hz)?;
     let period = (1e9 / rate_hz).round() as u64;
     let d = deadline_ns.unwrap_or(period / 2);
@@ -40,10 +66,22 @@ pub fn paced_mode(rate_hz: f64, deadline_ns: Option<u64>) -> Result<RunMode, Pac
             rate_hz,
         });
     }
-    Ok(RunMode::Paced {
+    Ok(Paced {
         rate_hz,
-        deadlines_ns: [d; 3],
+        deadline_ns: Some(d),
     })
+}
+
+/// How the run file records the pacing: lockstep, or the rate and every agent's deadline
+/// (`default_deadline_ns` where the pacing has none).
+pub fn run_mode(paced: Option<Paced>, default_deadline_ns: u64) -> RunMode {
+    match paced {
+        None => RunMode::Lockstep,
+        Some(p) => RunMode::Paced {
+            rate_hz: p.rate_hz,
+            deadlines_ns: [p.deadline_ns.unwrap_or(default_deadline_ns); 3],
+        },
+    }
 }
 
 /// How long the environment may take to answer an action before it is sent again.
@@ -118,13 +156,36 @@ mod tests {
 
     #[test]
     fn half_a_period_by_default() {
+        let p = paced_mode(1000.0, None).unwrap();
         assert_eq!(
-            paced_mode(1000.0, None),
-            Ok(RunMode::Paced {
+            p,
+            Paced {
+                rate_hz: 1000.0,
+                deadline_ns: Some(500_000)
+            }
+        );
+        assert_eq!(p.period_ns(), Some(1_000_000));
+        assert_eq!(
+            run_mode(Some(p), 7),
+            RunMode::Paced {
                 rate_hz: 1000.0,
                 deadlines_ns: [500_000; 3]
-            })
+            }
         );
+    }
+
+    #[test]
+    fn the_run_file_records_the_default_deadline_where_the_pacing_has_none() {
+        assert_eq!(run_mode(None, 7), RunMode::Lockstep);
+        assert_eq!(
+            run_mode(Some(Paced::at_rate(400.0)), 30_000_000),
+            RunMode::Paced {
+                rate_hz: 400.0,
+                deadlines_ns: [30_000_000; 3]
+            }
+        );
+        assert_eq!(Paced::at_rate(400.0).period_ns(), Some(2_500_000));
+        assert_eq!(Paced::at_rate(0.0).period_ns(), None);
     }
 
     #[test]

@@ -110,21 +110,17 @@ pub fn die_with_parent(cmd: &mut Command) {
     }
 }
 
-/// The shipped roles, started as `copilot role <name>` from the `copilot` beside the running
-/// executable (`target/<profile>/`): one build of `copilot` runs every process.
-pub fn default_commands(bin_dir: &Path, env: &str) -> BTreeMap<Role, RoleCommand> {
-    let copilot = bin_dir.join("copilot");
-    let role = |name: &str, extra: &[&str]| {
-        let mut args = vec!["role", name, "--run", "{run}", "--seed", "{seed}"];
-        args.extend_from_slice(extra);
-        RoleCommand::new(copilot.clone(), &args)
-    };
-    let mut m = BTreeMap::new();
-    m.insert(Role::Env, role("env", &["--env", env]));
-    m.insert(Role::Human, role("human", &[]));
-    m.insert(Role::Td3, role("td3", &["--policy", "oracle"]));
-    m.insert(Role::Blocker, role("blocker", &[]));
-    m
+/// The shipped roles: the built-in `config/launch.toml` (the one list of default roles), each
+/// started as `copilot role <name>` from the `copilot` in `bin_dir` on the `env` grid.
+pub fn default_commands(
+    bin_dir: &Path,
+    env: &str,
+) -> Result<BTreeMap<Role, RoleCommand>, LaunchError> {
+    let vars = BTreeMap::from([
+        ("bin_dir", bin_dir.display().to_string()),
+        ("env", env.to_string()),
+    ]);
+    from_launch(&LaunchFile::default_file()?, &vars)
 }
 
 /// A swap request from the control channel, pending execution.
@@ -148,9 +144,9 @@ pub fn from_launch(
     Ok(out)
 }
 /// A launch file may name the role packages' own binaries (`copilot-env`, ...), which
-/// `cargo run --bin copilot` does not build (the shipped files use `copilot role` instead).
-/// When a command's program is missing from `bin_dir` and this process was started by cargo
-/// (`CARGO` is set), build them once with the same cargo and profile; otherwise say how.
+/// `cargo run --bin copilot` does not build (the shipped files use `copilot role` instead). A
+/// command whose program should be in `bin_dir` and is not is refused before anything starts,
+/// with the build command that makes it: no command starts a build by itself.
 pub fn ensure_role_binaries(
     cmds: &BTreeMap<Role, RoleCommand>,
     bin_dir: &Path,
@@ -161,42 +157,16 @@ pub fn ensure_role_binaries(
     let Some((role, c)) = missing else {
         return Ok(());
     };
-    let program = c.program.display().to_string();
-    let Some(cargo) = std::env::var_os("CARGO") else {
-        return Err(LaunchError::Spawn {
-            role: *role,
-            program,
-            detail: "not found: build the role binaries with `cargo build --release --bins`".into(),
-        });
+    let release = if bin_dir.file_name().is_some_and(|n| n == "release") {
+        " --release"
+    } else {
+        ""
     };
-    let mut cmd = Command::new(cargo);
-    cmd.args(["build", "--bins"]);
-    for p in [
-        "copilot-env",
-        "copilot-human",
-        "copilot-td3",
-        "copilot-blocker",
-    ] {
-        cmd.args(["-p", p]);
-    }
-    if bin_dir.file_name().is_some_and(|n| n == "release") {
-        cmd.arg("--release");
-    }
-    if let Some(target) = bin_dir.parent() {
-        cmd.env("CARGO_TARGET_DIR", target);
-    }
-    eprintln!("building the role binaries (first run): {cmd:?}");
-    let st = cmd.status().map_err(|e| LaunchError::Spawn {
+    Err(LaunchError::Spawn {
         role: *role,
-        program: program.clone(),
-        detail: format!("running cargo to build the role binaries: {e}"),
-    })?;
-    if !st.success() || !Path::new(&program).exists() {
-        return Err(LaunchError::Spawn {
-            role: *role,
-            program,
-            detail: "building the role binaries failed; run `cargo build --release --bins`".into(),
-        });
-    }
-    Ok(())
+        program: c.program.display().to_string(),
+        detail: format!(
+            "not built: build the role binaries with `cargo build{release}` (the workspace's default members)"
+        ),
+    })
 }

@@ -5,8 +5,9 @@
 
 use super::StudyError;
 use copilot_blocker::{BlockerConfig, BlockerNet, BlockerSummary, BlockerWeights};
+use copilot_decoder::Calibration;
 use copilot_env::{EnvVariant, OraclePolicy, WallBlocker};
-use copilot_human::{Calibration, ReplayHuman, ScriptedHuman};
+use copilot_human::{ReplayHuman, ScriptedHuman};
 use copilot_nn::{Activation, Mlp};
 use copilot_protocol::agent::{BlockerAgent, HumanAgent, MachineAgent};
 use copilot_td3::{

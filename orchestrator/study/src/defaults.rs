@@ -5,11 +5,12 @@
 
 use crate::cache;
 use copilot_blocker::{BlockerConfig, BlockerProgress, BlockerSummary, BlockerWeights};
+use copilot_decoder::calibration::Provenance;
+use copilot_decoder::recipe::{Recipe, Recording};
+use copilot_decoder::{calibrate, Calibration, DecoderConfig, Threads};
 use copilot_env::EnvVariant;
-use copilot_human::calibration::Provenance;
-use copilot_human::recipe::{Recipe, Recording};
 use copilot_human::synthetic::Preset;
-use copilot_human::{calibrate, Calibration, DecoderConfig, Threads};
+use copilot_human::trials_of::{RecipeTrials, RecordingOf};
 use copilot_protocol::seed;
 use copilot_td3::{DqnConfig, DqnWeights, Progress, Td3Config, Td3Weights, TrainSummary};
 use std::path::{Path, PathBuf};
@@ -246,7 +247,7 @@ pub fn prepare_eegmmidb_calibration(
     let dir = dir
         .canonicalize()
         .map_err(|e| fail(format!("{}: {e}", dir.display())))?;
-    let fingerprint = folder_fingerprint(&dir).map_err(&fail)?;
+    let fingerprint = folder_fingerprint(&dir).map_err(|e| fail(e.to_string()))?;
     let tag = cache::key(&format!(
         "eegmmidb|{}|{fingerprint}|{ARTIFACT_SEED}|{dcfg:?}|{}",
         dir.display(),
@@ -300,17 +301,34 @@ fn eegmmidb_subject_number(dir: &Path) -> Option<u32> {
     digits.parse().ok().filter(|&n| n > 0)
 }
 
+/// A file or folder that could not be read, with the path.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {source}")]
+struct FileError {
+    path: String,
+    source: std::io::Error,
+}
+
+impl FileError {
+    fn at(path: &Path, source: std::io::Error) -> FileError {
+        FileError {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+}
+
 /// Every file's name, length and CRC-32, in name order.
-fn folder_fingerprint(dir: &Path) -> Result<String, String> {
+fn folder_fingerprint(dir: &Path) -> Result<String, FileError> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
+        .map_err(|e| FileError::at(dir, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_file())
         .collect();
     files.sort();
     let mut out = String::new();
     for f in files {
-        let bytes = std::fs::read(&f).map_err(|e| format!("{}: {e}", f.display()))?;
+        let bytes = std::fs::read(&f).map_err(|e| FileError::at(&f, e))?;
         let name = f
             .file_name()
             .map(|n| n.to_string_lossy())

@@ -10,6 +10,7 @@ pub(crate) mod agents;
 pub(crate) mod analysis;
 pub(crate) mod cache;
 pub(crate) mod claims;
+pub mod curve;
 pub mod defaults;
 pub mod ipc;
 pub mod plots;
@@ -19,6 +20,7 @@ pub(crate) mod runner;
 pub(crate) mod scores;
 pub(crate) mod stats;
 pub mod subjects;
+pub mod train_agent;
 
 use agents::MachineSide;
 use analysis::{DatasetAnalysis, SubjectValue};
@@ -499,7 +501,7 @@ mod tests {
         assert!(matches!(run_study(&cfg), Err(StudyError::Config(_))));
         let mut cfg = small(AgentChoice::Real, dir.path());
         cfg.datasets = vec![DatasetSource::Files {
-            kind: copilot_human::io::discover::Dataset::Kaya,
+            kind: copilot_eeg_files::discover::Dataset::Kaya,
             path: dir.path().join("missing"),
         }];
         let e = run_study(&cfg).unwrap_err().to_string();

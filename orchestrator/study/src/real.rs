@@ -10,13 +10,15 @@ use crate::cache;
 use crate::defaults;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
 use copilot_blocker::BlockerNet;
+use copilot_decoder::calibration::Provenance;
+use copilot_decoder::recipe::{Recipe, Recording};
+use copilot_decoder::{calibrate, Calibration, DecoderConfig, Threads, Trials};
+use copilot_eeg_files::bci2a::Session;
+use copilot_eeg_files::discover::{self, Dataset};
 use copilot_env::EnvVariant;
-use copilot_human::calibration::Provenance;
-use copilot_human::io::bci2a::Session;
-use copilot_human::io::discover::{self, Dataset};
-use copilot_human::recipe::{Recipe, Recording};
 use copilot_human::synthetic::{self, Preset};
-use copilot_human::{calibrate, Calibration, DecoderConfig, ReplayHuman, Threads, Trials};
+use copilot_human::trials_of::{RecipeTrials, RecordingOf};
+use copilot_human::ReplayHuman;
 use copilot_protocol::geometry::Move;
 use copilot_protocol::seed;
 use copilot_td3::{DqnPolicy, Td3Policy};
@@ -103,7 +105,7 @@ fn subject_from(
     })
 }
 
-fn calib_err(what: String) -> impl Fn(copilot_human::HumanError) -> StudyError {
+fn calib_err<E: std::fmt::Display>(what: String) -> impl Fn(E) -> StudyError {
     move |e| StudyError::Unavailable(format!("{what}: {e}"))
 }
 

@@ -3,7 +3,7 @@
 use super::agents::HumanSpec;
 use super::StudyError;
 use crate::stats::dindex::{CalTrial, CalibrationCells};
-use copilot_human::io::discover::Dataset;
+use copilot_eeg_files::discover::Dataset;
 use copilot_protocol::agent::HumanAgent;
 use copilot_protocol::geometry::{FullState, Observation, Pos};
 use copilot_protocol::seed;

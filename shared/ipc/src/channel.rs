@@ -21,22 +21,19 @@ pub fn open_node(run: &RunName, role: Role) -> Result<IpcNode, IpcError> {
 /// A node of another name (a bridge's second thread), with the same settings.
 pub fn open_named_node(name: &str) -> Result<IpcNode, IpcError> {
     let name = name.to_string();
-    let node_name = NodeName::new(&name).map_err(|e| IpcError::Name {
-        name: name.clone(),
-        detail: format!("{e:?}"),
-    })?;
+    let node_name = NodeName::new(&name).map_err(|e| IpcError::name(&name, e))?;
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| IpcError::iox(format!("creating node {name}"), e))
+        .map_err(|e| IpcError::Node {
+            name,
+            source: e.into(),
+        })
 }
 
-fn service_name(name: &str) -> Result<ServiceName, IpcError> {
-    ServiceName::new(name).map_err(|e| IpcError::Name {
-        name: name.to_string(),
-        detail: format!("{e:?}"),
-    })
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| IpcError::name(name, e))
 }
 
 /// Attempts of `open_or_create` before its error is final.
@@ -49,20 +46,28 @@ const OPEN_RETRY_PAUSE: std::time::Duration = std::time::Duration::from_millis(2
 /// seen with every process on one CPU under SCHED_FIFO, where the creator gets no CPU while the
 /// others retry). The race ends as soon as the creator finishes, so a short retry loop turns it
 /// into a delay; a lasting error (wrong QoS, permissions) still comes back, 50 ms later.
+/// `kind` and `name` say which service (the error's [`IpcError::Service`]).
 pub(crate) fn open_with_retry<F, E>(
-    what: impl Fn() -> String,
+    kind: &'static str,
+    name: &str,
     mut open: impl FnMut() -> Result<F, E>,
 ) -> Result<F, IpcError>
 where
-    E: std::fmt::Debug,
+    E: std::error::Error + Send + Sync + 'static,
 {
     let mut attempt = 1;
     loop {
         match open() {
             Ok(f) => return Ok(f),
-            Err(e) if attempt >= OPEN_ATTEMPTS => return Err(IpcError::iox(what(), e)),
+            Err(e) if attempt >= OPEN_ATTEMPTS => {
+                return Err(IpcError::Service {
+                    kind,
+                    name: name.to_string(),
+                    source: e.into(),
+                })
+            }
             Err(e) => {
-                tracing::debug!(attempt, error = ?e, "{}: retrying", what());
+                tracing::debug!(attempt, error = %e, "opening the {kind} service {name}: retrying");
                 attempt += 1;
                 std::thread::sleep(OPEN_RETRY_PAUSE);
             }
@@ -75,20 +80,17 @@ fn open_pubsub<T: Frame>(
     name: &str,
 ) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
     let sname = service_name(name)?;
-    open_with_retry(
-        || format!("opening publish-subscribe service {name}"),
-        || {
-            node.service_builder(&sname)
-                .publish_subscribe::<T>()
-                .history_size(qos::HISTORY)
-                .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
-                .max_publishers(qos::MAX_PUBLISHERS)
-                .max_subscribers(qos::MAX_SUBSCRIBERS)
-                .max_nodes(qos::MAX_NODES)
-                .enable_safe_overflow(qos::SAFE_OVERFLOW)
-                .open_or_create()
-        },
-    )
+    open_with_retry("publish-subscribe", name, || {
+        node.service_builder(&sname)
+            .publish_subscribe::<T>()
+            .history_size(qos::HISTORY)
+            .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+            .max_publishers(qos::MAX_PUBLISHERS)
+            .max_subscribers(qos::MAX_SUBSCRIBERS)
+            .max_nodes(qos::MAX_NODES)
+            .enable_safe_overflow(qos::SAFE_OVERFLOW)
+            .open_or_create()
+    })
 }
 
 pub(crate) fn open_event(
@@ -96,18 +98,15 @@ pub(crate) fn open_event(
     name: &str,
 ) -> Result<event::PortFactory<ipc::Service>, IpcError> {
     let sname = service_name(name)?;
-    open_with_retry(
-        || format!("opening event service {name}"),
-        || {
-            node.service_builder(&sname)
-                .event()
-                .max_notifiers(qos::MAX_NOTIFIERS)
-                .max_listeners(qos::MAX_LISTENERS)
-                .event_id_max_value(qos::EVENT_ID_MAX_VALUE)
-                .max_nodes(qos::MAX_NODES)
-                .open_or_create()
-        },
-    )
+    open_with_retry("event", name, || {
+        node.service_builder(&sname)
+            .event()
+            .max_notifiers(qos::MAX_NOTIFIERS)
+            .max_listeners(qos::MAX_LISTENERS)
+            .event_id_max_value(qos::EVENT_ID_MAX_VALUE)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create()
+    })
 }
 
 /// A service pair kept open without ports, so that it exists before any role process starts.
@@ -175,10 +174,14 @@ impl<T: Frame> Sender<T> {
         }
         self.publisher
             .update_connections()
-            .map_err(|e| IpcError::iox(format!("updating connections on {}", self.name), e))?;
-        self.notifier
-            .notify()
-            .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
+            .map_err(|e| IpcError::UpdateConnections {
+                service: self.name.clone(),
+                source: e.into(),
+            })?;
+        self.notifier.notify().map_err(|e| IpcError::Notify {
+            service: self.name.clone(),
+            source: e.into(),
+        })?;
         Ok(true)
     }
 
@@ -189,11 +192,16 @@ impl<T: Frame> Sender<T> {
         let publisher = pubsub
             .publisher_builder()
             .create()
-            .map_err(|e| IpcError::iox(format!("creating publisher on {name}"), e))?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| IpcError::iox(format!("creating notifier on {name}"), e))?;
+            .map_err(|e| IpcError::Port {
+                port: "publisher",
+                service: name.clone(),
+                source: e.into(),
+            })?;
+        let notifier = ev.notifier_builder().create().map_err(|e| IpcError::Port {
+            port: "notifier",
+            service: name.clone(),
+            source: e.into(),
+        })?;
         Ok(Sender {
             name,
             publisher,
@@ -219,17 +227,22 @@ impl<T: Frame> Sender<T> {
     /// Publish `frame` as it is (its `sent_ns` untouched: a bridge passing on another host's
     /// frame), notify.
     pub fn forward(&self, frame: T) -> Result<(), IpcError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| IpcError::iox(format!("loaning a sample on {}", self.name), e))?;
+        let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
+            what: "a sample".into(),
+            service: self.name.clone(),
+            source: e.into(),
+        })?;
         sample
             .write_payload(frame)
             .send()
-            .map_err(|e| IpcError::iox(format!("sending on {}", self.name), e))?;
-        self.notifier
-            .notify()
-            .map_err(|e| IpcError::iox(format!("notifying on {}", self.name), e))?;
+            .map_err(|e| IpcError::Send {
+                service: self.name.clone(),
+                source: e.into(),
+            })?;
+        self.notifier.notify().map_err(|e| IpcError::Notify {
+            service: self.name.clone(),
+            source: e.into(),
+        })?;
         Ok(())
     }
 
@@ -262,15 +275,20 @@ impl<T: Frame> Receiver<T> {
         let name = run.service(spec);
         let pubsub = open_pubsub::<T>(node, &name)?;
         let ev = open_event(node, &name)?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| IpcError::iox(format!("creating listener on {name}"), e))?;
+        let listener = ev.listener_builder().create().map_err(|e| IpcError::Port {
+            port: "listener",
+            service: name.clone(),
+            source: e.into(),
+        })?;
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(qos::SUBSCRIBER_BUFFER)
             .create()
-            .map_err(|e| IpcError::iox(format!("creating subscriber on {name}"), e))?;
+            .map_err(|e| IpcError::Port {
+                port: "subscriber",
+                service: name.clone(),
+                source: e.into(),
+            })?;
         Ok(Receiver {
             name,
             listener,
@@ -290,7 +308,12 @@ impl<T: Frame> Receiver<T> {
                     n += 1;
                 }
                 Ok(None) => return Ok(n),
-                Err(e) => return Err(IpcError::iox(format!("receiving on {}", self.name), e)),
+                Err(e) => {
+                    return Err(IpcError::Receive {
+                        service: self.name.clone(),
+                        source: e.into(),
+                    })
+                }
             }
         }
     }
@@ -301,7 +324,7 @@ impl<T: Frame> Receiver<T> {
         self.listener
             .try_wait(|_| {})
             .map(|_| ())
-            .map_err(|e| IpcError::iox(format!("consuming events on {}", self.name), e))
+            .map_err(|e| IpcError::wait(format!("consuming the events of {}", self.name), e))
     }
 
     pub fn listener(&self) -> &Listener<ipc::Service> {

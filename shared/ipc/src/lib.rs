@@ -23,24 +23,140 @@ pub mod wait;
 pub use channel::{open_node, Receiver, Sender};
 pub use clock::now_ns;
 pub use orphan::OrchestratorWatch;
-pub use process::{init_role_process, RoleArgs};
+pub use process::{init_logging, init_role_process, RoleArgs};
 pub use wait::{WaitOutcome, WaitStrategy};
 
 use thiserror::Error;
 
+/// The iceoryx2 error under an [`IpcError`] (every iceoryx2 0.10 error type implements
+/// `std::error::Error`); `{:#}` of an `anyhow::Error` shows it after the operation.
+pub type IceoryxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// What failed, where (the service or node when known), and the iceoryx2 error as its source.
+/// The message names the operation only: print the chain (`{:#}` of an `anyhow::Error`, or
+/// walk [`std::error::Error::source`]) to see iceoryx2's reason as well.
 #[derive(Debug, Error)]
 pub enum IpcError {
-    #[error("{what}: {detail}")]
-    Iceoryx { what: String, detail: String },
-    #[error("invalid name '{name}': {detail}")]
-    Name { name: String, detail: String },
+    #[error(
+        "invalid iceoryx2 name '{name}' (non-empty ASCII without NUL: at most 255 bytes for a \
+         service, 128 for a node; shorten the run name)"
+    )]
+    Name {
+        name: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error(
+        "creating the iceoryx2 node {name} (check that /tmp/iceoryx2 and /dev/shm are \
+         writable by this user)"
+    )]
+    Node {
+        name: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error(
+        "opening the {kind} service {name} (every process of a run must be the same build: \
+         frame types, protocol version and limits)"
+    )]
+    Service {
+        kind: &'static str,
+        name: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error(
+        "creating the {port} on {service} (if its limit is reached, a process of an earlier \
+         run may still be attached: stop it, or pick another --run)"
+    )]
+    Port {
+        port: &'static str,
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("loaning {what} on {service}")]
+    Loan {
+        what: String,
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("sending on {service}")]
+    Send {
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("notifying the listeners of {service}")]
+    Notify {
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("updating the connections of {service}")]
+    UpdateConnections {
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    #[error("receiving on {service}")]
+    Receive {
+        service: String,
+        #[source]
+        source: IceoryxError,
+    },
+    /// Creating a WaitSet, attaching to it, waiting on it or on a listener, consuming events.
+    #[error("{what}")]
+    Wait {
+        what: String,
+        #[source]
+        source: IceoryxError,
+    },
+    /// Reading the node or service registry.
+    #[error("{what}")]
+    Registry {
+        what: &'static str,
+        #[source]
+        source: IceoryxError,
+    },
+    /// Another iceoryx2 operation (see [`IpcError::iox`]).
+    #[error("{what}")]
+    Other {
+        what: String,
+        #[source]
+        source: IceoryxError,
+    },
 }
 
 impl IpcError {
-    pub fn iox(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
-        IpcError::Iceoryx {
+    /// An iceoryx2 operation outside this crate's ports (a caller's own WaitSet or
+    /// request-response port): `what` says what failed and where, `e` is kept as the source.
+    pub fn iox(
+        what: impl Into<String>,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
+        IpcError::Other {
             what: what.into(),
-            detail: format!("{e:?}"),
+            source: Box::new(e),
+        }
+    }
+
+    /// A node or service name iceoryx2 refused.
+    pub fn name(name: &str, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
+        IpcError::Name {
+            name: name.to_string(),
+            source: Box::new(e),
+        }
+    }
+
+    pub(crate) fn wait(
+        what: impl Into<String>,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> IpcError {
+        IpcError::Wait {
+            what: what.into(),
+            source: Box::new(e),
         }
     }
 }
@@ -52,4 +168,36 @@ pub fn init() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     clock::tighten_timer_slack();
     signals::install();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_iceoryx2_failure_says_what_failed_and_keeps_iceoryx2s_reason_as_its_source() {
+        let long = "n".repeat(300);
+        let Err(e) = channel::open_named_node(&long) else {
+            panic!("a 300-byte node name must be refused");
+        };
+        assert!(matches!(e, IpcError::Name { .. }), "{e:?}");
+        assert!(e
+            .to_string()
+            .starts_with(&format!("invalid iceoryx2 name '{long}'")));
+        let source = std::error::Error::source(&e).map(|s| s.to_string());
+        assert_eq!(
+            source.as_deref(),
+            Some("SemanticStringError::ExceedsMaximumLength")
+        );
+    }
+
+    #[test]
+    fn iox_keeps_its_source() {
+        let e = IpcError::iox(
+            "attaching a pidfd",
+            iceoryx2::waitset::WaitSetAttachmentError::AlreadyAttached,
+        );
+        assert_eq!(e.to_string(), "attaching a pidfd");
+        assert!(std::error::Error::source(&e).is_some());
+    }
 }

@@ -37,7 +37,10 @@ pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::iox("listing iceoryx2 nodes", e))?;
+    .map_err(|e| IpcError::Registry {
+        what: "listing the iceoryx2 nodes",
+        source: e.into(),
+    })?;
     Ok(out)
 }
 
@@ -51,7 +54,10 @@ pub fn services(prefix: &str) -> Result<Vec<String>, IpcError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::iox("listing iceoryx2 services", e))?;
+    .map_err(|e| IpcError::Registry {
+        what: "listing the iceoryx2 services",
+        source: e.into(),
+    })?;
     Ok(out)
 }
 
@@ -71,7 +77,10 @@ pub fn cleanup_dead(prefix: &str) -> Result<usize, IpcError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| IpcError::iox("listing iceoryx2 nodes", e))?;
+    .map_err(|e| IpcError::Registry {
+        what: "listing the iceoryx2 nodes",
+        source: e.into(),
+    })?;
     let mut cleaned = 0;
     for v in dead {
         match v.try_remove_stale_resources() {

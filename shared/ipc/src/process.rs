@@ -19,14 +19,22 @@ pub struct RoleArgs {
     pub wait: WaitStrategy,
 }
 
-/// [`super::init`] plus a log subscriber on stderr (`RUST_LOG`, default `warn`).
+/// [`super::init`] plus [`init_logging`].
 pub fn init_role_process() {
     super::init();
+    init_logging();
+}
+
+/// The log subscriber of every binary: stderr, `RUST_LOG` (default `warn`), colour codes only
+/// for a person at a terminal, never into a log file or a pipe.
+pub fn init_logging() {
+    use std::io::IsTerminal as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
     // A second call (tests that start several roles in one process) keeps the first subscriber.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .try_init();
 }

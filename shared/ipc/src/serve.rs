@@ -7,7 +7,7 @@ use super::channel::{open_node, Receiver, Sender};
 use super::clock::now_ns;
 use super::wait::{self, WaitOutcome, WaitStrategy};
 use super::IpcError;
-use copilot_protocol::frames::{Frame, Role};
+use copilot_protocol::frames::{Frame, FrameError, Role};
 use copilot_protocol::services::{RunName, ServiceSpec};
 
 /// How often an idle process hands its last frame to subscribers that joined late.
@@ -24,14 +24,15 @@ pub struct ServeStats {
 }
 
 /// Serve `role` on `run`: read `input`, publish on `output`. `answer` maps a received frame to
-/// the reply (header step/timestamps are filled in here) or rejects it with a reason.
+/// the reply (header step/timestamps are filled in here) or rejects it with a reason (logged,
+/// counted in [`ServeStats::rejected`]; the loop goes on).
 pub fn serve<I: Frame, O: Frame>(
     run: &RunName,
     role: Role,
     input: &ServiceSpec,
     output: &ServiceSpec,
     strategy: WaitStrategy,
-    mut answer: impl FnMut(&I) -> Result<O, String>,
+    mut answer: impl FnMut(&I) -> Result<O, FrameError>,
 ) -> Result<ServeStats, IpcError> {
     let node = open_node(run, role)?;
     // Subscriber before publisher: once the orchestrator sees our publisher, we see its inputs.
@@ -103,7 +104,7 @@ pub fn run_loop<X>(
     let ws = wait::waitset()?;
     let guard = ws
         .attach_notification(listener)
-        .map_err(|e| IpcError::iox("attaching the input listener", e))?;
+        .map_err(|e| IpcError::wait("attaching the input listener to the WaitSet", e))?;
     let attached = [(&guard, listener)];
     let mut watch = super::OrchestratorWatch::new(run);
     tracing::info!(role = %role, run = %run, "serving");

@@ -32,18 +32,21 @@ impl WaitStrategy {
     }
 }
 
+/// A `--wait` value that names no strategy.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown wait strategy '{0}': expected event, spin or hybrid")]
+pub struct UnknownWaitStrategy(pub String);
+
 impl std::str::FromStr for WaitStrategy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownWaitStrategy;
+    fn from_str(s: &str) -> Result<Self, UnknownWaitStrategy> {
         match s {
             "event" => Ok(WaitStrategy::Event),
             "spin" => Ok(WaitStrategy::Spin),
             "hybrid" => Ok(WaitStrategy::Hybrid {
                 spin_ns: WaitStrategy::DEFAULT_HYBRID_SPIN_NS,
             }),
-            other => Err(format!(
-                "unknown wait strategy '{other}': expected event, spin or hybrid"
-            )),
+            other => Err(UnknownWaitStrategy(other.to_string())),
         }
     }
 }
@@ -63,7 +66,7 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| IpcError::iox("creating a WaitSet", e))
+        .map_err(|e| IpcError::wait("creating a WaitSet", e))
 }
 
 /// One listener attached to a WaitSet.
@@ -75,7 +78,7 @@ pub type Attached<'g, 'w, 'a> = (
 fn consume(listeners: &[Attached<'_, '_, '_>]) -> Result<(), IpcError> {
     for (_, l) in listeners {
         l.try_wait(|_| {})
-            .map_err(|e| IpcError::iox("consuming events", e))?;
+            .map_err(|e| IpcError::wait("consuming the events of a listener", e))?;
     }
     Ok(())
 }
@@ -124,7 +127,7 @@ pub fn wait_until(
                 for (g, l) in attached {
                     if id.has_event_from(g) {
                         if let Err(e) = l.try_wait(|_| {}) {
-                            err = Some(IpcError::iox("consuming events", e));
+                            err = Some(IpcError::wait("consuming the events of a listener", e));
                         }
                     }
                 }
@@ -138,7 +141,7 @@ pub fn wait_until(
         match r {
             Ok(WaitSetRunResult::TerminationRequest) => return Ok(WaitOutcome::Shutdown),
             Ok(_) => {}
-            Err(e) => return Err(IpcError::iox("waiting on the WaitSet", e)),
+            Err(e) => return Err(IpcError::wait("waiting on the WaitSet", e)),
         }
     }
 }
@@ -159,5 +162,5 @@ pub fn listener_wait(
     listener
         .timed_wait(|_| {}, std::time::Duration::from_nanos(slice))
         .map(|_| ())
-        .map_err(|e| IpcError::iox("waiting on a listener", e))
+        .map_err(|e| IpcError::wait("waiting on a listener", e))
 }

@@ -80,17 +80,18 @@ impl std::fmt::Display for Role {
     }
 }
 
+/// A role name that names no role.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown role '{0}': expected env, human, td3, blocker, orchestrator or eeg")]
+pub struct UnknownRole(pub String);
+
 impl std::str::FromStr for Role {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Role, String> {
+    type Err = UnknownRole;
+    fn from_str(s: &str) -> Result<Role, UnknownRole> {
         Role::ALL
             .into_iter()
             .find(|r| r.name() == s)
-            .ok_or_else(|| {
-                format!(
-                    "unknown role '{s}': expected env, human, td3, blocker, orchestrator or eeg"
-                )
-            })
+            .ok_or_else(|| UnknownRole(s.to_string()))
     }
 }
 
@@ -797,6 +798,19 @@ mod tests {
     use super::*;
     use iceoryx2::prelude::ZeroCopySend;
     use std::mem::size_of;
+
+    #[test]
+    fn roles_parse_by_name_and_an_unknown_one_is_said() {
+        for r in Role::ALL {
+            assert_eq!(r.name().parse::<Role>(), Ok(r));
+        }
+        let e = "pilot".parse::<Role>().unwrap_err();
+        assert_eq!(e, UnknownRole("pilot".into()));
+        assert_eq!(
+            e.to_string(),
+            "unknown role 'pilot': expected env, human, td3, blocker, orchestrator or eeg"
+        );
+    }
 
     #[test]
     fn sizes_are_fixed_and_multiple_of_eight() {

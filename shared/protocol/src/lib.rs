@@ -1,8 +1,9 @@
 //! The protocol every copilot process agrees on: the grid geometry and the information boundary
 //! between roles ([`geometry`]), what each role answers per step ([`agent`]), what a step did and
 //! its one frame builder ([`step`]), the frames and their checks ([`frames`], [`validate`]), the
-//! service names ([`services`]), seeded portable random streams ([`seed`]) and the artifact
-//! envelope ([`artifact`]).
+//! service names ([`services`]), seeded portable random streams ([`seed`]), the artifact
+//! envelope ([`artifact`]) and the epoched EEG trials every dataset reader produces and the
+//! decoder takes ([`trials`]).
 //!
 //! This crate knows no role and no transport: the frames only derive iceoryx2's `ZeroCopySend`
 //! marker so that `copilot-ipc` can publish them. Agents and the orchestrator depend on it,
@@ -17,6 +18,7 @@ pub mod seed;
 pub mod services;
 pub mod snapshot;
 pub mod step;
+pub mod trials;
 pub mod validate;
 
 pub use agent::{BlockerOutput, HumanOutput, MachineOutput};

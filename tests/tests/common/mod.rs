@@ -1,6 +1,6 @@
 //! Helpers for the cross-process tests: build the role binaries once, unique run names.
 
-#![allow(dead_code)]
+pub mod faults;
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -19,8 +19,23 @@ pub fn run_name(test: &str) -> String {
     )
 }
 
+/// What `scripts/test.sh` builds before `cargo test`, with the same flags: the default members'
+/// binaries, tests and examples with the live LSL source. One feature resolution (dev-dependencies
+/// on, as in `cargo test`) so that the binaries and the tests share every compiled dependency:
+/// `cargo build --bins` alone resolves without dev-dependencies and compiles much of the tree a
+/// second time.
+pub const BUILD_ARGS: [&str; 6] = [
+    "build",
+    "--bins",
+    "--tests",
+    "--examples",
+    "--features",
+    "copilot-cli/lsl",
+];
+
 /// The directory holding the `copilot` and role binaries of this build profile, built on first
-/// use with the same cargo, target directory and profile as the test itself.
+/// use with the same cargo, target directory, profile and flags as `scripts/test.sh` (a no-op
+/// after it).
 pub fn bin_dir() -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -33,25 +48,8 @@ pub fn bin_dir() -> PathBuf {
             .to_path_buf();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.args([
-            "build",
-            "-p",
-            "copilot-env",
-            "-p",
-            "copilot-human",
-            "-p",
-            "copilot-td3",
-            "-p",
-            "copilot-blocker",
-            "-p",
-            "copilot-cli",
-            "-p",
-            "copilot-bridge",
-            "--bins",
-            // The test crate has the live LSL source (tests/Cargo.toml), so its binaries do too.
-            "--features",
-            "copilot-cli/lsl",
-        ]);
+        // From the workspace root, so that the default members are built.
+        cmd.args(BUILD_ARGS).current_dir(repo());
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
@@ -65,6 +63,14 @@ pub fn bin_dir() -> PathBuf {
         dir
     })
     .clone()
+}
+
+/// The checkout's root.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the tests crate sits in the checkout")
+        .to_path_buf()
 }
 
 pub fn copilot() -> Command {

@@ -4,28 +4,32 @@
 //! run a trial came from decodable from the rest periods, and the two within-run accuracies.
 //!
 //! Per subject it also prints and writes what a researcher needs to judge the decoder
-//! (`copilot_human::diagnostics`): per-fold accuracies and their spread, the fused confusion
+//! (`copilot_decoder::diagnostics`): per-fold accuracies and their spread, the fused confusion
 //! matrix, the chance levels, Cohen's kappa, a label-permutation test (`--permutations`), and
 //! optionally every out-of-fold posterior (`--posteriors-csv`). `--channels`, `--window` and
-//! `--bandpass` choose the data the features see (`copilot_human::preprocess`).
+//! `--bandpass` choose the data the features see (`copilot_decoder::preprocess`).
+//!
+//! The calibration is `copilot_human::calibrate`'s; here are the options, the progress bar, the
+//! tables and the JSON.
 
 use super::dataset_arg::DatasetArg;
-use super::output::write_json;
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use copilot_human::calibration::{self, Calibration, Provenance};
-use copilot_human::cv::{self, DecoderConfig};
-use copilot_human::diagnostics::{self, Diagnostics, PermutationTest};
-use copilot_human::io::{bci2a, discover, eegmmidb};
-use copilot_human::lda::Solver;
-use copilot_human::preprocess::{self, BandPass};
-use copilot_human::recipe::{Recipe, Recording};
-use copilot_human::run_kind::{control_from_trials, RunKindControl};
+use copilot_decoder::calibration::Calibration;
+use copilot_decoder::cv::DecoderConfig;
+use copilot_decoder::diagnostics;
+use copilot_decoder::lda::Solver;
+use copilot_decoder::preprocess::{self, BandPass};
+use copilot_decoder::Threads;
+use copilot_eeg_files::bci2a;
+use copilot_human::calibrate::{
+    calibrate_subjects, CalibrationOutcome, CalibrationProgress, CalibrationRequest,
+    SubjectCalibration,
+};
 use copilot_human::synthetic::Preset;
-use copilot_human::{Threads, Trials};
+use copilot_runfile::json::write_json;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PresetArg {
@@ -146,191 +150,7 @@ fn hz_range(s: &str) -> Result<(f64, f64), String> {
     Ok((lo, hi))
 }
 
-/// One subject to load: its number, a label for files, and how to get its trials.
-struct Job {
-    subject: u32,
-    files: Vec<PathBuf>,
-}
-
-fn need_path(a: &CalibrateArgs, what: &str) -> Result<PathBuf> {
-    match &a.path {
-        Some(p) if p.exists() => Ok(p.clone()),
-        Some(p) => bail!("--path {}: no such file or folder", p.display()),
-        None => bail!("--dataset {what} needs --path: where the recordings are"),
-    }
-}
-
-fn jobs(a: &CalibrateArgs, dataset: DatasetArg) -> Result<Vec<Job>> {
-    let all: Vec<Job> = match dataset.real() {
-        None => {
-            let n = preset(a).info().n_subjects as u32;
-            (1..=n)
-                .map(|subject| Job {
-                    subject,
-                    files: vec![],
-                })
-                .collect()
-        }
-        Some(real) => {
-            let p = need_path(a, real.name())?;
-            let session = match a.session {
-                SessionArg::Training => bci2a::Session::Training,
-                SessionArg::Evaluation => bci2a::Session::Evaluation,
-            };
-            discover::subjects(real, &p, session)?
-                .into_iter()
-                .map(|s| Job {
-                    subject: s.subject,
-                    files: vec![s.path],
-                })
-                .collect()
-        }
-    };
-    match &a.subjects {
-        None => Ok(all),
-        Some(want) => {
-            let mut out = Vec::new();
-            for &s in want {
-                match all.iter().position(|j| j.subject == s) {
-                    Some(i) => out.push(Job {
-                        subject: s,
-                        files: all[i].files.clone(),
-                    }),
-                    None => bail!(
-                        "--subjects: subject {s} not available; have {}",
-                        all.iter()
-                            .map(|j| j.subject.to_string())
-                            .collect::<Vec<_>>()
-                            .join(",")
-                    ),
-                }
-            }
-            Ok(out)
-        }
-    }
-}
-
-fn preset(a: &CalibrateArgs) -> Preset {
-    match a.preset {
-        PresetArg::Kaya => Preset::Kaya,
-        PresetArg::Bci2a => Preset::Bci2a,
-    }
-}
-
-fn dataset_name(a: &CalibrateArgs, d: DatasetArg) -> String {
-    match d.real() {
-        None => format!("synthetic-{}", preset(a).name()),
-        Some(real) => real.name().into(),
-    }
-}
-
-fn class_names(a: &CalibrateArgs, d: DatasetArg) -> Vec<String> {
-    let names: [&str; 4] = match d {
-        DatasetArg::Synthetic => preset(a).info().class_names,
-        DatasetArg::Kaya => ["left hand", "right hand", "left leg", "right leg"],
-        DatasetArg::Bci2a => ["left hand", "right hand", "tongue", "feet"],
-        DatasetArg::Eegmmidb => ["left fist", "right fist", "both fists", "both feet"],
-    };
-    names.iter().map(|s| s.to_string()).collect()
-}
-
-/// The recipe of a subject's trials: the recording, then `--window`, `--channels` and
-/// `--bandpass` (`copilot_human::recipe`, which the artifact stores).
-fn recipe(a: &CalibrateArgs, d: DatasetArg, job: &Job) -> Result<Recipe> {
-    let recording = match (d.real(), job.files.first()) {
-        (None, _) => Recording::synthetic(preset(a), job.subject, a.seed),
-        (Some(kind), Some(f)) => Recording::of(kind, f, a.session == SessionArg::Evaluation),
-        (Some(_), None) => bail!("subject {}: no file to read", job.subject),
-    };
-    Ok(Recipe {
-        recording,
-        window: a.window,
-        channels: a.channels.clone(),
-        bandpass: a.bandpass.map(|(lo_hz, hi_hz)| BandPass {
-            lo_hz,
-            hi_hz,
-            order: a.bandpass_order as usize,
-        }),
-    })
-}
-
-/// Checks `--window` against the dataset's trial before anything is read.
-fn check_window(a: &CalibrateArgs, d: DatasetArg) -> Result<()> {
-    let probe = Job {
-        subject: 1,
-        files: vec![PathBuf::new()],
-    };
-    if let Some((start, end)) = a.window {
-        recipe(a, d, &probe)?
-            .check_window()
-            .with_context(|| format!("--window {start}:{end} for --dataset {}", d_name(d)))?;
-    }
-    Ok(())
-}
-
-fn d_name(d: DatasetArg) -> &'static str {
-    match d.real() {
-        None => "synthetic",
-        Some(r) => r.name(),
-    }
-}
-
-/// `--channels`, `--window` and `--bandpass` applied: the trials the features see.
-fn load(a: &CalibrateArgs, recipe: &Recipe) -> Result<Trials> {
-    let raw = recipe.raw_trials()?;
-    let what = match (&recipe.channels, &recipe.bandpass) {
-        (Some(_), None) => "--channels",
-        (None, Some(_)) => "--bandpass",
-        _ => "--channels / --bandpass",
-    };
-    recipe
-        .preprocess(raw, threads(a))
-        .with_context(|| format!("applying {what}"))
-}
-
-fn threads(a: &CalibrateArgs) -> Threads {
-    a.threads
-        .and_then(|n| Threads::new(n as usize))
-        .unwrap_or_default()
-}
-
-/// The EEGMMIDB run-kind control on the same window, channels and filter as the calibration
-/// (`imagery` is the calibration's preprocessed trials).
-fn run_kind(
-    a: &CalibrateArgs,
-    recipe: &Recipe,
-    dir: &std::path::Path,
-    imagery: &Trials,
-    cfg: &DecoderConfig,
-) -> Result<RunKindControl> {
-    let options = eegmmidb::Options {
-        window: recipe.reader_window(eegmmidb::DEFAULT_WINDOW),
-        channels: None,
-    };
-    let rest = eegmmidb::read_rest_with(dir, &options)?;
-    let rest = recipe.preprocess(rest, threads(a))?;
-    Ok(control_from_trials(
-        &rest,
-        imagery,
-        cfg,
-        a.seed,
-        threads(a),
-    )?)
-}
-
-/// Everything computed for one subject.
-struct Row {
-    subject: u32,
-    file: PathBuf,
-    cal: Calibration,
-    diag: Diagnostics,
-    perm: Option<PermutationTest>,
-    perm_secs: f64,
-    secs: f64,
-    control: Option<RunKindControl>,
-}
-
-fn print_diagnostics(r: &Row, names: &[String]) {
+fn print_diagnostics(r: &SubjectCalibration, names: &[String]) {
     let d = &r.diag;
     println!(
         "subject {}: {} trials, {} channels, {} samples/trial",
@@ -391,7 +211,7 @@ fn print_diagnostics(r: &Row, names: &[String]) {
     }
 }
 
-fn diagnostics_json(r: &Row, names: &[String]) -> serde_json::Value {
+fn diagnostics_json(r: &SubjectCalibration, names: &[String]) -> serde_json::Value {
     let d = &r.diag;
     serde_json::json!({
         "per_fold": {
@@ -417,209 +237,204 @@ fn diagnostics_json(r: &Row, names: &[String]) -> serde_json::Value {
 
 pub fn run(a: CalibrateArgs) -> Result<()> {
     if let Some(f) = &a.inspect {
-        let c = Calibration::load(f)?;
-        print!("{}", c.describe());
-        if let Some(p) = &a.json {
-            write_json(
-                p,
-                &serde_json::json!({
-                    "file": f.display().to_string(),
-                    "provenance": c.provenance, "seed": c.seed, "channels": c.channels,
-                    "fs": c.fs, "n_samples": c.n_samples, "software_version": c.software_version,
-                    "solver": c.decoder.solver.name(), "folds": c.decoder.folds,
-                    "summary": c.summary,
-                }),
-            )?;
-        }
-        return Ok(());
+        return inspect(f, a.json.as_deref());
     }
     let (Some(dataset), Some(out)) = (a.dataset, a.out.clone()) else {
         bail!("give --dataset and --out, or --inspect FILE");
     };
-    check_window(&a, dataset)?;
-    let cfg = DecoderConfig {
-        solver: match a.solver {
-            SolverArg::Svd => Solver::Svd,
-            SolverArg::LsqrLw => Solver::LsqrLedoitWolf,
-        },
-        folds: a.folds as usize,
-    };
-    let threads = threads(&a);
-    let jobs = jobs(&a, dataset)?;
-    let name = dataset_name(&a, dataset);
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let bar = ProgressBar::new(jobs.len() as u64);
-    if let Ok(style) = ProgressStyle::with_template(
-        "{bar:30} {pos}/{len} subjects, {elapsed} elapsed, ETA {eta} {msg}",
-    ) {
-        bar.set_style(style);
+    let req = request(&a, dataset, out);
+    let mut bar = None;
+    let got = calibrate_subjects(&req, &mut |p| show(&mut bar, p))?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
     }
-    let mut rows: Vec<Row> = Vec::new();
-    let mut csv = format!("{}\n", diagnostics::CSV_HEADER);
-    let names = class_names(&a, dataset);
-    for job in &jobs {
-        bar.set_message(format!("subject {}", job.subject));
-        let t0 = Instant::now();
-        let recipe = recipe(&a, dataset, job)?;
-        let trials =
-            load(&a, &recipe).with_context(|| format!("{name} subject {}", job.subject))?;
-        let prov = Provenance {
-            dataset: name.clone(),
-            subject: job.subject,
-            files: job.files.iter().map(|f| f.display().to_string()).collect(),
-            class_names: class_names(&a, dataset),
-            recipe: Some(recipe.clone()),
-        };
-        let ctx = || format!("{name} subject {}", job.subject);
-        let decoded = cv::decode(&trials, &cfg, a.seed, threads).with_context(ctx)?;
-        let cal =
-            calibration::from_decode(&trials, &cfg, a.seed, prov, &decoded).with_context(ctx)?;
-        let file = out.join(format!("{name}-s{:02}.calb", job.subject));
-        cal.save(&file)?;
-        let diag = diagnostics::diagnose(&trials.labels, &decoded).with_context(ctx)?;
-        if a.posteriors_csv.is_some() {
-            csv.push_str(
-                &diagnostics::posteriors_csv(job.subject, &trials.labels, &decoded)
-                    .with_context(ctx)?,
-            );
+    print_table(&req, &got);
+    for r in &got.subjects {
+        print_diagnostics(r, &got.class_names);
+    }
+    for r in &got.subjects {
+        if let Some(c) = &r.control {
+            print!("subject {} {}", r.subject, c.describe());
         }
-        let t_perm = Instant::now();
-        let perm = match a.permutations {
-            0 => None,
-            n => {
-                bar.set_message(format!("subject {}, {n} permutations", job.subject));
-                let s = &cal.summary;
-                Some(
-                    diagnostics::permutation_test(
-                        &trials,
-                        &cfg,
-                        a.seed,
-                        (s.fc, s.bp, s.fused),
-                        n as usize,
-                        threads,
-                    )
-                    .with_context(ctx)?,
-                )
-            }
-        };
-        let perm_secs = t_perm.elapsed().as_secs_f64();
-        let control = match (dataset, job.files.first()) {
-            (DatasetArg::Eegmmidb, Some(dir)) => {
-                Some(run_kind(&a, &recipe, dir, &trials, &cfg).with_context(ctx)?)
-            }
-            _ => None,
-        };
-        let secs = t0.elapsed().as_secs_f64();
-        rows.push(Row {
-            subject: job.subject,
-            file,
-            cal,
-            diag,
-            perm,
-            perm_secs,
-            secs,
-            control,
-        });
-        bar.inc(1);
     }
-    bar.finish_and_clear();
-    println!(
-        "{name}: {} subject(s), LDA {}, {} folds, seed {}",
-        rows.len(),
-        cfg.solver.name(),
-        cfg.folds,
-        a.seed
-    );
-    println!("  subject  trials     FC     BP  fused  seconds  artifact");
+    if let Some(p) = &a.posteriors_csv {
+        got.write_posteriors(p)?;
+        println!("posteriors: {}", p.display());
+    }
+    if let Some(p) = &a.json {
+        write_json(p, &outcome_json(&a, &req, &got))?;
+    }
+    Ok(())
+}
+
+/// `--inspect FILE`: an artifact's summary (and its JSON).
+fn inspect(f: &Path, json: Option<&Path>) -> Result<()> {
+    let c = Calibration::load(f)?;
+    print!("{}", c.describe());
+    if let Some(p) = json {
+        write_json(
+            p,
+            &serde_json::json!({
+                "file": f.display().to_string(),
+                "provenance": c.provenance, "seed": c.seed, "channels": c.channels,
+                "fs": c.fs, "n_samples": c.n_samples, "software_version": c.software_version,
+                "solver": c.decoder.solver.name(), "folds": c.decoder.folds,
+                "summary": c.summary,
+            }),
+        )?;
+    }
+    Ok(())
+}
+
+/// The library's request: the options as they are.
+fn request(a: &CalibrateArgs, dataset: DatasetArg, out: PathBuf) -> CalibrationRequest {
+    CalibrationRequest {
+        dataset: dataset.real(),
+        preset: match a.preset {
+            PresetArg::Kaya => Preset::Kaya,
+            PresetArg::Bci2a => Preset::Bci2a,
+        },
+        path: a.path.clone(),
+        session: match a.session {
+            SessionArg::Training => bci2a::Session::Training,
+            SessionArg::Evaluation => bci2a::Session::Evaluation,
+        },
+        subjects: a.subjects.clone(),
+        seed: a.seed,
+        decoder: DecoderConfig {
+            solver: match a.solver {
+                SolverArg::Svd => Solver::Svd,
+                SolverArg::LsqrLw => Solver::LsqrLedoitWolf,
+            },
+            folds: a.folds as usize,
+        },
+        threads: a
+            .threads
+            .and_then(|n| Threads::new(n as usize))
+            .unwrap_or_default(),
+        out,
+        permutations: a.permutations,
+        posteriors: a.posteriors_csv.is_some(),
+        window: a.window,
+        channels: a.channels.clone(),
+        bandpass: a.bandpass.map(|(lo_hz, hi_hz)| BandPass {
+            lo_hz,
+            hi_hz,
+            order: a.bandpass_order as usize,
+        }),
+    }
+}
+
+/// The progress bar of the subjects, made when their number is known.
+fn show(bar: &mut Option<ProgressBar>, p: CalibrationProgress) {
+    match (p, bar.as_ref()) {
+        (CalibrationProgress::Started { subjects }, _) => {
+            let b = ProgressBar::new(subjects as u64);
+            if let Ok(style) = ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} subjects, {elapsed} elapsed, ETA {eta} {msg}",
+            ) {
+                b.set_style(style);
+            }
+            *bar = Some(b);
+        }
+        (CalibrationProgress::Subject { subject }, Some(b)) => {
+            b.set_message(format!("subject {subject}"))
+        }
+        (CalibrationProgress::Permutations { subject, n }, Some(b)) => {
+            b.set_message(format!("subject {subject}, {n} permutations"))
+        }
+        (CalibrationProgress::SubjectDone, Some(b)) => b.inc(1),
+        (_, None) => {}
+    }
+}
+
+/// The mean FC, BP and fused accuracies over the subjects.
+fn means(rows: &[SubjectCalibration]) -> (f64, f64, f64) {
     let n = rows.len().max(1) as f64;
     let (mut mfc, mut mbp, mut mfu) = (0.0, 0.0, 0.0);
-    for Row {
-        subject: s,
-        file: f,
-        cal,
-        secs,
-        ..
-    } in &rows
-    {
-        let sum = &cal.summary;
+    for r in rows {
+        let sum = &r.cal.summary;
+        mfc += sum.fc / n;
+        mbp += sum.bp / n;
+        mfu += sum.fused / n;
+    }
+    (mfc, mbp, mfu)
+}
+
+/// The accuracy table: one row per subject and the mean.
+fn print_table(req: &CalibrationRequest, got: &CalibrationOutcome) {
+    let cfg = &req.decoder;
+    println!(
+        "{}: {} subject(s), LDA {}, {} folds, seed {}",
+        got.dataset,
+        got.subjects.len(),
+        cfg.solver.name(),
+        cfg.folds,
+        req.seed
+    );
+    println!("  subject  trials     FC     BP  fused  seconds  artifact");
+    for r in &got.subjects {
+        let (s, secs, sum) = (r.subject, r.secs, &r.cal.summary);
         println!(
             "  {s:>7}  {:>6}  {:.3}  {:.3}  {:.3}  {secs:>7.2}  {}",
             sum.n_trials,
             sum.fc,
             sum.bp,
             sum.fused,
-            f.display()
+            r.file.display()
         );
-        mfc += sum.fc / n;
-        mbp += sum.bp / n;
-        mfu += sum.fused / n;
     }
+    let (mfc, mbp, mfu) = means(&got.subjects);
     println!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
-    for r in &rows {
-        print_diagnostics(r, &names);
-    }
-    for r in &rows {
-        if let Some(c) = &r.control {
-            print!("subject {} {}", r.subject, c.describe());
-        }
-    }
-    if let Some(p) = &a.posteriors_csv {
-        copilot_protocol::artifact::write_atomic(p, csv.as_bytes())
-            .with_context(|| format!("writing the posteriors CSV {}", p.display()))?;
-        println!("posteriors: {}", p.display());
-    }
-    let probe = recipe(
-        &a,
-        dataset,
-        &Job {
-            subject: 1,
-            files: vec![PathBuf::new()],
+}
+
+/// `--json`: the settings, the preprocessing, and every subject's accuracies and diagnostics.
+fn outcome_json(
+    a: &CalibrateArgs,
+    req: &CalibrationRequest,
+    got: &CalibrationOutcome,
+) -> serde_json::Value {
+    let names = &got.class_names;
+    let subjects: Vec<serde_json::Value> = got
+        .subjects
+        .iter()
+        .map(|r| {
+            let sum = &r.cal.summary;
+            let mut v = serde_json::json!({
+                "subject": r.subject, "artifact": r.file.display().to_string(),
+                "n_trials": sum.n_trials, "per_class": sum.per_class,
+                "channels": r.cal.channels, "n_samples": r.cal.n_samples, "fs": r.cal.fs,
+                "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": r.secs,
+                "run_kind_control": r.control,
+            });
+            if let (Some(obj), serde_json::Value::Object(extra)) =
+                (v.as_object_mut(), diagnostics_json(r, names))
+            {
+                obj.extend(extra);
+            }
+            v
+        })
+        .collect();
+    let (mfc, mbp, mfu) = means(&got.subjects);
+    let cfg = &req.decoder;
+    serde_json::json!({
+        "dataset": got.dataset, "seed": a.seed, "solver": cfg.solver.name(), "folds": cfg.folds,
+        "permutations": a.permutations,
+        "preprocessing": {
+            "window_s": a.window.map(|(s, e)| [s, e]),
+            "window_placed_by": if a.window.is_none() { "reader default" }
+                else if got.window_placed_by_reader { "reader" } else { "crop of the epoch" },
+            "channels": a.channels,
+            "bandpass": got.bandpass.map(|b| serde_json::json!({
+                "lo_hz": b.lo_hz, "hi_hz": b.hi_hz, "order_per_edge": b.order,
+                "kind": "zero-phase Butterworth (sosfiltfilt)",
+            })),
         },
-    )?;
-    let placed_by_reader = probe.trial_period()?.1;
-    if let Some(p) = &a.json {
-        let subjects: Vec<serde_json::Value> = rows
-            .iter()
-            .map(|r| {
-                let sum = &r.cal.summary;
-                let mut v = serde_json::json!({
-                    "subject": r.subject, "artifact": r.file.display().to_string(),
-                    "n_trials": sum.n_trials, "per_class": sum.per_class,
-                    "channels": r.cal.channels, "n_samples": r.cal.n_samples, "fs": r.cal.fs,
-                    "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": r.secs,
-                    "run_kind_control": r.control,
-                });
-                if let (Some(obj), serde_json::Value::Object(extra)) =
-                    (v.as_object_mut(), diagnostics_json(r, &names))
-                {
-                    obj.extend(extra);
-                }
-                v
-            })
-            .collect();
-        write_json(
-            p,
-            &serde_json::json!({
-                "dataset": name, "seed": a.seed, "solver": cfg.solver.name(), "folds": cfg.folds,
-                "permutations": a.permutations,
-                "preprocessing": {
-                    "window_s": a.window.map(|(s, e)| [s, e]),
-                    "window_placed_by": if a.window.is_none() { "reader default" }
-                        else if placed_by_reader { "reader" } else { "crop of the epoch" },
-                    "channels": a.channels,
-                    "bandpass": probe.bandpass.map(|b| serde_json::json!({
-                        "lo_hz": b.lo_hz, "hi_hz": b.hi_hz, "order_per_edge": b.order,
-                        "kind": "zero-phase Butterworth (sosfiltfilt)",
-                    })),
-                },
-                "class_names": names,
-                "posteriors_csv": a.posteriors_csv.as_ref().map(|p| p.display().to_string()),
-                "subjects": subjects,
-                "mean": {"fc": mfc, "bp": mbp, "fused": mfu},
-            }),
-        )?;
-    }
-    Ok(())
+        "class_names": names,
+        "posteriors_csv": a.posteriors_csv.as_ref().map(|p| p.display().to_string()),
+        "subjects": subjects,
+        "mean": {"fc": mfc, "bp": mbp, "fused": mfu},
+    })
 }
 
 #[cfg(test)]
@@ -732,82 +547,97 @@ mod tests {
         let mut csv_rows = 1;
         for (k, s) in doc["subjects"].as_array().unwrap().iter().enumerate() {
             let n = s["n_trials"].as_u64().unwrap() as usize;
-            let num = |v: &serde_json::Value| v.as_f64().unwrap();
-            // Confusion matrix: n trials, its diagonal is the fused accuracy.
-            let m = &s["confusion_fused"]["counts"];
-            let cells: Vec<u64> = (0..4)
-                .flat_map(|r| (0..4).map(move |c| (r, c)))
-                .map(|(r, c)| m[r][c].as_u64().unwrap())
-                .collect();
-            assert_eq!(cells.iter().sum::<u64>() as usize, n);
-            let diag: u64 = (0..4).map(|c| cells[c * 5]).sum();
-            assert_eq!(diag as f64 / n as f64, num(&s["fused"]));
-            assert_eq!(s["confusion_fused"]["classes"], doc["class_names"]);
-            // Per-fold accuracies: one per fold, sizes summing to n, spread consistent.
-            let per = s["per_fold"]["fused"].as_array().unwrap();
-            assert_eq!(per.len(), 10);
-            let sizes: u64 = s["per_fold"]["n_trials"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_u64().unwrap())
-                .sum();
-            assert_eq!(sizes as usize, n);
-            for d in ["fc", "bp", "fused"] {
-                let sp = &s["fold_spread"][d];
-                let v: Vec<f64> = s["per_fold"][d]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(num)
-                    .collect();
-                let mean = v.iter().sum::<f64>() / v.len() as f64;
-                assert!((num(&sp["mean"]) - mean).abs() < 1e-12);
-                assert!(num(&sp["min"]) <= num(&sp["mean"]) && num(&sp["mean"]) <= num(&sp["max"]));
-                assert!(num(&sp["sd"]) >= 0.0);
-            }
-            let kappa = num(&s["kappa_fused"]);
-            assert!((-1.0..=1.0).contains(&kappa), "{kappa}");
-            assert_eq!(num(&s["chance"]["uniform"]), 0.25);
-            assert_eq!(num(&s["chance"]["majority"]), 0.25);
-            // Permutation test: p in (0, 1] and the formula on the null it reports.
-            let p = &s["permutation"];
-            let p_fused = num(&p["p_fused"]);
-            assert!(p_fused > 0.0 && p_fused <= 1.0);
-            let null: Vec<f64> = p["null_fused"]
+            check_confusion_and_folds(s, &doc["class_names"], n);
+            check_chance_and_permutation(s);
+            check_posteriors(s, &lines[csv_rows..csv_rows + n]);
+            csv_rows += n;
+            assert!(k < 2);
+        }
+        assert_eq!(lines.len(), csv_rows);
+    }
+
+    fn num(v: &serde_json::Value) -> f64 {
+        v.as_f64().unwrap()
+    }
+
+    /// Confusion matrix: n trials, its diagonal is the fused accuracy; per-fold accuracies:
+    /// one per fold, sizes summing to n, spread consistent.
+    fn check_confusion_and_folds(s: &serde_json::Value, class_names: &serde_json::Value, n: usize) {
+        let m = &s["confusion_fused"]["counts"];
+        let cells: Vec<u64> = (0..4)
+            .flat_map(|r| (0..4).map(move |c| (r, c)))
+            .map(|(r, c)| m[r][c].as_u64().unwrap())
+            .collect();
+        assert_eq!(cells.iter().sum::<u64>() as usize, n);
+        let diag: u64 = (0..4).map(|c| cells[c * 5]).sum();
+        assert_eq!(diag as f64 / n as f64, num(&s["fused"]));
+        assert_eq!(&s["confusion_fused"]["classes"], class_names);
+        let per = s["per_fold"]["fused"].as_array().unwrap();
+        assert_eq!(per.len(), 10);
+        let sizes: u64 = s["per_fold"]["n_trials"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(sizes as usize, n);
+        for d in ["fc", "bp", "fused"] {
+            let sp = &s["fold_spread"][d];
+            let v: Vec<f64> = s["per_fold"][d]
                 .as_array()
                 .unwrap()
                 .iter()
                 .map(num)
                 .collect();
-            assert_eq!(null.len(), 4);
-            let at_least = null.iter().filter(|&&v| v >= num(&s["fused"])).count();
-            assert_eq!(p_fused, (1 + at_least) as f64 / 5.0);
-            assert_eq!(num(&p["observed"]["fused"]), num(&s["fused"]));
-            // The CSV rows of this subject match its artifact.
-            let cal =
-                Calibration::load(std::path::Path::new(s["artifact"].as_str().unwrap())).unwrap();
-            for (i, t) in cal.trials.iter().enumerate() {
-                let f: Vec<&str> = lines[csv_rows + i].split(',').collect();
-                assert_eq!(f.len(), 19);
-                assert_eq!(f[0], s["subject"].to_string());
-                assert_eq!(f[1], i.to_string());
-                let ints: Vec<u16> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
-                let want = [
-                    t.fold,
-                    t.label.into(),
-                    t.a_fc.into(),
-                    t.a_bp.into(),
-                    t.a_pp.into(),
-                ];
-                assert_eq!(ints, want, "trial {i}");
-                let p_fc0: f64 = f[7].parse().unwrap();
-                assert_eq!(p_fc0 as f32, t.p_fc[0]);
-            }
-            csv_rows += n;
-            assert!(k < 2);
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            assert!((num(&sp["mean"]) - mean).abs() < 1e-12);
+            assert!(num(&sp["min"]) <= num(&sp["mean"]) && num(&sp["mean"]) <= num(&sp["max"]));
+            assert!(num(&sp["sd"]) >= 0.0);
         }
-        assert_eq!(lines.len(), csv_rows);
+    }
+
+    /// Kappa in [-1, 1], the chance levels, and the permutation test: p in (0, 1] and the
+    /// formula on the null it reports.
+    fn check_chance_and_permutation(s: &serde_json::Value) {
+        let kappa = num(&s["kappa_fused"]);
+        assert!((-1.0..=1.0).contains(&kappa), "{kappa}");
+        assert_eq!(num(&s["chance"]["uniform"]), 0.25);
+        assert_eq!(num(&s["chance"]["majority"]), 0.25);
+        let p = &s["permutation"];
+        let p_fused = num(&p["p_fused"]);
+        assert!(p_fused > 0.0 && p_fused <= 1.0);
+        let null: Vec<f64> = p["null_fused"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(num)
+            .collect();
+        assert_eq!(null.len(), 4);
+        let at_least = null.iter().filter(|&&v| v >= num(&s["fused"])).count();
+        assert_eq!(p_fused, (1 + at_least) as f64 / 5.0);
+        assert_eq!(num(&p["observed"]["fused"]), num(&s["fused"]));
+    }
+
+    /// The CSV rows of this subject match its artifact.
+    fn check_posteriors(s: &serde_json::Value, lines: &[&str]) {
+        let cal = Calibration::load(std::path::Path::new(s["artifact"].as_str().unwrap())).unwrap();
+        for (i, t) in cal.trials.iter().enumerate() {
+            let f: Vec<&str> = lines[i].split(',').collect();
+            assert_eq!(f.len(), 19);
+            assert_eq!(f[0], s["subject"].to_string());
+            assert_eq!(f[1], i.to_string());
+            let ints: Vec<u16> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
+            let want = [
+                t.fold,
+                t.label.into(),
+                t.a_fc.into(),
+                t.a_bp.into(),
+                t.a_pp.into(),
+            ];
+            assert_eq!(ints, want, "trial {i}");
+            let p_fc0: f64 = f[7].parse().unwrap();
+            assert_eq!(p_fc0 as f32, t.p_fc[0]);
+        }
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `copilot chaos`: run a scheme over the four role processes while a schedule kills, stops or
 //! terminates them, and report what the copilot did about it.
 
-use super::output::{fmt_num, table, write_json};
+use super::output::{fmt_num, table};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::check;
@@ -9,10 +9,12 @@ use copilot_core::decision_tree::TreeConfig;
 use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
+use copilot_runfile::json::write_json;
 use copilot_runfile::latency::percentiles;
 use copilot_runtime::chaos;
 use copilot_runtime::fault_config::FaultConfig;
 use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 /// The compiled-in fault settings of chaos runs (every role restarted).
@@ -104,7 +106,7 @@ pub fn recorder_for(
     subject: u32,
     path: Option<&std::path::Path>,
 ) -> Result<copilot_runfile::recorder::Recorder> {
-    use copilot_runfile::recorder::{Recorder, RunHeader, RunMode};
+    use copilot_runfile::recorder::{Recorder, RunHeader};
     let variant: copilot_env::EnvVariant = env
         .parse()
         .map_err(|e| anyhow::anyhow!("--env {env}: {e}"))?;
@@ -113,17 +115,10 @@ pub fn recorder_for(
             .join("runs")
             .join(format!("{}.run", spec.run))
     });
-    let mode = match spec.timing.rate_hz {
-        None => RunMode::Lockstep,
-        Some(rate_hz) => RunMode::Paced {
-            rate_hz,
-            deadlines_ns: [spec
-                .timing
-                .paced_deadline_ns
-                .unwrap_or(spec.faults.input_timeout_ms.saturating_mul(1_000_000));
-                3],
-        },
-    };
+    let mode = copilot_runtime::pacing::run_mode(
+        spec.timing.paced,
+        spec.faults.input_timeout_ms.saturating_mul(1_000_000),
+    );
     let header = RunHeader {
         run: spec.run.to_string(),
         scheme: spec.scheme,
@@ -151,25 +146,8 @@ pub fn recorder_for(
     Ok(Recorder::create(&path, header)?)
 }
 
-fn bin_dir(a: &Option<PathBuf>) -> Result<PathBuf> {
-    if let Some(d) = a {
-        return Ok(d.clone());
-    }
-    let exe = std::env::current_exe().context("locating the copilot executable")?;
-    exe.parent()
-        .map(|p| p.to_path_buf())
-        .context("the copilot executable has no parent directory")
-}
-
-pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
-    let run = match &a.run {
-        Some(r) => r.clone(),
-        None => RunName::new(&format!("chaos-{}", std::process::id()))?,
-    };
-    let faults = match &a.faults {
-        Some(p) => FaultConfig::load(p)?,
-        None => FaultConfig::parse(CHAOS_FAULTS)?,
-    };
+/// The faults `--kill`, `--stop`, `--term` and `--random` ask for, in step order.
+fn fault_schedule(a: &ChaosArgs) -> Result<Vec<Fault>> {
     let mut schedule: Vec<Fault> = Vec::new();
     for (list, kind) in [(&a.kill, "kill"), (&a.stop, "stop"), (&a.term, "term")] {
         for s in list {
@@ -191,9 +169,18 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
         );
     }
     schedule.sort_by_key(|f| f.step);
-    let bins = bin_dir(&a.bin_dir)?;
+    Ok(schedule)
+}
+
+/// Each role's command: the default roles or `--launch`, with `--cmd ROLE=...` replacing (or
+/// `ROLE=-` removing) one; every program named by a path must exist.
+fn role_commands(a: &ChaosArgs) -> Result<BTreeMap<Role, RoleCommand>> {
+    let bins = a
+        .bin_dir
+        .clone()
+        .unwrap_or_else(copilot_runtime::launcher::bin_dir);
     let mut commands = match &a.launch {
-        None => supervised::default_commands(&bins, &a.env),
+        None => supervised::default_commands(&bins, &a.env)?,
         Some(p) => launch_commands(p, &bins, a)?,
     };
     for c in &a.cmds {
@@ -220,13 +207,27 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
             );
         }
     }
+    Ok(commands)
+}
+
+pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
+    let run = match &a.run {
+        Some(r) => r.clone(),
+        None => RunName::new(&format!("chaos-{}", std::process::id()))?,
+    };
+    let faults = match &a.faults {
+        Some(p) => FaultConfig::load(p)?,
+        None => FaultConfig::parse(CHAOS_FAULTS)?,
+    };
+    let schedule = fault_schedule(a)?;
+    let commands = role_commands(a)?;
     let mut spec = RunSpec::new(run, a.scheme, a.steps);
     spec.tree = TreeConfig {
         blocker_missing: faults.blocker_missing,
         ..TreeConfig::default()
     };
     spec.seed = a.seed;
-    spec.timing.rate_hz = a.rate;
+    spec.timing.paced = a.rate.map(copilot_runtime::pacing::Paced::at_rate);
     spec.faults = faults;
     spec.commands = commands;
     spec.schedule = schedule;
@@ -255,7 +256,7 @@ fn launch_commands(
     path: &std::path::Path,
     bins: &std::path::Path,
     a: &ChaosArgs,
-) -> Result<std::collections::BTreeMap<Role, RoleCommand>> {
+) -> Result<BTreeMap<Role, RoleCommand>> {
     use copilot_runtime::launcher::{self, LaunchFile};
     let file = LaunchFile::load(path)?;
     let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps, a.rate);
@@ -406,7 +407,7 @@ fn verify(
         .or_else(|_| RunName::new(&format!("chaos-clean-{}", std::process::id())))?;
     let reference = supervised::run_full(clean, None, true).context("the fault-free run")?;
     let must_equal =
-        spec.timing.rate_hz.is_none() && spec.faults.roles.values().all(|c| c.restart.waits());
+        spec.timing.paced.is_none() && spec.faults.roles.values().all(|c| c.restart.waits());
     Ok(Verification {
         resimulation,
         against_fault_free: check::compare(&reference.records, records),

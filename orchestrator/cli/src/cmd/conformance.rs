@@ -1,12 +1,12 @@
 //! `copilot conformance --role ROLE -- CMD ARGS...`: prove that an implementation of a role can
 //! join a run (see `copilot_conformance`).
 
-use super::output::write_json;
 use anyhow::{bail, Result};
 use clap::Args;
 use copilot_conformance::{self as conformance, Options};
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
+use copilot_runfile::json::write_json;
 use std::path::PathBuf;
 
 #[derive(Args, Debug)]

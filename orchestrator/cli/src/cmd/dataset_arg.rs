@@ -2,7 +2,7 @@
 //! the real datasets the readers know ([`Dataset`]).
 
 use clap::ValueEnum;
-use copilot_human::io::discover::Dataset;
+use copilot_eeg_files::discover::Dataset;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum DatasetArg {

@@ -1,6 +1,6 @@
 //! `copilot eval`: one scheme in-process with simulated agents.
 
-use super::output::{fmt_num, probability, table, write_json};
+use super::output::{fmt_num, probability, table};
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use copilot_core::decision_tree::{TreeConfig, VetoReplacement};
@@ -10,6 +10,7 @@ use copilot_human::ScriptedHuman;
 use copilot_protocol::agent::{BlockerAgent, BlockerOutput, MachineAgent};
 use copilot_protocol::geometry::Observation;
 use copilot_protocol::seed;
+use copilot_runfile::json::write_json;
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

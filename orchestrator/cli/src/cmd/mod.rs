@@ -1,12 +1,10 @@
 //! One module per `copilot` subcommand: argument struct plus `run`.
 
-pub mod bridge;
 pub mod calibrate;
 pub mod chaos;
 pub mod conformance;
 pub mod dataset_arg;
 pub mod eval;
-pub mod export;
 pub mod orchestrator_kill;
 pub mod output;
 pub mod replay;
@@ -15,7 +13,7 @@ pub mod reproduce;
 pub mod role;
 pub mod run;
 pub mod runs;
+pub mod sibling;
 pub mod swap;
 pub mod sweep;
-pub mod top;
 pub mod train;

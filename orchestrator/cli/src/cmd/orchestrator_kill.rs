@@ -5,10 +5,11 @@
 //! measures how long each role process lives on, what the dead run left in /dev/shm, and what is
 //! left once the next run has cleaned up.
 
-use super::output::{fmt_num, write_json};
+use super::output::fmt_num;
 use anyhow::{bail, Context, Result};
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
+use copilot_runfile::json::write_json;
 use copilot_runfile::latency::percentiles;
 use serde::Serialize;
 use std::collections::BTreeSet;
@@ -78,6 +79,49 @@ fn spawn_quiet(copilot: &Path, args: &[&str], what: &str) -> Result<Guard> {
         .with_context(|| format!("starting {what}"))
 }
 
+/// The role processes' pids once every role of `run` is up and the orchestrator has seen them.
+fn wait_until_up(run: &RunName, child: &mut Guard) -> Result<Vec<i32>> {
+    let roles = [Role::Env, Role::Human, Role::Td3, Role::Blocker].map(|r| run.node_name(r));
+    let orch = run.node_name(Role::Orchestrator);
+    let t = Instant::now();
+    loop {
+        let nodes = copilot_ipc::nodes::list(&run.prefix())?;
+        let alive = |name: &String| nodes.iter().find(|n| n.alive && &n.name == name);
+        let pids: Vec<i32> = roles.iter().filter_map(alive).map(|n| n.pid).collect();
+        // Running: every role is up and the hand-started one has been seen by the child's
+        // health check long enough for it to have seen the orchestrator too.
+        if pids.len() == roles.len() && alive(&orch).is_some() && t.elapsed().as_millis() > 1500 {
+            return Ok(pids);
+        }
+        if child.0.try_wait()?.is_some() {
+            bail!("the child run {run} ended before its roles were up");
+        }
+        if t.elapsed() > Duration::from_secs(60) {
+            bail!("the roles of {run} were not up within 60 s: {nodes:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// How long after the orchestrator's SIGKILL (at `killed`) each role process was gone, in ms.
+fn wait_gone(run: &RunName, pids: &[i32], killed: Instant, td3: &mut Guard) -> Result<Vec<f64>> {
+    let mut gone_ms: Vec<Option<f64>> = vec![None; pids.len()];
+    while gone_ms.iter().any(Option::is_none) {
+        for (k, &p) in pids.iter().enumerate() {
+            if gone_ms[k].is_none() && gone(p) {
+                gone_ms[k] = Some(killed.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        // Reap the hand-started TD3 (our child) as soon as it exits.
+        let _ = td3.0.try_wait();
+        if killed.elapsed() > Duration::from_secs(10) {
+            bail!("roles of {run} still running 10 s after their orchestrator's SIGKILL");
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    Ok(gone_ms.into_iter().flatten().collect())
+}
+
 fn round(copilot: &Path, i: usize) -> Result<KillRound> {
     let run = RunName::new(&format!("orchkill-{}-{i}", std::process::id()))?;
     let before = shm_files();
@@ -102,48 +146,15 @@ fn round(copilot: &Path, i: usize) -> Result<KillRound> {
         &["role", "td3", "--run", r],
         "the hand-started TD3 role",
     )?;
-    let roles = [Role::Env, Role::Human, Role::Td3, Role::Blocker].map(|r| run.node_name(r));
-    let orch = run.node_name(Role::Orchestrator);
-    let t = Instant::now();
-    let pids = loop {
-        let nodes = copilot_ipc::nodes::list(&run.prefix())?;
-        let alive = |name: &String| nodes.iter().find(|n| n.alive && &n.name == name);
-        let pids: Vec<i32> = roles.iter().filter_map(alive).map(|n| n.pid).collect();
-        // Running: every role is up and the hand-started one has been seen by the child's
-        // health check long enough for it to have seen the orchestrator too.
-        if pids.len() == roles.len() && alive(&orch).is_some() && t.elapsed().as_millis() > 1500 {
-            break pids;
-        }
-        if child.0.try_wait()?.is_some() {
-            bail!("the child run {run} ended before its roles were up");
-        }
-        if t.elapsed() > Duration::from_secs(60) {
-            bail!("the roles of {run} were not up within 60 s: {nodes:?}");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
+    let pids = wait_until_up(&run, &mut child)?;
     child
         .0
         .kill()
         .context("SIGKILL to the child orchestrator")?;
     let killed = Instant::now();
     child.0.wait()?;
-    let mut gone_ms: Vec<Option<f64>> = vec![None; pids.len()];
-    while gone_ms.iter().any(Option::is_none) {
-        for (k, &p) in pids.iter().enumerate() {
-            if gone_ms[k].is_none() && gone(p) {
-                gone_ms[k] = Some(killed.elapsed().as_secs_f64() * 1e3);
-            }
-        }
-        // Reap the hand-started TD3 (our child) as soon as it exits.
-        let _ = td3.0.try_wait();
-        if killed.elapsed() > Duration::from_secs(10) {
-            bail!("roles of {run} still running 10 s after their orchestrator's SIGKILL");
-        }
-        std::thread::sleep(Duration::from_micros(500));
-    }
+    let gone_ms = wait_gone(&run, &pids, killed, &mut td3)?;
     let _ = td3.0.wait();
-    let gone_ms: Vec<f64> = gone_ms.into_iter().flatten().collect();
     let new = |now: &BTreeSet<String>| now.difference(&before).count();
     let registered = || -> Result<usize> {
         let nodes = copilot_ipc::nodes::list(&run.prefix())?;

@@ -1,18 +1,6 @@
 //! Shared output helpers: aligned tables on stdout and the `--json PATH` files.
 
-use anyhow::{Context, Result};
-use serde::Serialize;
-use std::path::Path;
-
-/// Write `value` as pretty JSON to `path`, atomically.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
-    let mut doc = serde_json::to_value(value).context("encoding JSON")?;
-    copilot_study::report::without_f32_noise(&mut doc);
-    let text = serde_json::to_string_pretty(&doc).context("encoding JSON")?;
-    copilot_protocol::artifact::write_atomic(path, text.as_bytes())
-        .with_context(|| format!("writing JSON to {}", path.display()))?;
-    Ok(())
-}
+use anyhow::Result;
 
 /// Render rows of `(name, value)` as a two-column table.
 pub fn table(title: &str, rows: &[(&str, String)]) -> String {

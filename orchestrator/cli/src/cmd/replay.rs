@@ -3,10 +3,10 @@
 //! late or malformed) is recorded as a missing input, so degraded steps are re-decided through
 //! the same fallback and checked like the others.
 
-use super::output::write_json;
 use anyhow::{bail, Result};
 use clap::Args;
 use copilot_core::decide;
+use copilot_runfile::json::write_json;
 use copilot_runfile::recorder::{Entry, RunReader};
 use std::path::PathBuf;
 
@@ -21,7 +21,7 @@ pub struct ReplayArgs {
 }
 
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let path = super::runs::resolve(&a.run)?;
+    let path = copilot_runfile::folder::resolve(&a.run)?;
     let (h, mut reader) = RunReader::open(&path)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
     let mut has_summary = false;

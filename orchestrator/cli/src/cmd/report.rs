@@ -1,12 +1,14 @@
 //! `copilot report RUN`: the metrics, deadline misses and latency of a recorded run, and its
 //! fault events (detections, fallbacks, recoveries, restarts, swaps) counted per kind and role.
 
-use super::output::{fmt_num, table, write_json};
+use super::output::{fmt_num, table};
 use anyhow::{bail, Result};
 use clap::Args;
 use copilot_core::Metrics;
+use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{Entry, EventKind, RunEvent, RunReader};
+use copilot_runfile::recorder::{Entry, EventKind, RunEvent, RunHeader, RunReader, RunSummary};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -39,46 +41,63 @@ fn event_json(e: &RunEvent, t0: u64) -> serde_json::Value {
     })
 }
 
-pub fn run(a: ReportArgs) -> Result<()> {
-    let path = super::runs::resolve(&a.run)?;
-    let (h, mut reader) = RunReader::open(&path)?;
-    let mut metrics = Metrics::default();
-    let mut latency = Latency::new();
-    // kind -> role ("-" for the run as a whole) -> count.
-    let mut counts =
-        std::collections::BTreeMap::<String, std::collections::BTreeMap<String, u64>>::new();
-    let mut events: Vec<RunEvent> = Vec::new();
-    let mut summary = None;
+/// What a run file holds, tallied.
+struct Tally {
+    metrics: Metrics,
+    latency: Latency,
+    /// kind -> role ("-" for the run as a whole) -> count.
+    counts: BTreeMap<String, BTreeMap<String, u64>>,
+    events: Vec<RunEvent>,
+    summary: Option<RunSummary>,
+}
+
+/// Every entry of the file: the steps' metrics and latency, the events counted and kept.
+fn tally(reader: &mut RunReader) -> Tally {
+    let mut t = Tally {
+        metrics: Metrics::default(),
+        latency: Latency::new(),
+        counts: BTreeMap::new(),
+        events: Vec::new(),
+        summary: None,
+    };
     for e in reader.by_ref() {
         match e {
             Entry::Step(row) => {
-                metrics.add(&row.record.decision, &row.record.info);
-                latency.add(&row);
+                t.metrics.add(&row.record.decision, &row.record.info);
+                t.latency.add(&row);
             }
             Entry::Event(ev) => {
                 let role = ev.role.map_or("-", |r| r.name()).to_string();
-                *counts
+                *t.counts
                     .entry(kind_key(&ev.kind))
                     .or_default()
                     .entry(role)
                     .or_default() += 1;
-                events.push(ev);
+                t.events.push(ev);
             }
-            Entry::Summary(s) => summary = Some(s),
+            Entry::Summary(s) => t.summary = Some(s),
             Entry::Header(_) => {}
         }
     }
+    t
+}
+
+pub fn run(a: ReportArgs) -> Result<()> {
+    let path = copilot_runfile::folder::resolve(&a.run)?;
+    let (h, mut reader) = RunReader::open(&path)?;
+    let t = tally(&mut reader);
     // Damage first: a reader must not take the figures below for a whole run.
     let damage = damage_of(
         &path,
         reader.damaged.as_deref(),
-        summary.is_some(),
-        metrics.steps,
+        t.summary.is_some(),
+        t.metrics.steps,
     );
     if let Some(d) = &damage {
         println!("{d}");
     }
-    let rows: Vec<(&str, String)> = metrics
+    let rows: Vec<(&str, String)> = t
+        .metrics
         .figures()
         .iter()
         .map(|(k, v)| (*k, fmt_num(*v)))
@@ -98,20 +117,32 @@ pub fn run(a: ReportArgs) -> Result<()> {
             &rows
         )
     );
-    print!("{}", latency.table());
-    println!("events ({} in all; --events lists them):", events.len());
-    for (k, by_role) in &counts {
+    print!("{}", t.latency.table());
+    let t0 = t.events.first().map_or(0, |e| e.t_ns);
+    print_events(&t, t0, a.events);
+    if let Some(p) = &a.json {
+        write_json(p, &report_json(&h, &t, t0, damage.is_none(), &reader))?;
+    }
+    match damage {
+        Some(d) => bail!("{d}"),
+        None => Ok(()),
+    }
+}
+
+/// The event counts per kind and role, every event with `--events`, the summary's faults.
+fn print_events(t: &Tally, t0: u64, every: bool) {
+    println!("events ({} in all; --events lists them):", t.events.len());
+    for (k, by_role) in &t.counts {
         let total: u64 = by_role.values().sum();
         let roles: Vec<String> = by_role.iter().map(|(r, n)| format!("{r} {n}")).collect();
         println!("  {k:<24} {total:>7}   ({})", roles.join(", "));
     }
-    let t0 = events.first().map_or(0, |e| e.t_ns);
-    if a.events {
+    if every {
         println!(
             "  {:>12} {:>9} {:<8} {:<18} detail",
             "t (ms)", "step", "role", "kind"
         );
-        for e in &events {
+        for e in &t.events {
             println!(
                 "  {:>12.3} {:>9} {:<8} {:<18} {}",
                 e.t_ns.saturating_sub(t0) as f64 / 1e6,
@@ -122,36 +153,38 @@ pub fn run(a: ReportArgs) -> Result<()> {
             );
         }
     }
-    if let Some(s) = &summary {
+    if let Some(s) = &t.summary {
         println!(
             "  degraded steps {}, lost steps {}, duplicated steps {}, restarts env/human/td3/blocker {:?}",
             s.degraded_steps, s.lost_steps, s.duplicated_steps, s.restarts
         );
     }
-    let complete = damage.is_none();
-    if let Some(p) = &a.json {
-        let figures = super::output::metrics_json(&metrics.figures());
-        let doc = serde_json::json!({
-            "run": h.run, "scheme": h.scheme.name(), "env": h.env.variant.name(), "seed": h.seed,
-            "mode": super::output::mode_json(&h.mode), "metrics": figures, "latency": latency.json(),
-            "event_counts": counts,
-            "events": events.iter().map(|e| event_json(e, t0)).collect::<Vec<_>>(),
-            "summary": summary.map(|s| serde_json::json!({
-                "steps_run": s.steps_run, "misses": super::output::per_agent(&s.misses),
-                "malformed": super::output::per_agent(&s.malformed),
-                "late": super::output::per_agent(&s.late), "interrupted": s.interrupted,
-                "degraded_steps": s.degraded_steps,
-                "lost_steps": s.lost_steps, "duplicated_steps": s.duplicated_steps,
-                "restarts": super::output::per_role(&s.restarts),
-            })),
-            "complete": complete, "damaged": reader.damaged,
-        });
-        write_json(p, &doc)?;
-    }
-    match damage {
-        Some(d) => bail!("{d}"),
-        None => Ok(()),
-    }
+}
+
+/// `--json`: the header, the figures, the events, the summary and whether the file is whole.
+fn report_json(
+    h: &RunHeader,
+    t: &Tally,
+    t0: u64,
+    complete: bool,
+    reader: &RunReader,
+) -> serde_json::Value {
+    let figures = super::output::metrics_json(&t.metrics.figures());
+    serde_json::json!({
+        "run": h.run, "scheme": h.scheme.name(), "env": h.env.variant.name(), "seed": h.seed,
+        "mode": super::output::mode_json(&h.mode), "metrics": figures, "latency": t.latency.json(),
+        "event_counts": t.counts,
+        "events": t.events.iter().map(|e| event_json(e, t0)).collect::<Vec<_>>(),
+        "summary": t.summary.as_ref().map(|s| serde_json::json!({
+            "steps_run": s.steps_run, "misses": super::output::per_agent(&s.misses),
+            "malformed": super::output::per_agent(&s.malformed),
+            "late": super::output::per_agent(&s.late), "interrupted": s.interrupted,
+            "degraded_steps": s.degraded_steps,
+            "lost_steps": s.lost_steps, "duplicated_steps": s.duplicated_steps,
+            "restarts": super::output::per_role(&s.restarts),
+        })),
+        "complete": complete, "damaged": reader.damaged,
+    })
 }
 
 /// What is wrong with a run file that is not whole: damaged (truncated or corrupt after some

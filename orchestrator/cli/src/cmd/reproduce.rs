@@ -1,17 +1,16 @@
 //! `copilot reproduce`: the whole study in one command (see docs/STUDY.md).
 
 use super::dataset_arg::DatasetArg;
-use super::output::write_json;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use copilot_runtime::launcher::{self, LaunchFile};
+use copilot_runfile::json::write_json;
+use copilot_runtime::launcher;
 use copilot_runtime::role_command;
 use copilot_study::ipc::IpcConfig;
 use copilot_study::report::{statistics_json, write_all};
 use copilot_study::subjects::DatasetSource;
-use copilot_study::{run_study, AgentChoice, RuntimeChoice, StudyConfig, Training};
-use std::collections::BTreeMap;
-use std::path::PathBuf;
+use copilot_study::{run_study, AgentChoice, RuntimeChoice, StudyConfig, StudyResults, Training};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Debug, Args)]
@@ -89,18 +88,31 @@ pub enum AgentsArg {
     StandIn,
 }
 
-/// Build missing role binaries once, before concurrent runs could each try to.
+/// The default roles' programs exist: refused once, before any of the concurrent runs starts.
 fn ensure_role_binaries() -> Result<()> {
-    let mut vars = BTreeMap::new();
-    vars.insert("bin_dir", launcher::bin_dir().display().to_string());
-    let cmds = role_command::from_launch(&LaunchFile::default_file()?, &vars)?;
-    role_command::ensure_role_binaries(&cmds, &launcher::bin_dir())?;
+    let bins = launcher::bin_dir();
+    role_command::ensure_role_binaries(&role_command::default_commands(&bins, "visible")?, &bins)?;
     Ok(())
 }
 
 pub fn run(a: ReproduceArgs) -> Result<()> {
     let start = Instant::now();
-    let datasets = match (a.dataset, &a.path) {
+    let cfg = study_config(&a, datasets(&a)?)?;
+    let res = run_study(&cfg)?;
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let mut written = write_all(&res, &a.out, &command, !a.quiet)
+        .with_context(|| format!("writing the study outputs to {}", a.out.display()))?;
+    written.extend(parquet_tables(&a.out)?);
+    if let Some(p) = &a.json {
+        write_json(p, &statistics_json(&res))?;
+    }
+    print_outcome(&res, written.len(), &a.out, start);
+    Ok(())
+}
+
+/// The datasets `--dataset` and `--path` name.
+fn datasets(a: &ReproduceArgs) -> Result<Vec<DatasetSource>> {
+    Ok(match (a.dataset, &a.path) {
         (DatasetArg::Synthetic, None) => {
             vec![DatasetSource::SyntheticKaya, DatasetSource::SyntheticBci2a]
         }
@@ -119,8 +131,12 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                 kind.map_or("synthetic", |k| k.name())
             ),
         },
-    };
-    let cfg = StudyConfig {
+    })
+}
+
+/// The study the arguments ask for.
+fn study_config(a: &ReproduceArgs, datasets: Vec<DatasetSource>) -> Result<StudyConfig> {
+    Ok(StudyConfig {
         datasets,
         master_seed: a.seed,
         seeds_per_subject: a.seeds_per_subject,
@@ -161,19 +177,16 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         } else {
             RuntimeChoice::InProcess
         },
-    };
-    let res = run_study(&cfg)?;
-    let command = std::env::args().collect::<Vec<_>>().join(" ");
-    let written = write_all(&res, &a.out, &command, !a.quiet)
-        .with_context(|| format!("writing the study outputs to {}", a.out.display()))?;
-    if let Some(p) = &a.json {
-        write_json(p, &statistics_json(&res))?;
-    }
+    })
+}
+
+/// The closing lines: what was written, the agents and runtime, each claim's verdict.
+fn print_outcome(res: &StudyResults, files: usize, out: &Path, start: Instant) {
     println!(
-        "reproduction finished in {:.1} s: {} files in {} (REPORT.md, runs.csv, summary.csv, statistics.json, figures)",
+        "reproduction finished in {:.1} s: {} files in {} (REPORT.md, runs.csv/.parquet, summary.csv/.parquet, statistics.json, figures)",
         start.elapsed().as_secs_f64(),
-        written.len(),
-        a.out.display()
+        files,
+        out.display()
     );
     println!(
         "TD3 role: {} | blocker: {}",
@@ -199,5 +212,32 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         };
         println!("  [{h}] {}", c.claim);
     }
-    Ok(())
+}
+
+/// `runs.parquet` and `summary.parquet` beside the CSVs, typed column by column by
+/// `copilot-export --tables` (Arrow and Parquet live in that binary, not in `copilot`). Without
+/// that binary the study is complete all the same: the note says how to get the Parquet files.
+fn parquet_tables(out: &Path) -> Result<Vec<PathBuf>> {
+    let csvs = [out.join("runs.csv"), out.join("summary.csv")];
+    let exe = match super::sibling::find("export") {
+        Ok(exe) => exe,
+        Err(e) => {
+            println!("note: runs.parquet and summary.parquet not written: {e:#}; then `copilot export --tables {} {}`", csvs[0].display(), csvs[1].display());
+            return Ok(Vec::new());
+        }
+    };
+    let st = std::process::Command::new(&exe)
+        .arg("--tables")
+        .args(&csvs)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("starting {}", exe.display()))?;
+    if !st.success() {
+        bail!(
+            "{} --tables failed ({st}) on the study's CSV tables in {}",
+            exe.display(),
+            out.display()
+        );
+    }
+    Ok(csvs.iter().map(|c| c.with_extension("parquet")).collect())
 }

@@ -2,9 +2,10 @@
 //! the launch file, waits until every role answered the first state, runs the scheme (lockstep,
 //! or paced with `--rate`) through the supervised step loop (deaths detected by pidfd, per-role
 //! fallbacks, restarts per `--faults`), records every step and fault event, stops the processes
-//! and cleans up.
+//! and cleans up. The run's assembly is `copilot_runtime::session`'s; here are the options, the
+//! artifacts (made by the study on first use) and the printing.
 
-use super::output::{fmt_num, table, write_json};
+use super::output::{fmt_num, table};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::decision_tree::TreeConfig;
@@ -13,13 +14,12 @@ use copilot_env::{EnvConfig, EnvVariant};
 use copilot_ipc::{self as ipc, WaitStrategy};
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
+use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{Recorder, RunHeader, RunMode, RunSummary};
-use copilot_runtime::fault_config::FaultConfig;
-use copilot_runtime::launcher::{self, LaunchFile};
-use copilot_runtime::pacing;
-use copilot_runtime::role_command;
-use copilot_runtime::supervised::{self, RunSpec};
+use copilot_runfile::recorder::{RunMode, RunSummary};
+use copilot_runtime::session::{
+    self, Artifacts, PreparedSession, SessionOutcome, SessionPlan, SessionRequest,
+};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -124,10 +124,6 @@ pub struct RunArgs {
     pub transport: Transport,
 }
 
-/// The compiled-in fault settings of `copilot run`.
-pub const DEFAULT_FAULTS: &str = include_str!("../../../../config/faults/default.toml");
-const DEFAULT_LOCKSTEP_TIMEOUT_MS: u64 = 2000;
-
 /// Which agents fill the roles; the same words as `copilot reproduce --agents`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Agents {
@@ -205,173 +201,105 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<(RunSummary, Latency)> {
     Ok(result?)
 }
 
-fn unix_ms() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
+/// The run's name: `--run`, else r<pid>-<unix ms>.
+fn run_name(a: &RunArgs) -> Result<RunName> {
+    Ok(match a.run.clone() {
+        Some(r) => r,
+        None => RunName::new(&format!("r{}-{}", std::process::id(), session::unix_ms()))?,
+    })
 }
 
 pub fn run(a: RunArgs) -> Result<()> {
     ipc::init();
-    let run = match a.run.clone() {
-        Some(r) => r,
-        None => RunName::new(&format!("r{}-{}", std::process::id(), unix_ms()))?,
-    };
+    let run = run_name(&a)?;
     if a.transport == Transport::Uds {
-        let (summary, latency) = run_uds(&a, &run)?;
-        println!(
-            "{} over Unix domain sockets (baseline), {} steps, lockstep",
-            a.scheme.label(),
-            summary.steps_run
-        );
-        print!("{}", latency.table());
-        if let Some(p) = &a.json {
-            let doc = serde_json::json!({
-                "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
-                "steps": summary.steps_run, "latency": latency.json(),
-                "metrics": summary.metrics,
-            });
-            write_json(p, &doc)?;
-        }
-        return Ok(());
+        return uds_baseline(&a, &run);
     }
-    let mode = match a.rate {
-        None => RunMode::Lockstep,
-        Some(hz) => pacing::paced_mode(hz, a.deadline_us.map(|d| d.saturating_mul(1000)))
-            .map_err(anyhow::Error::msg)?,
-    };
-    if let (Some(d), false) = (&a.eeg, a.human == HumanArg::Online && a.launch.is_none()) {
-        bail!(
-            "--eeg {}: only the built-in online human reads a recording; add --human online (and drop --launch)",
-            d.display()
-        );
+    let req = request(&a, run);
+    let plan = session::plan(&req)?;
+    let artifacts = artifacts(&a, &plan)?;
+    let prepared = session::prepare(req, plan, artifacts)?;
+    print_roles(&prepared);
+    let out = prepared.run()?;
+    print_outcome(&a, &out);
+    if let Some(p) = &a.json {
+        write_json(p, &outcome_json(&a, &out))?;
     }
-    if a.human == HumanArg::Online && a.agents == Agents::StandIn && a.launch.is_none() {
-        bail!("--human online runs with the trained agents: drop --agents stand-in");
+    if out.output.interrupted {
+        bail!("interrupted after {} steps", out.output.summary.steps_run);
     }
-    let (launch, launch_text) = match (&a.launch, a.agents) {
-        (Some(p), _) => (
-            LaunchFile::load(p)?,
-            std::fs::read_to_string(p).unwrap_or_default(),
-        ),
-        (None, Agents::Trained) if a.human == HumanArg::Online => (
-            LaunchFile::online_file()?,
-            launcher::ONLINE_LAUNCH.to_string(),
-        ),
-        (None, Agents::Trained) => (
-            LaunchFile::trained_file()?,
-            launcher::TRAINED_LAUNCH.to_string(),
-        ),
-        (None, Agents::StandIn) => (
-            LaunchFile::default_file()?,
-            launcher::DEFAULT_LAUNCH.to_string(),
-        ),
-    };
-    let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
-    let mut vars = launcher::run_vars(
-        &launcher::bin_dir(),
-        a.env.name(),
-        a.subject,
-        a.steps,
-        a.rate,
+    Ok(())
+}
+
+/// `--transport uds`: the baseline run, its latency table and JSON.
+fn uds_baseline(a: &RunArgs, run: &RunName) -> Result<()> {
+    let (summary, latency) = run_uds(a, run)?;
+    println!(
+        "{} over Unix domain sockets (baseline), {} steps, lockstep",
+        a.scheme.label(),
+        summary.steps_run
     );
-    vars.insert("run", run.to_string());
-    vars.insert("seed", a.seed.to_string());
-    let artifacts = artifacts(&a, &launch_text, &cache)?;
-    for (name, path) in &artifacts {
-        vars.insert(name, path.display().to_string());
+    print!("{}", latency.table());
+    if let Some(p) = &a.json {
+        let doc = serde_json::json!({
+            "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
+            "steps": summary.steps_run, "latency": latency.json(),
+            "metrics": summary.metrics,
+        });
+        write_json(p, &doc)?;
     }
-    // Expanded once: what the run file records is what is started.
-    let mut commands = role_command::from_launch(&launch, &vars)?;
-    for r in &a.remote {
-        commands.remove(r);
-    }
-    role_command::ensure_role_binaries(&commands, &launcher::bin_dir())?;
-    // What runs, from the real command lines (not from what the defaults would have been).
-    println!("roles (as started):");
-    for (r, c) in &commands {
-        println!("  {:<8} {}", r.name(), c.argv().join(" "));
-    }
-    for r in &a.remote {
-        println!("  {:<8} (remote: waits for it to join)", r.name());
-    }
-    for (name, path) in &artifacts {
-        println!("  artifact {name}: {}", path.display());
-    }
-    let record = a
-        .record
-        .clone()
-        .unwrap_or_else(|| cache.join("runs").join(format!("{run}.run")));
-    let faults = match &a.faults {
-        Some(p) => FaultConfig::load(p)?,
-        None => FaultConfig::parse(DEFAULT_FAULTS)?,
-    };
-    let tree = TreeConfig {
-        blocker_missing: faults.blocker_missing,
-        ..TreeConfig::default()
-    };
-    let header = RunHeader {
-        run: run.to_string(),
+    Ok(())
+}
+
+/// The runtime's request: the options as they are.
+fn request(a: &RunArgs, run: RunName) -> SessionRequest {
+    SessionRequest {
+        run,
         scheme: a.scheme,
-        env: EnvConfig::new(a.env),
+        env: a.env,
+        subject: a.subject,
         steps: a.steps,
         seed: a.seed,
-        subject: a.subject,
-        tree,
-        mode,
-        wait: a.wait.name().to_string(),
-        commands: commands
-            .iter()
-            .map(|(r, c)| (r.name().to_string(), c.argv()))
-            .collect(),
-        started_unix_ms: unix_ms(),
-    };
-    let rec = Recorder::create(&record, header)?;
-    let mut spec = RunSpec::new(run.clone(), a.scheme, a.steps);
-    spec.tree = tree;
-    spec.seed = a.seed;
-    if let RunMode::Paced {
-        rate_hz,
-        deadlines_ns,
-    } = mode
-    {
-        spec.timing.rate_hz = Some(rate_hz);
-        spec.timing.paced_deadline_ns = Some(deadlines_ns[0]);
+        rate_hz: a.rate,
+        deadline_us: a.deadline_us,
+        wait: a.wait,
+        agents: match a.agents {
+            Agents::Trained => session::Agents::Trained,
+            Agents::StandIn => session::Agents::StandIn,
+        },
+        human: match a.human {
+            HumanArg::Replay => session::Human::Replay,
+            HumanArg::Online => session::Human::Online,
+        },
+        eeg: a.eeg.clone(),
+        cache: a.cache.clone(),
+        launch: a.launch.clone(),
+        record: a.record.clone(),
+        startup_timeout_s: a.startup_timeout_s,
+        remote: a.remote.clone(),
+        lockstep_timeout_ms: a.lockstep_timeout_ms,
+        faults: a.faults.clone(),
+        control: a.control,
     }
-    spec.timing.wait = a.wait;
-    spec.strict_start = true;
-    spec.quiet = false;
-    spec.control = a.control;
-    spec.timing.startup_timeout_ms = a.startup_timeout_s.saturating_mul(1000);
-    let lockstep_ms = match (a.lockstep_timeout_ms, &a.faults) {
-        (Some(ms), _) => ms,
-        (None, Some(_)) => faults.input_timeout_ms,
-        (None, None) => DEFAULT_LOCKSTEP_TIMEOUT_MS,
-    };
-    let period_ms = spec.timing.rate_hz.map_or(0, |hz| (4e3 / hz).ceil() as u64);
-    spec.timing.env_timeout_ms = lockstep_ms.max(period_ms);
-    spec.faults = FaultConfig {
-        input_timeout_ms: lockstep_ms,
-        ..faults
-    };
-    let n_processes = commands.len();
-    let command_lines: serde_json::Map<String, serde_json::Value> = commands
-        .iter()
-        .map(|(r, c)| (r.name().to_string(), serde_json::json!(c.argv())))
-        .collect();
-    spec.commands = commands;
-    let out = supervised::run_full(spec, Some(rec), false)
-        .with_context(|| format!("run {run} failed"))?;
-    let cleaned = ipc::nodes::cleanup_dead(&run.prefix()).unwrap_or(0);
-    if cleaned > 0 {
-        tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
+}
+
+/// What runs, from the real command lines (not from what the defaults would have been).
+fn print_roles(p: &PreparedSession) {
+    println!("roles (as started):");
+    for (r, c) in p.commands() {
+        println!("  {:<8} {}", r.name(), c.argv().join(" "));
     }
-    let path = out.run_file.clone().unwrap_or(record);
-    let (summary, latency, r) = (&out.summary, &out.latency, &out.report);
-    let m = &summary.metrics;
-    let rows: Vec<(&str, String)> = m.figures().iter().map(|(k, v)| (*k, fmt_num(*v))).collect();
-    let mode_s = match mode {
+    for r in p.remote() {
+        println!("  {:<8} (remote: waits for it to join)", r.name());
+    }
+    for (name, path) in p.artifacts() {
+        println!("  artifact {name}: {}", path.display());
+    }
+}
+
+/// "lockstep", or "paced R Hz, deadline D us".
+fn mode_text(mode: &RunMode) -> String {
+    match mode {
         RunMode::Lockstep => "lockstep".to_string(),
         RunMode::Paced {
             rate_hz,
@@ -379,22 +307,29 @@ pub fn run(a: RunArgs) -> Result<()> {
         } => {
             format!("paced {rate_hz} Hz, deadline {} us", deadlines_ns[0] / 1000)
         }
-    };
-    print!(
-        "{}",
-        table(
-            &format!(
-                "{} on the {} grid, {} steps, seed {}, {} (run {run}, {} processes)",
-                a.scheme.label(),
-                a.env.name(),
-                summary.steps_run,
-                a.seed,
-                mode_s,
-                n_processes
-            ),
-            &rows
-        )
+    }
+}
+
+/// The metrics table, the latency table, the frame counts, the faults and the run file.
+fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
+    let (summary, latency, r) = (&out.output.summary, &out.output.latency, &out.output.report);
+    let rows: Vec<(&str, String)> = summary
+        .metrics
+        .figures()
+        .iter()
+        .map(|(k, v)| (*k, fmt_num(*v)))
+        .collect();
+    let title = format!(
+        "{} on the {} grid, {} steps, seed {}, {} (run {}, {} processes)",
+        a.scheme.label(),
+        a.env.name(),
+        summary.steps_run,
+        a.seed,
+        mode_text(&out.mode),
+        out.run,
+        out.processes
     );
+    print!("{}", table(&title, &rows));
     print!("{}", latency.table());
     println!(
         "  malformed frames: human {}, td3 {}, blocker {}; late frames dropped: {}",
@@ -414,31 +349,39 @@ pub fn run(a: RunArgs) -> Result<()> {
             r.inputs.degraded_steps,
             r.recovery.lost_steps,
             r.recovery.duplicated_steps,
-            path.display()
+            out.run_file.display()
         );
     }
-    println!("run file: {}", path.display());
-    if let Some(p) = &a.json {
-        let figures = super::output::metrics_json(&m.figures());
-        let doc = serde_json::json!({
-            "run": run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
-            "steps": summary.steps_run, "seed": a.seed, "mode": super::output::mode_json(&mode), "wait": a.wait.name(),
-            "metrics": figures, "latency": latency.json(),
-            "malformed": super::output::per_agent(&summary.malformed),
-            "late": super::output::per_agent(&summary.late),
-            "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
-            "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
-            "events": r.events.len(),
-            "interrupted": out.interrupted, "run_file": path.display().to_string(),
-            "commands": command_lines,
-            "artifacts": artifacts.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v.display().to_string()))).collect::<serde_json::Map<_, _>>(),
-        });
-        write_json(p, &doc)?;
-    }
-    if out.interrupted {
-        bail!("interrupted after {} steps", summary.steps_run);
-    }
-    Ok(())
+    println!("run file: {}", out.run_file.display());
+}
+
+/// `--json`: the run's figures, latency, frame counts, faults, commands and artifacts.
+fn outcome_json(a: &RunArgs, out: &SessionOutcome) -> serde_json::Value {
+    let (summary, latency, r) = (&out.output.summary, &out.output.latency, &out.output.report);
+    let command_lines: serde_json::Map<String, serde_json::Value> = out
+        .commands
+        .iter()
+        .map(|(r, argv)| (r.name().to_string(), serde_json::json!(argv)))
+        .collect();
+    let artifacts: serde_json::Map<String, serde_json::Value> = out
+        .artifacts
+        .iter()
+        .map(|(k, v)| (k.to_string(), serde_json::json!(v.display().to_string())))
+        .collect();
+    let figures = super::output::metrics_json(&summary.metrics.figures());
+    serde_json::json!({
+        "run": out.run.to_string(), "scheme": a.scheme.name(), "env": a.env.name(),
+        "steps": summary.steps_run, "seed": a.seed, "mode": super::output::mode_json(&out.mode), "wait": a.wait.name(),
+        "metrics": figures, "latency": latency.json(),
+        "malformed": super::output::per_agent(&summary.malformed),
+        "late": super::output::per_agent(&summary.late),
+        "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
+        "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
+        "events": r.events.len(),
+        "interrupted": out.output.interrupted, "run_file": out.run_file.display().to_string(),
+        "commands": command_lines,
+        "artifacts": artifacts,
+    })
 }
 
 /// The default calibration of the online human: the --eeg subject folder, else the tree's
@@ -464,12 +407,9 @@ fn online_calibration(
 /// The artifact files the launch file's placeholders name: the ones given on the command line
 /// (checked to load), the defaults (made on first use) for the rest, and nothing the launch file
 /// does not use. A file given for a placeholder the launch file lacks is an error: no role
-/// would read it.
-fn artifacts(
-    a: &RunArgs,
-    launch_text: &str,
-    cache: &std::path::Path,
-) -> Result<Vec<(&'static str, PathBuf)>> {
+/// would read it. Here and not in the runtime: the defaults are trained and calibrated by the
+/// study, and the files are checked by the model crates.
+fn artifacts(a: &RunArgs, plan: &SessionPlan) -> Result<Artifacts> {
     let given = [
         ("calibration", &a.calibration),
         ("td3_weights", &a.td3_weights),
@@ -478,46 +418,55 @@ fn artifacts(
     let mut out = Vec::new();
     for (name, file) in given {
         let placeholder = format!("{{{name}}}");
-        let used = launch_text.contains(&placeholder);
         let flag = format!("--{}", name.replace('_', "-"));
-        match (file, used) {
+        match (file, plan.uses(name)) {
             (Some(p), false) => bail!(
                 "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
                 p.display()
             ),
             (Some(p), true) => {
-                let loaded = match name {
-                    "calibration" => copilot_human::Calibration::load(p).map(|_| ()).map_err(|e| e.to_string()),
-                    "td3_weights" => copilot_td3::Td3Weights::load(p).map(|_| ()).map_err(|e| e.to_string()),
-                    _ => copilot_blocker::BlockerWeights::load(p).map(|_| ()).map_err(|e| e.to_string()),
-                };
-                loaded.map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
+                check_artifact(name, p).map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
                 out.push((name, p.clone()));
             }
-            (None, true) => {
-                let say = &mut |line: String| eprintln!("{line}");
-                let p = match name {
-                    "calibration" if a.human == HumanArg::Online && a.launch.is_none() => {
-                        online_calibration(a, cache, say)?
-                    }
-                    "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
-                    "td3_weights" => {
-                        copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?
-                    }
-                    _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
-                };
-                out.push((name, p));
-            }
+            (None, true) => out.push((name, default_artifact(a, name, &plan.cache)?)),
             (None, false) => {}
         }
     }
     Ok(out)
 }
 
+/// Whether a given artifact file loads as what its placeholder names.
+fn check_artifact(name: &str, p: &std::path::Path) -> Result<(), String> {
+    match name {
+        "calibration" => copilot_decoder::Calibration::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        "td3_weights" => copilot_td3::Td3Weights::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        _ => copilot_blocker::BlockerWeights::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+    }
+}
+
+/// The default artifact of a placeholder, made on first use and cached.
+fn default_artifact(a: &RunArgs, name: &str, cache: &std::path::Path) -> Result<PathBuf> {
+    let say = &mut |line: String| eprintln!("{line}");
+    Ok(match name {
+        "calibration" if a.human == HumanArg::Online && a.launch.is_none() => {
+            online_calibration(a, cache, say)?
+        }
+        "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
+        "td3_weights" => copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?,
+        _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
+    })
+}
+
 /// `--remote ROLE`: a role the orchestrator can wait for (not the orchestrator itself).
 fn remote_role(s: &str) -> Result<Role, String> {
-    [Role::Env, Role::Human, Role::Td3, Role::Blocker]
-        .into_iter()
-        .find(|r| r.name() == s)
-        .ok_or_else(|| format!("'{s}': choose env, human, td3 or blocker"))
+    match s.parse::<Role>() {
+        Ok(r) if Role::AGENTS.contains(&r) || r == Role::Env => Ok(r),
+        _ => Err(format!("'{s}': choose env, human, td3 or blocker")),
+    }
 }

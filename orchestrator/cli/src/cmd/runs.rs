@@ -1,11 +1,10 @@
 //! `copilot runs`: the recorded runs of the runs folder (`<cache dir>/runs`, where `copilot run`
 //! records by default), newest first, with their scheme, grid, steps and status; `--clean-partial`
-//! removes what failed or killed runs left (`.partial` files). Also resolves a run name given
-//! to `copilot report` or `copilot replay`.
+//! removes what failed or killed runs left (`.partial` files).
 
-use super::output::write_json;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
+use copilot_runfile::json::write_json;
 use copilot_runfile::recorder::{Entry, RunReader};
 use std::path::{Path, PathBuf};
 
@@ -22,30 +21,7 @@ pub struct RunsArgs {
     pub json: Option<PathBuf>,
 }
 
-/// Where `copilot run` records by default.
-pub fn runs_dir() -> PathBuf {
-    copilot_runtime::launcher::cache_dir().join("runs")
-}
-
-/// A run file given as a path, or as a run name recorded in the runs folder.
-pub fn resolve(arg: &Path) -> Result<PathBuf> {
-    if arg.exists() {
-        return Ok(arg.to_path_buf());
-    }
-    let dir = runs_dir();
-    let name = arg.to_string_lossy();
-    for candidate in [format!("{name}.run"), format!("{name}.run.partial")] {
-        let p = dir.join(&candidate);
-        if p.is_file() {
-            return Ok(p);
-        }
-    }
-    bail!(
-        "{}: no such run file, and no run named '{name}' in {} (`copilot runs` lists the recorded runs)",
-        arg.display(),
-        dir.display()
-    )
-}
+use copilot_runfile::folder::runs_dir;
 
 /// One recorded run as listed.
 #[derive(Debug, Clone, serde::Serialize)]

@@ -1,10 +1,10 @@
 //! `copilot train --sweep N`: the seeds x grids table of a training configuration (master seeds
 //! 1..=N, first attempt only) with its learning curves, as CSV, JSON, PNG and SVG.
 
-use super::output::write_json;
 use anyhow::{Context, Result};
 use copilot_env::EnvVariant;
 use copilot_protocol::artifact::write_atomic;
+use copilot_runfile::json::write_json;
 use copilot_study::plots::{self, Line, LineGrid, LinePanel};
 use copilot_td3::sweep::{
     curve_quantiles, summarise, sweep, CurveQuantiles, SweepAgent, SweepRow, SweepSummary,

@@ -1,20 +1,19 @@
 //! `copilot train`: train the machine agent (TD3, or the Double-DQN control) and the blocker for
 //! one environment variant, write their weight artifacts and the training curve, and evaluate
-//! the agent against the oracle.
+//! the agent against the oracle. The training is `copilot_study::train_agent`'s; here are the
+//! options, the config file and the printing.
 
-use super::output::{table, write_json};
+use super::output::table;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use copilot_blocker::{train_blocker_with, BlockerConfig, BlockerNet};
+use copilot_blocker::BlockerConfig;
 use copilot_env::EnvVariant;
+use copilot_runfile::json::write_json;
 use copilot_runtime::launcher;
-use copilot_study::defaults::{self, training_bar, TrainingProgress};
-use copilot_study::plots::{self, Line, LineGrid, LinePanel};
+use copilot_study::train_agent::{self, BlockerOutcome, Origin, TrainOutcome, TrainRequest};
+use copilot_study::Training;
 use copilot_td3::sweep::SweepAgent;
-use copilot_td3::{
-    compare_with_oracle, train_dqn_with, train_td3_with, Comparison, DqnConfig, DqnPolicy,
-    Td3Config, Td3Policy, TrainSummary,
-};
+use copilot_td3::{Comparison, DqnConfig, Td3Config};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -140,87 +139,71 @@ pub fn load_configs(path: Option<&Path>) -> Result<Configs> {
     Ok(c)
 }
 
-/// The curve as CSV: one row per validation.
-pub fn curve_csv(s: &TrainSummary) -> String {
-    let mut out = String::from(
-        "agent,variant,seed,updates,env_steps,train_seconds,targets_per_1000,oracle_per_1000,fails,closer_per_1000\n",
-    );
-    for p in &s.curve {
-        out.push_str(&format!(
-            "{},{},{},{},{},{:.3},{:.2},{:.2},{},{:.1}\n",
-            s.agent,
-            s.variant.name(),
-            s.seed,
-            p.updates,
-            p.env_steps,
-            p.train_seconds,
-            p.visible_per_1000,
-            p.oracle_per_1000,
-            p.fails,
-            p.closer_per_1000
-        ));
+pub fn run(a: TrainArgs) -> Result<()> {
+    let cfgs = load_configs(a.config.as_deref())?;
+    if let Some(n) = a.sweep {
+        return sweep(&a, cfgs, n);
     }
-    out
+    let Some(variant) = a.env else {
+        bail!("--env is required unless --sweep is given");
+    };
+    let req = TrainRequest {
+        variant,
+        agent: match a.agent {
+            AgentKind::Td3 => train_agent::AgentKind::Td3,
+            AgentKind::Dqn => train_agent::AgentKind::Dqn,
+        },
+        training: Training {
+            td3: cfgs.td3,
+            dqn: cfgs.dqn,
+            blocker: cfgs.blocker,
+        },
+        seed: a.seed,
+        cache: a.cache.clone().unwrap_or_else(launcher::cache_dir),
+        retrain: a.retrain,
+        out: a.out.clone(),
+        eval_runs: a.eval_runs,
+        eval_steps: a.eval_steps,
+        blocker: !a.no_blocker,
+        progress: !a.quiet,
+    };
+    let got = train_agent::train_agent(&req)?;
+    print_outcome(&a, variant, &got);
+    if let Some(p) = &a.json {
+        write_json(p, &outcome_json(&a, variant, &got))?;
+    }
+    Ok(())
 }
 
-/// A PNG/SVG of the curve: targets per 1000 greedy steps against gradient updates.
-pub fn curve_figure(s: &TrainSummary, base: &Path) -> Result<Vec<PathBuf>> {
-    let agent = s.agent.to_uppercase();
-    let pts: Vec<(f64, f64)> = s
-        .curve
-        .iter()
-        .map(|p| (p.updates as f64, p.visible_per_1000))
-        .collect();
-    let oracle: Vec<(f64, f64)> = s
-        .curve
-        .iter()
-        .map(|p| (p.updates as f64, p.oracle_per_1000))
-        .collect();
-    let bar: Vec<(f64, f64)> = oracle.iter().map(|&(x, y)| (x, 0.9 * y)).collect();
-    let fails: Vec<(f64, f64, usize)> = s
-        .curve
-        .iter()
-        .filter(|p| p.fails > 0)
-        .map(|p| (p.updates as f64, p.visible_per_1000, 3))
-        .collect();
-    let fig = LineGrid {
-        name: format!("{}-curve", s.agent),
-        title: format!(
-            "{agent} training curve, {} grid, seed {}",
-            s.variant.name(),
-            s.seed
-        ),
-        cols: 1,
-        panels: vec![LinePanel {
-            title: "greedy validation (markers: runs with a fail)".into(),
-            x_label: "gradient updates".into(),
-            y_label: "visible targets per 1000 steps".into(),
-            lines: vec![
-                Line {
-                    name: agent.clone(),
-                    points: pts,
-                    dashed: false,
-                    legend: true,
-                },
-                Line {
-                    name: "oracle".into(),
-                    points: oracle,
-                    dashed: true,
-                    legend: true,
-                },
-                Line {
-                    name: "90% of oracle".into(),
-                    points: bar,
-                    dashed: true,
-                    legend: true,
-                },
-            ],
-            markers: fails,
-            x_range: None,
-            y_range: Some((0.0, 110.0)),
-        }],
+/// `--sweep N`: master seeds 1..=N on each grid, the table and the files written.
+fn sweep(a: &TrainArgs, cfgs: Configs, n: u64) -> Result<()> {
+    let agent = match a.agent {
+        AgentKind::Td3 => SweepAgent::Td3(cfgs.td3),
+        AgentKind::Dqn => SweepAgent::Dqn(cfgs.dqn),
     };
-    Ok(plots::save(&fig, base)?)
+    let grids = match a.env {
+        Some(v) => vec![v],
+        None => vec![EnvVariant::Visible, EnvVariant::Invisible],
+    };
+    let jobs = usize::try_from(a.jobs).unwrap_or(1);
+    let got = super::sweep::run_sweep(
+        &agent,
+        &grids,
+        n,
+        (a.eval_runs, a.eval_steps),
+        jobs,
+        &a.out,
+        a.json.as_deref(),
+        a.quiet,
+    )?;
+    print!(
+        "{}",
+        super::sweep::summary_table(agent.name(), &got.summaries)
+    );
+    for f in &got.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 fn comparison_rows(c: &Comparison) -> Vec<(&'static str, String)> {
@@ -239,264 +222,93 @@ fn comparison_rows(c: &Comparison) -> Vec<(&'static str, String)> {
 }
 
 /// What the cache gave: made now, or loaded (trained by an earlier command).
-fn origin(trained_now: bool, path: &Path) -> String {
-    if trained_now {
-        format!("trained now, saved to the cache as {}", path.display())
+fn origin(o: &Origin) -> String {
+    if o.trained_now {
+        format!(
+            "trained now, saved to the cache as {}",
+            o.cache_path.display()
+        )
     } else {
-        format!("loaded from the cache {} (trained earlier)", path.display())
+        format!(
+            "loaded from the cache {} (trained earlier)",
+            o.cache_path.display()
+        )
     }
 }
 
-/// Load `cached` from the cache or make it; with `retrain`, make it whatever the cache holds and
-/// replace the cached file only once the new one is complete (the save is atomic).
-fn fresh_or_cached<W, S, P>(
-    retrain: bool,
-    path: PathBuf,
-    progress: &mut P,
-    train: impl FnOnce(&mut P) -> Result<(W, S)>,
-    save: impl FnOnce(&W, &Path) -> Result<()>,
-    cached: impl FnOnce(&mut P) -> Result<defaults::Cached<W, S>>,
-) -> Result<defaults::Cached<W, S>> {
-    if !retrain {
-        return cached(progress);
-    }
-    let (weights, s) = train(progress)?;
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating the cache directory {}", dir.display()))?;
-    }
-    save(&weights, &path)?;
-    Ok(defaults::Cached {
-        weights,
-        path,
-        trained: Some(s),
-    })
-}
-
-pub fn run(a: TrainArgs) -> Result<()> {
-    let cfgs = load_configs(a.config.as_deref())?;
-    if let Some(n) = a.sweep {
-        let agent = match a.agent {
-            AgentKind::Td3 => SweepAgent::Td3(cfgs.td3),
-            AgentKind::Dqn => SweepAgent::Dqn(cfgs.dqn),
-        };
-        let grids = match a.env {
-            Some(v) => vec![v],
-            None => vec![EnvVariant::Visible, EnvVariant::Invisible],
-        };
-        let jobs = usize::try_from(a.jobs).unwrap_or(1);
-        let got = super::sweep::run_sweep(
-            &agent,
-            &grids,
-            n,
-            (a.eval_runs, a.eval_steps),
-            jobs,
-            &a.out,
-            a.json.as_deref(),
-            a.quiet,
-        )?;
-        print!(
-            "{}",
-            super::sweep::summary_table(agent.name(), &got.summaries)
-        );
-        for f in &got.files {
-            println!("wrote {}", f.display());
-        }
-        return Ok(());
-    }
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("creating the output directory {}", a.out.display()))?;
-    let Some(variant) = a.env else {
-        bail!("--env is required unless --sweep is given");
-    };
-    let cache = a.cache.clone().unwrap_or_else(launcher::cache_dir);
-    let seed = defaults::td3_seed(a.seed, variant);
-
-    let (summary, cmp, weights_path, from) = match a.agent {
-        AgentKind::Td3 => {
-            let mut shown =
-                TrainingProgress::new(!a.quiet, cfgs.td3.total_steps, cfgs.td3.max_attempts, "td3");
-            let got = fresh_or_cached(
-                a.retrain,
-                defaults::td3_cache_path(&cache, variant, a.seed, &cfgs.td3),
-                &mut shown,
-                |sh| {
-                    Ok(train_td3_with(&cfgs.td3, variant, seed, &mut |p| {
-                        sh.update(p)
-                    })?)
-                },
-                |w, p| Ok(w.save(p)?),
-                |sh| {
-                    Ok(defaults::cached_td3(
-                        &cache,
-                        variant,
-                        a.seed,
-                        &cfgs.td3,
-                        &mut |p| sh.update(p),
-                    )?)
-                },
-            )?;
-            let from = origin(got.trained.is_some(), &got.path);
-            let s = got.weights.summary.clone();
-            shown
-                .bar
-                .finish_with_message(format!("done in {:.1} s", s.train_seconds));
-            let path = a.out.join("td3.td3w");
-            got.weights.save(&path)?;
-            let mut pol = Td3Policy::new(got.weights);
-            (
-                s,
-                compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
-                path,
-                from,
-            )
-        }
-        AgentKind::Dqn => {
-            let mut shown = TrainingProgress::new(!a.quiet, cfgs.dqn.total_steps, 1, "dqn");
-            let got = fresh_or_cached(
-                a.retrain,
-                defaults::dqn_cache_path(&cache, variant, a.seed, &cfgs.dqn),
-                &mut shown,
-                |sh| {
-                    Ok(train_dqn_with(&cfgs.dqn, variant, seed, &mut |p| {
-                        sh.update(p)
-                    })?)
-                },
-                |w, p| Ok(w.save(p)?),
-                |sh| {
-                    Ok(defaults::cached_dqn(
-                        &cache,
-                        variant,
-                        a.seed,
-                        &cfgs.dqn,
-                        &mut |p| sh.update(p),
-                    )?)
-                },
-            )?;
-            let from = origin(got.trained.is_some(), &got.path);
-            let s = got.weights.summary.clone();
-            shown
-                .bar
-                .finish_with_message(format!("done in {:.1} s", s.train_seconds));
-            let path = a.out.join("dqn.dqnw");
-            got.weights.save(&path)?;
-            let mut pol = DqnPolicy::new(got.weights);
-            (
-                s,
-                compare_with_oracle(&mut pol, variant, a.eval_runs, a.eval_steps),
-                path,
-                from,
-            )
-        }
-    };
-    let csv_path = a.out.join(format!("{}-curve.csv", summary.agent));
-    copilot_protocol::artifact::write_atomic(&csv_path, curve_csv(&summary).as_bytes())?;
-    let figures = if summary.curve.is_empty() {
-        Vec::new()
-    } else {
-        curve_figure(&summary, &a.out.join(format!("{}-curve", summary.agent)))?
-    };
-
-    let blocker = if a.no_blocker {
-        None
-    } else {
-        let pb = training_bar(!a.quiet, cfgs.blocker.updates, "blocker");
-        let b_seed = defaults::blocker_seed(a.seed, variant);
-        let mut shown = |p: &copilot_blocker::BlockerProgress| {
-            pb.set_position(p.updates);
-            pb.set_message(format!("updates, loss {:.2e}", p.loss));
-        };
-        let got = fresh_or_cached(
-            a.retrain,
-            defaults::blocker_cache_path(&cache, variant, a.seed, &cfgs.blocker),
-            &mut shown,
-            |sh| Ok(train_blocker_with(&cfgs.blocker, variant, b_seed, sh)?),
-            |w, p| Ok(w.save(p)?),
-            |sh| {
-                Ok(defaults::cached_blocker(
-                    &cache,
-                    variant,
-                    a.seed,
-                    &cfgs.blocker,
-                    sh,
-                )?)
-            },
-        )?;
-        let from = origin(got.trained.is_some(), &got.path);
-        let s = got.weights.summary.clone();
-        pb.finish_with_message(format!("done in {:.1} s", s.train_seconds));
-        let path = a.out.join("blocker.blkw");
-        got.weights.save(&path)?;
-        // Verified again from the saved artifact, which is what the copilot loads.
-        let loaded = copilot_blocker::BlockerWeights::load(&path)?;
-        let mut net = BlockerNet::new(loaded);
-        let v = copilot_blocker::verify(&mut net, 16, cfgs.blocker.verify_targets, b_seed);
-        Some((s, v, path, from))
-    };
-
+/// The evaluation table, where the artifacts came from, the blocker's table, the files.
+fn print_outcome(a: &TrainArgs, variant: EnvVariant, got: &TrainOutcome) {
+    let summary = &got.summary;
     let agent_label = summary.agent.to_uppercase();
     let title = format!(
-        "{agent_label} on the {} grid, master seed {} (training seed {seed}): greedy, {} worlds x {} steps against the oracle (trained {:.1} s, {} updates, {} attempt(s))",
+        "{agent_label} on the {} grid, master seed {} (training seed {}): greedy, {} worlds x {} steps against the oracle (trained {:.1} s, {} updates, {} attempt(s))",
         variant.name(),
         a.seed,
+        got.training_seed,
         a.eval_runs,
         a.eval_steps,
         summary.train_seconds,
         summary.updates,
         summary.attempts
     );
-    print!("{}", table(&title, &comparison_rows(&cmp)));
-    println!("{agent_label}: {from}");
-    if let Some((s, v, _, bfrom)) = &blocker {
-        println!("blocker: {bfrom}");
-        let rows = vec![
-            ("cases", v.cases.to_string()),
-            ("risky moves", (v.true_blocks + v.missed).to_string()),
-            ("recall", format!("{:.4}", v.recall)),
-            ("false-block rate", format!("{:.4}", v.false_block_rate)),
-            ("threshold", format!("{:.2}", v.threshold)),
-            ("min risk (risky)", format!("{:.3}", v.min_risky)),
-            ("max risk (safe)", format!("{:.3}", v.max_safe)),
-            ("train seconds", format!("{:.1}", s.train_seconds)),
-        ];
-        print!(
-            "{}",
-            table(
-                "blocker: every player cell x every move x sampled targets",
-                &rows
-            )
-        );
+    print!("{}", table(&title, &comparison_rows(&got.comparison)));
+    println!("{agent_label}: {}", origin(&got.origin));
+    if let Some(b) = &got.blocker {
+        println!("blocker: {}", origin(&b.origin));
+        print_blocker(b);
     }
-    println!("wrote {}", weights_path.display());
-    if let Some((_, _, p, _)) = &blocker {
-        println!("wrote {}", p.display());
+    println!("wrote {}", got.weights.display());
+    if let Some(b) = &got.blocker {
+        println!("wrote {}", b.weights.display());
     }
-    println!("wrote {}", csv_path.display());
-    for f in &figures {
+    println!("wrote {}", got.curve_csv.display());
+    for f in &got.figures {
         println!("wrote {}", f.display());
     }
-    if let Some(p) = &a.json {
-        let doc = serde_json::json!({
-            "agent": summary.agent,
-            "env": variant.name(),
-            "seed": a.seed,
-            "training_seed": seed,
-            "weights": weights_path,
-            "cached": !from.starts_with("trained now"),
-            "evaluation": {
-                "runs": a.eval_runs, "steps": a.eval_steps,
-                "targets": cmp.agent.visible, "oracle_targets": cmp.oracle.visible,
-                "ratio": cmp.ratio, "fails": cmp.agent.fails, "closer": cmp.agent.closer,
-                "invisible_targets": cmp.agent.invisible, "meets_bar": cmp.meets_bar,
-            },
-            "training": summary,
-            "blocker": blocker.as_ref().map(|(s, v, path, _)| serde_json::json!({
-                "weights": path, "verification": v, "summary": s,
-            })),
-        });
-        write_json(p, &doc)?;
-    }
-    Ok(())
+}
+
+fn print_blocker(b: &BlockerOutcome) {
+    let v = &b.verification;
+    let rows = vec![
+        ("cases", v.cases.to_string()),
+        ("risky moves", (v.true_blocks + v.missed).to_string()),
+        ("recall", format!("{:.4}", v.recall)),
+        ("false-block rate", format!("{:.4}", v.false_block_rate)),
+        ("threshold", format!("{:.2}", v.threshold)),
+        ("min risk (risky)", format!("{:.3}", v.min_risky)),
+        ("max risk (safe)", format!("{:.3}", v.max_safe)),
+        ("train seconds", format!("{:.1}", b.summary.train_seconds)),
+    ];
+    print!(
+        "{}",
+        table(
+            "blocker: every player cell x every move x sampled targets",
+            &rows
+        )
+    );
+}
+
+/// `--json`: every figure of the training, the evaluation and the blocker.
+fn outcome_json(a: &TrainArgs, variant: EnvVariant, got: &TrainOutcome) -> serde_json::Value {
+    let cmp = &got.comparison;
+    serde_json::json!({
+        "agent": got.summary.agent,
+        "env": variant.name(),
+        "seed": a.seed,
+        "training_seed": got.training_seed,
+        "weights": got.weights,
+        "cached": !got.origin.trained_now,
+        "evaluation": {
+            "runs": a.eval_runs, "steps": a.eval_steps,
+            "targets": cmp.agent.visible, "oracle_targets": cmp.oracle.visible,
+            "ratio": cmp.ratio, "fails": cmp.agent.fails, "closer": cmp.agent.closer,
+            "invisible_targets": cmp.agent.invisible, "meets_bar": cmp.meets_bar,
+        },
+        "training": got.summary,
+        "blocker": got.blocker.as_ref().map(|b| serde_json::json!({
+            "weights": b.weights, "verification": b.verification, "summary": b.summary,
+        })),
+    })
 }
 
 #[cfg(test)]

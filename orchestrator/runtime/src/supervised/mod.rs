@@ -15,48 +15,42 @@
 //! (the environment is deterministic given its seed), and the state it reaches is compared with
 //! the last state the dead one published, so no step is lost or executed twice.
 
-use crate::fault_config::FaultConfig;
-use crate::liveness::{self, Death, Liveness, PidFd, ProcState};
-use crate::move_log::{MoveLog, MoveLogError};
-use crate::pacing::{self, AnswerWait, RESEND_NS};
-use crate::supervisor::{Supervisor, Verdict};
-use copilot_core::decision_tree::{Decision, StepInputs, TreeConfig};
-use copilot_core::evaluator::StepRecord;
-use copilot_core::kernel::{Answering, Kernel};
-use copilot_core::metrics::Metrics;
-use copilot_core::scheme::Scheme;
-use copilot_env::StepInfo;
+use crate::liveness::{self, PidFd};
 use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::{
-    ActionFrame, BlockerFrame, Frame, FrameError, FrameHeader, HumanFrame, Role, SnapshotFrame,
+    ActionFrame, BlockerFrame, FrameHeader, HumanFrame, ObservationFrame, Role, SnapshotFrame,
     StateFrame, Td3Frame, TelemetryFrame,
 };
 use copilot_protocol::geometry::FullState;
-use copilot_protocol::services::{self, RunName};
-use copilot_protocol::snapshot::{EnvSnapshot, ResumeFile};
-use copilot_protocol::validate::{check_timing, Expect, Reason, Timing};
-use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{
-    EventKind, Recorder, RecorderError, RunEvent, RunSummary, StepRow, StepTimes,
-};
+use copilot_protocol::services;
+use copilot_runfile::recorder::{EventKind, Recorder, RunEvent, RunSummary};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use serde::Serialize;
-use std::collections::BTreeMap;
 use std::path::PathBuf;
-
-use thiserror::Error;
 
 mod faults;
 mod intake;
+mod ledger;
+mod pace;
 mod processes;
+mod resume;
+mod sinks;
 mod spec;
 mod step;
+mod supervision;
 mod tick;
 mod waiting;
 
-pub use spec::*;
+use ledger::Ledger;
+use pace::Pacing;
+use processes::Processes;
+use resume::EnvResume;
+use sinks::Sinks;
+pub use spec::{
+    default_commands, Fault, FaultKind, FaultRecord, InputCounts, NamedEvent, Recovery,
+    RoleCommand, RunError, RunOutput, RunReport, RunSpec, RunTiming, SwapRequest,
+};
 
 const AGENTS: [Role; 3] = Role::AGENTS;
 /// Spinning: how often the WaitSet is looked at (notifications, pidfds).
@@ -69,6 +63,7 @@ enum Answer {
     Blocker(BlockerOutput),
 }
 
+/// The step being collected: its state and the answers taken so far.
 struct Collect {
     state: StateFrame,
     full: FullState,
@@ -86,25 +81,10 @@ struct Collect {
     held: bool,
 }
 
-struct RoleState {
-    supervisor: Supervisor,
-    /// Restart scheduled at this time.
-    restart_at: Option<u64>,
-    gave_up: bool,
-    /// Missed the last deadline and is stopped: not waited for while it stays stopped.
-    stopped: bool,
-    /// Index into `faults` of the fault that took it down, awaiting detection / return.
-    open_fault: Option<usize>,
-    /// The process was (re)started or continued and has not answered yet.
-    awaiting_back: bool,
-    /// The monotonic time of the last SIGCONT (a stop's "back in loop" is measured from it).
-    resumed_ns: Option<u64>,
-    /// When its current process was started (a restarted role gets the start-up time to answer).
-    spawned_ns: u64,
-}
-
-/// Everything the loop owns besides the iceoryx2 ports, by concern.
-struct Core {
+/// The step loop: everything it owns besides the iceoryx2 ports, by concern. Each part keeps
+/// its own state and rules; the loop reads the clock, moves frames between the ports and the
+/// parts, and says what happened (its events).
+struct StepLoop {
     spec: RunSpec,
     run_id: u64,
     /// Monotonic start of the run.
@@ -120,68 +100,6 @@ struct Core {
     ledger: Ledger,
     sinks: Sinks,
     bufs: Buffers,
-}
-
-/// The role processes and their supervision.
-struct Processes {
-    liveness: Liveness,
-    roles: BTreeMap<Role, RoleState>,
-    /// A pidfd fired: look for deaths before waiting again.
-    pid_event: bool,
-    next_health_ns: u64,
-    /// Stopped roles to continue.
-    pending_cont: Vec<faults::Continue>,
-    all_connected_ns: Option<u64>,
-    /// Faults of this step have been injected.
-    injected_for: Option<u64>,
-}
-
-/// What resuming a restarted environment needs.
-struct EnvResume {
-    /// Executed move code of every decided step (re-sent to fast-forward a restarted environment).
-    executed: MoveLog,
-    /// The last state each step index was published with by the current environment (for the
-    /// resume check).
-    last_state: Option<StateFrame>,
-    /// A restarted environment is being fast-forwarded: re-send the actions below this step.
-    forward_sent: Option<u64>,
-    /// Since when the environment has not answered.
-    stall_since: u64,
-    /// The environment's last snapshot: a restarted environment resumes from it.
-    snapshot: Option<EnvSnapshot>,
-}
-
-/// Step timing: the paced schedule and the resends of an unanswered action.
-struct Pacing {
-    /// Paced: the monotonic time of step 0's decision; step `s` is scheduled `s` periods later.
-    anchor_ns: u64,
-    /// The last decided action, re-sent while the environment does not answer it.
-    last_action: Option<ActionFrame>,
-    last_send_ns: u64,
-    resends: u64,
-    prev_action_ns: u64,
-}
-
-/// The run's counters: one place, read by the report, the run file's summary and telemetry.
-struct Ledger {
-    report: RunReport,
-    misses: [u64; 3],
-    malformed: [u64; 3],
-    late: [u64; 3],
-    decided_twice: u64,
-    /// What was missing at the previous step (`role:why,...`; empty: nothing).
-    missing_desc: String,
-    interrupted: bool,
-}
-
-/// Where completed steps go: the run file, the latency histograms, the kept records.
-struct Sinks {
-    /// The previous step, completed (reward, events, timestamps) by the next state.
-    pending: Option<StepRow>,
-    rec: Option<Recorder>,
-    rec_err: Option<RecorderError>,
-    latency: Latency,
-    records: Option<Vec<StepRecord>>,
 }
 
 /// Reused receive buffers (no allocation per step).
@@ -209,7 +127,38 @@ enum Tick {
     Done,
 }
 
-impl Core {
+impl StepLoop {
+    fn new(spec: RunSpec, rec: Option<Recorder>, keep_records: bool) -> StepLoop {
+        let t0 = now_ns();
+        let report = RunReport {
+            run: spec.run.to_string(),
+            scheme: spec.scheme.name().into(),
+            steps_requested: spec.steps,
+            time_bound_ms: spec.timing.max_wall_ms,
+            ..RunReport::default()
+        };
+        StepLoop {
+            run_id: spec.run.run_id(),
+            t0,
+            step: 0,
+            collect: None,
+            rebuild: false,
+            procs: Processes::new(&spec.faults),
+            resume: EnvResume::new(t0),
+            pacing: Pacing::new(spec.timing.paced, t0),
+            ledger: Ledger::new(report),
+            sinks: Sinks::new(rec, keep_records, spec.steps),
+            bufs: Buffers {
+                state: Vec::with_capacity(16),
+                human: Vec::with_capacity(16),
+                td3: Vec::with_capacity(16),
+                blocker: Vec::with_capacity(16),
+            },
+            spec,
+        }
+    }
+
+    /// Something happened: logged, written to the run file, kept in the report.
     fn event(&mut self, role: Option<Role>, kind: EventKind, detail: String) {
         let now = now_ns();
         let name = kind.name();
@@ -219,107 +168,20 @@ impl Core {
             }
             None => tracing::info!(step = self.step, kind = name, %detail, "run event"),
         }
-        if let Some(rec) = self.sinks.rec.as_mut() {
-            let e = RunEvent {
-                t_ns: now,
-                step: self.step,
-                role,
-                kind,
-                detail: detail.clone(),
-            };
-            if let Err(e) = rec.event(e) {
-                self.sinks.rec_err.get_or_insert(e);
-            }
-        }
-        self.ledger.report.events.push(Event {
-            t_ns: now.saturating_sub(self.t0),
+        let e = RunEvent {
+            t_ns: now,
             step: self.step,
             role,
-            kind: name,
+            kind,
             detail,
-        });
-    }
-}
-
-impl Core {
-    fn new(spec: RunSpec) -> Core {
-        let mut roles = BTreeMap::new();
-        for r in Role::PROCESSES {
-            roles.insert(
-                r,
-                RoleState {
-                    supervisor: Supervisor::new(spec.faults.role(r)),
-                    restart_at: None,
-                    gave_up: false,
-                    stopped: false,
-                    open_fault: None,
-                    awaiting_back: false,
-                    resumed_ns: None,
-                    spawned_ns: 0,
-                },
-            );
-        }
-        let t0 = now_ns();
-        let report = RunReport {
-            run: spec.run.to_string(),
-            scheme: spec.scheme.name().into(),
-            steps_requested: spec.steps,
-            time_bound_ms: spec.timing.max_wall_ms,
-            ..RunReport::default()
         };
-        Core {
-            run_id: spec.run.run_id(),
-            t0,
-            step: 0,
-            collect: None,
-            rebuild: false,
-            procs: Processes {
-                liveness: Liveness::new(),
-                roles,
-                pid_event: false,
-                next_health_ns: 0,
-                pending_cont: Vec::new(),
-                all_connected_ns: None,
-                injected_for: None,
-            },
-            resume: EnvResume {
-                executed: MoveLog::new(),
-                last_state: None,
-                forward_sent: None,
-                stall_since: t0,
-                snapshot: None,
-            },
-            pacing: Pacing {
-                anchor_ns: t0,
-                last_action: None,
-                last_send_ns: t0,
-                resends: 0,
-                prev_action_ns: t0,
-            },
-            ledger: Ledger {
-                report,
-                misses: [0; 3],
-                malformed: [0; 3],
-                late: [0; 3],
-                decided_twice: 0,
-                missing_desc: String::new(),
-                interrupted: false,
-            },
-            sinks: Sinks {
-                pending: None,
-                rec: None,
-                rec_err: None,
-                latency: Latency::new(),
-                records: None,
-            },
-            bufs: Buffers {
-                state: Vec::with_capacity(16),
-                human: Vec::with_capacity(16),
-                td3: Vec::with_capacity(16),
-                blocker: Vec::with_capacity(16),
-            },
-            spec,
-        }
+        self.sinks.event(&e);
+        self.ledger.event(e);
+    }
+
+    /// The period of a paced run (`None`: lockstep).
+    fn period_ns(&self) -> Option<u64> {
+        self.pacing.period_ns()
     }
 
     fn close(&mut self) {
@@ -334,19 +196,19 @@ impl Core {
                 "did not exit within 2 s of SIGTERM".into(),
             );
         }
-        self.ledger.report.recovery.duplicated_steps = self.ledger.decided_twice;
-        self.ledger.report.recovery.action_resends = self.pacing.resends;
-        let done = self.ledger.report.steps_done;
-        if done < self.spec.steps && !self.ledger.interrupted {
-            self.ledger.report.recovery.lost_steps += self.spec.steps - done;
-        }
-        self.ledger.report.elapsed_s = now_ns().saturating_sub(self.t0) as f64 / 1e9;
+        let elapsed = now_ns().saturating_sub(self.t0);
+        self.ledger
+            .close(self.spec.steps, self.pacing.resends(), elapsed);
         let _ = std::fs::remove_file(self.resume_path());
     }
 
     /// Where a restarted environment's resume file is written.
     fn resume_path(&self) -> PathBuf {
         std::env::temp_dir().join(format!("copilot-resume-{}.envs", self.spec.run))
+    }
+
+    fn summary(&self) -> RunSummary {
+        self.ledger.summary()
     }
 }
 
@@ -382,11 +244,7 @@ pub fn run_full(
     let action = Sender::<ActionFrame>::open(&node, &run, &services::ACTION)?;
     let telemetry = Sender::<TelemetryFrame>::open(&node, &run, &services::TELEMETRY)?;
     // The one service the orchestrator has no port on: create it before any role races for it.
-    let _observation = ipc::channel::hold::<copilot_protocol::frames::ObservationFrame>(
-        &node,
-        &run,
-        &services::OBSERVATION,
-    )?;
+    let _observation = ipc::channel::hold::<ObservationFrame>(&node, &run, &services::OBSERVATION)?;
     let control = if spec.control {
         Some(crate::control::ControlServer::open(&node, &run)?)
     } else {
@@ -402,27 +260,20 @@ pub fn run_full(
         telemetry: &telemetry,
         control: control.as_ref(),
     };
-    let steps = spec.steps;
-    let mut core = Core::new(spec);
-    core.sinks.rec = rec;
-    if keep_records {
-        core.sinks.records = Some(Vec::with_capacity(
-            usize::try_from(steps).unwrap_or(0).min(1 << 24),
-        ));
-    }
-    let roles: Vec<Role> = core.spec.commands.keys().copied().collect();
+    let mut lp = StepLoop::new(spec, rec, keep_records);
+    let roles: Vec<Role> = lp.spec.commands.keys().copied().collect();
     let started = (|| {
         for r in roles {
-            core.spawn(r)?;
+            lp.spawn(r)?;
         }
-        core.event(
+        lp.event(
             None,
             EventKind::Started,
-            format!("scheme {}", core.spec.scheme),
+            format!("scheme {}", lp.spec.scheme),
         );
-        run_epochs(&mut core, &ports)
+        run_epochs(&mut lp, &ports)
     })();
-    core.close();
+    lp.close();
     drop(control);
     drop((state, snapshot, human, td3, blocker, action, telemetry));
     drop(node);
@@ -430,69 +281,42 @@ pub fn run_full(
     if let Err(e) = liveness::cleanup_dead_nodes(&run) {
         tracing::warn!(error = %e, "final cleanup of dead nodes");
     }
-    let summary = core.summary();
+    let summary = lp.summary();
     if let Err(e) = started {
-        if let Some(rec) = core.sinks.rec.take() {
-            core.event(None, EventKind::Interrupted, format!("the run failed: {e}"));
-            match rec.abandon() {
-                Ok(p) => tracing::warn!(file = %p.display(), "the unfinished run file is kept"),
-                Err(w) => tracing::warn!(error = %w, "writing the unfinished run file"),
-            }
+        // The recorder is detached first: the failure is said in the report, not the file.
+        if let Some(rec) = lp.sinks.detach() {
+            lp.event(None, EventKind::Interrupted, format!("the run failed: {e}"));
+            sinks::abandon(rec);
         }
         return Err(e);
     }
-    let kind = if core.ledger.interrupted {
+    let interrupted = lp.ledger.interrupted();
+    let kind = if interrupted {
         EventKind::Interrupted
     } else {
         EventKind::Finished
     };
-    core.event(None, kind, format!("{} steps", summary.steps_run));
-    let run_file = match core.sinks.rec.take() {
-        Some(rec) => Some(rec.finish(summary)?),
-        None => None,
-    };
-    if let Some(e) = core.sinks.rec_err.take() {
-        return Err(e.into());
-    }
-    core.ledger.report.orchestrator_survived = true;
+    lp.event(None, kind, format!("{} steps", summary.steps_run));
+    let run_file = lp.sinks.finish(summary)?;
+    let (latency, records) = lp.sinks.into_parts();
     Ok(RunOutput {
-        interrupted: core.ledger.interrupted,
-        report: core.ledger.report,
-        latency: core.sinks.latency,
+        interrupted,
+        report: lp.ledger.into_report(),
+        latency,
         summary,
-        records: core.sinks.records.unwrap_or_default(),
+        records,
         run_file,
     })
 }
 
-impl Core {
-    fn summary(&self) -> RunSummary {
-        let r = &self.ledger.report;
-        let restarts = [Role::Env, Role::Human, Role::Td3, Role::Blocker]
-            .map(|role| r.recovery.restarts.get(role.name()).copied().unwrap_or(0));
-        RunSummary {
-            steps_run: r.metrics.steps,
-            metrics: r.metrics,
-            misses: self.ledger.misses,
-            malformed: self.ledger.malformed,
-            late: self.ledger.late,
-            interrupted: self.ledger.interrupted,
-            degraded_steps: r.inputs.degraded_steps,
-            lost_steps: r.recovery.lost_steps,
-            duplicated_steps: r.recovery.duplicated_steps,
-            restarts,
-        }
-    }
-}
-
-fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
+fn run_epochs(lp: &mut StepLoop, p: &Ports<'_>) -> Result<(), RunError> {
     loop {
         if ipc::signals::shutdown_requested() {
-            core.ledger.interrupted = true;
-            core.event(None, EventKind::Interrupted, "SIGINT/SIGTERM".into());
+            lp.ledger.interrupt();
+            lp.event(None, EventKind::Interrupted, "SIGINT/SIGTERM".into());
             return Ok(());
         }
-        let fds: Vec<(Role, PidFd)> = core.procs.liveness.wait_fds()?;
+        let fds: Vec<(Role, PidFd)> = lp.procs.liveness.wait_fds()?;
         let ws = wait::waitset()?;
         let attach = |l| {
             ws.attach_notification(l)
@@ -520,7 +344,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             );
         }
         // Deaths between `wait_fds` and the attachment are caught by the first tick.
-        core.procs.pid_event = true;
+        lp.procs.pid_event = true;
         let mut progress = (u64::MAX, false);
         let mut spin_from = 0u64;
         let mut last_pass = 0u64;
@@ -530,7 +354,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             if ipc::signals::shutdown_requested() {
                 break;
             }
-            let until = match core.tick(p)? {
+            let until = match lp.tick(p)? {
                 Tick::Done => return Ok(()),
                 Tick::Rebuild => break,
                 Tick::Wait(t) => t,
@@ -539,7 +363,7 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
             // `tick` handles a deadline that passed and returns the next one, so a passed
             // deadline normally comes back once. The same passed deadline again means there is
             // nothing to do before an event: wait for one (briefly) instead of spinning on
-            // `tick` (a past resend deadline at start-up once burned a core that way).
+            // `tick` (a past resend deadline at start-up once burned a lp that way).
             let passed = until <= now;
             if passed {
                 if repeated_until != Some(until) {
@@ -551,17 +375,17 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                     tracing::debug!(
                         until,
                         now,
-                        step = core.step,
+                        step = lp.step,
                         "tick keeps returning a passed deadline"
                     );
                 }
             }
-            let at = (core.step, core.collect.is_some());
+            let at = (lp.step, lp.collect.is_some());
             if at != progress {
                 progress = at;
                 spin_from = now;
             }
-            let spinning = match core.spec.timing.wait {
+            let spinning = match lp.spec.timing.wait {
                 WaitStrategy::Event => false,
                 WaitStrategy::Spin => true,
                 WaitStrategy::Hybrid { spin_ns } => now.saturating_sub(spin_from) < spin_ns,
@@ -606,10 +430,10 @@ fn run_epochs(core: &mut Core, p: &Ports<'_>) -> Result<(), RunError> {
                 Err(e) => return Err(IpcError::iox("waiting on the WaitSet", e).into()),
             }
             if pid {
-                core.procs.pid_event = true;
+                lp.procs.pid_event = true;
                 // A dead process's pidfd stays readable: handle it now, then re-attach.
-                core.handle_deaths()?;
-                core.rebuild = true;
+                lp.handle_deaths()?;
+                lp.rebuild = true;
             }
         }
     }

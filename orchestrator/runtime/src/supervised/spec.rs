@@ -1,15 +1,31 @@
 //! What a supervised run is asked to do ([`RunSpec`], [`Fault`], [`RoleCommand`]) and what it
 //! reports ([`RunReport`], [`RunOutput`], [`RunError`]).
 
-use super::*;
+use crate::fault_config::FaultConfig;
+use crate::liveness::LivenessError;
+use crate::move_log::MoveLogError;
+use crate::pacing::Paced;
 pub use crate::role_command::{default_commands, RoleCommand, SwapRequest};
+use copilot_core::decision_tree::TreeConfig;
+use copilot_core::evaluator::StepRecord;
+use copilot_core::metrics::Metrics;
+use copilot_core::scheme::Scheme;
+use copilot_ipc::{IpcError, WaitStrategy};
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
+use copilot_runfile::latency::Latency;
+use copilot_runfile::recorder::{RecorderError, RunEvent, RunSummary};
+use serde::{Serialize, Serializer};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum RunError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     #[error(transparent)]
-    Liveness(#[from] liveness::LivenessError),
+    Liveness(#[from] LivenessError),
     #[error("starting the {role} process ({program}): {detail}")]
     Spawn {
         role: Role,
@@ -74,11 +90,10 @@ pub struct RunSpec {
 /// How a run is clocked and how long it waits.
 #[derive(Debug, Clone)]
 pub struct RunTiming {
-    /// Paced at this rate (the environment releases each state on schedule); lockstep if None.
-    pub rate_hz: Option<f64>,
-    /// Paced: each agent's deadline after the state was published (default: the fault
-    /// config's `input_timeout_ms` after the orchestrator saw the state, as in lockstep).
-    pub paced_deadline_ns: Option<u64>,
+    /// Paced at a rate (the environment releases each state on schedule), with the agents'
+    /// deadline; lockstep if None. The run file's `RunMode` is derived from it
+    /// ([`crate::pacing::run_mode`]).
+    pub paced: Option<Paced>,
     /// How the loop waits for frames.
     pub wait: WaitStrategy,
     /// How long step 0 waits for every role to come up.
@@ -93,8 +108,7 @@ pub struct RunTiming {
 impl Default for RunTiming {
     fn default() -> RunTiming {
         RunTiming {
-            rate_hz: None,
-            paced_deadline_ns: None,
+            paced: None,
             wait: WaitStrategy::Event,
             startup_timeout_ms: 10_000,
             env_timeout_ms: 5_000,
@@ -122,15 +136,32 @@ impl RunSpec {
     }
 }
 
-/// One entry of the run's event log (the run file holds the same, typed: [`RunEvent`]).
+/// An event of the run as JSON (`copilot chaos --json`, `--events`): its kind by name (`died`,
+/// `fallback`, ..., the names of `copilot report --events`), its time on the run file's clock.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Event {
-    /// Nanoseconds since the run started (monotonic).
+pub struct NamedEvent<'a> {
+    /// Monotonic nanoseconds (the run file's clock).
     pub t_ns: u64,
     pub step: u64,
     pub role: Option<Role>,
     pub kind: &'static str,
-    pub detail: String,
+    pub detail: &'a str,
+}
+
+impl<'a> From<&'a RunEvent> for NamedEvent<'a> {
+    fn from(e: &'a RunEvent) -> NamedEvent<'a> {
+        NamedEvent {
+            t_ns: e.t_ns,
+            step: e.step,
+            role: e.role,
+            kind: e.kind.name(),
+            detail: &e.detail,
+        }
+    }
+}
+
+fn events_by_name<S: Serializer>(events: &[RunEvent], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(events.iter().map(NamedEvent::from))
 }
 
 /// What happened to one injected fault.
@@ -162,7 +193,9 @@ pub struct RunReport {
     pub recovery: Recovery,
     pub orchestrator_survived: bool,
     pub metrics: Metrics,
-    pub events: Vec<Event>,
+    /// Every event of the run, as the run file holds them (JSON: [`NamedEvent`]).
+    #[serde(serialize_with = "events_by_name")]
+    pub events: Vec<RunEvent>,
     pub elapsed_s: f64,
     /// The watchdog's bound, when the run had one ([`RunTiming::max_wall_ms`]).
     pub time_bound_ms: Option<u64>,
@@ -220,7 +253,7 @@ impl RunReport {
     }
 }
 
-/// What [`run_full`] produced besides the fault report.
+/// What [`super::run_full`] produced besides the fault report.
 pub struct RunOutput {
     pub report: RunReport,
     /// Per-stage latency of every completed step (step 0 excluded).

@@ -1,9 +1,15 @@
 //! Deciding and publishing: the decision of a step from the answers taken, the action frame and
 //! its resends, and the step's completion into the counters, recorder and telemetry.
 
-use super::*;
-use copilot_protocol::frames::{role_state, TELEMETRY_STAGES};
+use super::spec::RunError;
+use super::{Answer, Ports, StepLoop, AGENTS};
+use crate::liveness::ProcState;
+use copilot_core::decision_tree::StepInputs;
+use copilot_core::kernel::{Answering, Kernel};
+use copilot_ipc::now_ns;
+use copilot_protocol::frames::{ActionFrame, StateFrame, TelemetryFrame, TELEMETRY_STAGES};
 use copilot_runfile::latency::{stage_values, STAGES};
+use copilot_runfile::recorder::{EventKind, StepRow, StepTimes};
 
 // The telemetry frame carries every stage of the latency table.
 const _: () = assert!(STAGES.len() == TELEMETRY_STAGES);
@@ -45,7 +51,7 @@ impl Missing {
     }
 }
 
-impl Core {
+impl StepLoop {
     /// The kernel that decides this run's steps.
     pub(super) fn kernel(&self) -> Kernel {
         Kernel {
@@ -53,24 +59,6 @@ impl Core {
             scheme: self.spec.scheme,
             tree: self.spec.tree,
         }
-    }
-
-    /// The paced release time of step `step`'s action (0: lockstep). Step 0's decision anchors
-    /// the schedule.
-    fn release_at(&mut self, step: u64) -> u64 {
-        let Some(period) = self.period_ns() else {
-            return 0;
-        };
-        if step == 0 {
-            self.pacing.anchor_ns = now_ns();
-        }
-        pacing::release_at_ns(self.pacing.anchor_ns, period, step)
-    }
-
-    /// Publish a decided action (kept for resends) and return its send time.
-    fn publish_decided(&mut self, p: &Ports<'_>, f: ActionFrame) -> Result<u64, RunError> {
-        self.pacing.last_action = Some(f);
-        Ok(p.action.send(f)?)
     }
 
     /// Publish an action re-sent to fast-forward a restarted environment (`executed`: its move code).
@@ -89,6 +77,13 @@ impl Core {
         Ok(p.action.send(f)?)
     }
 
+    /// Publish a decided action (kept for resends) and return its send time.
+    fn publish_decided(&mut self, p: &Ports<'_>, f: ActionFrame) -> Result<u64, RunError> {
+        let sent = p.action.send(f)?;
+        self.pacing.decided(f, sent);
+        Ok(sent)
+    }
+
     pub(super) fn finish_step(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
         let Some(c) = self.collect.take() else {
             return Ok(());
@@ -103,23 +98,14 @@ impl Core {
             }
             missing |= 1 << i;
             let role = AGENTS[i];
-            let why = Missing::cause(
-                self.procs.liveness.pid(role).map(liveness::proc_state),
-                c.malformed & (1 << i) != 0,
-            );
-            if why == Missing::Stopped {
-                let first = self.procs.roles.get(&role).is_some_and(|r| !r.stopped);
-                if let Some(r) = self.procs.roles.get_mut(&role) {
-                    r.stopped = true;
-                }
-                if first {
-                    self.detected(role, now, "deadline (process stopped)");
-                    self.event(
-                        Some(role),
-                        EventKind::Unresponsive,
-                        "missed its deadline: stopped".into(),
-                    );
-                }
+            let why = Missing::cause(self.procs.proc_state(role), c.malformed & (1 << i) != 0);
+            if why == Missing::Stopped && self.procs.mark_stopped(role) {
+                self.detected(role, now, "deadline (process stopped)");
+                self.event(
+                    Some(role),
+                    EventKind::Unresponsive,
+                    "missed its deadline: stopped".into(),
+                );
             }
             if why == Missing::Deadline {
                 self.event(
@@ -134,7 +120,7 @@ impl Core {
             if why == Missing::Malformed {
                 malformed_why |= 1 << i;
             } else {
-                self.ledger.misses[i] += 1;
+                self.ledger.miss(i);
             }
             why_all.push(format!("{role}:{}", why.name()));
         }
@@ -163,7 +149,7 @@ impl Core {
             }
         }
         let step = self.step;
-        let release_at_ns = self.release_at(step);
+        let release_at_ns = self.pacing.release_at(step, now_ns());
         let at = Answering {
             state: &c.state,
             received_ns: c.state_rx_ns,
@@ -174,37 +160,12 @@ impl Core {
             .step(step, at, c.full, inputs, missing, release_at_ns);
         let decide_ns = now_ns().saturating_sub(t_decide);
         let d = decided.record.decision;
-        let desc = why_all.join(",");
-        if missing != 0 {
-            self.ledger.report.inputs.degraded_steps += 1;
-            for w in &why_all {
-                *self
-                    .ledger
-                    .report
-                    .inputs
-                    .degraded_by
-                    .entry(w.clone())
-                    .or_insert(0) += 1;
-            }
-        }
-        // One event per change of what is missing (not per degraded step): the run file
-        // shows when each fallback began and ended.
-        if let Some((kind, detail)) = fallback_change(&self.ledger.missing_desc, &desc, missing, &d)
-        {
+        if let Some((kind, detail)) = self.ledger.decided(&why_all, missing, &d) {
             self.event(None, kind, detail);
-            self.ledger.missing_desc = desc;
-        }
-        if d.executed.is_none() {
-            self.ledger.report.inputs.halted_steps += 1;
-        }
-        if d.unguarded {
-            self.ledger.report.inputs.unguarded_steps += 1;
         }
         let code = decided.action.executed;
         let sent = self.publish_decided(p, decided.action)?;
-        self.pacing.prev_action_ns = sent;
-        self.pacing.last_send_ns = sent;
-        self.resume.executed.push(code);
+        self.resume.executed(code);
         if step == 0 && missing == 0 {
             self.event(None, EventKind::Ready, "every role answered step 0".into());
         }
@@ -214,6 +175,7 @@ impl Core {
             decide_ns,
             action_sent: sent,
             human_source_ns: u64::from(c.human_source_ns),
+            scheduled: self.pacing.scheduled(step),
             ..StepTimes::default()
         };
         for i in 0..3 {
@@ -224,19 +186,16 @@ impl Core {
                 times.agent_in[i] = c.t_in[i];
             }
         }
-        if let (Some(period), true) = (self.period_ns(), step > 0) {
-            times.scheduled = pacing::scheduled_ns(self.pacing.anchor_ns, period, step);
-        }
         let malformed = malformed_why;
-        self.sinks.pending = Some(StepRow {
+        self.sinks.hold(StepRow {
             record: decided.record,
             times,
             missed: missing & !malformed,
             malformed,
         });
         self.step += 1;
-        self.ledger.report.steps_done = self.step;
-        if let Some(e) = self.sinks.rec_err.take() {
+        self.ledger.steps_done(self.step);
+        if let Some(e) = self.sinks.take_error() {
             return Err(e.into());
         }
         Ok(())
@@ -244,15 +203,10 @@ impl Core {
 
     /// A step whose next state arrived: score it, record it, publish the telemetry.
     pub(super) fn complete(&mut self, p: &Ports<'_>, row: StepRow) -> Result<(), RunError> {
-        let m = &mut self.ledger.report.metrics;
-        m.add(&row.record.decision, &row.record.info);
-        self.sinks.latency.add(&row);
-        if let Some(rec) = self.sinks.rec.as_mut() {
-            rec.step(row)?;
-        }
-        if let Some(v) = self.sinks.records.as_mut() {
-            v.push(row.record);
-        }
+        self.ledger
+            .metrics()
+            .add(&row.record.decision, &row.record.info);
+        self.sinks.complete(&row)?;
         let t = self.telemetry(&row);
         p.telemetry.send(t)?;
         Ok(())
@@ -262,8 +216,9 @@ impl Core {
     /// the step's latency per stage (the latency table's stages; none at step 0).
     fn telemetry(&self, row: &StepRow) -> TelemetryFrame {
         let sat = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
-        let m = &self.ledger.report.metrics;
-        let inputs = &self.ledger.report.inputs;
+        let report = self.ledger.report();
+        let m = &report.metrics;
+        let inputs = &report.inputs;
         let mut t = TelemetryFrame::new(self.run_id, row.record.step);
         t.visible = m.visible;
         t.invisible = m.invisible;
@@ -273,23 +228,16 @@ impl Core {
         t.halts = m.halts;
         t.reward = m.reward;
         t.e2e_ns = row.times.env_recv.saturating_sub(row.times.state_sent);
-        t.misses = self.ledger.misses.map(sat);
+        t.misses = self.ledger.misses().map(sat);
         t.steps_requested = self.spec.steps;
         t.degraded = inputs.degraded_steps;
         t.scheme = self.spec.scheme.code();
         for (i, role) in TelemetryFrame::ROLES.into_iter().enumerate() {
-            t.role_state[i] = if !self.spec.commands.contains_key(&role) {
-                role_state::ABSENT
-            } else if self.procs.roles.get(&role).is_some_and(|r| r.stopped) {
-                role_state::STOPPED
-            } else if self.procs.liveness.is_watched(role) {
-                role_state::ALIVE
-            } else {
-                role_state::DOWN
-            };
+            t.role_state[i] = self
+                .procs
+                .telemetry_state(role, self.spec.commands.contains_key(&role));
             let name = role.name();
-            let recovery = &self.ledger.report.recovery;
-            t.restarts[i] = recovery.restarts.get(name).copied().unwrap_or(0);
+            t.restarts[i] = report.recovery.restarts.get(name).copied().unwrap_or(0);
             t.malformed[i] = sat(inputs.malformed.get(name).map_or(0, |r| r.values().sum()));
         }
         if row.record.step > 0 {
@@ -300,38 +248,6 @@ impl Core {
         t.header.answers_ns = row.times.state_sent;
         t
     }
-
-    pub(super) fn period_ns(&self) -> Option<u64> {
-        pacing::period_ns(self.spec.timing.rate_hz)
-    }
-}
-
-/// The event of a change in what is missing (`prev` -> `now`, each `role:why,...`, empty:
-/// nothing): a fallback that begins or changes, or the recovery; `None` when nothing changed.
-pub(super) fn fallback_change(
-    prev: &str,
-    now: &str,
-    missing: u8,
-    d: &Decision,
-) -> Option<(EventKind, String)> {
-    if prev == now {
-        return None;
-    }
-    if missing == 0 {
-        return Some((EventKind::Recovered, "every agent answered again".into()));
-    }
-    let detail = format!(
-        "missing {now}: layer {}, authority {}{}",
-        d.layer.name(),
-        d.authority.name(),
-        if d.unguarded { ", unguarded" } else { "" }
-    );
-    let kind = EventKind::Fallback {
-        missing,
-        halted: d.executed.is_none(),
-        unguarded: d.unguarded,
-    };
-    Some((kind, detail))
 }
 
 #[cfg(test)]
@@ -363,32 +279,5 @@ mod tests {
         .map(Missing::name)
         .to_vec();
         assert_eq!(names, ["dead", "stopped", "malformed", "deadline"]);
-    }
-
-    #[test]
-    fn one_event_per_change_of_what_is_missing() {
-        let inputs = StepInputs {
-            human: None,
-            td3: None,
-            blocker: None,
-        };
-        let d = copilot_core::decide(Scheme::ALL[0], &TreeConfig::default(), &inputs);
-        assert_eq!(fallback_change("", "", 0, &d), None);
-        assert_eq!(fallback_change("td3:dead", "td3:dead", 0b010, &d), None);
-        let (kind, detail) = fallback_change("", "td3:dead", 0b010, &d).unwrap();
-        assert_eq!(
-            kind,
-            EventKind::Fallback {
-                missing: 0b010,
-                halted: d.executed.is_none(),
-                unguarded: d.unguarded,
-            }
-        );
-        assert!(detail.starts_with("missing td3:dead: layer "), "{detail}");
-        let (kind, _) = fallback_change("td3:dead", "td3:dead,blocker:stopped", 0b110, &d).unwrap();
-        assert!(matches!(kind, EventKind::Fallback { missing: 0b110, .. }));
-        let (kind, detail) = fallback_change("td3:dead", "", 0, &d).unwrap();
-        assert_eq!(kind, EventKind::Recovered);
-        assert_eq!(detail, "every agent answered again");
     }
 }

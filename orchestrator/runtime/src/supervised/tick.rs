@@ -1,8 +1,12 @@
 //! One pass of the loop: what to wait for next, the deadlines and the environment timeout.
 
-use super::*;
+use super::spec::RunError;
+use super::{Ports, StepLoop, Tick};
+use crate::pacing;
+use copilot_ipc::now_ns;
+use copilot_protocol::frames::Role;
 
-impl Core {
+impl StepLoop {
     /// How long a live environment may stay silent: start-up at step 0.
     pub(super) fn env_timeout_ns(&self) -> u64 {
         let t = &self.spec.timing;
@@ -10,7 +14,7 @@ impl Core {
     }
 
     pub(super) fn env_up(&self) -> bool {
-        self.procs.liveness.is_watched(Role::Env)
+        self.procs.is_watched(Role::Env)
     }
 
     /// Everything that can be done without blocking; says how long to sleep.
@@ -47,85 +51,21 @@ impl Core {
         self.drain_state(p)?;
         if self.step >= self.spec.steps {
             // The state after the last action proves the environment executed it.
-            if self
-                .resume
-                .last_state
-                .is_some_and(|s| s.header.step == self.spec.steps)
-                || !self.env_up()
-            {
+            if self.resume.reached_step(self.spec.steps) || !self.env_up() {
                 return Ok(Tick::Done);
             }
             if let Some(c) = self.collect.take() {
-                self.resume.last_state = Some(c.state);
+                self.resume.keep_last_state(c.state);
                 return Ok(Tick::Done);
             }
-            return Ok(Tick::Wait(self.resume.stall_since + self.env_timeout_ns()));
-        }
-        if self.collect.is_none() {
-            self.continue_due(now);
-            let env_down = !self.env_up();
-            // Paced: the environment holds the next state until the action's release time, so
-            // its silence only counts from then.
-            let release = self.pacing.last_action.map_or(0, |a| a.release_at_ns);
-            let sent_base = pacing::silence_base_ns(self.pacing.last_send_ns, release);
-            self.resume.stall_since = self.resume.stall_since.max(sent_base);
-            // A stop is looked for from the decided action's first send (resends do not make a
-            // stopped environment any less silent).
-            let silent_from = pacing::silence_base_ns(self.pacing.prev_action_ns, release);
-            let stop_check_at = silent_from.saturating_add(self.env_deadline_ns());
-            if !env_down && now >= stop_check_at {
-                self.env_silent(now);
-            }
-            let stopped = self.env_stopped();
-            if now.saturating_sub(self.resume.stall_since) > self.env_timeout_ns()
-                && !env_down
-                && !stopped
-            {
-                let msg = format!(
-                    "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
-                    self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.pacing.resends
-                );
-                return Err(if self.step == 0 {
-                    RunError::Startup(msg)
-                } else {
-                    RunError::Stalled(msg)
-                });
-            }
-            if !env_down && !stopped && self.resume.forward_sent.is_none() {
-                if let Some(a) = self.pacing.last_action {
-                    if now.saturating_sub(sent_base) > RESEND_NS {
-                        self.pacing.resends += 1;
-                        tracing::debug!(step = self.step, "re-sending the action");
-                        self.pacing.last_send_ns = p.action.send(a)?;
-                    }
-                }
-            }
-            let gave_up = self.procs.roles.get(&Role::Env).is_some_and(|r| r.gave_up);
-            if env_down && gave_up {
-                return Err(RunError::Stalled(
-                    "the environment is gone and its restart policy gives up".into(),
-                ));
-            }
-            let mut until = self.resume.stall_since + self.env_timeout_ns();
-            if let Some(t) = self.procs.roles.get(&Role::Env).and_then(|r| r.restart_at) {
-                until = until.min(t);
-            }
-            // Before the first action (start-up) there is nothing to re-send: a resend time
-            // computed from `sent_base` = 0 lies in the past and made this loop spin.
-            let resend_at = pacing::resend_at_ns(self.pacing.last_action.is_some(), sent_base)
-                .unwrap_or(u64::MAX);
-            if now < stop_check_at {
-                until = until.min(stop_check_at);
-            }
-            if let Some(t) = self.next_wall_continue() {
-                until = until.min(t);
-            }
             return Ok(Tick::Wait(
-                until.min(self.procs.next_health_ns).min(resend_at),
+                self.resume.stall_since() + self.env_timeout_ns(),
             ));
         }
-        if self.procs.injected_for != Some(self.step) {
-            self.procs.injected_for = Some(self.step);
+        if self.collect.is_none() {
+            return self.await_state(p, now);
+        }
+        if self.procs.inject_for(self.step) {
             self.inject(now);
             // Faults are signals: a SIGKILLed process is seen by its pidfd on the next wait.
         }
@@ -155,7 +95,7 @@ impl Core {
             // such a step is counted degraded instead of stalling the start.)
             let all = (0..3).all(|i| connected[i] || !self.waitable(i));
             if all {
-                let t = *self.procs.all_connected_ns.get_or_insert(now);
+                let t = self.procs.all_connected_at(now);
                 deadline = deadline.min(t + self.spec.faults.input_timeout_ms * 1_000_000);
             }
         }
@@ -171,11 +111,72 @@ impl Core {
             return Ok(Tick::Wait(now));
         }
         let mut until = deadline.min(self.procs.next_health_ns);
-        for r in self.procs.roles.values() {
-            if let Some(t) = r.restart_at {
-                until = until.min(t);
-            }
+        if let Some(t) = self.procs.next_restart_at() {
+            until = until.min(t);
         }
         Ok(Tick::Wait(until))
+    }
+
+    /// Between steps: waiting for the environment's next state. Its silence is a stop, a
+    /// stall or an unanswered action to re-send.
+    fn await_state(&mut self, p: &Ports<'_>, now: u64) -> Result<Tick, RunError> {
+        self.continue_due(now);
+        let env_down = !self.env_up();
+        // Paced: the environment holds the next state until the action's release time, so
+        // its silence only counts from then.
+        self.resume.silent_from(self.pacing.silence_base_ns());
+        // A stop is looked for from the decided action's first send (resends do not make a
+        // stopped environment any less silent).
+        let stop_check_at = self
+            .pacing
+            .stop_silence_base_ns()
+            .saturating_add(self.env_deadline_ns());
+        if !env_down && now >= stop_check_at {
+            self.env_silent(now);
+        }
+        let stopped = self.env_stopped();
+        if now.saturating_sub(self.resume.stall_since()) > self.env_timeout_ns()
+            && !env_down
+            && !stopped
+        {
+            let msg = format!(
+                "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
+                self.step, self.env_timeout_ns() / 1_000_000, p.action.subscribers(), p.state.publishers(), self.pacing.resends()
+            );
+            return Err(if self.step == 0 {
+                RunError::Startup(msg)
+            } else {
+                RunError::Stalled(msg)
+            });
+        }
+        // Before the first action (start-up) there is nothing to re-send: a resend time
+        // computed from the silence base 0 lies in the past and made this loop spin. (Taken
+        // before a resend, as the wake-up time of the action as it was.)
+        let resend_at = self.pacing.resend_at_ns().unwrap_or(u64::MAX);
+        if !env_down && !stopped && !self.resume.forwarding() {
+            if let Some(a) = self.pacing.resend_due(now) {
+                tracing::debug!(step = self.step, "re-sending the action");
+                let sent = p.action.send(a)?;
+                self.pacing.resent(sent);
+            }
+        }
+        if env_down && self.procs.gave_up(Role::Env) {
+            return Err(RunError::Stalled(
+                "the environment is gone and its restart policy gives up".into(),
+            ));
+        }
+        let mut until = self.resume.stall_since() + self.env_timeout_ns();
+        if let Some(t) = self.procs.restart_at(Role::Env) {
+            until = until.min(t);
+        }
+        if now < stop_check_at {
+            until = until.min(stop_check_at);
+        }
+        if let Some(t) = self.procs.next_wall_continue() {
+            until = until.min(t);
+        }
+        Ok(Tick::Wait(
+            until.min(self.procs.next_health_ns).min(resend_at),
+        ))
     }
 }

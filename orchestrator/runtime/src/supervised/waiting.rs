@@ -5,8 +5,11 @@
 //! the run is then the fault-free run. Also the environment's silence: a stopped environment is
 //! detected by its deadline like an agent, and restarted or continued by wall time.
 
-use super::*;
+use super::{StepLoop, AGENTS};
+use crate::liveness::{self, ProcState};
 use crate::supervisor::RestartPolicy;
+use copilot_protocol::frames::Role;
+use copilot_runfile::recorder::EventKind;
 
 /// What the loop does about an agent that has not answered the current step by its deadline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -68,14 +71,14 @@ pub(super) fn source_state(process: Option<ProcState>) -> SourceState {
     }
 }
 
-impl Core {
+impl StepLoop {
     /// The EEG source's state, when this run starts one: a human fed by a stopped or dead source
     /// is silent through no fault of its own, so the source is handled and the human waited for.
     pub(super) fn source_of_human(&self) -> SourceState {
         if !self.spec.commands.contains_key(&Role::Eeg) {
             return SourceState::None;
         }
-        source_state(self.procs.liveness.pid(Role::Eeg).map(liveness::proc_state))
+        source_state(self.procs.proc_state(Role::Eeg))
     }
 
     /// Whether the loop waits for `role` rather than using its fallback: its policy is
@@ -85,24 +88,7 @@ impl Core {
         self.period_ns().is_none()
             && self.spec.commands.contains_key(&role)
             && !(self.step == 0 && self.spec.strict_start)
-            && self
-                .procs
-                .roles
-                .get(&role)
-                .is_some_and(|r| r.supervisor.config().restart.waits() && !r.gave_up)
-    }
-
-    /// How long a running process may stay silent before it counts as hung: the start-up time
-    /// while it has not answered since it was started.
-    fn hang_ns(&self, role: Role) -> u64 {
-        let t = &self.spec.timing;
-        let fresh = self.procs.roles.get(&role).is_some_and(|r| r.awaiting_back);
-        let ms = if fresh {
-            t.startup_timeout_ms.max(t.env_timeout_ms)
-        } else {
-            t.env_timeout_ms
-        };
-        ms.saturating_mul(1_000_000)
+            && self.procs.policy_waits(role)
     }
 
     /// At the current step's deadline, with answers missing: kill the stopped or hung agents the
@@ -135,17 +121,13 @@ impl Core {
                     SourceState::Running | SourceState::None => {}
                 }
             }
-            let process = self.procs.liveness.pid(role).map(liveness::proc_state);
-            let since = self
-                .procs
-                .roles
-                .get(&role)
-                .map_or(state_rx, |r| r.spawned_ns.max(state_rx));
+            let process = self.procs.proc_state(role);
+            let since = self.procs.owes_since(role, state_rx);
             match overdue(
                 self.waits_for(role),
                 process,
                 now.saturating_sub(since),
-                self.hang_ns(role),
+                self.procs.hang_ns(role, &self.spec.timing),
             ) {
                 Overdue::Fallback => {}
                 Overdue::Wait => hold = true,
@@ -171,24 +153,13 @@ impl Core {
         hold
     }
 
-    /// The loop noticed the role's open fault at `now`, by `how`.
-    pub(super) fn detected(&mut self, role: Role, now: u64, how: &str) {
-        if let Some(fi) = self.fault_of(role) {
-            let f = &mut self.ledger.report.faults[fi];
-            if f.detection_us.is_none() {
-                f.detection_us = Some(now.saturating_sub(f.injected_ns) as f64 / 1_000.0);
-                f.how_detected = how.into();
-            }
-        }
-    }
-
     /// SIGKILL a stopped or hung process so that its supervisor restarts it (its pidfd reports
     /// the death like any other).
     fn kill_to_restart(&mut self, role: Role, why: &str) {
-        if let Some(pid) = self.procs.liveness.pid(role) {
+        if let Some(pid) = self.procs.pid(role) {
             liveness::send_signal(pid, libc::SIGKILL);
         }
-        self.drop_continues(role);
+        self.procs.drop_continues(role);
         self.event(
             Some(role),
             EventKind::Unresponsive,
@@ -199,32 +170,32 @@ impl Core {
     /// How long the environment may be silent before a stop is looked for: the input timeout
     /// in lockstep, the period in a paced run.
     pub(super) fn env_deadline_ns(&self) -> u64 {
-        self.period_ns()
-            .unwrap_or(self.spec.faults.input_timeout_ms.saturating_mul(1_000_000))
+        self.pacing
+            .env_deadline_ns(self.spec.faults.input_timeout_ms)
     }
 
     /// The environment has been silent past its deadline: a stopped process is detected (once)
     /// and handled by its policy: killed to be restarted, or left stopped until its SIGCONT,
     /// which then comes by wall time (its step cannot come while it is stopped).
     pub(super) fn env_silent(&mut self, now: u64) {
-        let Some(pid) = self.procs.liveness.pid(Role::Env) else {
+        let Some(pid) = self.procs.pid(Role::Env) else {
             return;
         };
-        let Some(rs) = self.procs.roles.get_mut(&Role::Env) else {
+        let Some(policy) = self.procs.restart_policy(Role::Env) else {
             return;
         };
-        if rs.stopped || liveness::proc_state(pid) != ProcState::Stopped {
+        if self.procs.is_stopped(Role::Env) || liveness::proc_state(pid) != ProcState::Stopped {
             return;
         }
-        rs.stopped = true;
-        let policy = rs.supervisor.config().restart;
+        self.procs.mark_stopped(Role::Env);
         let why = "deadline (process stopped)";
         self.detected(Role::Env, now, why);
         if restarts_a_stopped_env(policy) && self.spec.commands.contains_key(&Role::Env) {
             self.kill_to_restart(Role::Env, why);
         } else {
             let step_ns = self.period_ns().unwrap_or(1_000_000);
-            self.continue_by_wall_time(Role::Env, now, step_ns);
+            self.procs
+                .continue_by_wall_time(Role::Env, self.step, now, step_ns);
             self.event(
                 Some(Role::Env),
                 EventKind::Unresponsive,
@@ -235,16 +206,7 @@ impl Core {
 
     /// Whether the environment is known to be stopped (its silence is not a stall).
     pub(super) fn env_stopped(&self) -> bool {
-        self.procs.roles.get(&Role::Env).is_some_and(|r| r.stopped)
-    }
-
-    /// The earliest wall-time SIGCONT pending.
-    pub(super) fn next_wall_continue(&self) -> Option<u64> {
-        self.procs
-            .pending_cont
-            .iter()
-            .filter_map(|c| c.wall_ns)
-            .min()
+        self.procs.is_stopped(Role::Env)
     }
 }
 

@@ -12,6 +12,7 @@ use crate::stats::dindex::d_grid;
 use copilot_core::metrics::{HumanActionRule, WorkloadRule};
 use copilot_core::scheme::Scheme;
 use copilot_env::EnvVariant;
+pub use copilot_runfile::json::without_f32_noise;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -30,44 +31,6 @@ pub(super) fn write(path: &Path, text: &str) -> Result<(), StudyError> {
         path: path.to_path_buf(),
         detail: e.to_string(),
     })
-}
-
-/// The table of a CSV the study writes as Parquet beside it (`runs.parquet`, `summary.parquet`):
-/// the same columns and values, each column typed (int64, float64, bool or string).
-pub(super) fn write_parquet(path: &Path, csv: &str) -> Result<(), StudyError> {
-    let err = |e: copilot_export::ExportError| StudyError::Write {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    };
-    let batch = copilot_export::csv_text_to_batch(csv).map_err(err)?;
-    let software = format!("copilot {}", env!("CARGO_PKG_VERSION"));
-    copilot_export::write_parquet(path, &batch, &[("copilot.software", software)]).map_err(err)
-}
-
-/// Rewrites every number of `v` that is an f32 widened to f64 (0.30000001192092896) as the
-/// f32's own shortest decimal (0.3): configurations hold f32s, and JSON should show what was
-/// configured, not the widening. A value computed in f64 is left alone unless it is exactly an
-/// f32, in which case the two decimals denote the same f32.
-pub fn without_f32_noise(v: &mut serde_json::Value) {
-    match v {
-        serde_json::Value::Number(n) => {
-            if let Some(x) = n.as_f64().filter(|x| x.is_finite() && x.fract() != 0.0) {
-                let f = x as f32;
-                if f64::from(f) == x {
-                    if let Some(short) = format!("{f}")
-                        .parse::<f64>()
-                        .ok()
-                        .and_then(serde_json::Number::from_f64)
-                    {
-                        *n = short;
-                    }
-                }
-            }
-        }
-        serde_json::Value::Array(a) => a.iter_mut().for_each(without_f32_noise),
-        serde_json::Value::Object(o) => o.values_mut().for_each(without_f32_noise),
-        _ => {}
-    }
 }
 
 /// Per-run CSV.
@@ -192,9 +155,6 @@ pub fn write_all(
         let csv = dir.join(format!("{name}.csv"));
         write(&csv, &text)?;
         written.push(csv);
-        let parquet = dir.join(format!("{name}.parquet"));
-        write_parquet(&parquet, &text)?;
-        written.push(parquet);
     }
     let pb = super::bar(progress, res.datasets.len() as u64, "figures");
     let mut figs = Vec::new();
@@ -216,36 +176,4 @@ pub fn write_all(
     written.push(report);
     written.extend(figs);
     Ok(written)
-}
-
-#[cfg(test)]
-mod json_tests {
-    use super::*;
-
-    #[test]
-    fn a_csv_table_is_written_as_parquet_beside_it() {
-        let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("summary.parquet");
-        write_parquet(
-            &p,
-            "dataset,subject,env,scheme,metric,value\nkaya,1,visible,co-fb,fails,0.5\n",
-        )
-        .unwrap();
-        let bytes = std::fs::read(&p).unwrap();
-        assert!(bytes.starts_with(b"PAR1") && bytes.ends_with(b"PAR1"));
-        let err = write_parquet(&dir.path().join("x.parquet"), "a,b\n1\n").unwrap_err();
-        assert!(err.to_string().contains("x.parquet"), "{err}");
-    }
-
-    #[test]
-    fn f32_widening_noise_is_removed_and_f64_values_are_kept() {
-        let mut v = serde_json::json!({
-            "lr": 0.001f32, "threshold": [0.3f32], "mean": 0.32521500000000003, "n": 12, "half": 0.5
-        });
-        without_f32_noise(&mut v);
-        assert_eq!(
-            v.to_string(),
-            r#"{"half":0.5,"lr":0.001,"mean":0.32521500000000003,"n":12,"threshold":[0.3]}"#
-        );
-    }
 }

@@ -12,10 +12,10 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn python() -> Option<PathBuf> {
-    if copilot_human::venv::skipped("the SciPy cross-check of Wilcoxon and Pearson") {
+    if copilot_testkit::skipped("the SciPy cross-check of Wilcoxon and Pearson") {
         return None;
     }
-    let py = copilot_human::venv::python_path();
+    let py = copilot_testkit::python_path();
     assert!(
         py.exists(),
         "{} not found: run scripts/test.sh (it creates the venv from scripts/requirements.txt), \

@@ -1,0 +1,31 @@
+//! The cross-crate and cross-process integration tests, in one binary (as iceoryx2 keeps its
+//! own): one link of the workspace's crates instead of one per file. Each module is one
+//! subject; `common` holds the helpers they share (the role binaries, run names, run specs).
+
+mod common;
+
+mod bridge;
+mod cli_damaged_runs;
+mod cli_options;
+mod conformance;
+mod conformance_replay;
+mod conformance_trained;
+mod crate_arrows;
+mod evaluator;
+mod export_roundtrip;
+mod fault_chaos;
+mod fault_cleanup;
+mod fault_determinism;
+mod fault_security;
+mod fault_swap;
+mod lsl_source;
+mod online_human;
+mod protocol_layout;
+mod python_agent;
+mod run_faults;
+mod runtime_equivalence;
+mod runtime_processes;
+mod study_ipc;
+mod top_live;
+mod transport_identity;
+mod tree_self_contained;
