@@ -6,7 +6,7 @@ and for speed (scripts/bench_eeg.sh), on the same trials and the same folds.
 
 What it computes (Phang & Hirata, Section 2.2), per trial x of shape (channels, samples), in float64:
   FC  Pearson correlation of every channel pair i < j, row-major upper triangle, no diagonal:
-      C(C-1)/2 features (the same definition as agents/human/src/features.rs).
+      C(C-1)/2 features (the same definition as agents/human/decoder/src/features.rs).
   BP  scipy.signal.periodogram(window='boxcar', detrend='constant', scaling='density', one-sided),
       band power = sum of the PSD bins with lo <= f <= hi (both edges inclusive) times the bin
       width, bands delta 1-4, theta 4-7, alpha 8-13, beta 14-30, gamma 30-100 Hz (hi capped at

@@ -2,7 +2,7 @@
 """A Lab Streaming Layer outlet that replays one EDF run (e.g. tests/data/eegmmidb/S001/S001R04.edf)
 as a live float32 EEG stream, for `copilot role eeg --source lsl --stream NAME`.
 
-The values are the project's EDF reader's microvolts bit for bit (agents/human/src/io/edf.rs and
+The values are the project's EDF reader's microvolts bit for bit (agents/human/eeg-files/src/edf.rs and
 eegmmidb.rs): each digital int16 value d of a signal becomes, in float64,
     ((d - dig_min) * (phys_max - phys_min) / (dig_max - dig_min) + phys_min) * to_microvolts
 (to_microvolts: uV 1, mV 1e3, V 1e6, nV 1e-3, any other unit 1) and is then rounded to float32.
