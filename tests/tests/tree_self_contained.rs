@@ -133,7 +133,7 @@ fn no_tracked_file_reaches_outside_the_checkout() {
             if machine_paths.iter().any(|m| line.contains(m.as_str())) {
                 hit("names an absolute path of a build machine");
             }
-            if abs_root_text.len() > 1 && line.contains(&abs_root_text) {
+            if abs_root_text.len() > 1 && names_path(line, &abs_root_text) {
                 hit("names this checkout's absolute path");
             }
         }
@@ -183,4 +183,25 @@ fn eegmmidb_s001_is_in_the_tree() {
         readme.contains("ODC-By"),
         "the data's licence and attribution travel with it"
     );
+}
+
+/// `line` names `path` itself or something inside it: `path` followed by the end, a `/` or a
+/// character that cannot continue a file name in prose (a clone at `/srv/a` is not named by
+/// `/srv/ab/x`).
+fn names_path(line: &str, path: &str) -> bool {
+    line.match_indices(path).any(|(at, _)| {
+        line[at + path.len()..]
+            .chars()
+            .next()
+            .is_none_or(|c| !(c.is_alphanumeric() || c == '-' || c == '_' || c == '.'))
+    })
+}
+
+#[test]
+fn a_path_is_named_only_as_a_whole_folder() {
+    assert!(names_path("see /nowhere/clone/x.rs", "/nowhere/clone"));
+    assert!(names_path("at /nowhere/clone", "/nowhere/clone"));
+    assert!(names_path("`/nowhere/clone`", "/nowhere/clone"));
+    assert!(!names_path("--out /nowhere/clone2/repro", "/nowhere/clone"));
+    assert!(!names_path("/nowhere/clone-2/x", "/nowhere/clone"));
 }
