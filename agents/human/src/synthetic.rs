@@ -50,7 +50,7 @@ use copilot_protocol::trials::Trials;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rustfft::num_complex::Complex;
-use rustfft::FftPlanner;
+use rustfft::FftDirection;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -347,7 +347,7 @@ pub fn generate(preset: Preset, subject: u32, seed_: u64) -> Trials {
         .collect();
     labels.shuffle(&mut r);
 
-    let ifft = FftPlanner::<f64>::new().plan_fft_inverse(ns);
+    let ifft = copilot_decoder::features::plan_fft(ns, FftDirection::Inverse);
     let mut scratch = vec![Complex::new(0.0, 0.0); ifft.get_inplace_scratch_len()];
     let mut src = vec![Complex::new(0.0, 0.0); n_ch * n_bins];
     let mut buf = vec![Complex::new(0.0, 0.0); ns];

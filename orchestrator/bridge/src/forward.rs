@@ -14,7 +14,7 @@ use crate::clock;
 use crate::routes::{Direction, FrameType, Route};
 use copilot_ipc::channel::IpcNode;
 use copilot_ipc::wait::{self, WaitOutcome, WaitStrategy};
-use copilot_ipc::{now_ns, IpcError, Receiver, Sender};
+use copilot_ipc::{now_ns, Channel, IpcError, Receiver, Sender};
 use copilot_protocol::frames::{
     frame_bytes, frame_from_bytes, ActionFrame, BlockerFrame, Frame, FrameError, HumanFrame,
     ObservationFrame, SnapshotFrame, StateFrame, Td3Frame,
@@ -104,14 +104,14 @@ trait OutPort {
     fn stats(&self) -> RouteStats;
 }
 
-struct Out<T: Frame> {
+struct Out<T: Channel> {
     rx: Receiver<T>,
     publisher: zenoh::pubsub::Publisher<'static>,
     service: String,
     forwarded: std::cell::Cell<u64>,
 }
 
-impl<T: Frame> OutPort for Out<T> {
+impl<T: Channel> OutPort for Out<T> {
     fn listener(&self) -> &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service> {
         self.rx.listener()
     }
@@ -147,7 +147,7 @@ fn out_port(
     session: &zenoh::Session,
     route: &Route,
 ) -> Result<Box<dyn OutPort>, ForwardError> {
-    fn make<T: Frame>(
+    fn make<T: Channel>(
         node: &IpcNode,
         run: &RunName,
         session: &zenoh::Session,
@@ -245,13 +245,13 @@ trait InPort {
     fn stats(&self) -> &RouteStats;
 }
 
-struct In<T: Frame> {
+struct In<T: Channel> {
     tx: Sender<T>,
     run_id: u64,
     stats: RouteStats,
 }
 
-impl<T: Frame> InPort for In<T> {
+impl<T: Channel> InPort for In<T> {
     fn publish(&mut self, bytes: &[u8], shift: Option<i64>) -> Result<(), ForwardError> {
         match import::<T>(bytes, self.run_id, shift) {
             Ok(f) => {
@@ -278,7 +278,7 @@ impl<T: Frame> InPort for In<T> {
 }
 
 fn in_port(node: &IpcNode, run: &RunName, route: &Route) -> Result<Box<dyn InPort>, ForwardError> {
-    fn make<T: Frame>(
+    fn make<T: Channel>(
         node: &IpcNode,
         run: &RunName,
         route: &Route,

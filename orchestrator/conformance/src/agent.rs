@@ -3,7 +3,7 @@
 
 use super::{harness_node, wait_for_node, CheckFailure, Checks, Options, Subject};
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
-use copilot_ipc::{self as ipc, now_ns, Receiver, Sender};
+use copilot_ipc::{self as ipc, now_ns, Channel, Receiver, Sender};
 use copilot_protocol::frames::{
     BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
 };
@@ -15,8 +15,8 @@ use rand::Rng;
 
 /// What the suite needs to know about a role's frames.
 trait Io {
-    type In: Frame;
-    type Out: Frame + PartialEq;
+    type In: Channel;
+    type Out: Channel + PartialEq;
     const INPUT: ServiceSpec;
     const OUTPUT: ServiceSpec;
     fn input(run_id: u64, step: u64, env: &GridEnv, info: &StepInfo) -> Self::In;

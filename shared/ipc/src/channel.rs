@@ -1,7 +1,7 @@
 //! A publish-subscribe service paired with an event service of the same name.
 
 use super::{clock::now_ns, IpcError};
-use copilot_protocol::frames::{Frame, Role};
+use copilot_protocol::frames::{self, Frame, Role};
 use copilot_protocol::services::{qos, RunName, ServiceSpec};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -109,24 +109,77 @@ pub(crate) fn open_event(
     })
 }
 
+/// The frame types that travel on a [`Sender`] or [`Receiver`] (every frame of
+/// `copilot_protocol::frames`; sealed).
+///
+/// Why a trait of its own: iceoryx2's port code is generic, and a generic `open` compiled it
+/// again, with its TOML config code, in every crate that opened a port: most of each role
+/// crate's release build (docs/BENCHMARKS.md, "Fresh machine"). Each frame type's impl below is
+/// not generic, so that code is compiled once, here, and the ports behind [`Sender`] and
+/// [`Receiver`] are trait objects whose methods (and drop) are compiled here too.
+pub trait Channel: Frame + sealed::Sealed {
+    #[doc(hidden)]
+    fn open_sender(node: &IpcNode, name: String) -> Result<Sender<Self>, IpcError>;
+    #[doc(hidden)]
+    fn open_receiver(node: &IpcNode, name: String) -> Result<Receiver<Self>, IpcError>;
+    #[doc(hidden)]
+    fn hold(node: &IpcNode, name: &str) -> Result<ServiceHold<Self>, IpcError>;
+}
+
+mod sealed {
+    pub trait Sealed {}
+}
+
+macro_rules! channels {
+    ($($t:ty),* $(,)?) => {$(
+        impl sealed::Sealed for $t {}
+        impl Channel for $t {
+            fn open_sender(node: &IpcNode, name: String) -> Result<Sender<Self>, IpcError> {
+                open_sender::<$t>(node, name)
+            }
+            fn open_receiver(node: &IpcNode, name: String) -> Result<Receiver<Self>, IpcError> {
+                open_receiver::<$t>(node, name)
+            }
+            fn hold(node: &IpcNode, name: &str) -> Result<ServiceHold<Self>, IpcError> {
+                hold_service::<$t>(node, name)
+            }
+        }
+    )*};
+}
+
+channels!(
+    frames::StateFrame,
+    frames::ObservationFrame,
+    frames::HumanFrame,
+    frames::Td3Frame,
+    frames::BlockerFrame,
+    frames::ActionFrame,
+    frames::SnapshotFrame,
+    frames::TelemetryFrame,
+);
+
 /// A service pair kept open without ports, so that it exists before any role process starts.
-pub struct ServiceHold<T: Frame> {
-    _pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    _event: event::PortFactory<ipc::Service>,
+pub struct ServiceHold<T: Channel> {
+    _services: Box<dyn std::any::Any>,
+    _frame: std::marker::PhantomData<fn() -> T>,
 }
 
 /// Create (or open) the publish-subscribe and event service of `spec` and keep them open.
 /// The orchestrator creates every service this way before it starts a role, so the roles only
 /// ever open existing services (and `open_with_retry` covers agents started by someone else).
-pub fn hold<T: Frame>(
+pub fn hold<T: Channel>(
     node: &IpcNode,
     run: &RunName,
     spec: &ServiceSpec,
 ) -> Result<ServiceHold<T>, IpcError> {
-    let name = run.service(spec);
+    T::hold(node, &run.service(spec))
+}
+
+fn hold_service<T: Channel>(node: &IpcNode, name: &str) -> Result<ServiceHold<T>, IpcError> {
+    let services = (open_pubsub::<T>(node, name)?, open_event(node, name)?);
     Ok(ServiceHold {
-        _pubsub: open_pubsub::<T>(node, &name)?,
-        _event: open_event(node, &name)?,
+        _services: Box::new(services),
+        _frame: std::marker::PhantomData,
     })
 }
 
@@ -147,17 +200,106 @@ fn subscriber_set<T: Frame>(
 }
 
 /// Publishes frames of one service and wakes its listeners.
-pub struct Sender<T: Frame> {
+pub struct Sender<T: Channel> {
     name: String,
+    ports: Box<dyn SenderPorts<T>>,
+}
+
+/// What a [`Sender`] does with its iceoryx2 ports (see [`Channel`] for why a trait object).
+trait SenderPorts<T> {
+    fn refresh(&self, name: &str) -> Result<bool, IpcError>;
+    fn forward(&self, name: &str, frame: T) -> Result<(), IpcError>;
+    fn subscribers(&self) -> usize;
+}
+
+struct SenderOf<T: Frame> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     /// The subscriber set last seen (a fingerprint of their ids, and how many there were).
     known_subscribers: std::cell::Cell<(u128, usize)>,
-    _pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
     _event: event::PortFactory<ipc::Service>,
 }
 
-impl<T: Frame> Sender<T> {
+fn open_sender<T: Channel>(node: &IpcNode, name: String) -> Result<Sender<T>, IpcError> {
+    let pubsub = open_pubsub::<T>(node, &name)?;
+    let ev = open_event(node, &name)?;
+    let publisher = pubsub
+        .publisher_builder()
+        .create()
+        .map_err(|e| IpcError::Port {
+            port: "publisher",
+            service: name.clone(),
+            source: e.into(),
+        })?;
+    let notifier = ev.notifier_builder().create().map_err(|e| IpcError::Port {
+        port: "notifier",
+        service: name.clone(),
+        source: e.into(),
+    })?;
+    let ports = SenderOf {
+        publisher,
+        notifier,
+        // Unknown at first: the first refresh always updates the connections, which also
+        // hands a subscriber that missed this publisher's first sample (iceoryx2 0.10 can
+        // drop the first sample of a publisher created after its subscriber, #923) the
+        // history.
+        known_subscribers: std::cell::Cell::new((u128::MAX, usize::MAX)),
+        pubsub,
+        _event: ev,
+    };
+    Ok(Sender {
+        name,
+        ports: Box::new(ports),
+    })
+}
+
+impl<T: Frame> SenderPorts<T> for SenderOf<T> {
+    fn refresh(&self, name: &str) -> Result<bool, IpcError> {
+        let now = subscriber_set(&self.pubsub);
+        let before = self.known_subscribers.replace(now);
+        if now == before {
+            return Ok(false);
+        }
+        self.publisher
+            .update_connections()
+            .map_err(|e| IpcError::UpdateConnections {
+                service: name.to_string(),
+                source: e.into(),
+            })?;
+        self.notifier.notify().map_err(|e| IpcError::Notify {
+            service: name.to_string(),
+            source: e.into(),
+        })?;
+        Ok(true)
+    }
+
+    fn forward(&self, name: &str, frame: T) -> Result<(), IpcError> {
+        let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
+            what: "a sample".into(),
+            service: name.to_string(),
+            source: e.into(),
+        })?;
+        sample
+            .write_payload(frame)
+            .send()
+            .map_err(|e| IpcError::Send {
+                service: name.to_string(),
+                source: e.into(),
+            })?;
+        self.notifier.notify().map_err(|e| IpcError::Notify {
+            service: name.to_string(),
+            source: e.into(),
+        })?;
+        Ok(())
+    }
+
+    fn subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+}
+
+impl<T: Channel> Sender<T> {
     /// iceoryx2 delivers the history to a late subscriber only when the publisher next sends or
     /// updates its connections. A process that is idle waiting for its input calls this on
     /// every wait timeout: if subscribers came, it hands them the last frame and wakes them.
@@ -167,53 +309,11 @@ impl<T: Frame> Sender<T> {
     /// new subscriber can appear while its dead predecessor's is cleaned up, leaving the number
     /// unchanged, and that new subscriber would never get the last frame.
     pub fn refresh(&self) -> Result<bool, IpcError> {
-        let now = subscriber_set(&self._pubsub);
-        let before = self.known_subscribers.replace(now);
-        if now == before {
-            return Ok(false);
-        }
-        self.publisher
-            .update_connections()
-            .map_err(|e| IpcError::UpdateConnections {
-                service: self.name.clone(),
-                source: e.into(),
-            })?;
-        self.notifier.notify().map_err(|e| IpcError::Notify {
-            service: self.name.clone(),
-            source: e.into(),
-        })?;
-        Ok(true)
+        self.ports.refresh(&self.name)
     }
 
     pub fn open(node: &IpcNode, run: &RunName, spec: &ServiceSpec) -> Result<Sender<T>, IpcError> {
-        let name = run.service(spec);
-        let pubsub = open_pubsub::<T>(node, &name)?;
-        let ev = open_event(node, &name)?;
-        let publisher = pubsub
-            .publisher_builder()
-            .create()
-            .map_err(|e| IpcError::Port {
-                port: "publisher",
-                service: name.clone(),
-                source: e.into(),
-            })?;
-        let notifier = ev.notifier_builder().create().map_err(|e| IpcError::Port {
-            port: "notifier",
-            service: name.clone(),
-            source: e.into(),
-        })?;
-        Ok(Sender {
-            name,
-            publisher,
-            notifier,
-            // Unknown at first: the first refresh always updates the connections, which also
-            // hands a subscriber that missed this publisher's first sample (iceoryx2 0.10 can
-            // drop the first sample of a publisher created after its subscriber, #923) the
-            // history.
-            known_subscribers: std::cell::Cell::new((u128::MAX, usize::MAX)),
-            _pubsub: pubsub,
-            _event: ev,
-        })
+        T::open_sender(node, run.service(spec))
     }
 
     /// Stamp `sent_ns`, publish zero-copy, notify. Returns the stamp.
@@ -227,23 +327,7 @@ impl<T: Frame> Sender<T> {
     /// Publish `frame` as it is (its `sent_ns` untouched: a bridge passing on another host's
     /// frame), notify.
     pub fn forward(&self, frame: T) -> Result<(), IpcError> {
-        let sample = self.publisher.loan_uninit().map_err(|e| IpcError::Loan {
-            what: "a sample".into(),
-            service: self.name.clone(),
-            source: e.into(),
-        })?;
-        sample
-            .write_payload(frame)
-            .send()
-            .map_err(|e| IpcError::Send {
-                service: self.name.clone(),
-                source: e.into(),
-            })?;
-        self.notifier.notify().map_err(|e| IpcError::Notify {
-            service: self.name.clone(),
-            source: e.into(),
-        })?;
-        Ok(())
+        self.ports.forward(&self.name, frame)
     }
 
     pub fn name(&self) -> &str {
@@ -252,54 +336,62 @@ impl<T: Frame> Sender<T> {
 
     /// Subscribers currently connected.
     pub fn subscribers(&self) -> usize {
-        self._pubsub.dynamic_config().number_of_subscribers()
+        self.ports.subscribers()
     }
 }
 
 /// Receives frames of one service; its listener is created before its subscriber so that no
 /// notification of a sample the subscriber will see is missed.
-pub struct Receiver<T: Frame> {
+pub struct Receiver<T: Channel> {
     name: String,
+    ports: Box<dyn ReceiverPorts<T>>,
+}
+
+/// What a [`Receiver`] does with its iceoryx2 ports (see [`Channel`] for why a trait object).
+trait ReceiverPorts<T> {
+    fn drain(&self, name: &str, f: &mut dyn FnMut(T)) -> Result<usize, IpcError>;
+    fn listener(&self) -> &Listener<ipc::Service>;
+    fn publishers(&self) -> usize;
+}
+
+struct ReceiverOf<T: Frame> {
     listener: Listener<ipc::Service>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     pubsub: publish_subscribe::PortFactory<ipc::Service, T, ()>,
     _event: event::PortFactory<ipc::Service>,
 }
 
-impl<T: Frame> Receiver<T> {
-    pub fn open(
-        node: &IpcNode,
-        run: &RunName,
-        spec: &ServiceSpec,
-    ) -> Result<Receiver<T>, IpcError> {
-        let name = run.service(spec);
-        let pubsub = open_pubsub::<T>(node, &name)?;
-        let ev = open_event(node, &name)?;
-        let listener = ev.listener_builder().create().map_err(|e| IpcError::Port {
-            port: "listener",
+fn open_receiver<T: Channel>(node: &IpcNode, name: String) -> Result<Receiver<T>, IpcError> {
+    let pubsub = open_pubsub::<T>(node, &name)?;
+    let ev = open_event(node, &name)?;
+    let listener = ev.listener_builder().create().map_err(|e| IpcError::Port {
+        port: "listener",
+        service: name.clone(),
+        source: e.into(),
+    })?;
+    let subscriber = pubsub
+        .subscriber_builder()
+        .buffer_size(qos::SUBSCRIBER_BUFFER)
+        .create()
+        .map_err(|e| IpcError::Port {
+            port: "subscriber",
             service: name.clone(),
             source: e.into(),
         })?;
-        let subscriber = pubsub
-            .subscriber_builder()
-            .buffer_size(qos::SUBSCRIBER_BUFFER)
-            .create()
-            .map_err(|e| IpcError::Port {
-                port: "subscriber",
-                service: name.clone(),
-                source: e.into(),
-            })?;
-        Ok(Receiver {
-            name,
-            listener,
-            subscriber,
-            pubsub,
-            _event: ev,
-        })
-    }
+    let ports = ReceiverOf {
+        listener,
+        subscriber,
+        pubsub,
+        _event: ev,
+    };
+    Ok(Receiver {
+        name,
+        ports: Box::new(ports),
+    })
+}
 
-    /// Copy out every buffered frame, oldest first.
-    pub fn drain(&self, mut f: impl FnMut(T)) -> Result<usize, IpcError> {
+impl<T: Frame> ReceiverPorts<T> for ReceiverOf<T> {
+    fn drain(&self, name: &str, f: &mut dyn FnMut(T)) -> Result<usize, IpcError> {
         let mut n = 0;
         loop {
             match self.subscriber.receive() {
@@ -310,7 +402,7 @@ impl<T: Frame> Receiver<T> {
                 Ok(None) => return Ok(n),
                 Err(e) => {
                     return Err(IpcError::Receive {
-                        service: self.name.clone(),
+                        service: name.to_string(),
                         source: e.into(),
                     })
                 }
@@ -318,17 +410,37 @@ impl<T: Frame> Receiver<T> {
         }
     }
 
+    fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    fn publishers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_publishers()
+    }
+}
+
+impl<T: Channel> Receiver<T> {
+    pub fn open(
+        node: &IpcNode,
+        run: &RunName,
+        spec: &ServiceSpec,
+    ) -> Result<Receiver<T>, IpcError> {
+        T::open_receiver(node, run.service(spec))
+    }
+
+    /// Copy out every buffered frame, oldest first.
+    pub fn drain(&self, mut f: impl FnMut(T)) -> Result<usize, IpcError> {
+        self.ports.drain(&self.name, &mut f)
+    }
+
     /// Consume pending notifications without blocking (a WaitSet would otherwise wake again at
     /// once).
     pub fn consume_events(&self) -> Result<(), IpcError> {
-        self.listener
-            .try_wait(|_| {})
-            .map(|_| ())
-            .map_err(|e| IpcError::wait(format!("consuming the events of {}", self.name), e))
+        super::wait::consume_events(self.ports.listener(), &self.name)
     }
 
     pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.ports.listener()
     }
 
     pub fn name(&self) -> &str {
@@ -337,6 +449,6 @@ impl<T: Frame> Receiver<T> {
 
     /// Publishers currently connected.
     pub fn publishers(&self) -> usize {
-        self.pubsub.dynamic_config().number_of_publishers()
+        self.ports.publishers()
     }
 }

@@ -20,7 +20,7 @@ pub mod serve;
 pub mod signals;
 pub mod wait;
 
-pub use channel::{open_node, Receiver, Sender};
+pub use channel::{open_node, Channel, Receiver, Sender};
 pub use clock::now_ns;
 pub use orphan::OrchestratorWatch;
 pub use process::{init_logging, init_role_process, RoleArgs};

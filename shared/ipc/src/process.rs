@@ -27,14 +27,70 @@ pub fn init_role_process() {
 
 /// The log subscriber of every binary: stderr, `RUST_LOG` (default `warn`), colour codes only
 /// for a person at a terminal, never into a log file or a pipe.
+///
+/// `RUST_LOG` is a list of `target=level` directives and a bare default level, e.g.
+/// `warn,copilot_runtime=debug` ([`tracing_subscriber::filter::Targets`]): the directive syntax
+/// without env-filter's span and field matching, whose regex engine was a tenth of the README's
+/// first build (docs/BENCHMARKS.md).
 pub fn init_logging() {
     use std::io::IsTerminal as _;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    // A second call (tests that start several roles in one process) keeps the first subscriber.
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    use tracing_subscriber::layer::SubscriberExt as _;
+    use tracing_subscriber::util::SubscriberInitExt as _;
+    let filter = log_filter(std::env::var("RUST_LOG").ok().as_deref());
+    let subscriber = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
-        .try_init();
+        .finish()
+        .with(filter);
+    // A second call (tests that start several roles in one process) keeps the first subscriber.
+    let _ = subscriber.try_init();
+}
+
+/// The filter `RUST_LOG` asks for: `warn` when it is unset or empty; when it does not parse,
+/// `warn` and a line on stderr that says why (no logger exists yet to say it through).
+fn log_filter(rust_log: Option<&str>) -> tracing_subscriber::filter::Targets {
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    let fallback = Targets::new().with_default(LevelFilter::WARN);
+    match rust_log.map(str::trim) {
+        None | Some("") => fallback,
+        Some(spec) => spec.parse::<Targets>().unwrap_or_else(|e| {
+            eprintln!(
+                "RUST_LOG={spec:?} is not a list of target=level directives ({e}); logging at \
+                 warn (example: RUST_LOG=warn,copilot_runtime=debug)"
+            );
+            fallback
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::log_filter;
+    use tracing::Level;
+
+    #[test]
+    fn unset_or_empty_rust_log_logs_warnings() {
+        for spec in [None, Some(""), Some("  ")] {
+            let f = log_filter(spec);
+            assert!(f.would_enable("copilot_runtime", &Level::WARN));
+            assert!(!f.would_enable("copilot_runtime", &Level::INFO));
+        }
+    }
+
+    #[test]
+    fn directives_set_levels_per_target() {
+        let f = log_filter(Some("error,copilot_runtime=debug"));
+        assert!(f.would_enable("copilot_runtime::step", &Level::DEBUG));
+        assert!(!f.would_enable("copilot_ipc", &Level::WARN));
+        assert!(f.would_enable("copilot_ipc", &Level::ERROR));
+        let f = log_filter(Some("info"));
+        assert!(f.would_enable("anything", &Level::INFO));
+    }
+
+    #[test]
+    fn a_malformed_rust_log_falls_back_to_warn() {
+        let f = log_filter(Some("copilot_runtime=loud"));
+        assert!(f.would_enable("copilot_runtime", &Level::WARN));
+        assert!(!f.would_enable("copilot_runtime", &Level::INFO));
+    }
 }

@@ -3,11 +3,11 @@
 //! `received_ns` (when the agent saw it), from which the orchestrator measures delivery and
 //! compute latency per agent.
 
-use super::channel::{open_node, Receiver, Sender};
+use super::channel::{open_node, Channel, Receiver, Sender};
 use super::clock::now_ns;
 use super::wait::{self, WaitOutcome, WaitStrategy};
 use super::IpcError;
-use copilot_protocol::frames::{Frame, FrameError, Role};
+use copilot_protocol::frames::{FrameError, Role};
 use copilot_protocol::services::{RunName, ServiceSpec};
 
 /// How often an idle process hands its last frame to subscribers that joined late.
@@ -26,7 +26,7 @@ pub struct ServeStats {
 /// Serve `role` on `run`: read `input`, publish on `output`. `answer` maps a received frame to
 /// the reply (header step/timestamps are filled in here) or rejects it with a reason (logged,
 /// counted in [`ServeStats::rejected`]; the loop goes on).
-pub fn serve<I: Frame, O: Frame>(
+pub fn serve<I: Channel, O: Channel>(
     run: &RunName,
     role: Role,
     input: &ServiceSpec,
@@ -97,9 +97,69 @@ pub fn run_loop<X>(
     role: Role,
     listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
     strategy: WaitStrategy,
-    mut poll: impl FnMut() -> Result<Option<X>, IpcError>,
-    mut on_idle: impl FnMut() -> Result<(), IpcError>,
-    mut answer: impl FnMut(X) -> Result<(), IpcError>,
+    poll: impl FnMut() -> Result<Option<X>, IpcError>,
+    on_idle: impl FnMut() -> Result<(), IpcError>,
+    answer: impl FnMut(X) -> Result<(), IpcError>,
+) -> Result<(), IpcError> {
+    let mut turn = Turns {
+        poll,
+        on_idle,
+        answer,
+        newest: None,
+    };
+    run_loop_dyn(run, role, listener, strategy, &mut turn)
+}
+
+/// The three things [`run_loop`] does with its caller's closures, behind one trait object so
+/// that the loop (and the WaitSet code in it) is compiled once, here, and not in every role's
+/// crate (see [`super::channel::Channel`]).
+trait Turn {
+    /// Drain the input; true when a frame waits to be answered.
+    fn poll(&mut self) -> Result<bool, IpcError>;
+    fn on_idle(&mut self) -> Result<(), IpcError>;
+    /// Answer the frame `poll` found, if any.
+    fn answer(&mut self) -> Result<(), IpcError>;
+}
+
+struct Turns<X, P, I, A> {
+    poll: P,
+    on_idle: I,
+    answer: A,
+    /// The newest frame of this turn: a later poll in the same wait replaces it.
+    newest: Option<X>,
+}
+
+impl<X, P, I, A> Turn for Turns<X, P, I, A>
+where
+    P: FnMut() -> Result<Option<X>, IpcError>,
+    I: FnMut() -> Result<(), IpcError>,
+    A: FnMut(X) -> Result<(), IpcError>,
+{
+    fn poll(&mut self) -> Result<bool, IpcError> {
+        if let Some(x) = (self.poll)()? {
+            self.newest = Some(x);
+        }
+        Ok(self.newest.is_some())
+    }
+
+    fn on_idle(&mut self) -> Result<(), IpcError> {
+        (self.on_idle)()
+    }
+
+    fn answer(&mut self) -> Result<(), IpcError> {
+        match self.newest.take() {
+            Some(x) => (self.answer)(x),
+            None => Ok(()),
+        }
+    }
+}
+
+fn run_loop_dyn(
+    run: &RunName,
+    role: Role,
+    listener: &iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    strategy: WaitStrategy,
+    turn: &mut dyn Turn,
 ) -> Result<(), IpcError> {
     let ws = wait::waitset()?;
     let guard = ws
@@ -109,14 +169,8 @@ pub fn run_loop<X>(
     let mut watch = super::OrchestratorWatch::new(run);
     tracing::info!(role = %role, run = %run, "serving");
     loop {
-        let mut newest: Option<X> = None;
         let idle_end = now_ns().saturating_add(REFRESH_NS);
-        let outcome = wait::wait_until(&ws, &attached, strategy, idle_end, || {
-            if let Some(x) = poll()? {
-                newest = Some(x);
-            }
-            Ok(newest.is_some())
-        })?;
+        let outcome = wait::wait_until(&ws, &attached, strategy, idle_end, || turn.poll())?;
         if outcome == WaitOutcome::Shutdown {
             tracing::info!(role = %role, "shutting down");
             return Ok(());
@@ -126,10 +180,8 @@ pub fn run_loop<X>(
                 tracing::info!(role = %role, "the orchestrator is gone: shutting down");
                 return Ok(());
             }
-            on_idle()?;
+            turn.on_idle()?;
         }
-        if let Some(x) = newest {
-            answer(x)?;
-        }
+        turn.answer()?;
     }
 }

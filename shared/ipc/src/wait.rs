@@ -83,6 +83,17 @@ fn consume(listeners: &[Attached<'_, '_, '_>]) -> Result<(), IpcError> {
     Ok(())
 }
 
+/// Consume the pending events of `listener` (of the service `name`) without blocking.
+pub(crate) fn consume_events(
+    listener: &Listener<ipc::Service>,
+    name: &str,
+) -> Result<(), IpcError> {
+    listener
+        .try_wait(|_| {})
+        .map(|_| ())
+        .map_err(|e| IpcError::wait(format!("consuming the events of {name}"), e))
+}
+
 /// Wait until `ready()` holds, the monotonic time `deadline_ns` passes, or shutdown is
 /// requested. `ready` drains the subscribers and says whether what the caller waits for is
 /// complete; it is called first, so nothing already buffered waits for an event.
@@ -92,6 +103,18 @@ pub fn wait_until(
     strategy: WaitStrategy,
     deadline_ns: u64,
     mut ready: impl FnMut() -> Result<bool, IpcError>,
+) -> Result<WaitOutcome, IpcError> {
+    wait_until_dyn(ws, attached, strategy, deadline_ns, &mut ready)
+}
+
+/// [`wait_until`] without its type parameter: the WaitSet code is compiled once, here, not in
+/// every crate that waits (see [`super::channel::Channel`]).
+fn wait_until_dyn(
+    ws: &WaitSet<ipc::Service>,
+    attached: &[Attached<'_, '_, '_>],
+    strategy: WaitStrategy,
+    deadline_ns: u64,
+    ready: &mut dyn FnMut() -> Result<bool, IpcError>,
 ) -> Result<WaitOutcome, IpcError> {
     let start = now_ns();
     let mut polls: u32 = 0;

@@ -16,7 +16,7 @@
 use crate::parallel::{for_row_blocks, Threads};
 use crate::Trials;
 use rustfft::num_complex::Complex;
-use rustfft::{Fft, FftPlanner};
+use rustfft::{Fft, FftDirection, FftPlanner};
 use std::sync::Arc;
 
 /// The five bands of the paper, `(name, lo, hi)` in Hz.
@@ -295,11 +295,20 @@ impl BpPlan {
             })
             .collect();
         BpPlan {
-            fft: FftPlanner::<f64>::new().plan_fft_forward(s.max(1)),
+            fft: plan_fft(s.max(1), FftDirection::Forward),
             ranges,
             unit: plan.scale * plan.df,
         }
     }
+}
+
+/// A planned complex FFT of `len` points, for every crate of the human that transforms.
+///
+/// Not generic on purpose: rustfft's planner instantiates all of the crate's butterflies, so
+/// each crate that called `FftPlanner::<f64>` itself compiled them again (a third of the human
+/// crate's release build; docs/BENCHMARKS.md, "Fresh machine").
+pub fn plan_fft(len: usize, direction: FftDirection) -> Arc<dyn Fft<f64>> {
+    FftPlanner::<f64>::new().plan_fft(len, direction)
 }
 
 /// Per-thread buffers of the BP features of one trial.
