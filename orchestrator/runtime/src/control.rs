@@ -9,60 +9,20 @@
 //! are the user's files); the orchestrator only accepts requests carrying the frame magic, the
 //! protocol version and the run's id, and starts the new command itself.
 
+use copilot_ipc::channel::{open_named_node, IpcNode};
+use copilot_ipc::message::{MessageReceiver, MessageSender};
 use copilot_ipc::{now_ns, IpcError};
 use copilot_protocol::frames::{Role, MAGIC, PROTOCOL_VERSION};
 use copilot_protocol::services::RunName;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::prelude::ipc;
 use thiserror::Error;
 
 use crate::role_command::{RoleCommand, SwapRequest};
 
-pub const ARGV_BYTES: usize = 2048;
-pub const MESSAGE_BYTES: usize = 256;
-pub const OP_SWAP: u32 = 1;
-
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("CopilotControlRequestV1")]
-#[repr(C)]
-pub struct ControlRequest {
-    pub magic: u32,
-    pub version: u16,
-    pub role: u8,
-    pub pad0: u8,
-    pub run_id: u64,
-    pub nonce: u64,
-    pub op: u32,
-    /// Bytes of `argv` used: the command and its arguments, each NUL-terminated.
-    pub argv_len: u32,
-    pub argv: [u8; ARGV_BYTES],
-}
-
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("CopilotControlReplyV1")]
-#[repr(C)]
-pub struct ControlReply {
-    pub magic: u32,
-    pub version: u16,
-    pub ok: u8,
-    pub pad0: u8,
-    pub run_id: u64,
-    pub nonce: u64,
-    pub message_len: u32,
-    pub pad1: u32,
-    pub message: [u8; MESSAGE_BYTES],
-}
-
-type Pub<T> = Publisher<ipc::Service, T, ()>;
-type Sub<T> = Subscriber<ipc::Service, T, ()>;
-
-fn iox(what: &str, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
-    IpcError::iox(what, e)
-}
+pub use copilot_protocol::control::{
+    ControlReply, ControlRequest, ARGV_BYTES, MESSAGE_BYTES, OP_SWAP,
+};
 
 /// Why the orchestrator refused a control request (its "not done" reply says this).
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -94,33 +54,6 @@ pub enum ControlError {
     NoAnswer(std::time::Duration),
 }
 
-struct Pair<T: std::fmt::Debug + ZeroCopySend + 'static> {
-    ps: publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    ev: event::PortFactory<ipc::Service>,
-}
-
-fn open<T: std::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    name: &str,
-) -> Result<Pair<T>, IpcError> {
-    let sn = ServiceName::new(name).map_err(|e| iox(name, e))?;
-    let ps = node
-        .service_builder(&sn)
-        .publish_subscribe::<T>()
-        .subscriber_max_buffer_size(4)
-        .max_publishers(4)
-        .max_subscribers(4)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| iox(name, e))?;
-    let ev = node
-        .service_builder(&sn)
-        .event()
-        .open_or_create()
-        .map_err(|e| iox(name, e))?;
-    Ok(Pair { ps, ev })
-}
-
 fn names(run: &RunName) -> (String, String) {
     (
         format!("{}orchestrator/control", run.prefix()),
@@ -131,54 +64,24 @@ fn names(run: &RunName) -> (String, String) {
 /// The orchestrator's end.
 pub struct ControlServer {
     run_id: u64,
-    listener: Listener<ipc::Service>,
-    requests: Sub<ControlRequest>,
-    replies: Pub<ControlReply>,
-    notifier: Notifier<ipc::Service>,
+    requests: MessageReceiver<ControlRequest>,
+    replies: MessageSender<ControlReply>,
     last_nonce: std::cell::Cell<u64>,
-    _req: Pair<ControlRequest>,
-    _rep: Pair<ControlReply>,
 }
 
 impl ControlServer {
-    pub fn open(node: &Node<ipc::Service>, run: &RunName) -> Result<ControlServer, IpcError> {
+    pub fn open(node: &IpcNode, run: &RunName) -> Result<ControlServer, IpcError> {
         let (req_name, rep_name) = names(run);
-        let req = open::<ControlRequest>(node, &req_name)?;
-        let rep = open::<ControlReply>(node, &rep_name)?;
-        let listener = req
-            .ev
-            .listener_builder()
-            .create()
-            .map_err(|e| iox("control listener", e))?;
-        let requests = req
-            .ps
-            .subscriber_builder()
-            .create()
-            .map_err(|e| iox("control subscriber", e))?;
-        let replies = rep
-            .ps
-            .publisher_builder()
-            .create()
-            .map_err(|e| iox("control reply publisher", e))?;
-        let notifier = rep
-            .ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| iox("control reply notifier", e))?;
         Ok(ControlServer {
             run_id: run.run_id(),
-            listener,
-            requests,
-            replies,
-            notifier,
+            requests: MessageReceiver::open(node, &req_name)?,
+            replies: MessageSender::open(node, &rep_name)?,
             last_nonce: std::cell::Cell::new(0),
-            _req: req,
-            _rep: rep,
         })
     }
 
     pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.requests.listener()
     }
 
     /// Valid swap requests received since the last call; invalid ones are answered with an
@@ -186,14 +89,9 @@ impl ControlServer {
     pub fn poll(&self) -> Result<Vec<SwapRequest>, IpcError> {
         let mut out = Vec::new();
         loop {
-            let Some(s) = self
-                .requests
-                .receive()
-                .map_err(|e| iox("receiving control requests", e))?
-            else {
+            let Some(r) = self.requests.receive()? else {
                 return Ok(out);
             };
-            let r = *s.payload();
             self.last_nonce.set(r.nonce);
             match self.parse(&r) {
                 Ok(req) => out.push(req),
@@ -249,13 +147,7 @@ impl ControlServer {
             pad1: 0,
             message: m,
         };
-        self.replies
-            .send_copy(rep)
-            .map_err(|e| iox("sending a control reply", e))?;
-        self.notifier
-            .notify()
-            .map_err(|e| iox("notifying a control reply", e))?;
-        Ok(())
+        self.replies.send(rep)
     }
 }
 
@@ -267,36 +159,11 @@ pub fn request_swap(
     argv: &[String],
     timeout: std::time::Duration,
 ) -> Result<String, ControlError> {
-    let node_name = format!("{}swap-client", run.prefix());
-    let node = NodeBuilder::new()
-        .name(&NodeName::new(&node_name).map_err(|e| iox("node name", e))?)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| iox("creating the client node", e))?;
+    let node = open_named_node(&format!("{}swap-client", run.prefix()))?;
     let (req_name, rep_name) = names(run);
-    let req = open::<ControlRequest>(&node, &req_name)?;
-    let rep = open::<ControlReply>(&node, &rep_name)?;
-    let listener = rep
-        .ev
-        .listener_builder()
-        .create()
-        .map_err(|e| iox("reply listener", e))?;
-    let replies = rep
-        .ps
-        .subscriber_builder()
-        .create()
-        .map_err(|e| iox("reply subscriber", e))?;
-    let publisher = req
-        .ps
-        .publisher_builder()
-        .create()
-        .map_err(|e| iox("request publisher", e))?;
-    let notifier = req
-        .ev
-        .notifier_builder()
-        .create()
-        .map_err(|e| iox("request notifier", e))?;
-    if req.ps.dynamic_config().number_of_subscribers() == 0 {
+    let replies = MessageReceiver::<ControlReply>::open(&node, &rep_name)?;
+    let requests = MessageSender::<ControlRequest>::open(&node, &req_name)?;
+    if requests.subscribers() == 0 {
         return Err(ControlError::NoOrchestrator {
             run: run.to_string(),
         });
@@ -323,17 +190,10 @@ pub fn request_swap(
         argv_len: n as u32,
         argv: buf,
     };
-    publisher
-        .send_copy(r)
-        .map_err(|e| iox("sending the request", e))?;
-    notifier.notify().map_err(|e| iox("notifying", e))?;
+    requests.send(r)?;
     let until = now_ns() + u64::try_from(timeout.as_nanos()).unwrap_or(u64::MAX);
     loop {
-        while let Some(s) = replies
-            .receive()
-            .map_err(|e| iox("receiving the reply", e))?
-        {
-            let p = *s.payload();
+        while let Some(p) = replies.receive()? {
             if p.nonce == nonce && p.run_id == run.run_id() {
                 let len = (p.message_len as usize).min(MESSAGE_BYTES);
                 let msg = String::from_utf8_lossy(&p.message[..len]).into_owned();
@@ -348,6 +208,6 @@ pub fn request_swap(
         if now >= until {
             return Err(ControlError::NoAnswer(timeout));
         }
-        copilot_ipc::wait::listener_wait(&listener, until - now, u64::MAX)?;
+        copilot_ipc::wait::listener_wait(replies.listener(), until - now, u64::MAX)?;
     }
 }

@@ -13,6 +13,7 @@ pub mod block;
 pub mod channel;
 pub mod clock;
 pub mod memory;
+pub mod message;
 pub mod nodes;
 pub mod orphan;
 pub(crate) mod process;

@@ -11,6 +11,7 @@
 
 pub mod agent;
 pub mod artifact;
+pub mod control;
 pub mod eeg;
 pub mod frames;
 pub mod geometry;
