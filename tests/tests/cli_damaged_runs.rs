@@ -7,28 +7,6 @@ use crate::common;
 use std::path::Path;
 use std::process::Output;
 
-fn record(dir: &Path, steps: u64) -> std::path::PathBuf {
-    let path = dir.join("whole.run");
-    let out = common::copilot()
-        .args(["run", "--agents", "stand-in", "--scheme", "co-fb"])
-        .args([
-            "--steps",
-            &steps.to_string(),
-            "--run",
-            &common::run_name("wholefile"),
-        ])
-        .arg("--record")
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    path
-}
-
 fn cli(args: &[&str], file: &Path) -> Output {
     common::copilot()
         .args(args)
@@ -46,7 +24,7 @@ fn text(b: &[u8]) -> String {
 fn a_truncated_run_file_is_reported_damaged_first_and_fails() {
     let dir = tempfile::tempdir().unwrap();
     // 3000 steps: three full chunks of 1024 entries and a rest.
-    let whole = record(dir.path(), 3000);
+    let whole = common::record_stand_in_run(dir.path(), 3000, "wholefile");
     for cmd in [&["report"][..], &["replay"][..]] {
         let out = cli(cmd, &whole);
         assert!(out.status.success(), "{cmd:?}: {}", text(&out.stderr));

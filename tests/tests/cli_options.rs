@@ -308,3 +308,17 @@ fn train_shares_the_artifact_cache_and_derives_the_training_seed() {
         (&w3.actor, &w3.critic1, &w3.critic2)
     );
 }
+
+#[test]
+fn run_names_that_are_paths_or_options_are_refused_at_once() {
+    for cmd in ["run", "chaos"] {
+        for bad in ["--run=..", "--run=.", "--run=-x"] {
+            let (ok, err) = run(&[cmd, bad, "--steps", "5"]);
+            assert!(!ok, "{cmd} {bad} was accepted");
+            assert!(
+                err.contains("start with a letter or a digit"),
+                "{cmd} {bad}: {err}"
+            );
+        }
+    }
+}

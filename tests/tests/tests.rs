@@ -5,6 +5,7 @@
 mod common;
 
 mod bridge;
+mod cli_closed_stdout;
 mod cli_damaged_runs;
 mod cli_options;
 mod conformance;

@@ -3,6 +3,8 @@
 use anyhow::Result;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
+#[macro_use]
+mod stdout;
 mod cmd;
 
 #[derive(Parser)]

@@ -10,18 +10,23 @@ use thiserror::Error;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum RunNameError {
-    #[error("run name '{0}' is invalid: use 1-64 characters from A-Z a-z 0-9 - _ .")]
+    #[error(
+        "run name '{0}' is invalid: use 1-64 characters from A-Z a-z 0-9 - _ . that start with a \
+         letter or a digit (e.g. session1-s03)"
+    )]
     Invalid(String),
 }
 
-/// A validated run name: the `<run>` of `copilot/<run>/...`.
+/// A validated run name: the `<run>` of `copilot/<run>/...` and of the run file `<run>.run`.
+/// It starts with a letter or a digit: `.` and `..` would make hidden files (`..run`) and name
+/// folders, and a leading `-` would reach the role processes as an option (`--run -x`).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct RunName(String);
 
 impl RunName {
     pub fn new(s: &str) -> Result<RunName, RunNameError> {
-        let ok = !s.is_empty()
-            && s.len() <= 64
+        let ok = s.len() <= 64
+            && s.bytes().next().is_some_and(|b| b.is_ascii_alphanumeric())
             && s.bytes()
                 .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_' || b == b'.');
         if ok {
@@ -187,6 +192,20 @@ mod tests {
         assert!(RunName::new("").is_err());
         assert!(RunName::new("a/b").is_err());
         assert!(RunName::new(&"x".repeat(65)).is_err());
+        assert!(RunName::new(&"x".repeat(64)).is_ok());
+    }
+
+    #[test]
+    fn names_that_are_paths_or_options_are_refused() {
+        for bad in [".", "..", ".hidden", "-x", "--run", "_a"] {
+            let e = RunName::new(bad).unwrap_err();
+            assert!(
+                e.to_string().contains("start with a letter or a digit"),
+                "{bad}: {e}"
+            );
+        }
+        assert!(RunName::new("9lives").is_ok());
+        assert!(RunName::new("a..b").is_ok());
     }
 
     proptest! {
@@ -194,6 +213,7 @@ mod tests {
         fn run_names_never_escape_their_prefix(s in "\\PC{0,80}") {
             if let Ok(r) = RunName::new(&s) {
                 prop_assert!(!r.as_str().contains('/'));
+                prop_assert!(!r.as_str().starts_with(['.', '-', '_']));
                 prop_assert!(r.service(&ACTION).starts_with(&r.prefix()));
             }
         }

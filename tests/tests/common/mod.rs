@@ -77,6 +77,25 @@ pub fn copilot() -> Command {
     Command::new(bin_dir().join("copilot"))
 }
 
+/// Record a lockstep Co-FB run of `steps` steps with the stand-in agents into `dir/whole.run`
+/// (`test` names the run), and return the file.
+pub fn record_stand_in_run(dir: &std::path::Path, steps: u64, test: &str) -> PathBuf {
+    let path = dir.join("whole.run");
+    let out = copilot()
+        .args(["run", "--agents", "stand-in", "--scheme", "co-fb"])
+        .args(["--steps", &steps.to_string(), "--run", &run_name(test)])
+        .arg("--record")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    path
+}
+
 /// The Zenoh bridge (`copilot bridge` runs this binary).
 pub fn bridge() -> Command {
     Command::new(bin_dir().join("copilot-bridge"))

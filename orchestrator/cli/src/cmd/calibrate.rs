@@ -152,35 +152,40 @@ fn hz_range(s: &str) -> Result<(f64, f64), String> {
 
 fn print_diagnostics(r: &SubjectCalibration, names: &[String]) {
     let d = &r.diag;
-    println!(
+    outln!(
         "subject {}: {} trials, {} channels, {} samples/trial",
         r.subject,
         r.cal.summary.n_trials,
         r.cal.channels.len(),
         r.cal.n_samples
     );
-    println!(
+    outln!(
         "  accuracy over {} folds      mean     SD    min    max",
         d.fold_sizes.len()
     );
     for (name, f) in [("FC", &d.fc), ("BP", &d.bp), ("fused", &d.fused)] {
         let s = &f.spread;
-        println!(
+        outln!(
             "    {name:<22}  {:.3}  {:.3}  {:.3}  {:.3}",
-            s.mean, s.sd, s.min, s.max
+            s.mean,
+            s.sd,
+            s.min,
+            s.max
         );
     }
     let kappa = d
         .kappa_fused
         .map_or("undefined".to_string(), |k| format!("{k:.3}"));
-    println!(
+    outln!(
         "  chance: majority class {:.3}, 1/k {:.3} (k = {}); Cohen's kappa (fused) {kappa}",
-        d.chance.majority, d.chance.uniform, d.chance.n_classes
+        d.chance.majority,
+        d.chance.uniform,
+        d.chance.n_classes
     );
     match &r.perm {
         Some(p) => {
             let null = diagnostics::spread(&p.null_fused);
-            println!(
+            outln!(
                 "  permutation test, {} label shuffles: fused p = {:.4} (observed {:.3}; null mean {:.3}, max {:.3}); FC p = {:.4}, BP p = {:.4}; {:.1} s",
                 p.n_permutations,
                 p.p_fused,
@@ -192,22 +197,22 @@ fn print_diagnostics(r: &SubjectCalibration, names: &[String]) {
                 r.perm_secs
             );
         }
-        None => println!("  permutation test: not run (--permutations 0)"),
+        None => outln!("  permutation test: not run (--permutations 0)"),
     }
-    println!("  confusion matrix of the fused decoder (rows: true class, columns: decoded):");
+    outln!("  confusion matrix of the fused decoder (rows: true class, columns: decoded):");
     let w = names.iter().map(|n| n.len()).max().unwrap_or(0).max(6);
     let mut head = format!("    {:<w$}", "");
     for n in names {
         head.push_str(&format!("  {n:>w$}"));
     }
-    println!("{head}");
+    outln!("{head}");
     for (c, row) in d.confusion_fused.iter().enumerate() {
         let name = names.get(c).map_or("?", |s| s.as_str());
         let mut line = format!("    {name:<w$}");
         for v in row {
             line.push_str(&format!("  {v:>w$}"));
         }
-        println!("{line}");
+        outln!("{line}");
     }
 }
 
@@ -254,12 +259,12 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     }
     for r in &got.subjects {
         if let Some(c) = &r.control {
-            print!("subject {} {}", r.subject, c.describe());
+            out!("subject {} {}", r.subject, c.describe());
         }
     }
     if let Some(p) = &a.posteriors_csv {
         got.write_posteriors(p)?;
-        println!("posteriors: {}", p.display());
+        outln!("posteriors: {}", p.display());
     }
     if let Some(p) = &a.json {
         write_json(p, &outcome_json(&a, &req, &got))?;
@@ -270,7 +275,7 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
 /// `--inspect FILE`: an artifact's summary (and its JSON).
 fn inspect(f: &Path, json: Option<&Path>) -> Result<()> {
     let c = Calibration::load(f)?;
-    print!("{}", c.describe());
+    out!("{}", c.describe());
     if let Some(p) = json {
         write_json(
             p,
@@ -364,7 +369,7 @@ fn means(rows: &[SubjectCalibration]) -> (f64, f64, f64) {
 /// The accuracy table: one row per subject and the mean.
 fn print_table(req: &CalibrationRequest, got: &CalibrationOutcome) {
     let cfg = &req.decoder;
-    println!(
+    outln!(
         "{}: {} subject(s), LDA {}, {} folds, seed {}",
         got.dataset,
         got.subjects.len(),
@@ -372,10 +377,10 @@ fn print_table(req: &CalibrationRequest, got: &CalibrationOutcome) {
         cfg.folds,
         req.seed
     );
-    println!("  subject  trials     FC     BP  fused  seconds  artifact");
+    outln!("  subject  trials     FC     BP  fused  seconds  artifact");
     for r in &got.subjects {
         let (s, secs, sum) = (r.subject, r.secs, &r.cal.summary);
-        println!(
+        outln!(
             "  {s:>7}  {:>6}  {:.3}  {:.3}  {:.3}  {secs:>7.2}  {}",
             sum.n_trials,
             sum.fc,
@@ -385,7 +390,7 @@ fn print_table(req: &CalibrationRequest, got: &CalibrationOutcome) {
         );
     }
     let (mfc, mbp, mfu) = means(&got.subjects);
-    println!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
+    outln!("  {:>7}  {:>6}  {mfc:.3}  {mbp:.3}  {mfu:.3}", "mean", "");
 }
 
 /// `--json`: the settings, the preprocessing, and every subject's accuracies and diagnostics.

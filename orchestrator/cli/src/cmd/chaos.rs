@@ -293,13 +293,13 @@ pub fn print(r: &RunReport) {
     ];
     let malformed: u64 = r.inputs.malformed.values().flat_map(|m| m.values()).sum();
     rows.push(("malformed frames", malformed.to_string()));
-    print!(
+    out!(
         "{}",
         table(&format!("chaos run {} ({})", r.run, r.scheme), &rows)
     );
-    println!("faults:");
+    outln!("faults:");
     for f in &r.faults {
-        println!(
+        outln!(
             "  {:<8} {:<7} @{:<6} detected {:>9} us by {:<26} back in {:>9} us",
             f.fault.role.name(),
             match f.fault.kind {
@@ -318,14 +318,14 @@ pub fn print(r: &RunReport) {
         );
     }
     if !r.inputs.degraded_by.is_empty() {
-        println!("degraded steps by cause:");
+        outln!("degraded steps by cause:");
         for (k, v) in &r.inputs.degraded_by {
-            println!("  {k:<20} {v}");
+            outln!("  {k:<20} {v}");
         }
     }
     for (role, m) in &r.inputs.malformed {
         for (why, n) in m {
-            println!("  malformed {role}: {why} x{n}");
+            outln!("  malformed {role}: {why} x{n}");
         }
     }
 }
@@ -363,7 +363,7 @@ impl Verification {
 
     fn print(&self) {
         let line = |name: &str, c: &check::CheckOutcome| {
-            println!(
+            outln!(
                 "  {name:<28} {} steps, {} differ{}",
                 c.steps,
                 c.differing_steps,
@@ -372,7 +372,7 @@ impl Verification {
                     .map_or(String::new(), |f| format!(" (first: {f})"))
             )
         };
-        println!("verification:");
+        outln!("verification:");
         line("re-simulated grid", &self.resimulation);
         line("fault-free run, same seed", &self.against_fault_free);
     }
@@ -422,7 +422,7 @@ pub fn run(a: ChaosArgs) -> Result<()> {
     let spec = build_spec(&a)?;
     let kept = a.verify.then(|| spec.clone());
     if let Some(ms) = spec.timing.max_wall_ms {
-        println!(
+        outln!(
             "chaos run {}: {} steps, {} faults; it ends within {:.0} s (its watchdog)",
             spec.run,
             spec.steps,
@@ -435,7 +435,7 @@ pub fn run(a: ChaosArgs) -> Result<()> {
     let report = out.report;
     print(&report);
     if let Some(p) = &out.run_file {
-        println!("run file: {}", p.display());
+        outln!("run file: {}", p.display());
     }
     let verification = match &kept {
         Some(spec) => Some(verify(&a, spec, &out.records)?),

@@ -55,23 +55,24 @@ pub fn run(a: ConformanceArgs) -> Result<()> {
     o.seed = a.seed;
     o.show_stderr = a.verbose;
     let r = conformance::run(&o);
-    println!(
+    outln!(
         "conformance of {} as {} (run {})",
         r.command.join(" "),
         r.role,
         r.run
     );
     for c in &r.checks {
-        println!(
+        outln!(
             "  {:<4}  {:<28} {}",
             if c.passed { "pass" } else { "FAIL" },
             c.name,
             c.detail
         );
     }
-    println!(
+    outln!(
         "  answer latency p50 {:.0} us, max {:.0} us",
-        r.answer_us_p50, r.answer_us_max
+        r.answer_us_p50,
+        r.answer_us_max
     );
     if let Some(p) = &a.json {
         write_json(p, &r)?;
@@ -80,6 +81,6 @@ pub fn run(a: ConformanceArgs) -> Result<()> {
     if !r.passed() {
         bail!("{failed} of {} conformance checks failed", r.checks.len());
     }
-    println!("all {} checks passed", r.checks.len());
+    outln!("all {} checks passed", r.checks.len());
     Ok(())
 }

@@ -118,7 +118,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         td3.name(),
         blocker.name()
     );
-    print!("{}", table(&title, &rows));
+    out!("{}", table(&title, &rows));
     if let Some(p) = &a.json {
         let obj = super::output::metrics_json(&figures);
         let doc = serde_json::json!({

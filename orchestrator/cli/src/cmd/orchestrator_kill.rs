@@ -183,7 +183,7 @@ pub fn run(n: usize, json: Option<&Path>) -> Result<()> {
     let mut rounds = Vec::new();
     for i in 0..n {
         let r = round(&copilot, i)?;
-        println!(
+        outln!(
             "orchestrator kill {i}: roles gone after {} ms (env, human, td3 started by hand, blocker: {}); left: {} registered nodes and services -> {} after cleanup, new /dev/shm files {} -> {}",
             fmt_num(r.last_gone_ms),
             r.gone_ms.iter().map(|v| fmt_num(*v)).collect::<Vec<_>>().join(", "),
@@ -201,7 +201,7 @@ pub fn run(n: usize, json: Option<&Path>) -> Result<()> {
         last_gone_p50_ms: p.p50,
         last_gone_max_ms: p.max,
     };
-    println!(
+    outln!(
         "last role gone: p50 {} ms, max {} ms over {n} kills",
         fmt_num(out.last_gone_p50_ms),
         fmt_num(out.last_gone_max_ms)

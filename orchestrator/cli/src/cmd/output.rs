@@ -84,7 +84,6 @@ pub fn step_count(s: &str) -> Result<u64, String> {
     }
 }
 
-/// A clap value parser for a probability in [0, 1].
 /// `--rate`: a step rate in Hz, checked the same way by every command that paces.
 pub fn step_rate(s: &str) -> Result<f64, String> {
     let v: f64 = s
@@ -93,6 +92,7 @@ pub fn step_rate(s: &str) -> Result<f64, String> {
     copilot_runtime::pacing::check_rate(v).map_err(|e| e.to_string())
 }
 
+/// A clap value parser for a probability in [0, 1].
 pub fn probability(s: &str) -> Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
     if (0.0..=1.0).contains(&v) {

@@ -40,9 +40,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     }
     let damage = super::report::damage_of(&path, reader.damaged.as_deref(), has_summary, n);
     if let Some(d) = &damage {
-        println!("{d}");
+        outln!("{d}");
     }
-    println!(
+    outln!(
         "replayed {n} steps of run {} ({}): {} decisions match, {} differ ({degraded} degraded steps among them)",
         h.run,
         h.scheme.label(),

@@ -94,7 +94,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
         t.metrics.steps,
     );
     if let Some(d) = &damage {
-        println!("{d}");
+        outln!("{d}");
     }
     let rows: Vec<(&str, String)> = t
         .metrics
@@ -102,7 +102,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
         .iter()
         .map(|(k, v)| (*k, fmt_num(*v)))
         .collect();
-    print!(
+    out!(
         "{}",
         table(
             &format!(
@@ -117,7 +117,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
             &rows
         )
     );
-    print!("{}", t.latency.table());
+    out!("{}", t.latency.table());
     let t0 = t.events.first().map_or(0, |e| e.t_ns);
     print_events(&t, t0, a.events);
     if let Some(p) = &a.json {
@@ -131,19 +131,22 @@ pub fn run(a: ReportArgs) -> Result<()> {
 
 /// The event counts per kind and role, every event with `--events`, the summary's faults.
 fn print_events(t: &Tally, t0: u64, every: bool) {
-    println!("events ({} in all; --events lists them):", t.events.len());
+    outln!("events ({} in all; --events lists them):", t.events.len());
     for (k, by_role) in &t.counts {
         let total: u64 = by_role.values().sum();
         let roles: Vec<String> = by_role.iter().map(|(r, n)| format!("{r} {n}")).collect();
-        println!("  {k:<24} {total:>7}   ({})", roles.join(", "));
+        outln!("  {k:<24} {total:>7}   ({})", roles.join(", "));
     }
     if every {
-        println!(
+        outln!(
             "  {:>12} {:>9} {:<8} {:<18} detail",
-            "t (ms)", "step", "role", "kind"
+            "t (ms)",
+            "step",
+            "role",
+            "kind"
         );
         for e in &t.events {
-            println!(
+            outln!(
                 "  {:>12.3} {:>9} {:<8} {:<18} {}",
                 e.t_ns.saturating_sub(t0) as f64 / 1e6,
                 e.step,
@@ -154,7 +157,7 @@ fn print_events(t: &Tally, t0: u64, every: bool) {
         }
     }
     if let Some(s) = &t.summary {
-        println!(
+        outln!(
             "  degraded steps {}, lost steps {}, duplicated steps {}, restarts env/human/td3/blocker {:?}",
             s.degraded_steps, s.lost_steps, s.duplicated_steps, s.restarts
         );

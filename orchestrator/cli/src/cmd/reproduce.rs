@@ -182,24 +182,24 @@ fn study_config(a: &ReproduceArgs, datasets: Vec<DatasetSource>) -> Result<Study
 
 /// The closing lines: what was written, the agents and runtime, each claim's verdict.
 fn print_outcome(res: &StudyResults, files: usize, out: &Path, start: Instant) {
-    println!(
+    outln!(
         "reproduction finished in {:.1} s: {} files in {} (REPORT.md, runs.csv/.parquet, summary.csv/.parquet, statistics.json, figures)",
         start.elapsed().as_secs_f64(),
         files,
         out.display()
     );
-    println!(
+    outln!(
         "TD3 role: {} | blocker: {}",
         res.machine.machine.kind(),
         res.machine.blocker.kind()
     );
     let rt = &res.runtime;
     match &rt.ipc {
-        None => println!(
+        None => outln!(
             "runtime: {} ({} runs in {:.1} s)",
             rt.runtime, rt.runs, rt.run_seconds
         ),
-        Some(i) => println!(
+        Some(i) => outln!(
             "runtime: {} ({} runs in {:.1} s; end-to-end latency p50 {:.1} us, p99 {:.1} us; deadline misses {})",
             rt.runtime, rt.runs, rt.run_seconds, i.end_to_end_p50_us, i.end_to_end_p99_us, i.deadline_misses
         ),
@@ -210,7 +210,7 @@ fn print_outcome(res: &StudyResults, files: usize, out: &Path, start: Instant) {
             Some(false) => "DOES NOT HOLD",
             None => "undecided",
         };
-        println!("  [{h}] {}", c.claim);
+        outln!("  [{h}] {}", c.claim);
     }
 }
 
@@ -222,7 +222,7 @@ fn parquet_tables(out: &Path) -> Result<Vec<PathBuf>> {
     let exe = match super::sibling::find("export") {
         Ok(exe) => exe,
         Err(e) => {
-            println!("note: runs.parquet and summary.parquet not written: {e:#}; then `copilot export --tables {} {}`", csvs[0].display(), csvs[1].display());
+            outln!("note: runs.parquet and summary.parquet not written: {e:#}; then `copilot export --tables {} {}`", csvs[0].display(), csvs[1].display());
             return Ok(Vec::new());
         }
     };

@@ -234,12 +234,12 @@ pub fn run(a: RunArgs) -> Result<()> {
 /// `--transport uds`: the baseline run, its latency table and JSON.
 fn uds_baseline(a: &RunArgs, run: &RunName) -> Result<()> {
     let (summary, latency) = run_uds(a, run)?;
-    println!(
+    outln!(
         "{} over Unix domain sockets (baseline), {} steps, lockstep",
         a.scheme.label(),
         summary.steps_run
     );
-    print!("{}", latency.table());
+    out!("{}", latency.table());
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
@@ -285,15 +285,15 @@ fn request(a: &RunArgs, run: RunName) -> SessionRequest {
 
 /// What runs, from the real command lines (not from what the defaults would have been).
 fn print_roles(p: &PreparedSession) {
-    println!("roles (as started):");
+    outln!("roles (as started):");
     for (r, c) in p.commands() {
-        println!("  {:<8} {}", r.name(), c.argv().join(" "));
+        outln!("  {:<8} {}", r.name(), c.argv().join(" "));
     }
     for r in p.remote() {
-        println!("  {:<8} (remote: waits for it to join)", r.name());
+        outln!("  {:<8} (remote: waits for it to join)", r.name());
     }
     for (name, path) in p.artifacts() {
-        println!("  artifact {name}: {}", path.display());
+        outln!("  artifact {name}: {}", path.display());
     }
 }
 
@@ -329,9 +329,9 @@ fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
         out.run,
         out.processes
     );
-    print!("{}", table(&title, &rows));
-    print!("{}", latency.table());
-    println!(
+    out!("{}", table(&title, &rows));
+    out!("{}", latency.table());
+    outln!(
         "  malformed frames: human {}, td3 {}, blocker {}; late frames dropped: {}",
         summary.malformed[0],
         summary.malformed[1],
@@ -344,7 +344,7 @@ fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
         || r.recovery.lost_steps > 0
         || r.recovery.duplicated_steps > 0
     {
-        println!(
+        outln!(
             "  faults: {} steps degraded, {restarts} restarts, {} lost steps, {} duplicated steps (events: copilot report {})",
             r.inputs.degraded_steps,
             r.recovery.lost_steps,
@@ -352,7 +352,7 @@ fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
             out.run_file.display()
         );
     }
-    println!("run file: {}", out.run_file.display());
+    outln!("run file: {}", out.run_file.display());
 }
 
 /// `--json`: the run's figures, latency, frame counts, faults, commands and artifacts.

@@ -127,13 +127,17 @@ pub fn run(a: RunsArgs) -> Result<()> {
             .cmp(&x.modified_utc)
             .then(x.name.cmp(&y.name))
     });
-    println!("runs in {} ({}):", dir.display(), listed.len());
-    println!(
+    outln!("runs in {} ({}):", dir.display(), listed.len());
+    outln!(
         "  {:<32} {:<19} {:<9} {:<9} {:>9}  status",
-        "name", "modified (UTC)", "scheme", "grid", "steps"
+        "name",
+        "modified (UTC)",
+        "scheme",
+        "grid",
+        "steps"
     );
     for r in &listed {
-        println!(
+        outln!(
             "  {:<32} {:<19} {:<9} {:<9} {:>9}  {}",
             r.name,
             r.modified_utc,
@@ -149,7 +153,7 @@ pub fn run(a: RunsArgs) -> Result<()> {
             std::fs::remove_file(&r.file).with_context(|| format!("removing {}", r.file))?;
             removed.push(r.file.clone());
         }
-        println!("removed {} .partial file(s)", removed.len());
+        outln!("removed {} .partial file(s)", removed.len());
     }
     if let Some(p) = &a.json {
         write_json(

@@ -36,6 +36,6 @@ pub fn run(a: SwapArgs) -> Result<()> {
         &a.command,
         std::time::Duration::from_millis(a.timeout_ms),
     )?;
-    println!("{msg}");
+    outln!("{msg}");
     Ok(())
 }

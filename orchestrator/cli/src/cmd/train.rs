@@ -196,12 +196,12 @@ fn sweep(a: &TrainArgs, cfgs: Configs, n: u64) -> Result<()> {
         a.json.as_deref(),
         a.quiet,
     )?;
-    print!(
+    out!(
         "{}",
         super::sweep::summary_table(agent.name(), &got.summaries)
     );
     for f in &got.files {
-        println!("wrote {}", f.display());
+        outln!("wrote {}", f.display());
     }
     Ok(())
 }
@@ -251,19 +251,19 @@ fn print_outcome(a: &TrainArgs, variant: EnvVariant, got: &TrainOutcome) {
         summary.updates,
         summary.attempts
     );
-    print!("{}", table(&title, &comparison_rows(&got.comparison)));
-    println!("{agent_label}: {}", origin(&got.origin));
+    out!("{}", table(&title, &comparison_rows(&got.comparison)));
+    outln!("{agent_label}: {}", origin(&got.origin));
     if let Some(b) = &got.blocker {
-        println!("blocker: {}", origin(&b.origin));
+        outln!("blocker: {}", origin(&b.origin));
         print_blocker(b);
     }
-    println!("wrote {}", got.weights.display());
+    outln!("wrote {}", got.weights.display());
     if let Some(b) = &got.blocker {
-        println!("wrote {}", b.weights.display());
+        outln!("wrote {}", b.weights.display());
     }
-    println!("wrote {}", got.curve_csv.display());
+    outln!("wrote {}", got.curve_csv.display());
     for f in &got.figures {
-        println!("wrote {}", f.display());
+        outln!("wrote {}", f.display());
     }
 }
 
@@ -279,7 +279,7 @@ fn print_blocker(b: &BlockerOutcome) {
         ("max risk (safe)", format!("{:.3}", v.max_safe)),
         ("train seconds", format!("{:.1}", b.summary.train_seconds)),
     ];
-    print!(
+    out!(
         "{}",
         table(
             "blocker: every player cell x every move x sampled targets",
