@@ -24,6 +24,7 @@ mod online_human;
 mod protocol_layout;
 mod python_agent;
 mod run_faults;
+mod run_states;
 mod runtime_equivalence;
 mod runtime_processes;
 mod study_ipc;

@@ -19,6 +19,7 @@ pub(crate) mod move_log;
 pub mod pacing;
 pub mod role_command;
 pub mod rt_priority;
+pub mod run_state;
 pub mod session;
 pub mod supervised;
 pub mod supervisor;

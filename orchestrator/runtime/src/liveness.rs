@@ -353,6 +353,18 @@ pub fn find_role_pid(run: &RunName, role: Role) -> Result<Option<i32>, LivenessE
         .map(|n| n.pid))
 }
 
+/// The live orchestrator of `run` in another process, if there is one: a run name is one run at
+/// a time. Only the orchestrator's node counts (`copilot/<run>/orchestrator`): agents started
+/// by someone else may wait under the run's prefix before the run starts, and `copilot top`
+/// may watch it.
+pub fn other_orchestrator(run: &RunName) -> Result<Option<NodeInfo>, LivenessError> {
+    let name = run.node_name(Role::Orchestrator);
+    let own = i32::try_from(std::process::id()).unwrap_or(i32::MAX);
+    Ok(list_run_nodes(run)?
+        .into_iter()
+        .find(|n| n.alive && n.name == name && n.pid != own))
+}
+
 /// Remove the stale resources of every dead node of this run; returns how many were cleaned.
 /// Nodes of other runs are left to their own orchestrators.
 pub fn cleanup_dead_nodes(run: &RunName) -> Result<usize, LivenessError> {

@@ -274,6 +274,11 @@ impl PreparedSession {
             blocker_missing: faults.blocker_missing,
             ..TreeConfig::default()
         };
+        // The name first: a second run of the same name must not touch this run's file.
+        let _claim = supervised::claim(&req.run).map_err(|source| SessionError::Run {
+            run: req.run.clone(),
+            source,
+        })?;
         let rec = Recorder::create(&record, header(&req, plan.mode, tree, &commands))?;
         let started: Vec<(Role, Vec<String>)> =
             commands.iter().map(|(r, c)| (*r, c.argv())).collect();

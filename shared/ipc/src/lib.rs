@@ -164,11 +164,16 @@ impl IpcError {
 
 /// Process-wide setup; idempotent.
 pub fn init() {
-    // Unless the user asks for more via IOX2_LOG_LEVEL, only errors: without a config file every
-    // process would otherwise warn that none was loaded.
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    quiet_iceoryx2();
     clock::tighten_timer_slack();
     signals::install();
+}
+
+/// iceoryx2 logs only errors unless the user asks for more via IOX2_LOG_LEVEL: without a
+/// config file every process would otherwise warn that none was loaded. For a command that only
+/// reads the node registry (`copilot runs`), without the rest of [`init`] (its signal handlers).
+pub fn quiet_iceoryx2() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 }
 
 #[cfg(test)]

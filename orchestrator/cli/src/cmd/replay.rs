@@ -24,9 +24,11 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let path = copilot_runfile::folder::resolve(&a.run)?;
     let (h, mut reader) = RunReader::open(&path)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
-    let mut has_summary = false;
+    let mut summary = None;
     for e in reader.by_ref() {
-        has_summary |= matches!(e, Entry::Summary(_));
+        if let Entry::Summary(s) = &e {
+            summary = Some(*s);
+        }
         if let Entry::Step(row) = e {
             n += 1;
             if row.missed != 0 || row.malformed != 0 {
@@ -38,8 +40,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             }
         }
     }
-    let damage = super::report::damage_of(&path, reader.damaged.as_deref(), has_summary, n);
-    if let Some(d) = &damage {
+    let state =
+        copilot_runtime::run_state::RunState::of(&h, reader.damaged.as_deref(), summary.as_ref());
+    let damage = super::report::damage_of(&path, &state, n);
+    if let Some((d, _)) = &damage {
         outln!("{d}");
     }
     outln!(
@@ -53,7 +57,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         let doc = serde_json::json!({
             "run": h.run, "scheme": h.scheme.name(), "steps": n,
             "mismatches": bad.len(), "degraded_steps": degraded, "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
-            "damaged": reader.damaged, "complete": damage.is_none(),
+            "damaged": reader.damaged, "complete": damage.is_none(), "state": state.name(),
         });
         write_json(p, &doc)?;
     }
@@ -65,7 +69,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         );
     }
     match damage {
-        Some(d) => bail!("{d}"),
-        None => Ok(()),
+        Some((d, true)) => bail!("{d}"),
+        _ => Ok(()),
     }
 }

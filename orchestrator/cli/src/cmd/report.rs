@@ -7,7 +7,10 @@ use clap::Args;
 use copilot_core::Metrics;
 use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{Entry, EventKind, RunEvent, RunHeader, RunReader, RunSummary};
+use copilot_runfile::recorder::{
+    Entry, EventKind, RunEvent, RunHeader, RunMode, RunReader, RunSummary,
+};
+use copilot_runtime::run_state::RunState;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -87,13 +90,9 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let (h, mut reader) = RunReader::open(&path)?;
     let t = tally(&mut reader);
     // Damage first: a reader must not take the figures below for a whole run.
-    let damage = damage_of(
-        &path,
-        reader.damaged.as_deref(),
-        t.summary.is_some(),
-        t.metrics.steps,
-    );
-    if let Some(d) = &damage {
+    let state = RunState::of(&h, reader.damaged.as_deref(), t.summary.as_ref());
+    let damage = damage_of(&path, &state, t.metrics.steps);
+    if let Some((d, _)) = &damage {
         outln!("{d}");
     }
     let rows: Vec<(&str, String)> = t
@@ -106,13 +105,13 @@ pub fn run(a: ReportArgs) -> Result<()> {
         "{}",
         table(
             &format!(
-                "run {} ({}): {} on the {} grid, seed {}, {:?}",
+                "run {} ({}): {} on the {} grid, seed {}, {}",
                 h.run,
                 reader.path().display(),
                 h.scheme.label(),
                 h.env.variant.name(),
                 h.seed,
-                h.mode
+                mode_words(&h.mode)
             ),
             &rows
         )
@@ -121,11 +120,31 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let t0 = t.events.first().map_or(0, |e| e.t_ns);
     print_events(&t, t0, a.events);
     if let Some(p) = &a.json {
-        write_json(p, &report_json(&h, &t, t0, damage.is_none(), &reader))?;
+        write_json(p, &report_json(&h, &t, t0, &state, &reader))?;
     }
     match damage {
-        Some(d) => bail!("{d}"),
-        None => Ok(()),
+        Some((d, true)) => bail!("{d}"),
+        _ => Ok(()),
+    }
+}
+
+/// A run's mode for people: "lockstep", or "paced 200 Hz, deadlines human/td3/blocker 2.5/2.5/2.5 ms".
+pub fn mode_words(mode: &RunMode) -> String {
+    match mode {
+        RunMode::Lockstep => "lockstep".into(),
+        RunMode::Paced {
+            rate_hz,
+            deadlines_ns,
+        } => {
+            let ms: Vec<String> = deadlines_ns
+                .iter()
+                .map(|d| format!("{}", *d as f64 / 1e6))
+                .collect();
+            format!(
+                "paced {rate_hz} Hz, deadlines human/td3/blocker {} ms",
+                ms.join("/")
+            )
+        }
     }
 }
 
@@ -169,7 +188,7 @@ fn report_json(
     h: &RunHeader,
     t: &Tally,
     t0: u64,
-    complete: bool,
+    state: &RunState,
     reader: &RunReader,
 ) -> serde_json::Value {
     let figures = super::output::metrics_json(&t.metrics.figures());
@@ -186,27 +205,35 @@ fn report_json(
             "lost_steps": s.lost_steps, "duplicated_steps": s.duplicated_steps,
             "restarts": super::output::per_role(&s.restarts),
         })),
-        "complete": complete, "damaged": reader.damaged,
+        "complete": *state == RunState::Complete, "state": state.name(), "status": state.to_string(),
+        "damaged": reader.damaged,
     })
 }
 
-/// What is wrong with a run file that is not whole: damaged (truncated or corrupt after some
-/// chunks) or without its summary (the run did not finish); None for a whole file.
-pub fn damage_of(
-    path: &Path,
-    damaged: Option<&str>,
-    has_summary: bool,
-    steps: u64,
-) -> Option<String> {
-    match (damaged, has_summary) {
-        (Some(d), _) => Some(format!(
-            "run file {} damaged after {steps} steps: {d}; {steps} complete steps recovered",
-            path.display()
+/// What a reader must know before the figures of a run file that is not a whole finished run:
+/// the run is still live, was damaged, or never finished (an error: the figures cover only the
+/// steps recovered); or it was interrupted (said, not an error: the file is whole). None for a
+/// complete run.
+pub fn damage_of(path: &Path, state: &RunState, steps: u64) -> Option<(String, bool)> {
+    let p = path.display();
+    match state {
+        RunState::Complete => None,
+        RunState::Interrupted { .. } => Some((format!("run file {p}: {state}"), false)),
+        RunState::Live { pid } => Some((
+            format!(
+                "run file {p} is being recorded (its orchestrator is pid {pid}): the {steps} steps written so far"
+            ),
+            true,
         )),
-        (None, false) => Some(format!(
-            "run file {} has no summary: the run did not finish (a .partial file or a killed run); {steps} complete steps recovered",
-            path.display()
+        RunState::Damaged(d) => Some((
+            format!("run file {p} damaged after {steps} steps: {d}; {steps} complete steps recovered"),
+            true,
         )),
-        (None, true) => None,
+        RunState::Unfinished => Some((
+            format!(
+                "run file {p} has no summary: the run did not finish (it failed or was killed); {steps} complete steps recovered"
+            ),
+            true,
+        )),
     }
 }

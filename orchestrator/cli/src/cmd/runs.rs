@@ -1,11 +1,13 @@
 //! `copilot runs`: the recorded runs of the runs folder (`<cache dir>/runs`, where `copilot run`
-//! records by default), newest first, with their scheme, grid, steps and status; `--clean-partial`
-//! removes what failed or killed runs left (`.partial` files).
+//! records by default), newest first, with their scheme, grid, steps and state
+//! ([`RunState`]: live, complete, interrupted, unfinished, damaged); `--clean-partial` removes
+//! what failed or killed runs left (`.partial` files), never the file of a live run.
 
 use anyhow::{Context, Result};
 use clap::Args;
 use copilot_runfile::json::write_json;
 use copilot_runfile::recorder::{Entry, RunReader};
+use copilot_runtime::run_state::RunState;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -13,7 +15,7 @@ pub struct RunsArgs {
     /// The runs folder (default: <cache dir>/runs).
     #[arg(long)]
     pub dir: Option<PathBuf>,
-    /// Remove the `.partial` files of runs that did not finish.
+    /// Remove the `.partial` files of runs that did not finish (a live run's file is kept).
     #[arg(long)]
     pub clean_partial: bool,
     /// Also write the list as JSON to this file.
@@ -33,8 +35,14 @@ pub struct Listed {
     pub scheme: Option<String>,
     pub env: Option<String>,
     pub steps: u64,
-    /// `complete`, `partial` (no summary: did not finish), `damaged: ...` or `unreadable: ...`.
+    /// `live`, `complete`, `interrupted`, `unfinished`, `damaged` or `unreadable`.
+    pub state: String,
+    /// The state in words: `live (orchestrator pid 4242)`, `interrupted after 57 of 200
+    /// steps`, `damaged: ...`, `unreadable: ...`.
     pub status: String,
+    /// Whether `--clean-partial` may remove the file (not while its run is live).
+    #[serde(skip)]
+    cleanable: bool,
 }
 
 fn list_one(path: &Path) -> Listed {
@@ -60,26 +68,27 @@ fn list_one(path: &Path) -> Listed {
         scheme: None,
         env: None,
         steps: 0,
+        state: "unreadable".into(),
         status: String::new(),
+        cleanable: true,
     };
     match RunReader::open(path) {
         Err(e) => out.status = format!("unreadable: {e}"),
         Ok((h, mut reader)) => {
             out.scheme = Some(h.scheme.name().to_string());
             out.env = Some(h.env.variant.name().to_string());
-            let mut summary = false;
+            let mut summary = None;
             for e in reader.by_ref() {
                 match e {
                     Entry::Step(_) => out.steps += 1,
-                    Entry::Summary(_) => summary = true,
+                    Entry::Summary(s) => summary = Some(s),
                     _ => {}
                 }
             }
-            out.status = match (&reader.damaged, summary) {
-                (Some(d), _) => format!("damaged: {d}"),
-                (None, false) => "partial".into(),
-                (None, true) => "complete".into(),
-            };
+            let state = RunState::of(&h, reader.damaged.as_deref(), summary.as_ref());
+            out.state = state.name().into();
+            out.status = state.to_string();
+            out.cleanable = state.cleanable();
         }
     }
     out
@@ -149,11 +158,19 @@ pub fn run(a: RunsArgs) -> Result<()> {
     }
     let mut removed = Vec::new();
     if a.clean_partial {
-        for r in listed.iter().filter(|r| r.file.ends_with(".partial")) {
+        let partial: Vec<&Listed> = listed
+            .iter()
+            .filter(|r| r.file.ends_with(".partial"))
+            .collect();
+        for r in partial.iter().filter(|r| r.cleanable) {
             std::fs::remove_file(&r.file).with_context(|| format!("removing {}", r.file))?;
             removed.push(r.file.clone());
         }
-        outln!("removed {} .partial file(s)", removed.len());
+        let kept = partial.len() - removed.len();
+        outln!(
+            "removed {} .partial file(s); kept {kept} of live runs",
+            removed.len()
+        );
     }
     if let Some(p) = &a.json {
         write_json(

@@ -23,7 +23,7 @@ use copilot_protocol::frames::{
     StateFrame, Td3Frame, TelemetryFrame,
 };
 use copilot_protocol::geometry::FullState;
-use copilot_protocol::services;
+use copilot_protocol::services::{self, RunName};
 use copilot_runfile::recorder::{EventKind, Recorder, RunEvent, RunSummary};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -212,6 +212,22 @@ impl StepLoop {
     }
 }
 
+/// Take the run name: open the orchestrator's node `copilot/<run>/orchestrator`, then refuse
+/// ([`RunError::InUse`], with the owner's pid) when another process's orchestrator has one. The
+/// node comes first so that two runs started together see each other (both then refuse; neither
+/// touches the other's services or run file). Keep the node until the run has ended.
+pub fn claim(run: &RunName) -> Result<ipc::channel::IpcNode, RunError> {
+    let node = ipc::open_node(run, Role::Orchestrator)?;
+    match liveness::other_orchestrator(run)? {
+        Some(owner) => Err(RunError::InUse {
+            run: run.clone(),
+            pid: owner.pid,
+            node: owner.name,
+        }),
+        None => Ok(node),
+    }
+}
+
 /// Run the spec to completion. The orchestrator survives every fault of its roles; an error
 /// here means the run could not continue at all (e.g. the environment stayed down).
 pub fn run(spec: RunSpec) -> Result<RunReport, RunError> {
@@ -235,7 +251,7 @@ pub fn run_full(
         Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes of earlier runs"),
     }
     let run = spec.run.clone();
-    let node = ipc::open_node(&run, Role::Orchestrator)?;
+    let node = claim(&run)?;
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;
     let snapshot = Receiver::<SnapshotFrame>::open(&node, &run, &services::ENV_SNAPSHOT)?;
     let human = Receiver::<HumanFrame>::open(&node, &run, &services::HUMAN)?;

@@ -40,6 +40,12 @@ pub enum RunError {
     Startup(String),
     #[error(transparent)]
     MoveLog(#[from] MoveLogError),
+    #[error("run name '{run}' is in use: its orchestrator is pid {pid} (node {node}); choose another --run, or wait for that run to end (`copilot top --run {run}` shows it)")]
+    InUse {
+        run: RunName,
+        pid: i32,
+        node: String,
+    },
     #[error("the run did not end within its bound of {bound_ms} ms (at step {step}): raise the bound or look at the run's events")]
     Bound { bound_ms: u64, step: u64 },
 }

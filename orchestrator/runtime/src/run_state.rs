@@ -1,0 +1,156 @@
+//! What state a recorded run is in, from the truth: its file (summary, damage) and the node
+//! registry (is its orchestrator alive?). `copilot runs`, `report` and `replay` say the same.
+
+use crate::liveness;
+use copilot_protocol::services::RunName;
+use copilot_runfile::recorder::{RunHeader, RunSummary};
+
+/// The state of one run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RunState {
+    /// Its orchestrator is alive: the run is being recorded (its file is `.partial` and grows).
+    Live { pid: i32 },
+    /// Every step asked for was run and the summary written.
+    Complete,
+    /// Stopped early (Ctrl-C, SIGTERM) and ended cleanly, with its summary.
+    Interrupted { steps_run: u64, steps_asked: u64 },
+    /// No summary and nobody records it: the run failed or its orchestrator was killed.
+    Unfinished,
+    /// The file is truncated or corrupt after some chunks.
+    Damaged(String),
+}
+
+impl RunState {
+    /// The state of the run whose file has `header`, `damage` and `summary`. A live run comes
+    /// first: the tail of a file being written may look torn to a reader.
+    pub fn of(header: &RunHeader, damage: Option<&str>, summary: Option<&RunSummary>) -> RunState {
+        if let Some(pid) = live_pid(&header.run) {
+            return RunState::Live { pid };
+        }
+        match (damage, summary) {
+            (Some(d), _) => RunState::Damaged(d.to_string()),
+            (None, None) => RunState::Unfinished,
+            (None, Some(s)) if s.interrupted => RunState::Interrupted {
+                steps_run: s.steps_run,
+                steps_asked: header.steps,
+            },
+            (None, Some(_)) => RunState::Complete,
+        }
+    }
+
+    /// One word for tables and JSON: live, complete, interrupted, unfinished, damaged.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RunState::Live { .. } => "live",
+            RunState::Complete => "complete",
+            RunState::Interrupted { .. } => "interrupted",
+            RunState::Unfinished => "unfinished",
+            RunState::Damaged(_) => "damaged",
+        }
+    }
+
+    /// Whether `copilot runs --clean-partial` may remove the run's `.partial` file: never while
+    /// the run is live.
+    pub fn cleanable(&self) -> bool {
+        !matches!(self, RunState::Live { .. })
+    }
+}
+
+impl std::fmt::Display for RunState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunState::Live { pid } => write!(f, "live (orchestrator pid {pid})"),
+            RunState::Complete => f.write_str("complete"),
+            RunState::Interrupted {
+                steps_run,
+                steps_asked,
+            } => write!(f, "interrupted after {steps_run} of {steps_asked} steps"),
+            RunState::Unfinished => f.write_str("unfinished (failed or killed: no summary)"),
+            RunState::Damaged(d) => write!(f, "damaged: {d}"),
+        }
+    }
+}
+
+/// The pid of the live orchestrator of the run named `run`, if any (not this process).
+pub fn live_pid(run: &str) -> Option<i32> {
+    let name = RunName::new(run).ok()?;
+    copilot_ipc::quiet_iceoryx2();
+    match liveness::other_orchestrator(&name) {
+        Ok(owner) => owner.map(|n| n.pid),
+        Err(e) => {
+            tracing::warn!(error = %e, run, "reading the node registry: the run is taken as not live");
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot_core::decision_tree::TreeConfig;
+    use copilot_core::scheme::Scheme;
+    use copilot_core::Metrics;
+    use copilot_env::{EnvConfig, EnvVariant};
+    use copilot_runfile::recorder::RunMode;
+
+    fn header(run: &str) -> RunHeader {
+        RunHeader {
+            run: run.into(),
+            scheme: Scheme::CoFb,
+            env: EnvConfig::new(EnvVariant::Invisible),
+            steps: 200,
+            seed: 1,
+            subject: 1,
+            tree: TreeConfig::default(),
+            mode: RunMode::Lockstep,
+            wait: "event".into(),
+            commands: vec![],
+            started_unix_ms: 0,
+        }
+    }
+
+    fn summary(steps_run: u64, interrupted: bool) -> RunSummary {
+        RunSummary {
+            steps_run,
+            metrics: Metrics::default(),
+            misses: [0; 3],
+            malformed: [0; 3],
+            late: [0; 3],
+            interrupted,
+            degraded_steps: 0,
+            lost_steps: 0,
+            duplicated_steps: 0,
+            restarts: [0; 4],
+        }
+    }
+
+    #[test]
+    fn a_file_that_nobody_records_says_what_it_holds() {
+        // A name no orchestrator serves (nor could: it is not a valid run name).
+        let h = header("no run/of this name");
+        let s = summary(200, false);
+        assert_eq!(RunState::of(&h, None, Some(&s)), RunState::Complete);
+        let cut = summary(57, true);
+        let state = RunState::of(&h, None, Some(&cut));
+        assert_eq!(
+            state,
+            RunState::Interrupted {
+                steps_run: 57,
+                steps_asked: 200
+            }
+        );
+        assert_eq!(state.to_string(), "interrupted after 57 of 200 steps");
+        assert_eq!(RunState::of(&h, None, None), RunState::Unfinished);
+        let torn = RunState::of(&h, Some("chunk 3: checksum"), Some(&s));
+        assert_eq!(torn.name(), "damaged");
+        assert!(torn.cleanable() && RunState::Unfinished.cleanable());
+    }
+
+    #[test]
+    fn a_live_run_is_never_cleanable() {
+        let live = RunState::Live { pid: 42 };
+        assert!(!live.cleanable());
+        assert_eq!(live.name(), "live");
+        assert_eq!(live.to_string(), "live (orchestrator pid 42)");
+    }
+}
