@@ -275,7 +275,7 @@ impl PreparedSession {
             ..TreeConfig::default()
         };
         // The name first: a second run of the same name must not touch this run's file.
-        let _claim = supervised::claim(&req.run).map_err(|source| SessionError::Run {
+        let claim = supervised::claim(&req.run).map_err(|source| SessionError::Run {
             run: req.run.clone(),
             source,
         })?;
@@ -284,11 +284,12 @@ impl PreparedSession {
             commands.iter().map(|(r, c)| (*r, c.argv())).collect();
         let processes = commands.len();
         let spec = spec(&req, plan.paced, tree, faults, commands);
-        let output =
-            supervised::run_full(spec, Some(rec), false).map_err(|source| SessionError::Run {
+        let output = supervised::run_claimed(spec, Some(rec), false, claim).map_err(|source| {
+            SessionError::Run {
                 run: req.run.clone(),
                 source,
-            })?;
+            }
+        })?;
         let cleaned = ipc::nodes::cleanup_dead(&req.run.prefix()).unwrap_or(0);
         if cleaned > 0 {
             tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");

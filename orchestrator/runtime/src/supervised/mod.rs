@@ -217,6 +217,7 @@ impl StepLoop {
 /// node comes first so that two runs started together see each other (both then refuse; neither
 /// touches the other's services or run file). Keep the node until the run has ended.
 pub fn claim(run: &RunName) -> Result<ipc::channel::IpcNode, RunError> {
+    ipc::init();
     let node = ipc::open_node(run, Role::Orchestrator)?;
     match liveness::other_orchestrator(run)? {
         Some(owner) => Err(RunError::InUse {
@@ -242,6 +243,18 @@ pub fn run_full(
     rec: Option<Recorder>,
     keep_records: bool,
 ) -> Result<RunOutput, RunError> {
+    let node = claim(&spec.run)?;
+    run_claimed(spec, rec, keep_records, node)
+}
+
+/// [`run_full`] on a run name already taken with [`claim`] (whose node becomes the
+/// orchestrator's: one node per run, taken before the caller created the run file).
+pub fn run_claimed(
+    spec: RunSpec,
+    rec: Option<Recorder>,
+    keep_records: bool,
+    node: ipc::channel::IpcNode,
+) -> Result<RunOutput, RunError> {
     ipc::init();
     crate::rt_priority::lower_self();
     // What killed runs left (their dead nodes' shared memory), whichever run they were.
@@ -251,7 +264,6 @@ pub fn run_full(
         Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes of earlier runs"),
     }
     let run = spec.run.clone();
-    let node = claim(&run)?;
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;
     let snapshot = Receiver::<SnapshotFrame>::open(&node, &run, &services::ENV_SNAPSHOT)?;
     let human = Receiver::<HumanFrame>::open(&node, &run, &services::HUMAN)?;
