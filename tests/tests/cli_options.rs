@@ -322,3 +322,55 @@ fn run_names_that_are_paths_or_options_are_refused_at_once() {
         }
     }
 }
+
+#[test]
+fn a_json_path_in_a_missing_folder_is_refused_and_no_folder_is_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nonexist");
+    let json = missing.join("x.json");
+    let out = common::copilot()
+        .args(["runs", "--dir"])
+        .arg(dir.path())
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {err}");
+    assert!(err.contains("does not exist"), "{err}");
+    assert!(!missing.exists(), "the folder was made");
+}
+
+#[test]
+fn an_export_extension_that_contradicts_the_format_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = common::record_stand_in_run(dir.path(), 50, "extension");
+    let csv = dir.path().join("x.csv");
+    let out = common::copilot()
+        .args(["export"])
+        .arg(&run)
+        .args(["--format", "parquet", "--out"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {err}");
+    assert!(
+        err.contains("--format parquet") && err.contains("csv"),
+        "{err}"
+    );
+    assert!(!csv.exists(), "a file was written");
+    // The same format twice is fine.
+    let out = common::copilot()
+        .args(["export"])
+        .arg(&run)
+        .args(["--format", "csv", "--out"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

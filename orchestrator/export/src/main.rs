@@ -78,6 +78,13 @@ fn export_run(a: &ExportArgs) -> Result<()> {
     };
     let path = copilot_runfile::folder::resolve(run)?;
     let format = match (a.format, Format::from_path(out)) {
+        (Some(f), Some(by_name)) if Format::from(f) != by_name => bail!(
+            "--format {} but --out {} names {} by its extension: give --out a .{} name or drop --format",
+            Format::from(f).name(),
+            out.display(),
+            by_name.name(),
+            Format::from(f).name()
+        ),
         (Some(f), _) => Format::from(f),
         (None, Some(f)) => f,
         (None, None) => bail!(

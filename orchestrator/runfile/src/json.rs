@@ -13,6 +13,8 @@ pub enum JsonError {
         #[source]
         source: serde_json::Error,
     },
+    #[error("the folder {dir} of {path} does not exist: create it first or give another path (a JSON file never makes folders)")]
+    NoFolder { path: PathBuf, dir: PathBuf },
     #[error("writing JSON to {path}: {source}")]
     Write {
         path: PathBuf,
@@ -21,8 +23,17 @@ pub enum JsonError {
     },
 }
 
-/// `value` as pretty JSON into `path` (atomically: a reader sees the old file or the new one).
+/// `value` as pretty JSON into `path` (atomically: a reader sees the old file or the new one),
+/// in a folder that exists: a mistyped `--json /nonexist/x.json` is an error, not a new folder.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JsonError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            return Err(JsonError::NoFolder {
+                path: path.to_path_buf(),
+                dir: dir.to_path_buf(),
+            });
+        }
+    }
     let encode = |source| JsonError::Encode {
         path: path.to_path_buf(),
         source,
@@ -67,6 +78,16 @@ pub fn without_f32_noise(v: &mut serde_json::Value) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_missing_folder_is_an_error_and_is_not_made() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("missing").join("x.json");
+        let e = write_json(&p, &serde_json::json!({"a": 1})).unwrap_err();
+        assert!(matches!(e, JsonError::NoFolder { .. }), "{e}");
+        assert!(e.to_string().contains("does not exist"), "{e}");
+        assert!(!d.path().join("missing").exists());
+    }
 
     #[test]
     fn a_configured_f32_reads_back_as_configured() {
