@@ -145,7 +145,11 @@ impl FaultConfig {
     }
 
     pub fn load(path: &Path) -> Result<FaultConfig, FaultConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| FaultConfigError::Read {
+        let text = copilot_protocol::artifact::read_text_bounded(
+            path,
+            copilot_protocol::artifact::MAX_TEXT_BYTES,
+        )
+        .map_err(|e| FaultConfigError::Read {
             path: path.display().to_string(),
             detail: e.to_string(),
         })?;

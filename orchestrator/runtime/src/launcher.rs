@@ -177,7 +177,11 @@ impl LaunchFile {
     }
 
     pub fn load(path: &Path) -> Result<LaunchFile, LaunchError> {
-        let text = std::fs::read_to_string(path).map_err(|e| LaunchError::File {
+        let text = copilot_protocol::artifact::read_text_bounded(
+            path,
+            copilot_protocol::artifact::MAX_TEXT_BYTES,
+        )
+        .map_err(|e| LaunchError::File {
             path: path.display().to_string(),
             detail: format!("cannot read: {e}"),
         })?;

@@ -37,6 +37,10 @@ pub enum ArtifactError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error(
+        "{path}: larger than {max} bytes, more than any artifact holds: is it the right file?"
+    )]
+    TooLarge { path: PathBuf, max: u64 },
     #[error("{path}: not a copilot artifact (bad magic); was it written by `copilot`?")]
     BadMagic { path: PathBuf },
     #[error("{path}: truncated: {detail}")]
@@ -199,15 +203,72 @@ pub fn load<T: DeserializeOwned>(
     kind: [u8; 4],
     version: u32,
 ) -> Result<T, ArtifactError> {
-    let bytes = std::fs::read(path).map_err(|source| ArtifactError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = read_bounded(path, MAX_ARTIFACT_BYTES)?;
     decode(path, kind, version, &bytes)
 }
 
+/// The largest artifact a reader accepts: TD3 and blocker weights are a few MB, a calibration
+/// a few tens; a bound keeps `--td3-weights /dev/zero` from reading until memory runs out.
+pub const MAX_ARTIFACT_BYTES: u64 = 1 << 30;
+
+/// The whole of `path`, or [`ArtifactError::TooLarge`] once it holds more than `max` bytes
+/// (read through a bound, so a device or a growing file cannot exhaust memory).
+pub fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, ArtifactError> {
+    use std::io::Read as _;
+    let read_err = |source| ArtifactError::Read {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(read_err)?;
+    let mut bytes = Vec::new();
+    file.take(max.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(read_err)?;
+    if bytes.len() as u64 > max {
+        return Err(ArtifactError::TooLarge {
+            path: path.to_path_buf(),
+            max,
+        });
+    }
+    Ok(bytes)
+}
+
+/// The largest text file (launch file, fault schedule) a reader accepts.
+pub const MAX_TEXT_BYTES: u64 = 1 << 20;
+
+/// The whole of the UTF-8 text file `path`, at most `max` bytes ([`read_bounded`]).
+pub fn read_text_bounded(path: &Path, max: u64) -> Result<String, ArtifactError> {
+    String::from_utf8(read_bounded(path, max)?).map_err(|_| ArtifactError::Read {
+        path: path.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"),
+    })
+}
+
+/// Create `dir` and its missing parents readable by this user only (0700): runs, artifacts and
+/// decoder outputs are a participant's data, wherever the cache is shared. Folders that exist
+/// keep their mode.
+pub fn create_private_dir_all(dir: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::DirBuilderExt as _;
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+}
+
+/// Create (or truncate) `path` for writing, readable by this user only (0600).
+pub fn create_private_file(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)
+}
+
 /// Write bytes to `path` through a temporary file in the same directory and a rename, so
-/// readers see either the old file or the complete new one.
+/// readers see either the old file or the complete new one. The file is 0600 and the folders
+/// made for it 0700 ([`create_private_dir_all`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ArtifactError> {
     let err = |source| ArtifactError::Write {
         path: path.to_path_buf(),
@@ -217,14 +278,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ArtifactError> {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    std::fs::create_dir_all(&dir).map_err(err)?;
+    create_private_dir_all(&dir).map_err(err)?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = create_private_file(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)
@@ -234,6 +295,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ArtifactError> {
         return Err(err(e));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod bounded_and_private_tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt as _;
+
+    #[test]
+    fn an_endless_file_is_refused_at_the_bound() {
+        let e = read_bounded(Path::new("/dev/zero"), 4096).unwrap_err();
+        assert!(
+            matches!(e, ArtifactError::TooLarge { max: 4096, .. }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("larger than 4096 bytes"), "{e}");
+        let e = read_text_bounded(Path::new("/dev/zero"), MAX_TEXT_BYTES).unwrap_err();
+        assert!(matches!(e, ArtifactError::TooLarge { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_file_at_the_bound_is_read_whole_and_text_must_be_utf8() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("x");
+        std::fs::write(&p, [0xffu8; 16]).unwrap();
+        assert_eq!(read_bounded(&p, 16).unwrap(), vec![0xff; 16]);
+        assert!(read_bounded(&p, 15).is_err());
+        assert!(read_text_bounded(&p, 16)
+            .unwrap_err()
+            .to_string()
+            .contains("not UTF-8"));
+    }
+
+    #[test]
+    fn written_files_are_the_users_only_in_folders_of_the_users_only() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("made").join("deeper").join("a.bin");
+        write_atomic(&p, b"abc").unwrap();
+        let mode = |q: &Path| std::fs::metadata(q).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&p), 0o600);
+        assert_eq!(mode(&d.path().join("made")), 0o700);
+        assert_eq!(mode(&d.path().join("made").join("deeper")), 0o700);
+    }
 }
 
 #[cfg(test)]

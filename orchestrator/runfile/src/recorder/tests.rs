@@ -206,3 +206,30 @@ proptest! {
         let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
     }
 }
+
+#[test]
+fn a_run_file_is_the_users_only_while_written_and_after() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("runs").join("r.run");
+    let mode = |q: &Path| std::fs::metadata(q).unwrap().permissions().mode() & 0o777;
+    let rec = Recorder::create(&path, header()).unwrap();
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    assert_eq!(mode(Path::new(&partial)), 0o600);
+    assert_eq!(mode(&dir.path().join("runs")), 0o700);
+    let summary = RunSummary {
+        steps_run: 0,
+        metrics: Metrics::default(),
+        misses: [0; 3],
+        malformed: [0; 3],
+        late: [0; 3],
+        interrupted: false,
+        degraded_steps: 0,
+        lost_steps: 0,
+        duplicated_steps: 0,
+        restarts: [0; 4],
+    };
+    let out = rec.finish(summary).unwrap();
+    assert_eq!(mode(&out), 0o600);
+}

@@ -15,12 +15,15 @@ pub struct Recorder {
 impl Recorder {
     pub fn create(path: &Path, header: RunHeader) -> Result<Recorder, RecorderError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| io_err(dir, "creating the directory", e))?;
+            copilot_protocol::artifact::create_private_dir_all(dir)
+                .map_err(|e| io_err(dir, "creating the directory", e))?;
         }
         let mut partial = path.as_os_str().to_owned();
         partial.push(".partial");
         let partial = PathBuf::from(partial);
-        let mut file = File::create(&partial).map_err(|e| io_err(&partial, "creating", e))?;
+        // 0600: a run holds a participant's decoded EEG and actions.
+        let mut file = copilot_protocol::artifact::create_private_file(&partial)
+            .map_err(|e| io_err(&partial, "creating", e))?;
         let mut head = Vec::with_capacity(16);
         head.extend_from_slice(&MAGIC);
         head.extend_from_slice(&VERSION.to_le_bytes());
