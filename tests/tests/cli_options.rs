@@ -374,3 +374,22 @@ fn an_export_extension_that_contradicts_the_format_is_refused() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn a_subject_beside_a_calibration_file_is_refused_not_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("s.calb");
+    std::fs::write(&cal, b"not read").unwrap();
+    let (ok, err) = run(&[
+        "run",
+        "--subject",
+        "3",
+        "--calibration",
+        cal.to_str().unwrap(),
+    ]);
+    assert!(!ok, "accepted");
+    assert!(
+        err.contains("--subject 3 with --calibration") && err.contains("drop --subject"),
+        "{err}"
+    );
+}

@@ -227,7 +227,11 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
         ..TreeConfig::default()
     };
     spec.seed = a.seed;
-    spec.timing.paced = a.rate.map(copilot_runtime::pacing::Paced::at_rate);
+    // The same clock as `copilot run --rate`: the agents' deadline half a period.
+    spec.timing.paced = a
+        .rate
+        .map(|hz| copilot_runtime::pacing::paced_mode(hz, None))
+        .transpose()?;
     spec.faults = faults;
     spec.commands = commands;
     spec.schedule = schedule;
@@ -262,6 +266,19 @@ fn launch_commands(
     let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps, a.rate);
     copilot_runtime::role_command::from_launch(&file, &vars)
         .with_context(|| format!("{}", path.display()))
+}
+
+/// Which agents the chaos run starts: by default the role binaries' built-in models (stand-in
+/// agents, no trained artifact), which a reader of its figures must know.
+fn print_roles(a: &ChaosArgs, spec: &RunSpec) {
+    if a.launch.is_none() && a.cmds.is_empty() {
+        outln!("roles: the role binaries' built-in models (stand-in agents, no trained artifact; --launch or --cmd for others):");
+    } else {
+        outln!("roles (as given):");
+    }
+    for (role, c) in &spec.commands {
+        outln!("  {:<8} {}", role.name(), c.argv().join(" "));
+    }
 }
 
 pub fn print(r: &RunReport) {
@@ -430,8 +447,11 @@ pub fn run(a: ChaosArgs) -> Result<()> {
             ms as f64 / 1e3
         );
     }
+    print_roles(&a, &spec);
+    // The name before the file: a second run of this name must not touch this run's file.
+    let claim = supervised::claim(&spec.run).context("chaos run")?;
     let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
-    let out = supervised::run_full(spec, Some(rec), a.verify).context("chaos run")?;
+    let out = supervised::run_claimed(spec, Some(rec), a.verify, claim).context("chaos run")?;
     let report = out.report;
     print(&report);
     if let Some(p) = &out.run_file {

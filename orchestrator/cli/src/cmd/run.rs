@@ -30,9 +30,10 @@ pub struct RunArgs {
     /// Environment variant: visible or invisible.
     #[arg(long, default_value = "invisible")]
     pub env: EnvVariant,
-    /// EEG subject (passed to the human agent's command as {subject}).
-    #[arg(long, default_value_t = 1)]
-    pub subject: u32,
+    /// EEG subject (passed to the human agent's command as {subject}; the synthetic subject
+    /// calibrated on first use); default 1. Not with --calibration, whose file is the subject.
+    #[arg(long)]
+    pub subject: Option<u32>,
     /// Number of steps.
     #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
     pub steps: u64,
@@ -212,6 +213,12 @@ fn run_name(a: &RunArgs) -> Result<RunName> {
 pub fn run(a: RunArgs) -> Result<()> {
     ipc::init();
     let run = run_name(&a)?;
+    if let (Some(n), Some(c)) = (a.subject, &a.calibration) {
+        bail!(
+            "--subject {n} with --calibration {}: the calibration file is the subject (the run records its subject); drop --subject",
+            c.display()
+        );
+    }
     if a.transport == Transport::Uds {
         return uds_baseline(&a, &run);
     }
@@ -257,7 +264,7 @@ fn request(a: &RunArgs, run: RunName) -> SessionRequest {
         run,
         scheme: a.scheme,
         env: a.env,
-        subject: a.subject,
+        subject: a.subject.unwrap_or(1),
         steps: a.steps,
         seed: a.seed,
         rate_hz: a.rate,
@@ -457,7 +464,9 @@ fn default_artifact(a: &RunArgs, name: &str, cache: &std::path::Path) -> Result<
         "calibration" if a.human == HumanArg::Online && a.launch.is_none() => {
             online_calibration(a, cache, say)?
         }
-        "calibration" => copilot_study::defaults::prepare_calibration(cache, a.subject, say)?,
+        "calibration" => {
+            copilot_study::defaults::prepare_calibration(cache, a.subject.unwrap_or(1), say)?
+        }
         "td3_weights" => copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?,
         _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
     })
