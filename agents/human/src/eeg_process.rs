@@ -107,13 +107,24 @@ fn run_lsl(_: &Args) -> Result<()> {
 }
 
 /// `--step-rate`: a finite rate of 0 (lockstep) or more.
-fn step_rate(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+fn step_rate(s: &str) -> Result<f64, StepRateError> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| StepRateError::NotANumber(s.to_string()))?;
     if v.is_finite() && v >= 0.0 {
         Ok(v)
     } else {
-        Err(format!("{v}: give a step rate in Hz, or 0 for lockstep"))
+        Err(StepRateError::OutOfRange(v))
     }
+}
+
+/// Why a `--step-rate` value is not a rate.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepRateError {
+    #[error("'{0}' is not a number")]
+    NotANumber(String),
+    #[error("{0}: give a step rate in Hz, or 0 for lockstep")]
+    OutOfRange(f64),
 }
 
 /// The simulated source: one recorded window of `artifact`'s recording per state (lockstep),

@@ -30,12 +30,23 @@ enum Mode {
     Online,
 }
 
-fn probability(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+/// Why a `--accuracy`-style value is not a probability.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProbabilityError {
+    #[error("'{0}' is not a number")]
+    NotANumber(String),
+    #[error("{0} is not a probability in [0, 1]")]
+    OutOfRange(f64),
+}
+
+fn probability(s: &str) -> Result<f64, ProbabilityError> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| ProbabilityError::NotANumber(s.to_string()))?;
     if (0.0..=1.0).contains(&v) {
         Ok(v)
     } else {
-        Err(format!("{v} is not a probability in [0, 1]"))
+        Err(ProbabilityError::OutOfRange(v))
     }
 }
 

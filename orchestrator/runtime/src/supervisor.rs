@@ -32,17 +32,20 @@ impl RestartPolicy {
     }
 }
 
+/// A restart policy name that names none.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown restart policy '{0}': expected never, on-failure, always or restart-and-wait")]
+pub struct UnknownRestartPolicy(pub String);
+
 impl std::str::FromStr for RestartPolicy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownRestartPolicy;
+    fn from_str(s: &str) -> Result<Self, UnknownRestartPolicy> {
         match s {
             "never" => Ok(RestartPolicy::Never),
             "on-failure" => Ok(RestartPolicy::OnFailure),
             "always" => Ok(RestartPolicy::Always),
             "restart-and-wait" => Ok(RestartPolicy::RestartAndWait),
-            o => Err(format!(
-                "unknown restart policy '{o}': expected never, on-failure, always or restart-and-wait"
-            )),
+            o => Err(UnknownRestartPolicy(o.to_string())),
         }
     }
 }
