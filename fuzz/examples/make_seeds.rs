@@ -10,7 +10,7 @@ use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::Role;
 use copilot_protocol::geometry::Move;
 use copilot_runfile::recorder::{
-    EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
+    ClockAnchor, EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
 };
 use std::path::Path;
 
@@ -168,6 +168,12 @@ fn run_file(dir: &Path, mode: RunMode, steps: u64, finish: bool) -> Vec<u8> {
         wait: "event".into(),
         commands: vec![("env".into(), vec!["copilot-env".into(), "--seed".into()])],
         started_unix_ms: 1_700_000_000_000,
+        provenance: Default::default(),
+        clock: ClockAnchor {
+            monotonic_ns: 5_000,
+            unix_ns: 1_700_000_000_000_000_000,
+            uncertainty_ns: 20,
+        },
     };
     let path = dir.join("seed.run");
     let Ok(mut rec) = Recorder::create(&path, header) else {
@@ -262,6 +268,7 @@ fn run_file(dir: &Path, mode: RunMode, steps: u64, finish: bool) -> Vec<u8> {
             lost_steps: 0,
             duplicated_steps: 0,
             restarts: [0; 4],
+            clock_end: Default::default(),
         })
     } else {
         rec.abandon()

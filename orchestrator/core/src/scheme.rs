@@ -2,7 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Serialised (JSON, TOML, the export's header) by its CLI name, `co-fb`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "kebab-case")]
 pub enum Scheme {
     /// The TD3 action only.
     Td3,

@@ -144,8 +144,7 @@ pub fn export(
             return Err(ExportError::OverwritesRun { path: f.clone() });
         }
     }
-    let header_json = serde_json::to_value(&header)
-        .map_err(|e| ExportError::Internal(format!("encoding the run header: {e}")))?;
+    let header_json = copilot_runfile::view::header_json(&header);
     let meta = vec![
         write::kv(META_SCHEMA_VERSION, schema::SCHEMA_VERSION.to_string()),
         write::kv(META_HEADER, header_json.to_string()),
@@ -194,7 +193,7 @@ fn write_tables(
     let mut w = match format {
         Format::Parquet => write::TableWriter::parquet(
             steps_file,
-            schema::arrow_schema(&schema::step_columns()),
+            schema::arrow_schema(&schema::step_columns(0)),
             meta.clone(),
             out,
         )?,
@@ -205,6 +204,7 @@ fn write_tables(
         &serde_json::json!({"table": "run", "schema_version": schema::SCHEMA_VERSION, "header": job.header_json}),
         out,
     )?;
+    let origin = job.header.clock.monotonic_ns;
     let mut rows = Vec::with_capacity(BATCH_ROWS);
     let mut events = Vec::new();
     let mut summary = None;
@@ -214,7 +214,7 @@ fn write_tables(
             Entry::Step(r) => {
                 rows.push(r);
                 if rows.len() == BATCH_ROWS {
-                    w.write(&steps_batch(&rows)?, "steps", out)?;
+                    w.write(&steps_batch(&rows, origin)?, "steps", out)?;
                     steps += rows.len() as u64;
                     rows.clear();
                 }
@@ -235,11 +235,12 @@ fn write_tables(
     }
     // The header line alone would leave CSV without its column names: always write the
     // last batch, even an empty one.
-    w.write(&steps_batch(&rows)?, "steps", out)?;
+    w.write(&steps_batch(&rows, origin)?, "steps", out)?;
     steps += rows.len() as u64;
-    let summary_json = serde_json::to_value(summary)
-        .map_err(|e| ExportError::Internal(format!("encoding the run summary: {e}")))?;
-    let events_table = events_batch(&events)?;
+    let summary_json = summary
+        .as_ref()
+        .map_or(serde_json::Value::Null, copilot_runfile::view::summary_json);
+    let events_table = events_batch(&events, origin)?;
     let more = vec![write::kv(META_SUMMARY, summary_json.to_string())];
     meta.extend(more.clone());
     match format {

@@ -43,8 +43,8 @@ pub fn read(path: &Path, format: Format) -> Result<Tables, ExportError> {
             })
         }
         Format::Csv => Ok(Tables {
-            steps: vec![read_csv(path, &step_columns())?],
-            events: vec![read_csv(&events_path(path, format), &event_columns())?],
+            steps: vec![read_csv(path, &step_columns(0))?],
+            events: vec![read_csv(&events_path(path, format), &event_columns(0))?],
             header: None,
             summary: None,
         }),
@@ -132,6 +132,7 @@ fn parse_cell<'a>(s: &'a str, null: bool, ty: Ty) -> Option<V<'a>> {
     if null {
         return Some(match ty {
             Ty::U64 => V::U64(None),
+            Ty::I64 => V::I64(None),
             Ty::U8 => V::U8(None),
             Ty::I32 => V::I32(None),
             Ty::F32 => V::F32(None),
@@ -141,6 +142,7 @@ fn parse_cell<'a>(s: &'a str, null: bool, ty: Ty) -> Option<V<'a>> {
     }
     Some(match ty {
         Ty::U64 => V::U64(Some(s.parse().ok()?)),
+        Ty::I64 => V::I64(Some(s.parse().ok()?)),
         Ty::U8 => V::U8(Some(s.parse().ok()?)),
         Ty::I32 => V::I32(Some(s.parse().ok()?)),
         Ty::F32 => V::F32(Some(s.parse().ok()?)),
@@ -215,12 +217,14 @@ fn json_batch<T>(
             let j = r.get(&c.name).unwrap_or(&J::Null);
             let v = match (c.ty, j) {
                 (Ty::U64, J::Null) => V::U64(None),
+                (Ty::I64, J::Null) => V::I64(None),
                 (Ty::U8, J::Null) => V::U8(None),
                 (Ty::I32, J::Null) => V::I32(None),
                 (Ty::F32, J::Null) => V::F32(None),
                 (Ty::Bool, J::Null) => V::Bool(None),
                 (Ty::Str, J::Null) => V::Str(None),
                 (Ty::U64, J::Number(x)) => V::U64(Some(x.as_u64().ok_or_else(bad)?)),
+                (Ty::I64, J::Number(x)) => V::I64(Some(x.as_i64().ok_or_else(bad)?)),
                 (Ty::U8, J::Number(x)) => V::U8(Some(
                     x.as_u64()
                         .and_then(|x| u8::try_from(x).ok())
@@ -270,8 +274,8 @@ fn read_jsonl(path: &Path) -> Result<Tables, ExportError> {
             }
         }
     }
-    t.steps = vec![json_batch(path, &step_columns(), &steps)?];
-    t.events = vec![json_batch(path, &event_columns(), &events)?];
+    t.steps = vec![json_batch(path, &step_columns(0), &steps)?];
+    t.events = vec![json_batch(path, &event_columns(0), &events)?];
     Ok(t)
 }
 

@@ -11,12 +11,14 @@ use std::sync::Arc;
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 
 /// Bumped when a column is renamed, retyped or removed (adding one is not a new version).
-pub const SCHEMA_VERSION: u32 = 1;
+/// 2: absent timestamps are null (were 0); `*_rel_ns` columns relative to the run's start.
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The type of a column, the same in every format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ty {
     U64,
+    I64,
     U8,
     I32,
     F32,
@@ -28,6 +30,7 @@ impl Ty {
     pub fn data_type(self) -> DataType {
         match self {
             Ty::U64 => DataType::UInt64,
+            Ty::I64 => DataType::Int64,
             Ty::U8 => DataType::UInt8,
             Ty::I32 => DataType::Int32,
             Ty::F32 => DataType::Float32,
@@ -40,6 +43,7 @@ impl Ty {
     pub fn name(self) -> &'static str {
         match self {
             Ty::U64 => "uint64",
+            Ty::I64 => "int64",
             Ty::U8 => "uint8",
             Ty::I32 => "int32",
             Ty::F32 => "float32",
@@ -53,6 +57,7 @@ impl Ty {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum V<'a> {
     U64(Option<u64>),
+    I64(Option<i64>),
     U8(Option<u8>),
     I32(Option<i32>),
     F32(Option<f32>),
@@ -64,6 +69,7 @@ impl V<'_> {
     pub fn ty(&self) -> Ty {
         match self {
             V::U64(_) => Ty::U64,
+            V::I64(_) => Ty::I64,
             V::U8(_) => Ty::U8,
             V::I32(_) => Ty::I32,
             V::F32(_) => Ty::F32,
@@ -75,6 +81,7 @@ impl V<'_> {
     pub fn is_null(&self) -> bool {
         match self {
             V::U64(v) => v.is_none(),
+            V::I64(v) => v.is_none(),
             V::U8(v) => v.is_none(),
             V::I32(v) => v.is_none(),
             V::F32(v) => v.is_none(),
@@ -137,8 +144,23 @@ fn mv(m: Option<Move>) -> V<'static> {
     V::Str(m.map(Move::name))
 }
 
-/// The columns of the steps table, one row per recorded step.
-pub fn step_columns() -> Vec<Column<StepRow>> {
+/// A timestamp of the run file: 0 is "did not happen".
+fn stamp(t: u64) -> Option<u64> {
+    (t != 0).then_some(t)
+}
+
+/// `t` relative to `origin` (both monotonic ns), signed: an agent may answer an input sent
+/// before the run's start anchor was taken.
+pub fn relative(t: u64, origin: u64) -> Option<i64> {
+    stamp(t).map(|t| {
+        let d = i128::from(t) - i128::from(origin);
+        i64::try_from(d).unwrap_or(if d < 0 { i64::MIN } else { i64::MAX })
+    })
+}
+
+/// The columns of the steps table, one row per recorded step; the `*_rel_ns` columns count from
+/// `origin`, the monotonic time of the run's start anchor (header `clock.monotonic_ns`).
+pub fn step_columns(origin: u64) -> Vec<Column<StepRow>> {
     let mut c: Vec<Column<StepRow>> = vec![
         col("step", Ty::U64, false, "step index, from 0", |r: &StepRow| {
             V::U64(Some(r.record.step))
@@ -319,29 +341,57 @@ pub fn step_columns() -> Vec<Column<StepRow>> {
         "bit i: agent i's frame was malformed",
         |r: &StepRow| V::U8(Some(r.malformed)),
     ));
-    for (name, doc, f) in time_columns() {
-        c.push(col(name, Ty::U64, false, doc, move |r: &StepRow| {
-            V::U64(Some(f(&r.times)))
-        }));
+    let times = time_columns();
+    for (name, doc, f) in &times {
+        let f = f.clone();
+        let stamp_col = name.starts_with("t_");
+        let doc = if stamp_col {
+            format!("{doc}; null: it did not happen")
+        } else {
+            doc.clone()
+        };
+        c.push(if name == "decide_ns" {
+            col(name.as_str(), Ty::U64, false, doc, move |r: &StepRow| {
+                V::U64(Some(f(&r.times)))
+            })
+        } else {
+            col(name.as_str(), Ty::U64, true, doc, move |r: &StepRow| {
+                V::U64(stamp(f(&r.times)))
+            })
+        });
+    }
+    for (name, doc, f) in times.into_iter().filter(|(n, _, _)| n.starts_with("t_")) {
+        c.push(col(
+            format!("{name}_rel_ns"),
+            Ty::I64,
+            true,
+            format!("{} (ns since the run's start anchor, header clock.monotonic_ns; null: it did not happen)", doc.trim_start_matches("ns: ")),
+            move |r: &StepRow| V::I64(relative(f(&r.times), origin)),
+        ));
     }
     c
 }
 
-type TimeCol = (String, String, Box<dyn Fn(&StepTimes) -> u64 + Send + Sync>);
+type TimeCol = (
+    String,
+    String,
+    std::sync::Arc<dyn Fn(&StepTimes) -> u64 + Send + Sync>,
+);
 
 /// The timestamp columns: CLOCK_MONOTONIC nanoseconds (every process of a run shares the
-/// clock), 0 where the event did not happen; `decide_ns` and `human_source_ns` are durations.
+/// clock), null where the event did not happen; `decide_ns` and `human_source_ns` are
+/// durations.
 fn time_columns() -> Vec<TimeCol> {
     let mut v: Vec<TimeCol> = vec![
         (
             "t_state_sent".into(),
             "ns: the environment published the state".into(),
-            Box::new(|t: &StepTimes| t.state_sent),
+            std::sync::Arc::new(|t: &StepTimes| t.state_sent),
         ),
         (
             "t_state_in".into(),
             "ns: the orchestrator saw the state".into(),
-            Box::new(|t: &StepTimes| t.state_in),
+            std::sync::Arc::new(|t: &StepTimes| t.state_in),
         ),
     ];
     type PerAgent = (&'static str, &'static str, fn(&StepTimes) -> [u64; 3]);
@@ -356,17 +406,17 @@ fn time_columns() -> Vec<TimeCol> {
             v.push((
                 format!("t_{a}_{suffix}"),
                 format!("ns: {a} {what}"),
-                Box::new(move |t: &StepTimes| f(t)[i]),
+                std::sync::Arc::new(move |t: &StepTimes| f(t)[i]),
             ));
         }
     }
     v.extend::<[TimeCol; 6]>([
-        ("decide_ns".into(), "duration ns of the decision tree".into(), Box::new(|t: &StepTimes| t.decide_ns)),
-        ("t_action_sent".into(), "ns: the orchestrator published the action".into(), Box::new(|t: &StepTimes| t.action_sent)),
-        ("t_env_recv".into(), "ns: the environment received the action".into(), Box::new(|t: &StepTimes| t.env_recv)),
-        ("t_next_state_sent".into(), "ns: the environment published the next state".into(), Box::new(|t: &StepTimes| t.next_state_sent)),
-        ("t_scheduled".into(), "ns: paced runs: when the state was scheduled (0 in lockstep)".into(), Box::new(|t: &StepTimes| t.scheduled)),
-        ("human_source_ns".into(), "duration ns: online human: state published -> EEG block published (0: the human answered the state)".into(), Box::new(|t: &StepTimes| t.human_source_ns)),
+        ("decide_ns".into(), "duration ns of the decision tree".into(), std::sync::Arc::new(|t: &StepTimes| t.decide_ns)),
+        ("t_action_sent".into(), "ns: the orchestrator published the action".into(), std::sync::Arc::new(|t: &StepTimes| t.action_sent)),
+        ("t_env_recv".into(), "ns: the environment received the action".into(), std::sync::Arc::new(|t: &StepTimes| t.env_recv)),
+        ("t_next_state_sent".into(), "ns: the environment published the next state".into(), std::sync::Arc::new(|t: &StepTimes| t.next_state_sent)),
+        ("t_scheduled".into(), "ns: paced runs: when the state was scheduled (lockstep: null)".into(), std::sync::Arc::new(|t: &StepTimes| t.scheduled)),
+        ("human_source_ns".into(), "duration ns: online human: state published -> EEG block published (null: the human answered the state)".into(), std::sync::Arc::new(|t: &StepTimes| t.human_source_ns)),
     ]);
     v
 }
@@ -375,10 +425,12 @@ fn role_name(r: Option<Role>) -> V<'static> {
     V::Str(r.map(Role::name))
 }
 
-/// The columns of the events table, one row per recorded event.
-pub fn event_columns() -> Vec<Column<RunEvent>> {
+/// The columns of the events table, one row per recorded event (`t_rel_ns` from `origin`, as
+/// the steps' `*_rel_ns`).
+pub fn event_columns(origin: u64) -> Vec<Column<RunEvent>> {
     vec![
         col("t_ns", Ty::U64, false, "ns (CLOCK_MONOTONIC, the steps' clock): when it happened", |e: &RunEvent| V::U64(Some(e.t_ns))),
+        col("t_rel_ns", Ty::I64, true, "ns since the run's start anchor (header clock.monotonic_ns)", move |e: &RunEvent| V::I64(relative(e.t_ns, origin))),
         col("step", Ty::U64, false, "the step the loop was at", |e: &RunEvent| V::U64(Some(e.step))),
         col("role", Ty::Str, true, "the role concerned (env, human, td3, blocker, orchestrator, eeg); null: the run as a whole", |e: &RunEvent| role_name(e.role)),
         col("kind", Ty::Str, false, "what happened (started, ready, spawned, died, deadline-miss, malformed, fallback, ...; `copilot report --events`)", |e: &RunEvent| V::Str(Some(e.kind.name()))),

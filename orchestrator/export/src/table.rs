@@ -5,11 +5,12 @@
 use crate::schema::{arrow_schema, event_columns, step_columns, Column, Ty, AGENTS, V};
 use crate::ExportError;
 use arrow_array::builder::{
-    BooleanBuilder, Float32Builder, Int32Builder, StringBuilder, UInt64Builder, UInt8Builder,
+    BooleanBuilder, Float32Builder, Int32Builder, Int64Builder, StringBuilder, UInt64Builder,
+    UInt8Builder,
 };
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, Float32Array, Int32Array, RecordBatch, StringArray, UInt64Array,
-    UInt8Array,
+    Array, ArrayRef, BooleanArray, Float32Array, Int32Array, Int64Array, RecordBatch, StringArray,
+    UInt64Array, UInt8Array,
 };
 use copilot_core::decision_tree::{Authority, Decision, Layer, StepInputs};
 use copilot_core::evaluator::StepRecord;
@@ -25,6 +26,7 @@ use std::sync::Arc;
 /// A typed column being filled.
 pub(crate) enum Builder {
     U64(UInt64Builder),
+    I64(Int64Builder),
     U8(UInt8Builder),
     I32(Int32Builder),
     F32(Float32Builder),
@@ -36,6 +38,7 @@ impl Builder {
     pub(crate) fn new(ty: Ty, n: usize) -> Builder {
         match ty {
             Ty::U64 => Builder::U64(UInt64Builder::with_capacity(n)),
+            Ty::I64 => Builder::I64(Int64Builder::with_capacity(n)),
             Ty::U8 => Builder::U8(UInt8Builder::with_capacity(n)),
             Ty::I32 => Builder::I32(Int32Builder::with_capacity(n)),
             Ty::F32 => Builder::F32(Float32Builder::with_capacity(n)),
@@ -48,6 +51,7 @@ impl Builder {
     pub(crate) fn append(&mut self, v: V<'_>, column: &str) -> Result<(), ExportError> {
         match (self, v) {
             (Builder::U64(b), V::U64(x)) => b.append_option(x),
+            (Builder::I64(b), V::I64(x)) => b.append_option(x),
             (Builder::U8(b), V::U8(x)) => b.append_option(x),
             (Builder::I32(b), V::I32(x)) => b.append_option(x),
             (Builder::F32(b), V::F32(x)) => b.append_option(x),
@@ -66,6 +70,7 @@ impl Builder {
     pub(crate) fn finish(self) -> ArrayRef {
         match self {
             Builder::U64(mut b) => Arc::new(b.finish()),
+            Builder::I64(mut b) => Arc::new(b.finish()),
             Builder::U8(mut b) => Arc::new(b.finish()),
             Builder::I32(mut b) => Arc::new(b.finish()),
             Builder::F32(mut b) => Arc::new(b.finish()),
@@ -88,14 +93,14 @@ fn batch_of<T>(cols: &[Column<T>], rows: &[T]) -> Result<RecordBatch, ExportErro
         .map_err(|e| ExportError::Internal(format!("building a table: {e}")))
 }
 
-/// The steps table of `rows`.
-pub fn steps_batch(rows: &[StepRow]) -> Result<RecordBatch, ExportError> {
-    batch_of(&step_columns(), rows)
+/// The steps table of `rows`; relative times count from `origin` (the run's start anchor).
+pub fn steps_batch(rows: &[StepRow], origin: u64) -> Result<RecordBatch, ExportError> {
+    batch_of(&step_columns(origin), rows)
 }
 
-/// The events table of `events`.
-pub fn events_batch(events: &[RunEvent]) -> Result<RecordBatch, ExportError> {
-    batch_of(&event_columns(), events)
+/// The events table of `events`; relative times count from `origin`.
+pub fn events_batch(events: &[RunEvent], origin: u64) -> Result<RecordBatch, ExportError> {
+    batch_of(&event_columns(origin), events)
 }
 
 /// The cell at `row` of `array` (one of the six types of [`Ty`]), or None for another type.
@@ -110,6 +115,7 @@ pub fn cell(array: &dyn Array, row: usize) -> Option<V<'_>> {
         };
     }
     get!(UInt64Array, U64);
+    get!(Int64Array, I64);
     get!(UInt8Array, U8);
     get!(Int32Array, I32);
     get!(Float32Array, F32);
@@ -221,10 +227,15 @@ impl<'a> RowView<'a> {
         }
         Ok(v)
     }
+    /// A timestamp column: null is the run file's 0 ("did not happen").
+    fn stamp(&self, n: &str) -> Result<u64, ExportError> {
+        Ok(self.opt_u64(n)?.unwrap_or(0))
+    }
+
     fn agents_u64(&self, suffix: &str) -> Result<[u64; 3], ExportError> {
         let mut v = [0; 3];
         for (x, a) in v.iter_mut().zip(AGENTS) {
-            *x = self.u64(&format!("t_{a}_{suffix}"))?;
+            *x = self.stamp(&format!("t_{a}_{suffix}"))?;
         }
         Ok(v)
     }
@@ -310,18 +321,18 @@ impl<'a> RowView<'a> {
                 },
             },
             times: StepTimes {
-                state_sent: self.u64("t_state_sent")?,
-                state_in: self.u64("t_state_in")?,
+                state_sent: self.stamp("t_state_sent")?,
+                state_in: self.stamp("t_state_in")?,
                 agent_recv: self.agents_u64("recv")?,
                 agent_sent: self.agents_u64("sent")?,
                 agent_input_sent: self.agents_u64("input_sent")?,
                 agent_in: self.agents_u64("in")?,
                 decide_ns: self.u64("decide_ns")?,
-                action_sent: self.u64("t_action_sent")?,
-                env_recv: self.u64("t_env_recv")?,
-                next_state_sent: self.u64("t_next_state_sent")?,
-                scheduled: self.u64("t_scheduled")?,
-                human_source_ns: self.u64("human_source_ns")?,
+                action_sent: self.stamp("t_action_sent")?,
+                env_recv: self.stamp("t_env_recv")?,
+                next_state_sent: self.stamp("t_next_state_sent")?,
+                scheduled: self.stamp("t_scheduled")?,
+                human_source_ns: self.stamp("human_source_ns")?,
             },
             missed: self.u8("missed")?,
             malformed: self.u8("malformed")?,

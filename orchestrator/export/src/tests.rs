@@ -9,7 +9,8 @@ use copilot_protocol::frames::Role;
 use copilot_protocol::geometry::Move;
 use copilot_protocol::validate::Reason;
 use copilot_runfile::recorder::{
-    read_all, EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow, StepTimes,
+    read_all, ClockAnchor, EventKind, Recorder, RunEvent, RunHeader, RunMode, RunSummary, StepRow,
+    StepTimes,
 };
 
 fn header() -> RunHeader {
@@ -28,6 +29,12 @@ fn header() -> RunHeader {
         wait: "event".into(),
         commands: vec![("env".into(), vec!["copilot-env".into(), "--seed".into()])],
         started_unix_ms: 17,
+        provenance: Default::default(),
+        clock: ClockAnchor {
+            monotonic_ns: 1_000,
+            unix_ns: 1_700_000_000_000_000_000,
+            uncertainty_ns: 25,
+        },
     }
 }
 
@@ -133,6 +140,7 @@ fn summary() -> RunSummary {
         lost_steps: 0,
         duplicated_steps: 0,
         restarts: [0, 0, 1, 0],
+        clock_end: Default::default(),
     }
 }
 
@@ -174,8 +182,18 @@ fn every_format_round_trips_every_field_of_every_step_and_event() {
         assert_eq!(steps, file.steps, "{f:?}");
         assert_eq!(evs, file.events, "{f:?}");
         if f != Format::Csv {
-            assert_eq!(t.header, Some(serde_json::to_value(&file.header).unwrap()));
-            assert_eq!(t.summary, Some(serde_json::to_value(file.summary).unwrap()));
+            assert_eq!(
+                t.header,
+                Some(copilot_runfile::view::header_json(&file.header))
+            );
+            assert_eq!(
+                t.summary,
+                Some(
+                    file.summary
+                        .as_ref()
+                        .map_or(serde_json::Value::Null, copilot_runfile::view::summary_json)
+                )
+            );
         }
     }
 }
@@ -199,7 +217,7 @@ fn parquet_spans_several_row_groups_and_keeps_the_order() {
 
 #[test]
 fn every_getter_returns_its_columns_type_and_names_are_unique() {
-    let cols = schema::step_columns();
+    let cols = schema::step_columns(0);
     let r = rows(3);
     for c in &cols {
         for row in &r {
@@ -210,7 +228,7 @@ fn every_getter_returns_its_columns_type_and_names_are_unique() {
     }
     let names: std::collections::BTreeSet<_> = cols.iter().map(|c| &c.name).collect();
     assert_eq!(names.len(), cols.len());
-    let ev = schema::event_columns();
+    let ev = schema::event_columns(0);
     for c in &ev {
         for e in &events() {
             assert_eq!(c.get(e).ty(), c.ty, "{}", c.name);
@@ -227,11 +245,11 @@ fn the_schema_is_documented_in_design_md() {
         .nth(1)
         .expect("docs/DESIGN.md has a section \"Exported runs\"");
     let section = section.split("\n## ").next().unwrap_or(section);
-    let cols: Vec<(String, schema::Ty)> = schema::step_columns()
+    let cols: Vec<(String, schema::Ty)> = schema::step_columns(0)
         .iter()
         .map(|c| (c.name.clone(), c.ty))
         .chain(
-            schema::event_columns()
+            schema::event_columns(0)
                 .iter()
                 .map(|c| (c.name.clone(), c.ty)),
         )

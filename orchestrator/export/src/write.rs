@@ -260,6 +260,7 @@ fn csv_cell(out: &mut String, v: V<'_>) {
     use std::fmt::Write as _;
     let _ = match v {
         V::U64(Some(x)) => write!(out, "{x}"),
+        V::I64(Some(x)) => write!(out, "{x}"),
         V::U8(Some(x)) => write!(out, "{x}"),
         V::I32(Some(x)) => write!(out, "{x}"),
         V::F32(Some(x)) => write!(out, "{x}"),
@@ -281,6 +282,7 @@ fn json_cell(out: &mut String, v: V<'_>) {
     use std::fmt::Write as _;
     let _ = match v {
         V::U64(Some(x)) => write!(out, "{x}"),
+        V::I64(Some(x)) => write!(out, "{x}"),
         V::U8(Some(x)) => write!(out, "{x}"),
         V::I32(Some(x)) => write!(out, "{x}"),
         // serde_json writes an f32 in its own shortest form (0.1, not 0.10000000149011612).

@@ -17,6 +17,7 @@ pub mod launcher;
 pub mod liveness;
 pub(crate) mod move_log;
 pub mod pacing;
+pub mod provenance;
 pub mod role_command;
 pub mod rt_priority;
 pub mod run_state;

@@ -106,6 +106,8 @@ mod tests {
             wait: "event".into(),
             commands: vec![],
             started_unix_ms: 0,
+            provenance: Default::default(),
+            clock: Default::default(),
         }
     }
 
@@ -121,6 +123,7 @@ mod tests {
             lost_steps: 0,
             duplicated_steps: 0,
             restarts: [0; 4],
+            clock_end: Default::default(),
         }
     }
 

@@ -98,6 +98,8 @@ pub enum SessionError {
     Faults(#[from] FaultConfigError),
     #[error(transparent)]
     Record(#[from] RecorderError),
+    #[error(transparent)]
+    ArtifactHash(#[from] crate::provenance::ArtifactHashError),
     #[error("run {run} failed")]
     Run {
         run: RunName,
@@ -279,7 +281,11 @@ impl PreparedSession {
             run: req.run.clone(),
             source,
         })?;
-        let rec = Recorder::create(&record, header(&req, plan.mode, tree, &commands))?;
+        let provenance = crate::provenance::provenance(&artifacts)?;
+        let rec = Recorder::create(
+            &record,
+            header(&req, plan.mode, tree, &commands, provenance),
+        )?;
         let started: Vec<(Role, Vec<String>)> =
             commands.iter().map(|(r, c)| (*r, c.argv())).collect();
         let processes = commands.len();
@@ -312,6 +318,7 @@ fn header(
     mode: RunMode,
     tree: TreeConfig,
     commands: &BTreeMap<Role, RoleCommand>,
+    provenance: copilot_runfile::recorder::Provenance,
 ) -> RunHeader {
     RunHeader {
         run: req.run.to_string(),
@@ -328,6 +335,8 @@ fn header(
             .map(|(r, c)| (r.name().to_string(), c.argv()))
             .collect(),
         started_unix_ms: unix_ms(),
+        provenance,
+        clock: crate::provenance::clock_anchor(),
     }
 }
 

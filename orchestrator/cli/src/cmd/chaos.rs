@@ -138,10 +138,9 @@ pub fn recorder_for(
                 (r.name().to_string(), argv)
             })
             .collect(),
-        started_unix_ms: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis() as u64)
-            .unwrap_or(0),
+        started_unix_ms: copilot_runtime::session::unix_ms(),
+        provenance: copilot_runtime::provenance::provenance(&[])?,
+        clock: copilot_runtime::provenance::clock_anchor(),
     };
     Ok(Recorder::create(&path, header)?)
 }

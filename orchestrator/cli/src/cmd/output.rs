@@ -39,30 +39,7 @@ pub fn metrics_json(figures: &[(&'static str, f64)]) -> serde_json::Value {
         .into()
 }
 
-/// A run's mode as a structured JSON value: `{"kind": "lockstep"}` or `{"kind": "paced",
-/// "rate_hz": 100, "deadline_us": {"human": .., "td3": .., "blocker": ..}}`.
-pub fn mode_json(mode: &copilot_runfile::recorder::RunMode) -> serde_json::Value {
-    match mode {
-        copilot_runfile::recorder::RunMode::Lockstep => serde_json::json!({"kind": "lockstep"}),
-        copilot_runfile::recorder::RunMode::Paced {
-            rate_hz,
-            deadlines_ns,
-        } => serde_json::json!({
-            "kind": "paced", "rate_hz": rate_hz,
-            "deadline_us": per_agent(&deadlines_ns.map(|d| d / 1000)),
-        }),
-    }
-}
-
-/// A per-agent array (`Role::AGENTS` order: human, td3, blocker) keyed by role.
-pub fn per_agent<T: serde::Serialize>(v: &[T; 3]) -> serde_json::Value {
-    serde_json::json!({"human": v[0], "td3": v[1], "blocker": v[2]})
-}
-
-/// A per-role array (`[env, human, td3, blocker]`) keyed by role.
-pub fn per_role<T: serde::Serialize>(v: &[T; 4]) -> serde_json::Value {
-    serde_json::json!({"env": v[0], "human": v[1], "td3": v[2], "blocker": v[3]})
-}
+pub use copilot_runfile::view::{mode_json, per_agent, per_role};
 
 /// Most steps any command runs (`--steps`).
 pub const MAX_STEPS: u64 = 100_000_000;

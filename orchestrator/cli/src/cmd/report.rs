@@ -8,7 +8,7 @@ use copilot_core::Metrics;
 use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{
-    Entry, EventKind, RunEvent, RunHeader, RunMode, RunReader, RunSummary,
+    Entry, EventKind, RunEvent, RunHeader, RunReader, RunSummary,
 };
 use copilot_runtime::run_state::RunState;
 use std::collections::BTreeMap;
@@ -117,6 +117,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
         )
     );
     out!("{}", t.latency.table());
+    print_provenance(&h);
     let t0 = t.events.first().map_or(0, |e| e.t_ns);
     print_events(&t, t0, a.events);
     if let Some(p) = &a.json {
@@ -128,24 +129,37 @@ pub fn run(a: ReportArgs) -> Result<()> {
     }
 }
 
-/// A run's mode for people: "lockstep", or "paced 200 Hz, deadlines human/td3/blocker 2.5/2.5/2.5 ms".
-pub fn mode_words(mode: &RunMode) -> String {
-    match mode {
-        RunMode::Lockstep => "lockstep".into(),
-        RunMode::Paced {
-            rate_hz,
-            deadlines_ns,
-        } => {
-            let ms: Vec<String> = deadlines_ns
-                .iter()
-                .map(|d| format!("{}", *d as f64 / 1e6))
-                .collect();
-            format!(
-                "paced {rate_hz} Hz, deadlines human/td3/blocker {} ms",
-                ms.join("/")
-            )
-        }
+pub use copilot_runfile::view::mode_words;
+
+/// Where the run came from: the build, the machine, the artifacts by hash, the clock anchor.
+fn print_provenance(h: &RunHeader) {
+    let p = &h.provenance;
+    let m = &p.machine;
+    outln!(
+        "recorded by copilot {} (commit {}) on {} ({}, {} cores, Linux {})",
+        p.version,
+        p.commit,
+        m.host,
+        m.cpu,
+        m.cores,
+        m.kernel
+    );
+    for a in &p.artifacts {
+        outln!(
+            "  artifact {}: {} ({} bytes, sha256 {})",
+            a.name,
+            a.path,
+            a.bytes,
+            a.sha256
+        );
     }
+    let c = &h.clock;
+    outln!(
+        "  clock anchor: monotonic {} ns = unix {} ns (± {} ns)",
+        c.monotonic_ns,
+        c.unix_ns,
+        c.uncertainty_ns
+    );
 }
 
 /// The event counts per kind and role, every event with `--events`, the summary's faults.
@@ -193,6 +207,7 @@ fn report_json(
 ) -> serde_json::Value {
     let figures = super::output::metrics_json(&t.metrics.figures());
     serde_json::json!({
+        "header": copilot_runfile::view::header_json(h),
         "run": h.run, "scheme": h.scheme.name(), "env": h.env.variant.name(), "seed": h.seed,
         "mode": super::output::mode_json(&h.mode), "metrics": figures, "latency": t.latency.json(),
         "event_counts": t.counts,

@@ -4,10 +4,10 @@
 //! ```text
 //! offset size  field
 //! 0      8     magic  b"CPLTRUN\0"
-//! 8      4     format version (u32 LE), currently 2 (1: before the fault events; not read)
+//! 8      4     format version (u32 LE), currently 5 (older versions are not read)
 //! 12     4     reserved, zero
 //! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
-//!              n bytes of bincode 2 (standard config, serde) encoding a Vec<Entry>
+//!              n bytes of payload: a Vec<Entry>, its timestamps packed, deflated (chunk.rs)
 //! ```
 //!
 //! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
@@ -29,15 +29,20 @@ use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+mod chunk;
+mod provenance;
 mod reader;
+mod times;
 mod writer;
 
+pub use provenance::{ArtifactRef, ClockAnchor, Machine, Provenance};
 pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-/// 4: step times record the EEG source's time (`human_source_ns`).
-pub const VERSION: u32 = 4;
+/// 5: chunks deflated, timestamps packed (chunk.rs, times.rs); the header's provenance and clock
+/// anchors. 4: step times record the EEG source's time (`human_source_ns`).
+pub const VERSION: u32 = 5;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;
@@ -84,6 +89,11 @@ pub struct RunHeader {
     /// The command line of each role as launched.
     pub commands: Vec<(String, Vec<String>)>,
     pub started_unix_ms: u64,
+    /// The software, machine, orchestrator command line and artifacts (by SHA-256).
+    pub provenance: Provenance,
+    /// The monotonic clock against the wall clock when the run started (the summary holds the
+    /// anchor at its end).
+    pub clock: ClockAnchor,
 }
 
 /// Monotonic timestamps (ns) of one step; 0 where the event did not happen.
@@ -262,6 +272,8 @@ pub struct RunSummary {
     pub duplicated_steps: u64,
     /// Restarts per role, in `[env, human, td3, blocker]` order.
     pub restarts: [u32; 4],
+    /// The monotonic clock against the wall clock when the run ended.
+    pub clock_end: ClockAnchor,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -270,10 +282,6 @@ pub enum Entry {
     Step(StepRow),
     Event(RunEvent),
     Summary(RunSummary),
-}
-
-fn cfg() -> bincode::config::Configuration {
-    bincode::config::standard()
 }
 
 fn io_err(path: &Path, what: &str, e: std::io::Error) -> RecorderError {

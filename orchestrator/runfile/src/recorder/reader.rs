@@ -114,12 +114,10 @@ impl RunReader {
             self.damaged = Some("chunk checksum mismatch".into());
             return None;
         }
-        // A chunk whose checksum matches can still claim a string of 2^60 bytes: decode with
-        // the artifact reader's allocation limit (16x the payload).
-        match copilot_protocol::artifact::decode_payload::<Vec<Entry>>(&payload) {
-            Ok((v, _)) => Some(v),
+        match chunk::decode(&payload) {
+            Ok(v) => Some(v),
             Err(e) => {
-                self.damaged = Some(format!("chunk does not decode: {e}"));
+                self.damaged = Some(format!("chunk {e}"));
                 None
             }
         }

@@ -15,6 +15,24 @@ fn header() -> RunHeader {
         wait: "event".into(),
         commands: vec![("env".into(), vec!["copilot-env".into()])],
         started_unix_ms: 0,
+        provenance: Provenance {
+            version: "0.1.0".into(),
+            commit: "0123abcd".into(),
+            argv: vec!["copilot".into(), "run".into()],
+            cwd: "/".into(),
+            machine: Machine::this(),
+            artifacts: vec![ArtifactRef {
+                name: "td3_weights".into(),
+                path: "/cache/td3.bin".into(),
+                bytes: 3,
+                sha256: "ba78".into(),
+            }],
+        },
+        clock: ClockAnchor {
+            monotonic_ns: 10,
+            unix_ns: 1_700_000_000_000_000_000,
+            uncertainty_ns: 40,
+        },
     }
 }
 
@@ -48,6 +66,11 @@ fn round_trip_and_truncation_loses_at_most_the_last_chunk() {
         lost_steps: 0,
         duplicated_steps: 0,
         restarts: [0, 0, 1, 0],
+        clock_end: ClockAnchor {
+            monotonic_ns: 99,
+            unix_ns: 1_700_000_000_000_000_089,
+            uncertainty_ns: 30,
+        },
     };
     let out = rec.finish(summary).unwrap();
     let f = read_all(&out).unwrap();
@@ -116,8 +139,16 @@ fn small_run(dir: &Path) -> Vec<u8> {
         lost_steps: 0,
         duplicated_steps: 0,
         restarts: [0; 4],
+        clock_end: ClockAnchor::default(),
     };
     std::fs::read(rec.finish(summary).unwrap()).unwrap()
+}
+
+/// `raw` deflated, as a chunk's payload is.
+fn deflated(raw: &[u8]) -> Vec<u8> {
+    let mut z = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
+    z.write_all(raw).unwrap();
+    z.finish().unwrap()
 }
 
 /// The file header and one chunk framing `payload` with a correct checksum.
@@ -150,11 +181,12 @@ fn from_bytes_reads_what_the_file_reader_reads() {
 fn runfile_huge_string_claim_in_a_valid_chunk_is_refused() {
     // Regression: a chunk whose CRC matches but whose payload claims a string of 2^40
     // bytes made bincode (no limit) try to allocate it: an abort, not an error.
-    // Vec<Entry> of length 1, variant 0 (Header), `run` of length 2^40 (varint 0xfd + u64).
-    let mut payload = vec![1u8, 0u8, 0xfd];
-    payload.extend_from_slice(&(1u64 << 40).to_le_bytes());
-    payload.extend_from_slice(b"abc");
-    let e = RunReader::from_bytes(framed(&payload), Path::new("x.run"))
+    // No step rows (varint 0), then Vec<Entry> of length 1, variant 0 (Header), `run` of
+    // length 2^40 (varint 0xfd + u64).
+    let mut raw = vec![0u8, 1u8, 0u8, 0xfd];
+    raw.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    raw.extend_from_slice(b"abc");
+    let e = RunReader::from_bytes(framed(&deflated(&raw)), Path::new("x.run"))
         .err()
         .unwrap();
     assert!(
@@ -204,6 +236,12 @@ proptest! {
         bytes.truncate(cut % (bytes.len() + 1));
         let _ = read_all_from_bytes(bytes, Path::new("p.run"));
         let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
+        // Arbitrary bytes behind a valid deflate stream: the step count, the packed
+        // timestamps and the bincode decoder see them.
+        let _ = read_all_from_bytes(framed(&deflated(&payload)), Path::new("p.run"));
+        let mut counted = vec![3u8, 0, 0, 0];
+        counted.extend_from_slice(&payload);
+        let _ = read_all_from_bytes(framed(&deflated(&counted)), Path::new("p.run"));
     }
 }
 
@@ -229,7 +267,54 @@ fn a_run_file_is_the_users_only_while_written_and_after() {
         lost_steps: 0,
         duplicated_steps: 0,
         restarts: [0; 4],
+        clock_end: ClockAnchor::default(),
     };
     let out = rec.finish(summary).unwrap();
     assert_eq!(mode(&out), 0o600);
+}
+
+#[test]
+fn a_recorder_dropped_without_finishing_keeps_every_step_in_its_partial_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("d.run");
+    let rs = rows(1500);
+    {
+        let mut rec = Recorder::create(&path, header()).unwrap();
+        for r in &rs {
+            rec.step(*r).unwrap();
+        }
+    }
+    assert!(!path.exists());
+    let f = read_all(&path).unwrap();
+    assert_eq!(f.steps, rs);
+    assert_eq!(f.summary, None);
+    assert_eq!(f.damaged, None);
+}
+
+#[test]
+fn trailing_bytes_after_a_chunks_entries_are_damage() {
+    // A valid header chunk, then a chunk whose raw payload has junk after its entries.
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = small_run(dir.path());
+    let mut raw = vec![0u8];
+    raw.extend(
+        bincode::serde::encode_to_vec(Vec::<u8>::new(), bincode::config::standard()).unwrap(),
+    );
+    raw.extend_from_slice(b"junk");
+    let payload = deflated(&raw);
+    // Keep the file header and the first (header) chunk of the real file.
+    let first = u32::from_le_bytes(bytes[16..20].try_into().unwrap()) as usize;
+    let mut b = bytes[..16 + 8 + first].to_vec();
+    b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+    b.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    b.extend_from_slice(&payload);
+    let f = read_all_from_bytes(b, Path::new("t.run")).unwrap();
+    assert!(
+        f.damaged
+            .as_deref()
+            .unwrap_or("")
+            .contains("4 bytes after its entries"),
+        "{:?}",
+        f.damaged
+    );
 }

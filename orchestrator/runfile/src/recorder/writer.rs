@@ -1,18 +1,52 @@
-//! Writing a run file: entries buffered into CRC-framed chunks of `<path>.partial`, renamed to
-//! `<path>` when the run finishes.
+//! Writing a run file: entries gathered into chunks of [`CHUNK_ENTRIES`], packed, deflated and
+//! appended to `<path>.partial` by a writer thread, the file renamed to `<path>` when the run
+//! finishes.
+//!
+//! The step loop only hands a full chunk over (a channel send): packing and deflating 1024
+//! steps takes milliseconds, which must not land inside one step of a paced loop. The channel
+//! holds [`QUEUED_CHUNKS`]; a writer that falls further behind makes the loop wait rather than
+//! the queue grow without bound.
 
 use super::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Chunks handed to the writer thread and not yet written.
+const QUEUED_CHUNKS: usize = 4;
+/// Deflate level: 6 packs the default run 8 % smaller than 1 for twice the time, still a few
+/// microseconds per step on the writer thread (docs/BENCHMARKS.md, "Run file").
+const LEVEL: u32 = 6;
 
 /// Streams entries to `<path>.partial`; [`Recorder::finish`] renames it to `<path>`.
 pub struct Recorder {
     path: PathBuf,
     partial: PathBuf,
-    file: File,
     pending: Vec<Entry>,
-    buf: Vec<u8>,
+    tx: Option<SyncSender<Vec<Entry>>>,
+    worker: Option<JoinHandle<Result<File, RecorderError>>>,
+    /// Set by the writer thread when it stopped on an error (joined to get it).
+    failed: Arc<AtomicBool>,
+}
+
+/// One chunk as it goes into the file: length, CRC-32, payload.
+pub(super) fn frame(entries: &[Entry], out: &mut Vec<u8>) -> Result<(), RecorderError> {
+    let payload = chunk::encode(entries, LEVEL).map_err(RecorderError::Encode)?;
+    let len = u32::try_from(payload.len())
+        .ok()
+        .filter(|n| *n <= MAX_CHUNK)
+        .ok_or_else(|| RecorderError::Encode(format!("chunk of {} bytes", payload.len())))?;
+    out.clear();
+    out.extend_from_slice(&len.to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    Ok(())
 }
 
 impl Recorder {
+    /// Creates `<path>.partial` (0600, in a folder made 0700) and writes the file header and
+    /// the run header before returning, so a path that cannot be written fails here.
     pub fn create(path: &Path, header: RunHeader) -> Result<Recorder, RecorderError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             copilot_protocol::artifact::create_private_dir_all(dir)
@@ -24,22 +58,44 @@ impl Recorder {
         // 0600: a run holds a participant's decoded EEG and actions.
         let mut file = copilot_protocol::artifact::create_private_file(&partial)
             .map_err(|e| io_err(&partial, "creating", e))?;
-        let mut head = Vec::with_capacity(16);
-        head.extend_from_slice(&MAGIC);
-        head.extend_from_slice(&VERSION.to_le_bytes());
-        head.extend_from_slice(&0u32.to_le_bytes());
-        file.write_all(&head)
+        let mut buf = Vec::with_capacity(1024);
+        buf.extend_from_slice(&MAGIC);
+        buf.extend_from_slice(&VERSION.to_le_bytes());
+        buf.extend_from_slice(&0u32.to_le_bytes());
+        let mut chunk = Vec::new();
+        frame(&[Entry::Header(header)], &mut chunk)?;
+        buf.extend_from_slice(&chunk);
+        file.write_all(&buf)
             .map_err(|e| io_err(&partial, "writing", e))?;
-        let mut r = Recorder {
+        let (tx, rx) = sync_channel::<Vec<Entry>>(QUEUED_CHUNKS);
+        let failed = Arc::new(AtomicBool::new(false));
+        let flag = failed.clone();
+        let name = partial.clone();
+        let worker = std::thread::Builder::new()
+            .name("run-file".into())
+            .spawn(move || {
+                let mut buf = Vec::new();
+                for entries in rx {
+                    let written = frame(&entries, &mut buf).and_then(|()| {
+                        file.write_all(&buf)
+                            .map_err(|e| io_err(&name, "writing", e))
+                    });
+                    if let Err(e) = written {
+                        flag.store(true, Ordering::Release);
+                        return Err(e);
+                    }
+                }
+                Ok(file)
+            })
+            .map_err(|e| io_err(&partial, "starting the writer thread", e))?;
+        Ok(Recorder {
             path: path.to_path_buf(),
             partial,
-            file,
             pending: Vec::with_capacity(CHUNK_ENTRIES),
-            buf: Vec::new(),
-        };
-        r.pending.push(Entry::Header(header));
-        r.flush()?;
-        Ok(r)
+            tx: Some(tx),
+            worker: Some(worker),
+            failed,
+        })
     }
 
     pub fn push(&mut self, e: Entry) -> Result<(), RecorderError> {
@@ -58,48 +114,79 @@ impl Recorder {
         self.push(Entry::Event(e))
     }
 
-    /// Write the pending entries as one chunk.
+    /// Hands the pending entries to the writer thread as one chunk; the writer's error, if it
+    /// stopped on one.
     pub fn flush(&mut self) -> Result<(), RecorderError> {
+        if self.failed.load(Ordering::Acquire) {
+            return Err(self.stop().err().unwrap_or_else(|| self.gone()));
+        }
         if self.pending.is_empty() {
             return Ok(());
         }
-        let payload = bincode::serde::encode_to_vec(&self.pending, cfg())
-            .map_err(|e| RecorderError::Encode(e.to_string()))?;
-        let len = u32::try_from(payload.len())
-            .ok()
-            .filter(|n| *n <= MAX_CHUNK)
-            .ok_or_else(|| RecorderError::Encode(format!("chunk of {} bytes", payload.len())))?;
-        self.buf.clear();
-        self.buf.extend_from_slice(&len.to_le_bytes());
-        self.buf
-            .extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        self.buf.extend_from_slice(&payload);
-        self.file
-            .write_all(&self.buf)
-            .map_err(|e| io_err(&self.partial, "writing", e))?;
-        self.pending.clear();
-        Ok(())
+        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(CHUNK_ENTRIES));
+        match self.tx.as_ref().map(|tx| tx.send(batch)) {
+            Some(Ok(())) => Ok(()),
+            _ => Err(self.stop().err().unwrap_or_else(|| self.gone())),
+        }
+    }
+
+    /// The error of a writer that is gone without saying why.
+    fn gone(&self) -> RecorderError {
+        io_err(
+            &self.partial,
+            "writing",
+            std::io::Error::other("the run file's writer thread stopped"),
+        )
+    }
+
+    /// Closes the queue and waits for the writer: the file, with every chunk handed over
+    /// written, or the writer's error.
+    fn stop(&mut self) -> Result<File, RecorderError> {
+        self.tx = None;
+        match self.worker.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(io_err(
+                &self.partial,
+                "writing",
+                std::io::Error::other("the run file's writer thread panicked"),
+            )),
+            None => Err(self.gone()),
+        }
+    }
+
+    /// Writes everything pending and syncs the file.
+    fn drain(&mut self) -> Result<(), RecorderError> {
+        self.flush()?;
+        let file = self.stop()?;
+        file.sync_all()
+            .map_err(|e| io_err(&self.partial, "syncing", e))
     }
 
     /// A run that failed: write what is pending and leave the file as `<path>.partial` (readers
     /// open it, and report that it has no summary). Returns that name.
     pub fn abandon(mut self) -> Result<PathBuf, RecorderError> {
-        self.flush()?;
-        self.file
-            .sync_all()
-            .map_err(|e| io_err(&self.partial, "syncing", e))?;
-        Ok(self.partial)
+        self.drain()?;
+        Ok(self.partial.clone())
     }
 
     /// Write the summary, sync, and move the file to its final name. Returns that name.
     pub fn finish(mut self, summary: RunSummary) -> Result<PathBuf, RecorderError> {
         self.pending.push(Entry::Summary(summary));
-        self.flush()?;
-        self.file
-            .sync_all()
-            .map_err(|e| io_err(&self.partial, "syncing", e))?;
+        self.drain()?;
         std::fs::rename(&self.partial, &self.path)
             .map_err(|e| io_err(&self.path, "renaming the finished run file into place", e))?;
-        Ok(self.path)
+        Ok(self.path.clone())
+    }
+}
+
+impl Drop for Recorder {
+    /// A recorder dropped without [`Recorder::finish`] or [`Recorder::abandon`] (an error path
+    /// of its owner) still writes what it was given: the `.partial` file keeps every step.
+    fn drop(&mut self) {
+        if self.worker.is_some() {
+            if let Err(e) = self.drain() {
+                tracing::warn!(error = %e, "finishing the unfinished run file");
+            }
+        }
     }
 }

@@ -219,6 +219,8 @@ impl Ledger {
             lost_steps: r.recovery.lost_steps,
             duplicated_steps: r.recovery.duplicated_steps,
             restarts,
+            // Taken when the file is finished (Sinks::finish).
+            clock_end: Default::default(),
         }
     }
 

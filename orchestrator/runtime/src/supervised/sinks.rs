@@ -75,7 +75,11 @@ impl Sinks {
     }
 
     /// The run ended: finish the run file with `summary`; the finished file, when recording.
-    pub(super) fn finish(&mut self, summary: RunSummary) -> Result<Option<PathBuf>, RecorderError> {
+    pub(super) fn finish(
+        &mut self,
+        mut summary: RunSummary,
+    ) -> Result<Option<PathBuf>, RecorderError> {
+        summary.clock_end = crate::provenance::clock_anchor();
         let file = match self.rec.take() {
             Some(rec) => Some(rec.finish(summary)?),
             None => None,
@@ -171,6 +175,8 @@ mod tests {
             wait: "event".into(),
             commands: Vec::new(),
             started_unix_ms: 0,
+            provenance: Default::default(),
+            clock: Default::default(),
         };
         let mut s = Sinks::new(Some(Recorder::create(&path, header).unwrap()), false, 1);
         let e = RunEvent {
