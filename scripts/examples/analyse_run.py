@@ -6,9 +6,13 @@ path.
     python scripts/examples/analyse_run.py run.parquet --plot run.png
 
 Given several exports of one run (say run.parquet run.csv run.jsonl), it also checks that every
-format reads and that they hold the same rows. `--json` prints the figures as one JSON object.
-Needs pandas, pyarrow (for Parquet) and matplotlib (for --plot): scripts/requirements.txt.
-The columns are documented in docs/DESIGN.md, "Exported runs".
+format reads and that they hold the same rows. `--engines` computes one latency (the human's
+answer in, minus the state sent: a subtraction of two timestamp columns, null where the human did
+not answer) with pandas, polars and DuckDB on each Parquet or CSV export and checks they agree.
+With a header (Parquet, JSON Lines) it puts the run on the wall clock through the header's clock
+anchors. `--json` prints the figures as one JSON object.
+Needs pandas, pyarrow (for Parquet), matplotlib (for --plot), polars and duckdb (for --engines):
+scripts/requirements.txt. The columns are documented in docs/DESIGN.md, "Exported runs".
 """
 
 import argparse
@@ -20,6 +24,24 @@ import numpy as np
 import pandas as pd
 
 AGENTS = ["human", "td3", "blocker"]
+
+
+def loaded_summary(path):
+    """The run summary of an export (Parquet metadata, the JSON Lines `summary` line), or None."""
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt == "parquet":
+        import pyarrow.parquet as pq
+
+        raw = (pq.read_metadata(path).metadata or {}).get(b"copilot.summary")
+        return json.loads(raw) if raw else None
+    if fmt == "jsonl":
+        with open(path) as f:
+            for line in f:
+                row = json.loads(line)
+                if row.get("table") == "summary":
+                    return row.get("summary")
+    return None
 
 
 def events_path(path: Path) -> Path:
@@ -59,11 +81,11 @@ def load(path):
 
 
 def delta(later, earlier):
-    """later - earlier in ns where both happened (nonzero) and in order, else NaN."""
+    """later - earlier in ns where both happened (absent times are null) and in order, else NaN.
+    Pass the signed `*_rel_ns` columns: no unsigned wrap-around."""
     later = later.astype("float64")
     earlier = earlier.astype("float64")
-    ok = (later > 0) & (earlier > 0) & (later >= earlier)
-    return (later - earlier).where(ok)
+    return (later - earlier).where(later >= earlier)
 
 
 def stages(s):
@@ -71,11 +93,12 @@ def stages(s):
     Series each; step 0 (process start-up) is left out."""
     s = s[s["step"] > 0]
     out = {}
-    online = s["human_source_ns"] > 0
+    online = s["human_source_ns"].notna()
+    rel = lambda c: s[f"{c}_rel_ns"]  # noqa: E731
     for a in AGENTS:
-        recv, sent, inp = s[f"t_{a}_recv"], s[f"t_{a}_sent"], s[f"t_{a}_input_sent"]
+        recv, sent, inp = rel(f"t_{a}_recv"), rel(f"t_{a}_sent"), rel(f"t_{a}_input_sent")
         if a == "human":
-            out["state->human"] = delta(recv, inp).where(~online, delta(recv, s["t_state_sent"]))
+            out["state->human"] = delta(recv, inp).where(~online, delta(recv, rel("t_state_sent")))
             out["compute.human"] = delta(sent, recv).where(~online)
             out["state->eeg-block"] = s["human_source_ns"].astype("float64").where(online)
             out["eeg-block->human"] = delta(recv, inp).where(online)
@@ -84,16 +107,60 @@ def stages(s):
             out[f"state->{a}"] = delta(recv, inp)
             out[f"compute.{a}"] = delta(sent, recv)
     clean = (s["missed"] == 0) & (s["malformed"] == 0)
-    last_in = s[[f"t_{a}_in" for a in AGENTS]].max(axis=1)
-    out["all-three-in"] = delta(last_in, s["t_state_sent"]).where(clean)
+    last_in = s[[f"t_{a}_in_rel_ns" for a in AGENTS]].max(axis=1)
+    out["all-three-in"] = delta(last_in, rel("t_state_sent")).where(clean)
     out["decision"] = s["decide_ns"].astype("float64").clip(lower=1)
-    out["action->env"] = delta(s["t_env_recv"], s["t_action_sent"])
-    out["end-to-end"] = delta(s["t_env_recv"], s["t_state_sent"])
-    lockstep = s["t_scheduled"] == 0
-    out["step"] = delta(s["t_next_state_sent"], s["t_state_sent"]).where(lockstep)
-    jitter = (s["t_state_sent"].astype("float64") - s["t_scheduled"].astype("float64")).abs()
+    out["action->env"] = delta(rel("t_env_recv"), rel("t_action_sent"))
+    out["end-to-end"] = delta(rel("t_env_recv"), rel("t_state_sent"))
+    lockstep = s["t_scheduled"].isna()
+    out["step"] = delta(rel("t_next_state_sent"), rel("t_state_sent")).where(lockstep)
+    jitter = (rel("t_state_sent").astype("float64") - rel("t_scheduled").astype("float64")).abs()
     out["jitter"] = jitter.where(~lockstep)
     return {k: v.dropna() for k, v in out.items() if v.notna().any()}
+
+
+def wall_clock(steps, header, summary):
+    """The run on the wall clock, from the header's start anchor (and the summary's end anchor,
+    which gives the drift of the monotonic clock against the wall clock over the run)."""
+    if not header or "clock" not in header:
+        return None
+    c = header["clock"]
+    to_unix = lambda t: c["unix_ns"] + (int(t) - c["monotonic_ns"])  # noqa: E731
+    sent = steps["t_state_sent"].dropna()
+    out = {
+        "anchor_uncertainty_ns": c["uncertainty_ns"],
+        "first_state_unix_ns": to_unix(sent.iloc[0]) if len(sent) else None,
+        "last_state_unix_ns": to_unix(sent.iloc[-1]) if len(sent) else None,
+    }
+    end = (summary or {}).get("clock_end")
+    if end and end.get("unix_ns"):
+        out["drift_ns"] = (end["unix_ns"] - c["unix_ns"]) - (end["monotonic_ns"] - c["monotonic_ns"])
+        out["end_uncertainty_ns"] = end["uncertainty_ns"]
+    return out
+
+
+def human_in_latency(path):
+    """median(t_human_in - t_state_sent) in ns by pandas, polars and DuckDB on one Parquet or
+    CSV export: the subtraction of two unsigned columns with nulls, which every engine must do
+    without wrapping (schema 1's zeros made it 1.8e19 in pandas and polars and an "Overflow in
+    subtraction of UINT64" in DuckDB)."""
+    import duckdb
+    import polars as pl
+
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt == "parquet":
+        pdf = pd.read_parquet(path)
+        pldf = pl.read_parquet(path)
+        source = f"read_parquet('{path}')"
+    else:
+        pdf = pd.read_csv(path)
+        pldf = pl.read_csv(path, infer_schema_length=None)
+        source = f"read_csv('{path}')"
+    out = {"pandas": float((pdf["t_human_in"] - pdf["t_state_sent"]).median())}
+    out["polars"] = float(pldf.select((pl.col("t_human_in") - pl.col("t_state_sent")).median()).item())
+    out["duckdb"] = float(duckdb.sql(f"SELECT median(t_human_in - t_state_sent) FROM {source}").fetchall()[0][0])
+    return out
 
 
 def key_columns(steps):
@@ -101,7 +168,7 @@ def key_columns(steps):
     return pd.DataFrame(
         {
             "step": steps["step"].astype("int64"),
-            "t_state_sent": steps["t_state_sent"].astype("int64"),
+            "t_state_sent": steps["t_state_sent"].astype("Int64"),
             "player_x": steps["player_x"].astype("int64"),
             "executed": steps["executed"].astype(object).where(steps["executed"].notna(), "hold").astype(str),
             "layer": steps["layer"].astype(str),
@@ -143,6 +210,7 @@ def main():
     p.add_argument("exports", nargs="+", help="exports of one run (.parquet, .csv, .jsonl)")
     p.add_argument("--plot", help="write the latency and path figure to this PNG")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--engines", action="store_true", help="the human's in-latency by pandas, polars and DuckDB")
     a = p.parse_args()
     loaded = {f: load(f) for f in a.exports}
     first = a.exports[0]
@@ -170,6 +238,15 @@ def main():
             "layers": {str(k): int(v) for k, v in steps["layer"].value_counts().items()},
         },
     }
+    figures["clock"] = wall_clock(steps, header, loaded_summary(first))
+    if a.engines:
+        figures["engines"] = {f: human_in_latency(f) for f in a.exports if not f.endswith(".jsonl")}
+        for f, e in figures["engines"].items():
+            vals = list(e.values())
+            if any(v != v or v < 0 or v > 1e12 for v in vals) or max(vals) != min(vals):
+                agree = False
+                print(f"{f}: the engines disagree or wrap: {e}", file=sys.stderr)
+        figures["agree"] = agree
     if a.plot:
         plot(steps, st, a.plot)
         figures["plot"] = a.plot
@@ -184,6 +261,14 @@ def main():
         print(f"  path: {pth['moves']} moves, {pth['holds']} holds, {pth['visible_hits']} visible targets, {pth['fails']} fails")
         if len(loaded) > 1:
             print(f"  {len(loaded)} formats: {'the same rows' if agree else 'DIFFERENT rows'}")
+        ck = figures["clock"]
+        if ck and ck["first_state_unix_ns"] is not None:
+            import datetime
+
+            t = datetime.datetime.fromtimestamp(ck["first_state_unix_ns"] / 1e9, datetime.timezone.utc)
+            print(f"  first state at {t.isoformat()} (± {ck['anchor_uncertainty_ns']} ns); drift over the run {ck.get('drift_ns', 'n/a')} ns")
+        for f, e in figures.get("engines", {}).items():
+            print(f"  {f}: median human in-latency {e['pandas'] / 1e3:.1f} µs (pandas = polars = DuckDB: {len(set(e.values())) == 1})")
     return 0 if agree else 1
 
 
