@@ -14,7 +14,9 @@ code 0 on SIGTERM/SIGINT, releasing its node.
 
 import argparse
 import ctypes
+import os
 import random
+import re
 import signal
 import sys
 import time
@@ -131,6 +133,22 @@ def oracle(obs: ObservationFrame) -> int:
     return DOWN if dy > 0 else UP
 
 
+def iceoryx2_config():
+    """iceoryx2's config with the user's namespace (docs/PROTOCOL.md, "The iceoryx2 namespace"):
+    namespace u<euid>, or u<euid>-<token> with $COPILOT_IPC_NAMESPACE; root
+    /tmp/copilot-iox2-<namespace>/; prefix iceoryx2's own followed by <namespace>_."""
+    token = os.environ.get("COPILOT_IPC_NAMESPACE", "")
+    if token and not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", token):
+        raise SystemExit(f"$COPILOT_IPC_NAMESPACE='{token}' is not a namespace token: use 1-32 "
+                         "characters from A-Z a-z 0-9 - _ (or unset it)")
+    namespace = f"u{os.geteuid()}" + (f"-{token}" if token else "")
+    cfg = iox2.config.global_config()
+    g = cfg.global_cfg  # a handle on cfg's global settings: setting its fields changes cfg
+    g.root_path = iox2.Path.new(f"/tmp/copilot-iox2-{namespace}/")
+    g.prefix = iox2.FileName.new(g.prefix.to_string() + namespace + "_")
+    return cfg
+
+
 def open_pubsub(node, name: str, t):
     return (node.service_builder(iox2.ServiceName.new(name))
             .publish_subscribe(t)
@@ -172,6 +190,7 @@ def main() -> int:
     rid = run_id(a.run)
     prefix = f"copilot/{a.run}/"
     node = (iox2.NodeBuilder.new()
+            .config(iceoryx2_config())
             .name(iox2.NodeName.new(prefix + "td3"))
             .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
             .create(iox2.ServiceType.Ipc))

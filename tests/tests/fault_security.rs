@@ -30,7 +30,10 @@ fn another_type_or_version_cannot_open_the_service() {
         std::mem::size_of::<Td3FrameV2>(),
         std::mem::size_of::<Td3Frame>()
     );
-    let rogue = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let rogue = cipc::node_builder()
+        .unwrap()
+        .create::<ipc::Service>()
+        .unwrap();
     let name = ServiceName::new(&run.service(&services::TD3)).unwrap();
     let r = rogue
         .service_builder(&name)
@@ -61,8 +64,8 @@ fn another_runs_services_are_disjoint() {
 /// unknown version, a bad magic, NaN, an out-of-range move, a future step, an answer to an
 /// input older than the step, in turn.
 fn injector(run: RunName, stop: Arc<AtomicBool>) -> u64 {
-    let node = NodeBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
+    let node = copilot_ipc::node_builder()
+        .unwrap()
         .create::<ipc::Service>()
         .unwrap();
     let states = Receiver::<StateFrame>::open(&node, &run, &services::STATE).unwrap();

@@ -54,7 +54,7 @@ fn leftovers(prefix: &str) -> Vec<String> {
     use iceoryx2::prelude::*;
     set_log_level(LogLevel::Error);
     let mut left = Vec::new();
-    let _ = ipc::Service::list(Config::global_config(), |s| {
+    let _ = ipc::Service::list(copilot_ipc::namespace::config().unwrap(), |s| {
         let name = s.static_details.name().as_str().to_string();
         if name.starts_with(prefix) {
             left.push(name);

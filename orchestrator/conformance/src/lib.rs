@@ -194,9 +194,12 @@ pub(crate) fn harness_node(
         what: "name the harness node",
         detail: format!("{name}: {e:?}"),
     })?;
-    iceoryx2::prelude::NodeBuilder::new()
+    ipc::node_builder()
+        .map_err(|e| CheckFailure::Harness {
+            what: "set up the iceoryx2 namespace",
+            detail: e.to_string(),
+        })?
         .name(&name)
-        .signal_handling_mode(iceoryx2::prelude::SignalHandlingMode::Disabled)
         .create::<iceoryx2::prelude::ipc::Service>()
         .map_err(|e| CheckFailure::Harness {
             what: "create the harness node",

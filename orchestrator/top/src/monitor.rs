@@ -51,12 +51,7 @@ pub fn live_runs() -> Result<Vec<String>, IpcError> {
 /// for one of the run's roles (nor cleaned up with them).
 fn open_node(run: &RunName) -> Result<Node<ipc::Service>, IpcError> {
     let name = format!("copilot-top/{}/{}", run, std::process::id());
-    let node_name = NodeName::new(&name).map_err(|e| IpcError::name(&name, e))?;
-    NodeBuilder::new()
-        .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| IpcError::iox(format!("creating node {name}"), e))
+    copilot_ipc::open_named_node(&name)
 }
 
 impl Monitor {

@@ -22,14 +22,23 @@ pub fn open_node(run: &RunName, role: Role) -> Result<IpcNode, IpcError> {
 pub fn open_named_node(name: &str) -> Result<IpcNode, IpcError> {
     let name = name.to_string();
     let node_name = NodeName::new(&name).map_err(|e| IpcError::name(&name, e))?;
-    NodeBuilder::new()
+    node_builder()?
         .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| IpcError::Node {
             name,
             source: e.into(),
         })
+}
+
+/// The one way to build an iceoryx2 node here: the user's namespace
+/// ([`crate::namespace::config`]) and iceoryx2's signal handling off (the project's own handler
+/// sees SIGINT/SIGTERM).
+#[allow(clippy::disallowed_methods)]
+pub fn node_builder() -> Result<NodeBuilder, IpcError> {
+    Ok(NodeBuilder::new()
+        .config(crate::namespace::config()?)
+        .signal_handling_mode(SignalHandlingMode::Disabled))
 }
 
 pub(crate) fn service_name(name: &str) -> Result<ServiceName, IpcError> {

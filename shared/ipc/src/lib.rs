@@ -3,6 +3,9 @@
 //! [`Receiver`]), waiting with a deadline and a strategy ([`wait`]), signal handling
 //! ([`signals`]), the monotonic clock ([`clock`]) and the loop of an agent process ([`serve`]).
 //!
+//! Every node and registry query uses the per-user iceoryx2 root and prefix of [`namespace`]
+//! (through [`node_builder`] and [`nodes`]), so runs of different users never meet.
+//!
 //! Call [`init`] before anything else: it silences iceoryx2's default warnings (before its first
 //! call), tightens the timer slack so that timed waits wake on time, and installs the
 //! SIGINT/SIGTERM handler. iceoryx2's own signal handling is disabled everywhere
@@ -14,6 +17,7 @@ pub mod channel;
 pub mod clock;
 pub mod memory;
 pub mod message;
+pub mod namespace;
 pub mod nodes;
 pub mod orphan;
 pub(crate) mod process;
@@ -21,7 +25,7 @@ pub mod serve;
 pub mod signals;
 pub mod wait;
 
-pub use channel::{open_node, Channel, Receiver, Sender};
+pub use channel::{node_builder, open_named_node, open_node, Channel, Receiver, Sender};
 pub use clock::now_ns;
 pub use orphan::OrchestratorWatch;
 pub use process::{init_logging, init_role_process, RoleArgs};
@@ -38,6 +42,9 @@ pub type IceoryxError = Box<dyn std::error::Error + Send + Sync + 'static>;
 /// walk [`std::error::Error::source`]) to see iceoryx2's reason as well.
 #[derive(Debug, Error)]
 pub enum IpcError {
+    /// The per-user iceoryx2 namespace cannot be set up ([`namespace`]).
+    #[error(transparent)]
+    Namespace(#[from] namespace::NamespaceError),
     #[error(
         "invalid iceoryx2 name '{name}' (non-empty ASCII without NUL: at most 255 bytes for a \
          service, 128 for a node; shorten the run name)"

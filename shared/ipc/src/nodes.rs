@@ -1,6 +1,6 @@
 //! The iceoryx2 nodes of a run, seen through the node registry: which are alive, and cleanup of
 //! the stale resources of dead ones (a SIGKILLed process leaves its files behind until some
-//! node removes them).
+//! node removes them). Every query reads the user's namespace ([`crate::namespace`]) only.
 
 use super::IpcError;
 use iceoryx2::node::NodeView;
@@ -19,7 +19,7 @@ pub struct NodeInfo {
 /// Every registered node whose name starts with `prefix` (e.g. `copilot/<run>/`).
 pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
     let mut out = Vec::new();
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<ipc::Service>::list(crate::namespace::config()?, |state| {
         let (details, alive) = match &state {
             NodeState::Alive(v) => (v.details().clone(), true),
             NodeState::Dead(v) => (v.details().clone(), false),
@@ -47,7 +47,7 @@ pub fn list(prefix: &str) -> Result<Vec<NodeInfo>, IpcError> {
 /// The names of every registered service whose name starts with `prefix`.
 pub fn services(prefix: &str) -> Result<Vec<String>, IpcError> {
     let mut out = Vec::new();
-    ipc::Service::list(Config::global_config(), |s| {
+    ipc::Service::list(crate::namespace::config()?, |s| {
         let name = s.static_details.name().as_str().to_string();
         if name.starts_with(prefix) {
             out.push(name);
@@ -65,7 +65,7 @@ pub fn services(prefix: &str) -> Result<Vec<String>, IpcError> {
 /// many were cleaned.
 pub fn cleanup_dead(prefix: &str) -> Result<usize, IpcError> {
     let mut dead = Vec::new();
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<ipc::Service>::list(crate::namespace::config()?, |state| {
         if let NodeState::Dead(v) = state {
             let ours = v
                 .details()

@@ -67,7 +67,7 @@ pub fn leftovers(run: &RunName) -> (Vec<String>, Vec<String>) {
     use iceoryx2::prelude::*;
     let prefix = run.prefix();
     let mut services = Vec::new();
-    let _ = ipc::Service::list(Config::global_config(), |s| {
+    let _ = ipc::Service::list(copilot_ipc::namespace::config().unwrap(), |s| {
         let name = s.static_details.name().as_str().to_string();
         if name.starts_with(&prefix) {
             services.push(name);
