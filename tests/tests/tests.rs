@@ -5,6 +5,7 @@
 mod common;
 
 mod bridge;
+mod cache_rule;
 mod cli_closed_stdout;
 mod cli_damaged_runs;
 mod cli_options;
@@ -31,3 +32,4 @@ mod study_ipc;
 mod top_live;
 mod transport_identity;
 mod tree_self_contained;
+mod user_namespaces;

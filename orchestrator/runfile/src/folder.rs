@@ -14,27 +14,51 @@ pub struct RunNotFound {
     pub dir: PathBuf,
 }
 
-/// The artifact and run cache: `$XDG_CACHE_HOME/copilot`, else `~/.cache/copilot`, else a
-/// folder in the temporary directory (a process with no home still runs).
-pub fn cache_dir() -> PathBuf {
-    if let Some(x) = std::env::var_os("XDG_CACHE_HOME").filter(|v| !v.is_empty()) {
+/// The environment variable that names the cache for every command at once (what `--cache DIR`
+/// names for one command).
+pub const CACHE_ENV: &str = "COPILOT_CACHE";
+
+/// The one cache rule of every command (trained weights, calibrations, recorded runs): the
+/// command's `--cache DIR` when given, else `$COPILOT_CACHE`, else `$XDG_CACHE_HOME/copilot`,
+/// else `~/.cache/copilot`, else a folder in the temporary directory (a process with no home
+/// still runs). Empty variables count as unset.
+pub fn cache_dir(flag: Option<&Path>) -> PathBuf {
+    cache_dir_in(flag, &|name| std::env::var_os(name), &std::env::temp_dir())
+}
+
+/// [`cache_dir`] with the environment and the temporary directory given (the rule, testable
+/// without touching the process's environment).
+fn cache_dir_in(
+    flag: Option<&Path>,
+    env: &dyn Fn(&str) -> Option<std::ffi::OsString>,
+    temp: &Path,
+) -> PathBuf {
+    if let Some(d) = flag {
+        return d.to_path_buf();
+    }
+    let var = |name: &str| env(name).filter(|v| !v.is_empty());
+    if let Some(c) = var(CACHE_ENV) {
+        return PathBuf::from(c);
+    }
+    if let Some(x) = var("XDG_CACHE_HOME") {
         return PathBuf::from(x).join("copilot");
     }
-    match std::env::var_os("HOME") {
+    match var("HOME") {
         Some(h) => PathBuf::from(h).join(".cache").join("copilot"),
-        None => std::env::temp_dir().join("copilot-cache"),
+        None => temp.join("copilot-cache"),
     }
 }
 
-/// Where `copilot run` records by default.
-pub fn runs_dir() -> PathBuf {
-    cache_dir().join("runs")
+/// The runs folder of a cache (where `copilot run` and `copilot chaos` record by default):
+/// `<cache>/runs`, the cache by [`cache_dir`].
+pub fn runs_dir(flag: Option<&Path>) -> PathBuf {
+    cache_dir(flag).join("runs")
 }
 
-/// A run file given as a path, or as a run name recorded in [`runs_dir`] (`NAME.run`, else the
-/// unfinished `NAME.run.partial`).
+/// A run file given as a path, or as a run name recorded in the default [`runs_dir`]
+/// (`NAME.run`, else the unfinished `NAME.run.partial`).
 pub fn resolve(arg: &Path) -> Result<PathBuf, RunNotFound> {
-    resolve_in(arg, &runs_dir())
+    resolve_in(arg, &runs_dir(None))
 }
 
 /// [`resolve`] against another runs folder.
@@ -59,6 +83,43 @@ pub fn resolve_in(arg: &Path, dir: &Path) -> Result<PathBuf, RunNotFound> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cache_is_the_flag_else_copilot_cache_else_xdg_else_home() {
+        let t = Path::new("/tmp");
+        let env = |vars: &'static [(&'static str, &'static str)]| {
+            move |k: &str| {
+                vars.iter()
+                    .find(|(n, _)| *n == k)
+                    .map(|(_, v)| std::ffi::OsString::from(v))
+            }
+        };
+        let all = env(&[
+            (CACHE_ENV, "/env-cache"),
+            ("XDG_CACHE_HOME", "/xdg"),
+            ("HOME", "/home/u"),
+        ]);
+        let flag = Some(Path::new("/flag"));
+        assert_eq!(cache_dir_in(flag, &all, t), PathBuf::from("/flag"));
+        assert_eq!(cache_dir_in(None, &all, t), PathBuf::from("/env-cache"));
+        let empty = env(&[
+            (CACHE_ENV, ""),
+            ("XDG_CACHE_HOME", "/xdg"),
+            ("HOME", "/home/u"),
+        ]);
+        assert_eq!(cache_dir_in(None, &empty, t), PathBuf::from("/xdg/copilot"));
+        let home = env(&[("HOME", "/home/u")]);
+        assert_eq!(
+            cache_dir_in(None, &home, t),
+            PathBuf::from("/home/u/.cache/copilot")
+        );
+        let none = env(&[]);
+        assert_eq!(
+            cache_dir_in(None, &none, t),
+            PathBuf::from("/tmp/copilot-cache")
+        );
+        assert_eq!(runs_dir(flag), PathBuf::from("/flag/runs"));
+    }
 
     #[test]
     fn a_name_finds_the_finished_run_before_the_partial_one() {

@@ -2,8 +2,8 @@
 //! each role's command line, so another implementation is chosen by editing the file.
 //!
 //! Placeholders in every argument: `{bin_dir}` (the directory of the running `copilot`
-//! executable), `{run}`, `{seed}`, `{env}`, `{subject}`, `{steps}`, `{cache_dir}`
-//! (`$XDG_CACHE_HOME/copilot` or `~/.cache/copilot`) and the artifacts' `{td3_weights}`,
+//! executable), `{run}`, `{seed}`, `{env}`, `{subject}`, `{steps}`, `{cache_dir}` (the run's
+//! cache: `--cache`, else [`cache_dir`]'s default) and the artifacts' `{td3_weights}`,
 //! `{blocker_weights}`, `{calibration}`; any other `{name}` is an error naming it. The default file is
 //! `config/launch.toml`, compiled in.
 
@@ -91,7 +91,8 @@ pub struct LaunchFile {
     pub roles: BTreeMap<String, RoleSpec>,
 }
 
-/// Where trained artifacts are cached (the one definition: the run file crate's, which resolves runs).
+/// Where trained artifacts and runs are cached (the one rule of every command: the run file
+/// crate's, which resolves runs).
 pub use copilot_runfile::folder::cache_dir;
 
 /// The directory of the running executable (where the role binaries are built beside it).
@@ -102,11 +103,12 @@ pub fn bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-/// The placeholders every launch of a run expands: `{bin_dir}`, `{cache_dir}`, `{env}`,
-/// `{subject}`, `{steps}` and `{rate}` (the step rate in Hz, 0 in lockstep; add `{run}`,
-/// `{seed}` and the artifacts' own where known).
+/// The placeholders every launch of a run expands: `{bin_dir}`, `{cache_dir}` (`cache`: the
+/// run's, by [`cache_dir`]), `{env}`, `{subject}`, `{steps}` and `{rate}` (the step rate in Hz, 0
+/// in lockstep; add `{run}`, `{seed}` and the artifacts' own where known).
 pub fn run_vars(
     bin_dir: &Path,
+    cache: &Path,
     env: &str,
     subject: u32,
     steps: u64,
@@ -115,7 +117,7 @@ pub fn run_vars(
     let mut vars = BTreeMap::new();
     vars.insert("rate", rate_hz.unwrap_or(0.0).to_string());
     vars.insert("bin_dir", bin_dir.display().to_string());
-    vars.insert("cache_dir", cache_dir().display().to_string());
+    vars.insert("cache_dir", cache.display().to_string());
     vars.insert("env", env.to_string());
     vars.insert("subject", subject.to_string());
     vars.insert("steps", steps.to_string());

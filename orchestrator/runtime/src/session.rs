@@ -140,7 +140,7 @@ pub fn plan(req: &SessionRequest) -> Result<SessionPlan, SessionError> {
         mode,
         launch,
         launch_text,
-        cache: req.cache.clone().unwrap_or_else(launcher::cache_dir),
+        cache: launcher::cache_dir(req.cache.as_deref()),
     })
 }
 
@@ -200,6 +200,7 @@ pub fn prepare(
 ) -> Result<PreparedSession, SessionError> {
     let mut vars = launcher::run_vars(
         &launcher::bin_dir(),
+        &plan.cache,
         req.env.name(),
         req.subject,
         req.steps,

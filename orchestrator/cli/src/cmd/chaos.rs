@@ -93,28 +93,29 @@ pub struct ChaosArgs {
     /// Write the run's event log (one JSON object per line).
     #[arg(long)]
     pub events: Option<PathBuf>,
-    /// Run file to write: every step and every fault event (default: <cache dir>/runs/<run>.run;
+    /// Run file to write: every step and every fault event (default: <cache>/runs/<run>.run;
     /// read it with `copilot report` and `copilot replay`).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
 }
 
-/// The run file of a supervised run: its header from the spec.
+/// The run file of a supervised run (`path`, else `<runs>/<run>.run`): its header from the spec.
 pub fn recorder_for(
     spec: &RunSpec,
     env: &str,
     subject: u32,
     path: Option<&std::path::Path>,
+    runs: &std::path::Path,
 ) -> Result<copilot_runfile::recorder::Recorder> {
     use copilot_runfile::recorder::{Recorder, RunHeader};
     let variant: copilot_env::EnvVariant = env
         .parse()
         .map_err(|e| anyhow::anyhow!("--env {env}: {e}"))?;
-    let path = path.map(|p| p.to_path_buf()).unwrap_or_else(|| {
-        copilot_runtime::launcher::cache_dir()
-            .join("runs")
-            .join(format!("{}.run", spec.run))
-    });
+    let path = path
+        .map(|p| p.to_path_buf())
+        .unwrap_or_else(|| runs.join(format!("{}.run", spec.run)));
     let mode = copilot_runtime::pacing::run_mode(
         spec.timing.paced,
         spec.faults.input_timeout_ms.saturating_mul(1_000_000),
@@ -263,7 +264,7 @@ fn launch_commands(
 ) -> Result<BTreeMap<Role, RoleCommand>> {
     use copilot_runtime::launcher::{self, LaunchFile};
     let file = LaunchFile::load(path)?;
-    let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps, a.rate);
+    let vars = launcher::run_vars(bins, &a.cache.path(), &a.env, a.subject, a.steps, a.rate);
     copilot_runtime::role_command::from_launch(&file, &vars)
         .with_context(|| format!("{}", path.display()))
 }
@@ -450,7 +451,8 @@ pub fn run(a: ChaosArgs) -> Result<()> {
     print_roles(&a, &spec);
     // The name before the file: a second run of this name must not touch this run's file.
     let claim = supervised::claim(&spec.run).context("chaos run")?;
-    let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
+    let runs = a.cache.runs_dir();
+    let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref(), &runs)?;
     let out = supervised::run_claimed(spec, Some(rec), a.verify, claim).context("chaos run")?;
     let report = out.report;
     print(&report);

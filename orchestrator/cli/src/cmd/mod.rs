@@ -1,5 +1,6 @@
 //! One module per `copilot` subcommand: argument struct plus `run`.
 
+pub mod cache_arg;
 pub mod calibrate;
 pub mod chaos;
 pub mod conformance;

@@ -13,15 +13,17 @@ use std::path::PathBuf;
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The run file written by `copilot run`, or a run name recorded in the runs folder
-    /// (`copilot runs` lists them).
+    /// <cache>/runs (`copilot runs` lists them).
     pub run: PathBuf,
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Also write the result as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
 }
 
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let path = copilot_runfile::folder::resolve(&a.run)?;
+    let path = copilot_runfile::folder::resolve_in(&a.run, &a.cache.runs_dir())?;
     let (h, mut reader) = RunReader::open(&path)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
     let mut summary = None;

@@ -17,8 +17,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 pub struct ReportArgs {
     /// The run file written by `copilot run`, or a run name recorded in the runs folder
-    /// (`copilot runs` lists them).
+    /// <cache>/runs (`copilot runs` lists them).
     pub run: PathBuf,
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Also write the report as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -86,7 +88,7 @@ fn tally(reader: &mut RunReader) -> Tally {
 }
 
 pub fn run(a: ReportArgs) -> Result<()> {
-    let path = copilot_runfile::folder::resolve(&a.run)?;
+    let path = copilot_runfile::folder::resolve_in(&a.run, &a.cache.runs_dir())?;
     let (h, mut reader) = RunReader::open(&path)?;
     let t = tally(&mut reader);
     // Damage first: a reader must not take the figures below for a whole run.

@@ -67,11 +67,10 @@ pub struct ReproduceArgs {
     /// --agents`.
     #[arg(long, value_enum, default_value_t = AgentsArg::Trained)]
     pub agents: AgentsArg,
-    /// Cache for calibrations and trained weights (default: the one artifact cache of `copilot
-    /// run` and `copilot reproduce`, $XDG_CACHE_HOME/copilot, else ~/.cache/copilot: the default
-    /// run's TD3, blocker and subject 1 are the study's of master seed 1, made once).
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
+    // --cache: the default run's TD3, blocker and subject 1 are the study's of master seed 1,
+    // made once for both commands.
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Only these schemes, comma-separated (td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb; co-fb-sp
     /// and eeg-nb-sc on the low-accuracy set); default: all. Claims about a scheme not run are
     /// undecided.
@@ -149,7 +148,7 @@ fn study_config(a: &ReproduceArgs, datasets: Vec<DatasetSource>) -> Result<Study
             AgentsArg::TrainedDqn => AgentChoice::RealDqn,
             AgentsArg::StandIn => AgentChoice::StandIn,
         },
-        cache_dir: a.cache.clone().unwrap_or_else(launcher::cache_dir),
+        cache_dir: a.cache.path(),
         subjects: a.subjects.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
         training: {
             let c = super::train::load_configs(a.train_config.as_deref())?;

@@ -81,10 +81,8 @@ pub struct RunArgs {
     /// No progress bars (they are shown only on a terminal anyway).
     #[arg(long)]
     pub quiet: bool,
-    /// Artifact cache (default: $XDG_CACHE_HOME/copilot, else ~/.cache/copilot; shared with
-    /// `copilot reproduce`); runs are recorded under <cache>/runs unless --record is given.
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Launch file naming each role's command line (default: the built-in
     /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
     #[arg(long)]
@@ -279,7 +277,7 @@ fn request(a: &RunArgs, run: RunName) -> SessionRequest {
             HumanArg::Online => session::Human::Online,
         },
         eeg: a.eeg.clone(),
-        cache: a.cache.clone(),
+        cache: a.cache.dir.clone(),
         launch: a.launch.clone(),
         record: a.record.clone(),
         startup_timeout_s: a.startup_timeout_s,

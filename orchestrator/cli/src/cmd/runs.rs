@@ -12,9 +12,11 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct RunsArgs {
-    /// The runs folder (default: <cache dir>/runs).
+    /// The runs folder (default: <cache>/runs).
     #[arg(long)]
     pub dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Remove the `.partial` files of runs that did not finish (a live run's file is kept).
     #[arg(long)]
     pub clean_partial: bool,
@@ -22,8 +24,6 @@ pub struct RunsArgs {
     #[arg(long)]
     pub json: Option<PathBuf>,
 }
-
-use copilot_runfile::folder::runs_dir;
 
 /// One recorded run as listed.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -116,7 +116,7 @@ pub fn utc(secs: u64) -> String {
 }
 
 pub fn run(a: RunsArgs) -> Result<()> {
-    let dir = a.dir.clone().unwrap_or_else(runs_dir);
+    let dir = a.dir.clone().unwrap_or_else(|| a.cache.runs_dir());
     let mut listed = Vec::new();
     if dir.is_dir() {
         let entries =

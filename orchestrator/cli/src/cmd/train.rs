@@ -9,7 +9,6 @@ use clap::{Args, ValueEnum};
 use copilot_blocker::BlockerConfig;
 use copilot_env::EnvVariant;
 use copilot_runfile::json::write_json;
-use copilot_runtime::launcher;
 use copilot_study::train_agent::{self, BlockerOutcome, Origin, TrainOutcome, TrainRequest};
 use copilot_study::Training;
 use copilot_td3::sweep::SweepAgent;
@@ -40,11 +39,10 @@ pub struct TrainArgs {
     /// derive from the same master seed (printed), so all three share one cached artifact.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Artifact cache shared with `copilot run` and `copilot reproduce` (default:
-    /// $XDG_CACHE_HOME/copilot, else ~/.cache/copilot). Weights already there for the same
-    /// master seed, grid and config are loaded instead of trained again.
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
+    // --cache: weights already there for the same master seed, grid and config are loaded
+    // instead of trained again.
+    #[command(flatten)]
+    pub cache: super::cache_arg::CacheArg,
     /// Train again even when the cache has the weights, and replace them there.
     #[arg(long)]
     pub retrain: bool,
@@ -159,7 +157,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             blocker: cfgs.blocker,
         },
         seed: a.seed,
-        cache: a.cache.clone().unwrap_or_else(launcher::cache_dir),
+        cache: a.cache.path(),
         retrain: a.retrain,
         out: a.out.clone(),
         eval_runs: a.eval_runs,
