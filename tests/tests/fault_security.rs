@@ -167,13 +167,21 @@ fn shared_memory_and_registry_files_are_private_to_the_user() {
     let uid = unsafe { libc_geteuid() };
     let mut seen = 0;
     let mut open_to_others = Vec::new();
-    for dir in ["/dev/shm", "/tmp/iceoryx2/services", "/tmp/iceoryx2/nodes"] {
-        let Ok(rd) = std::fs::read_dir(dir) else {
+    // The user's iceoryx2 namespace: its prefix in /dev/shm, its registry under its root.
+    let cfg = cipc::namespace::config().unwrap();
+    let prefix = cfg.global.prefix.as_str();
+    let dirs = [
+        "/dev/shm".to_string(),
+        cfg.global.service_dir().to_string(),
+        cfg.global.node_dir().to_string(),
+    ];
+    for dir in dirs {
+        let Ok(rd) = std::fs::read_dir(&dir) else {
             continue;
         };
         for e in rd.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            if !name.starts_with("iox2_") {
+            if !name.starts_with(prefix) {
                 continue;
             }
             let Ok(m) = e.metadata() else { continue };

@@ -109,3 +109,49 @@ fn python_frame_layout_matches_rust() {
     assert_eq!(t[1], offset_of!(Td3Frame, action));
     assert_eq!(t[2], offset_of!(Td3Frame, proto));
 }
+
+/// The Python agent's iceoryx2 namespace is the Rust rule's (copilot_ipc::namespace): the same
+/// root and prefix, with and without a token, and a bad token refused.
+#[test]
+fn python_agent_applies_the_iceoryx2_namespace_rule() {
+    use copilot_ipc::namespace;
+    let Some(py) = python() else { return };
+    let dir = fault_util::repo().join("scripts/agents");
+    let script = "import td3_agent as t, iceoryx2 as x\n\
+                  x.set_log_level(x.LogLevel.Error)\n\
+                  g = t.iceoryx2_config().global_cfg\n\
+                  print(g.root_path.to_string()); print(g.prefix.to_string())";
+    let euid = namespace::euid();
+    for token in [None, Some("py-ns_1")] {
+        let mut c = Command::new(&py);
+        // -B: no __pycache__ in the tree.
+        c.args(["-B", "-c", script]).current_dir(&dir);
+        match token {
+            Some(t) => c.env(namespace::NAMESPACE_ENV, t),
+            None => c.env_remove(namespace::NAMESPACE_ENV),
+        };
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let ns = namespace::namespace(euid, token).unwrap();
+        assert_eq!(
+            String::from_utf8_lossy(&o.stdout),
+            format!(
+                "{}\n{}\n",
+                namespace::root_path(&ns),
+                namespace::prefix("iox2_", &ns)
+            )
+        );
+    }
+    let o = Command::new(&py)
+        .args(["-B", "-c", script])
+        .current_dir(&dir)
+        .env(namespace::NAMESPACE_ENV, "a/b")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("not a namespace token"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

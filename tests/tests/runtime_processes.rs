@@ -24,8 +24,11 @@ fn files_under(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
 
 /// Hashes (file stems) of the iceoryx2 services whose static config names this run.
 fn service_hashes(run: &str) -> Vec<String> {
+    // The registry of the user's iceoryx2 namespace (docs/PROTOCOL.md).
+    let cfg = copilot_ipc::namespace::config().unwrap();
+    let prefix = cfg.global.prefix.as_str();
     let mut files = Vec::new();
-    files_under(Path::new("/tmp/iceoryx2/services"), &mut files);
+    files_under(Path::new(&cfg.global.service_dir().to_string()), &mut files);
     files
         .into_iter()
         .filter(|p| p.extension().is_some_and(|e| e == "service"))
@@ -36,7 +39,7 @@ fn service_hashes(run: &str) -> Vec<String> {
         })
         .filter_map(|p| {
             p.file_stem()
-                .map(|s| s.to_string_lossy().trim_start_matches("iox2_").to_string())
+                .map(|s| s.to_string_lossy().trim_start_matches(prefix).to_string())
         })
         .collect()
 }
@@ -80,7 +83,12 @@ fn paced_run_leaves_no_iceoryx2_resources_behind() {
     assert!(service_hashes(&run).is_empty());
     let mut files = Vec::new();
     files_under(Path::new("/dev/shm"), &mut files);
-    files_under(Path::new("/tmp/iceoryx2"), &mut files);
+    let root = copilot_ipc::namespace::config()
+        .unwrap()
+        .global
+        .root_path()
+        .to_string();
+    files_under(Path::new(&root), &mut files);
     for f in files {
         let name = f.to_string_lossy().to_string();
         for h in &hashes {

@@ -55,8 +55,8 @@ pub enum IpcError {
         source: IceoryxError,
     },
     #[error(
-        "creating the iceoryx2 node {name} (check that /tmp/iceoryx2 and /dev/shm are \
-         writable by this user)"
+        "creating the iceoryx2 node {name} (check that the user's iceoryx2 root \
+         /tmp/copilot-iox2-u<euid>/ and /dev/shm are writable by this user)"
     )]
     Node {
         name: String,
