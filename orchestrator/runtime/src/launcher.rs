@@ -258,6 +258,20 @@ mod tests {
         }
     }
 
+    /// `{cache_dir}` is the run's cache (`--cache`), not the default one.
+    #[test]
+    fn the_cache_placeholder_is_the_runs_cache() {
+        let vars = run_vars(
+            Path::new("/b"),
+            Path::new("/my-cache"),
+            "invisible",
+            1,
+            10,
+            None,
+        );
+        assert_eq!(vars["cache_dir"], "/my-cache");
+    }
+
     #[test]
     fn an_unknown_placeholder_is_refused_by_name() {
         let file = |arg: &str, env: &str| {
