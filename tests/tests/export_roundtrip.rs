@@ -1,7 +1,8 @@
 //! `copilot export` through the real binaries: a short recorded run exported to Parquet, CSV and
 //! JSON Lines reads back equal to the run file, every field of every step and event (Parquet
 //! through the parquet crate's Arrow reader); `scripts/examples/analyse_run.py` reads all three
-//! with pandas and finds the same rows; bad inputs and outputs fail with what to do.
+//! with pandas and finds the same rows; absent times are null, and pandas, polars and DuckDB
+//! subtract them alike; bad inputs and outputs fail with what to do.
 //!
 //! The Python part needs the pinned virtual environment (scripts/test.sh creates it at
 //! ${COPILOT_VENV:-$HOME/.cache/copilot/venv}); COPILOT_SKIP_PY=1 skips it.
@@ -99,7 +100,7 @@ fn an_export_in_every_format_equals_the_run_file_and_pandas_reads_them_all() {
     let rows: Vec<_> = steps.iter().flat_map(|b| step_rows(b).unwrap()).collect();
     assert_eq!(rows, file.steps);
     let header: serde_json::Value = serde_json::from_str(&header.expect("copilot.header")).unwrap();
-    assert_eq!(header, serde_json::to_value(&file.header).unwrap());
+    assert_eq!(header, copilot_runfile::view::header_json(&file.header));
     let (events, _) = parquet_batches(&dir.path().join("run.events.parquet"));
     let evs: Vec<_> = events.iter().flat_map(|b| run_events(b).unwrap()).collect();
     assert_eq!(evs, file.events);
@@ -173,6 +174,89 @@ fn an_export_in_every_format_equals_the_run_file_and_pandas_reads_them_all() {
     );
     let png_bytes = std::fs::read(&png).unwrap();
     assert!(png_bytes.starts_with(b"\x89PNG"), "not a PNG");
+}
+
+/// The recorded run `run` again, with the human's answer missing every third step (its times
+/// 0 in the run file, as the loop records a dead or late agent).
+fn with_human_gaps(run: &Path, out: &Path) -> Vec<f64> {
+    use copilot_runfile::recorder::Recorder;
+    let f = read_all(run).unwrap();
+    let mut rec = Recorder::create(out, f.header.clone()).unwrap();
+    let mut latencies = Vec::new();
+    for (i, mut r) in f.steps.into_iter().enumerate() {
+        if i % 3 == 1 {
+            r.record.inputs.human = None;
+            r.times.agent_recv[0] = 0;
+            r.times.agent_sent[0] = 0;
+            r.times.agent_input_sent[0] = 0;
+            r.times.agent_in[0] = 0;
+            r.missed |= 1;
+        } else {
+            latencies.push(r.times.agent_in[0] as f64 - r.times.state_sent as f64);
+        }
+        rec.step(r).unwrap();
+    }
+    rec.finish(f.summary.unwrap()).unwrap();
+    latencies
+}
+
+#[test]
+fn absent_times_are_null_and_pandas_polars_and_duckdb_subtract_them_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = |p: &Path| p.display().to_string();
+    let gaps = dir.path().join("gaps.run");
+    let mut lat = with_human_gaps(&record(dir.path()), &gaps);
+    lat.sort_by(f64::total_cmp);
+    let n = lat.len();
+    let median = if n % 2 == 1 {
+        lat[n / 2]
+    } else {
+        (lat[n / 2 - 1] + lat[n / 2]) / 2.0
+    };
+    let mut outs = Vec::new();
+    for f in ["parquet", "csv"] {
+        let out = dir.path().join(format!("gaps.{f}"));
+        let o = export(&[&ds(&gaps), "--out", &ds(&out)]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        outs.push(out);
+    }
+    // Null in the file, not 0: read through Arrow.
+    let (batches, _) = parquet_batches(&outs[0]);
+    let col = batches[0].column_by_name("t_human_in").unwrap();
+    assert_eq!(col.null_count(), STEPS as usize / 3);
+    let rel = batches[0].column_by_name("t_human_in_rel_ns").unwrap();
+    assert_eq!(format!("{:?}", rel.data_type()), "Int64");
+    assert_eq!(rel.null_count(), STEPS as usize / 3);
+
+    let Some(py) = copilot_testkit::cross_check_python("analyse_run.py --engines") else {
+        return;
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/examples/analyse_run.py");
+    let o = std::process::Command::new(&py)
+        .arg(&script)
+        .args(outs.iter().map(|p| ds(p)))
+        .args(["--engines", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{} (the venv needs scripts/requirements.txt: run scripts/setup_venv.sh)",
+        text(&o.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for p in &outs {
+        for engine in ["pandas", "polars", "duckdb"] {
+            let v = j["engines"][ds(p)][engine].as_f64().unwrap_or(f64::NAN);
+            assert!(
+                (v - median).abs() < 0.51,
+                "{engine} on {}: {v} vs {median}: {j}",
+                ds(p)
+            );
+        }
+    }
+    // The header's clock anchor puts the run on the wall clock.
+    let first = j["clock"]["first_state_unix_ns"].as_f64().unwrap_or(0.0);
+    assert!(first > 1.6e18, "{j}");
 }
 
 #[test]

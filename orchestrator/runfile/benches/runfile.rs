@@ -35,7 +35,8 @@ fn rows() -> Vec<StepRow> {
             let o = state.obs;
             let a = OraclePolicy::decide(&o);
             // Depends on the state only, as a trained network's output does.
-            let f = |k: i32| ((o.player.x * 31 + o.player.y * 17 + o.target.x * 7 + k) as f32).sin();
+            let f =
+                |k: i32| ((o.player.x * 31 + o.player.y * 17 + o.target.x * 7 + k) as f32).sin();
             let mut p = [0f32; 4];
             for x in &mut p {
                 *x = rng.random::<f32>();
@@ -65,14 +66,24 @@ fn rows() -> Vec<StepRow> {
             let s = jitter(&mut rng, t);
             let state_in = jitter(&mut rng, s + 15_000);
             let obs_sent = s - 60_000 - rng.random_range(0..10_000);
-            let recv = [jitter(&mut rng, s + 20_000), jitter(&mut rng, obs_sent + 30_000), jitter(&mut rng, s + 20_000)];
+            let recv = [
+                jitter(&mut rng, s + 20_000),
+                jitter(&mut rng, obs_sent + 30_000),
+                jitter(&mut rng, s + 20_000),
+            ];
             let sent = recv.map(|r| r + 5_000 + rng.random_range(0..10_000));
             let inn = sent.map(|x| x + 40_000 + rng.random_range(0..20_000));
             let action = inn.iter().max().copied().unwrap_or(0) + 10_000;
             let env_recv = jitter(&mut rng, action + 30_000);
             t = jitter(&mut rng, env_recv + 60_000);
             StepRow {
-                record: StepRecord { step, state, inputs, decision, info },
+                record: StepRecord {
+                    step,
+                    state,
+                    inputs,
+                    decision,
+                    info,
+                },
                 times: StepTimes {
                     state_sent: s,
                     state_in,
@@ -121,7 +132,8 @@ fn write_v4(path: &Path, rows: &[StepRow]) {
     let mut chunk = |entries: &[Entry], f: &mut std::io::BufWriter<std::fs::File>| {
         let payload = bincode::serde::encode_to_vec(entries, bincode::config::standard()).unwrap();
         f.write_all(&(payload.len() as u32).to_le_bytes()).unwrap();
-        f.write_all(&crc32fast::hash(&payload).to_le_bytes()).unwrap();
+        f.write_all(&crc32fast::hash(&payload).to_le_bytes())
+            .unwrap();
         f.write_all(&payload).unwrap();
     };
     chunk(&[Entry::Header(header())], &mut f);
@@ -141,7 +153,10 @@ fn write_v4(path: &Path, rows: &[StepRow]) {
 /// The peer: format 4's reader.
 fn read_v4(path: &Path) -> usize {
     let mut b = Vec::new();
-    std::fs::File::open(path).unwrap().read_to_end(&mut b).unwrap();
+    std::fs::File::open(path)
+        .unwrap()
+        .read_to_end(&mut b)
+        .unwrap();
     let mut pos = 16;
     let mut steps = 0;
     while pos + 8 <= b.len() {
@@ -186,7 +201,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("write/format4-peer", |b| b.iter(|| write_v4(&v4, &rows)));
     g.bench_function("write/format5", |b| b.iter(|| write_v5(&v5, &rows)));
     g.bench_function("read/format4-peer", |b| b.iter(|| read_v4(&v4)));
-    g.bench_function("read/format5", |b| b.iter(|| read_all(&v5).unwrap().steps.len()));
+    g.bench_function("read/format5", |b| {
+        b.iter(|| read_all(&v5).unwrap().steps.len())
+    });
     g.finish();
 }
 

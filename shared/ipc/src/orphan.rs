@@ -47,13 +47,29 @@ impl OrchestratorWatch {
             self.next_scan_ns = now_ns.saturating_add(self.scan_ns);
             let name = self.run.node_name(Role::Orchestrator);
             if let Ok(nodes) = super::nodes::list(&self.run.prefix()) {
-                self.pid = nodes
+                let alive: Vec<i32> = nodes
                     .iter()
-                    .find(|n| n.alive && n.name == name)
-                    .map(|n| n.pid);
+                    .filter(|n| n.alive && n.name == name)
+                    .map(|n| n.pid)
+                    .collect();
+                self.pid = watched(&alive, std::os::unix::process::parent_id() as i32);
             }
         }
         false
+    }
+}
+
+/// Which of the live orchestrator nodes of the run a role watches: the one of its parent (the
+/// orchestrator that spawned it), else the only one. With several and none the parent (a second
+/// `copilot run` of the same name opens its node for a moment before it refuses), none yet:
+/// latching onto the intruder would make the role exit when the intruder does.
+fn watched(alive: &[i32], parent: i32) -> Option<i32> {
+    if alive.contains(&parent) {
+        Some(parent)
+    } else if let [only] = alive {
+        Some(*only)
+    } else {
+        None
     }
 }
 
@@ -70,6 +86,14 @@ pub fn process_alive(pid: i32) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_role_watches_its_parent_orchestrator_not_a_second_one_of_the_same_name() {
+        assert_eq!(watched(&[40, 41], 41), Some(41));
+        assert_eq!(watched(&[40, 41], 7), None);
+        assert_eq!(watched(&[40], 7), Some(40));
+        assert_eq!(watched(&[], 7), None);
+    }
 
     #[test]
     fn this_process_is_alive_and_an_exited_child_is_not() {

@@ -7,9 +7,7 @@ use clap::Args;
 use copilot_core::Metrics;
 use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
-use copilot_runfile::recorder::{
-    Entry, EventKind, RunEvent, RunHeader, RunReader, RunSummary,
-};
+use copilot_runfile::recorder::{Entry, EventKind, RunEvent, RunHeader, RunReader, RunSummary};
 use copilot_runtime::run_state::RunState;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
