@@ -28,7 +28,7 @@ fn rows() -> Vec<StepRow> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let mut env = GridEnv::new(EnvConfig::new(EnvVariant::Visible), 3).unwrap();
     let mut t = 10_000_000_000_000u64;
-    let mut jitter = |rng: &mut rand::rngs::StdRng, base: u64| base + rng.random_range(0..20_000);
+    let jitter = |rng: &mut rand::rngs::StdRng, base: u64| base + rng.random_range(0..20_000);
     (0..STEPS as u64)
         .map(|step| {
             let state = env.full_state();
@@ -129,7 +129,7 @@ fn write_v4(path: &Path, rows: &[StepRow]) {
     f.write_all(&MAGIC).unwrap();
     f.write_all(&4u32.to_le_bytes()).unwrap();
     f.write_all(&0u32.to_le_bytes()).unwrap();
-    let mut chunk = |entries: &[Entry], f: &mut std::io::BufWriter<std::fs::File>| {
+    let chunk = |entries: &[Entry], f: &mut std::io::BufWriter<std::fs::File>| {
         let payload = bincode::serde::encode_to_vec(entries, bincode::config::standard()).unwrap();
         f.write_all(&(payload.len() as u32).to_le_bytes()).unwrap();
         f.write_all(&crc32fast::hash(&payload).to_le_bytes())
