@@ -181,7 +181,7 @@ mod tests {
             trials,
             summary: AccuracySummary {
                 n_trials: labels.len(),
-                per_class: [0; 4],
+                trials_per_class: [0; 4],
                 fc: 0.0,
                 bp: 0.0,
                 fused: 0.0,

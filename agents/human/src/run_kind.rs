@@ -50,7 +50,7 @@ pub enum RunKindError {
 pub struct TwoClassAccuracy {
     pub n_trials: usize,
     /// Trials of class 0 and class 1 (see the field of [`RunKindControl`] for what they are).
-    pub per_class: [usize; 2],
+    pub trials_per_class: [usize; 2],
     /// Majority-class fraction.
     pub chance: f64,
     pub fc: f64,
@@ -183,9 +183,9 @@ fn two_class_accuracy(
     seed: u64,
     threads: Threads,
 ) -> Result<TwoClassAccuracy, DecoderError> {
-    let mut per_class = [0usize; 2];
+    let mut trials_per_class = [0usize; 2];
     for &l in &t.labels {
-        match per_class.get_mut(usize::from(l)) {
+        match trials_per_class.get_mut(usize::from(l)) {
             Some(c) => *c += 1,
             None => {
                 return Err(DecoderError::BadTrials {
@@ -196,7 +196,7 @@ fn two_class_accuracy(
         }
     }
     // The folds refuse a class with fewer trials than folds, but only among the classes present.
-    if let Some(class) = per_class.iter().position(|&c| c == 0) {
+    if let Some(class) = trials_per_class.iter().position(|&c| c == 0) {
         return Err(DecoderError::TooFewTrials {
             what: "2-class problem".into(),
             class: class as u8,
@@ -209,9 +209,9 @@ fn two_class_accuracy(
     let n = t.n_trials();
     Ok(TwoClassAccuracy {
         n_trials: n,
-        per_class,
+        trials_per_class,
         // n > 0: both classes have trials.
-        chance: per_class[0].max(per_class[1]) as f64 / n as f64,
+        chance: trials_per_class[0].max(trials_per_class[1]) as f64 / n as f64,
         fc: accuracy(&r.p_fc, &t.labels),
         bp: accuracy(&r.p_bp, &t.labels),
         fused: accuracy(&fused, &t.labels),
@@ -256,7 +256,13 @@ impl RunKindControl {
         let row = |name: &str, what: &str, a: &TwoClassAccuracy| {
             format!(
                 "  {name:<22} {:>4} ({:>3}/{:<3})  {:.3}  {:.3}  {:.3}  {:.3}  {what}\n",
-                a.n_trials, a.per_class[0], a.per_class[1], a.fc, a.bp, a.fused, a.chance
+                a.n_trials,
+                a.trials_per_class[0],
+                a.trials_per_class[1],
+                a.fc,
+                a.bp,
+                a.fused,
+                a.chance
             )
         };
         let mut out = format!(
@@ -294,13 +300,13 @@ mod tests {
         let c = run_kind_control(&s001(), &cfg, 1, Threads::available()).unwrap();
         let imagery = eegmmidb::read_subject(&s001()).unwrap();
         let count = |k: u8| imagery.labels.iter().filter(|&&l| l == k).count();
-        assert!(c.run_kind.per_class.iter().all(|&n| n > 0), "{c:?}");
+        assert!(c.run_kind.trials_per_class.iter().all(|&n| n > 0), "{c:?}");
         assert_eq!(
-            c.run_kind.per_class[0] + c.run_kind.per_class[1],
+            c.run_kind.trials_per_class[0] + c.run_kind.trials_per_class[1],
             c.run_kind.n_trials
         );
-        assert_eq!(c.left_right.per_class, [count(0), count(1)]);
-        assert_eq!(c.fists_feet.per_class, [count(2), count(3)]);
+        assert_eq!(c.left_right.trials_per_class, [count(0), count(1)]);
+        assert_eq!(c.fists_feet.trials_per_class, [count(2), count(3)]);
         assert_eq!(c.left_right.n_trials, count(0) + count(1));
         assert_eq!(c.fists_feet.n_trials, count(2) + count(3));
         for a in [c.run_kind, c.left_right, c.fists_feet] {
@@ -363,7 +369,7 @@ mod tests {
             plain.verdict
         );
         assert_eq!(plain.run_kind.chance, 0.5);
-        assert_eq!(plain.run_kind.per_class, [30, 30]);
+        assert_eq!(plain.run_kind.trials_per_class, [30, 30]);
         assert!((plain.threshold - (0.5 + 2.0 * (0.25f64 / 60.0).sqrt())).abs() < 1e-12);
 
         let leaky = control(0.5);
@@ -379,7 +385,7 @@ mod tests {
         // The imagery part is the same data both times.
         assert_eq!(plain.left_right, leaky.left_right);
         for a in [leaky.left_right, leaky.fists_feet] {
-            assert_eq!((a.n_trials, a.per_class), (40, [20, 20]));
+            assert_eq!((a.n_trials, a.trials_per_class), (40, [20, 20]));
             assert!(a.fused > 0.8, "{a:?}");
         }
     }

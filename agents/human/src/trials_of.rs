@@ -11,7 +11,7 @@ use crate::error::HumanError;
 use crate::synthetic::{self, Preset};
 use copilot_decoder::preprocess;
 use copilot_decoder::recipe::{Recipe, Recording};
-use copilot_decoder::{DecoderError, Threads, Trials};
+use copilot_decoder::{DecoderError, Threads, TrialOrigin, Trials};
 use copilot_eeg_files::discover::Dataset;
 use copilot_eeg_files::{bci2a, eegmmidb, kaya, Window};
 use std::path::Path;
@@ -66,6 +66,9 @@ pub trait RecipeTrials {
     fn check_window(&self) -> Result<(), HumanError>;
     /// The reader's epochs in the window, every channel it keeps: what the EEG source streams.
     fn raw_trials(&self) -> Result<Trials, HumanError>;
+    /// [`RecipeTrials::raw_trials`] and, for a real recording, each trial's run and cue onset
+    /// (`None` for the synthetic generator, whose trials come from no recording).
+    fn raw_trials_with_origins(&self) -> Result<(Trials, Option<Vec<TrialOrigin>>), HumanError>;
     /// What the EEG source streams: the raw trials on the calibration's channels (an
     /// amplifier montage set to the decoder's channels). The decoder then only filters.
     fn stream_trials(&self) -> Result<Trials, HumanError>;
@@ -98,35 +101,50 @@ impl RecipeTrials for Recipe {
     }
 
     fn raw_trials(&self) -> Result<Trials, HumanError> {
+        Ok(self.raw_trials_with_origins()?.0)
+    }
+
+    fn raw_trials_with_origins(&self) -> Result<(Trials, Option<Vec<TrialOrigin>>), HumanError> {
         self.check_window()?;
-        let t = match &self.recording {
+        let (t, origins) = match &self.recording {
             Recording::Synthetic {
                 preset,
                 subject,
                 seed,
-            } => synthetic::generate(preset_of(preset)?, *subject, *seed),
-            Recording::Kaya { file } => kaya::read_file(file)?,
+            } => (
+                synthetic::generate(preset_of(preset)?, *subject, *seed),
+                None,
+            ),
+            Recording::Kaya { file } => {
+                let (t, o) = kaya::read_file_with_origins(file)?;
+                (t, Some(o))
+            }
             Recording::Bci2a { file, evaluation } => {
                 let session = if *evaluation {
                     bci2a::Session::Evaluation
                 } else {
                     bci2a::Session::Training
                 };
-                bci2a::read_subject(file, session, self.reader_window(bci2a::DEFAULT_WINDOW))?
+                let window = self.reader_window(bci2a::DEFAULT_WINDOW);
+                let (t, o) = bci2a::read_subject_with_origins(file, session, window)?;
+                (t, Some(o))
             }
-            Recording::Eegmmidb { dir } => eegmmidb::read_subject_with(
-                dir,
-                &eegmmidb::Options {
+            Recording::Eegmmidb { dir } => {
+                let options = eegmmidb::Options {
                     window: self.reader_window(eegmmidb::DEFAULT_WINDOW),
                     channels: None,
-                },
-            )?,
+                };
+                let (t, o) = eegmmidb::read_subject_with_origins(dir, &options)?;
+                (t, Some(o))
+            }
         };
         let (_, reader_places_window) = self.trial_period()?;
-        Ok(match self.window {
+        // A crop keeps every trial in its order: the origins still line up.
+        let t = match self.window {
             Some((start, end)) if !reader_places_window => preprocess::crop(&t, start, end)?,
             _ => t,
-        })
+        };
+        Ok((t, origins))
     }
 
     fn stream_trials(&self) -> Result<Trials, HumanError> {

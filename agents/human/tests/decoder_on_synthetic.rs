@@ -3,8 +3,11 @@
 
 use copilot_decoder::calibration::{calibrate, Calibration, Provenance};
 use copilot_decoder::cv::{self, accuracy, decode, fuse, DecoderConfig};
-use copilot_decoder::diagnostics::{diagnose, permutation_test, posteriors_csv, CSV_HEADER};
+use copilot_decoder::diagnostics::{
+    csv_header, diagnose, permutation_test, posteriors_csv, CsvTrials,
+};
 use copilot_decoder::features::{bp_features, fc_bp_features, fc_features};
+use copilot_decoder::TrialOrigin;
 use copilot_decoder::{Threads, Trials, N_CLASSES};
 use copilot_human::synthetic::{generate, Preset};
 
@@ -44,7 +47,7 @@ fn small() -> Calibration {
 fn round_trip_and_corruption_is_named() {
     let c = small();
     assert_eq!(c.trials.len(), 160);
-    assert_eq!(c.summary.per_class, [40; 4]);
+    assert_eq!(c.summary.trials_per_class, [40; 4]);
     assert!(c.validate().is_ok());
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("s4.calb");
@@ -119,8 +122,20 @@ fn diagnostics_and_csv_agree_with_the_calibration() {
     let t = small_trials();
     let cfg = DecoderConfig::default();
     let r = cv::decode(&t, &cfg, 5, Threads::ONE).unwrap();
-    let d = diagnose(&t.labels, &r).unwrap();
+    let d = diagnose(&t.labels, &r, 1.0).unwrap();
     let n = t.n_trials();
+    // Balanced accuracy is the mean of the per-class accuracies, each from the matrix's row.
+    let per = d.scores_fused.accuracy_per_class;
+    for c in 0..4 {
+        let row: usize = d.confusion_fused[c].iter().sum();
+        assert_eq!(per[c], Some(d.confusion_fused[c][c] as f64 / row as f64));
+    }
+    let mean = per.iter().flatten().sum::<f64>() / 4.0;
+    assert!((d.scores_fused.balanced_accuracy - mean).abs() < 1e-15);
+    // ITR of 1 s trials: bits per minute = 60 x bits per trial.
+    let itr = d.scores_fused.itr.unwrap();
+    assert!((itr.bits_per_min - 60.0 * itr.bits_per_trial).abs() < 1e-12);
+    assert!(itr.bits_per_trial > 0.0 && itr.bits_per_trial < 2.0);
     assert_eq!(d.fold_sizes.iter().sum::<usize>(), n);
     assert_eq!(d.confusion_fused.iter().flatten().sum::<usize>(), n);
     let fused = fuse(&r.p_fc, &r.p_bp);
@@ -139,17 +154,53 @@ fn diagnostics_and_csv_agree_with_the_calibration() {
     assert!((w - pooled).abs() < 1e-12);
     let k = d.kappa_fused.unwrap();
     assert!((-1.0..=1.0).contains(&k));
-    let csv = posteriors_csv(3, &t.labels, &r).unwrap();
+    let names: Vec<String> = ["left hand", "right hand", "left leg", "right leg"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let origins: Vec<TrialOrigin> = (0..n)
+        .map(|i| TrialOrigin {
+            run: 1 + (i % 3) as u32,
+            onset_sample: 200 * i as i64,
+            onset_s: i as f64,
+        })
+        .collect();
+    let mut rows_of = CsvTrials {
+        subject: 3,
+        labels: &t.labels,
+        class_names: &names,
+        origins: Some(&origins),
+    };
+    let csv = posteriors_csv(&rows_of, &r).unwrap();
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), n);
-    assert_eq!(rows[0].split(',').count(), CSV_HEADER.split(',').count());
+    let header = csv_header(&names);
+    let cols: Vec<&str> = header.split(',').collect();
+    assert_eq!(rows[0].split(',').count(), cols.len());
     let f: Vec<&str> = rows[7].split(',').collect();
-    assert_eq!(f[0], "3");
-    assert_eq!(f[1], "7");
-    assert_eq!(f[2], r.fold[7].to_string());
-    assert_eq!(f[3], t.labels[7].to_string());
-    let p: f64 = f[15].parse().unwrap();
+    let at = |c: &str| f[cols.iter().position(|&h| h == c).unwrap()];
+    assert_eq!(at("subject"), "3");
+    assert_eq!(at("trial"), "7");
+    assert_eq!(at("run"), "2");
+    assert_eq!(at("onset_sample"), "1400");
+    assert_eq!(at("onset_s"), "7.0");
+    assert_eq!(at("fold"), r.fold[7].to_string());
+    assert_eq!(at("true_class"), names[t.labels[7] as usize]);
+    let decoded = copilot_decoder::cv::argmax(&fused[7]) as usize;
+    assert_eq!(at("decoded_fused"), names[decoded]);
+    let p: f64 = at("p_fused_left_hand").parse().unwrap();
     assert_eq!(p, fused[7][0]);
+    let p: f64 = at("p_bp_right_leg").parse().unwrap();
+    assert_eq!(p, r.p_bp[7][3]);
+    // No recording (the generator): run and onset cells are empty.
+    rows_of.origins = None;
+    let csv = posteriors_csv(&rows_of, &r).unwrap();
+    let f: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    assert_eq!((f[2], f[3], f[4]), ("", "", ""));
+    // Origins that do not line up with the trials are refused.
+    rows_of.origins = Some(&origins[1..]);
+    let e = posteriors_csv(&rows_of, &r).unwrap_err().to_string();
+    assert!(e.contains("trial origins"), "{e}");
 }
 
 #[test]
@@ -163,8 +214,8 @@ fn permutation_test_is_seeded_thread_independent_and_finds_the_signal() {
         accuracy(&r.p_bp, &t.labels),
         accuracy(&fused, &t.labels),
     );
-    let a = permutation_test(&t, &cfg, 5, obs, 9, Threads::ONE).unwrap();
-    let b = permutation_test(&t, &cfg, 5, obs, 9, Threads::new(3).unwrap()).unwrap();
+    let a = permutation_test(&t, &cfg, 5, obs, 9, None, Threads::ONE).unwrap();
+    let b = permutation_test(&t, &cfg, 5, obs, 9, None, Threads::new(3).unwrap()).unwrap();
     assert_eq!(a, b);
     assert_eq!(a.null_fused.len(), 9);
     // The synthetic subject carries a class signal (0.44 fused on these 160 trials, chance
@@ -176,10 +227,40 @@ fn permutation_test_is_seeded_thread_independent_and_finds_the_signal() {
         a.null_fused
     );
     assert_eq!(a.p_fused, 0.1);
+    assert_eq!(a.p_floor, 0.1);
+    assert!(a.p_fused_is_floor);
     let at_least = a.null_bp.iter().filter(|&&s| s >= obs.1).count();
     assert_eq!(a.p_bp, (1 + at_least) as f64 / 10.0);
-    let c = permutation_test(&t, &cfg, 6, obs, 9, Threads::ONE).unwrap();
+    assert_eq!(a.p_bp_is_floor, at_least == 0);
+    let c = permutation_test(&t, &cfg, 6, obs, 9, None, Threads::ONE).unwrap();
     assert_ne!(c.null_fused, a.null_fused);
-    let none = permutation_test(&t, &cfg, 5, obs, 0, Threads::ONE).unwrap();
+    let none = permutation_test(&t, &cfg, 5, obs, 0, None, Threads::ONE).unwrap();
     assert_eq!(none.p_fused, 1.0);
+}
+
+#[test]
+fn grouped_permutation_test_is_seeded_thread_independent_and_keeps_the_runs() {
+    let t = small_trials();
+    let cfg = DecoderConfig::default();
+    // Four runs of interleaved trials, so every run holds every class.
+    let runs: Vec<u32> = (0..t.n_trials()).map(|i| 1 + (i % 4) as u32).collect();
+    let fold = cv::grouped_folds(&t.labels, &runs).unwrap();
+    let r = cv::decode_with_folds(&t, &cfg, fold, Threads::ONE).unwrap();
+    let fused = fuse(&r.p_fc, &r.p_bp);
+    let obs = (
+        accuracy(&r.p_fc, &t.labels),
+        accuracy(&r.p_bp, &t.labels),
+        accuracy(&fused, &t.labels),
+    );
+    let a = permutation_test(&t, &cfg, 5, obs, 6, Some(&runs), Threads::ONE).unwrap();
+    let b = permutation_test(&t, &cfg, 5, obs, 6, Some(&runs), Threads::new(2).unwrap()).unwrap();
+    assert_eq!(a, b);
+    let strat = permutation_test(&t, &cfg, 5, obs, 6, None, Threads::ONE).unwrap();
+    assert_ne!(a.null_fused, strat.null_fused);
+    assert!(a.null_fused.iter().all(|&s| s < obs.2), "{a:?}");
+    assert!(a.p_fused_is_floor);
+    // One run only: refused, as the calibration's folds are.
+    let one = vec![1; t.n_trials()];
+    let e = permutation_test(&t, &cfg, 5, obs, 2, Some(&one), Threads::ONE).unwrap_err();
+    assert!(e.to_string().contains("at least 2 recording runs"), "{e}");
 }

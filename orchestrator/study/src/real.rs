@@ -449,7 +449,7 @@ mod tests {
         let c = subjects[0].run_kind_control.clone().expect("the control");
         assert_eq!(
             c.run_kind.n_trials,
-            c.run_kind.per_class[0] + c.run_kind.per_class[1]
+            c.run_kind.trials_per_class[0] + c.run_kind.trials_per_class[1]
         );
         assert!(!c.verdict.is_empty());
         assert_eq!(subjects[0].fold_seed, Some(c.seed));

@@ -42,3 +42,20 @@ impl Trials {
         &self.data[start..start + n]
     }
 }
+
+/// Where one epoch was cut from: its recording run and its cue in that run's recording. The
+/// readers give one per trial, in trial order, beside the [`Trials`] (which stay as they are:
+/// they are an artifact's payload); the calibration's leave-one-run-out folds and its
+/// posteriors CSV use them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrialOrigin {
+    /// The run as the dataset numbers it: EEGMMIDB the `Ryy` of the file (4, 6, ..., 14),
+    /// BCI IV 2a the count of run markers (event 32766) up to the cue (1 for a file without
+    /// them), Kaya 1 (a file is one recording).
+    pub run: u32,
+    /// The cue's sample index in the run's recording, at the trials' rate (rounded to the
+    /// nearest sample; negative only for a cue annotated before the recording starts).
+    pub onset_sample: i64,
+    /// The cue's time in seconds from the start of the run's recording.
+    pub onset_s: f64,
+}

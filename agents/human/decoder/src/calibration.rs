@@ -54,7 +54,7 @@ pub struct TrialOutput {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AccuracySummary {
     pub n_trials: usize,
-    pub per_class: [usize; N_CLASSES],
+    pub trials_per_class: [usize; N_CLASSES],
     pub fc: f64,
     pub bp: f64,
     pub fused: f64,
@@ -131,9 +131,9 @@ pub fn from_decode(
             p_bp: to32(&r.p_bp[i]),
         })
         .collect();
-    let mut per_class = [0; N_CLASSES];
+    let mut trials_per_class = [0; N_CLASSES];
     for &l in &trials.labels {
-        per_class[l as usize] += 1;
+        trials_per_class[l as usize] += 1;
     }
     Ok(Calibration {
         provenance,
@@ -146,7 +146,7 @@ pub fn from_decode(
         trials: outputs,
         summary: AccuracySummary {
             n_trials: trials.n_trials(),
-            per_class,
+            trials_per_class,
             fc: accuracy(&r.p_fc, &trials.labels),
             bp: accuracy(&r.p_bp, &trials.labels),
             fused: accuracy(&fused, &trials.labels),
@@ -228,7 +228,7 @@ impl Calibration {
             p.dataset,
             p.subject,
             s.n_trials,
-            s.per_class
+            s.trials_per_class
                 .iter()
                 .map(|c| c.to_string())
                 .collect::<Vec<_>>()

@@ -1,14 +1,23 @@
-//! Stratified k-fold cross-validation and the out-of-fold posteriors of the two decoders.
+//! Stratified k-fold or leave-one-run-out cross-validation and the out-of-fold posteriors of
+//! the two decoders.
 //!
 //! # Fold assignment
 //!
-//! [`stratified_folds`]: for each class in ascending label order, that class's trial indices
+//! [`CvScheme::Stratified`], [`stratified_folds`]: for each class in ascending label order, that class's trial indices
 //! (ascending) are shuffled with a Fisher-Yates pass driven by the ChaCha8 stream
 //! `seed::derive(seed, "cv-folds")` (one stream shared by all classes, consumed in class order),
 //! then dealt round-robin into folds `0, 1, ..., k-1, 0, ...`; the dealing position carries over
 //! from one class to the next. Every fold so holds `floor(n_c/k)` or `ceil(n_c/k)` trials of
 //! each class `c`, and fold sizes differ by at most one. A class with fewer trials than folds
 //! is an error ([`DecoderError::TooFewTrials`]).
+//!
+//! [`CvScheme::LeaveOneRunOut`], [`grouped_folds`]: one fold per recording run (each trial's
+//! [`crate::TrialOrigin::run`]); fold `k` holds every trial of the `k`-th run in ascending run
+//! number. No trial of a run is ever trained on when that run is tested, so what the decoder
+//! learns of a run's own drift (electrode impedance, fatigue, the run's class set) cannot
+//! inflate its accuracy. No randomness: the same runs give the same folds, whatever the seed.
+//! Fewer than 2 runs ([`DecoderError::TooFewRuns`]), or a class recorded in one run only (its
+//! fold would train without it), is an error.
 //!
 //! # Pipeline
 //!
@@ -46,6 +55,71 @@ impl Default for DecoderConfig {
             folds: 10,
         }
     }
+}
+
+/// How the trials are split into cross-validation folds (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CvScheme {
+    /// `DecoderConfig::folds` folds stratified by class, seeded.
+    Stratified,
+    /// One fold per recording run.
+    LeaveOneRunOut,
+}
+
+impl CvScheme {
+    /// The name `copilot calibrate --cv` takes and its JSON writes.
+    pub fn name(self) -> &'static str {
+        match self {
+            CvScheme::Stratified => "stratified",
+            CvScheme::LeaveOneRunOut => "grouped",
+        }
+    }
+}
+
+/// Leave-one-run-out fold index per trial, `runs[i]` the run of trial `i` (see the module doc).
+pub fn grouped_folds(labels: &[u8], runs: &[u32]) -> Result<Vec<usize>, DecoderError> {
+    if runs.len() != labels.len() {
+        return Err(DecoderError::BadTrials {
+            what: "leave-one-run-out folds".into(),
+            detail: format!("{} labels but {} runs", labels.len(), runs.len()),
+        });
+    }
+    let mut distinct: Vec<u32> = runs.to_vec();
+    distinct.sort_unstable();
+    distinct.dedup();
+    if distinct.len() < 2 {
+        return Err(DecoderError::TooFewRuns {
+            detail: match distinct.first() {
+                Some(r) => format!("all {} trials come from run {r}", labels.len()),
+                None => "there is no trial".into(),
+            },
+        });
+    }
+    let mut classes: Vec<u8> = labels.to_vec();
+    classes.sort_unstable();
+    classes.dedup();
+    for c in classes {
+        let mut of_class: Vec<u32> = (0..labels.len())
+            .filter(|&i| labels[i] == c)
+            .map(|i| runs[i])
+            .collect();
+        of_class.sort_unstable();
+        of_class.dedup();
+        if let [only] = of_class[..] {
+            return Err(DecoderError::BadTrials {
+                what: "leave-one-run-out folds".into(),
+                detail: format!(
+                    "class {c} is recorded in run {only} only: the fold that tests run {only} \
+                     would train without it; use stratified folds"
+                ),
+            });
+        }
+    }
+    // `distinct` is sorted and holds every run: the search always finds it.
+    Ok(runs
+        .iter()
+        .map(|r| distinct.binary_search(r).unwrap_or(0))
+        .collect())
 }
 
 /// Fold index per trial (see the module doc).
@@ -544,6 +618,55 @@ mod tests {
                 assert!(m == n_c / 10 || m == n_c.div_ceil(10), "{c} {k} {m}");
             }
         }
+    }
+
+    #[test]
+    fn grouped_folds_leave_one_run_out() {
+        // EEGMMIDB's layout: runs 4/8/12 hold classes 0/1, runs 6/10/14 classes 2/3, trials of
+        // a run together but the runs given out of order.
+        let order = [8u32, 4, 14, 6, 12, 10];
+        let mut runs = Vec::new();
+        let mut labels = Vec::new();
+        for (k, &run) in order.iter().enumerate() {
+            for t in 0..(10 + k) {
+                runs.push(run);
+                labels.push(if run % 4 == 0 { 0 } else { 2 } + (t % 2) as u8);
+            }
+        }
+        let f = grouped_folds(&labels, &runs).unwrap();
+        assert_eq!(f.len(), labels.len());
+        assert_eq!(f, grouped_folds(&labels, &runs).unwrap());
+        // One fold per run, in ascending run order; every trial tested exactly once (it has
+        // one fold), and no run is in both the training and the test set of any fold.
+        for (k, run) in [4u32, 6, 8, 10, 12, 14].iter().enumerate() {
+            let test: Vec<usize> = (0..f.len()).filter(|&i| f[i] == k).collect();
+            assert!(!test.is_empty());
+            assert!(test.iter().all(|&i| runs[i] == *run), "fold {k}");
+            let train_runs: Vec<u32> = (0..f.len())
+                .filter(|&i| f[i] != k)
+                .map(|i| runs[i])
+                .collect();
+            assert!(!train_runs.contains(run), "fold {k}");
+        }
+        assert_eq!(f.iter().max(), Some(&5));
+    }
+
+    #[test]
+    fn grouped_folds_refuse_one_run_a_lone_class_and_a_length_mismatch() {
+        let labels = [0u8, 1, 0, 1];
+        let e = grouped_folds(&labels, &[1, 1, 1, 1]).unwrap_err();
+        assert!(matches!(e, DecoderError::TooFewRuns { .. }), "{e}");
+        assert!(
+            e.to_string().contains("at least 2 recording runs")
+                && e.to_string().contains("all 4 trials come from run 1"),
+            "{e}"
+        );
+        let e = grouped_folds(&[0, 1, 0, 2], &[1, 1, 2, 2]).unwrap_err();
+        assert!(
+            e.to_string().contains("class 1 is recorded in run 1 only"),
+            "{e}"
+        );
+        assert!(grouped_folds(&labels, &[1, 2]).is_err());
     }
 
     #[test]

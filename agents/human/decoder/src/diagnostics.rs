@@ -1,6 +1,25 @@
-//! What a researcher needs to judge a calibration (issue 18): per-fold accuracies and their
-//! spread, the confusion matrix, the chance levels, Cohen's kappa, a label-permutation test,
-//! and the out-of-fold posteriors as CSV.
+//! What a researcher needs to judge a calibration (issues 18 and 28): per-fold accuracies and
+//! their spread, the confusion matrix, the chance levels, Cohen's kappa, per-class and balanced
+//! accuracy, the information transfer rate, a label-permutation test, and the out-of-fold
+//! posteriors as CSV.
+//!
+//! # Per-class accuracy, balanced accuracy, ITR
+//!
+//! The accuracy of class `c` is its recall: the fraction of its trials decoded as `c` (none for
+//! a class with no trial). Balanced accuracy is the mean of the per-class accuracies over the
+//! classes that have trials (scikit-learn's `balanced_accuracy_score`, `adjusted=False`): a
+//! decoder that always answers the majority class scores `1 / k` however unbalanced the
+//! classes are. Both are pooled over every out-of-fold trial, like the accuracy.
+//!
+//! The information transfer rate is Wolpaw's (Wolpaw et al. 2002):
+//! `B = log2 N + P log2 P + (1 - P) log2((1 - P) / (N - 1))` bits per trial, `N` the number of
+//! classes with trials and `P` the pooled accuracy; `B = log2 N` at `P = 1`, and `B = 0` at and
+//! below chance (`P <= 1 / N`: the formula rises again below chance, but a decoder that is
+//! wrong more often than chance transfers nothing a user can use). Bits per minute are
+//! `B * 60 / T` with `T` the trial duration the caller gives; `copilot calibrate` gives the
+//! decoding window (`n_samples / fs`), which leaves out the cue and the rest between trials,
+//! so its bits per minute are an upper bound on what a user reaches at that accuracy.
+//! The formula assumes every class equally likely and every error equally likely.
 //!
 //! Everything here is a pure function of the labels, the folds and the out-of-fold posteriors
 //! of [`cv::decode`], except [`permutation_test`], which re-runs the cross-validation.
@@ -14,7 +33,16 @@
 //! with the same splitter), and runs the same features, standardisation and LDA as the
 //! calibration. The statistic is the pooled out-of-fold accuracy (the calibration's
 //! `fused`, not scikit-learn's mean of fold scores), and
-//! `p = (1 + #{permuted >= observed}) / (1 + n)`. Permutations run on the [`Threads`] given,
+//! `p = (1 + #{permuted >= observed}) / (1 + n)`. When no permuted score reaches the observed
+//! one, `p` is at its floor `1 / (n + 1)` and says only `p <= 1 / (n + 1)`
+//! ([`PermutationTest::p_fused_is_floor`], [`p_label`]).
+//!
+//! With leave-one-run-out folds the labels are shuffled within each run and the folds stay the
+//! runs (scikit-learn's `permutation_test_score` with `groups`): the null keeps what a run
+//! alone tells (EEGMMIDB's runs hold two of the four classes each), so the test asks whether
+//! the decoder knows more than the run a trial came from.
+//!
+//! Permutations run on the [`Threads`] given,
 //! one permutation per task, each with one thread inside: the scores are the same for any
 //! thread count.
 
@@ -22,7 +50,7 @@ use crate::cv::{self, accuracy, argmax, fuse, DecodeResult, DecoderConfig};
 use crate::error::DecoderError;
 use crate::features::fc_bp_features;
 use crate::parallel::{self, Threads};
-use crate::{Trials, N_CLASSES};
+use crate::{TrialOrigin, Trials, N_CLASSES};
 use copilot_protocol::seed;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -188,6 +216,108 @@ pub fn permutation_p_value(observed: f64, null: &[f64]) -> f64 {
     (1 + at_least) as f64 / (1 + null.len()) as f64
 }
 
+/// Whether [`permutation_p_value`] sits at its floor `1 / (1 + null.len())`: no permuted score
+/// reached the observed one, so the test only says `p <= 1 / (n + 1)`, a bound that more
+/// permutations would lower.
+pub fn p_is_floor(observed: f64, null: &[f64]) -> bool {
+    null.iter().all(|&s| s < observed)
+}
+
+/// A p-value as a reader should see it: `p = 0.0495`, or at its floor
+/// `p <= 0.0099 (floor, 100 permutations)`.
+pub fn p_label(p: f64, is_floor: bool, n_permutations: usize) -> String {
+    if is_floor {
+        format!("p <= {p:.4} (floor, {n_permutations} permutations)")
+    } else {
+        format!("p = {p:.4}")
+    }
+}
+
+/// The accuracy of each class (its recall, `m[c][c] / row c`), `None` for a class with no trial.
+pub fn accuracy_per_class(m: &Confusion) -> [Option<f64>; N_CLASSES] {
+    let mut out = [None; N_CLASSES];
+    for (c, row) in m.iter().enumerate() {
+        let n: usize = row.iter().sum();
+        if n > 0 {
+            out[c] = Some(row[c] as f64 / n as f64);
+        }
+    }
+    out
+}
+
+/// The mean of [`accuracy_per_class`] over the classes with trials; `None` for no trial.
+pub fn balanced_accuracy(m: &Confusion) -> Option<f64> {
+    let present: Vec<f64> = accuracy_per_class(m).into_iter().flatten().collect();
+    if present.is_empty() {
+        return None;
+    }
+    Some(present.iter().sum::<f64>() / present.len() as f64)
+}
+
+/// Wolpaw's bits per trial at accuracy `p` with `n_classes` classes (see the module doc);
+/// `None` for fewer than 2 classes or `p` outside `[0, 1]`.
+pub fn wolpaw_bits(p: f64, n_classes: usize) -> Option<f64> {
+    if n_classes < 2 || !(0.0..=1.0).contains(&p) {
+        return None;
+    }
+    let n = n_classes as f64;
+    if p <= 1.0 / n {
+        return Some(0.0);
+    }
+    let mut b = n.log2() + p * p.log2();
+    if p < 1.0 {
+        b += (1.0 - p) * ((1.0 - p) / (n - 1.0)).log2();
+    }
+    Some(b)
+}
+
+/// Wolpaw's information transfer rate of one decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Itr {
+    pub bits_per_trial: f64,
+    pub bits_per_min: f64,
+}
+
+/// [`wolpaw_bits`] and its rate for trials of `trial_s` seconds; `None` when the bits are
+/// undefined or `trial_s` is not a positive duration.
+pub fn itr(p: f64, n_classes: usize, trial_s: f64) -> Option<Itr> {
+    let bits = wolpaw_bits(p, n_classes)?;
+    if !(trial_s.is_finite() && trial_s > 0.0) {
+        return None;
+    }
+    Some(Itr {
+        bits_per_trial: bits,
+        bits_per_min: bits * 60.0 / trial_s,
+    })
+}
+
+/// The class-aware scores of one decoder, pooled over every out-of-fold trial.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClassScores {
+    /// Per class (label order) the fraction of its trials decoded right; `None`: no trial.
+    pub accuracy_per_class: [Option<f64>; N_CLASSES],
+    pub balanced_accuracy: f64,
+    /// `None` with fewer than 2 classes.
+    pub itr: Option<Itr>,
+}
+
+fn class_scores(
+    labels: &[u8],
+    decoded: &[u8],
+    n_classes: usize,
+    trial_s: f64,
+) -> Result<ClassScores, DecoderError> {
+    let m = confusion_matrix(labels, decoded)?;
+    let n = labels.len().max(1) as f64;
+    let hits = labels.iter().zip(decoded).filter(|(l, d)| l == d).count();
+    Ok(ClassScores {
+        accuracy_per_class: accuracy_per_class(&m),
+        balanced_accuracy: balanced_accuracy(&m)
+            .ok_or_else(|| bad("balanced accuracy", "no trials".into()))?,
+        itr: itr(hits as f64 / n, n_classes, trial_s),
+    })
+}
+
 /// Per-fold accuracies of one decoder and their spread.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FoldAccuracies {
@@ -208,10 +338,21 @@ pub struct Diagnostics {
     /// Cohen's kappa of the fused decoder (None when undefined).
     pub kappa_fused: Option<f64>,
     pub chance: Chance,
+    /// Per-class accuracy, balanced accuracy and ITR of each decoder.
+    pub scores_fc: ClassScores,
+    pub scores_bp: ClassScores,
+    pub scores_fused: ClassScores,
+    /// The trial duration the ITR's bits per minute use, seconds.
+    pub trial_s: f64,
 }
 
-/// The diagnostics of a decoding run of trials labelled `labels`.
-pub fn diagnose(labels: &[u8], r: &DecodeResult) -> Result<Diagnostics, DecoderError> {
+/// The diagnostics of a decoding run of trials labelled `labels`, each `trial_s` seconds long
+/// for the ITR (see the module doc).
+pub fn diagnose(
+    labels: &[u8],
+    r: &DecodeResult,
+    trial_s: f64,
+) -> Result<Diagnostics, DecoderError> {
     let n = labels.len();
     if r.p_fc.len() != n || r.p_bp.len() != n || r.fold.len() != n {
         return Err(bad(
@@ -238,6 +379,8 @@ pub fn diagnose(labels: &[u8], r: &DecodeResult) -> Result<Diagnostics, DecoderE
     for &f in &r.fold {
         fold_sizes[f] += 1;
     }
+    let chance = chance(labels)?.ok_or_else(|| bad("diagnostics", "no trials".into()))?;
+    let scores = |a: &[u8]| class_scores(labels, a, chance.n_classes, trial_s);
     Ok(Diagnostics {
         fold_sizes,
         fc: folds(&a_fc)?,
@@ -245,7 +388,11 @@ pub fn diagnose(labels: &[u8], r: &DecodeResult) -> Result<Diagnostics, DecoderE
         fused: folds(&a_pp)?,
         kappa_fused: cohen_kappa(&confusion_fused),
         confusion_fused,
-        chance: chance(labels)?.ok_or_else(|| bad("diagnostics", "no trials".into()))?,
+        chance,
+        scores_fc: scores(&a_fc)?,
+        scores_bp: scores(&a_bp)?,
+        scores_fused: scores(&a_pp)?,
+        trial_s,
     })
 }
 
@@ -267,19 +414,40 @@ pub struct PermutationTest {
     pub p_fc: f64,
     pub p_bp: f64,
     pub p_fused: f64,
+    /// The smallest p the test can give, `1 / (n + 1)`.
+    pub p_floor: f64,
+    /// [`p_is_floor`] of each decoder: its p is only the bound `p <= p_floor`.
+    pub p_fc_is_floor: bool,
+    pub p_bp_is_floor: bool,
+    pub p_fused_is_floor: bool,
 }
 
 /// The label-permutation test of a calibration of `trials` (see the module doc); `observed`
-/// are the calibration's pooled `(fc, bp, fused)` accuracies.
+/// are the calibration's pooled `(fc, bp, fused)` accuracies; `runs`: each trial's run when the
+/// calibration's folds are leave-one-run-out, `None` for stratified folds.
 pub fn permutation_test(
     trials: &Trials,
     cfg: &DecoderConfig,
     seed_: u64,
     observed: (f64, f64, f64),
     n: usize,
+    runs: Option<&[u32]>,
     threads: Threads,
 ) -> Result<PermutationTest, DecoderError> {
     cv::check_trials(trials)?;
+    // Leave-one-run-out: the folds are the runs, the same for every permutation; the trial
+    // indices of each run are what a permutation shuffles among.
+    let grouped = match runs {
+        Some(r) => {
+            let fold = cv::grouped_folds(&trials.labels, r)?;
+            let k = fold.iter().copied().max().map_or(0, |m| m + 1);
+            let members: Vec<Vec<usize>> = (0..k)
+                .map(|g| (0..fold.len()).filter(|&i| fold[i] == g).collect())
+                .collect();
+            Some((fold, members))
+        }
+        None => None,
+    };
     let (ffc, fbp) = fc_bp_features(trials, threads);
     for (name, f) in [("FC features", &ffc), ("BP features", &fbp)] {
         if !f.all_finite() {
@@ -290,12 +458,26 @@ pub fn permutation_test(
     let scores = parallel::map_indexed(n, threads, |i| -> Scores {
         let mut rng = seed::rng(seed::derive_index(seed_, "permutation", i as u64));
         let mut y = trials.labels.clone();
-        for j in (1..y.len()).rev() {
-            let k = rng.random_range(0..=j);
-            y.swap(j, k);
-        }
         let wrap = |e: DecoderError| DecoderError::Lda(format!("permutation {i}: {e}"));
-        let fold = cv::stratified_folds(&y, cfg.folds, seed_)?;
+        let fold = match &grouped {
+            None => {
+                for j in (1..y.len()).rev() {
+                    let k = rng.random_range(0..=j);
+                    y.swap(j, k);
+                }
+                cv::stratified_folds(&y, cfg.folds, seed_)?
+            }
+            Some((fold, members)) => {
+                // Fisher-Yates within each run, runs in ascending order, one stream.
+                for m in members {
+                    for j in (1..m.len()).rev() {
+                        let k = rng.random_range(0..=j);
+                        y.swap(m[j], m[k]);
+                    }
+                }
+                fold.clone()
+            }
+        };
         let p_fc = cv::oof_posteriors(&ffc, &y, &fold, cfg.solver, Threads::ONE).map_err(wrap)?;
         let p_bp = cv::oof_posteriors(&fbp, &y, &fold, cfg.solver, Threads::ONE).map_err(wrap)?;
         let fused = fuse(&p_fc, &p_bp);
@@ -326,43 +508,129 @@ pub fn permutation_test(
         p_fc: permutation_p_value(o_fc, &null_fc),
         p_bp: permutation_p_value(o_bp, &null_bp),
         p_fused: permutation_p_value(o_fu, &null_fused),
+        p_floor: 1.0 / (n as f64 + 1.0),
+        p_fc_is_floor: p_is_floor(o_fc, &null_fc),
+        p_bp_is_floor: p_is_floor(o_bp, &null_bp),
+        p_fused_is_floor: p_is_floor(o_fu, &null_fused),
         null_fc,
         null_bp,
         null_fused,
     })
 }
 
-/// Header of [`posteriors_csv`].
-pub const CSV_HEADER: &str = "subject,trial,fold,label,a_fc,a_bp,a_pp,\
-p_fc_0,p_fc_1,p_fc_2,p_fc_3,p_bp_0,p_bp_1,p_bp_2,p_bp_3,\
-p_fused_0,p_fused_1,p_fused_2,p_fused_3";
+/// One subject's trials as the posteriors CSV names them.
+#[derive(Debug, Clone, Copy)]
+pub struct CsvTrials<'a> {
+    pub subject: u32,
+    pub labels: &'a [u8],
+    /// The `N_CLASSES` class names, in label order.
+    pub class_names: &'a [String],
+    /// Each trial's run and cue onset; `None` (the synthetic generator): those cells are empty.
+    pub origins: Option<&'a [TrialOrigin]>,
+}
 
-/// The out-of-fold posteriors of one subject as CSV rows (no header; see [`CSV_HEADER`]), one
+/// A class name as part of a column name: lower case, every run of other characters than
+/// ASCII letters and digits one `_` ("left fist" -> `left_fist`).
+pub fn column_slug(name: &str) -> String {
+    let mut out = String::new();
+    for ch in name.chars() {
+        if ch.is_ascii_alphanumeric() {
+            out.push(ch.to_ascii_lowercase());
+        } else if !out.ends_with('_') {
+            out.push('_');
+        }
+    }
+    out.trim_matches('_').to_string()
+}
+
+/// A CSV cell (RFC 4180): quoted, inner quotes doubled, when it holds a comma, a quote or a
+/// line break.
+fn cell(v: &str) -> String {
+    if v.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", v.replace('"', "\"\""))
+    } else {
+        v.to_string()
+    }
+}
+
+/// The header of [`posteriors_csv`] for these class names (the schema is in docs/DESIGN.md,
+/// "The posteriors CSV").
+pub fn csv_header(class_names: &[String]) -> String {
+    let mut cols: Vec<String> = [
+        "subject",
+        "trial",
+        "run",
+        "onset_sample",
+        "onset_s",
+        "fold",
+        "true_class",
+        "decoded_fc",
+        "decoded_bp",
+        "decoded_fused",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    for d in ["fc", "bp", "fused"] {
+        cols.extend(
+            class_names
+                .iter()
+                .map(|n| cell(&format!("p_{d}_{}", column_slug(n)))),
+        );
+    }
+    cols.join(",")
+}
+
+/// The out-of-fold posteriors of one subject as CSV rows (no header; see [`csv_header`]), one
 /// per trial in trial order; the probabilities in full `f64` precision (Rust's shortest
 /// round-trip form, with an exponent below 1e-5: `1.2e-16`).
-pub fn posteriors_csv(
-    subject: u32,
-    labels: &[u8],
-    r: &DecodeResult,
-) -> Result<String, DecoderError> {
-    let n = labels.len();
+pub fn posteriors_csv(t: &CsvTrials<'_>, r: &DecodeResult) -> Result<String, DecoderError> {
+    let n = t.labels.len();
     if r.p_fc.len() != n || r.p_bp.len() != n || r.fold.len() != n {
         return Err(bad(
             "posteriors CSV",
             format!("{n} labels, {} posteriors", r.p_fc.len()),
         ));
     }
+    if t.class_names.len() != N_CLASSES {
+        return Err(bad(
+            "posteriors CSV",
+            format!(
+                "{} class names for {N_CLASSES} classes",
+                t.class_names.len()
+            ),
+        ));
+    }
+    if let Some(o) = t.origins.filter(|o| o.len() != n) {
+        return Err(bad(
+            "posteriors CSV",
+            format!("{n} labels but {} trial origins", o.len()),
+        ));
+    }
+    check_labels("posteriors CSV", t.labels)?;
+    let name = |c: u8| cell(&t.class_names[c as usize]);
     let fused = fuse(&r.p_fc, &r.p_bp);
     let mut out = String::new();
     for i in 0..n {
+        let (run, onset_sample, onset_s) = match t.origins {
+            Some(o) => (
+                o[i].run.to_string(),
+                o[i].onset_sample.to_string(),
+                format!("{:?}", o[i].onset_s),
+            ),
+            None => Default::default(),
+        };
         let mut row = vec![
-            subject.to_string(),
+            t.subject.to_string(),
             i.to_string(),
+            run,
+            onset_sample,
+            onset_s,
             r.fold[i].to_string(),
-            labels[i].to_string(),
-            argmax(&r.p_fc[i]).to_string(),
-            argmax(&r.p_bp[i]).to_string(),
-            argmax(&fused[i]).to_string(),
+            name(t.labels[i]),
+            name(argmax(&r.p_fc[i])),
+            name(argmax(&r.p_bp[i])),
+            name(argmax(&fused[i])),
         ];
         for p in [&r.p_fc[i], &r.p_bp[i], &fused[i]] {
             row.extend(p.iter().map(|v| format!("{v:?}")));
@@ -446,8 +714,77 @@ mod tests {
         assert_eq!(permutation_p_value(0.5, &[]), 1.0);
     }
 
+    #[test]
+    fn per_class_and_balanced_accuracy_of_a_hand_made_matrix() {
+        // Unbalanced: class 0 has 8 trials (6 right), class 1 has 2 (1 right), class 2 none,
+        // class 3 has 10 (5 right). Accuracy 12/20 = 0.6; per class 0.75, 0.5, -, 0.5;
+        // balanced (0.75 + 0.5 + 0.5) / 3.
+        let m = [[6, 1, 0, 1], [1, 1, 0, 0], [0; 4], [2, 0, 3, 5]];
+        assert_eq!(
+            accuracy_per_class(&m),
+            [Some(0.75), Some(0.5), None, Some(0.5)]
+        );
+        assert!((balanced_accuracy(&m).unwrap() - 1.75 / 3.0).abs() < 1e-15);
+        // Always the majority class: accuracy 0.8 but balanced 1/2.
+        let majority = [[8, 0, 0, 0], [2, 0, 0, 0], [0; 4], [0; 4]];
+        assert_eq!(balanced_accuracy(&majority), Some(0.5));
+        assert_eq!(balanced_accuracy(&[[0; 4]; 4]), None);
+    }
+
+    #[test]
+    fn wolpaw_itr_of_hand_computed_values() {
+        // B = log2 N + P log2 P + (1 - P) log2((1 - P) / (N - 1)), by hand (Python's math.log2):
+        // N 4, P 0.7: 2 - 0.360201 - 0.996578; N 2, P 0.9: 1 - 0.136803 - 0.332193.
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(wolpaw_bits(0.7, 4).unwrap(), 0.6432203505529605));
+        assert!(close(wolpaw_bits(0.9, 2).unwrap(), 0.5310044064107189));
+        assert!(close(wolpaw_bits(0.5, 3).unwrap(), 0.08496250072115608));
+        assert_eq!(wolpaw_bits(1.0, 4), Some(2.0));
+        // At and below chance: nothing transferred.
+        assert_eq!(wolpaw_bits(0.25, 4), Some(0.0));
+        assert_eq!(wolpaw_bits(0.1, 4), Some(0.0));
+        assert_eq!(wolpaw_bits(0.9, 1), None);
+        assert_eq!(wolpaw_bits(1.2, 4), None);
+        // Bits per minute: 60 / T trials a minute; 4 s trials are 15 a minute.
+        let i = itr(0.7, 4, 4.0).unwrap();
+        assert!(close(i.bits_per_min, 0.6432203505529605 * 15.0));
+        assert_eq!(itr(0.7, 4, 0.0), None);
+    }
+
+    #[test]
+    fn the_p_floor_is_labelled_as_a_bound() {
+        let null = [0.3; 100];
+        assert!(p_is_floor(0.5, &null));
+        assert!(!p_is_floor(0.3, &null));
+        let p = permutation_p_value(0.5, &null);
+        assert_eq!(
+            p_label(p, true, 100),
+            "p <= 0.0099 (floor, 100 permutations)"
+        );
+        assert_eq!(p_label(0.0495, false, 100), "p = 0.0495");
+    }
+
+    #[test]
+    fn csv_header_names_the_classes_and_quotes_what_needs_it() {
+        let names: Vec<String> = ["left fist", "right fist", "both fists", "both feet"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let h = csv_header(&names);
+        assert!(h.starts_with(
+            "subject,trial,run,onset_sample,onset_s,fold,true_class,decoded_fc,decoded_bp,decoded_fused,p_fc_left_fist,"
+        ), "{h}");
+        assert!(h.ends_with("p_fused_both_fists,p_fused_both_feet"), "{h}");
+        assert_eq!(h.split(',').count(), 10 + 3 * N_CLASSES);
+        assert_eq!(column_slug("  Left-Hand (L) "), "left_hand_l");
+        assert_eq!(cell("a,b"), "\"a,b\"");
+        assert_eq!(cell("say \"x\""), "\"say \"\"x\"\"\"");
+    }
+
     fn python() -> Option<std::path::PathBuf> {
-        copilot_testkit::cross_check_python("scikit-learn cross-check of kappa")
+        copilot_testkit::cross_check_python(
+            "scikit-learn cross-check of kappa and balanced accuracy",
+        )
     }
 
     #[test]
@@ -473,14 +810,17 @@ mod tests {
         // Two classes only, and a decoder that never uses one of the true classes.
         cases.push((vec![0, 0, 1, 1, 1, 0], vec![0, 1, 1, 1, 0, 0]));
         cases.push((vec![0, 1, 2, 3, 0, 1, 2, 3], vec![0, 0, 2, 2, 0, 0, 2, 3]));
+        // Unbalanced, and a decoded class (3) no trial has: balanced accuracy skips it.
+        cases.push((vec![0, 0, 0, 0, 0, 1, 1, 2], vec![0, 0, 0, 3, 1, 1, 0, 2]));
         let input = serde_json::to_string(&cases).unwrap();
         let script = r#"
 import json, sys
-from sklearn.metrics import confusion_matrix, cohen_kappa_score
+from sklearn.metrics import balanced_accuracy_score, confusion_matrix, cohen_kappa_score
 out = []
 for y, d in json.load(sys.stdin):
     out.append({"m": confusion_matrix(y, d, labels=[0, 1, 2, 3]).tolist(),
-                "k": float(cohen_kappa_score(y, d, labels=[0, 1, 2, 3]))})
+                "k": float(cohen_kappa_score(y, d, labels=[0, 1, 2, 3])),
+                "b": float(balanced_accuracy_score(y, d))})
 print(json.dumps(out))
 "#;
         let stdout = copilot_testkit::run_script(&py, script, &input);
@@ -497,6 +837,12 @@ print(json.dumps(out))
             assert!(
                 (k - tk).abs() < 1e-12,
                 "{y:?} {d:?}: ours {k}, scikit-learn {tk}"
+            );
+            let b = balanced_accuracy(&m).unwrap();
+            let tb = t["b"].as_f64().unwrap();
+            assert!(
+                (b - tb).abs() < 1e-12,
+                "{y:?} {d:?}: balanced ours {b}, scikit-learn {tb}"
             );
         }
     }

@@ -40,6 +40,8 @@ pub enum DecoderError {
     },
     #[error("{what}: {detail}")]
     BadTrials { what: String, detail: String },
+    #[error("leave-one-run-out cross-validation needs trials from at least 2 recording runs, but {detail}; use stratified folds")]
+    TooFewRuns { detail: String },
     #[error("{what}: non-finite feature values (a flat or NaN channel?); check the recording")]
     NonFinite { what: String },
     #[error("LDA: {0}")]

@@ -18,7 +18,7 @@ pub mod recipe;
 pub mod scale;
 
 pub use calibration::{calibrate, Calibration};
-pub use copilot_protocol::trials::{Trials, N_CLASSES};
+pub use copilot_protocol::trials::{TrialOrigin, Trials, N_CLASSES};
 pub use cv::DecoderConfig;
 pub use error::{DecoderError, Inconsistent};
 pub use parallel::Threads;

@@ -19,7 +19,7 @@
 use super::gdf::{self, GdfFile};
 use super::mat5::{self, MatArray};
 use super::{check_epoch_budget, check_finite, read_bytes, window_start, IoError, Window};
-use crate::Trials;
+use crate::{TrialOrigin, Trials};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,6 +91,16 @@ pub fn class_of_label(v: f64) -> Option<u8> {
 /// Reads one subject's session. `path` is the `A0s{T,E}.gdf` file, or a folder holding
 /// exactly one GDF file of that session.
 pub fn read_subject(path: &Path, session: Session, window: Window) -> Result<Trials, IoError> {
+    Ok(read_subject_with_origins(path, session, window)?.0)
+}
+
+/// [`read_subject`] and each trial's origin: its run (the count of run markers, event 32766,
+/// at or before its cue; 1 in a file without them) and its cue's sample.
+pub fn read_subject_with_origins(
+    path: &Path,
+    session: Session,
+    window: Window,
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let gdf_path = if path.is_dir() {
         single_gdf(path, session)?
     } else {
@@ -106,11 +116,12 @@ pub fn read_subject_n(
     session: Session,
     window: Window,
 ) -> Result<Trials, IoError> {
-    read_gdf(
+    Ok(read_gdf(
         &dir.join(format!("A{subject:02}{}.gdf", session.letter())),
         session,
         window,
-    )
+    )?
+    .0)
 }
 
 fn single_gdf(dir: &Path, session: Session) -> Result<PathBuf, IoError> {
@@ -165,10 +176,14 @@ fn labels_path(gdf_path: &Path) -> Result<PathBuf, IoError> {
         })
 }
 
-fn read_gdf(gdf_path: &Path, session: Session, window: Window) -> Result<Trials, IoError> {
+fn read_gdf(
+    gdf_path: &Path,
+    session: Session,
+    window: Window,
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let bytes = read_bytes(gdf_path)?;
     match session {
-        Session::Training => from_bytes(&bytes, None, session, window, gdf_path),
+        Session::Training => from_gdf_with_labels(&bytes, None, session, window, gdf_path),
         Session::Evaluation => {
             let lp = labels_path(gdf_path)?;
             let lb = read_bytes(&lp)?;
@@ -225,7 +240,7 @@ pub fn from_bytes(
         Some(b) => Some(labels_from_bytes(b, src)?),
         None => None,
     };
-    from_gdf_with_labels(gdf_bytes, l.as_deref(), session, window, src)
+    Ok(from_gdf_with_labels(gdf_bytes, l.as_deref(), session, window, src)?.0)
 }
 
 fn from_gdf_with_labels(
@@ -234,7 +249,7 @@ fn from_gdf_with_labels(
     session: Session,
     window: Window,
     src: &Path,
-) -> Result<Trials, IoError> {
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let g = gdf::parse(gdf_bytes, src)?;
     let sel: Vec<usize> = (0..g.channels.len())
         .filter(|&c| !g.channels[c].label.to_ascii_uppercase().starts_with("EOG"))
@@ -353,12 +368,32 @@ fn from_gdf_with_labels(
     let values = check_epoch_budget(n_fit, sel.len(), len, total, src)?;
     let mut data = Vec::with_capacity(values);
     let mut out_labels = Vec::with_capacity(n_fit);
+    let mut origins = Vec::with_capacity(n_fit);
+    let mut run_marks: Vec<u64> = g
+        .events
+        .iter()
+        .filter(|e| e.typ == EV_NEW_RUN)
+        .map(|e| e.pos)
+        .collect();
+    run_marks.sort_unstable();
     let mut dropped = 0usize;
     for (&(pos, _), &class) in cues.iter().zip(&classes) {
         let Some(start) = fits(pos) else {
             dropped += 1;
             continue;
         };
+        let marks = run_marks.partition_point(|&m| m <= pos);
+        // The window fits: `window_start` checked the rounded onset is within 2^53.
+        let onset = to_sample(pos).round();
+        origins.push(TrialOrigin {
+            run: if run_marks.is_empty() {
+                1
+            } else {
+                u32::try_from(marks).unwrap_or(u32::MAX)
+            },
+            onset_sample: onset as i64,
+            onset_s: onset / fs,
+        });
         for (k, &c) in sel.iter().enumerate() {
             for s in start..start + len {
                 let v = physical(&g, c, s, src)? * scale[k];
@@ -376,13 +411,14 @@ fn from_gdf_with_labels(
             detail: format!("no trial window fits in the recording ({dropped} dropped)"),
         });
     }
-    Ok(Trials {
+    let t = Trials {
         fs,
         channels,
         n_samples: len,
         data,
         labels: out_labels,
-    })
+    };
+    Ok((t, origins))
 }
 
 fn physical(g: &GdfFile<'_>, c: usize, s: usize, src: &Path) -> Result<f64, IoError> {

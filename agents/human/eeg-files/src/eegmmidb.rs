@@ -16,7 +16,7 @@
 
 use super::edf::{self, EdfFile};
 use super::{check_epoch_budget, check_finite, read_bytes, window_start, IoError, Window};
-use crate::Trials;
+use crate::{TrialOrigin, Trials};
 use std::path::{Path, PathBuf};
 
 /// The imagery runs and whether each is a fists/feet run (else left/right fist).
@@ -103,20 +103,34 @@ pub fn run_file(dir: &Path, run: u8) -> Result<PathBuf, IoError> {
 }
 
 pub fn read_subject_with(dir: &Path, opts: &Options) -> Result<Trials, IoError> {
+    Ok(read_subject_with_origins(dir, opts)?.0)
+}
+
+/// [`read_subject_with`] and each trial's run (4, 6, ..., 14) and cue onset in its run's file
+/// (the T1/T2 annotation's onset).
+pub fn read_subject_with_origins(
+    dir: &Path,
+    opts: &Options,
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let mut all: Option<Trials> = None;
+    let mut origins = Vec::new();
     for (run, ff) in RUNS {
         let path = run_file(dir, run)?;
         let bytes = read_bytes(&path)?;
-        let t = run_from_bytes(&bytes, ff, opts, &path)?;
+        let (t, o) = epochs_from_bytes(&bytes, opts, &path, "T1/T2", u32::from(run), |text| {
+            class_of(text, ff)
+        })?;
+        origins.extend(o);
         all = Some(match all {
             None => t,
             Some(acc) => append(acc, t, path)?,
         });
     }
-    all.ok_or_else(|| IoError::NotFound {
+    let all = all.ok_or_else(|| IoError::NotFound {
         path: dir.to_path_buf(),
         detail: "no imagery runs".into(),
-    })
+    })?;
+    Ok((all, origins))
 }
 
 /// The trials of one run held in memory; `fists_feet_run` is true for runs 6/10/14.
@@ -126,9 +140,10 @@ pub fn run_from_bytes(
     opts: &Options,
     src: &Path,
 ) -> Result<Trials, IoError> {
-    epochs_from_bytes(bytes, opts, src, "T1/T2", |text| {
+    let (t, _) = epochs_from_bytes(bytes, opts, src, "T1/T2", 0, |text| {
         class_of(text, fists_feet_run)
-    })
+    })?;
+    Ok(t)
 }
 
 /// Label of a rest (T0) period by the kind of its run: 0 for a left/right-fist run (4/8/12),
@@ -146,9 +161,10 @@ pub fn rest_from_bytes(
     src: &Path,
 ) -> Result<Trials, IoError> {
     let label = run_kind_label(fists_feet_run);
-    epochs_from_bytes(bytes, opts, src, "T0", |text| {
+    let (t, _) = epochs_from_bytes(bytes, opts, src, "T0", 0, |text| {
         (text.trim() == "T0").then_some(label)
-    })
+    })?;
+    Ok(t)
 }
 
 /// The rest (T0) periods of the six imagery runs of the subject in `dir`, labelled by run kind
@@ -189,15 +205,16 @@ fn append(mut acc: Trials, t: Trials, path: PathBuf) -> Result<Trials, IoError> 
     Ok(acc)
 }
 
-/// The epochs of every annotation `label_of` maps to a label; `what` names the annotations in
-/// the error when there is none.
+/// The epochs of every annotation `label_of` maps to a label, with their origins in run `run`;
+/// `what` names the annotations in the error when there is none.
 fn epochs_from_bytes(
     bytes: &[u8],
     opts: &Options,
     src: &Path,
     what: &str,
+    run: u32,
     label_of: impl Fn(&str) -> Option<u8>,
-) -> Result<Trials, IoError> {
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let f = edf::parse(bytes, src)?;
     let eeg: Vec<usize> = (0..f.signals.len())
         .filter(|&s| !f.signals[s].annotation)
@@ -274,6 +291,7 @@ fn epochs_from_bytes(
     let values = check_epoch_budget(n_fit, sel.len(), len, total, src)?;
     let mut data = Vec::with_capacity(values);
     let mut labels = Vec::with_capacity(n_fit);
+    let mut origins = Vec::with_capacity(n_fit);
     let mut dropped = 0usize;
     for a in &f.annotations {
         let Some(class) = label_of(&a.text) else {
@@ -290,6 +308,13 @@ fn epochs_from_bytes(
             }
         }
         labels.push(class);
+        // The window fits, so the onset is within the window's offset (|off| <= 1e12 samples)
+        // of a sample of the recording: the cast is exact.
+        origins.push(TrialOrigin {
+            run,
+            onset_sample: (a.onset * fs).round() as i64,
+            onset_s: a.onset,
+        });
     }
     if dropped > 0 {
         tracing::warn!(file = %src.display(), dropped, "trials whose window leaves the recording dropped");
@@ -300,13 +325,14 @@ fn epochs_from_bytes(
             detail: format!("no {what} trial in this run"),
         });
     }
-    Ok(Trials {
+    let t = Trials {
         fs,
         channels: sel.into_iter().map(|(_, n)| n).collect(),
         n_samples: len,
         data,
         labels,
-    })
+    };
+    Ok((t, origins))
 }
 
 fn sample(f: &EdfFile<'_>, s: usize, i: usize, src: &Path) -> Result<f64, IoError> {

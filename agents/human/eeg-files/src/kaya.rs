@@ -19,7 +19,7 @@
 
 use super::mat5::{self, MatArray, Numeric, MX_DOUBLE, MX_SINGLE};
 use super::{check_epoch_budget, check_finite, IoError};
-use crate::Trials;
+use crate::{TrialOrigin, Trials};
 use std::path::Path;
 
 /// The paper's 19 channels, in the paper's order.
@@ -44,6 +44,12 @@ pub fn class_of_marker(m: f64) -> Option<u8> {
 
 /// Reads one Kaya HaLT recording.
 pub fn read_file(path: &Path) -> Result<Trials, IoError> {
+    Ok(read_file_with_origins(path)?.0)
+}
+
+/// [`read_file`] and each trial's origin: run 1 (a file is one recording) and the sample where
+/// its marker starts.
+pub fn read_file_with_origins(path: &Path) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     from_vars(&mat5::parse_file(path)?, path)
 }
 
@@ -128,10 +134,13 @@ fn channel_names(o: &MatArray<'_>, src: &Path) -> Result<Vec<String>, IoError> {
 
 /// Parses a Kaya recording held in memory; `src` names it in errors.
 pub fn from_bytes(bytes: &[u8], src: &Path) -> Result<Trials, IoError> {
-    from_vars(&mat5::parse(bytes, src)?, src)
+    Ok(from_vars(&mat5::parse(bytes, src)?, src)?.0)
 }
 
-fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError> {
+fn from_vars(
+    vars: &[mat5::Variable<'_>],
+    src: &Path,
+) -> Result<(Trials, Vec<TrialOrigin>), IoError> {
     let o = mat5::find(vars, "o").ok_or_else(|| IoError::NotFound {
         path: src.to_path_buf(),
         detail: format!(
@@ -273,11 +282,21 @@ fn from_vars(vars: &[mat5::Variable<'_>], src: &Path) -> Result<Trials, IoError>
         }
         labels.push(class);
     }
-    Ok(Trials {
+    let origins = onsets
+        .iter()
+        .map(|&(start, _)| TrialOrigin {
+            run: 1,
+            // start + len <= rows, a count of samples in memory: far below 2^63.
+            onset_sample: start as i64,
+            onset_s: start as f64 / fs,
+        })
+        .collect();
+    let t = Trials {
         fs,
         channels: CHANNELS.iter().map(|s| s.to_string()).collect(),
         n_samples: len,
         data: out,
         labels,
-    })
+    };
+    Ok((t, origins))
 }

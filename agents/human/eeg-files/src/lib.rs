@@ -30,7 +30,7 @@ pub mod mat5_writer;
 
 pub mod peer;
 
-pub use copilot_protocol::trials::{Trials, N_CLASSES};
+pub use copilot_protocol::trials::{TrialOrigin, Trials, N_CLASSES};
 pub use error::IoError;
 
 use std::path::Path;

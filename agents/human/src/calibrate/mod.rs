@@ -1,8 +1,8 @@
-//! `copilot calibrate` as a library: decode each subject of a dataset with k-fold
-//! cross-validation and write one calibration artifact per subject (what the EEG-driven human
+//! `copilot calibrate` as a library: decode each subject of a dataset with stratified k-fold or
+//! leave-one-run-out cross-validation (`copilot_decoder::cv`) and write one calibration artifact per subject (what the EEG-driven human
 //! replays), with what a researcher needs to judge the decoder (`copilot_decoder::diagnostics`:
-//! per-fold accuracies, the confusion matrix, chance levels, kappa, a label-permutation test,
-//! the out-of-fold posteriors) and, for EEGMMIDB, the run-kind control ([`crate::run_kind`]).
+//! per-fold accuracies, the confusion matrix, chance levels, kappa, per-class and balanced
+//! accuracy, the ITR, a label-permutation test, the out-of-fold posteriors) and, for EEGMMIDB, the run-kind control ([`crate::run_kind`]).
 //!
 //! Progress is reported through a callback, so the caller chooses how to show it (the CLI's
 //! progress bar); printing and JSON are the caller's too.
@@ -14,11 +14,11 @@ use crate::synthetic::Preset;
 use crate::trials_of::{RecipeTrials, RecordingOf};
 use crate::HumanError;
 use copilot_decoder::calibration::{self, Calibration, Provenance};
-use copilot_decoder::cv::{self, DecoderConfig};
-use copilot_decoder::diagnostics::{self, Diagnostics, PermutationTest};
+use copilot_decoder::cv::{self, CvScheme, DecoderConfig};
+use copilot_decoder::diagnostics::{self, CsvTrials, Diagnostics, PermutationTest};
 use copilot_decoder::preprocess::BandPass;
 use copilot_decoder::recipe::{Recipe, Recording};
-use copilot_decoder::{DecoderError, Threads, Trials};
+use copilot_decoder::{DecoderError, Threads, TrialOrigin, Trials};
 use copilot_eeg_files::bci2a::Session;
 use copilot_eeg_files::discover::{Dataset, DiscoverError};
 use copilot_eeg_files::{eegmmidb, IoError};
@@ -42,7 +42,9 @@ pub struct CalibrationRequest {
     pub subjects: Option<Vec<u32>>,
     /// Seed of the fold assignment (and of the synthetic data).
     pub seed: u64,
+    /// `decoder.folds` is the stratified folds' number; leave-one-run-out has one per run.
     pub decoder: DecoderConfig,
+    pub cv: CvScheme,
     pub threads: Threads,
     /// Folder for the artifacts (one `<dataset>-sNN.calb` per subject).
     pub out: PathBuf,
@@ -141,6 +143,8 @@ pub struct SubjectCalibration {
     pub diag: Diagnostics,
     pub perm: Option<PermutationTest>,
     pub perm_secs: f64,
+    /// Leave-one-run-out: the run each fold tests, fold order.
+    pub fold_runs: Option<Vec<u32>>,
     /// The whole subject's seconds.
     pub secs: f64,
     /// EEGMMIDB only: the run-kind control.
@@ -180,6 +184,14 @@ pub fn calibrate_subjects(
     progress: &mut dyn FnMut(CalibrationProgress),
 ) -> Result<CalibrationOutcome, CalibrateError> {
     check_window(req)?;
+    if req.cv == CvScheme::LeaveOneRunOut && req.dataset.is_none() {
+        return Err(CalibrateError::Options(
+            "--cv grouped: the synthetic generator's trials come from no recording run, and \
+             leave-one-run-out needs at least 2 (eegmmidb has 6 imagery runs, bci2a 6 per \
+             session); use --cv stratified or a real dataset"
+                .into(),
+        ));
+    }
     let jobs = subjects::jobs(req)?;
     let name = subjects::dataset_name(req);
     std::fs::create_dir_all(&req.out).map_err(|source| CalibrateError::CreateDir {
@@ -190,7 +202,7 @@ pub fn calibrate_subjects(
         subjects: jobs.len(),
     });
     let mut rows = Vec::new();
-    let mut csv = format!("{}\n", diagnostics::CSV_HEADER);
+    let mut csv = format!("{}\n", diagnostics::csv_header(&subjects::class_names(req)));
     for job in &jobs {
         progress(CalibrationProgress::Subject {
             subject: job.subject,
@@ -238,26 +250,68 @@ fn calibrate_one(
     let t0 = Instant::now();
     let recipe = recipe(req, job)?;
     let ctx = |e: SubjectError| subject_error(name, job.subject, e);
-    let trials = load(req, &recipe).map_err(ctx)?;
+    let (trials, origins) = load(req, &recipe).map_err(ctx)?;
+    let class_names = subjects::class_names(req);
     let prov = Provenance {
         dataset: name.to_string(),
         subject: job.subject,
         files: job.files.iter().map(|f| f.display().to_string()).collect(),
-        class_names: subjects::class_names(req),
+        class_names: class_names.clone(),
         recipe: Some(recipe.clone()),
     };
-    let (cfg, seed) = (&req.decoder, req.seed);
-    let decoded = cv::decode(&trials, cfg, seed, req.threads).map_err(|e| ctx(e.into()))?;
+    let seed = req.seed;
+    let runs: Option<Vec<u32>> = match req.cv {
+        CvScheme::Stratified => None,
+        CvScheme::LeaveOneRunOut => Some(
+            origins
+                .as_ref()
+                .ok_or_else(|| {
+                    ctx(DecoderError::TooFewRuns {
+                        detail: "these trials come from no recording".into(),
+                    }
+                    .into())
+                })?
+                .iter()
+                .map(|o| o.run)
+                .collect(),
+        ),
+    };
+    let (fold, fold_runs) = match &runs {
+        None => {
+            let f = cv::stratified_folds(&trials.labels, req.decoder.folds, seed);
+            (f.map_err(|e| ctx(e.into()))?, None)
+        }
+        Some(r) => {
+            let f = cv::grouped_folds(&trials.labels, r).map_err(|e| ctx(e.into()))?;
+            let mut distinct = r.clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            (f, Some(distinct))
+        }
+    };
+    // The artifact records the folds it has: one per run for leave-one-run-out.
+    let cfg = DecoderConfig {
+        folds: fold.iter().copied().max().map_or(0, |m| m + 1),
+        ..req.decoder
+    };
+    let decoded =
+        cv::decode_with_folds(&trials, &cfg, fold, req.threads).map_err(|e| ctx(e.into()))?;
     let cal =
-        calibration::from_decode(&trials, cfg, seed, prov, &decoded).map_err(|e| ctx(e.into()))?;
+        calibration::from_decode(&trials, &cfg, seed, prov, &decoded).map_err(|e| ctx(e.into()))?;
     let file = req.out.join(format!("{name}-s{:02}.calb", job.subject));
     cal.save(&file).map_err(CalibrateError::Save)?;
-    let diag = diagnostics::diagnose(&trials.labels, &decoded).map_err(|e| ctx(e.into()))?;
+    // The ITR's trial duration: the window the decoder sees (see `diagnostics`).
+    let trial_s = trials.n_samples as f64 / trials.fs;
+    let diag =
+        diagnostics::diagnose(&trials.labels, &decoded, trial_s).map_err(|e| ctx(e.into()))?;
     if req.posteriors {
-        csv.push_str(
-            &diagnostics::posteriors_csv(job.subject, &trials.labels, &decoded)
-                .map_err(|e| ctx(e.into()))?,
-        );
+        let rows = CsvTrials {
+            subject: job.subject,
+            labels: &trials.labels,
+            class_names: &class_names,
+            origins: origins.as_deref(),
+        };
+        csv.push_str(&diagnostics::posteriors_csv(&rows, &decoded).map_err(|e| ctx(e.into()))?);
     }
     let t_perm = Instant::now();
     let perm = match req.permutations {
@@ -271,10 +325,11 @@ fn calibrate_one(
             let observed = (s.fc, s.bp, s.fused);
             let test = diagnostics::permutation_test(
                 &trials,
-                cfg,
+                &cfg,
                 seed,
                 observed,
                 n as usize,
+                runs.as_deref(),
                 req.threads,
             );
             Some(test.map_err(|e| ctx(e.into()))?)
@@ -294,6 +349,7 @@ fn calibrate_one(
         diag,
         perm,
         perm_secs,
+        fold_runs,
         secs: t0.elapsed().as_secs_f64(),
         control,
     })
@@ -330,17 +386,22 @@ fn check_window(req: &CalibrationRequest) -> Result<(), CalibrateError> {
     Ok(())
 }
 
-/// The channels, the window and the band-pass applied: the trials the features see.
-fn load(req: &CalibrationRequest, recipe: &Recipe) -> Result<Trials, SubjectError> {
-    let raw = recipe.raw_trials()?;
+/// The channels, the window and the band-pass applied: the trials the features see, and each
+/// one's run and onset (none for the synthetic generator).
+fn load(
+    req: &CalibrationRequest,
+    recipe: &Recipe,
+) -> Result<(Trials, Option<Vec<TrialOrigin>>), SubjectError> {
+    let (raw, origins) = recipe.raw_trials_with_origins()?;
     let what = match (&recipe.channels, &recipe.bandpass) {
         (Some(_), None) => "--channels",
         (None, Some(_)) => "--bandpass",
         _ => "--channels / --bandpass",
     };
-    recipe
+    let t = recipe
         .preprocess(raw, req.threads)
-        .map_err(|source| SubjectError::Preprocess { what, source })
+        .map_err(|source| SubjectError::Preprocess { what, source })?;
+    Ok((t, origins))
 }
 
 /// The EEGMMIDB run-kind control on the same window, channels and filter as the calibration
@@ -379,6 +440,7 @@ mod tests {
             subjects: Some(vec![2]),
             seed: 4,
             decoder: DecoderConfig::default(),
+            cv: CvScheme::Stratified,
             threads: Threads::ONE,
             out: out.to_path_buf(),
             permutations: 0,

@@ -1,12 +1,13 @@
-//! `copilot calibrate`: decode one or more subjects with 10-fold CV and write one calibration
-//! artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
+//! `copilot calibrate`: decode one or more subjects with 10-fold stratified or leave-one-run-out
+//! (`--cv grouped`) CV and write one calibration artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
 //! an artifact. For EEGMMIDB it adds the run-kind control (`copilot_human::run_kind`): is the
 //! run a trial came from decodable from the rest periods, and the two within-run accuracies.
 //!
 //! Per subject it also prints and writes what a researcher needs to judge the decoder
 //! (`copilot_decoder::diagnostics`): per-fold accuracies and their spread, the fused confusion
-//! matrix, the chance levels, Cohen's kappa, a label-permutation test (`--permutations`), and
-//! optionally every out-of-fold posterior (`--posteriors-csv`). `--channels`, `--window` and
+//! matrix, the chance levels, Cohen's kappa, per-class and balanced accuracy, Wolpaw's ITR, a
+//! label-permutation test (`--permutations`, its p marked as a bound at its floor), and
+//! optionally every out-of-fold posterior (`--posteriors-csv`, schema in docs/DESIGN.md). `--channels`, `--window` and
 //! `--bandpass` choose the data the features see (`copilot_decoder::preprocess`).
 //!
 //! The calibration is `copilot_human::calibrate`'s; here are the options, the progress bar, the
@@ -16,7 +17,7 @@ use super::dataset_arg::DatasetArg;
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use copilot_decoder::calibration::Calibration;
-use copilot_decoder::cv::DecoderConfig;
+use copilot_decoder::cv::{CvScheme, DecoderConfig};
 use copilot_decoder::diagnostics;
 use copilot_decoder::lda::Solver;
 use copilot_decoder::preprocess::{self, BandPass};
@@ -43,6 +44,15 @@ pub enum SolverArg {
     Svd,
     /// lsqr with Ledoit-Wolf shrinkage.
     LsqrLw,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CvArg {
+    /// --folds folds stratified by class, seeded (default).
+    Stratified,
+    /// Leave-one-run-out: one fold per recording run (EEGMMIDB's 6 imagery runs, the runs of a
+    /// BCI IV 2a session); needs at least 2 runs.
+    Grouped,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -76,9 +86,13 @@ pub struct CalibrateArgs {
     /// LDA solver.
     #[arg(long, value_enum, default_value_t = SolverArg::Svd)]
     pub solver: SolverArg,
-    /// Cross-validation folds.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(2..=1000))]
-    pub folds: u32,
+    /// How the trials are split into cross-validation folds.
+    #[arg(long, value_enum, default_value_t = CvArg::Stratified)]
+    pub cv: CvArg,
+    /// Stratified cross-validation folds [default: 10]. Not with --cv grouped (one fold per
+    /// run).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(2..=1000))]
+    pub folds: Option<u32>,
     /// Threads for the features and the folds (default: every core). The artifacts are
     /// bit-identical for any count.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1024))]
@@ -96,7 +110,8 @@ pub struct CalibrateArgs {
     /// re-runs the whole cross-validation; seeds derive from --seed.
     #[arg(long, default_value_t = DEFAULT_PERMUTATIONS, value_parser = clap::value_parser!(u32).range(0..=100_000))]
     pub permutations: u32,
-    /// Also write every trial's out-of-fold labels and posteriors (FC, BP, fused) as CSV.
+    /// Also write every trial's run, onset, fold, class names and out-of-fold posteriors (FC,
+    /// BP, fused) as CSV (columns: docs/DESIGN.md, "The posteriors CSV").
     #[arg(long)]
     pub posteriors_csv: Option<PathBuf>,
     /// Channels the features use, comma-separated names (case-insensitive; default: all the
@@ -119,6 +134,9 @@ pub struct CalibrateArgs {
 
 /// Default of `--permutations`.
 pub const DEFAULT_PERMUTATIONS: u32 = 100;
+
+/// Default of `--folds`.
+pub const DEFAULT_FOLDS: u32 = 10;
 
 fn pair(s: &str, unit: &str, example: &str) -> Result<(f64, f64), String> {
     let bad = || format!("'{s}': give {unit} as A:B, e.g. {example}");
@@ -182,18 +200,20 @@ fn print_diagnostics(r: &SubjectCalibration, names: &[String]) {
         d.chance.uniform,
         d.chance.n_classes
     );
+    print_class_scores(d, names);
     match &r.perm {
         Some(p) => {
             let null = diagnostics::spread(&p.null_fused);
+            let n = p.n_permutations;
             outln!(
-                "  permutation test, {} label shuffles: fused p = {:.4} (observed {:.3}; null mean {:.3}, max {:.3}); FC p = {:.4}, BP p = {:.4}; {:.1} s",
-                p.n_permutations,
-                p.p_fused,
+                "  permutation test, {n} label shuffles{}: fused {} (observed {:.3}; null mean {:.3}, max {:.3}); FC {}, BP {}; {:.1} s",
+                if r.fold_runs.is_some() { " within runs" } else { "" },
+                diagnostics::p_label(p.p_fused, p.p_fused_is_floor, n),
                 p.observed_fused,
                 null.map_or(f64::NAN, |s| s.mean),
                 null.map_or(f64::NAN, |s| s.max),
-                p.p_fc,
-                p.p_bp,
+                diagnostics::p_label(p.p_fc, p.p_fc_is_floor, n),
+                diagnostics::p_label(p.p_bp, p.p_bp_is_floor, n),
                 r.perm_secs
             );
         }
@@ -216,6 +236,46 @@ fn print_diagnostics(r: &SubjectCalibration, names: &[String]) {
     }
 }
 
+/// Balanced accuracy, ITR and the accuracy of each class, per decoder.
+fn print_class_scores(d: &diagnostics::Diagnostics, names: &[String]) {
+    let three = [
+        ("FC", &d.scores_fc),
+        ("BP", &d.scores_bp),
+        ("fused", &d.scores_fused),
+    ];
+    let itr = |s: &diagnostics::ClassScores| {
+        s.itr.map_or("undefined".to_string(), |i| {
+            format!(
+                "{:.3} bits/trial, {:.2} bits/min",
+                i.bits_per_trial, i.bits_per_min
+            )
+        })
+    };
+    outln!(
+        "  balanced accuracy and Wolpaw ITR ({:.2} s per trial: the decoding window):",
+        d.trial_s
+    );
+    for (name, s) in three {
+        outln!(
+            "    {name:<6} balanced {:.3}; ITR {}",
+            s.balanced_accuracy,
+            itr(s)
+        );
+    }
+    let w = names.iter().map(|n| n.len()).max().unwrap_or(0).max(6);
+    outln!("  accuracy per class (the fraction of its trials decoded as it):");
+    outln!("    {:<w$}  {:>6}  {:>6}  {:>6}", "", "FC", "BP", "fused");
+    let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+    for (c, name) in names.iter().enumerate() {
+        outln!(
+            "    {name:<w$}  {:>6}  {:>6}  {:>6}",
+            cell(d.scores_fc.accuracy_per_class[c]),
+            cell(d.scores_bp.accuracy_per_class[c]),
+            cell(d.scores_fused.accuracy_per_class[c])
+        );
+    }
+}
+
 fn diagnostics_json(r: &SubjectCalibration, names: &[String]) -> serde_json::Value {
     let d = &r.diag;
     serde_json::json!({
@@ -230,9 +290,42 @@ fn diagnostics_json(r: &SubjectCalibration, names: &[String]) -> serde_json::Val
         },
         "chance": d.chance,
         "kappa_fused": d.kappa_fused,
+        "cv": {
+            "scheme": if r.fold_runs.is_some() { CvScheme::LeaveOneRunOut } else { CvScheme::Stratified }.name(),
+            "folds": d.fold_sizes.len(),
+            "fold_runs": r.fold_runs,
+        },
+        "balanced_accuracy": {
+            "fc": d.scores_fc.balanced_accuracy, "bp": d.scores_bp.balanced_accuracy,
+            "fused": d.scores_fused.balanced_accuracy,
+        },
+        "accuracy_per_class": {
+            "classes": names,
+            "fc": d.scores_fc.accuracy_per_class, "bp": d.scores_bp.accuracy_per_class,
+            "fused": d.scores_fused.accuracy_per_class,
+        },
+        "itr": {
+            "formula": "Wolpaw: log2 N + P log2 P + (1 - P) log2((1 - P) / (N - 1)); 0 at or below chance",
+            "n_classes": d.chance.n_classes,
+            "trial_s": d.trial_s,
+            "trial_s_is": "the decoding window (n_samples / fs): no cue, no rest between trials, so bits_per_min is an upper bound",
+            "bits_per_trial": {
+                "fc": d.scores_fc.itr.map(|i| i.bits_per_trial),
+                "bp": d.scores_bp.itr.map(|i| i.bits_per_trial),
+                "fused": d.scores_fused.itr.map(|i| i.bits_per_trial),
+            },
+            "bits_per_min": {
+                "fc": d.scores_fc.itr.map(|i| i.bits_per_min),
+                "bp": d.scores_bp.itr.map(|i| i.bits_per_min),
+                "fused": d.scores_fused.itr.map(|i| i.bits_per_min),
+            },
+        },
         "permutation": r.perm.as_ref().map(|p| serde_json::json!({
             "n_permutations": p.n_permutations, "seed": p.seed,
+            "shuffled": if r.fold_runs.is_some() { "within each run" } else { "across all trials" },
             "p_fused": p.p_fused, "p_fc": p.p_fc, "p_bp": p.p_bp,
+            "p_floor": p.p_floor,
+            "p_is_floor": {"fused": p.p_fused_is_floor, "fc": p.p_fc_is_floor, "bp": p.p_bp_is_floor},
             "observed": {"fc": p.observed_fc, "bp": p.observed_bp, "fused": p.observed_fused},
             "null_fused": p.null_fused, "null_fc": p.null_fc, "null_bp": p.null_bp,
             "seconds": r.perm_secs,
@@ -247,6 +340,12 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
     let (Some(dataset), Some(out)) = (a.dataset, a.out.clone()) else {
         bail!("give --dataset and --out, or --inspect FILE");
     };
+    if let (CvArg::Grouped, Some(k)) = (a.cv, a.folds) {
+        bail!(
+            "--folds {k} does not apply to --cv grouped: leave-one-run-out has one fold per \
+             recording run; drop --folds, or use --cv stratified"
+        );
+    }
     let req = request(&a, dataset, out);
     let mut bar = None;
     let got = calibrate_subjects(&req, &mut |p| show(&mut bar, p))?;
@@ -311,7 +410,11 @@ fn request(a: &CalibrateArgs, dataset: DatasetArg, out: PathBuf) -> CalibrationR
                 SolverArg::Svd => Solver::Svd,
                 SolverArg::LsqrLw => Solver::LsqrLedoitWolf,
             },
-            folds: a.folds as usize,
+            folds: a.folds.unwrap_or(DEFAULT_FOLDS) as usize,
+        },
+        cv: match a.cv {
+            CvArg::Stratified => CvScheme::Stratified,
+            CvArg::Grouped => CvScheme::LeaveOneRunOut,
         },
         threads: a
             .threads
@@ -369,12 +472,15 @@ fn means(rows: &[SubjectCalibration]) -> (f64, f64, f64) {
 /// The accuracy table: one row per subject and the mean.
 fn print_table(req: &CalibrationRequest, got: &CalibrationOutcome) {
     let cfg = &req.decoder;
+    let folds = match req.cv {
+        CvScheme::Stratified => format!("{} stratified folds", cfg.folds),
+        CvScheme::LeaveOneRunOut => "leave-one-run-out folds".to_string(),
+    };
     outln!(
-        "{}: {} subject(s), LDA {}, {} folds, seed {}",
+        "{}: {} subject(s), LDA {}, {folds}, seed {}",
         got.dataset,
         got.subjects.len(),
         cfg.solver.name(),
-        cfg.folds,
         req.seed
     );
     outln!("  subject  trials     FC     BP  fused  seconds  artifact");
@@ -407,7 +513,7 @@ fn outcome_json(
             let sum = &r.cal.summary;
             let mut v = serde_json::json!({
                 "subject": r.subject, "artifact": r.file.display().to_string(),
-                "n_trials": sum.n_trials, "per_class": sum.per_class,
+                "n_trials": sum.n_trials, "trials_per_class": sum.trials_per_class,
                 "channels": r.cal.channels, "n_samples": r.cal.n_samples, "fs": r.cal.fs,
                 "fc": sum.fc, "bp": sum.bp, "fused": sum.fused, "seconds": r.secs,
                 "run_kind_control": r.control,
@@ -423,7 +529,9 @@ fn outcome_json(
     let (mfc, mbp, mfu) = means(&got.subjects);
     let cfg = &req.decoder;
     serde_json::json!({
-        "dataset": got.dataset, "seed": a.seed, "solver": cfg.solver.name(), "folds": cfg.folds,
+        "dataset": got.dataset, "seed": a.seed, "solver": cfg.solver.name(),
+        "cv": req.cv.name(),
+        "folds": match req.cv { CvScheme::Stratified => Some(cfg.folds), CvScheme::LeaveOneRunOut => None },
         "permutations": a.permutations,
         "preprocessing": {
             "window_s": a.window.map(|(s, e)| [s, e]),
@@ -546,19 +654,56 @@ mod tests {
         assert_eq!(doc["permutations"], 4);
         assert!(doc["preprocessing"]["bandpass"].is_null());
         assert_eq!(doc["class_names"].as_array().unwrap().len(), 4);
+        assert_eq!(doc["cv"], "stratified");
+        assert_eq!(doc["folds"], 10);
         let text = std::fs::read_to_string(&csv).unwrap();
         let lines: Vec<&str> = text.lines().collect();
-        assert_eq!(lines[0], diagnostics::CSV_HEADER);
+        let names: Vec<String> = serde_json::from_value(doc["class_names"].clone()).unwrap();
+        assert_eq!(lines[0], diagnostics::csv_header(&names));
+        assert!(lines[0].contains("p_fused_left_hand"), "{}", lines[0]);
         let mut csv_rows = 1;
         for (k, s) in doc["subjects"].as_array().unwrap().iter().enumerate() {
             let n = s["n_trials"].as_u64().unwrap() as usize;
             check_confusion_and_folds(s, &doc["class_names"], n);
             check_chance_and_permutation(s);
-            check_posteriors(s, &lines[csv_rows..csv_rows + n]);
+            check_class_scores(s, n);
+            check_posteriors(s, &names, &lines[csv_rows..csv_rows + n]);
             csv_rows += n;
             assert!(k < 2);
         }
         assert_eq!(lines.len(), csv_rows);
+    }
+
+    /// Trial counts under their name; per-class accuracy from the confusion matrix's rows,
+    /// balanced accuracy their mean, the ITR by Wolpaw's formula on the 1 s synthetic trials.
+    fn check_class_scores(s: &serde_json::Value, n: usize) {
+        assert!(s.get("per_class").is_none(), "{s}");
+        let counts: Vec<u64> = serde_json::from_value(s["trials_per_class"].clone()).unwrap();
+        assert_eq!(counts.iter().sum::<u64>() as usize, n);
+        let m = &s["confusion_fused"]["counts"];
+        let per = &s["accuracy_per_class"]["fused"];
+        let mut sum = 0.0;
+        for c in 0..4 {
+            let row: u64 = (0..4).map(|j| m[c][j].as_u64().unwrap()).sum();
+            assert_eq!(row, counts[c]);
+            let want = m[c][c].as_u64().unwrap() as f64 / row as f64;
+            assert_eq!(num(&per[c]), want);
+            sum += want;
+        }
+        assert!((num(&s["balanced_accuracy"]["fused"]) - sum / 4.0).abs() < 1e-12);
+        let itr = &s["itr"];
+        assert_eq!(num(&itr["trial_s"]), 1.0);
+        assert_eq!(itr["n_classes"], 4);
+        let p = num(&s["fused"]);
+        let bits = if p <= 0.25 {
+            0.0
+        } else {
+            2.0 + p * p.log2() + (1.0 - p) * ((1.0 - p) / 3.0).log2()
+        };
+        assert!((num(&itr["bits_per_trial"]["fused"]) - bits).abs() < 1e-12);
+        assert!((num(&itr["bits_per_min"]["fused"]) - 60.0 * bits).abs() < 1e-9);
+        assert_eq!(s["cv"]["scheme"], "stratified");
+        assert!(s["cv"]["fold_runs"].is_null());
     }
 
     fn num(v: &serde_json::Value) -> f64 {
@@ -620,29 +765,128 @@ mod tests {
         assert_eq!(null.len(), 4);
         let at_least = null.iter().filter(|&&v| v >= num(&s["fused"])).count();
         assert_eq!(p_fused, (1 + at_least) as f64 / 5.0);
+        assert_eq!(num(&p["p_floor"]), 0.2);
+        assert_eq!(p["p_is_floor"]["fused"], at_least == 0);
         assert_eq!(num(&p["observed"]["fused"]), num(&s["fused"]));
     }
 
-    /// The CSV rows of this subject match its artifact.
-    fn check_posteriors(s: &serde_json::Value, lines: &[&str]) {
+    /// The CSV rows of this subject match its artifact; the synthetic trials have no run or
+    /// onset.
+    fn check_posteriors(s: &serde_json::Value, names: &[String], lines: &[&str]) {
         let cal = Calibration::load(std::path::Path::new(s["artifact"].as_str().unwrap())).unwrap();
         for (i, t) in cal.trials.iter().enumerate() {
             let f: Vec<&str> = lines[i].split(',').collect();
-            assert_eq!(f.len(), 19);
+            assert_eq!(f.len(), 22);
             assert_eq!(f[0], s["subject"].to_string());
             assert_eq!(f[1], i.to_string());
-            let ints: Vec<u16> = f[2..7].iter().map(|v| v.parse().unwrap()).collect();
-            let want = [
-                t.fold,
-                t.label.into(),
-                t.a_fc.into(),
-                t.a_bp.into(),
-                t.a_pp.into(),
-            ];
-            assert_eq!(ints, want, "trial {i}");
-            let p_fc0: f64 = f[7].parse().unwrap();
+            assert_eq!((f[2], f[3], f[4]), ("", "", ""));
+            assert_eq!(f[5], t.fold.to_string());
+            let name = |c: u8| names[c as usize].as_str();
+            assert_eq!(
+                f[6..10],
+                [name(t.label), name(t.a_fc), name(t.a_bp), name(t.a_pp)],
+                "trial {i}"
+            );
+            let p_fc0: f64 = f[10].parse().unwrap();
             assert_eq!(p_fc0 as f32, t.p_fc[0]);
         }
+    }
+
+    #[test]
+    fn eegmmidb_leave_one_run_out_tests_each_run_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("post.csv");
+        let s001 =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/eegmmidb/S001");
+        let doc = calibrate_into(
+            dir.path(),
+            &[
+                "--dataset",
+                "eegmmidb",
+                "--path",
+                s001.to_str().unwrap(),
+                "--cv",
+                "grouped",
+                "--channels",
+                "C3,Cz,C4,FC3,FC4,CP3,CP4",
+                "--permutations",
+                "3",
+                "--posteriors-csv",
+                csv.to_str().unwrap(),
+            ],
+        );
+        assert_eq!(doc["cv"], "grouped");
+        assert!(doc["folds"].is_null());
+        let s = &doc["subjects"][0];
+        let runs = [4u64, 6, 8, 10, 12, 14];
+        assert_eq!(s["cv"]["scheme"], "grouped");
+        assert_eq!(s["cv"]["fold_runs"], serde_json::json!(runs));
+        assert_eq!(s["per_fold"]["fused"].as_array().unwrap().len(), 6);
+        assert_eq!(s["permutation"]["shuffled"], "within each run");
+        assert!(num(&s["itr"]["trial_s"]) == 4.0, "{}", s["itr"]);
+        let cal = Calibration::load(std::path::Path::new(s["artifact"].as_str().unwrap())).unwrap();
+        assert_eq!(cal.decoder.folds, 6);
+        // Every trial once; its fold is its run's; onsets inside the ~2 min runs, the sample
+        // the second at 160 Hz.
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let n = s["n_trials"].as_u64().unwrap() as usize;
+        assert_eq!(lines.len(), 1 + n);
+        let names: Vec<String> = serde_json::from_value(doc["class_names"].clone()).unwrap();
+        for (i, line) in lines[1..].iter().enumerate() {
+            let f: Vec<&str> = line.split(',').collect();
+            assert_eq!(f[1], i.to_string());
+            let run: u64 = f[2].parse().unwrap();
+            let fold: usize = f[5].parse().unwrap();
+            assert_eq!(runs[fold], run, "trial {i}");
+            assert_eq!(cal.trials[i].fold as usize, fold);
+            let onset_sample: i64 = f[3].parse().unwrap();
+            let onset_s: f64 = f[4].parse().unwrap();
+            assert!((0.0..130.0).contains(&onset_s), "{onset_s}");
+            assert_eq!(onset_sample, (onset_s * 160.0).round() as i64);
+            // Runs 4/8/12 hold the fists, 6/10/14 fists-or-feet.
+            let class = names.iter().position(|c| c == f[6]).unwrap();
+            assert_eq!(class >= 2, run % 4 == 2, "trial {i}: {} in run {run}", f[6]);
+        }
+    }
+
+    #[test]
+    fn grouped_cv_refuses_folds_and_data_without_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("cal");
+        let parse = |extra: &[&str]| {
+            let mut v = vec!["c", "--out", out.to_str().unwrap()];
+            v.extend_from_slice(extra);
+            Cli::try_parse_from(v).unwrap().a
+        };
+        let e = run(parse(&["--dataset", "synthetic", "--cv", "grouped"])).unwrap_err();
+        let e = format!("{e:#}");
+        assert!(
+            e.contains("--cv grouped")
+                && e.contains("no recording run")
+                && e.contains("--cv stratified"),
+            "{e}"
+        );
+        let e = run(parse(&[
+            "--dataset",
+            "eegmmidb",
+            "--path",
+            "/",
+            "--cv",
+            "grouped",
+            "--folds",
+            "5",
+        ]))
+        .unwrap_err();
+        assert!(
+            format!("{e:#}").contains("--folds 5 does not apply to --cv grouped"),
+            "{e:#}"
+        );
+        assert!(Cli::try_parse_from(["c", "--dataset", "synthetic", "--cv", "runs"]).is_err());
+        assert!(
+            !out.exists(),
+            "nothing written before the options are checked"
+        );
     }
 
     #[test]

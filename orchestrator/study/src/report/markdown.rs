@@ -366,7 +366,13 @@ pub(crate) fn calibration_table(d: &DatasetResults) -> String {
                 let _ = writeln!(
                     s,
                     "| {what} | {} ({} / {}) | {:.3} | {:.3} | {:.3} | {:.3} |",
-                    a.n_trials, a.per_class[0], a.per_class[1], a.fc, a.bp, a.fused, a.chance
+                    a.n_trials,
+                    a.trials_per_class[0],
+                    a.trials_per_class[1],
+                    a.fc,
+                    a.bp,
+                    a.fused,
+                    a.chance
                 );
             }
             let _ = writeln!(s, "\n{}\n", c.verdict);
