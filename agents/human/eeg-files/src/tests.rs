@@ -1208,3 +1208,76 @@ proptest! {
         let _ = edf::parse(&bytes, src());
     }
 }
+
+#[test]
+fn bci2a_origins_count_the_run_markers_up_to_each_cue() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = spec_2a(false, 50, 5, 4, false);
+    // A second run starts with trial 2 (at 50 * (1 + 16) samples).
+    spec.events.push(WEvent {
+        pos: 850,
+        typ: bci2a::EV_NEW_RUN,
+        chn: 0,
+        dur: 1,
+    });
+    let f = dir.path().join("A01T.gdf");
+    std::fs::write(&f, gdf_writer::write(&spec).unwrap()).unwrap();
+    let (t, o) =
+        bci2a::read_subject_with_origins(&f, Session::Training, bci2a::DEFAULT_WINDOW).unwrap();
+    assert_eq!(o.len(), t.n_trials());
+    assert_eq!(o.iter().map(|o| o.run).collect::<Vec<_>>(), [1, 1, 2, 2]);
+    for (trial, o) in o.iter().enumerate() {
+        let cue = 50 * (1 + 8 * trial as i64) + 100;
+        assert_eq!(o.onset_sample, cue);
+        assert_eq!(o.onset_s, cue as f64 / 50.0);
+    }
+    // No run marker at all: the file is one run.
+    spec.events.retain(|e| e.typ != bci2a::EV_NEW_RUN);
+    std::fs::write(&f, gdf_writer::write(&spec).unwrap()).unwrap();
+    let (_, o) =
+        bci2a::read_subject_with_origins(&f, Session::Training, bci2a::DEFAULT_WINDOW).unwrap();
+    assert!(o.iter().all(|o| o.run == 1), "{o:?}");
+}
+
+#[test]
+fn eegmmidb_origins_are_the_run_files_and_their_annotations() {
+    let dir = tempfile::tempdir().unwrap();
+    for (run, _) in eegmmidb::RUNS {
+        let bytes = edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2"), (6.0, "T1")]);
+        std::fs::write(dir.path().join(format!("S009R{run:02}.edf")), bytes).unwrap();
+    }
+    let opts = eegmmidb::Options {
+        window: Window {
+            offset_s: 0.0,
+            length_s: 1.0,
+        },
+        channels: None,
+    };
+    let (t, o) = eegmmidb::read_subject_with_origins(dir.path(), &opts).unwrap();
+    assert_eq!(t.n_trials(), 18);
+    assert_eq!(o.len(), 18);
+    for (k, (run, _)) in eegmmidb::RUNS.iter().enumerate() {
+        let of_run = &o[3 * k..3 * k + 3];
+        assert!(
+            of_run.iter().all(|o| o.run == u32::from(*run)),
+            "{of_run:?}"
+        );
+        let onsets: Vec<(i64, f64)> = of_run.iter().map(|o| (o.onset_sample, o.onset_s)).collect();
+        assert_eq!(onsets, [(16, 1.0), (40, 2.5), (96, 6.0)]);
+    }
+    assert_eq!(t, eegmmidb::read_subject_with(dir.path(), &opts).unwrap());
+}
+
+#[test]
+fn kaya_origins_are_one_run_and_the_marker_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("s.mat");
+    std::fs::write(&f, kaya_file(&kaya_markers(), 10.0, false, &KAYA_NAMES)).unwrap();
+    let (t, o) = kaya::read_file_with_origins(&f).unwrap();
+    assert_eq!(t, kaya::read_file(&f).unwrap());
+    let got: Vec<(u32, i64, f64)> = o
+        .iter()
+        .map(|o| (o.run, o.onset_sample, o.onset_s))
+        .collect();
+    assert_eq!(got, [(1, 2, 0.2), (1, 12, 1.2), (1, 30, 3.0), (1, 60, 6.0)]);
+}
