@@ -393,3 +393,92 @@ fn a_subject_beside_a_calibration_file_is_refused_not_recorded() {
         "{err}"
     );
 }
+
+#[test]
+fn calibrate_leave_one_run_out_labels_its_p_and_writes_the_csv_schema() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/eegmmidb/S001");
+    let (json, csv) = (dir.path().join("acc.json"), dir.path().join("post.csv"));
+    let out = common::copilot()
+        .args(["calibrate", "--dataset", "eegmmidb", "--cv", "grouped"])
+        .args([
+            "--channels",
+            "C3,Cz,C4,FC3,FC4",
+            "--permutations",
+            "5",
+            "--path",
+        ])
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("cal"))
+        .arg("--json")
+        .arg(&json)
+        .arg("--posteriors-csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("leave-one-run-out folds"), "{stdout}");
+    assert!(stdout.contains("accuracy over 6 folds"), "{stdout}");
+    assert!(
+        stdout.contains("balanced accuracy and Wolpaw ITR (4.00 s per trial"),
+        "{stdout}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let s = &v["subjects"][0];
+    // What the p line says is what the JSON marks: a bound at the floor, else a value.
+    let p = &s["permutation"];
+    assert_eq!(p["p_floor"].as_f64().unwrap(), 1.0 / 6.0);
+    let fused_p = if p["p_is_floor"]["fused"].as_bool().unwrap() {
+        "fused p <= 0.1667 (floor, 5 permutations)".to_string()
+    } else {
+        format!("fused p = {:.4}", p["p_fused"].as_f64().unwrap())
+    };
+    assert!(stdout.contains(&fused_p), "{fused_p}: {stdout}");
+    assert!(s["trials_per_class"].is_array() && s.get("per_class").is_none());
+    assert!(s["balanced_accuracy"]["fused"].as_f64().unwrap() > 0.0);
+    let header = std::fs::read_to_string(&csv).unwrap();
+    let header = header.lines().next().unwrap();
+    assert!(
+        header.starts_with("subject,trial,run,onset_sample,onset_s,fold,true_class,")
+            && header.ends_with(",p_fused_both_feet"),
+        "{header}"
+    );
+    // Grouped folds have no --folds; a --cv it does not know lists the two it does.
+    let (ok, err) = run(&[
+        "calibrate",
+        "--dataset",
+        "eegmmidb",
+        "--path",
+        "/",
+        "--cv",
+        "grouped",
+        "--folds",
+        "3",
+        "--out",
+        "/nonexistent/x",
+    ]);
+    assert!(
+        !ok && err.contains("--folds 3 does not apply to --cv grouped"),
+        "{err}"
+    );
+    let (ok, err) = run(&[
+        "calibrate",
+        "--dataset",
+        "synthetic",
+        "--cv",
+        "runs",
+        "--out",
+        "x",
+    ]);
+    assert!(
+        !ok && err.contains("stratified") && err.contains("grouped"),
+        "{err}"
+    );
+}
