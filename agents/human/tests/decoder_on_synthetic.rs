@@ -126,9 +126,9 @@ fn diagnostics_and_csv_agree_with_the_calibration() {
     let n = t.n_trials();
     // Balanced accuracy is the mean of the per-class accuracies, each from the matrix's row.
     let per = d.scores_fused.accuracy_per_class;
-    for c in 0..4 {
-        let row: usize = d.confusion_fused[c].iter().sum();
-        assert_eq!(per[c], Some(d.confusion_fused[c][c] as f64 / row as f64));
+    for (c, (acc, row)) in per.iter().zip(&d.confusion_fused).enumerate() {
+        let n: usize = row.iter().sum();
+        assert_eq!(*acc, Some(row[c] as f64 / n as f64));
     }
     let mean = per.iter().flatten().sum::<f64>() / 4.0;
     assert!((d.scores_fused.balanced_accuracy - mean).abs() < 1e-15);
