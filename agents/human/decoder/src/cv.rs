@@ -3,11 +3,11 @@
 //!
 //! # Fold assignment
 //!
-//! [`CvScheme::Stratified`], [`stratified_folds`]: for each class in ascending label order, that class's trial indices
-//! (ascending) are shuffled with a Fisher-Yates pass driven by the ChaCha8 stream
-//! `seed::derive(seed, "cv-folds")` (one stream shared by all classes, consumed in class order),
-//! then dealt round-robin into folds `0, 1, ..., k-1, 0, ...`; the dealing position carries over
-//! from one class to the next. Every fold so holds `floor(n_c/k)` or `ceil(n_c/k)` trials of
+//! [`CvScheme::Stratified`], [`stratified_folds`]: for each class in ascending label order,
+//! that class's trial indices (ascending) are shuffled with a Fisher-Yates pass driven by the
+//! ChaCha8 stream `seed::derive(seed, "cv-folds")` (one stream shared by all classes, consumed
+//! in class order), then dealt round-robin into folds `0, 1, ..., k-1, 0, ...`; the dealing
+//! position carries over from one class to the next. Every fold so holds `floor(n_c/k)` or `ceil(n_c/k)` trials of
 //! each class `c`, and fold sizes differ by at most one. A class with fewer trials than folds
 //! is an error ([`DecoderError::TooFewTrials`]).
 //!

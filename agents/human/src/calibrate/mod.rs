@@ -1,8 +1,10 @@
 //! `copilot calibrate` as a library: decode each subject of a dataset with stratified k-fold or
-//! leave-one-run-out cross-validation (`copilot_decoder::cv`) and write one calibration artifact per subject (what the EEG-driven human
-//! replays), with what a researcher needs to judge the decoder (`copilot_decoder::diagnostics`:
-//! per-fold accuracies, the confusion matrix, chance levels, kappa, per-class and balanced
-//! accuracy, the ITR, a label-permutation test, the out-of-fold posteriors) and, for EEGMMIDB, the run-kind control ([`crate::run_kind`]).
+//! leave-one-run-out cross-validation (`copilot_decoder::cv`) and write one calibration
+//! artifact per subject (what the EEG-driven human replays), with what a researcher needs to
+//! judge the decoder (`copilot_decoder::diagnostics`: per-fold accuracies, the confusion
+//! matrix, chance levels, kappa, per-class and balanced accuracy, the ITR, a label-permutation
+//! test, the out-of-fold posteriors) and, for EEGMMIDB, the run-kind control
+//! ([`crate::run_kind`]).
 //!
 //! Progress is reported through a callback, so the caller chooses how to show it (the CLI's
 //! progress bar); printing and JSON are the caller's too.

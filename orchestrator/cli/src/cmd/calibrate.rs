@@ -1,14 +1,16 @@
 //! `copilot calibrate`: decode one or more subjects with 10-fold stratified or leave-one-run-out
-//! (`--cv grouped`) CV and write one calibration artifact per subject (what the EEG-driven human agent replays); `--inspect FILE` summarises
-//! an artifact. For EEGMMIDB it adds the run-kind control (`copilot_human::run_kind`): is the
-//! run a trial came from decodable from the rest periods, and the two within-run accuracies.
+//! (`--cv grouped`) CV and write one calibration artifact per subject (what the EEG-driven
+//! human agent replays); `--inspect FILE` summarises an artifact. For EEGMMIDB it adds the
+//! run-kind control (`copilot_human::run_kind`): is the run a trial came from decodable from
+//! the rest periods, and the two within-run accuracies.
 //!
 //! Per subject it also prints and writes what a researcher needs to judge the decoder
 //! (`copilot_decoder::diagnostics`): per-fold accuracies and their spread, the fused confusion
 //! matrix, the chance levels, Cohen's kappa, per-class and balanced accuracy, Wolpaw's ITR, a
 //! label-permutation test (`--permutations`, its p marked as a bound at its floor), and
-//! optionally every out-of-fold posterior (`--posteriors-csv`, schema in docs/DESIGN.md). `--channels`, `--window` and
-//! `--bandpass` choose the data the features see (`copilot_decoder::preprocess`).
+//! optionally every out-of-fold posterior (`--posteriors-csv`, schema in docs/DESIGN.md).
+//! `--channels`, `--window` and `--bandpass` choose the data the features see
+//! (`copilot_decoder::preprocess`).
 //!
 //! The calibration is `copilot_human::calibrate`'s; here are the options, the progress bar, the
 //! tables and the JSON.
