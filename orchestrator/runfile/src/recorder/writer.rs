@@ -15,9 +15,9 @@ use std::thread::JoinHandle;
 
 /// Chunks handed to the writer thread and not yet written.
 const QUEUED_CHUNKS: usize = 4;
-/// Deflate level: 6 packs the default run 8 % smaller than 1 for twice the time, still a few
-/// microseconds per step on the writer thread (docs/BENCHMARKS.md, "Run file").
-const LEVEL: u32 = 6;
+/// Deflate level 1: level 6 packs 9 % smaller but takes 8x the time (14 us a step against 1.6,
+/// docs/BENCHMARKS.md, "The run file").
+const LEVEL: u32 = 1;
 
 /// Streams entries to `<path>.partial`; [`Recorder::finish`] renames it to `<path>`.
 pub struct Recorder {
