@@ -13,13 +13,16 @@ fn swap_td3_during_a_run() {
     let mut s = fault_util::spec("swap", Scheme::CoFb, 600);
     s.timing.paced = Some(copilot_runtime::pacing::Paced::at_rate(400.0));
     s.control = true;
+    // The run plan's placeholders: the swapped-in command names them as a launch file does.
+    s.vars
+        .insert("bin_dir", fault_util::bin_dir().display().to_string());
     let run = s.run.clone();
     let h = std::thread::spawn(move || supervised::run(s));
     // The control service exists once the orchestrator is up; ask until it answers.
     let argv: Vec<String> = [
-        fault_util::bin("copilot-td3"),
+        "{bin_dir}/copilot-td3".to_string(),
         "--run".into(),
-        run.as_str().into(),
+        "{run}".into(),
         "--policy".into(),
         "random".into(),
     ]
@@ -39,6 +42,10 @@ fn swap_td3_during_a_run() {
     }
     let msg = answer.expect("the orchestrator answers the swap");
     assert!(msg.contains("td3 replaced"), "{msg}");
+    assert!(
+        msg.contains(&fault_util::bin("copilot-td3")) && !msg.contains("{bin_dir}"),
+        "{msg}"
+    );
     let r = h.join().unwrap().expect("run");
     assert_eq!(r.recovery.swaps, 1);
     assert_eq!(r.steps_done, 600);

@@ -37,17 +37,51 @@ impl RoleCommand {
         })
     }
 
-    /// Start the process for run `run` with `seed` (stdin and stdout closed; stderr inherited
-    /// unless `quiet`), at the priority the roles run at.
-    pub fn spawn(&self, run: &RunName, seed: u64, quiet: bool) -> std::io::Result<Child> {
-        let args: Vec<String> = self
-            .args
+    /// The command with the placeholders of `vars` expanded in its program, arguments and
+    /// environment, as a launch file's are (`{run}` and `{seed}` stay for each start).
+    pub fn expanded(&self, vars: &BTreeMap<&'static str, String>) -> RoleCommand {
+        let expand = |s: &str| {
+            let mut out = s.to_string();
+            for (k, v) in vars {
+                if *k != "run" && *k != "seed" {
+                    out = out.replace(&format!("{{{k}}}"), v);
+                }
+            }
+            out
+        };
+        RoleCommand {
+            program: PathBuf::from(expand(&self.program.display().to_string())),
+            args: self.args.iter().map(|a| expand(a)).collect(),
+            env: self
+                .env
+                .iter()
+                .map(|(k, v)| (k.clone(), expand(v)))
+                .collect(),
+        }
+    }
+
+    /// The arguments as the process for run `run` with `seed` gets them.
+    fn args_for(&self, run: &RunName, seed: u64) -> Vec<String> {
+        self.args
             .iter()
             .map(|a| {
                 a.replace("{run}", run.as_str())
                     .replace("{seed}", &seed.to_string())
             })
-            .collect();
+            .collect()
+    }
+
+    /// The command line the process for run `run` with `seed` is started with.
+    pub fn argv_for(&self, run: &RunName, seed: u64) -> Vec<String> {
+        let mut v = vec![self.program.display().to_string()];
+        v.extend(self.args_for(run, seed));
+        v
+    }
+
+    /// Start the process for run `run` with `seed` (stdin and stdout closed; stderr inherited
+    /// unless `quiet`), at the priority the roles run at.
+    pub fn spawn(&self, run: &RunName, seed: u64, quiet: bool) -> std::io::Result<Child> {
+        let args = self.args_for(run, seed);
         let mut cmd = Command::new(&self.program);
         crate::rt_priority::start_children_at_original(&mut cmd);
         die_with_parent(&mut cmd);
@@ -169,4 +203,34 @@ pub fn ensure_role_binaries(
             "not built: build the role binaries with `cargo build{release}` (the workspace's default members)"
         ),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_swapped_in_command_gets_the_runs_placeholders_and_each_start_its_name_and_seed() {
+        let vars = BTreeMap::from([
+            ("bin_dir", "/b".to_string()),
+            ("env", "visible".to_string()),
+            ("run", "never-here".to_string()),
+        ]);
+        let argv: Vec<String> = [
+            "{bin_dir}/copilot",
+            "role",
+            "env",
+            "--env",
+            "{env}",
+            "--run",
+            "{run}",
+        ]
+        .map(String::from)
+        .to_vec();
+        let c = RoleCommand::from_argv(&argv).unwrap().expanded(&vars);
+        assert_eq!(c.program, PathBuf::from("/b/copilot"));
+        assert_eq!(c.args[2..], ["--env", "visible", "--run", "{run}"]);
+        let run = RunName::new("r1").unwrap();
+        assert_eq!(c.argv_for(&run, 4).last().map(String::as_str), Some("r1"));
+    }
 }

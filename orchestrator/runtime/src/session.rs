@@ -1,6 +1,12 @@
-//! `copilot run` as a library: one multi-process run assembled from its request — the launch
-//! file, the role commands, the run file's header, the [`RunSpec`] and its timeouts — and run
-//! through [`supervised::run_full`].
+//! The one run plan of every command that starts a multi-process run (`copilot run`, `copilot
+//! chaos`, `copilot session`, and `copilot reproduce --ipc`, which starts `copilot run`): the
+//! launch file and the role commands, the clock and deadlines, the fault settings, the tree, the
+//! timeouts and the run file's header, resolved from one [`SessionRequest`] by one function each
+//! ([`plan`], [`prepare`]) into a [`RunPlan`], which gives the loop's [`RunSpec`]
+//! ([`RunPlan::spec`]) and the header ([`RunPlan::header`]). The same options give the same plan,
+//! whichever command was given them; what a command does not ask for comes from its
+//! [`CommandDefaults`] (which agents, which fault file), and each command says which agents it
+//! starts.
 //!
 //! It goes in three steps because the artifacts a launch file names (trained weights, a
 //! calibration) are made by crates the runtime must not use (the study, the model crates):
@@ -24,10 +30,17 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use thiserror::Error;
 
-/// The compiled-in fault settings of `copilot run`.
+/// The compiled-in fault settings of `copilot run` and `copilot session`.
 pub const DEFAULT_FAULTS: &str = include_str!("../../../config/faults/default.toml");
-/// Lockstep: how long an agent may take, without `--lockstep-timeout-ms` or `--faults`.
+/// The compiled-in fault settings of `copilot chaos` (every role restarted, short timeouts).
+pub const CHAOS_FAULTS: &str = include_str!("../../../config/faults/chaos.toml");
+/// Lockstep: how long an agent may take in `copilot run` without `--lockstep-timeout-ms` or
+/// `--faults`.
 const DEFAULT_LOCKSTEP_TIMEOUT_MS: u64 = 2000;
+/// The shortest time a live environment may stay silent before it counts as hung: a stopped
+/// environment is continued by wall time (`copilot chaos --stop env@S+N`), and a restarted one
+/// fast-forwards its steps, both well within it.
+const ENV_TIMEOUT_MIN_MS: u64 = 2000;
 
 /// Which agents the built-in launch files start.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,6 +49,15 @@ pub enum Agents {
     Trained,
     /// Scripted human, oracle in the TD3 role, exact wall blocker (config/launch.toml).
     StandIn,
+}
+
+impl Agents {
+    pub fn name(self) -> &'static str {
+        match self {
+            Agents::Trained => "trained",
+            Agents::StandIn => "stand-in",
+        }
+    }
 }
 
 /// How the trained launch file's human decodes.
@@ -47,7 +69,38 @@ pub enum Human {
     Online,
 }
 
-/// Everything one run is asked to do (the options of `copilot run`).
+/// What a command uses for what its options leave out: the only place where `copilot run`,
+/// `copilot chaos` and `copilot session` may differ. Given the same options (`--agents`,
+/// `--faults`, ...) they build the same plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandDefaults {
+    /// The agents without `--agents` (and without `--launch`).
+    pub agents: Agents,
+    /// The fault file without `--faults`.
+    pub faults: &'static str,
+    /// Lockstep: an agent's timeout without `--lockstep-timeout-ms` or `--faults` (`None`: the
+    /// default fault file's `input_timeout_ms`).
+    pub lockstep_timeout_ms: Option<u64>,
+}
+
+/// `copilot run` and `copilot session`: the trained agents, restart-and-wait, 2 s per agent
+/// in lockstep (a debug build's networks may be slow).
+pub const RUN_DEFAULTS: CommandDefaults = CommandDefaults {
+    agents: Agents::Trained,
+    faults: DEFAULT_FAULTS,
+    lockstep_timeout_ms: Some(DEFAULT_LOCKSTEP_TIMEOUT_MS),
+};
+
+/// `copilot chaos`: the stand-in agents (the role binaries' built-in models, no artifact to
+/// make first) and config/faults/chaos.toml, whose 20 ms timeout detects a stopped agent at
+/// once.
+pub const CHAOS_DEFAULTS: CommandDefaults = CommandDefaults {
+    agents: Agents::StandIn,
+    faults: CHAOS_FAULTS,
+    lockstep_timeout_ms: None,
+};
+
+/// Everything one run is asked to do: the options every run-starting command shares.
 #[derive(Debug, Clone)]
 pub struct SessionRequest {
     pub run: RunName,
@@ -61,7 +114,8 @@ pub struct SessionRequest {
     /// Paced: each agent's deadline (default half a period).
     pub deadline_us: Option<u64>,
     pub wait: WaitStrategy,
-    pub agents: Agents,
+    /// The agents of the built-in launch files (default: the command's).
+    pub agents: Option<Agents>,
     pub human: Human,
     /// The recording the online human is calibrated on (only checked here: it is an artifact).
     pub eeg: Option<PathBuf>,
@@ -74,11 +128,60 @@ pub struct SessionRequest {
     pub startup_timeout_s: u64,
     /// Roles not started here: the run waits for them to join.
     pub remote: Vec<Role>,
+    /// A role's command replaced (`Some(argv)`, placeholders expanded as in a launch file) or
+    /// not started (`None`: it joins as a remote role), after the launch file's.
+    pub overrides: Vec<(Role, Option<Vec<String>>)>,
+    /// Where `{bin_dir}` points (default [`launcher::bin_dir`]).
+    pub bin_dir: Option<PathBuf>,
     pub lockstep_timeout_ms: Option<u64>,
-    /// The fault settings (default [`DEFAULT_FAULTS`]).
+    /// The fault settings (default: the command's).
     pub faults: Option<PathBuf>,
     /// Serve the control channel (`copilot swap`).
     pub control: bool,
+    /// What the options above leave out.
+    pub defaults: CommandDefaults,
+}
+
+impl SessionRequest {
+    /// A request with every option at its default: lockstep, event waits, 30 s start-up.
+    pub fn new(
+        run: RunName,
+        scheme: Scheme,
+        env: EnvVariant,
+        steps: u64,
+        defaults: CommandDefaults,
+    ) -> SessionRequest {
+        SessionRequest {
+            run,
+            scheme,
+            env,
+            subject: 1,
+            steps,
+            seed: 1,
+            rate_hz: None,
+            deadline_us: None,
+            wait: WaitStrategy::Event,
+            agents: None,
+            human: Human::Replay,
+            eeg: None,
+            cache: None,
+            launch: None,
+            record: None,
+            startup_timeout_s: 30,
+            remote: Vec::new(),
+            overrides: Vec::new(),
+            bin_dir: None,
+            lockstep_timeout_ms: None,
+            faults: None,
+            control: false,
+            defaults,
+        }
+    }
+
+    /// The agents the built-in launch files start: `--agents`, else the command's.
+    pub fn agents(&self) -> Agents {
+        self.agents.unwrap_or(self.defaults.agents)
+    }
 }
 
 /// The artifact files a launch file's placeholders name, by placeholder (`calibration`,
@@ -153,9 +256,9 @@ fn check_human(req: &SessionRequest) -> Result<(), SessionError> {
             d.display()
         )));
     }
-    if builtin_online && req.agents == Agents::StandIn {
+    if builtin_online && req.agents() == Agents::StandIn {
         return Err(SessionError::Options(
-            "--human online runs with the trained agents: drop --agents stand-in".into(),
+            "--human online runs with the trained agents: add --agents trained (or drop --agents stand-in)".into(),
         ));
     }
     Ok(())
@@ -163,7 +266,7 @@ fn check_human(req: &SessionRequest) -> Result<(), SessionError> {
 
 /// The launch file given, else the built-in one of the agents and the human, with its text.
 fn launch_file(req: &SessionRequest) -> Result<(LaunchFile, String), SessionError> {
-    Ok(match (&req.launch, req.agents) {
+    Ok(match (&req.launch, req.agents()) {
         (Some(p), _) => (
             LaunchFile::load(p)?,
             std::fs::read_to_string(p).unwrap_or_default(),
@@ -183,45 +286,199 @@ fn launch_file(req: &SessionRequest) -> Result<(LaunchFile, String), SessionErro
     })
 }
 
-/// A run whose role commands are expanded and checked, not yet started.
-pub struct PreparedSession {
-    req: SessionRequest,
-    plan: SessionPlan,
-    commands: BTreeMap<Role, RoleCommand>,
-    artifacts: Artifacts,
+/// Everything a run is, resolved: what two commands given the same options agree on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunPlan {
+    pub run: RunName,
+    pub scheme: Scheme,
+    pub env: EnvVariant,
+    pub subject: u32,
+    pub steps: u64,
+    pub seed: u64,
+    /// The loop's clock: the rate and the agents' deadline (lockstep if None).
+    pub paced: Option<Paced>,
+    /// The run file's mode, from `paced`.
+    pub mode: RunMode,
+    pub wait: WaitStrategy,
+    pub tree: TreeConfig,
+    /// The fault settings, with the agents' timeout resolved.
+    pub faults: FaultConfig,
+    pub startup_timeout_ms: u64,
+    /// How long a live environment may stay silent.
+    pub env_timeout_ms: u64,
+    /// Each started role's command; `{run}` and `{seed}` are filled in at every (re)start.
+    pub commands: BTreeMap<Role, RoleCommand>,
+    /// Roles that join from elsewhere.
+    pub remote: Vec<Role>,
+    /// The placeholders of the launch file (a swapped-in command gets the same).
+    pub vars: BTreeMap<&'static str, String>,
+    pub artifacts: Artifacts,
+    /// The run file.
+    pub record: PathBuf,
+    pub control: bool,
 }
 
-/// Expand the launch file's commands with the run's placeholders and the `artifacts`, drop the
-/// remote roles, and check that every role binary it names is built.
+impl RunPlan {
+    /// The loop's spec: one role that does not come up fails step 0 (`strict_start`).
+    pub fn spec(&self) -> RunSpec {
+        let mut spec = RunSpec::new(self.run.clone(), self.scheme, self.steps);
+        spec.tree = self.tree;
+        spec.seed = self.seed;
+        spec.timing.paced = self.paced;
+        spec.timing.wait = self.wait;
+        spec.timing.startup_timeout_ms = self.startup_timeout_ms;
+        spec.timing.env_timeout_ms = self.env_timeout_ms;
+        spec.strict_start = true;
+        spec.quiet = false;
+        spec.control = self.control;
+        spec.faults = self.faults.clone();
+        spec.commands = self.commands.clone();
+        spec.vars = self.vars.clone();
+        spec
+    }
+
+    /// Each started role's command line as its first process gets it (`{run}`, `{seed}`
+    /// filled in), in start order.
+    pub fn started(&self) -> Vec<(Role, Vec<String>)> {
+        self.commands
+            .iter()
+            .map(|(r, c)| (*r, c.argv_for(&self.run, self.seed)))
+            .collect()
+    }
+
+    /// The run file's header: what was asked and the command lines as started.
+    pub fn header(&self) -> RunHeader {
+        RunHeader {
+            run: self.run.to_string(),
+            scheme: self.scheme,
+            env: EnvConfig::new(self.env),
+            steps: self.steps,
+            seed: self.seed,
+            subject: self.subject,
+            tree: self.tree,
+            mode: self.mode,
+            wait: self.wait.name().to_string(),
+            commands: self
+                .started()
+                .into_iter()
+                .map(|(r, argv)| (r.name().to_string(), argv))
+                .collect(),
+            started_unix_ms: unix_ms(),
+        }
+    }
+}
+
+/// A run whose role commands are expanded and checked, not yet started.
+pub struct PreparedSession {
+    plan: RunPlan,
+}
+
+/// Expand the launch file's commands with the run's placeholders and the `artifacts`, apply
+/// the overrides, drop the remote roles, and check that every program named by a path exists;
+/// resolve the fault settings and the timeouts.
 pub fn prepare(
     req: SessionRequest,
     plan: SessionPlan,
     artifacts: Artifacts,
 ) -> Result<PreparedSession, SessionError> {
+    let bin_dir = req.bin_dir.clone().unwrap_or_else(launcher::bin_dir);
     let mut vars = launcher::run_vars(
-        &launcher::bin_dir(),
+        &bin_dir,
         req.env.name(),
         req.subject,
         req.steps,
         req.rate_hz,
     );
-    vars.insert("run", req.run.to_string());
-    vars.insert("seed", req.seed.to_string());
     for (name, path) in &artifacts {
         vars.insert(name, path.display().to_string());
     }
-    // Expanded once: what the run file records is what is started.
     let mut commands = role_command::from_launch(&plan.launch, &vars)?;
-    for r in &req.remote {
+    let mut remote = req.remote.clone();
+    for (role, argv) in &req.overrides {
+        match argv {
+            None => {
+                commands.remove(role);
+                remote.push(*role);
+            }
+            Some(argv) => {
+                let c = RoleCommand::from_argv(argv)
+                    .ok_or(LaunchError::EmptyCommand { role: *role })?;
+                commands.insert(*role, c.expanded(&vars));
+            }
+        }
+    }
+    for r in &remote {
         commands.remove(r);
     }
-    role_command::ensure_role_binaries(&commands, &launcher::bin_dir())?;
+    remote.sort();
+    remote.dedup();
+    role_command::ensure_role_binaries(&commands, &bin_dir)?;
+    if let Some((r, c)) = commands
+        .iter()
+        .find(|(_, c)| c.program.components().count() > 1 && !c.program.exists())
+    {
+        return Err(SessionError::Options(format!(
+            "the {r} command {} does not exist: build the binaries (cargo build --bins), or name another program",
+            c.program.display()
+        )));
+    }
+    let faults = match &req.faults {
+        Some(p) => FaultConfig::load(p)?,
+        None => FaultConfig::parse(req.defaults.faults)?,
+    };
+    let (input_timeout_ms, env_timeout_ms) = timeouts(&req, plan.paced, &faults);
+    let tree = TreeConfig {
+        blocker_missing: faults.blocker_missing,
+        ..TreeConfig::default()
+    };
+    let record = req
+        .record
+        .clone()
+        .unwrap_or_else(|| plan.cache.join("runs").join(format!("{}.run", req.run)));
     Ok(PreparedSession {
-        req,
-        plan,
-        commands,
-        artifacts,
+        plan: RunPlan {
+            run: req.run,
+            scheme: req.scheme,
+            env: req.env,
+            subject: req.subject,
+            steps: req.steps,
+            seed: req.seed,
+            paced: plan.paced,
+            mode: plan.mode,
+            wait: req.wait,
+            tree,
+            faults: FaultConfig {
+                input_timeout_ms,
+                ..faults
+            },
+            startup_timeout_ms: req.startup_timeout_s.saturating_mul(1000),
+            env_timeout_ms,
+            commands,
+            remote,
+            vars,
+            artifacts,
+            record,
+            control: req.control,
+        },
     })
+}
+
+/// The agents' lockstep timeout and the environment's: an agent may take
+/// `--lockstep-timeout-ms`, else the `input_timeout_ms` of `--faults` when one is given, else
+/// the command's default; a live environment may stay silent that long or four periods, and at
+/// least 2 s.
+fn timeouts(req: &SessionRequest, paced: Option<Paced>, faults: &FaultConfig) -> (u64, u64) {
+    let lockstep_ms = match (req.lockstep_timeout_ms, &req.faults) {
+        (Some(ms), _) => ms,
+        (None, Some(_)) => faults.input_timeout_ms,
+        (None, None) => req
+            .defaults
+            .lockstep_timeout_ms
+            .unwrap_or(faults.input_timeout_ms),
+    };
+    let period_ms = paced.map_or(0, |p| (4e3 / p.rate_hz).ceil() as u64);
+    let env_ms = lockstep_ms.max(period_ms).max(ENV_TIMEOUT_MIN_MS);
+    (lockstep_ms, env_ms)
 }
 
 /// What a finished run gives: the loop's output and what was started.
@@ -239,130 +496,63 @@ pub struct SessionOutcome {
 }
 
 impl PreparedSession {
-    /// The role commands, as they will be started.
-    pub fn commands(&self) -> &BTreeMap<Role, RoleCommand> {
-        &self.commands
+    /// The resolved plan.
+    pub fn plan(&self) -> &RunPlan {
+        &self.plan
+    }
+
+    /// The role commands, as they will be started (`{run}` and `{seed}` filled in).
+    pub fn commands(&self) -> Vec<(Role, Vec<String>)> {
+        self.plan.started()
     }
 
     /// The roles that run elsewhere.
     pub fn remote(&self) -> &[Role] {
-        &self.req.remote
+        &self.plan.remote
     }
 
     pub fn artifacts(&self) -> &Artifacts {
-        &self.artifacts
+        &self.plan.artifacts
     }
 
-    /// Record and run: the fault settings, the run file's header, the spec and its timeouts,
-    /// then the supervised loop; afterwards the run's stale iceoryx2 resources are removed.
+    /// Record and run the plan's own spec.
     pub fn run(self) -> Result<SessionOutcome, SessionError> {
-        let PreparedSession {
-            req,
-            plan,
-            commands,
-            artifacts,
-        } = self;
-        let record = req
-            .record
-            .clone()
-            .unwrap_or_else(|| plan.cache.join("runs").join(format!("{}.run", req.run)));
-        let faults = match &req.faults {
-            Some(p) => FaultConfig::load(p)?,
-            None => FaultConfig::parse(DEFAULT_FAULTS)?,
-        };
-        let tree = TreeConfig {
-            blocker_missing: faults.blocker_missing,
-            ..TreeConfig::default()
+        let spec = self.plan.spec();
+        self.run_spec(spec, false)
+    }
+
+    /// Record and run `spec` (the plan's, with what a command adds: `copilot chaos`'s fault
+    /// schedule and watchdog): the name claimed first, then the run file with the plan's
+    /// header, then the supervised loop; afterwards the run's stale iceoryx2 resources are
+    /// removed.
+    pub fn run_spec(
+        self,
+        spec: RunSpec,
+        keep_records: bool,
+    ) -> Result<SessionOutcome, SessionError> {
+        let plan = self.plan;
+        let fail = |source| SessionError::Run {
+            run: plan.run.clone(),
+            source,
         };
         // The name first: a second run of the same name must not touch this run's file.
-        let claim = supervised::claim(&req.run).map_err(|source| SessionError::Run {
-            run: req.run.clone(),
-            source,
-        })?;
-        let rec = Recorder::create(&record, header(&req, plan.mode, tree, &commands))?;
-        let started: Vec<(Role, Vec<String>)> =
-            commands.iter().map(|(r, c)| (*r, c.argv())).collect();
-        let processes = commands.len();
-        let spec = spec(&req, plan.paced, tree, faults, commands);
-        let output = supervised::run_claimed(spec, Some(rec), false, claim).map_err(|source| {
-            SessionError::Run {
-                run: req.run.clone(),
-                source,
-            }
-        })?;
-        let cleaned = ipc::nodes::cleanup_dead(&req.run.prefix()).unwrap_or(0);
+        let claim = supervised::claim(&plan.run).map_err(fail)?;
+        let rec = Recorder::create(&plan.record, plan.header())?;
+        let output = supervised::run_claimed(spec, Some(rec), keep_records, claim).map_err(fail)?;
+        let cleaned = ipc::nodes::cleanup_dead(&plan.run.prefix()).unwrap_or(0);
         if cleaned > 0 {
             tracing::info!(cleaned, "removed stale iceoryx2 resources of dead nodes");
         }
         Ok(SessionOutcome {
-            run: req.run,
             mode: plan.mode,
-            processes,
-            commands: started,
-            artifacts,
-            run_file: output.run_file.clone().unwrap_or(record),
+            processes: plan.commands.len(),
+            commands: plan.started(),
+            run_file: output.run_file.clone().unwrap_or(plan.record),
+            run: plan.run,
+            artifacts: plan.artifacts,
             output,
         })
     }
-}
-
-/// The run file's header: what was asked and the command lines as started.
-fn header(
-    req: &SessionRequest,
-    mode: RunMode,
-    tree: TreeConfig,
-    commands: &BTreeMap<Role, RoleCommand>,
-) -> RunHeader {
-    RunHeader {
-        run: req.run.to_string(),
-        scheme: req.scheme,
-        env: EnvConfig::new(req.env),
-        steps: req.steps,
-        seed: req.seed,
-        subject: req.subject,
-        tree,
-        mode,
-        wait: req.wait.name().to_string(),
-        commands: commands
-            .iter()
-            .map(|(r, c)| (r.name().to_string(), c.argv()))
-            .collect(),
-        started_unix_ms: unix_ms(),
-    }
-}
-
-/// The loop's spec. A lockstep agent may take `--lockstep-timeout-ms`, else the fault file's
-/// `input_timeout_ms` when one is given, else 2 s; a live environment may stay silent that
-/// long or four periods, whichever is longer.
-fn spec(
-    req: &SessionRequest,
-    paced: Option<Paced>,
-    tree: TreeConfig,
-    faults: FaultConfig,
-    commands: BTreeMap<Role, RoleCommand>,
-) -> RunSpec {
-    let mut spec = RunSpec::new(req.run.clone(), req.scheme, req.steps);
-    spec.tree = tree;
-    spec.seed = req.seed;
-    spec.timing.paced = paced;
-    spec.timing.wait = req.wait;
-    spec.strict_start = true;
-    spec.quiet = false;
-    spec.control = req.control;
-    spec.timing.startup_timeout_ms = req.startup_timeout_s.saturating_mul(1000);
-    let lockstep_ms = match (req.lockstep_timeout_ms, &req.faults) {
-        (Some(ms), _) => ms,
-        (None, Some(_)) => faults.input_timeout_ms,
-        (None, None) => DEFAULT_LOCKSTEP_TIMEOUT_MS,
-    };
-    let period_ms = paced.map_or(0, |p| (4e3 / p.rate_hz).ceil() as u64);
-    spec.timing.env_timeout_ms = lockstep_ms.max(period_ms);
-    spec.faults = FaultConfig {
-        input_timeout_ms: lockstep_ms,
-        ..faults
-    };
-    spec.commands = commands;
-    spec
 }
 
 /// Milliseconds since the Unix epoch (0 on a clock before it).
@@ -378,28 +568,27 @@ mod tests {
     use super::*;
 
     fn request() -> SessionRequest {
-        SessionRequest {
-            run: RunName::new("session-test").unwrap(),
-            scheme: Scheme::CoFb,
-            env: EnvVariant::Invisible,
-            subject: 1,
-            steps: 10,
-            seed: 1,
-            rate_hz: None,
-            deadline_us: None,
-            wait: WaitStrategy::Event,
-            agents: Agents::Trained,
-            human: Human::Replay,
-            eeg: None,
-            cache: Some(PathBuf::from("/nonexistent-cache")),
-            launch: None,
-            record: None,
-            startup_timeout_s: 30,
-            remote: Vec::new(),
-            lockstep_timeout_ms: None,
-            faults: None,
-            control: false,
-        }
+        let mut r = SessionRequest::new(
+            RunName::new("session-test").unwrap(),
+            Scheme::CoFb,
+            EnvVariant::Invisible,
+            10,
+            RUN_DEFAULTS,
+        );
+        r.cache = Some(PathBuf::from("/nonexistent-cache"));
+        r
+    }
+
+    /// A folder with an (empty) `copilot`: the built-in launch files' program exists.
+    fn bins() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("copilot"), b"").unwrap();
+        d
+    }
+
+    fn prepared(r: SessionRequest) -> Result<RunPlan, SessionError> {
+        let p = plan(&r)?;
+        Ok(prepare(r, p, Vec::new())?.plan)
     }
 
     #[test]
@@ -412,10 +601,14 @@ mod tests {
         r.human = Human::Online;
         assert_eq!(plan(&r).unwrap().launch_text, launcher::ONLINE_LAUNCH);
         r.human = Human::Replay;
-        r.agents = Agents::StandIn;
+        r.agents = Some(Agents::StandIn);
         let p = plan(&r).unwrap();
         assert_eq!(p.launch_text, launcher::DEFAULT_LAUNCH);
         assert!(!p.uses("td3_weights"));
+        // Chaos's default agents are the stand-ins.
+        let mut r = request();
+        r.defaults = CHAOS_DEFAULTS;
+        assert_eq!(plan(&r).unwrap().launch_text, launcher::DEFAULT_LAUNCH);
     }
 
     #[test]
@@ -429,25 +622,88 @@ mod tests {
         );
         let mut r = request();
         r.human = Human::Online;
-        r.agents = Agents::StandIn;
+        r.agents = Some(Agents::StandIn);
         let e = plan(&r).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("drop --agents stand-in"), "{e}");
     }
 
     #[test]
-    fn timeouts_follow_the_options_then_the_fault_file() {
+    fn timeouts_follow_the_options_then_the_fault_file_then_the_command() {
         let faults = FaultConfig::parse(DEFAULT_FAULTS).unwrap();
-        let tree = TreeConfig::default();
-        let s = spec(&request(), None, tree, faults.clone(), BTreeMap::new());
-        assert_eq!(s.faults.input_timeout_ms, DEFAULT_LOCKSTEP_TIMEOUT_MS);
-        assert_eq!(s.timing.env_timeout_ms, DEFAULT_LOCKSTEP_TIMEOUT_MS);
-        assert_eq!(s.timing.startup_timeout_ms, 30_000);
+        let r = request();
+        assert_eq!(
+            timeouts(&r, None, &faults),
+            (DEFAULT_LOCKSTEP_TIMEOUT_MS, ENV_TIMEOUT_MIN_MS)
+        );
         let mut r = request();
         r.lockstep_timeout_ms = Some(50);
-        let paced = Some(Paced::at_rate(10.0));
-        let s = spec(&r, paced, tree, faults, BTreeMap::new());
-        assert_eq!(s.faults.input_timeout_ms, 50);
-        // Four periods at 10 Hz outlast 50 ms.
-        assert_eq!(s.timing.env_timeout_ms, 400);
+        assert_eq!(timeouts(&r, None, &faults), (50, ENV_TIMEOUT_MIN_MS));
+        // Four periods at 1 Hz outlast the floor.
+        let paced = Some(Paced::at_rate(1.0));
+        assert_eq!(timeouts(&r, paced, &faults), (50, 4000));
+        // A fault file given: its timeout; chaos without one: its own file's.
+        let mut r = request();
+        r.faults = Some(PathBuf::from("x.toml"));
+        assert_eq!(timeouts(&r, None, &faults).0, faults.input_timeout_ms);
+        let chaos = FaultConfig::parse(CHAOS_FAULTS).unwrap();
+        let mut r = request();
+        r.defaults = CHAOS_DEFAULTS;
+        assert_eq!(timeouts(&r, None, &chaos).0, 20);
+    }
+
+    #[test]
+    fn the_plan_gives_the_spec_and_the_header_one_clock_and_one_set_of_commands() {
+        let b = bins();
+        let mut r = request();
+        r.agents = Some(Agents::StandIn);
+        r.bin_dir = Some(b.path().to_path_buf());
+        r.rate_hz = Some(200.0);
+        r.seed = 7;
+        let p = prepared(r.clone()).unwrap();
+        assert_eq!(p.paced.and_then(|p| p.deadline_ns), Some(2_500_000));
+        let s = p.spec();
+        assert_eq!(s.timing.paced, p.paced);
+        assert_eq!(s.commands, p.commands);
+        assert_eq!(s.faults, p.faults);
+        assert!(s.strict_start);
+        let h = p.header();
+        assert_eq!(
+            h.mode,
+            RunMode::Paced {
+                rate_hz: 200.0,
+                deadlines_ns: [2_500_000; 3]
+            }
+        );
+        // The header records the command lines as started: run and seed filled in.
+        let td3 = &h.commands.iter().find(|(r, _)| r == "td3").unwrap().1;
+        assert!(td3.windows(2).any(|w| w == ["--run", "session-test"]));
+        assert!(td3.windows(2).any(|w| w == ["--seed", "7"]));
+        // The plan keeps the placeholders: a restart or a re-run under another name fills
+        // in its own.
+        assert!(p.commands[&Role::Td3].args.contains(&"{run}".to_string()));
+        // An override replaces a command (expanded like the launch file's); `None` makes
+        // the role remote.
+        r.overrides = vec![
+            (
+                Role::Td3,
+                Some(vec!["{bin_dir}/copilot".into(), "x".into()]),
+            ),
+            (Role::Human, None),
+        ];
+        let p = prepared(r).unwrap();
+        assert_eq!(p.commands[&Role::Td3].program, b.path().join("copilot"));
+        assert!(!p.commands.contains_key(&Role::Human));
+        assert_eq!(p.remote, vec![Role::Human]);
+    }
+
+    #[test]
+    fn a_program_that_does_not_exist_is_refused_before_anything_starts() {
+        let b = bins();
+        let mut r = request();
+        r.agents = Some(Agents::StandIn);
+        r.bin_dir = Some(b.path().to_path_buf());
+        r.overrides = vec![(Role::Td3, Some(vec!["/nonexistent/td3".into()]))];
+        let e = prepared(r).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("/nonexistent/td3 does not exist"), "{e}");
     }
 }

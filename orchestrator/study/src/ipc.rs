@@ -150,6 +150,38 @@ fn role(name: &str, extra: &[String]) -> RoleToml {
     RoleToml { command }
 }
 
+/// The `copilot run` command line (after the program) of one study run: lockstep, `launch`'s
+/// roles, the run's seed, recorded to `record`. The run is built by `copilot run`'s plan, as
+/// every run is (the CLI's tests parse these words into it).
+pub fn run_args(
+    launch: &Path,
+    scheme: copilot_core::Scheme,
+    env: EnvVariant,
+    steps: u64,
+    seed: u64,
+    run: &RunName,
+    record: &Path,
+) -> Vec<std::ffi::OsString> {
+    let mut v: Vec<std::ffi::OsString> = vec!["run".into(), "--launch".into(), launch.into()];
+    for w in [
+        "--scheme",
+        scheme.name(),
+        "--env",
+        env.name(),
+        "--steps",
+        &steps.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--run",
+        run.as_str(),
+        "--record",
+    ] {
+        v.push(w.into());
+    }
+    v.push(record.into());
+    v
+}
+
 impl IpcRunner {
     pub fn new(cfg: &IpcConfig) -> Result<IpcRunner, StudyError> {
         cfg.validate()?;
@@ -299,13 +331,9 @@ impl IpcRunner {
         })?;
         let t = Instant::now();
         let out = Command::new(&self.cfg.copilot)
-            .arg("run")
-            .arg("--launch")
-            .arg(&launch)
-            .args(["--scheme", job.scheme.name(), "--env", job.env.name()])
-            .args(["--steps", &steps.to_string(), "--seed", &base.to_string()])
-            .args(["--run", run.as_str(), "--record"])
-            .arg(&record)
+            .args(run_args(
+                &launch, job.scheme, job.env, steps, base, &run, &record,
+            ))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

@@ -5,36 +5,23 @@ use super::output::{fmt_num, table};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::check;
-use copilot_core::decision_tree::TreeConfig;
-use copilot_core::scheme::Scheme;
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
 use copilot_runfile::json::write_json;
 use copilot_runfile::latency::percentiles;
 use copilot_runtime::chaos;
-use copilot_runtime::fault_config::FaultConfig;
-use copilot_runtime::supervised::{self, Fault, RoleCommand, RunReport, RunSpec};
-use std::collections::BTreeMap;
+use copilot_runtime::session::{self, PreparedSession, RunPlan};
+use copilot_runtime::supervised::{self, Fault, RunReport, RunSpec};
 use std::path::PathBuf;
 
-/// The compiled-in fault settings of chaos runs (every role restarted).
-pub const CHAOS_FAULTS: &str = include_str!("../../../../config/faults/chaos.toml");
+use super::run_options::RunOptions;
 
 #[derive(Args, Debug)]
 pub struct ChaosArgs {
-    #[arg(long, default_value = "co-fb")]
-    pub scheme: Scheme,
-    /// visible or invisible.
-    #[arg(long, default_value = "invisible")]
-    pub env: String,
-    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
-    pub steps: u64,
-    /// Master seed of the agents and of `--random`.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Paced at this many steps per second (default: lockstep).
-    #[arg(long, value_parser = super::output::step_rate, allow_negative_numbers = true)]
-    pub rate: Option<f64>,
+    /// The options of every run (shared with `copilot run`: the same options, the same run;
+    /// without --agents the stand-in agents, without --faults config/faults/chaos.toml).
+    #[command(flatten)]
+    pub opts: RunOptions,
     /// SIGKILL a role at a step: ROLE@STEP (repeatable).
     #[arg(long, value_name = "ROLE@STEP")]
     pub kill: Vec<String>,
@@ -50,30 +37,11 @@ pub struct ChaosArgs {
     /// Leave the environment out of --random.
     #[arg(long)]
     pub no_env_faults: bool,
-    /// Fault-tolerance settings (config/faults/*.toml); default: config/faults/chaos.toml.
-    #[arg(long)]
-    pub faults: Option<PathBuf>,
-    /// Replace a role's command: ROLE=CMD ARGS... (whitespace-separated; `{run}` and `{seed}`
-    /// are substituted). `ROLE=-` starts nothing: the role must be started by someone else.
+    /// Replace a role's command: ROLE=CMD ARGS... (whitespace-separated; the launch file's
+    /// placeholders, `{run}` and `{seed}` among them, are substituted). `ROLE=-` starts
+    /// nothing: the role must be started by someone else (as --remote ROLE).
     #[arg(long = "cmd", value_name = "ROLE=CMD")]
     pub cmds: Vec<String>,
-    /// Run name (services under copilot/<run>/); default chaos-<pid>.
-    #[arg(long)]
-    pub run: Option<RunName>,
-    /// Directory of the role binaries (default: beside this executable).
-    #[arg(long)]
-    pub bin_dir: Option<PathBuf>,
-    /// Take the role commands from a launch file (the format of `copilot run --launch`,
-    /// config/launch.toml); `{run}` and `{seed}` are filled in per (re)start. Default: the
-    /// shipped binaries with their built-in models.
-    #[arg(long)]
-    pub launch: Option<PathBuf>,
-    /// `{subject}` of the launch file.
-    #[arg(long, default_value_t = 1)]
-    pub subject: u32,
-    /// Serve the control channel for `copilot swap`.
-    #[arg(long)]
-    pub control: bool,
     /// Kill the orchestrator instead, N times: each round starts a child chaos run (one role
     /// started by hand), SIGKILLs its orchestrator once it runs, and reports how long each role
     /// lives on and what was left in /dev/shm before and after the next run's cleanup.
@@ -93,57 +61,6 @@ pub struct ChaosArgs {
     /// Write the run's event log (one JSON object per line).
     #[arg(long)]
     pub events: Option<PathBuf>,
-    /// Run file to write: every step and every fault event (default: <cache dir>/runs/<run>.run;
-    /// read it with `copilot report` and `copilot replay`).
-    #[arg(long)]
-    pub record: Option<PathBuf>,
-}
-
-/// The run file of a supervised run: its header from the spec.
-pub fn recorder_for(
-    spec: &RunSpec,
-    env: &str,
-    subject: u32,
-    path: Option<&std::path::Path>,
-) -> Result<copilot_runfile::recorder::Recorder> {
-    use copilot_runfile::recorder::{Recorder, RunHeader};
-    let variant: copilot_env::EnvVariant = env
-        .parse()
-        .map_err(|e| anyhow::anyhow!("--env {env}: {e}"))?;
-    let path = path.map(|p| p.to_path_buf()).unwrap_or_else(|| {
-        copilot_runtime::launcher::cache_dir()
-            .join("runs")
-            .join(format!("{}.run", spec.run))
-    });
-    let mode = copilot_runtime::pacing::run_mode(
-        spec.timing.paced,
-        spec.faults.input_timeout_ms.saturating_mul(1_000_000),
-    );
-    let header = RunHeader {
-        run: spec.run.to_string(),
-        scheme: spec.scheme,
-        env: copilot_env::EnvConfig::new(variant),
-        steps: spec.steps,
-        seed: spec.seed,
-        subject,
-        tree: spec.tree,
-        mode,
-        wait: spec.timing.wait.name().to_string(),
-        commands: spec
-            .commands
-            .iter()
-            .map(|(r, c)| {
-                let mut argv = vec![c.program.display().to_string()];
-                argv.extend(c.args.iter().cloned());
-                (r.name().to_string(), argv)
-            })
-            .collect(),
-        started_unix_ms: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis() as u64)
-            .unwrap_or(0),
-    };
-    Ok(Recorder::create(&path, header)?)
 }
 
 /// The faults `--kill`, `--stop`, `--term` and `--random` ask for, in step order.
@@ -157,32 +74,24 @@ fn fault_schedule(a: &ChaosArgs) -> Result<Vec<Fault>> {
     }
     schedule.extend(chaos::random_schedule(
         a.random,
-        a.steps,
-        a.seed,
+        a.opts.steps,
+        a.opts.seed,
         !a.no_env_faults,
     ));
-    if let Some(f) = schedule.iter().find(|f| f.step >= a.steps) {
+    if let Some(f) = schedule.iter().find(|f| f.step >= a.opts.steps) {
         bail!(
             "a fault at step {} is beyond the run's {} steps: raise --steps or move the fault",
             f.step,
-            a.steps
+            a.opts.steps
         );
     }
     schedule.sort_by_key(|f| f.step);
     Ok(schedule)
 }
 
-/// Each role's command: the default roles or `--launch`, with `--cmd ROLE=...` replacing (or
-/// `ROLE=-` removing) one; every program named by a path must exist.
-fn role_commands(a: &ChaosArgs) -> Result<BTreeMap<Role, RoleCommand>> {
-    let bins = a
-        .bin_dir
-        .clone()
-        .unwrap_or_else(copilot_runtime::launcher::bin_dir);
-    let mut commands = match &a.launch {
-        None => supervised::default_commands(&bins, &a.env)?,
-        Some(p) => launch_commands(p, &bins, a)?,
-    };
+/// `--cmd ROLE=CMD ARGS...` (and `ROLE=-`): the roles the chaos run replaces.
+fn overrides(a: &ChaosArgs) -> Result<Vec<(Role, Option<Vec<String>>)>> {
+    let mut out = Vec::new();
     for c in &a.cmds {
         let (role, cmd) = c
             .split_once('=')
@@ -191,52 +100,50 @@ fn role_commands(a: &ChaosArgs) -> Result<BTreeMap<Role, RoleCommand>> {
             .parse()
             .map_err(|e| anyhow::anyhow!("--cmd '{c}': {e}"))?;
         if cmd.trim() == "-" {
-            commands.remove(&role);
+            out.push((role, None));
             continue;
         }
         let argv: Vec<String> = cmd.split_whitespace().map(String::from).collect();
-        let rc = RoleCommand::from_argv(&argv)
-            .with_context(|| format!("--cmd '{c}': the command is empty"))?;
-        commands.insert(role, rc);
-    }
-    for (r, c) in &commands {
-        if c.program.components().count() > 1 && !c.program.exists() {
-            bail!(
-                "the {r} command {} does not exist: build the binaries (cargo build --bins) or give --bin-dir / --cmd",
-                c.program.display()
-            );
+        if argv.is_empty() {
+            bail!("--cmd '{c}': the command is empty");
         }
+        out.push((role, Some(argv)));
     }
-    Ok(commands)
+    Ok(out)
 }
 
-pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
-    let run = match &a.run {
+/// The chaos run's name: `--run`, else chaos-<pid>.
+fn run_name(a: &ChaosArgs) -> Result<RunName> {
+    Ok(match &a.opts.run {
         Some(r) => r.clone(),
         None => RunName::new(&format!("chaos-{}", std::process::id()))?,
-    };
-    let faults = match &a.faults {
-        Some(p) => FaultConfig::load(p)?,
-        None => FaultConfig::parse(CHAOS_FAULTS)?,
-    };
-    let schedule = fault_schedule(a)?;
-    let commands = role_commands(a)?;
-    let mut spec = RunSpec::new(run, a.scheme, a.steps);
-    spec.tree = TreeConfig {
-        blocker_missing: faults.blocker_missing,
-        ..TreeConfig::default()
-    };
-    spec.seed = a.seed;
-    // The same clock as `copilot run --rate`: the agents' deadline half a period.
-    spec.timing.paced = a
-        .rate
-        .map(|hz| copilot_runtime::pacing::paced_mode(hz, None))
-        .transpose()?;
-    spec.faults = faults;
-    spec.commands = commands;
-    spec.schedule = schedule;
+    })
+}
+
+/// The run of `copilot run` with the same options ([`super::run_options::prepare`]), with
+/// chaos's defaults for what they leave out.
+pub fn prepare(a: &ChaosArgs) -> Result<PreparedSession> {
+    let say = &mut |line: String| eprintln!("{line}");
+    super::run_options::prepare(
+        &a.opts,
+        run_name(a)?,
+        &mut super::run_options::Command {
+            defaults: session::CHAOS_DEFAULTS,
+            overrides: overrides(a)?,
+            progress: false,
+            say,
+        },
+    )
+}
+
+/// The plan's spec and what chaos adds: the fault schedule, the watchdog, the children's
+/// stderr silenced unless `--verbose`, and a start that may be degraded (a fault may fall on
+/// step 0).
+pub fn build_spec(a: &ChaosArgs, plan: &RunPlan) -> Result<RunSpec> {
+    let mut spec = plan.spec();
+    spec.schedule = fault_schedule(a)?;
     spec.quiet = !a.verbose;
-    spec.control = a.control;
+    spec.strict_start = false;
     let per_fault_ms = spec.timing.env_timeout_ms.saturating_add(
         spec.faults
             .roles
@@ -246,39 +153,25 @@ pub fn build_spec(a: &ChaosArgs) -> Result<RunSpec> {
             .unwrap_or(0),
     );
     spec.timing.max_wall_ms = Some(chaos::time_bound_ms(
-        a.steps,
+        a.opts.steps,
         spec.schedule.len(),
-        copilot_runtime::pacing::period_ns(a.rate),
+        copilot_runtime::pacing::period_ns(a.opts.rate),
         per_fault_ms,
     ));
     Ok(spec)
 }
 
-/// The role commands of a launch file, with everything but `{run}` and `{seed}` expanded (the
-/// supervised loop fills those in at every start).
-fn launch_commands(
-    path: &std::path::Path,
-    bins: &std::path::Path,
-    a: &ChaosArgs,
-) -> Result<BTreeMap<Role, RoleCommand>> {
-    use copilot_runtime::launcher::{self, LaunchFile};
-    let file = LaunchFile::load(path)?;
-    let vars = launcher::run_vars(bins, &a.env, a.subject, a.steps, a.rate);
-    copilot_runtime::role_command::from_launch(&file, &vars)
-        .with_context(|| format!("{}", path.display()))
-}
-
-/// Which agents the chaos run starts: by default the role binaries' built-in models (stand-in
-/// agents, no trained artifact), which a reader of its figures must know.
-fn print_roles(a: &ChaosArgs, spec: &RunSpec) {
-    if a.launch.is_none() && a.cmds.is_empty() {
-        outln!("roles: the role binaries' built-in models (stand-in agents, no trained artifact; --launch or --cmd for others):");
-    } else {
-        outln!("roles (as given):");
-    }
-    for (role, c) in &spec.commands {
-        outln!("  {:<8} {}", role.name(), c.argv().join(" "));
-    }
+/// Which agents the chaos run starts: by default the stand-in agents (no trained artifact),
+/// which a reader of its figures must know.
+fn print_roles(a: &ChaosArgs, p: &PreparedSession) {
+    use super::run_options::Agents;
+    let title = match (&a.opts.launch, a.opts.agents, a.cmds.is_empty()) {
+        (None, None, true) => "roles: the stand-in agents (scripted human, oracle in the TD3 role, wall blocker; no trained artifact; --agents trained, --launch or --cmd for others):",
+        (None, Some(Agents::Trained), true) => "roles (the trained agents):",
+        (None, Some(Agents::StandIn), true) => "roles (the stand-in agents):",
+        _ => "roles (as given):",
+    };
+    super::run_options::print_roles(p, title);
 }
 
 pub fn print(r: &RunReport) {
@@ -408,13 +301,9 @@ fn verify(
     spec: &RunSpec,
     records: &[copilot_core::evaluator::StepRecord],
 ) -> Result<Verification> {
-    let variant: copilot_env::EnvVariant = a
-        .env
-        .parse()
-        .map_err(|e| anyhow::anyhow!("--env {}: {e}", a.env))?;
     let resimulation = check::resimulate(
         records,
-        copilot_env::EnvConfig::new(variant),
+        copilot_env::EnvConfig::new(a.opts.env),
         copilot_protocol::seed::derive(spec.seed, "env"),
     )?;
     let mut clean = spec.clone();
@@ -436,7 +325,8 @@ pub fn run(a: ChaosArgs) -> Result<()> {
     if a.orchestrator_kills > 0 {
         return super::orchestrator_kill::run(a.orchestrator_kills, a.json.as_deref());
     }
-    let spec = build_spec(&a)?;
+    let prepared = prepare(&a)?;
+    let spec = build_spec(&a, prepared.plan())?;
     let kept = a.verify.then(|| spec.clone());
     if let Some(ms) = spec.timing.max_wall_ms {
         outln!(
@@ -447,11 +337,11 @@ pub fn run(a: ChaosArgs) -> Result<()> {
             ms as f64 / 1e3
         );
     }
-    print_roles(&a, &spec);
-    // The name before the file: a second run of this name must not touch this run's file.
-    let claim = supervised::claim(&spec.run).context("chaos run")?;
-    let rec = recorder_for(&spec, &a.env, a.subject, a.record.as_deref())?;
-    let out = supervised::run_claimed(spec, Some(rec), a.verify, claim).context("chaos run")?;
+    print_roles(&a, &prepared);
+    let out = prepared
+        .run_spec(spec, a.verify)
+        .context("chaos run")?
+        .output;
     let report = out.report;
     print(&report);
     if let Some(p) = &out.run_file {

@@ -12,6 +12,7 @@ pub mod report;
 pub mod reproduce;
 pub mod role;
 pub mod run;
+pub mod run_options;
 pub mod runs;
 pub mod sibling;
 pub mod swap;

@@ -9,113 +9,25 @@ use super::output::{fmt_num, table};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_core::decision_tree::TreeConfig;
-use copilot_core::Scheme;
 use copilot_env::{EnvConfig, EnvVariant};
-use copilot_ipc::{self as ipc, WaitStrategy};
-use copilot_protocol::frames::Role;
+use copilot_ipc as ipc;
 use copilot_protocol::services::RunName;
 use copilot_runfile::json::write_json;
 use copilot_runfile::latency::Latency;
 use copilot_runfile::recorder::{RunMode, RunSummary};
-use copilot_runtime::session::{
-    self, Artifacts, PreparedSession, SessionOutcome, SessionPlan, SessionRequest,
-};
+use copilot_runtime::session::{self, SessionOutcome};
 use std::path::PathBuf;
+
+pub use super::run_options::{HumanArg, RunOptions};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Control scheme: td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb, co-fb-sp, eeg-nb-sc.
-    #[arg(long, default_value = "co-fb")]
-    pub scheme: Scheme,
-    /// Environment variant: visible or invisible.
-    #[arg(long, default_value = "invisible")]
-    pub env: EnvVariant,
-    /// EEG subject (passed to the human agent's command as {subject}; the synthetic subject
-    /// calibrated on first use); default 1. Not with --calibration, whose file is the subject.
-    #[arg(long)]
-    pub subject: Option<u32>,
-    /// Number of steps.
-    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
-    pub steps: u64,
-    /// Master seed; every role derives its own stream from it.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Paced mode at this step rate (Hz); without it the run is lockstep (as fast as possible).
-    #[arg(long, value_parser = super::output::step_rate, allow_negative_numbers = true)]
-    pub rate: Option<f64>,
-    /// Paced mode: each agent's deadline after the state is published, in microseconds
-    /// (default: half a period).
-    #[arg(long)]
-    pub deadline_us: Option<u64>,
-    /// How the orchestrator waits for frames: event, spin or hybrid.
-    #[arg(long, default_value = "event")]
-    pub wait: WaitStrategy,
-    /// Which agents the built-in launch file starts: trained (TD3 and blocker weights and a
-    /// calibrated synthetic EEG subject, made on first use and cached) or stand-in (scripted
-    /// human, oracle in the TD3 role, exact wall blocker). Ignored with --launch.
-    #[arg(long, value_enum, default_value_t = Agents::Trained)]
-    pub agents: Agents,
-    /// The human of the built-in trained launch file: replay (the calibration's out-of-fold
-    /// outputs) or online (a fifth process, the EEG source, streams the calibration's raw EEG
-    /// and the human decodes every window in the loop: config/launch-online.toml). Ignored
-    /// with --launch.
-    #[arg(long, value_enum, default_value_t = HumanArg::Replay)]
-    pub human: HumanArg,
-    /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
-    /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default:
-    /// a calibrated synthetic subject (--human online: the --eeg subject), made on first use.
-    #[arg(long)]
-    pub calibration: Option<PathBuf>,
-    /// --human online without --calibration: the EEGMMIDB subject folder (SNNN) the human is
-    /// calibrated on and the EEG source streams (calibrated on first use and cached); default:
-    /// the tree's tests/data/eegmmidb/S001.
-    #[arg(long, conflicts_with = "calibration")]
-    pub eeg: Option<PathBuf>,
-    /// TD3 weights for the TD3 role (`{td3_weights}`; `copilot train --out DIR` writes them);
-    /// default: trained on the embedded defaults on first use.
-    #[arg(long)]
-    pub td3_weights: Option<PathBuf>,
-    /// Blocker weights (`{blocker_weights}`); default: trained on first use.
-    #[arg(long)]
-    pub blocker_weights: Option<PathBuf>,
+    /// The options of every run (shared with `copilot chaos`: the same options, the same run).
+    #[command(flatten)]
+    pub opts: RunOptions,
     /// No progress bars (they are shown only on a terminal anyway).
     #[arg(long)]
     pub quiet: bool,
-    /// Artifact cache (default: $XDG_CACHE_HOME/copilot, else ~/.cache/copilot; shared with
-    /// `copilot reproduce`); runs are recorded under <cache>/runs unless --record is given.
-    #[arg(long)]
-    pub cache: Option<PathBuf>,
-    /// Launch file naming each role's command line (default: the built-in
-    /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
-    #[arg(long)]
-    pub launch: Option<PathBuf>,
-    /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms>.
-    #[arg(long)]
-    pub run: Option<RunName>,
-    /// Run file to write (default: <cache dir>/runs/<run>.run).
-    #[arg(long)]
-    pub record: Option<PathBuf>,
-    /// Seconds every role may take to start and answer the first state.
-    #[arg(long, default_value_t = 30)]
-    pub startup_timeout_s: u64,
-    /// A role that runs elsewhere (repeatable): not started from the launch file; the run
-    /// waits for it to join, e.g. through `copilot bridge --side orchestrator --role ROLE` for a
-    /// role on another host (docs/DESIGN.md "Deployment").
-    #[arg(long, value_parser = remote_role)]
-    pub remote: Vec<Role>,
-    /// Lockstep: milliseconds an agent may take before its frame counts as missing (default:
-    /// 2000, or the `input_timeout_ms` of --faults); also how long a live environment may stay
-    /// silent.
-    #[arg(long)]
-    pub lockstep_timeout_ms: Option<u64>,
-    /// Fault-tolerance settings: restart policy per role, blocker fallback, health checks
-    /// (config/faults/*.toml). Default: config/faults/default.toml (restart-and-wait).
-    #[arg(long)]
-    pub faults: Option<PathBuf>,
-    /// Serve the control channel, so that `copilot swap ROLE --run RUN -- CMD` can replace a
-    /// role's process during the run.
-    #[arg(long)]
-    pub control: bool,
     /// Also write metrics and latency as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -123,23 +35,6 @@ pub struct RunArgs {
     /// built-in agents, no launch file, no run file).
     #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
     pub transport: Transport,
-}
-
-/// Which agents fill the roles; the same words as `copilot reproduce --agents`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Agents {
-    /// TD3 and blocker weights and a calibrated synthetic EEG subject.
-    Trained,
-    /// Scripted human, oracle in the TD3 role, exact wall blocker (`builtin` before).
-    #[value(alias = "builtin")]
-    StandIn,
-}
-
-/// How the trained launch file's human decodes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum HumanArg {
-    Replay,
-    Online,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -170,7 +65,7 @@ pub fn uds_role(a: UdsRoleArgs) -> Result<()> {
     )?)
 }
 
-fn run_uds(a: &RunArgs, run: &RunName) -> Result<(RunSummary, Latency)> {
+fn run_uds(a: &RunOptions, run: &RunName) -> Result<(RunSummary, Latency)> {
     if a.rate.is_some() {
         bail!("--transport uds runs lockstep only: drop --rate");
     }
@@ -203,7 +98,7 @@ fn run_uds(a: &RunArgs, run: &RunName) -> Result<(RunSummary, Latency)> {
 }
 
 /// The run's name: `--run`, else r<pid>-<unix ms>.
-fn run_name(a: &RunArgs) -> Result<RunName> {
+pub fn run_name(a: &RunOptions) -> Result<RunName> {
     Ok(match a.run.clone() {
         Some(r) => r,
         None => RunName::new(&format!("r{}-{}", std::process::id(), session::unix_ms()))?,
@@ -212,25 +107,16 @@ fn run_name(a: &RunArgs) -> Result<RunName> {
 
 pub fn run(a: RunArgs) -> Result<()> {
     ipc::init();
-    let run = run_name(&a)?;
-    if let (Some(n), Some(c)) = (a.subject, &a.calibration) {
-        bail!(
-            "--subject {n} with --calibration {}: the calibration file is the subject (the run records its subject); drop --subject",
-            c.display()
-        );
-    }
+    let run = run_name(&a.opts)?;
     if a.transport == Transport::Uds {
         return uds_baseline(&a, &run);
     }
-    let req = request(&a, run);
-    let plan = session::plan(&req)?;
-    let artifacts = artifacts(&a, &plan)?;
-    let prepared = session::prepare(req, plan, artifacts)?;
-    print_roles(&prepared);
+    let prepared = prepare(&a, run)?;
+    super::run_options::print_roles(&prepared, "roles (as started):");
     let out = prepared.run()?;
-    print_outcome(&a, &out);
+    print_outcome(&a.opts, &out);
     if let Some(p) = &a.json {
-        write_json(p, &outcome_json(&a, &out))?;
+        write_json(p, &outcome_json(&a.opts, &out))?;
     }
     if out.output.interrupted {
         bail!("interrupted after {} steps", out.output.summary.steps_run);
@@ -238,70 +124,39 @@ pub fn run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// The run the options ask for ([`super::run_options::prepare`], `copilot run`'s defaults).
+pub fn prepare(a: &RunArgs, run: RunName) -> Result<session::PreparedSession> {
+    let say = &mut |line: String| eprintln!("{line}");
+    super::run_options::prepare(
+        &a.opts,
+        run,
+        &mut super::run_options::Command {
+            defaults: session::RUN_DEFAULTS,
+            overrides: Vec::new(),
+            progress: !a.quiet,
+            say,
+        },
+    )
+}
+
 /// `--transport uds`: the baseline run, its latency table and JSON.
 fn uds_baseline(a: &RunArgs, run: &RunName) -> Result<()> {
-    let (summary, latency) = run_uds(a, run)?;
+    let (summary, latency) = run_uds(&a.opts, run)?;
     outln!(
         "{} over Unix domain sockets (baseline), {} steps, lockstep",
-        a.scheme.label(),
+        a.opts.scheme.label(),
         summary.steps_run
     );
     out!("{}", latency.table());
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
-            "run": run.to_string(), "transport": "uds", "scheme": a.scheme.name(),
+            "run": run.to_string(), "transport": "uds", "scheme": a.opts.scheme.name(),
             "steps": summary.steps_run, "latency": latency.json(),
             "metrics": summary.metrics,
         });
         write_json(p, &doc)?;
     }
     Ok(())
-}
-
-/// The runtime's request: the options as they are.
-fn request(a: &RunArgs, run: RunName) -> SessionRequest {
-    SessionRequest {
-        run,
-        scheme: a.scheme,
-        env: a.env,
-        subject: a.subject.unwrap_or(1),
-        steps: a.steps,
-        seed: a.seed,
-        rate_hz: a.rate,
-        deadline_us: a.deadline_us,
-        wait: a.wait,
-        agents: match a.agents {
-            Agents::Trained => session::Agents::Trained,
-            Agents::StandIn => session::Agents::StandIn,
-        },
-        human: match a.human {
-            HumanArg::Replay => session::Human::Replay,
-            HumanArg::Online => session::Human::Online,
-        },
-        eeg: a.eeg.clone(),
-        cache: a.cache.clone(),
-        launch: a.launch.clone(),
-        record: a.record.clone(),
-        startup_timeout_s: a.startup_timeout_s,
-        remote: a.remote.clone(),
-        lockstep_timeout_ms: a.lockstep_timeout_ms,
-        faults: a.faults.clone(),
-        control: a.control,
-    }
-}
-
-/// What runs, from the real command lines (not from what the defaults would have been).
-fn print_roles(p: &PreparedSession) {
-    outln!("roles (as started):");
-    for (r, c) in p.commands() {
-        outln!("  {:<8} {}", r.name(), c.argv().join(" "));
-    }
-    for r in p.remote() {
-        outln!("  {:<8} (remote: waits for it to join)", r.name());
-    }
-    for (name, path) in p.artifacts() {
-        outln!("  artifact {name}: {}", path.display());
-    }
 }
 
 /// "lockstep", or "paced R Hz, deadline D us".
@@ -318,7 +173,7 @@ fn mode_text(mode: &RunMode) -> String {
 }
 
 /// The metrics table, the latency table, the frame counts, the faults and the run file.
-fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
+pub fn print_outcome(a: &RunOptions, out: &SessionOutcome) {
     let (summary, latency, r) = (&out.output.summary, &out.output.latency, &out.output.report);
     let rows: Vec<(&str, String)> = summary
         .metrics
@@ -363,7 +218,7 @@ fn print_outcome(a: &RunArgs, out: &SessionOutcome) {
 }
 
 /// `--json`: the run's figures, latency, frame counts, faults, commands and artifacts.
-fn outcome_json(a: &RunArgs, out: &SessionOutcome) -> serde_json::Value {
+pub fn outcome_json(a: &RunOptions, out: &SessionOutcome) -> serde_json::Value {
     let (summary, latency, r) = (&out.output.summary, &out.output.latency, &out.output.report);
     let command_lines: serde_json::Map<String, serde_json::Value> = out
         .commands
@@ -389,93 +244,4 @@ fn outcome_json(a: &RunArgs, out: &SessionOutcome) -> serde_json::Value {
         "commands": command_lines,
         "artifacts": artifacts,
     })
-}
-
-/// The default calibration of the online human: the --eeg subject folder, else the tree's
-/// EEGMMIDB S001.
-fn online_calibration(
-    a: &RunArgs,
-    cache: &std::path::Path,
-    say: &mut dyn FnMut(String),
-) -> Result<PathBuf> {
-    let dir = match &a.eeg {
-        Some(d) => d.clone(),
-        None => copilot_study::defaults::tree_eegmmidb_subject().ok_or_else(|| {
-            anyhow::anyhow!(
-                "--human online: no --calibration or --eeg given, and the default recording tests/data/eegmmidb/S001 is not under the current directory or the checkout this binary was built from (run from the checkout, give --eeg DIR with an EEGMMIDB subject folder, or --calibration FILE from `copilot calibrate`)"
-            )
-        })?,
-    };
-    Ok(copilot_study::defaults::prepare_eegmmidb_calibration(
-        cache, &dir, say,
-    )?)
-}
-
-/// The artifact files the launch file's placeholders name: the ones given on the command line
-/// (checked to load), the defaults (made on first use) for the rest, and nothing the launch file
-/// does not use. A file given for a placeholder the launch file lacks is an error: no role
-/// would read it. Here and not in the runtime: the defaults are trained and calibrated by the
-/// study, and the files are checked by the model crates.
-fn artifacts(a: &RunArgs, plan: &SessionPlan) -> Result<Artifacts> {
-    let given = [
-        ("calibration", &a.calibration),
-        ("td3_weights", &a.td3_weights),
-        ("blocker_weights", &a.blocker_weights),
-    ];
-    let mut out = Vec::new();
-    for (name, file) in given {
-        let placeholder = format!("{{{name}}}");
-        let flag = format!("--{}", name.replace('_', "-"));
-        match (file, plan.uses(name)) {
-            (Some(p), false) => bail!(
-                "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
-                p.display()
-            ),
-            (Some(p), true) => {
-                check_artifact(name, p).map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
-                out.push((name, p.clone()));
-            }
-            (None, true) => out.push((name, default_artifact(a, name, &plan.cache)?)),
-            (None, false) => {}
-        }
-    }
-    Ok(out)
-}
-
-/// Whether a given artifact file loads as what its placeholder names.
-fn check_artifact(name: &str, p: &std::path::Path) -> Result<(), String> {
-    match name {
-        "calibration" => copilot_decoder::Calibration::load(p)
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-        "td3_weights" => copilot_td3::Td3Weights::load(p)
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-        _ => copilot_blocker::BlockerWeights::load(p)
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-    }
-}
-
-/// The default artifact of a placeholder, made on first use and cached.
-fn default_artifact(a: &RunArgs, name: &str, cache: &std::path::Path) -> Result<PathBuf> {
-    let say = &mut |line: String| eprintln!("{line}");
-    Ok(match name {
-        "calibration" if a.human == HumanArg::Online && a.launch.is_none() => {
-            online_calibration(a, cache, say)?
-        }
-        "calibration" => {
-            copilot_study::defaults::prepare_calibration(cache, a.subject.unwrap_or(1), say)?
-        }
-        "td3_weights" => copilot_study::defaults::prepare_td3(cache, a.env, !a.quiet, say)?,
-        _ => copilot_study::defaults::prepare_blocker(cache, a.env, say)?,
-    })
-}
-
-/// `--remote ROLE`: a role the orchestrator can wait for (not the orchestrator itself).
-fn remote_role(s: &str) -> Result<Role, String> {
-    match s.parse::<Role>() {
-        Ok(r) if Role::AGENTS.contains(&r) || r == Role::Env => Ok(r),
-        _ => Err(format!("'{s}': choose env, human, td3 or blocker")),
-    }
 }

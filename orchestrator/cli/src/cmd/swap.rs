@@ -19,8 +19,10 @@ pub struct SwapArgs {
     /// How long to wait for the orchestrator's answer (ms).
     #[arg(long, default_value_t = 5000)]
     pub timeout_ms: u64,
-    /// The new implementation: program and arguments (`{run}` and `{seed}` are substituted by
-    /// the orchestrator).
+    /// The new implementation: program and arguments. The orchestrator substitutes the
+    /// placeholders of its run plan, as in a launch file: `{run}`, `{seed}`, `{bin_dir}`,
+    /// `{env}`, `{subject}`, `{steps}`, `{rate}`, `{cache_dir}` and the run's artifacts
+    /// (`{td3_weights}`, ...).
     #[arg(last = true, required = true)]
     pub command: Vec<String>,
 }

@@ -91,6 +91,10 @@ pub struct RunSpec {
     pub quiet: bool,
     /// Serve the control channel (`copilot swap`).
     pub control: bool,
+    /// The launch file's placeholders of the run (`{bin_dir}`, `{env}`, ...,
+    /// [`crate::session::RunPlan::vars`]): a command swapped in through the control channel
+    /// is expanded with them, as the launch file's commands were.
+    pub vars: BTreeMap<&'static str, String>,
 }
 
 /// How a run is clocked and how long it waits.
@@ -138,6 +142,7 @@ impl RunSpec {
             schedule: Vec::new(),
             quiet: true,
             control: false,
+            vars: BTreeMap::new(),
         }
     }
 }

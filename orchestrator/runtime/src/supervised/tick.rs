@@ -1,6 +1,6 @@
 //! One pass of the loop: what to wait for next, the deadlines and the environment timeout.
 
-use super::spec::RunError;
+use super::spec::{RunError, SwapRequest};
 use super::{Ports, StepLoop, Tick};
 use crate::pacing;
 use copilot_ipc::now_ns;
@@ -38,6 +38,11 @@ impl StepLoop {
         }
         if let Some(ctl) = p.control {
             for req in ctl.poll()? {
+                // The run's placeholders, as in its launch file: `{bin_dir}/copilot role td3`.
+                let req = SwapRequest {
+                    role: req.role,
+                    command: req.command.expanded(&self.spec.vars),
+                };
                 let role = req.role;
                 let cmd = req.command.display();
                 self.swap(req)?;

@@ -1,0 +1,500 @@
+//! The options every command that starts a multi-process run shares (`copilot run`, `copilot
+//! chaos`, the blocks of `copilot session`), and the one function that makes a run of them:
+//! [`prepare`] checks them, resolves the artifacts (made by the study on first use) and hands
+//! them to the runtime's run plan (`copilot_runtime::session`), so the same options give the
+//! same spec, deadlines and agents whichever command was given them.
+
+use anyhow::{bail, Result};
+use clap::Args;
+use copilot_core::Scheme;
+use copilot_env::EnvVariant;
+use copilot_ipc::WaitStrategy;
+use copilot_protocol::frames::Role;
+use copilot_protocol::services::RunName;
+use copilot_runtime::session::{
+    self, Artifacts, CommandDefaults, PreparedSession, SessionPlan, SessionRequest,
+};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Args)]
+pub struct RunOptions {
+    /// Control scheme: td3, eeg-nb, eeg-fb, co-nb, co-ppb, co-fb, co-fb-sp, eeg-nb-sc.
+    #[arg(long, default_value = "co-fb")]
+    pub scheme: Scheme,
+    /// Environment variant: visible or invisible.
+    #[arg(long, default_value = "invisible")]
+    pub env: EnvVariant,
+    /// EEG subject (passed to the human agent's command as {subject}; the synthetic subject
+    /// calibrated on first use); default 1. Not with --calibration, whose file is the subject.
+    #[arg(long)]
+    pub subject: Option<u32>,
+    /// Number of steps.
+    #[arg(long, default_value_t = 1000, value_parser = super::output::step_count, allow_negative_numbers = true)]
+    pub steps: u64,
+    /// Master seed; every role derives its own stream from it.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Paced mode at this step rate (Hz); without it the run is lockstep (as fast as possible).
+    #[arg(long, value_parser = super::output::step_rate, allow_negative_numbers = true)]
+    pub rate: Option<f64>,
+    /// Paced mode: each agent's deadline after the state is published, in microseconds
+    /// (default: half a period).
+    #[arg(long)]
+    pub deadline_us: Option<u64>,
+    /// How the orchestrator waits for frames: event, spin or hybrid.
+    #[arg(long, default_value = "event")]
+    pub wait: WaitStrategy,
+    /// Which agents the built-in launch file starts: trained (TD3 and blocker weights and a
+    /// calibrated synthetic EEG subject, made on first use and cached) or stand-in (scripted
+    /// human, oracle in the TD3 role, exact wall blocker). Default: trained for `run` and
+    /// `session`, stand-in for `chaos` (each prints the agents it starts). Ignored with
+    /// --launch.
+    #[arg(long, value_enum)]
+    pub agents: Option<Agents>,
+    /// The human of the built-in trained launch file: replay (the calibration's out-of-fold
+    /// outputs) or online (a fifth process, the EEG source, streams the calibration's raw EEG
+    /// and the human decodes every window in the loop: config/launch-online.toml). Ignored
+    /// with --launch.
+    #[arg(long, value_enum, default_value_t = HumanArg::Replay)]
+    pub human: HumanArg,
+    /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
+    /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default:
+    /// a calibrated synthetic subject (--human online: the --eeg subject), made on first use.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// --human online without --calibration: the EEGMMIDB subject folder (SNNN) the human is
+    /// calibrated on and the EEG source streams (calibrated on first use and cached); default:
+    /// the tree's tests/data/eegmmidb/S001.
+    #[arg(long, conflicts_with = "calibration")]
+    pub eeg: Option<PathBuf>,
+    /// TD3 weights for the TD3 role (`{td3_weights}`; `copilot train --out DIR` writes them);
+    /// default: trained on the embedded defaults on first use.
+    #[arg(long)]
+    pub td3_weights: Option<PathBuf>,
+    /// Blocker weights (`{blocker_weights}`); default: trained on first use.
+    #[arg(long)]
+    pub blocker_weights: Option<PathBuf>,
+    /// Artifact cache (default: $XDG_CACHE_HOME/copilot, else ~/.cache/copilot; shared with
+    /// `copilot reproduce`); runs are recorded under <cache>/runs unless --record is given.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Launch file naming each role's command line (default: the built-in
+    /// config/launch-trained.toml, or config/launch.toml with --agents stand-in).
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Directory of the role binaries, the launch file's `{bin_dir}` (default: beside this
+    /// executable).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Run name (services live under copilot/<run>/); default r<pid>-<unix ms> (chaos:
+    /// chaos-<pid>).
+    #[arg(long)]
+    pub run: Option<RunName>,
+    /// Run file to write (default: <cache dir>/runs/<run>.run).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Seconds every role may take to start and answer the first state.
+    #[arg(long, default_value_t = 30)]
+    pub startup_timeout_s: u64,
+    /// A role that runs elsewhere (repeatable): not started from the launch file; the run
+    /// waits for it to join, e.g. through `copilot bridge --side orchestrator --role ROLE` for a
+    /// role on another host (docs/DESIGN.md "Deployment").
+    #[arg(long, value_parser = remote_role)]
+    pub remote: Vec<Role>,
+    /// Lockstep: milliseconds an agent may take before its frame counts as missing (default:
+    /// the `input_timeout_ms` of --faults; without --faults 2000 for `run`, the 20 of
+    /// config/faults/chaos.toml for `chaos`).
+    #[arg(long)]
+    pub lockstep_timeout_ms: Option<u64>,
+    /// Fault-tolerance settings: restart policy per role, blocker fallback, health checks
+    /// (config/faults/*.toml). Default: config/faults/default.toml (restart-and-wait); for
+    /// `chaos` config/faults/chaos.toml.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Serve the control channel, so that `copilot swap ROLE --run RUN -- CMD` can replace a
+    /// role's process during the run.
+    #[arg(long)]
+    pub control: bool,
+}
+
+/// Which agents fill the roles; the same words as `copilot reproduce --agents`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Agents {
+    /// TD3 and blocker weights and a calibrated synthetic EEG subject.
+    Trained,
+    /// Scripted human, oracle in the TD3 role, exact wall blocker (`builtin` before).
+    #[value(alias = "builtin")]
+    StandIn,
+}
+
+/// How the trained launch file's human decodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HumanArg {
+    Replay,
+    Online,
+}
+
+/// `--remote ROLE`: a role the orchestrator can wait for (not the orchestrator itself).
+fn remote_role(s: &str) -> Result<Role, String> {
+    match s.parse::<Role>() {
+        Ok(r) if Role::AGENTS.contains(&r) || r == Role::Env => Ok(r),
+        _ => Err(format!("'{s}': choose env, human, td3 or blocker")),
+    }
+}
+
+/// What a command adds to the shared options: its defaults, the roles it replaces.
+pub struct Command<'a> {
+    pub defaults: CommandDefaults,
+    /// `--cmd ROLE=CMD` (Some) and `ROLE=-` (None).
+    pub overrides: Vec<(Role, Option<Vec<String>>)>,
+    /// Training progress bars of a default artifact made now.
+    pub progress: bool,
+    pub say: &'a mut dyn FnMut(String),
+}
+
+/// The runtime's request: the options as they are.
+pub fn request(o: &RunOptions, run: RunName, c: &Command<'_>) -> SessionRequest {
+    let mut r = SessionRequest::new(run, o.scheme, o.env, o.steps, c.defaults);
+    r.subject = o.subject.unwrap_or(1);
+    r.seed = o.seed;
+    r.rate_hz = o.rate;
+    r.deadline_us = o.deadline_us;
+    r.wait = o.wait;
+    r.agents = o.agents.map(|a| match a {
+        Agents::Trained => session::Agents::Trained,
+        Agents::StandIn => session::Agents::StandIn,
+    });
+    r.human = match o.human {
+        HumanArg::Replay => session::Human::Replay,
+        HumanArg::Online => session::Human::Online,
+    };
+    r.eeg = o.eeg.clone();
+    r.cache = o.cache.clone();
+    r.launch = o.launch.clone();
+    r.bin_dir = o.bin_dir.clone();
+    r.record = o.record.clone();
+    r.startup_timeout_s = o.startup_timeout_s;
+    r.remote = o.remote.clone();
+    r.overrides = c.overrides.clone();
+    r.lockstep_timeout_ms = o.lockstep_timeout_ms;
+    r.faults = o.faults.clone();
+    r.control = o.control;
+    r
+}
+
+/// The run the options ask for, ready to start: the options checked together, the plan, its
+/// artifacts, its role commands. The one way every command builds a run.
+pub fn prepare(o: &RunOptions, run: RunName, c: &mut Command<'_>) -> Result<PreparedSession> {
+    if let (Some(n), Some(cal)) = (o.subject, &o.calibration) {
+        bail!(
+            "--subject {n} with --calibration {}: the calibration file is the subject (the run records its subject); drop --subject",
+            cal.display()
+        );
+    }
+    let req = request(o, run, c);
+    let plan = session::plan(&req)?;
+    let artifacts = artifacts(o, &plan, c)?;
+    Ok(session::prepare(req, plan, artifacts)?)
+}
+
+/// The artifact files the launch file's placeholders name: the ones given on the command line
+/// (checked to load), the defaults (made on first use) for the rest, and nothing the launch file
+/// does not use. A file given for a placeholder the launch file lacks is an error: no role
+/// would read it. Here and not in the runtime: the defaults are trained and calibrated by the
+/// study, and the files are checked by the model crates.
+fn artifacts(o: &RunOptions, plan: &SessionPlan, c: &mut Command<'_>) -> Result<Artifacts> {
+    let given = [
+        ("calibration", &o.calibration),
+        ("td3_weights", &o.td3_weights),
+        ("blocker_weights", &o.blocker_weights),
+    ];
+    let mut out = Vec::new();
+    for (name, file) in given {
+        let placeholder = format!("{{{name}}}");
+        let flag = format!("--{}", name.replace('_', "-"));
+        match (file, plan.uses(name)) {
+            (Some(p), false) => bail!(
+                "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
+                p.display()
+            ),
+            (Some(p), true) => {
+                check_artifact(name, p)
+                    .map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
+                out.push((name, p.clone()));
+            }
+            (None, true) => out.push((name, default_artifact(o, name, &plan.cache, c)?)),
+            (None, false) => {}
+        }
+    }
+    Ok(out)
+}
+
+/// Whether a given artifact file loads as what its placeholder names.
+fn check_artifact(name: &str, p: &Path) -> Result<(), String> {
+    match name {
+        "calibration" => copilot_decoder::Calibration::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        "td3_weights" => copilot_td3::Td3Weights::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        _ => copilot_blocker::BlockerWeights::load(p)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+    }
+}
+
+/// The default artifact of a placeholder, made on first use and cached.
+fn default_artifact(
+    o: &RunOptions,
+    name: &str,
+    cache: &Path,
+    c: &mut Command<'_>,
+) -> Result<PathBuf> {
+    let say = &mut *c.say;
+    Ok(match name {
+        "calibration" if o.human == HumanArg::Online && o.launch.is_none() => {
+            online_calibration(o, cache, say)?
+        }
+        "calibration" => {
+            copilot_study::defaults::prepare_calibration(cache, o.subject.unwrap_or(1), say)?
+        }
+        "td3_weights" => copilot_study::defaults::prepare_td3(cache, o.env, c.progress, say)?,
+        _ => copilot_study::defaults::prepare_blocker(cache, o.env, say)?,
+    })
+}
+
+/// The default calibration of the online human: the --eeg subject folder, else the tree's
+/// EEGMMIDB S001.
+fn online_calibration(
+    o: &RunOptions,
+    cache: &Path,
+    say: &mut dyn FnMut(String),
+) -> Result<PathBuf> {
+    let dir = match &o.eeg {
+        Some(d) => d.clone(),
+        None => copilot_study::defaults::tree_eegmmidb_subject().ok_or_else(|| {
+            anyhow::anyhow!(
+                "--human online: no --calibration or --eeg given, and the default recording tests/data/eegmmidb/S001 is not under the current directory or the checkout this binary was built from (run from the checkout, give --eeg DIR with an EEGMMIDB subject folder, or --calibration FILE from `copilot calibrate`)"
+            )
+        })?,
+    };
+    Ok(copilot_study::defaults::prepare_eegmmidb_calibration(
+        cache, &dir, say,
+    )?)
+}
+
+/// What runs, from the real command lines (not from what the defaults would have been).
+pub fn print_roles(p: &PreparedSession, title: &str) {
+    outln!("{title}");
+    for (r, argv) in p.commands() {
+        outln!("  {:<8} {}", r.name(), argv.join(" "));
+    }
+    for r in p.remote() {
+        outln!("  {:<8} (remote: waits for it to join)", r.name());
+    }
+    for (name, path) in p.artifacts() {
+        outln!("  artifact {name}: {}", path.display());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cmd::{chaos, run};
+    use clap::Parser;
+    use copilot_runfile::recorder::RunMode;
+    use copilot_runtime::session::RunPlan;
+
+    #[derive(Parser)]
+    struct Run {
+        #[command(flatten)]
+        a: run::RunArgs,
+    }
+
+    #[derive(Parser)]
+    struct Chaos {
+        #[command(flatten)]
+        a: chaos::ChaosArgs,
+    }
+
+    /// A folder with an (empty) `copilot`: the built-in launch files' program exists.
+    fn bins() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("copilot"), b"").unwrap();
+        d
+    }
+
+    fn tree_file(rel: &str) -> String {
+        format!("{}/../../{rel}", env!("CARGO_MANIFEST_DIR"))
+    }
+
+    fn run_plan(args: &[String]) -> RunPlan {
+        let a = Run::try_parse_from(std::iter::once("x".to_string()).chain(args.iter().cloned()))
+            .unwrap()
+            .a;
+        let name = run::run_name(&a.opts).unwrap();
+        run::prepare(&a, name).unwrap().plan().clone()
+    }
+
+    fn chaos_plan(args: &[String]) -> (RunPlan, copilot_runtime::supervised::RunSpec) {
+        let a = Chaos::try_parse_from(std::iter::once("x".to_string()).chain(args.iter().cloned()))
+            .unwrap()
+            .a;
+        let p = chaos::prepare(&a).unwrap();
+        let spec = chaos::build_spec(&a, p.plan()).unwrap();
+        (p.plan().clone(), spec)
+    }
+
+    #[test]
+    fn run_and_chaos_build_the_same_plan_from_the_same_options() {
+        let b = bins();
+        let dir = tempfile::tempdir().unwrap();
+        let flags: Vec<String> = [
+            "--agents",
+            "stand-in",
+            "--scheme",
+            "co-nb",
+            "--env",
+            "visible",
+            "--rate",
+            "200",
+            "--seed",
+            "3",
+            "--steps",
+            "40",
+            "--subject",
+            "2",
+            "--wait",
+            "hybrid",
+            "--startup-timeout-s",
+            "5",
+            "--run",
+            "same-plan",
+            "--remote",
+            "human",
+        ]
+        .map(String::from)
+        .into_iter()
+        .chain([
+            "--faults".into(),
+            tree_file("config/faults/default.toml"),
+            "--bin-dir".into(),
+            b.path().display().to_string(),
+            "--record".into(),
+            dir.path().join("x.run").display().to_string(),
+        ])
+        .collect();
+        let from_run = run_plan(&flags);
+        let (from_chaos, chaos_spec) = chaos_plan(&flags);
+        assert_eq!(from_run, from_chaos);
+        // The finding: `--rate 200` is a 2.5 ms deadline (half the 5 ms period), in
+        // the plan, the spec chaos runs and the header both record.
+        assert_eq!(
+            from_run.mode,
+            RunMode::Paced {
+                rate_hz: 200.0,
+                deadlines_ns: [2_500_000; 3]
+            }
+        );
+        assert_eq!(chaos_spec.timing.paced, from_run.spec().timing.paced);
+        assert_eq!(chaos_spec.commands, from_run.spec().commands);
+        assert_eq!(chaos_spec.faults, from_run.spec().faults);
+        assert_eq!(chaos_spec.timing.env_timeout_ms, from_run.env_timeout_ms);
+        assert_eq!(from_run.header().mode, from_chaos.header().mode);
+        assert_eq!(from_run.header().commands, from_chaos.header().commands);
+        // A deadline given is the same deadline in both.
+        let mut with_deadline = flags.clone();
+        with_deadline.extend(["--deadline-us".into(), "1000".into()]);
+        let p = run_plan(&with_deadline);
+        assert_eq!(p, chaos_plan(&with_deadline).0);
+        assert_eq!(p.paced.and_then(|p| p.deadline_ns), Some(1_000_000));
+    }
+
+    #[test]
+    fn chaos_differs_from_run_only_by_its_documented_defaults() {
+        let b = bins();
+        let dir = tempfile::tempdir().unwrap();
+        let common: Vec<String> = vec![
+            "--run".into(),
+            "defaults".into(),
+            "--bin-dir".into(),
+            b.path().display().to_string(),
+            "--record".into(),
+            dir.path().join("x.run").display().to_string(),
+        ];
+        let (chaos_default, _) = chaos_plan(&common);
+        // Chaos without --agents and --faults is run with the stand-ins and chaos.toml.
+        let mut explicit = common.clone();
+        explicit.extend([
+            "--agents".into(),
+            "stand-in".into(),
+            "--faults".into(),
+            tree_file("config/faults/chaos.toml"),
+        ]);
+        assert_eq!(run_plan(&explicit), chaos_default);
+        assert_eq!(chaos_default.faults.input_timeout_ms, 20);
+        assert!(chaos_default.commands[&copilot_protocol::frames::Role::Td3]
+            .args
+            .contains(&"oracle".to_string()));
+    }
+
+    #[test]
+    fn the_runs_of_reproduce_ipc_are_plans_of_copilot_run() {
+        let b = bins();
+        let dir = tempfile::tempdir().unwrap();
+        let launch = dir.path().join("launch.toml");
+        std::fs::write(&launch, copilot_runtime::launcher::DEFAULT_LAUNCH).unwrap();
+        let record = dir.path().join("s-kaya-3.run");
+        let run = copilot_protocol::services::RunName::new("s-kaya-3").unwrap();
+        let words = copilot_study::ipc::run_args(
+            &launch,
+            copilot_core::Scheme::CoPpb,
+            copilot_env::EnvVariant::Visible,
+            120,
+            987,
+            &run,
+            &record,
+        );
+        let mut argv: Vec<std::ffi::OsString> = vec!["copilot".into()];
+        argv.extend(words);
+        argv.extend(["--bin-dir".into(), b.path().as_os_str().to_owned()]);
+        let crate::Command::Run(a) = crate::parse_args(argv).unwrap().command else {
+            panic!("not a run")
+        };
+        let p = run::prepare(&a, run.clone()).unwrap().plan().clone();
+        assert_eq!(
+            (p.scheme, p.env, p.steps, p.seed, &p.run, &p.record, p.mode),
+            (
+                copilot_core::Scheme::CoPpb,
+                copilot_env::EnvVariant::Visible,
+                120,
+                987,
+                &run,
+                &record,
+                RunMode::Lockstep
+            )
+        );
+        // The same words to `copilot run` by hand give the same plan.
+        let by_hand: Vec<String> = [
+            "--launch",
+            launch.to_str().unwrap(),
+            "--scheme",
+            "co-ppb",
+            "--env",
+            "visible",
+            "--steps",
+            "120",
+            "--seed",
+            "987",
+            "--run",
+            "s-kaya-3",
+            "--record",
+            record.to_str().unwrap(),
+            "--bin-dir",
+            b.path().to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec();
+        assert_eq!(run_plan(&by_hand), p);
+    }
+}
