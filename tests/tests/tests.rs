@@ -28,6 +28,7 @@ mod run_states;
 mod runtime_equivalence;
 mod runtime_processes;
 mod study_ipc;
+mod study_session;
 mod top_live;
 mod transport_identity;
 mod tree_self_contained;

@@ -31,7 +31,8 @@ enum Command {
     /// Re-decide every recorded step and confirm the recorded decisions.
     Replay(cmd::replay::ReplayArgs),
     /// Export a recorded run as tables (Parquet, CSV, JSON Lines): steps and events (runs the
-    /// `copilot-export` binary beside this one; `copilot export --help`).
+    /// `copilot-export` binary beside this one; `copilot export --help`). A session folder of
+    /// `copilot session` with `--out FOLDER --format F`: every block's run, one file each.
     #[command(disable_help_flag = true)]
     Export(cmd::sibling::SiblingArgs),
     /// List the recorded runs (name, date, scheme, steps, status); clean up partial ones.
@@ -43,6 +44,9 @@ enum Command {
     Chaos(cmd::chaos::ChaosArgs),
     /// Check that an implementation of a role can join a run (pass/fail per check).
     Conformance(cmd::conformance::ConformanceArgs),
+    /// Run a whole study session from a protocol file (blocks in a counterbalanced order,
+    /// recorded in one session folder; run again to resume after a crash or Ctrl-C).
+    Session(cmd::session::SessionArgs),
     /// Replace a role's process in a running supervised run.
     Swap(cmd::swap::SwapArgs),
     /// Reproduce the paper: every scheme on every subject, statistics, figures, REPORT.md.
@@ -133,12 +137,16 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::Report(a) => cmd::report::run(a),
         Command::Replay(a) => cmd::replay::run(a),
-        Command::Export(a) => cmd::sibling::exec("export", a),
+        Command::Export(a) => match cmd::session_folder::export(&a.args) {
+            Some(r) => r,
+            None => cmd::sibling::exec("export", a),
+        },
         Command::Runs(a) => cmd::runs::run(a),
         Command::UdsRole(a) => cmd::run::uds_role(a),
         Command::Chaos(a) => cmd::chaos::run(a),
         Command::Conformance(a) => cmd::conformance::run(a),
         Command::Swap(a) => cmd::swap::run(a),
+        Command::Session(a) => cmd::session::run(a),
         Command::Reproduce(a) => {
             copilot_ipc::memory::keep_freed_memory();
             cmd::reproduce::run(a)

@@ -21,5 +21,6 @@ pub mod role_command;
 pub mod rt_priority;
 pub mod run_state;
 pub mod session;
+pub mod study_session;
 pub mod supervised;
 pub mod supervisor;

@@ -14,6 +14,8 @@ pub mod role;
 pub mod run;
 pub mod run_options;
 pub mod runs;
+pub mod session;
+pub mod session_folder;
 pub mod sibling;
 pub mod swap;
 pub mod sweep;

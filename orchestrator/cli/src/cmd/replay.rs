@@ -20,9 +20,23 @@ pub struct ReplayArgs {
     pub json: Option<PathBuf>,
 }
 
-pub fn run(a: ReplayArgs) -> Result<()> {
-    let path = copilot_runfile::folder::resolve(&a.run)?;
-    let (h, mut reader) = RunReader::open(&path)?;
+/// What re-deciding a run file found.
+pub struct Replayed {
+    pub run: String,
+    pub scheme: copilot_core::Scheme,
+    pub steps: u64,
+    /// Steps whose decision differs from the recorded one.
+    pub mismatches: Vec<u64>,
+    pub degraded: u64,
+    pub damaged: Option<String>,
+    pub state: copilot_runtime::run_state::RunState,
+    /// What is wrong with the file (and whether that fails the replay).
+    pub damage: Option<(String, bool)>,
+}
+
+/// Re-decide every step of the run file at `path`.
+pub fn replay_file(path: &std::path::Path) -> Result<Replayed> {
+    let (h, mut reader) = RunReader::open(path)?;
     let (mut n, mut bad, mut degraded) = (0u64, Vec::new(), 0u64);
     let mut summary = None;
     for e in reader.by_ref() {
@@ -42,22 +56,38 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     }
     let state =
         copilot_runtime::run_state::RunState::of(&h, reader.damaged.as_deref(), summary.as_ref());
-    let damage = super::report::damage_of(&path, &state, n);
-    if let Some((d, _)) = &damage {
+    let damage = super::report::damage_of(path, &state, n);
+    Ok(Replayed {
+        run: h.run,
+        scheme: h.scheme,
+        steps: n,
+        mismatches: bad,
+        degraded,
+        damaged: reader.damaged.clone(),
+        state,
+        damage,
+    })
+}
+
+pub fn run(a: ReplayArgs) -> Result<()> {
+    let path = copilot_runfile::folder::resolve(&a.run)?;
+    let r = replay_file(&path)?;
+    let (n, bad, degraded, damage) = (r.steps, &r.mismatches, r.degraded, &r.damage);
+    if let Some((d, _)) = damage {
         outln!("{d}");
     }
     outln!(
         "replayed {n} steps of run {} ({}): {} decisions match, {} differ ({degraded} degraded steps among them)",
-        h.run,
-        h.scheme.label(),
+        r.run,
+        r.scheme.label(),
         n - bad.len() as u64,
         bad.len()
     );
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
-            "run": h.run, "scheme": h.scheme.name(), "steps": n,
+            "run": r.run, "scheme": r.scheme.name(), "steps": n,
             "mismatches": bad.len(), "degraded_steps": degraded, "first_mismatches": bad.iter().take(20).collect::<Vec<_>>(),
-            "damaged": reader.damaged, "complete": damage.is_none(), "state": state.name(),
+            "damaged": r.damaged, "complete": damage.is_none(), "state": r.state.name(),
         });
         write_json(p, &doc)?;
     }

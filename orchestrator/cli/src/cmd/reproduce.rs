@@ -77,6 +77,10 @@ pub struct ReproduceArgs {
     /// undecided.
     #[arg(long, value_delimiter = ',')]
     pub schemes: Option<Vec<copilot_core::scheme::Scheme>>,
+    /// Instead of the study: a session folder of `copilot session`; every block's run is
+    /// re-decided and checked (complete, every step, every decision as recorded).
+    #[arg(long, conflicts_with_all = ["ipc", "path", "schemes", "subjects", "train_config"])]
+    pub session: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -96,6 +100,9 @@ fn ensure_role_binaries() -> Result<()> {
 }
 
 pub fn run(a: ReproduceArgs) -> Result<()> {
+    if let Some(dir) = &a.session {
+        return super::session_folder::verify(dir, a.json.as_deref());
+    }
     let start = Instant::now();
     let cfg = study_config(&a, datasets(&a)?)?;
     let res = run_study(&cfg)?;
