@@ -229,3 +229,51 @@ fn a_killed_session_resumes_at_its_next_block_and_records_every_block_once() {
     let attempts: Vec<u32> = index.block.iter().map(|b| b.attempts).collect();
     assert_eq!(attempts, [1, 2, 1], "{index:?}");
 }
+
+#[test]
+fn a_session_stopped_by_ctrl_c_keeps_the_cut_block_aside_and_redoes_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let runs = tmp.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    let steps = [4000, 4000, 4000];
+    let n = name("sigint");
+    let proto = protocol(tmp.path(), &n, steps);
+    let dir = runs.join(&n);
+    let first = format!("b{}", latin::order_of(3, 2)[0] + 1);
+    let child = session(&proto, &runs, tmp.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // SIGINT once the first block is being recorded.
+    let partial = dir.join(format!("{first}.run.partial"));
+    let t0 = Instant::now();
+    while !partial.exists() && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: kill(2) on the pid of this test's own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("session interrupted in block") && err.contains("again to resume"),
+        "{err}"
+    );
+    let index = SessionIndex::load(&dir).unwrap();
+    assert_eq!(index.block[0].state, "interrupted", "{index:?}");
+    assert!(index.block[0].steps_run < 4000, "{index:?}");
+    let out = session(&proto, &runs, tmp.path()).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The cut recording is kept beside the block, which was run again in full.
+    let aside = dir.join(format!("{first}.attempt-1.run"));
+    assert_eq!(steps_of(&aside).1.name(), "interrupted");
+    std::fs::remove_file(&aside).unwrap();
+    let index = assert_every_block_once(&dir, steps);
+    assert_eq!(index.block[0].set_aside, [format!("{first}.attempt-1.run")]);
+}
