@@ -89,7 +89,7 @@ pub fn run(a: SessionArgs) -> Result<()> {
     let name = RunName::new(&p.name)?;
     let _claim =
         copilot_runtime::supervised::claim(&name).with_context(|| format!("session {}", p.name))?;
-    let mut folder = SessionFolder::open(&p, &runs_dir)?;
+    let mut folder = SessionFolder::open(&p, &runs_dir, a.dir.is_none())?;
     outln!("session folder: {}", folder.dir.display());
     let result = run_blocks(&a, &p, &mut folder);
     if let Some(j) = &a.json {

@@ -164,8 +164,9 @@ impl SessionIndex {
 impl SessionFolder {
     /// The folder of `p` under `runs_dir`: made (0700) with a fresh index, or opened and checked
     /// against `p` (same participant, blocks and order), so that a resumed session is the
-    /// session that was started.
-    pub fn open(p: &Protocol, runs_dir: &Path) -> Result<SessionFolder, E> {
+    /// session that was started. `runs_dir` is made too when `make_runs_dir` (the default runs
+    /// folder, as `copilot run` makes it); a folder given must exist.
+    pub fn open(p: &Protocol, runs_dir: &Path, make_runs_dir: bool) -> Result<SessionFolder, E> {
         let dir = runs_dir.join(&p.name);
         let fresh = SessionIndex::new(p);
         if dir.join(INDEX_FILE).exists() {
@@ -176,8 +177,11 @@ impl SessionFolder {
             })?;
             return Ok(SessionFolder { dir, index });
         }
-        if !runs_dir.is_dir() && runs_dir.parent().is_some_and(|d| !d.is_dir()) {
-            return Err(io(runs_dir, "the folder of the runs folder does not exist"));
+        if !make_runs_dir && !runs_dir.is_dir() {
+            return Err(io(
+                runs_dir,
+                "no such folder: make it, or leave --dir out for the runs folder",
+            ));
         }
         copilot_protocol::artifact::create_private_dir_all(&dir).map_err(|e| io(&dir, e))?;
         let mut f = SessionFolder { dir, index: fresh };
@@ -327,12 +331,12 @@ seed = 2
     fn the_index_round_trips_and_a_changed_protocol_is_refused() {
         let d = tempfile::tempdir().unwrap();
         let p = Protocol::parse(FILE, Path::new("/x/s1.toml")).unwrap();
-        let mut f = SessionFolder::open(&p, d.path()).unwrap();
+        let mut f = SessionFolder::open(&p, d.path(), false).unwrap();
         assert_eq!(f.index.block.len(), 2);
         // Participant 2 of two conditions: row 1 of the square, the second block first.
         assert_eq!(f.index.block[0].name, "b2");
         f.record(0, "running", 0).unwrap();
-        let again = SessionFolder::open(&p, d.path()).unwrap();
+        let again = SessionFolder::open(&p, d.path(), false).unwrap();
         assert_eq!(again.index, f.index);
         assert_eq!(again.index.block[0].attempts, 1);
         let changed = Protocol::parse(
@@ -340,7 +344,7 @@ seed = 2
             Path::new("/x/s1.toml"),
         )
         .unwrap();
-        let e = SessionFolder::open(&changed, d.path())
+        let e = SessionFolder::open(&changed, d.path(), false)
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();
@@ -348,10 +352,25 @@ seed = 2
     }
 
     #[test]
+    fn a_runs_folder_given_must_exist_the_default_one_is_made() {
+        let d = tempfile::tempdir().unwrap();
+        let p = Protocol::parse(FILE, Path::new("/x/s1.toml")).unwrap();
+        let missing = d.path().join("nope");
+        let e = SessionFolder::open(&p, &missing, false)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("no such folder"), "{e}");
+        assert!(!missing.exists());
+        let f = SessionFolder::open(&p, &missing.join("runs"), true).unwrap();
+        assert!(f.dir.join(INDEX_FILE).is_file());
+    }
+
+    #[test]
     fn a_stale_partial_is_removed_and_an_incomplete_file_set_aside() {
         let d = tempfile::tempdir().unwrap();
         let p = Protocol::parse(FILE, Path::new("/x/s1.toml")).unwrap();
-        let mut f = SessionFolder::open(&p, d.path()).unwrap();
+        let mut f = SessionFolder::open(&p, d.path(), false).unwrap();
         assert_eq!(f.settle(0).unwrap(), BlockFound::ToRun);
         let file = f.run_file(0);
         let partial = PathBuf::from(format!("{}.partial", file.display()));
