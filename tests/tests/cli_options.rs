@@ -188,6 +188,7 @@ fn every_command_that_prints_figures_documents_its_json_and_logs_without_colour_
         "conformance",
         "reproduce",
         "train",
+        "session",
     ] {
         let out = common::copilot().args([cmd, "--help"]).output().unwrap();
         let help = String::from_utf8_lossy(&out.stdout).into_owned();
