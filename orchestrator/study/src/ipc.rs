@@ -186,7 +186,8 @@ impl IpcRunner {
     pub fn new(cfg: &IpcConfig) -> Result<IpcRunner, StudyError> {
         cfg.validate()?;
         let dir = std::env::temp_dir().join(format!("copilot-study-{}", cfg.run_prefix));
-        std::fs::create_dir_all(&dir).map_err(|e| StudyError::Write {
+        // 0700: the study's run files hold the decoded EEG of every run.
+        copilot_protocol::artifact::create_private_dir_all(&dir).map_err(|e| StudyError::Write {
             path: dir.clone(),
             detail: e.to_string(),
         })?;

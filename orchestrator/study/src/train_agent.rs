@@ -120,7 +120,7 @@ pub struct TrainOutcome {
 
 /// Train (or load) the agent and the blocker, write them and the curve, evaluate the agent.
 pub fn train_agent(req: &TrainRequest) -> Result<TrainOutcome, TrainError> {
-    std::fs::create_dir_all(&req.out).map_err(|source| TrainError::OutDir {
+    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| TrainError::OutDir {
         path: req.out.clone(),
         source,
     })?;
@@ -286,7 +286,7 @@ fn fresh_or_cached<W, S, P>(
     }
     let (weights, s) = train(progress)?;
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|source| TrainError::CacheDir {
+        copilot_protocol::artifact::create_private_dir_all(dir).map_err(|source| TrainError::CacheDir {
             path: dir.to_path_buf(),
             source,
         })?;

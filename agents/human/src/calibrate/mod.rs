@@ -196,7 +196,8 @@ pub fn calibrate_subjects(
     }
     let jobs = subjects::jobs(req)?;
     let name = subjects::dataset_name(req);
-    std::fs::create_dir_all(&req.out).map_err(|source| CalibrateError::CreateDir {
+    // 0700: a calibration is derived from a participant's EEG.
+    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| CalibrateError::CreateDir {
         path: req.out.clone(),
         source,
     })?;

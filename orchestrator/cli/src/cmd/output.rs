@@ -147,11 +147,11 @@ mod json_tests {
         };
         assert_eq!(
             mode_json(&m),
-            serde_json::json!({"kind": "paced", "rate_hz": 100.0, "deadline_us": {"human": 5000, "td3": 4000, "blocker": 3000}})
+            serde_json::json!({"kind": "paced", "rate_hz": 100.0, "deadline_us": {"human": 5000, "td3": 4000, "blocker": 3000}, "words": "paced 100 Hz, deadlines human/td3/blocker 5/4/3 ms"})
         );
         assert_eq!(
             mode_json(&copilot_runfile::recorder::RunMode::Lockstep),
-            serde_json::json!({"kind": "lockstep"})
+            serde_json::json!({"kind": "lockstep", "words": "lockstep"})
         );
         assert_eq!(per_role(&[1, 2, 3, 4])["td3"], 3);
     }

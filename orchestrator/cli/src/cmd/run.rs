@@ -70,7 +70,9 @@ fn run_uds(a: &RunOptions, run: &RunName) -> Result<(RunSummary, Latency)> {
         bail!("--transport uds runs lockstep only: drop --rate");
     }
     let dir = std::env::temp_dir().join(format!("copilot-uds-{run}"));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // 0700: the role sockets live here; nobody else may connect to them.
+    copilot_protocol::artifact::create_private_dir_all(&dir)
+        .with_context(|| format!("creating {}", dir.display()))?;
     let exe = std::env::current_exe().context("locating the copilot executable")?;
     let mut children = Vec::new();
     let result =
