@@ -9,7 +9,7 @@
 //! A `WireEntry::Step` is a step row without its timestamps: the k-th one takes the k-th row of
 //! the packed timestamps.
 
-use super::{times, Entry, RunEvent, RunHeader, RunSummary, StepRow};
+use super::{times, Entry, RunEvent, RunHeader, RunSummary, StepRow, StepTimes};
 use copilot_core::evaluator::StepRecord;
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
@@ -79,9 +79,34 @@ pub(super) fn encode(entries: &[Entry], level: u32) -> Result<Vec<u8>, String> {
     z.finish().map_err(|e| e.to_string())
 }
 
+/// The entries of a decoded chunk, each made whole (its timestamps put back) as it is taken:
+/// no second copy of the chunk.
+pub(super) struct Entries {
+    wire: std::vec::IntoIter<Owned>,
+    stamps: std::vec::IntoIter<StepTimes>,
+}
+
+impl Iterator for Entries {
+    type Item = Entry;
+    fn next(&mut self) -> Option<Entry> {
+        Some(match self.wire.next()? {
+            Owned::Header(h) => Entry::Header(h),
+            Owned::Step(b) => Entry::Step(StepRow {
+                record: b.record,
+                // decode() checked that there is one row of timestamps per step row.
+                times: self.stamps.next().unwrap_or_default(),
+                missed: b.missed,
+                malformed: b.malformed,
+            }),
+            Owned::Event(e) => Entry::Event(e),
+            Owned::Summary(s) => Entry::Summary(s),
+        })
+    }
+}
+
 /// The entries of a payload; an error says what is wrong with it.
-pub(super) fn decode(payload: &[u8]) -> Result<Vec<Entry>, String> {
-    let mut raw = Vec::with_capacity(payload.len().saturating_mul(4).min(1 << 24));
+pub(super) fn decode(payload: &[u8]) -> Result<Entries, String> {
+    let mut raw = Vec::with_capacity(payload.len().saturating_mul(16).min(1 << 24));
     flate2::read::DeflateDecoder::new(payload)
         .take(MAX_RAW + 1)
         .read_to_end(&mut raw)
@@ -107,25 +132,15 @@ pub(super) fn decode(payload: &[u8]) -> Result<Vec<Entry>, String> {
             raw.len() - pos - used
         ));
     }
-    let mut stamps = stamps.into_iter();
-    let mut entries = Vec::with_capacity(wire.len());
-    for w in wire {
-        entries.push(match w {
-            Owned::Header(h) => Entry::Header(h),
-            Owned::Step(b) => Entry::Step(StepRow {
-                record: b.record,
-                times: stamps
-                    .next()
-                    .ok_or("more step rows than packed timestamps")?,
-                missed: b.missed,
-                malformed: b.malformed,
-            }),
-            Owned::Event(e) => Entry::Event(e),
-            Owned::Summary(s) => Entry::Summary(s),
-        });
+    let rows = wire.iter().filter(|w| matches!(w, Owned::Step(_))).count();
+    if rows != stamps.len() {
+        return Err(format!(
+            "has {rows} step rows and {} rows of packed timestamps",
+            stamps.len()
+        ));
     }
-    if stamps.next().is_some() {
-        return Err("more packed timestamps than step rows".into());
-    }
-    Ok(entries)
+    Ok(Entries {
+        wire: wire.into_iter(),
+        stamps: stamps.into_iter(),
+    })
 }

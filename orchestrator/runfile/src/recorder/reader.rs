@@ -8,7 +8,7 @@ use super::*;
 pub struct RunReader {
     path: PathBuf,
     r: Box<dyn Read + Send>,
-    chunk: std::vec::IntoIter<Entry>,
+    chunk: Option<chunk::Entries>,
     /// Set when the file ends inside a chunk or a chunk fails its checksum.
     pub damaged: Option<String>,
 }
@@ -60,7 +60,7 @@ impl RunReader {
         let mut reader = RunReader {
             path: path.clone(),
             r,
-            chunk: Vec::new().into_iter(),
+            chunk: None,
             damaged: None,
         };
         match reader.next() {
@@ -80,7 +80,7 @@ impl RunReader {
         &self.path
     }
 
-    fn read_chunk(&mut self) -> Option<Vec<Entry>> {
+    fn read_chunk(&mut self) -> Option<chunk::Entries> {
         let mut lc = [0u8; 8];
         match self.r.read_exact(&mut lc[..1]) {
             Ok(()) => {}
@@ -128,13 +128,13 @@ impl Iterator for RunReader {
     type Item = Entry;
     fn next(&mut self) -> Option<Entry> {
         loop {
-            if let Some(e) = self.chunk.next() {
+            if let Some(e) = self.chunk.as_mut().and_then(Iterator::next) {
                 return Some(e);
             }
             if self.damaged.is_some() {
                 return None;
             }
-            self.chunk = self.read_chunk()?.into_iter();
+            self.chunk = Some(self.read_chunk()?);
         }
     }
 }

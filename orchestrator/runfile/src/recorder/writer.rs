@@ -9,7 +9,7 @@
 
 use super::*;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{sync_channel, SyncSender};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -25,6 +25,9 @@ pub struct Recorder {
     partial: PathBuf,
     pending: Vec<Entry>,
     tx: Option<SyncSender<Vec<Entry>>>,
+    /// Emptied batches coming back from the writer thread: a chunk is ~1024 x 400 bytes, and
+    /// a fresh allocation of that size is fresh pages (page faults) every chunk.
+    spent: Receiver<Vec<Entry>>,
     worker: Option<JoinHandle<Result<File, RecorderError>>>,
     /// Set by the writer thread when it stopped on an error (joined to get it).
     failed: Arc<AtomicBool>,
@@ -68,6 +71,7 @@ impl Recorder {
         file.write_all(&buf)
             .map_err(|e| io_err(&partial, "writing", e))?;
         let (tx, rx) = sync_channel::<Vec<Entry>>(QUEUED_CHUNKS);
+        let (give_back, spent) = sync_channel::<Vec<Entry>>(QUEUED_CHUNKS + 1);
         let failed = Arc::new(AtomicBool::new(false));
         let flag = failed.clone();
         let name = partial.clone();
@@ -75,7 +79,7 @@ impl Recorder {
             .name("run-file".into())
             .spawn(move || {
                 let mut buf = Vec::new();
-                for entries in rx {
+                for mut entries in rx {
                     let written = frame(&entries, &mut buf).and_then(|()| {
                         file.write_all(&buf)
                             .map_err(|e| io_err(&name, "writing", e))
@@ -84,6 +88,9 @@ impl Recorder {
                         flag.store(true, Ordering::Release);
                         return Err(e);
                     }
+                    entries.clear();
+                    // The recorder may be gone (finishing) or have enough spare: drop it then.
+                    let _ = give_back.try_send(entries);
                 }
                 Ok(file)
             })
@@ -93,6 +100,7 @@ impl Recorder {
             partial,
             pending: Vec::with_capacity(CHUNK_ENTRIES),
             tx: Some(tx),
+            spent,
             worker: Some(worker),
             failed,
         })
@@ -123,7 +131,11 @@ impl Recorder {
         if self.pending.is_empty() {
             return Ok(());
         }
-        let batch = std::mem::replace(&mut self.pending, Vec::with_capacity(CHUNK_ENTRIES));
+        let next = self
+            .spent
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(CHUNK_ENTRIES));
+        let batch = std::mem::replace(&mut self.pending, next);
         match self.tx.as_ref().map(|tx| tx.send(batch)) {
             Some(Ok(())) => Ok(()),
             _ => Err(self.stop().err().unwrap_or_else(|| self.gone())),
