@@ -5,7 +5,7 @@ use super::{harness_node, wait_for_node, CheckFailure, Checks, Options, Subject}
 use copilot_env::{EnvConfig, EnvVariant, GridEnv, StepInfo};
 use copilot_ipc::{self as ipc, now_ns, Channel, Receiver, Sender};
 use copilot_protocol::frames::{
-    BlockerFrame, Frame, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
+    BlockerFrame, Frame, FrameHeader, HumanFrame, ObservationFrame, Role, StateFrame, Td3Frame,
 };
 use copilot_protocol::geometry::Move;
 use copilot_protocol::services::{self, RunName, ServiceSpec};
@@ -177,13 +177,10 @@ impl<I: Io> Side<I> {
                 } else {
                     timeout_ns
                 };
-            let got = self.collect(s, until, |a| {
-                a.header().step == step && a.header().answers_ns == sent
-            })?;
-            if let Some((a, t)) = got
-                .into_iter()
-                .find(|(a, _)| a.header().step == step && a.header().answers_ns == sent)
-            {
+            // The answer of this step, whatever its stamps: they are judged by the one rule
+            // (`answer_timing`), not by matching `answers_ns` here.
+            let got = self.collect(s, until, |a| a.header().step == step)?;
+            if let Some((a, t)) = got.into_iter().find(|(a, _)| a.header().step == step) {
                 return Ok((a, sent, t));
             }
         }
@@ -191,6 +188,33 @@ impl<I: Io> Side<I> {
             "no answer to step {step} within {} ms",
             timeout_ns / 1_000_000
         )))
+    }
+}
+
+/// The suite's verdict on the stamps of an answer to `step` taken at `taken_ns`, the previous
+/// step's answer having been taken at `prev_ns` (the suite's start at the first step): the
+/// orchestrator's rule, [`check_timing`], with `prev` where the suite ends a step (as the
+/// orchestrator ends one by sending its action once it has the answers).
+pub(crate) fn answer_timing(
+    h: &FrameHeader,
+    step: u64,
+    prev_ns: u64,
+    taken_ns: u64,
+) -> Result<(), CheckFailure> {
+    let e = Expect {
+        step,
+        not_before_ns: prev_ns,
+        now_ns: taken_ns,
+    };
+    match check_timing(h, &e) {
+        Ok(Timing::Current) => Ok(()),
+        Ok(Timing::Late) => Err(CheckFailure::Violation(format!(
+            "step {step}: the answer carries the earlier step {}",
+            h.step
+        ))),
+        Err(r) => Err(CheckFailure::Violation(format!(
+            "step {step}: timestamps rejected ({r}): an answer needs prev <= answers_ns <= received_ns <= sent_ns <= now (docs/PROTOCOL.md)"
+        ))),
     }
 }
 
@@ -228,35 +252,21 @@ fn suite<I: Io>(
 
     // Normal steps.
     let mut failures = Vec::new();
-    let mut prev_answer_ns = 0;
+    let mut prev_ns = now_ns();
     for _ in 0..o.steps {
         let f = I::input(run_id, step, &env, &info);
         match side.ask(s, f, timeout) {
             Ok((a, sent, t)) => {
-                let h = *a.header();
                 if let Err(e) = I::valid(&a, run_id) {
                     failures.push(CheckFailure::Violation(format!(
                         "step {step}: invalid answer: {e}"
                     )));
                 }
-                let e = Expect {
-                    step,
-                    not_before_ns: prev_answer_ns.max(sent),
-                    now_ns: t,
-                };
-                match check_timing(&h, &e) {
-                    Ok(Timing::Current) => {}
-                    other => failures.push(CheckFailure::Violation(format!(
-                        "step {step}: timestamps {other:?}"
-                    ))),
+                if let Err(e) = answer_timing(a.header(), step, prev_ns, t) {
+                    failures.push(e);
                 }
-                if h.received_ns < sent {
-                    failures.push(CheckFailure::Violation(format!(
-                        "step {step}: received_ns before the input was sent"
-                    )));
-                }
-                prev_answer_ns = h.sent_ns;
-                lat.push((t - sent) as f64 / 1_000.0);
+                prev_ns = t;
+                lat.push(t.saturating_sub(sent) as f64 / 1_000.0);
             }
             Err(e) => failures.push(e),
         }
@@ -328,12 +338,12 @@ fn suite<I: Io>(
     for (name, corrupt) in bad {
         let mut f = I::input(run_id, step, &env, &info);
         corrupt(&mut f);
-        let sent = side
-            .tx
+        side.tx
             .send(f)
             .map_err(CheckFailure::harness("send the input"))?;
-        let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == sent)?;
-        let answered = got.iter().any(|(a, _)| a.header().answers_ns == sent);
+        // No valid input of this step was sent yet: an answer of it answers the bad input.
+        let got = side.collect(s, now_ns() + quiet, |a| a.header().step == step)?;
+        let answered = got.iter().any(|(a, _)| a.header().step == step);
         let r = if answered {
             Err(CheckFailure::Violation(format!(
                 "answered the bad input of step {step}"
@@ -355,13 +365,15 @@ fn suite<I: Io>(
     let older = I::input(run_id, step, &env, &info);
     let r = (|| {
         let (a1, _, _) = side.ask(s, newer, timeout)?;
-        let s_older = side
-            .tx
+        let before_older = now_ns();
+        side.tx
             .send(older)
             .map_err(CheckFailure::harness("send the input"))?;
-        let got = side.collect(s, now_ns() + quiet, |a| a.header().answers_ns == s_older)?;
+        // An answer stamped after the older input was sent answers it (the timestamp rule's
+        // `prev <= answers_ns`): it must carry the older step.
+        let got = side.collect(s, now_ns() + quiet, |a| a.header().step == step)?;
         for (a, _) in &got {
-            if a.header().answers_ns == s_older && a.header().step != step {
+            if a.header().answers_ns >= before_older && a.header().step != step {
                 return Err(CheckFailure::Violation(format!(
                     "answered step {step} with step {}",
                     a.header().step
@@ -377,7 +389,7 @@ fn suite<I: Io>(
         side.ask(s, next, timeout)?;
         Ok(format!(
             "older step {} (answers echo their input's step)",
-            if got.is_empty() {
+            if !got.iter().any(|(a, _)| a.header().step == step) {
                 "ignored"
             } else {
                 "answered"
@@ -434,5 +446,70 @@ pub(super) fn run(
             what: "run the agent suite",
             detail: format!("{r} is not an agent"),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot_protocol::frames::FrameKind;
+    use copilot_runtime::supervised::answer_timing as orchestrator_timing;
+
+    /// The previous step ended at 10 us (the orchestrator's action, the suite's last answer),
+    /// the input of step 7 was sent at 20 us; the answer was taken at 40 us.
+    const PREV: u64 = 10_000;
+    const INPUT_SENT: u64 = 20_000;
+    const TAKEN: u64 = 40_000;
+
+    fn answer(step: u64, answers_ns: u64, sent_ns: u64) -> FrameHeader {
+        let mut h = FrameHeader::new(Role::Td3, FrameKind::Td3, 1, step);
+        h.answers_ns = answers_ns;
+        h.received_ns = answers_ns.max(INPUT_SENT);
+        h.sent_ns = sent_ns;
+        h
+    }
+
+    /// Both verdicts on one answer: (the suite accepts, the orchestrator uses it).
+    fn verdicts(h: &FrameHeader) -> (bool, bool) {
+        let suite = answer_timing(h, 7, PREV, TAKEN).is_ok();
+        let orch = orchestrator_timing(h, 7, PREV, TAKEN) == Ok(Timing::Current);
+        (suite, orch)
+    }
+
+    #[test]
+    fn suite_and_orchestrator_agree_on_the_timestamp_rule() {
+        let cases = [
+            // Exactly on time: answers the input's send stamp.
+            ("on time", answer(7, INPUT_SENT, 30_000), true),
+            // 1 us before the input's send, still after the previous step ended.
+            ("1 us early", answer(7, INPUT_SENT - 1_000, 30_000), true),
+            // Exactly at the previous step's end: the inclusive edge.
+            ("at prev", answer(7, PREV, 30_000), true),
+            // 1 us before the previous step ended: cannot answer this step's input.
+            ("1 us before prev", answer(7, PREV - 1_000, 30_000), false),
+            // Sent after the suite / orchestrator took it.
+            (
+                "sent after taken",
+                answer(7, INPUT_SENT, TAKEN + 1_000),
+                false,
+            ),
+            // An answer of the previous step: not this step's answer for either.
+            ("late step", answer(6, INPUT_SENT, 30_000), false),
+        ];
+        for (name, h, accepted) in cases {
+            let (suite, orch) = verdicts(&h);
+            assert_eq!(suite, orch, "{name}: suite {suite}, orchestrator {orch}");
+            assert_eq!(suite, accepted, "{name}");
+        }
+    }
+
+    #[test]
+    fn a_rejected_stamp_names_the_rule() {
+        let h = answer(7, PREV - 1_000, 30_000);
+        let Err(CheckFailure::Violation(msg)) = answer_timing(&h, 7, PREV, TAKEN) else {
+            panic!("an answer older than prev must be a violation");
+        };
+        assert!(msg.contains("stale-timestamp"), "{msg}");
+        assert!(msg.contains("prev <= answers_ns"), "{msg}");
     }
 }

@@ -187,9 +187,11 @@ impl IpcRunner {
         cfg.validate()?;
         let dir = std::env::temp_dir().join(format!("copilot-study-{}", cfg.run_prefix));
         // 0700: the study's run files hold the decoded EEG of every run.
-        copilot_protocol::artifact::create_private_dir_all(&dir).map_err(|e| StudyError::Write {
-            path: dir.clone(),
-            detail: e.to_string(),
+        copilot_protocol::artifact::create_private_dir_all(&dir).map_err(|e| {
+            StudyError::Write {
+                path: dir.clone(),
+                detail: e.to_string(),
+            }
         })?;
         Ok(IpcRunner {
             cfg: cfg.clone(),

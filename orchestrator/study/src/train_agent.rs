@@ -120,9 +120,11 @@ pub struct TrainOutcome {
 
 /// Train (or load) the agent and the blocker, write them and the curve, evaluate the agent.
 pub fn train_agent(req: &TrainRequest) -> Result<TrainOutcome, TrainError> {
-    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| TrainError::OutDir {
-        path: req.out.clone(),
-        source,
+    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| {
+        TrainError::OutDir {
+            path: req.out.clone(),
+            source,
+        }
     })?;
     let agent = match req.agent {
         AgentKind::Td3 => td3(req)?,
@@ -286,9 +288,11 @@ fn fresh_or_cached<W, S, P>(
     }
     let (weights, s) = train(progress)?;
     if let Some(dir) = path.parent() {
-        copilot_protocol::artifact::create_private_dir_all(dir).map_err(|source| TrainError::CacheDir {
-            path: dir.to_path_buf(),
-            source,
+        copilot_protocol::artifact::create_private_dir_all(dir).map_err(|source| {
+            TrainError::CacheDir {
+                path: dir.to_path_buf(),
+                source,
+            }
         })?;
     }
     save(&weights, &path)?;

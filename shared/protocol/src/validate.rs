@@ -91,8 +91,10 @@ impl std::fmt::Display for Reason {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Expect {
     pub step: u64,
-    /// Neither the answered input nor the answer can have been sent before this monotonic time
-    /// (the previous action's send time; the start of the run at step 0).
+    /// `prev`: when the previous step ended, so that nothing answering this step can be older
+    /// (the orchestrator: the first send of the previous step's action, the run's start at step
+    /// 0; the conformance suite: when it took the previous step's answer, its start at the
+    /// first step).
     pub not_before_ns: u64,
     /// Now: nothing can have been sent later.
     pub now_ns: u64,
@@ -109,6 +111,13 @@ pub enum Timing {
 
 /// Check the header fields that depend on the step (the frame's own checks come from the
 /// frame type's `output`). A header failing the layout fingerprint is reported first.
+///
+/// The one timestamp rule of docs/PROTOCOL.md ("What the orchestrator rejects"), used by the
+/// orchestrator's intake and by the conformance suite alike: an answer of the current step is
+/// accepted when `prev <= answers_ns <= received_ns <= sent_ns <= now` (all edges inclusive).
+/// It does not require `answers_ns` to equal one input's `sent_ns`: a restarted agent may
+/// answer the same state from the history or a refresh, the online human answers its EEG
+/// block; only an order the clocks cannot produce is refused.
 pub fn check_timing(h: &FrameHeader, e: &Expect) -> Result<Timing, Reason> {
     if h.magic != crate::frames::MAGIC {
         return Err(Reason::BadMagic);
@@ -122,13 +131,12 @@ pub fn check_timing(h: &FrameHeader, e: &Expect) -> Result<Timing, Reason> {
     if h.step > e.step {
         return Err(Reason::WrongStep);
     }
-    // The answered input was published after the previous action (its `sent_ns` is what the
-    // answer carries in `answers_ns`), and the answer after that.
-    let plausible = h.answers_ns >= e.not_before_ns
-        && h.sent_ns >= e.not_before_ns
-        && h.sent_ns <= e.now_ns
-        && h.answers_ns <= h.sent_ns
-        && h.received_ns <= h.sent_ns;
+    // The answered input was published after the previous step ended, taken by the agent
+    // after that, and answered after it was taken; the answer is no newer than now.
+    let plausible = e.not_before_ns <= h.answers_ns
+        && h.answers_ns <= h.received_ns
+        && h.received_ns <= h.sent_ns
+        && h.sent_ns <= e.now_ns;
     if plausible {
         Ok(Timing::Current)
     } else {
@@ -176,5 +184,56 @@ mod tests {
         for r in Reason::ALL {
             assert!(!r.name().is_empty());
         }
+    }
+
+    /// A header of step 10 with the four stamps of the chain.
+    fn chain(answers: u64, received: u64, sent: u64) -> FrameHeader {
+        let mut h = FrameHeader::new(Role::Td3, FrameKind::Td3, 1, 10);
+        h.answers_ns = answers;
+        h.received_ns = received;
+        h.sent_ns = sent;
+        h
+    }
+
+    #[test]
+    fn timing_edges_are_inclusive() {
+        let e = Expect {
+            step: 10,
+            not_before_ns: 100,
+            now_ns: 1_000,
+        };
+        // Every stamp equal to its neighbour: the tightest chain the clocks can produce.
+        assert_eq!(check_timing(&chain(100, 100, 100), &e), Ok(Timing::Current));
+        assert_eq!(
+            check_timing(&chain(1_000, 1_000, 1_000), &e),
+            Ok(Timing::Current)
+        );
+        assert_eq!(
+            check_timing(&chain(100, 500, 1_000), &e),
+            Ok(Timing::Current)
+        );
+    }
+
+    #[test]
+    fn timing_one_ns_past_each_edge_is_stale() {
+        let e = Expect {
+            step: 10,
+            not_before_ns: 100,
+            now_ns: 1_000,
+        };
+        let stale = Err(Reason::StaleTimestamp);
+        // answers_ns before prev.
+        assert_eq!(check_timing(&chain(99, 500, 600), &e), stale);
+        // received before the input was sent.
+        assert_eq!(check_timing(&chain(400, 399, 600), &e), stale);
+        // answered before it was received.
+        assert_eq!(check_timing(&chain(400, 601, 600), &e), stale);
+        // sent after now.
+        assert_eq!(check_timing(&chain(400, 500, 1_001), &e), stale);
+        // 1 us before the input's send but after prev: plausible (not required to be equal).
+        assert_eq!(
+            check_timing(&chain(500 - 1, 500, 600), &e),
+            Ok(Timing::Current)
+        );
     }
 }

@@ -197,9 +197,11 @@ pub fn calibrate_subjects(
     let jobs = subjects::jobs(req)?;
     let name = subjects::dataset_name(req);
     // 0700: a calibration is derived from a participant's EEG.
-    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| CalibrateError::CreateDir {
-        path: req.out.clone(),
-        source,
+    copilot_protocol::artifact::create_private_dir_all(&req.out).map_err(|source| {
+        CalibrateError::CreateDir {
+            path: req.out.clone(),
+            source,
+        }
     })?;
     progress(CalibrationProgress::Started {
         subjects: jobs.len(),

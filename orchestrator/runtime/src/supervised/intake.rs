@@ -11,6 +11,24 @@ use copilot_protocol::frames::{Frame, FrameError, FrameHeader, Role, StateFrame}
 use copilot_protocol::validate::{check_timing, Expect, Reason, Timing};
 use copilot_runfile::recorder::EventKind;
 
+/// The orchestrator's verdict on the stamps of an answer taken at `now_ns` while collecting
+/// `step`, whose previous action was first sent at `prev_action_ns` (the run's start at step
+/// 0): the one rule, [`check_timing`], with `prev` as the orchestrator knows it. Public so that
+/// the conformance suite's tests can hold it to the same verdicts.
+pub fn answer_timing(
+    h: &FrameHeader,
+    step: u64,
+    prev_action_ns: u64,
+    now_ns: u64,
+) -> Result<Timing, Reason> {
+    let expect = Expect {
+        step,
+        not_before_ns: prev_action_ns,
+        now_ns,
+    };
+    check_timing(h, &expect)
+}
+
 impl StepLoop {
     /// A frame that is never used: counted by reason, an event in the run file and the log.
     pub(super) fn reject(&mut self, role: Role, r: Reason, frame_step: u64) {
@@ -34,11 +52,6 @@ impl StepLoop {
         f: &F,
         parse: impl Fn(&F, u64) -> Result<T, FrameError>,
     ) -> Option<T> {
-        let expect = Expect {
-            step: self.step,
-            not_before_ns: self.pacing.not_before_ns(),
-            now_ns: now_ns(),
-        };
         let v = match parse(f, self.run_id) {
             Ok(v) => v,
             Err(e) => {
@@ -46,7 +59,7 @@ impl StepLoop {
                 return None;
             }
         };
-        match check_timing(f.header(), &expect) {
+        match answer_timing(f.header(), self.step, self.pacing.not_before_ns(), now_ns()) {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
                 if self.ledger.late(role, f.header().step, self.step) {

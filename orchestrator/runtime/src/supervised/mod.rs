@@ -42,6 +42,7 @@ mod supervision;
 mod tick;
 mod waiting;
 
+pub use intake::answer_timing;
 use ledger::Ledger;
 use pace::Pacing;
 use processes::Processes;
