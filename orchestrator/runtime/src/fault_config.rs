@@ -7,8 +7,8 @@
 //! blocker_missing = "halt"     # or "unguarded"
 //! [defaults]                   # supervisor settings of every role
 //! restart = "restart-and-wait" # never | on-failure | always | restart-and-wait
-//! max_restarts = 5
-//! window_ms = 10000
+//! max_restarts = 5            # restarts within any window_ms; one more and the role stays down
+//! window_ms = 10000            # the sliding window (default 10000 when a file sets only max_restarts)
 //! backoff_ms = 10
 //! backoff_max_ms = 1000
 //! [roles.td3]                  # per-role overrides (env, human, td3, blocker)
@@ -204,6 +204,73 @@ mod tests {
         assert!(e.contains("f.toml") && e.contains("pilot"), "{e}");
         assert!(FaultConfig::parse("bogus = 1").is_err());
         assert!(FaultConfig::parse("[defaults]\nrestart = \"maybe\"").is_err());
+    }
+
+    #[test]
+    fn a_file_with_only_max_restarts_keeps_the_ten_second_window() {
+        let c = FaultConfig::parse("[defaults]\nmax_restarts = 7\n[roles.td3]\nmax_restarts = 2\n")
+            .unwrap();
+        assert_eq!(c.role(Role::Human).max_restarts, 7);
+        assert_eq!(c.role(Role::Human).window_ms, 10_000);
+        assert_eq!(c.role(Role::Td3).max_restarts, 2);
+        assert_eq!(c.role(Role::Td3).window_ms, 10_000);
+        let c = FaultConfig::parse("[defaults]\nwindow_ms = 500\n[roles.env]\nwindow_ms = 2000\n")
+            .unwrap();
+        assert_eq!(c.role(Role::Blocker).window_ms, 500);
+        assert_eq!(c.role(Role::Env).window_ms, 2_000);
+        assert_eq!(c.role(Role::Env).max_restarts, 5);
+    }
+
+    #[test]
+    fn bad_budget_values_name_the_key() {
+        let msg = |t: &str| FaultConfig::parse(t).unwrap_err().to_string();
+        let cases = [
+            ("[defaults]\nwindow_ms = 0\n", "window_ms", "[defaults]"),
+            ("[roles.td3]\nwindow_ms = 0\n", "window_ms", "[roles.td3]"),
+            (
+                "[defaults]\nwindow_ms = 86400001\n",
+                "window_ms",
+                "[defaults]",
+            ),
+            (
+                "[defaults]\nmax_restarts = 0\n",
+                "max_restarts",
+                "[defaults]",
+            ),
+            (
+                "[roles.env]\nmax_restarts = 0\n",
+                "max_restarts",
+                "[roles.env]",
+            ),
+            // Type errors: the TOML reader quotes the line with its key.
+            (
+                "[defaults]\nmax_restarts = -1\n",
+                "max_restarts = -1",
+                "line 2",
+            ),
+            (
+                "[defaults]\nwindow_ms = \"10s\"\n",
+                "window_ms = \"10s\"",
+                "line 2",
+            ),
+            ("[roles.td3]\nwindow_ms = -5\n", "window_ms = -5", "line 2"),
+            (
+                "[defaults]\nmax_restarts = 5000000000\n",
+                "max_restarts = 5000000000",
+                "line 2",
+            ),
+            (
+                "[defaults]\nwindow = 10000\n",
+                "unknown field `window`",
+                "line 2",
+            ),
+        ];
+        for (text, key, table) in cases {
+            let m = msg(text);
+            assert!(m.contains(key) && m.contains(table), "{text:?}: {m}");
+        }
+        // Nothing to restart: a zero budget is fine.
+        assert!(FaultConfig::parse("[defaults]\nrestart = \"never\"\nmax_restarts = 0\n").is_ok());
     }
 
     #[test]

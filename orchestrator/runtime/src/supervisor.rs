@@ -2,8 +2,13 @@
 //! caller passes monotonic nanoseconds), so every policy is unit-tested without spawning.
 //!
 //! Policies follow the usual supervisors (systemd, dora-rs): `never`, `on-failure` (a non-zero
-//! exit or a signal), `always` (also after a clean exit while the run still needs the role). At
-//! most `max_restarts` restarts within a sliding `window`; the first restart after a quiet
+//! exit or a signal), `always` (also after a clean exit while the run still needs the role).
+//!
+//! The restart budget is per time window: at most `max_restarts` restarts within any
+//! `window_ms` (a sliding window over the exits that were restarted, counted at the exit's time,
+//! so the bound is one on the fault schedule itself: a role whose process ends at most
+//! `max_restarts` times within any `window_ms` is always restarted, whatever the run's length);
+//! one more exit inside the window and the role stays down. The first restart after a quiet
 //! period is immediate, later ones in the same window back off exponentially, capped.
 //!
 //! `restart-and-wait` restarts like `always`, and in a lockstep run the step loop also waits
@@ -26,6 +31,16 @@ pub enum RestartPolicy {
 }
 
 impl RestartPolicy {
+    /// The policy's name in a fault config file.
+    pub fn name(self) -> &'static str {
+        match self {
+            RestartPolicy::Never => "never",
+            RestartPolicy::OnFailure => "on-failure",
+            RestartPolicy::Always => "always",
+            RestartPolicy::RestartAndWait => "restart-and-wait",
+        }
+    }
+
     /// Whether the step loop waits for the role (in lockstep) instead of using its fallback.
     pub fn waits(self) -> bool {
         self == RestartPolicy::RestartAndWait
@@ -54,8 +69,10 @@ impl std::str::FromStr for RestartPolicy {
 #[serde(deny_unknown_fields, default)]
 pub struct SupervisorConfig {
     pub restart: RestartPolicy,
-    /// Restarts allowed within `window_ms`; one more and the role stays down.
+    /// Restarts allowed within any `window_ms`; one more exit inside the window and the role
+    /// stays down. A file that sets only `max_restarts` keeps the default 10 s window.
     pub max_restarts: u32,
+    /// The length of the sliding window of `max_restarts`, ms (> 0).
     pub window_ms: u64,
     /// Delay before the second restart within the window; doubles for each further one.
     pub backoff_ms: u64,
@@ -77,16 +94,29 @@ impl Default for SupervisorConfig {
 /// A restart policy that cannot work.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum SupervisorConfigError {
-    #[error("window_ms must be > 0")]
+    #[error("window_ms must be > 0 (the restart budget is max_restarts within any window_ms)")]
     ZeroWindow,
+    #[error("window_ms ({0}) is too large: at most {max} ms", max = MAX_WINDOW_MS)]
+    HugeWindow(u64),
+    #[error("max_restarts = 0 with restart = \"{0}\" would never restart: set max_restarts >= 1 or restart = \"never\"")]
+    ZeroBudget(&'static str),
     #[error("backoff_max_ms ({max}) must be >= backoff_ms ({min})")]
     Backoff { min: u64, max: u64 },
 }
+
+/// The longest restart window: a day (longer windows only mean "per run").
+pub const MAX_WINDOW_MS: u64 = 86_400_000;
 
 impl SupervisorConfig {
     pub fn validate(&self) -> Result<(), SupervisorConfigError> {
         if self.window_ms == 0 {
             return Err(SupervisorConfigError::ZeroWindow);
+        }
+        if self.window_ms > MAX_WINDOW_MS {
+            return Err(SupervisorConfigError::HugeWindow(self.window_ms));
+        }
+        if self.max_restarts == 0 && self.restart != RestartPolicy::Never {
+            return Err(SupervisorConfigError::ZeroBudget(self.restart.name()));
         }
         if self.backoff_max_ms < self.backoff_ms {
             return Err(SupervisorConfigError::Backoff {
@@ -110,7 +140,7 @@ pub enum Verdict {
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: SupervisorConfig,
-    /// Times of the restarts inside the current window, oldest first.
+    /// Exit times of the restarts inside the current window, oldest first.
     recent: std::collections::VecDeque<u64>,
     total: u32,
     /// When the current process went down (for time-back-in-loop).
@@ -182,12 +212,21 @@ impl Supervisor {
                 .min(self.cfg.backoff_max_ms)
         };
         let at_ns = now_ns.saturating_add(delay_ms.saturating_mul(MS));
-        self.recent.push_back(at_ns);
+        // The exit's time, not the (backed-off) restart's: the budget then bounds the fault
+        // schedule alone, and exits exactly `window / max_restarts` apart never exhaust it.
+        self.recent.push_back(now_ns);
         self.total += 1;
         Verdict::Restart {
             at_ns,
             attempt: in_window + 1,
         }
+    }
+
+    /// A process of the role that nobody restarts (one found in the node registry, a swap's
+    /// replacement) owes its first answer from `now_ns`: measured like a restart, but not one,
+    /// so the restart budget and the backoff are untouched.
+    pub fn on_replaced(&mut self, now_ns: u64) {
+        self.down_since_ns = Some(now_ns);
     }
 
     /// The restarted process answered for the first time at `now_ns`: returns the time it was
@@ -279,6 +318,95 @@ mod tests {
         assert_eq!(s.restarts(), 4);
     }
 
+    /// The shipped chaos budget: 50 restarts within any 10 s, backoff up to 100 ms.
+    fn chaos_budget() -> SupervisorConfig {
+        SupervisorConfig {
+            restart: RestartPolicy::RestartAndWait,
+            max_restarts: 50,
+            window_ms: 10_000,
+            backoff_ms: 5,
+            backoff_max_ms: 100,
+        }
+    }
+
+    #[test]
+    fn restarts_spread_out_never_exhaust_the_window() {
+        // Exits exactly window / max_restarts apart (200 ms), for ten windows: every one is
+        // restarted, whatever the backoff delayed the restarts by.
+        let mut s = Supervisor::new(chaos_budget());
+        let gap = 10_000 * MS / 50;
+        for i in 0..500u64 {
+            let v = s.on_exit(i * gap, true);
+            assert!(matches!(v, Verdict::Restart { .. }), "exit {i}: {v:?}");
+        }
+        assert_eq!(s.restarts(), 500);
+    }
+
+    #[test]
+    fn a_burst_exhausts_the_window() {
+        // The case: 70 kills far faster than 50 per 10 s (one every 50 ms).
+        let mut s = Supervisor::new(chaos_budget());
+        let mut first_give_up = None;
+        for i in 0..70u64 {
+            if let Verdict::GiveUp { reason } = s.on_exit(i * 50 * MS, true) {
+                assert!(reason.contains("50 restarts within 10000 ms"), "{reason}");
+                first_give_up.get_or_insert(i);
+            }
+        }
+        assert_eq!(first_give_up, Some(50));
+        assert_eq!(s.restarts(), 50);
+    }
+
+    #[test]
+    fn the_window_slides() {
+        let mut c = chaos_budget();
+        c.max_restarts = 3;
+        c.window_ms = 1_000;
+        let mut s = Supervisor::new(c);
+        // A burst of three at 0, 1 and 2 ms fills the window.
+        for t in [0, MS, 2 * MS] {
+            assert!(matches!(s.on_exit(t, true), Verdict::Restart { .. }));
+        }
+        // Just inside the window of the first: refused.
+        assert!(matches!(
+            s.on_exit(1_000 * MS - 1, true),
+            Verdict::GiveUp { .. }
+        ));
+        // Exactly one window after the first exit its slot is free again, and only it.
+        assert!(matches!(
+            s.on_exit(1_000 * MS, true),
+            Verdict::Restart { .. }
+        ));
+        assert!(matches!(
+            s.on_exit(1_000 * MS + 1, true),
+            Verdict::GiveUp { .. }
+        ));
+        // One window after the second, the second's slot.
+        assert!(matches!(
+            s.on_exit(1_001 * MS, true),
+            Verdict::Restart { .. }
+        ));
+    }
+
+    #[test]
+    fn a_replacement_is_not_a_restart() {
+        let mut c = cfg(RestartPolicy::Always);
+        c.max_restarts = 1;
+        let mut s = Supervisor::new(c);
+        s.on_replaced(0);
+        assert!(s.is_down());
+        assert_eq!(s.on_back(7), Some(7));
+        // The budget of one is still whole, and the restart is not backed off.
+        assert_eq!(
+            s.on_exit(10, true),
+            Verdict::Restart {
+                at_ns: 10,
+                attempt: 1
+            }
+        );
+        assert_eq!(s.restarts(), 1);
+    }
+
     #[test]
     fn cap_applies() {
         let mut c = cfg(RestartPolicy::Always);
@@ -320,6 +448,33 @@ mod tests {
             ..SupervisorConfig::default()
         };
         assert_eq!(z.validate(), Err(SupervisorConfigError::ZeroWindow));
+        let huge = SupervisorConfig {
+            window_ms: MAX_WINDOW_MS + 1,
+            ..SupervisorConfig::default()
+        };
+        assert!(huge
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("window_ms"));
+        let none = SupervisorConfig {
+            max_restarts: 0,
+            ..SupervisorConfig::default()
+        };
+        assert!(none
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("max_restarts = 0"));
+        let never = SupervisorConfig {
+            restart: RestartPolicy::Never,
+            max_restarts: 0,
+            ..SupervisorConfig::default()
+        };
+        assert!(never.validate().is_ok());
+        for p in ["never", "on-failure", "always", "restart-and-wait"] {
+            assert_eq!(p.parse::<RestartPolicy>().map(|r| r.name()), Ok(p));
+        }
         assert_eq!("always".parse(), Ok(RestartPolicy::Always));
         assert_eq!(
             "restart-and-wait".parse(),

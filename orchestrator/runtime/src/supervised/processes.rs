@@ -119,7 +119,7 @@ impl Processes {
     pub(super) fn joined(&mut self, role: Role, now: u64) {
         if let Some(r) = self.roles.get_mut(&role) {
             r.awaiting_back = true;
-            r.supervisor.on_exit(now, false);
+            r.supervisor.on_replaced(now);
         }
     }
 
@@ -152,7 +152,7 @@ impl Processes {
         if let Some(r) = self.roles.get_mut(&role) {
             r.restart_at = None;
             r.gave_up = false;
-            r.supervisor.on_exit(now, false);
+            r.supervisor.on_replaced(now);
         }
     }
 
