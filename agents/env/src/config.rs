@@ -94,10 +94,14 @@ impl EnvConfig {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if !(2..=1024).contains(&self.size) {
+        // The frames' rule: a size they would refuse cannot be configured.
+        let sizes = copilot_protocol::validate::GRID_SIZES;
+        if !sizes.contains(&self.size) {
             return Err(ConfigError::Invalid(format!(
-                "size {} must be in 2..=1024",
-                self.size
+                "size {} must be in {}..={}",
+                self.size,
+                sizes.start(),
+                sizes.end()
             )));
         }
         let (sx, sy) = self.spawn_cell();

@@ -9,6 +9,7 @@
 
 use crate::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use crate::geometry::{FullState, Move, Observation, Pos};
+use crate::validate::{check_geometry, check_posterior, check_proto, check_risk};
 use iceoryx2::prelude::ZeroCopySend;
 use thiserror::Error;
 
@@ -151,6 +152,8 @@ pub enum FrameError {
     BadPosterior,
     #[error("risk outside [0, 1] or veto flag not 0/1")]
     BadRisk,
+    #[error("proto-action beyond the plausible range (validate::PROTO_LIMIT)")]
+    ProtoOutOfRange,
     #[error("grid coordinates out of range")]
     BadGeometry,
     #[error("unknown layer, authority or scheme code")]
@@ -497,27 +500,6 @@ fn to_move(c: u8) -> Result<Move, FrameError> {
     Move::from_index(usize::from(c)).ok_or(FrameError::MoveOutOfRange)
 }
 
-fn check_posterior(p: &[f32; 4]) -> Result<(), FrameError> {
-    if p.iter().any(|v| !v.is_finite()) {
-        return Err(FrameError::NotFinite);
-    }
-    let sum: f32 = p.iter().sum();
-    if p.iter().any(|v| !(0.0..=1.0).contains(v)) || (sum - 1.0).abs() > 1e-3 {
-        return Err(FrameError::BadPosterior);
-    }
-    Ok(())
-}
-
-fn check_geometry(size: i32, cells: &[(i32, i32)]) -> Result<(), FrameError> {
-    if !(2..=1024).contains(&size) {
-        return Err(FrameError::BadGeometry);
-    }
-    if cells.iter().any(|(x, y)| !Pos::new(*x, *y).inside(size)) {
-        return Err(FrameError::BadGeometry);
-    }
-    Ok(())
-}
-
 impl StateFrame {
     pub fn new(
         run_id: u64,
@@ -740,9 +722,7 @@ impl Td3Frame {
 
     pub fn output(&self, run_id: u64) -> Result<MachineOutput, FrameError> {
         self.header.check(run_id, Role::Td3, FrameKind::Td3)?;
-        if self.proto.iter().any(|v| !v.is_finite()) {
-            return Err(FrameError::NotFinite);
-        }
+        check_proto(&self.proto)?;
         Ok(MachineOutput {
             action: to_move(self.action)?,
             proto: self.proto,
@@ -763,10 +743,8 @@ impl BlockerFrame {
     pub fn output(&self, run_id: u64) -> Result<BlockerOutput, FrameError> {
         self.header
             .check(run_id, Role::Blocker, FrameKind::Blocker)?;
-        if self.risk.iter().any(|v| !v.is_finite()) {
-            return Err(FrameError::NotFinite);
-        }
-        if self.risk.iter().any(|v| !(0.0..=1.0).contains(v)) || self.risky.iter().any(|v| *v > 1) {
+        check_risk(&self.risk)?;
+        if self.risky.iter().any(|v| *v > 1) {
             return Err(FrameError::BadRisk);
         }
         Ok(BlockerOutput {
@@ -928,6 +906,19 @@ mod tests {
             proto: [0.3, -0.2, 0.0, 0.1],
         };
         assert_eq!(Td3Frame::new(1, 0, &m).output(1), Ok(m));
+        // A proto-action beyond any policy's range is corruption (the run file reader applies
+        // the same rule); the limit itself still passes.
+        let mut huge = Td3Frame::new(1, 0, &m);
+        huge.proto[2] = 1.2e24;
+        assert_eq!(huge.output(1), Err(FrameError::ProtoOutOfRange));
+        assert_eq!(
+            crate::validate::Reason::from(FrameError::ProtoOutOfRange),
+            crate::validate::Reason::OutOfRange
+        );
+        huge.proto[2] = -crate::validate::PROTO_LIMIT;
+        assert!(huge.output(1).is_ok());
+        huge.proto[2] = f32::NAN;
+        assert_eq!(huge.output(1), Err(FrameError::NotFinite));
         let b = BlockerOutput::from_risk([0.9, 0.0, 0.2, 0.5], 0.5);
         assert_eq!(BlockerFrame::new(1, 0, &b).output(1), Ok(b));
         let mut wrong = BlockerFrame::new(1, 0, &b);

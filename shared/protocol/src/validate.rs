@@ -2,8 +2,14 @@
 //! ([`crate::frames`]: magic, version, run, sender, ranges, NaN, posteriors) plus what only the
 //! receiver knows: the step index, and whether the timestamps are plausible for this step.
 //! A rejected frame is treated as missing and counted by [`Reason`]; it is never executed.
+//!
+//! The value rules ([`check_posterior`], [`check_geometry`], [`check_proto`], [`check_risk`])
+//! are the one definition of a plausible value: the frames apply them to what arrives, the run
+//! file reader to what it reads back, so a file holds nothing the loop would have refused.
 
+use crate::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use crate::frames::{FrameError, FrameHeader};
+use crate::geometry::{FullState, Pos};
 use serde::{Deserialize, Serialize};
 
 /// Why an answer was not used.
@@ -14,7 +20,8 @@ pub enum Reason {
     WrongVersion,
     WrongRun,
     WrongSender,
-    /// An action/move index outside 0..=3.
+    /// A value outside its range: an action/move index outside 0..=3, a proto-action beyond
+    /// [`PROTO_LIMIT`].
     OutOfRange,
     NotFinite,
     /// A posterior outside [0, 1] or not summing to 1.
@@ -69,7 +76,7 @@ impl From<FrameError> for Reason {
             FrameError::WrongVersion => Reason::WrongVersion,
             FrameError::WrongRun => Reason::WrongRun,
             FrameError::WrongSender => Reason::WrongSender,
-            FrameError::MoveOutOfRange => Reason::OutOfRange,
+            FrameError::MoveOutOfRange | FrameError::ProtoOutOfRange => Reason::OutOfRange,
             FrameError::NotFinite => Reason::NotFinite,
             FrameError::BadPosterior => Reason::BadPosterior,
             FrameError::BadRisk => Reason::BadRisk,
@@ -85,6 +92,88 @@ impl std::fmt::Display for Reason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
+}
+
+/// How far a posterior's sum may be from 1 (f32 rounding of a softmax or an LDA's posterior).
+pub const POSTERIOR_TOLERANCE: f32 = 1e-3;
+
+/// The largest magnitude of a proto-action component: a TD3 actor's tanh output is within
+/// [-1, 1], a DQN's Q-values within max|reward| / (1 - gamma), orders of magnitude below this for
+/// any reward the environment can be configured with. Beyond it a value is corruption.
+pub const PROTO_LIMIT: f32 = 1e9;
+
+/// The grid sizes a frame may carry (those `copilot_env::EnvConfig::validate` allows).
+pub const GRID_SIZES: std::ops::RangeInclusive<i32> = 2..=1024;
+
+/// A posterior: finite, each entry in [0, 1], summing to 1 within [`POSTERIOR_TOLERANCE`].
+pub fn check_posterior(p: &[f32; 4]) -> Result<(), FrameError> {
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(FrameError::NotFinite);
+    }
+    let sum: f32 = p.iter().sum();
+    if p.iter().any(|v| !(0.0..=1.0).contains(v)) || (sum - 1.0).abs() > POSTERIOR_TOLERANCE {
+        return Err(FrameError::BadPosterior);
+    }
+    Ok(())
+}
+
+/// A grid size in [`GRID_SIZES`] and every cell inside that grid.
+pub fn check_geometry(size: i32, cells: &[(i32, i32)]) -> Result<(), FrameError> {
+    if !GRID_SIZES.contains(&size) {
+        return Err(FrameError::BadGeometry);
+    }
+    if cells.iter().any(|(x, y)| !Pos::new(*x, *y).inside(size)) {
+        return Err(FrameError::BadGeometry);
+    }
+    Ok(())
+}
+
+/// A proto-action: finite, each component within ±[`PROTO_LIMIT`].
+pub fn check_proto(p: &[f32; 4]) -> Result<(), FrameError> {
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(FrameError::NotFinite);
+    }
+    if p.iter().any(|v| v.abs() > PROTO_LIMIT) {
+        return Err(FrameError::ProtoOutOfRange);
+    }
+    Ok(())
+}
+
+/// A blocker's risks: finite, each in [0, 1].
+pub fn check_risk(r: &[f32; 4]) -> Result<(), FrameError> {
+    if r.iter().any(|v| !v.is_finite()) {
+        return Err(FrameError::NotFinite);
+    }
+    if r.iter().any(|v| !(0.0..=1.0).contains(v)) {
+        return Err(FrameError::BadRisk);
+    }
+    Ok(())
+}
+
+/// A full state: its grid size and its cells (player, target, invisible target).
+pub fn check_state(s: &FullState) -> Result<(), FrameError> {
+    let o = &s.obs;
+    let mut cells = vec![(o.player.x, o.player.y), (o.target.x, o.target.y)];
+    if let Some(i) = s.invisible {
+        cells.push((i.x, i.y));
+    }
+    check_geometry(o.size, &cells)
+}
+
+/// The human's answer as its frame is checked: both posteriors.
+pub fn check_human(h: &HumanOutput) -> Result<(), FrameError> {
+    check_posterior(&h.p_fc)?;
+    check_posterior(&h.p_bp)
+}
+
+/// TD3's answer as its frame is checked: the proto-action.
+pub fn check_machine(m: &MachineOutput) -> Result<(), FrameError> {
+    check_proto(&m.proto)
+}
+
+/// The blocker's answer as its frame is checked: the risks.
+pub fn check_blocker(b: &BlockerOutput) -> Result<(), FrameError> {
+    check_risk(&b.risk)
 }
 
 /// What the receiver knows about the step being collected.

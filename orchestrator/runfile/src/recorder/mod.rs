@@ -12,7 +12,9 @@
 //!
 //! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
 //! [`CHUNK_ENTRIES`] entries, so a crash loses at most the last chunk: the reader stops at a
-//! truncated or corrupt chunk and reports it. The file is written as `<path>.partial` and renamed
+//! truncated or corrupt chunk, or at an entry whose values no run records (a grid size or cell
+//! off the grid, a posterior, proto-action or risk the loop's frame checks refuse, an agent
+//! mask beyond 3 bits, a non-finite reward: validate.rs), and reports it. The file is written as `<path>.partial` and renamed
 //! to `<path>` when the run finishes, so a complete file never sits under the final name half
 //! written.
 
@@ -33,6 +35,7 @@ mod chunk;
 mod provenance;
 mod reader;
 mod times;
+mod validate;
 mod writer;
 
 pub use provenance::{ArtifactRef, ClockAnchor, Machine, Provenance};
@@ -55,6 +58,8 @@ pub enum RecorderError {
     BadMagic { path: PathBuf },
     #[error("{path}: run file format version {found}; this build reads version {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
     WrongVersion { path: PathBuf, found: u32 },
+    #[error("{path}: the 4 reserved bytes after the format version are {found:#010x}, not zero: the file is damaged (or not a run file of this format)")]
+    Reserved { path: PathBuf, found: u32 },
     #[error("{path}: the first chunk holds no run header: {detail}")]
     NoHeader { path: PathBuf, detail: String },
     #[error("cannot encode a run file entry: {0}")]
@@ -335,3 +340,5 @@ pub(crate) mod tests_support {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod validate_tests;

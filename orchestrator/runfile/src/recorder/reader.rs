@@ -1,5 +1,6 @@
 //! Reading a run file back, also one cut short by a crash: chunk by chunk, stopping at the
-//! first truncated or corrupt chunk and saying so.
+//! first truncated or corrupt chunk, or the first entry holding values no run records
+//! (validate.rs), and saying so.
 
 use super::*;
 
@@ -9,8 +10,11 @@ pub struct RunReader {
     path: PathBuf,
     r: Box<dyn Read + Send>,
     chunk: std::vec::IntoIter<Entry>,
-    /// Set when the file ends inside a chunk or a chunk fails its checksum.
+    /// Set when the file ends inside a chunk, a chunk fails its checksum or an entry its
+    /// validation.
     pub damaged: Option<String>,
+    /// The run header's grid size, once read: every step's state must be on that grid.
+    grid_size: Option<i32>,
 }
 
 impl RunReader {
@@ -57,11 +61,19 @@ impl RunReader {
                 found: version,
             });
         }
+        let reserved = u32::from_le_bytes([head[12], head[13], head[14], head[15]]);
+        if reserved != 0 {
+            return Err(RecorderError::Reserved {
+                path,
+                found: reserved,
+            });
+        }
         let mut reader = RunReader {
             path: path.clone(),
             r,
             chunk: Vec::new().into_iter(),
             damaged: None,
+            grid_size: None,
         };
         match reader.next() {
             Some(Entry::Header(h)) => Ok((h, reader)),
@@ -129,6 +141,15 @@ impl Iterator for RunReader {
     fn next(&mut self) -> Option<Entry> {
         loop {
             if let Some(e) = self.chunk.next() {
+                if let Err(why) = validate::entry(&e, self.grid_size) {
+                    // Damage like a failed checksum: nothing after it is read.
+                    self.damaged = Some(format!("invalid entry: {why}"));
+                    self.chunk = Vec::new().into_iter();
+                    return None;
+                }
+                if let Entry::Header(h) = &e {
+                    self.grid_size = Some(h.env.size);
+                }
                 return Some(e);
             }
             if self.damaged.is_some() {

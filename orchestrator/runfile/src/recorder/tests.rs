@@ -2,7 +2,7 @@ use super::tests_support::rows;
 use super::*;
 use copilot_env::EnvVariant;
 
-fn header() -> RunHeader {
+pub(super) fn header() -> RunHeader {
     RunHeader {
         run: "t".into(),
         scheme: Scheme::Td3,
