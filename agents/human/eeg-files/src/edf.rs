@@ -244,6 +244,14 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
     } else {
         usize::try_from(n_records_raw).map_err(|_| fmt(format!("{n_records_raw} data records")))?
     };
+    // Records that do not fill the data exactly are a truncated file, unless one signal's
+    // samples per record is the odd one out and the others' value fills it: then that field is
+    // corrupt, and "download it again" would not help.
+    if n_records_raw != -1 && n_records.checked_mul(record_bytes) != Some(avail) {
+        if let Some(detail) = corrupt_samples_per_record(&signals, n_records, avail, record_bytes) {
+            return Err(fmt(detail));
+        }
+    }
     let data_len = n_records
         .checked_mul(record_bytes)
         .filter(|&l| l <= avail)
@@ -287,6 +295,45 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<EdfFile<'a>, IoError> {
         record_bytes,
         offsets,
     })
+}
+
+/// The samples-per-record field the data contradicts: a data signal whose value differs from
+/// every other data signal's (all equal), where that value would make the `n_records` records
+/// fill the `avail` bytes after the header exactly. `None`: no such single field.
+fn corrupt_samples_per_record(
+    signals: &[Signal],
+    n_records: usize,
+    avail: usize,
+    record_bytes: usize,
+) -> Option<String> {
+    if n_records == 0 || !avail.is_multiple_of(n_records) {
+        return None;
+    }
+    let actual = avail / n_records;
+    let data: Vec<usize> = (0..signals.len())
+        .filter(|&s| !signals[s].annotation)
+        .collect();
+    for &s in &data {
+        let mut others = data.iter().filter(|&&o| o != s).map(|&o| signals[o].spr);
+        let Some(common) = others.next() else {
+            continue;
+        };
+        let spr = signals[s].spr;
+        if spr == common || others.any(|v| v != common) {
+            continue;
+        }
+        let fixed = record_bytes
+            .checked_sub(spr.checked_mul(2)?)?
+            .checked_add(common.checked_mul(2)?)?;
+        if fixed == actual {
+            return Some(format!(
+                "signal {} ({}) samples per record is {spr}, every other signal's {common}: with {common} the {n_records} data records fill the file exactly, so this samples-per-record field is corrupt",
+                s + 1,
+                signals[s].label
+            ));
+        }
+    }
+    None
 }
 
 /// Parses the TALs of one record's annotation bytes, skipping the empty time-keeping

@@ -188,21 +188,51 @@ pub fn read_rest_with(dir: &Path, opts: &Options) -> Result<Trials, IoError> {
 
 /// `acc` followed by the trials of `t` (read from `path`), which must have the same shape.
 fn append(mut acc: Trials, t: Trials, path: PathBuf) -> Result<Trials, IoError> {
-    if acc.channels != t.channels || acc.fs != t.fs || acc.n_samples != t.n_samples {
-        return Err(IoError::Inconsistent {
-            path,
-            detail: format!(
-                "channels/rate ({} channels, {} Hz) differ from the earlier runs ({} channels, {} Hz)",
-                t.channels.len(),
-                t.fs,
-                acc.channels.len(),
-                acc.fs
-            ),
-        });
+    if let Some(detail) = shape_difference(&acc, &t) {
+        return Err(IoError::Inconsistent { path, detail });
     }
     acc.data.extend_from_slice(&t.data);
     acc.labels.extend_from_slice(&t.labels);
     Ok(acc)
+}
+
+/// What differs between the trials of a run (`t`) and those of the earlier runs (`acc`), naming
+/// the field: the first differing channel label (its index, found and expected), the channel
+/// count, the sampling rate or the epoch length. `None`: the same shape.
+fn shape_difference(acc: &Trials, t: &Trials) -> Option<String> {
+    if let Some((i, (found, expected))) = t
+        .channels
+        .iter()
+        .zip(&acc.channels)
+        .enumerate()
+        .find(|(_, (f, e))| f != e)
+    {
+        return Some(format!(
+            "channel {} is labelled {found:?}, the earlier runs' channel {} {expected:?}",
+            i + 1,
+            i + 1
+        ));
+    }
+    if t.channels.len() != acc.channels.len() {
+        return Some(format!(
+            "{} channels, the earlier runs {}",
+            t.channels.len(),
+            acc.channels.len()
+        ));
+    }
+    if t.fs != acc.fs {
+        return Some(format!(
+            "sampling rate {} Hz, the earlier runs {} Hz",
+            t.fs, acc.fs
+        ));
+    }
+    if t.n_samples != acc.n_samples {
+        return Some(format!(
+            "epochs of {} samples, the earlier runs' of {}",
+            t.n_samples, acc.n_samples
+        ));
+    }
+    None
 }
 
 /// The epochs of every annotation `label_of` maps to a label, with their origins in run `run`;

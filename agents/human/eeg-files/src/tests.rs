@@ -1281,3 +1281,63 @@ fn kaya_origins_are_one_run_and_the_marker_changes() {
         .collect();
     assert_eq!(got, [(1, 2, 0.2), (1, 12, 1.2), (1, 30, 3.0), (1, 60, 6.0)]);
 }
+
+// ---------------------------------------------------------------- messages name the field
+
+#[test]
+fn eegmmidb_a_flipped_channel_label_is_named() {
+    // Six runs of one subject; run 8's second channel is labelled C4 instead of C3.
+    let dir = tempfile::tempdir().unwrap();
+    for run in [4, 6, 8, 10, 12, 14] {
+        let mut bytes = edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]);
+        if run == 8 {
+            bytes[256 + 16..256 + 20].copy_from_slice(b"C4..");
+        }
+        std::fs::write(dir.path().join(format!("S001R{run:02}.edf")), bytes).unwrap();
+    }
+    let e = eegmmidb::read_subject(dir.path()).unwrap_err();
+    assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
+    let m = e.to_string();
+    assert!(
+        m.contains("S001R08.edf")
+            && m.contains("channel 2 is labelled \"C4\", the earlier runs' channel 2 \"C3\""),
+        "{m}"
+    );
+    assert!(!m.contains("channels/rate"), "{m}");
+    // The same six runs unflipped read.
+    std::fs::write(
+        dir.path().join("S001R08.edf"),
+        edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]),
+    )
+    .unwrap();
+    assert!(eegmmidb::read_subject(dir.path()).is_ok());
+}
+
+#[test]
+fn edf_a_corrupt_samples_per_record_is_named_not_called_truncated() {
+    // Signal 2's samples per record (16, like every other signal) edited to 99 (records then
+    // claim more than the file holds) or 8 (less): the field is named, not "download it again".
+    let bytes = edf_run(16, 6, &[(0.0, "T0"), (1.0, "T1")]);
+    let ns = 4;
+    let at = 256 + 216 * ns + 8;
+    for (value, shown) in [(b"99      ", "99"), (b"8       ", "8")] {
+        let mut b = bytes.clone();
+        b[at..at + 8].copy_from_slice(value);
+        let e = edf::parse(&b, src()).unwrap_err();
+        let m = e.to_string();
+        assert!(matches!(e, IoError::Format { .. }), "{m}");
+        assert!(
+            m.contains(&format!(
+                "signal 2 (C3..) samples per record is {shown}, every other signal's 16"
+            )) && m.contains("samples-per-record field is corrupt"),
+            "{m}"
+        );
+        assert!(!m.contains("download it again"), "{m}");
+    }
+    // A file really cut short (a whole record missing) is still truncated.
+    let cut = &bytes[..bytes.len() - 16 * 2 * 3];
+    assert!(matches!(
+        edf::parse(cut, src()),
+        Err(IoError::Truncated { .. })
+    ));
+}
