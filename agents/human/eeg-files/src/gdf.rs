@@ -148,6 +148,43 @@ impl<'a> GdfFile<'a> {
     }
 }
 
+/// The samples-per-record field the data contradicts: a channel whose value differs from every
+/// other channel's (all equal), where that value would make the `n_records` records end where
+/// `fits_at` says the data can end. `None`: no such single field.
+fn corrupt_samples_per_record(
+    channels: &[Channel],
+    n_records: usize,
+    record_bytes: usize,
+    fits_at: impl Fn(usize) -> bool,
+) -> Option<String> {
+    for (c, ch) in channels.iter().enumerate() {
+        let mut others = channels
+            .iter()
+            .enumerate()
+            .filter(|(o, _)| *o != c)
+            .map(|(_, o)| o.spr);
+        let Some(common) = others.next() else {
+            continue;
+        };
+        if ch.spr == common || others.any(|v| v != common) {
+            continue;
+        }
+        let size = type_size(ch.gdf_type)?;
+        let fixed = record_bytes
+            .checked_sub(ch.spr.checked_mul(size)?)?
+            .checked_add(common.checked_mul(size)?)?;
+        if n_records.checked_mul(fixed).is_some_and(&fits_at) {
+            return Some(format!(
+                "channel {} ({}) samples per record is {}, every other channel's {common}: with {common} the {n_records} data records end where the file or its event table does, so this samples-per-record field is corrupt",
+                c + 1,
+                ch.label,
+                ch.spr
+            ));
+        }
+    }
+    None
+}
+
 /// Parses a GDF file held in memory; `src` names it in errors.
 pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
     let fmt = |detail: String| IoError::Format {
@@ -312,6 +349,23 @@ pub fn parse<'a>(bytes: &'a [u8], src: &Path) -> Result<GdfFile<'a>, IoError> {
     } else {
         usize::try_from(n_records_raw).map_err(|_| fmt(format!("{n_records_raw} data records")))?
     };
+    // Records that overrun the file, or end where no event table starts, are a truncated file
+    // unless one channel's samples per record is the odd one out and the others' value makes the
+    // data end at the file's end or at an event table: then that field is corrupt.
+    let fits_at = |len: usize| {
+        len == avail
+            || (len < avail
+                && bytes
+                    .get(header_len + len)
+                    .is_some_and(|m| matches!(m, 1 | 3)))
+    };
+    if n_records_raw != -1 && !n_records.checked_mul(record_bytes).is_some_and(fits_at) {
+        if let Some(detail) =
+            corrupt_samples_per_record(&channels, n_records, record_bytes, fits_at)
+        {
+            return Err(fmt(detail));
+        }
+    }
     let data_len = n_records
         .checked_mul(record_bytes)
         .filter(|&l| l <= avail)

@@ -1341,3 +1341,30 @@ fn edf_a_corrupt_samples_per_record_is_named_not_called_truncated() {
         Err(IoError::Truncated { .. })
     ));
 }
+
+#[test]
+fn gdf_a_corrupt_samples_per_record_is_named_not_called_truncated() {
+    // Channel 3's samples per record (1, like every other channel) edited to 7 (the records
+    // then overrun the file) or 0 (they end inside the data, where no event table starts).
+    for v1 in [false, true] {
+        let bytes = gdf_writer::write(&spec_2a(v1, 50, 1, 2, false)).unwrap();
+        let at = 256 + 216 * 25 + 4 * 2;
+        for value in [7u32, 0] {
+            let mut b = bytes.clone();
+            b[at..at + 4].copy_from_slice(&value.to_le_bytes());
+            let e = gdf::parse(&b, src()).unwrap_err();
+            let m = e.to_string();
+            assert!(matches!(e, IoError::Format { .. }), "v1 {v1}, {value}: {m}");
+            assert!(
+                m.contains(&format!(
+                    "channel 3 (EEG-1) samples per record is {value}, every other channel's 1"
+                )) && m.contains("samples-per-record field is corrupt"),
+                "v1 {v1}: {m}"
+            );
+            assert!(!m.contains("download it again"), "{m}");
+        }
+        // Cut short, it is still truncated.
+        let e = gdf::parse(&bytes[..bytes.len() / 2], src()).unwrap_err();
+        assert!(matches!(e, IoError::Truncated { .. }), "{e}");
+    }
+}
