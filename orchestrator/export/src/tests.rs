@@ -302,6 +302,40 @@ fn a_damaged_run_is_refused_unless_allowed_and_nothing_is_left_behind() {
 }
 
 #[test]
+fn a_run_with_checksum_valid_nonsense_is_damaged_and_refused() {
+    // The recorder writes what it is given: a posterior of 1.5 at step 1500 makes a file whose
+    // every checksum is right. The reader's validation stops there; export refuses the file.
+    let dir = tempfile::tempdir().unwrap();
+    let mut rec = Recorder::create(&dir.path().join("n.run"), header()).unwrap();
+    for mut r in rows(3000) {
+        if r.record.step == 1500 {
+            r.record.inputs.human = r.record.inputs.human.map(|mut h| {
+                h.p_fc = [1.5, 0.0, 0.0, 0.0];
+                h
+            });
+            assert!(r.record.inputs.human.is_some());
+        }
+        rec.step(r).unwrap();
+    }
+    let run = rec.finish(summary()).unwrap();
+    let out = dir.path().join("n.csv");
+    let err = export(&run, Format::Csv, &out, false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("damaged after 1500 complete steps")
+            && err.contains("invalid entry: step 1500: inputs.human")
+            && err.contains("p_fc [1.5, 0.0, 0.0, 0.0]")
+            && err.contains("--allow-damaged"),
+        "{err}"
+    );
+    assert!(!out.exists() && !write::partial_of(&out).exists());
+    let e = export(&run, Format::Csv, &out, true).unwrap();
+    assert_eq!(e.steps, 1500);
+    assert!(e.damaged.is_some());
+}
+
+#[test]
 fn bad_inputs_and_outputs_say_what_and_how_to_fix() {
     let dir = tempfile::tempdir().unwrap();
     let missing = export(
