@@ -1281,3 +1281,90 @@ fn kaya_origins_are_one_run_and_the_marker_changes() {
         .collect();
     assert_eq!(got, [(1, 2, 0.2), (1, 12, 1.2), (1, 30, 3.0), (1, 60, 6.0)]);
 }
+
+// ---------------------------------------------------------------- messages name the field
+
+#[test]
+fn eegmmidb_a_flipped_channel_label_is_named() {
+    // Six runs of one subject; run 8's second channel is labelled C4 instead of C3.
+    let dir = tempfile::tempdir().unwrap();
+    for run in [4, 6, 8, 10, 12, 14] {
+        let mut bytes = edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]);
+        if run == 8 {
+            bytes[256 + 16..256 + 20].copy_from_slice(b"C4..");
+        }
+        std::fs::write(dir.path().join(format!("S001R{run:02}.edf")), bytes).unwrap();
+    }
+    let e = eegmmidb::read_subject(dir.path()).unwrap_err();
+    assert!(matches!(e, IoError::Inconsistent { .. }), "{e}");
+    let m = e.to_string();
+    assert!(
+        m.contains("S001R08.edf")
+            && m.contains("channel 2 is labelled \"C4\", the earlier runs' channel 2 \"C3\""),
+        "{m}"
+    );
+    assert!(!m.contains("channels/rate"), "{m}");
+    // The same six runs unflipped read.
+    std::fs::write(
+        dir.path().join("S001R08.edf"),
+        edf_run(16, 8, &[(0.0, "T0"), (1.0, "T1"), (2.5, "T2")]),
+    )
+    .unwrap();
+    assert!(eegmmidb::read_subject(dir.path()).is_ok());
+}
+
+#[test]
+fn edf_a_corrupt_samples_per_record_is_named_not_called_truncated() {
+    // Signal 2's samples per record (16, like every other signal) edited to 99 (records then
+    // claim more than the file holds) or 8 (less): the field is named, not "download it again".
+    let bytes = edf_run(16, 6, &[(0.0, "T0"), (1.0, "T1")]);
+    let ns = 4;
+    let at = 256 + 216 * ns + 8;
+    for (value, shown) in [(b"99      ", "99"), (b"8       ", "8")] {
+        let mut b = bytes.clone();
+        b[at..at + 8].copy_from_slice(value);
+        let e = edf::parse(&b, src()).unwrap_err();
+        let m = e.to_string();
+        assert!(matches!(e, IoError::Format { .. }), "{m}");
+        assert!(
+            m.contains(&format!(
+                "signal 2 (C3..) samples per record is {shown}, every other signal's 16"
+            )) && m.contains("samples-per-record field is corrupt"),
+            "{m}"
+        );
+        assert!(!m.contains("download it again"), "{m}");
+    }
+    // A file really cut short (a whole record missing) is still truncated.
+    let cut = &bytes[..bytes.len() - 16 * 2 * 3];
+    assert!(matches!(
+        edf::parse(cut, src()),
+        Err(IoError::Truncated { .. })
+    ));
+}
+
+#[test]
+fn gdf_a_corrupt_samples_per_record_is_named_not_called_truncated() {
+    // Channel 3's samples per record (1, like every other channel) edited to 7 (the records
+    // then overrun the file) or 0 (they end inside the data, where no event table starts).
+    for v1 in [false, true] {
+        let bytes = gdf_writer::write(&spec_2a(v1, 50, 1, 2, false)).unwrap();
+        let at = 256 + 216 * 25 + 4 * 2;
+        for value in [7u32, 0] {
+            let mut b = bytes.clone();
+            b[at..at + 4].copy_from_slice(&value.to_le_bytes());
+            let e = gdf::parse(&b, src()).unwrap_err();
+            let m = e.to_string();
+            assert!(matches!(e, IoError::Format { .. }), "v1 {v1}, {value}: {m}");
+            assert!(
+                m.contains(&format!(
+                    "channel 3 (EEG-1) samples per record is {value}, every other channel's 1"
+                )) && m.contains("samples-per-record field is corrupt"),
+                "v1 {v1}: {m}"
+            );
+            assert!(!m.contains("download it again"), "{m}");
+        }
+        // Cut short, it is still truncated.
+        let e = gdf::parse(&bytes[..bytes.len() / 2], src()).unwrap_err();
+        assert!(matches!(e, IoError::Truncated { .. }), "{e}");
+    }
+}
