@@ -84,6 +84,32 @@ pub fn live_pid(run: &str) -> Option<i32> {
     }
 }
 
+/// Waits (up to `bound`, polling every 20 ms) until no live process holds a node of run `run`,
+/// then removes the dead nodes' resources. A killed orchestrator's roles exit on their own once
+/// they see it gone (within a few hundred ms); starting the run's name again before that meets
+/// their half-made services ("HangsInCreation"). Err: the pids still alive at the bound.
+pub fn wait_until_gone(run: &str, bound: std::time::Duration) -> Result<(), Vec<i32>> {
+    let Ok(name) = RunName::new(run) else {
+        return Ok(());
+    };
+    copilot_ipc::quiet_iceoryx2();
+    let prefix = name.prefix();
+    let start = std::time::Instant::now();
+    loop {
+        let alive: Vec<i32> = copilot_ipc::nodes::list(&prefix)
+            .map(|v| v.into_iter().filter(|n| n.alive).map(|n| n.pid).collect())
+            .unwrap_or_default();
+        if alive.is_empty() {
+            let _ = copilot_ipc::nodes::cleanup_dead(&prefix);
+            return Ok(());
+        }
+        if start.elapsed() >= bound {
+            return Err(alive);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,6 +151,19 @@ mod tests {
             restarts: [0; 4],
             clock_end: Default::default(),
         }
+    }
+
+    #[test]
+    fn a_run_nobody_holds_is_gone_at_once() {
+        let t = std::time::Instant::now();
+        assert_eq!(
+            wait_until_gone(
+                "no-process-runs-this-name-1",
+                std::time::Duration::from_secs(5)
+            ),
+            Ok(())
+        );
+        assert!(t.elapsed() < std::time::Duration::from_secs(1));
     }
 
     #[test]

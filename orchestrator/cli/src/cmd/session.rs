@@ -47,12 +47,17 @@ struct BlockWords {
 fn block_options(
     p: &Protocol,
     b: &copilot_runtime::study_session::Block,
-    record: Option<&Path>,
+    record: Option<(&Path, String)>,
 ) -> Result<super::run_options::RunOptions> {
     let mut words: Vec<String> = vec!["copilot session".into()];
     words.extend(p.run_args.iter().cloned());
     words.extend(b.run_args());
-    words.extend(["--run".into(), p.run_name(b)?.to_string()]);
+    let run = match &record {
+        Some((_, run)) => run.clone(),
+        None => p.run_name(b)?.to_string(),
+    };
+    words.extend(["--run".into(), run]);
+    let record = record.map(|(r, _)| r);
     if let Some(r) = record {
         words.extend(["--record".into(), r.display().to_string()]);
     }
@@ -114,7 +119,10 @@ fn run_blocks(a: &SessionArgs, p: &Protocol, folder: &mut SessionFolder) -> Resu
         }
         ran = true;
         let file = folder.run_file(i);
-        let opts = block_options(p, b, Some(&file))?;
+        let run = folder
+            .next_run_name(i)
+            .map_or_else(|| p.run_name(b).map(|r| r.to_string()), Ok)?;
+        let opts = block_options(p, b, Some((&file, run)))?;
         outln!(
             "block {} of {} ({}): {} on the {} grid, {} steps, seed {}",
             i + 1,

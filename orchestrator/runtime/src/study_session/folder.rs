@@ -226,6 +226,14 @@ impl SessionFolder {
             }
             std::fs::remove_file(&partial).map_err(|e| io(&partial, e))?;
             tracing::info!(block = %b.name, "removed the stale .partial of an unfinished run");
+            // The killed run's roles may still be exiting: its name is free only once they are.
+            run_state::wait_until_gone(&b.run, std::time::Duration::from_secs(10)).map_err(
+                |pids| E::Leftover {
+                    block: b.name.clone(),
+                    run: b.run.clone(),
+                    pids,
+                },
+            )?;
         }
         if !file.exists() {
             return Ok(BlockFound::ToRun);
@@ -249,6 +257,7 @@ impl SessionFolder {
         if let Some(b) = self.index.block.get_mut(i) {
             if state == "running" {
                 b.attempts = b.attempts.saturating_add(1);
+                b.run = attempt_run_name(&b.run, b.attempts);
                 b.finished_unix_ms = None;
             } else {
                 b.finished_unix_ms = Some(now);
@@ -257,6 +266,29 @@ impl SessionFolder {
             b.steps_run = steps_run;
         }
         self.write()
+    }
+}
+
+/// The run name of a block's attempt `n`: the block's name for the first, `-a<n>` after it for
+/// the others. A SIGKILLed attempt can leave iceoryx2 services half made (a creator killed while
+/// creating them), which its name would meet again; a new attempt starts under a new name.
+pub fn attempt_run_name(run: &str, n: u32) -> String {
+    let base = match run.rsplit_once("-a") {
+        Some((b, k)) if !k.is_empty() && k.bytes().all(|c| c.is_ascii_digit()) => b,
+        _ => run,
+    };
+    if n <= 1 {
+        base.to_string()
+    } else {
+        format!("{base}-a{n}")
+    }
+}
+
+impl SessionFolder {
+    /// The run name block `i`'s next attempt will have.
+    pub fn next_run_name(&self, i: usize) -> Option<String> {
+        let b = self.index.block.get(i)?;
+        Some(attempt_run_name(&b.run, b.attempts.saturating_add(1)))
     }
 }
 
@@ -309,6 +341,15 @@ fn check_same(on_disk: &SessionIndex, now: &SessionIndex) -> Result<(), String> 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn every_attempt_after_the_first_has_its_own_run_name() {
+        assert_eq!(attempt_run_name("s-b1", 1), "s-b1");
+        assert_eq!(attempt_run_name("s-b1", 2), "s-b1-a2");
+        assert_eq!(attempt_run_name("s-b1-a2", 3), "s-b1-a3");
+        // A block whose own name ends like an attempt keeps it on the first.
+        assert_eq!(attempt_run_name("s-x-ab", 2), "s-x-ab-a2");
+    }
+
     use super::*;
 
     const FILE: &str = r#"

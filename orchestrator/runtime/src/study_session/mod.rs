@@ -38,6 +38,12 @@ pub enum SessionFileError {
         run: String,
         pid: i32,
     },
+    #[error("block {block} (run {run}): processes of its unfinished run are still alive after 10 s (pids {pids:?}): stop them (kill PID), then run the session again")]
+    Leftover {
+        block: String,
+        run: String,
+        pids: Vec<i32>,
+    },
     #[error("{}: {detail}", path.display())]
     Io { path: PathBuf, detail: String },
 }
