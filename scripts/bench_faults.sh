@@ -8,7 +8,9 @@
 #   3. orchestrator kills: time until the last role is gone, what stays registered;
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
-#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms).
+#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms);
+#   6. the schedules that once hung the loop (livelock, last step), 50 tries each:
+#      scripts/bench_bounds.sh (hangs and differing runs; goal 0).
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
@@ -120,3 +122,6 @@ print(f"malformed answers: {bad} frames, {a['elapsed_s']:.3f} s clean vs {b['ela
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
 print(f"summary: {os.path.join(out, 'summary.json')}")
 PY
+# 6. The bounded waits.
+COPILOT_BIN="$COPILOT_BIN" scripts/bench_bounds.sh "$out" "${BENCH_BOUNDS_TRIES:-50}"
+

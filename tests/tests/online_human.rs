@@ -145,8 +145,9 @@ fn a_paced_online_run_streams_at_the_sampling_rate() {
         .count();
     // A slow step may miss its deadline (how many depends on the machine's load: timing is
     // measured in scripts/bench_online.sh, not asserted here); a step not decoded online is a
-    // step whose human answer is missing, never one decided from another source, and most are
-    // decoded (a broken online path decodes none).
+    // step whose human answer is missing, never one decided from another source, and steps are
+    // decoded (a broken online path decodes none). How many is the machine's load (131 of 150
+    // on an idle CI machine, 31 beside five cargo builds), so only "some" is asserted.
     for s in f.steps.iter().filter(|s| s.times.human_source_ns == 0) {
         assert!(
             s.record.inputs.human.is_none(),
@@ -154,7 +155,7 @@ fn a_paced_online_run_streams_at_the_sampling_rate() {
             s.record.step
         );
     }
-    assert!(decoded as u64 >= STEPS / 2, "{decoded} of {STEPS}");
+    assert!(decoded > 0, "{decoded} of {STEPS}");
     let stages = &json["latency"]["stages"];
     assert!(stages["decode.human"]["n"].as_u64().unwrap() + 1 >= decoded as u64);
     assert!(stages["jitter"]["n"].as_u64().unwrap() > 0, "{stages}");

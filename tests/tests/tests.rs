@@ -15,6 +15,7 @@ mod conformance_trained;
 mod crate_arrows;
 mod evaluator;
 mod export_roundtrip;
+mod fault_bounds;
 mod fault_chaos;
 mod fault_cleanup;
 mod fault_determinism;

@@ -45,6 +45,11 @@ pub struct Args {
     /// instead of the answer, to measure what a malformed answer costs the loop (0: never).
     #[arg(long, value_name = "N", default_value_t = 0)]
     bad_magic_every: u64,
+    /// Testing: answer the state of this step (once, in this process) with the previous step's
+    /// number, as an agent that lost track of the step would: the loop takes it as a late
+    /// answer and must still end the step.
+    #[arg(long, value_name = "STEP")]
+    stale_answer_at: Option<u64>,
 }
 
 /// Runs the process with arguments already parsed (`copilot role td3` and the `copilot-td3`
@@ -73,6 +78,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     };
     tracing::info!(policy = agent.name(), "TD3 role");
+    let mut stale_sent = false;
     ipc::serve::serve::<ObservationFrame, Td3Frame>(
         &a.role.run,
         Role::Td3,
@@ -88,6 +94,10 @@ pub fn run(a: Args) -> Result<()> {
             let mut frame = Td3Frame::new(run_id, f.header.step, &out);
             if a.bad_magic_every > 0 && f.header.step % a.bad_magic_every == a.bad_magic_every - 1 {
                 frame.header.magic = !frame.header.magic;
+            }
+            if a.stale_answer_at == Some(f.header.step) && !stale_sent {
+                stale_sent = true;
+                frame.header.step = f.header.step.saturating_sub(1);
             }
             Ok(frame)
         },

@@ -126,6 +126,8 @@ pub struct SessionRequest {
     /// The run file (default `<cache>/runs/<run>.run`).
     pub record: Option<PathBuf>,
     pub startup_timeout_s: u64,
+    /// The run's wall-clock bound in seconds (default [`run_time_bound_ms`]).
+    pub time_bound_s: Option<u64>,
     /// Roles not started here: the run waits for them to join.
     pub remote: Vec<Role>,
     /// A role's command replaced (`Some(argv)`, placeholders expanded as in a launch file) or
@@ -168,6 +170,7 @@ impl SessionRequest {
             launch: None,
             record: None,
             startup_timeout_s: 30,
+            time_bound_s: None,
             remote: Vec::new(),
             overrides: Vec::new(),
             bin_dir: None,
@@ -308,6 +311,8 @@ pub struct RunPlan {
     pub startup_timeout_ms: u64,
     /// How long a live environment may stay silent.
     pub env_timeout_ms: u64,
+    /// The run fails with a clear error when it lasts longer ([`run_time_bound_ms`]).
+    pub time_bound_ms: u64,
     /// Each started role's command; `{run}` and `{seed}` are filled in at every (re)start.
     pub commands: BTreeMap<Role, RoleCommand>,
     /// Roles that join from elsewhere.
@@ -330,6 +335,7 @@ impl RunPlan {
         spec.timing.wait = self.wait;
         spec.timing.startup_timeout_ms = self.startup_timeout_ms;
         spec.timing.env_timeout_ms = self.env_timeout_ms;
+        spec.timing.max_wall_ms = Some(self.time_bound_ms);
         spec.strict_start = true;
         spec.quiet = false;
         spec.control = self.control;
@@ -439,6 +445,23 @@ pub fn prepare(
         blocker_missing: faults.blocker_missing,
         ..TreeConfig::default()
     };
+    let startup_timeout_ms = req.startup_timeout_s.saturating_mul(1000);
+    let time_bound_ms = match req.time_bound_s {
+        Some(0) => {
+            return Err(SessionError::Options(
+                "--time-bound-s 0: a run needs time; give the bound in seconds (default: derived from the steps, rate and fault policy, docs/DESIGN.md \"The run's time bound\")".into(),
+            ))
+        }
+        Some(s) => s.saturating_mul(1000),
+        None => run_time_bound_ms(&Bound {
+            steps: req.steps,
+            period_ns: crate::pacing::period_ns(plan.paced.map(|p| p.rate_hz)),
+            startup_ms: startup_timeout_ms,
+            env_timeout_ms,
+            faults: &faults,
+            roles: commands.keys().copied().collect(),
+        }),
+    };
     let record = req
         .record
         .clone()
@@ -459,8 +482,9 @@ pub fn prepare(
                 input_timeout_ms,
                 ..faults
             },
-            startup_timeout_ms: req.startup_timeout_s.saturating_mul(1000),
+            startup_timeout_ms,
             env_timeout_ms,
+            time_bound_ms,
             commands,
             remote,
             vars,
@@ -469,6 +493,47 @@ pub fn prepare(
             control: req.control,
         },
     })
+}
+
+/// What a run's time bound is derived from.
+pub struct Bound<'a> {
+    pub steps: u64,
+    /// Paced: the period; lockstep: `None`.
+    pub period_ns: Option<u64>,
+    pub startup_ms: u64,
+    pub env_timeout_ms: u64,
+    pub faults: &'a FaultConfig,
+    /// The roles this orchestrator starts (and restarts).
+    pub roles: Vec<Role>,
+}
+
+/// A lockstep step's share of the bound: far more than a step takes on a loaded machine
+/// (tens of microseconds), so that only a run that stopped moving reaches it.
+const BOUND_STEP_NS: u64 = 5_000_000;
+
+/// The wall time within which a run must end (`--time-bound-s` overrides it): the start-up,
+/// every step at the larger of its period and 5 ms, and for every role this orchestrator
+/// starts, as many restarts as its policy allows in one window (`max_restarts`), each costing
+/// the start-up time (a restarted role gets it to answer), the environment's timeout (a hang
+/// is detected by it) and the longest backoff. Past it the run ends with
+/// [`crate::supervised::RunError::Bound`]. The silence rule bounds each step's wait on its own
+/// (`supervised::silence`); this bound is the whole run's, so that no schedule of faults, or
+/// a role that fails in a way no rule foresaw, can keep a run going for ever.
+pub fn run_time_bound_ms(b: &Bound<'_>) -> u64 {
+    let step_ns = b.period_ns.unwrap_or(0).max(BOUND_STEP_NS);
+    let steps_ms =
+        u64::try_from(u128::from(b.steps) * u128::from(step_ns) / 1_000_000).unwrap_or(u64::MAX);
+    let restarts_ms = b.roles.iter().fold(0u64, |acc, r| {
+        let c = b.faults.role(*r);
+        let each = b
+            .startup_ms
+            .saturating_add(b.env_timeout_ms)
+            .saturating_add(c.backoff_max_ms);
+        acc.saturating_add(u64::from(c.max_restarts).saturating_mul(each))
+    });
+    b.startup_ms
+        .saturating_add(steps_ms)
+        .saturating_add(restarts_ms)
 }
 
 /// The agents' lockstep timeout and the environment's: an agent may take
@@ -633,6 +698,31 @@ mod tests {
         r.agents = Some(Agents::StandIn);
         let e = plan(&r).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("drop --agents stand-in"), "{e}");
+    }
+
+    #[test]
+    fn the_time_bound_grows_with_steps_period_and_the_restarts_the_policy_allows() {
+        let faults = FaultConfig::parse(DEFAULT_FAULTS).unwrap();
+        let b = |steps, period_ns, roles: Vec<Role>| {
+            run_time_bound_ms(&Bound {
+                steps,
+                period_ns,
+                startup_ms: 30_000,
+                env_timeout_ms: 2_000,
+                faults: &faults,
+                roles,
+            })
+        };
+        let c = faults.role(Role::Td3);
+        let per_restart = u64::from(c.max_restarts) * (30_000 + 2_000 + c.backoff_max_ms);
+        assert_eq!(b(0, None, vec![]), 30_000);
+        // Lockstep: 5 ms a step; paced slower than that: the period.
+        assert_eq!(b(1_000, None, vec![]), 35_000);
+        assert_eq!(b(1_000, Some(1_000_000), vec![]), 35_000);
+        assert_eq!(b(1_000, Some(1_000_000_000), vec![]), 1_030_000);
+        assert_eq!(b(1_000, None, vec![Role::Td3]), 35_000 + per_restart);
+        // No overflow, whatever the steps.
+        assert_eq!(b(u64::MAX, Some(u64::MAX), vec![Role::Env]), u64::MAX);
     }
 
     #[test]

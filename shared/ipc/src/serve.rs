@@ -24,7 +24,8 @@ pub struct ServeStats {
 }
 
 /// Serve `role` on `run`: read `input`, publish on `output`. `answer` maps a received frame to
-/// the reply (header step/timestamps are filled in here) or rejects it with a reason (logged,
+/// the reply, built with the step it answers (the input's; a test agent may claim another);
+/// its timestamps are filled in here or rejects it with a reason (logged,
 /// counted in [`ServeStats::rejected`]; the loop goes on).
 pub fn serve<I: Channel, O: Channel>(
     run: &RunName,
@@ -69,7 +70,6 @@ pub fn serve<I: Channel, O: Channel>(
             match answer(&frame) {
                 Ok(mut reply) => {
                     let rh = reply.header_mut();
-                    rh.step = h.step;
                     rh.answers_ns = h.sent_ns;
                     rh.received_ns = t_recv;
                     tx.send(reply)?;

@@ -152,12 +152,14 @@ pub fn build_spec(a: &ChaosArgs, plan: &RunPlan) -> Result<RunSpec> {
             .max()
             .unwrap_or(0),
     );
-    spec.timing.max_wall_ms = Some(chaos::time_bound_ms(
-        a.opts.steps,
-        spec.schedule.len(),
-        copilot_runtime::pacing::period_ns(a.opts.rate),
-        per_fault_ms,
-    ));
+    if a.opts.time_bound_s.is_none() {
+        spec.timing.max_wall_ms = Some(chaos::time_bound_ms(
+            a.opts.steps,
+            spec.schedule.len(),
+            copilot_runtime::pacing::period_ns(a.opts.rate),
+            per_fault_ms,
+        ));
+    }
     Ok(spec)
 }
 

@@ -94,6 +94,12 @@ pub struct RunOptions {
     /// Seconds every role may take to start and answer the first state.
     #[arg(long, default_value_t = 30)]
     pub startup_timeout_s: u64,
+    /// The run's wall-clock bound in seconds: past it the run ends with an error. Default:
+    /// derived from the steps, the rate and the fault policy (start-up, 5 ms or a period per
+    /// step, and every restart the policy allows; docs/DESIGN.md "The run's time bound");
+    /// `chaos`: its watchdog (also from its fault schedule).
+    #[arg(long)]
+    pub time_bound_s: Option<u64>,
     /// A role that runs elsewhere (repeatable): not started from the launch file; the run
     /// waits for it to join, e.g. through `copilot bridge --side orchestrator --role ROLE` for a
     /// role on another host (docs/DESIGN.md "Deployment").
@@ -172,6 +178,7 @@ pub fn request(o: &RunOptions, run: RunName, c: &Command<'_>) -> SessionRequest 
     r.bin_dir = o.bin_dir.clone();
     r.record = o.record.clone();
     r.startup_timeout_s = o.startup_timeout_s;
+    r.time_bound_s = o.time_bound_s;
     r.remote = o.remote.clone();
     r.overrides = c.overrides.clone();
     r.lockstep_timeout_ms = o.lockstep_timeout_ms;

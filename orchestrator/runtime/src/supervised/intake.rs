@@ -62,6 +62,8 @@ impl StepLoop {
         match answer_timing(f.header(), self.step, self.pacing.not_before_ns(), now_ns()) {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
+                // Late or not, the process is in its loop.
+                self.procs.seen(role);
                 if self.ledger.late(role, f.header().step, self.step) {
                     self.event(
                         Some(role),
@@ -251,6 +253,7 @@ impl StepLoop {
                     t_in: [0; 3],
                     malformed: 0,
                     held: false,
+                    given_up: 0,
                 });
                 self.resume.use_state(f, rx);
             }
@@ -267,7 +270,7 @@ impl StepLoop {
         if self
             .collect
             .as_ref()
-            .is_some_and(|c| c.malformed & (1 << idx) != 0)
+            .is_some_and(|c| (c.malformed | c.given_up) & (1 << idx) != 0)
         {
             return false;
         }

@@ -178,6 +178,19 @@ impl Ledger {
         self.report.faults.len() - 1
     }
 
+    /// Whether fault `i` is a signal that ends the process (kill, term), sent, and its exit
+    /// not seen yet.
+    pub(super) fn exit_unseen(&self, i: usize) -> bool {
+        self.report.faults.get(i).is_some_and(|f| {
+            f.injected
+                && f.detection_us.is_none()
+                && matches!(
+                    f.fault.kind,
+                    super::FaultKind::Kill | super::FaultKind::Term
+                )
+        })
+    }
+
     /// The loop noticed fault `i` at `now`, by `how` (only the first notice counts).
     pub(super) fn detected(&mut self, i: usize, now: u64, how: &str) {
         let f = &mut self.report.faults[i];

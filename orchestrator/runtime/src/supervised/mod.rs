@@ -35,6 +35,7 @@ mod ledger;
 mod pace;
 mod processes;
 mod resume;
+mod silence;
 mod sinks;
 mod spec;
 mod step;
@@ -47,6 +48,7 @@ use ledger::Ledger;
 use pace::Pacing;
 use processes::Processes;
 use resume::EnvResume;
+pub use silence::RESTARTS_PER_STEP;
 use sinks::Sinks;
 pub use spec::{
     default_commands, Fault, FaultKind, FaultRecord, InputCounts, NamedEvent, Recovery,
@@ -80,6 +82,8 @@ struct Collect {
     malformed: u8,
     /// The deadline was moved on to wait for a role (restart-and-wait).
     held: bool,
+    /// Bit `i`: agent `i` is no longer waited for at this step (restarted too often here).
+    given_up: u8,
 }
 
 /// The step loop: everything it owns besides the iceoryx2 ports, by concern. Each part keeps
@@ -93,6 +97,8 @@ struct StepLoop {
     /// The step being collected.
     step: u64,
     collect: Option<Collect>,
+    /// When the last step's outcome came (the run waits briefly for faults' exits).
+    end_from: Option<u64>,
     /// The WaitSet must be rebuilt (a role's ports or pidfd changed).
     rebuild: bool,
     procs: Processes,
@@ -143,6 +149,7 @@ impl StepLoop {
             t0,
             step: 0,
             collect: None,
+            end_from: None,
             rebuild: false,
             procs: Processes::new(&spec.faults),
             resume: EnvResume::new(t0),

@@ -27,6 +27,12 @@ struct RoleState {
     resumed_ns: Option<u64>,
     /// When its current process was started (a restarted role gets the start-up time to answer).
     spawned_ns: u64,
+    /// Its current process has sent a frame (even a late one): it is in its loop, and the
+    /// start-up time no longer applies to its silence.
+    in_loop: bool,
+    /// Restarts of the role while the loop was at step `restarts_step`.
+    restarts_step: u64,
+    restarts_here: u32,
 }
 
 /// A SIGCONT to send: at step `step`, or at the monotonic time `wall_ns` when that comes first.
@@ -77,6 +83,9 @@ impl Processes {
                     awaiting_back: false,
                     resumed_ns: None,
                     spawned_ns: 0,
+                    in_loop: false,
+                    restarts_step: 0,
+                    restarts_here: 0,
                 };
                 (r, s)
             })
@@ -112,6 +121,33 @@ impl Processes {
             r.awaiting_back = true;
             r.stopped = false;
             r.spawned_ns = now;
+            r.in_loop = false;
+        }
+    }
+
+    /// The role was restarted while the loop was at `step`.
+    pub(super) fn count_restart(&mut self, role: Role, step: u64) {
+        if let Some(r) = self.roles.get_mut(&role) {
+            if r.restarts_step != step {
+                r.restarts_step = step;
+                r.restarts_here = 0;
+            }
+            r.restarts_here = r.restarts_here.saturating_add(1);
+        }
+    }
+
+    /// How many times the role was restarted since the loop reached `step`.
+    pub(super) fn restarts_here(&self, role: Role, step: u64) -> u32 {
+        self.roles
+            .get(&role)
+            .filter(|r| r.restarts_step == step)
+            .map_or(0, |r| r.restarts_here)
+    }
+
+    /// A frame of the role's process arrived (valid or not for this step): it runs its loop.
+    pub(super) fn seen(&mut self, role: Role) {
+        if let Some(r) = self.roles.get_mut(&role) {
+            r.in_loop = true;
         }
     }
 
@@ -250,9 +286,12 @@ impl Processes {
     }
 
     /// How long a running process may stay silent before it counts as hung: the start-up time
-    /// while it has not answered since it was started.
+    /// while it has sent nothing since it was started.
     pub(super) fn hang_ns(&self, role: Role, t: &RunTiming) -> u64 {
-        let fresh = self.roles.get(&role).is_some_and(|r| r.awaiting_back);
+        let fresh = self
+            .roles
+            .get(&role)
+            .is_some_and(|r| r.awaiting_back && !r.in_loop);
         let ms = if fresh {
             t.startup_timeout_ms.max(t.env_timeout_ms)
         } else {

@@ -46,7 +46,7 @@ pub enum RunError {
         pid: i32,
         node: String,
     },
-    #[error("the run did not end within its bound of {bound_ms} ms (at step {step}): raise the bound or look at the run's events")]
+    #[error("the run did not end within its bound of {bound_ms} ms (at step {step}): look at the run's events (`copilot report RUN`), or raise the bound with --time-bound-s")]
     Bound { bound_ms: u64, step: u64 },
 }
 

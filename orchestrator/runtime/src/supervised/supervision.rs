@@ -113,6 +113,7 @@ impl StepLoop {
     pub(super) fn due_restarts(&mut self, now: u64) -> Result<(), RunError> {
         for role in self.procs.take_due_restarts(now) {
             self.ledger.restart(role);
+            self.procs.count_restart(role, self.step);
             if role != Role::Env {
                 self.spawn(role)?;
                 continue;

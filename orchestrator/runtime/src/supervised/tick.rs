@@ -5,6 +5,7 @@ use super::{Ports, StepLoop, Tick};
 use crate::pacing;
 use copilot_ipc::now_ns;
 use copilot_protocol::frames::Role;
+use copilot_runfile::recorder::EventKind;
 
 impl StepLoop {
     /// How long a live environment may stay silent: start-up at step 0.
@@ -55,17 +56,20 @@ impl StepLoop {
         }
         self.drain_state(p)?;
         if self.step >= self.spec.steps {
-            // The state after the last action proves the environment executed it.
-            if self.resume.reached_step(self.spec.steps) || !self.env_up() {
-                return Ok(Tick::Done);
-            }
+            // The state after the last action proves the environment executed it; it is
+            // awaited like any other state (a stopped, hung or killed environment handled by
+            // the same rule, a restarted one fast-forwarded to it).
             if let Some(c) = self.collect.take() {
                 self.resume.keep_last_state(c.state);
+            }
+            if self.resume.reached_step(self.spec.steps) {
+                return Ok(self.done_or_exits_pending(now));
+            }
+            if self.env_gone_for_good() {
+                self.last_outcome_lost();
                 return Ok(Tick::Done);
             }
-            return Ok(Tick::Wait(
-                self.resume.stall_since() + self.env_timeout_ns(),
-            ));
+            return self.await_state(p, now);
         }
         if self.collect.is_none() {
             return self.await_state(p, now);
@@ -108,7 +112,7 @@ impl StepLoop {
             if !all_answered {
                 // Name a death that happened since the last wake-up as such.
                 self.handle_deaths()?;
-                if self.hold_for_missing(now) {
+                if self.hold_for_missing(now)? {
                     return Ok(Tick::Wait(now));
                 }
             }
@@ -136,13 +140,26 @@ impl StepLoop {
             .pacing
             .stop_silence_base_ns()
             .saturating_add(self.env_deadline_ns());
+        // The silence rule kills (to restart) a hung environment this orchestrator started;
+        // at a strict start, or for a remote one, a silent environment ends the run.
+        let by_rule = self.spec.commands.contains_key(&Role::Env)
+            && !(self.step == 0 && self.spec.strict_start);
+        let hang_ns = if by_rule {
+            self.procs
+                .hang_ns(Role::Env, &self.spec.timing)
+                .max(self.env_timeout_ns())
+        } else {
+            u64::MAX
+        };
+        let owes_since = self.procs.owes_since(Role::Env, self.resume.stall_since());
         if !env_down && now >= stop_check_at {
-            self.env_silent(now);
+            self.watch_env(now, now.saturating_sub(owes_since), hang_ns)?;
         }
         let stopped = self.env_stopped();
         if now.saturating_sub(self.resume.stall_since()) > self.env_timeout_ns()
             && !env_down
             && !stopped
+            && !by_rule
         {
             let msg = format!(
                 "no state for step {} from a live environment within {} ms (action subscribers {}, state publishers {}, resends {})",
@@ -165,12 +182,16 @@ impl StepLoop {
                 self.pacing.resent(sent);
             }
         }
-        if env_down && self.procs.gave_up(Role::Env) {
+        if self.env_gone_for_good() {
             return Err(RunError::Stalled(
                 "the environment is gone and its restart policy gives up".into(),
             ));
         }
-        let mut until = self.resume.stall_since() + self.env_timeout_ns();
+        let mut until = if by_rule {
+            owes_since.saturating_add(hang_ns)
+        } else {
+            self.resume.stall_since() + self.env_timeout_ns()
+        };
         if let Some(t) = self.procs.restart_at(Role::Env) {
             until = until.min(t);
         }
@@ -183,5 +204,54 @@ impl StepLoop {
         Ok(Tick::Wait(
             until.min(self.procs.next_health_ns).min(resend_at),
         ))
+    }
+
+    /// The environment is down and no process of it is coming: its supervisor gave up, or
+    /// its policy does not restart a clean exit. (A remote one may join again: not gone.)
+    fn env_gone_for_good(&self) -> bool {
+        !self.env_up()
+            && self.spec.commands.contains_key(&Role::Env)
+            && self.procs.restart_at(Role::Env).is_none()
+            && !self.procs.pid_event
+    }
+
+    /// The run ends without the state after its last action (the environment is gone for
+    /// good): the last step's outcome never came, so its record is lost, and said so.
+    fn last_outcome_lost(&mut self) {
+        if self.sinks.take_pending().is_some() {
+            self.ledger.lost_steps(1);
+            self.event(
+                Some(Role::Env),
+                EventKind::StepsLost,
+                format!(
+                    "the outcome of step {} never came: the environment is gone",
+                    self.step.saturating_sub(1)
+                ),
+            );
+        }
+    }
+
+    /// The run's steps are done. A kill or SIGTERM injected near the end may not have ended
+    /// its process yet: the run waits for those exits (their pidfds wake it), at most the
+    /// role's hang time after the last step, so that every fault is seen or known unseen.
+    fn done_or_exits_pending(&mut self, now: u64) -> Tick {
+        let from = *self.end_from.get_or_insert(now);
+        let mut until = None::<u64>;
+        for role in Role::PROCESSES {
+            let Some(i) = self.procs.fault_of(role) else {
+                continue;
+            };
+            if !self.ledger.exit_unseen(i) || !self.procs.is_watched(role) {
+                continue;
+            }
+            let bound = from.saturating_add(self.procs.hang_ns(role, &self.spec.timing));
+            if now < bound {
+                until = Some(until.map_or(bound, |u| u.min(bound)));
+            }
+        }
+        match until {
+            Some(t) => Tick::Wait(t),
+            None => Tick::Done,
+        }
     }
 }
