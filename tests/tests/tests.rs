@@ -19,6 +19,7 @@ mod fault_chaos;
 mod fault_cleanup;
 mod fault_determinism;
 mod fault_security;
+mod fault_stopped;
 mod fault_swap;
 mod lsl_source;
 mod online_human;

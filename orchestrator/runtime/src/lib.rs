@@ -12,6 +12,7 @@
 
 pub mod chaos;
 pub mod control;
+pub mod dead_runs;
 pub mod fault_config;
 pub mod launcher;
 pub mod liveness;

@@ -87,7 +87,8 @@ pub fn live_pid(run: &str) -> Option<i32> {
 /// Waits (up to `bound`, polling every 20 ms) until no live process holds a node of run `run`,
 /// then removes the dead nodes' resources. A killed orchestrator's roles exit on their own once
 /// they see it gone (within a few hundred ms); starting the run's name again before that meets
-/// their half-made services ("HangsInCreation"). Err: the pids still alive at the bound.
+/// their half-made services ("HangsInCreation"). A stopped one never would: with no live
+/// orchestrator it is SIGKILLed ([`crate::dead_runs`]). Err: the pids still alive at the bound.
 pub fn wait_until_gone(run: &str, bound: std::time::Duration) -> Result<(), Vec<i32>> {
     let Ok(name) = RunName::new(run) else {
         return Ok(());
@@ -102,6 +103,9 @@ pub fn wait_until_gone(run: &str, bound: std::time::Duration) -> Result<(), Vec<
         if alive.is_empty() {
             let _ = copilot_ipc::nodes::cleanup_dead(&prefix);
             return Ok(());
+        }
+        if let Err(e) = crate::dead_runs::clean(&prefix) {
+            tracing::warn!(error = %e, run, "cleaning up the stopped roles of a dead run");
         }
         if start.elapsed() >= bound {
             return Err(alive);

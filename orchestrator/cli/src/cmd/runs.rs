@@ -1,9 +1,11 @@
 //! `copilot runs`: the recorded runs of the runs folder (`<cache dir>/runs`, where `copilot run`
 //! records by default), newest first, with their scheme, grid, steps and state
 //! ([`RunState`]: live, complete, interrupted, unfinished, damaged); `--clean-partial` removes
-//! what failed or killed runs left (`.partial` files), never the file of a live run.
+//! what failed or killed runs left (`.partial` files), never the file of a live run; `--clean`
+//! SIGKILLs the stopped roles of dead runs and removes the dead nodes' shared memory and
+//! registry files ([`copilot_runtime::dead_runs`]), never a live run's.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use copilot_runfile::json::write_json;
 use copilot_runfile::recorder::{Entry, RunReader};
@@ -20,6 +22,11 @@ pub struct RunsArgs {
     /// Remove the `.partial` files of runs that did not finish (a live run's file is kept).
     #[arg(long)]
     pub clean_partial: bool,
+    /// SIGKILL the stopped roles of runs whose orchestrator is dead (this user's processes
+    /// only) and remove the shared memory and registry files of every dead node of a run; a
+    /// live run is never touched.
+    #[arg(long)]
+    pub clean: bool,
     /// Also write the list as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -172,11 +179,43 @@ pub fn run(a: RunsArgs) -> Result<()> {
             removed.len()
         );
     }
+    let cleaned = if a.clean {
+        copilot_ipc::quiet_iceoryx2();
+        let c = copilot_runtime::dead_runs::clean("copilot/")
+            .context("cleaning up what dead runs left")?;
+        let which = c
+            .stopped_roles_killed
+            .iter()
+            .map(|s| format!("{}/{} (pid {})", s.run, s.role, s.pid))
+            .collect::<Vec<_>>()
+            .join(", ");
+        outln!(
+            "SIGKILLed {} stopped role(s) of dead runs{}{which}; removed the resources of {} dead node(s)",
+            c.stopped_roles_killed.len(),
+            if which.is_empty() { "" } else { ": " },
+            c.nodes_cleaned
+        );
+        Some(c)
+    } else {
+        None
+    };
     if let Some(p) = &a.json {
         write_json(
             p,
-            &serde_json::json!({"dir": dir.display().to_string(), "runs": listed, "removed": removed}),
+            &serde_json::json!({"dir": dir.display().to_string(), "runs": listed, "removed": removed, "cleaned": cleaned}),
         )?;
+    }
+    if let Some(c) = &cleaned {
+        if !c.still_alive.is_empty() {
+            bail!(
+                "stopped roles of dead runs still alive after SIGKILL: {}",
+                c.still_alive
+                    .iter()
+                    .map(|s| format!("{}/{} (pid {})", s.run, s.role, s.pid))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
     }
     Ok(())
 }

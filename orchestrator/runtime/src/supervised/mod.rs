@@ -258,11 +258,17 @@ pub fn run_claimed(
 ) -> Result<RunOutput, RunError> {
     ipc::init();
     crate::rt_priority::lower_self();
-    // What killed runs left (their dead nodes' shared memory), whichever run they were.
-    match ipc::nodes::cleanup_dead("copilot/") {
-        Ok(0) => {}
-        Ok(n) => tracing::info!(n, "removed the resources of dead nodes of earlier runs"),
-        Err(e) => tracing::warn!(error = %e, "cleaning up dead nodes of earlier runs"),
+    // What killed runs left (their stopped roles, their dead nodes' shared memory), whichever
+    // run they were.
+    match crate::dead_runs::clean("copilot/") {
+        Ok(c) if c.nodes_cleaned == 0 && c.stopped_roles_killed.is_empty() => {}
+        Ok(c) => tracing::info!(
+            stopped_roles_killed = c.stopped_roles_killed.len(),
+            still_alive = c.still_alive.len(),
+            nodes_cleaned = c.nodes_cleaned,
+            "removed what earlier runs left"
+        ),
+        Err(e) => tracing::warn!(error = %e, "cleaning up what earlier runs left"),
     }
     let run = spec.run.clone();
     let state = Receiver::<StateFrame>::open(&node, &run, &services::STATE)?;
