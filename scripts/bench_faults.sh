@@ -5,7 +5,8 @@
 #   2. paced at 1 kHz: detection p50/p99 and back-in-loop p50/max per role and fault kind
 #      (fixed kills of every role, then a random mix), and beside it the kernel's floor:
 #      SIGKILL to pidfd readable for a role process, measured by scripts/kill_floor.py alone;
-#   3. orchestrator kills: time until the last role is gone, what stays registered;
+#   3. orchestrator kills: time until the last role is gone, what stays registered; and the
+#      stopped-role orchestrator kill (env and the hand-started TD3 SIGSTOPped first: 0 left);
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
 #      magic against the same run without (elapsed difference per malformed frame; goal 1 ms).
@@ -47,6 +48,12 @@ python3 scripts/kill_floor.py "$COPILOT_BIN" --trials 20 --json "$out/kill-floor
 echo "== orchestrator-kills" >&2
 "$COPILOT_BIN" chaos --orchestrator-kills 10 --json "$out/orchestrator-kills.json" > "$out/orchestrator-kills.txt"
 tail -n 1 "$out/orchestrator-kills.txt" >&2
+# The stopped-role orchestrator kill: the environment (the orchestrator's child) and the TD3 role
+# (started by hand) SIGSTOPped first; every role must be gone and nothing registered after the
+# next run's cleanup (0 left).
+echo "== stopped-orchestrator-kills" >&2
+"$COPILOT_BIN" chaos --orchestrator-kills 10 --stop-roles env,td3 --json "$out/stopped-orchestrator-kills.json" > "$out/stopped-orchestrator-kills.txt"
+tail -n 1 "$out/stopped-orchestrator-kills.txt" >&2
 # 4. Environment resume at growing step counts.
 resume_steps=(1000 100000 1000000)
 if [ "${BENCH_FAULTS_QUICK:-0}" = "1" ]; then resume_steps=(1000 100000); fi
@@ -105,6 +112,12 @@ summary["orchestrator_kills"] = {"n": len(k["rounds"]), "last_gone_p50_ms": k["l
     "registered_left_max": max(x["registered_left"] for x in k["rounds"]),
     "registered_left_after_cleanup_max": max(x["registered_left_after_cleanup"] for x in k["rounds"])}
 print("orchestrator kills:", json.dumps(summary["orchestrator_kills"]))
+k = load("stopped-orchestrator-kills")
+summary["stopped_role_orchestrator_kills"] = {"n": len(k["rounds"]), "stopped": k["stopped"],
+    "roles_left": k["roles_left"], "registered_left_after_cleanup": k["registered_left_after_cleanup"],
+    "stopped_roles_killed_by_cleanup": sum(x["stopped_roles_killed"] for x in k["rounds"]),
+    "last_gone_p50_ms": k["last_gone_p50_ms"], "last_gone_max_ms": k["last_gone_max_ms"]}
+print("the stopped-role orchestrator kill:", json.dumps(summary["stopped_role_orchestrator_kills"]))
 summary["env_resume"] = {}
 for n in resume:
     r = load(f"resume-{n}")

@@ -206,6 +206,8 @@ fn stopped_roles_end_with_their_killed_orchestrator() {
     let dir = tempfile::tempdir().expect("temp dir");
     let mut orch = start_run(run.as_str(), &token, dir.path(), None);
     let pids = wait_for_roles(&mut orch);
+    // The orchestrator first: running, it would SIGKILL and restart its stopped roles.
+    stop(orch.0.id() as i32);
     // The environment and the TD3 role stopped, the others running.
     stop(pids[0]);
     stop(pids[2]);
@@ -261,6 +263,8 @@ fn a_stopped_role_that_is_not_a_child_is_killed_by_runs_clean_once_its_run_is_de
         !children(orch_pid).iter().any(|(p, _)| *p == td3),
         "the forked TD3 must not be the orchestrator's child"
     );
+    // The orchestrator first (stopped, it is still alive: its run is live).
+    stop(orch_pid);
     stop(td3);
     // While the run is live its stopped role is not touched.
     let v = runs_clean(&token, dir.path());
@@ -311,6 +315,7 @@ fn the_next_run_kills_a_dead_runs_stopped_role_before_it_starts() {
     let mut orch = start_run(run.as_str(), &token, dir.path(), Some(&launch));
     let pids = wait_for_roles(&mut orch);
     let td3 = pids[2];
+    stop(orch.0.id() as i32);
     stop(td3);
     orch.0.kill().expect("SIGKILL");
     orch.0.wait().expect("reaping copilot run");

@@ -310,6 +310,11 @@ pub fn send_signal(pid: i32, sig: i32) -> bool {
     unsafe { libc::kill(pid, sig) == 0 }
 }
 
+/// SIGSTOP a process; false when it does not exist (any more).
+pub fn stop(pid: i32) -> bool {
+    send_signal(pid, libc::SIGSTOP)
+}
+
 /// What `/proc/<pid>/stat` says about a live process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum ProcState {

@@ -47,6 +47,10 @@ pub struct ChaosArgs {
     /// lives on and what was left in /dev/shm before and after the next run's cleanup.
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub orchestrator_kills: usize,
+    /// With --orchestrator-kills: SIGSTOP these roles (env, human, td3, blocker; comma-separated)
+    /// before each kill. The TD3 role is the one started by hand (not the orchestrator's child).
+    #[arg(long, value_name = "ROLES", value_delimiter = ',')]
+    pub stop_roles: Vec<Role>,
     /// Check the run independently: re-simulate the grid from the seed and the recorded moves
     /// (every state and outcome must match), and run the same seed without faults and compare
     /// every step (in lockstep under restart-and-wait they must be equal).
@@ -322,8 +326,22 @@ fn verify(
 }
 
 pub fn run(a: ChaosArgs) -> Result<()> {
+    if let Some(r) = a
+        .stop_roles
+        .iter()
+        .find(|r| r.agent_index().is_none() && **r != Role::Env)
+    {
+        bail!("--stop-roles {r}: only env, human, td3 and blocker can be stopped");
+    }
     if a.orchestrator_kills > 0 {
-        return super::orchestrator_kill::run(a.orchestrator_kills, a.json.as_deref());
+        return super::orchestrator_kill::run(
+            a.orchestrator_kills,
+            &a.stop_roles,
+            a.json.as_deref(),
+        );
+    }
+    if !a.stop_roles.is_empty() {
+        bail!("--stop-roles goes with --orchestrator-kills N (use --stop ROLE@STEP+N in a run)");
     }
     let prepared = prepare(&a)?;
     let spec = build_spec(&a, prepared.plan())?;
