@@ -343,3 +343,42 @@ fn the_next_run_kills_a_dead_runs_stopped_role_before_it_starts() {
     assert!(shm.is_empty(), "shared memory left: {shm:?}");
     assert!(registry.is_empty(), "registry files left: {registry:?}");
 }
+
+#[test]
+fn stop_roles_names_a_role_and_goes_with_orchestrator_kills() {
+    let run = |args: &[&str]| {
+        let out = crate::common::copilot()
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("running copilot chaos");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = run(&[
+        "chaos",
+        "--orchestrator-kills",
+        "1",
+        "--stop-roles",
+        "orchestrator",
+    ]);
+    assert!(
+        !ok && err.contains("--stop-roles orchestrator: only env, human, td3 and blocker"),
+        "{err}"
+    );
+    let (ok, err) = run(&[
+        "chaos",
+        "--orchestrator-kills",
+        "1",
+        "--stop-roles",
+        "env,nobody",
+    ]);
+    assert!(!ok && err.contains("unknown role 'nobody'"), "{err}");
+    let (ok, err) = run(&["chaos", "--steps", "10", "--stop-roles", "env"]);
+    assert!(
+        !ok && err.contains("--stop-roles goes with --orchestrator-kills"),
+        "{err}"
+    );
+}
