@@ -118,6 +118,9 @@ impl RoleCommand {
 /// every shipped role handles by releasing its iceoryx2 node and ports, so a killed orchestrator
 /// leaves no orphans holding shared memory. The signal follows the *thread* that spawns; the
 /// step loop starts (and restarts) its roles from its own thread, which lives as long as the run.
+/// A stopped process would not act on a SIGTERM until continued: the shipped roles turn it into
+/// SIGCONT at start-up and shut down from that signal's handler when the parent is gone
+/// (`copilot_ipc::signals`); a foreign role keeps the SIGTERM.
 pub fn die_with_parent(cmd: &mut Command) {
     use std::os::unix::process::CommandExt;
     let parent = libc::pid_t::try_from(std::process::id()).unwrap_or(0);

@@ -1,5 +1,6 @@
 //! A role ends with its orchestrator, whoever started it. Processes the orchestrator spawns get
-//! SIGTERM from the kernel when it dies (PR_SET_PDEATHSIG); a role started by someone else
+//! SIGTERM from the kernel when it dies (PR_SET_PDEATHSIG; SIGCONT once [`crate::signals`] has
+//! switched it, so that a stopped role ends too); a role started by someone else
 //! (a launch script, another terminal) watches the orchestrator's node instead: once the node
 //! `copilot/<run>/orchestrator` has been seen in the registry, its process is checked whenever
 //! the role is idle, and the role ends when it is gone.
