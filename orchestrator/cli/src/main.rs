@@ -40,6 +40,10 @@ enum Command {
     /// One role process of the Unix-domain-socket latency baseline (`run --transport uds`).
     #[command(hide = true)]
     UdsRole(cmd::run::UdsRoleArgs),
+    /// Testing: publish foreign TD3 frames into a live run (wrong run id, past or far-future
+    /// step, or a flood of them), to check that none displaces the real answer.
+    #[command(hide = true)]
+    Inject(cmd::inject::InjectArgs),
     /// Run a scheme while killing, stopping or terminating its role processes.
     Chaos(cmd::chaos::ChaosArgs),
     /// Check that an implementation of a role can join a run (pass/fail per check).
@@ -144,6 +148,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Runs(a) => cmd::runs::run(a),
         Command::UdsRole(a) => cmd::run::uds_role(a),
         Command::Chaos(a) => cmd::chaos::run(a),
+        Command::Inject(a) => cmd::inject::run(a),
         Command::Conformance(a) => cmd::conformance::run(a),
         Command::Swap(a) => cmd::swap::run(a),
         Command::Session(a) => cmd::session::run(a),

@@ -434,9 +434,17 @@ pub fn event_columns(origin: u64) -> Vec<Column<RunEvent>> {
         col("step", Ty::U64, false, "the step the loop was at", |e: &RunEvent| V::U64(Some(e.step))),
         col("role", Ty::Str, true, "the role concerned (env, human, td3, blocker, orchestrator, eeg); null: the run as a whole", |e: &RunEvent| role_name(e.role)),
         col("kind", Ty::Str, false, "what happened (started, ready, spawned, died, deadline-miss, malformed, fallback, ...; `copilot report --events`)", |e: &RunEvent| V::Str(Some(e.kind.name()))),
-        col("reason", Ty::Str, true, "malformed: why the frame was rejected (bad-magic, not-finite, ...)", |e: &RunEvent| match e.kind {
-            EventKind::Malformed { reason } => V::Str(Some(reason.name())),
+        col("reason", Ty::Str, true, "malformed, rejected: why the frame was rejected (bad-magic, not-finite, ...)", |e: &RunEvent| match e.kind {
+            EventKind::Malformed { reason } | EventKind::Rejected { reason, .. } => V::Str(Some(reason.name())),
             _ => V::Str(None),
+        }),
+        col("rejected_sender", Ty::U64, true, "rejected: the pid of the process that sent the frames (0: unknown)", |e: &RunEvent| match e.kind {
+            EventKind::Rejected { sender, .. } => V::U64(Some(u64::from(sender))),
+            _ => V::U64(None),
+        }),
+        col("rejected_frames", Ty::U64, true, "rejected: how many frames the event stands for", |e: &RunEvent| match e.kind {
+            EventKind::Rejected { frames, .. } => V::U64(Some(u64::from(frames))),
+            _ => V::U64(None),
         }),
         col("fallback_missing", Ty::U8, true, "fallback: bit i set while agent i is missing", |e: &RunEvent| match e.kind {
             EventKind::Fallback { missing, .. } => V::U8(Some(missing)),

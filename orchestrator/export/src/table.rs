@@ -363,6 +363,19 @@ impl<'a> RowView<'a> {
                         .ok_or_else(|| self.bad("reason", &format!("{r:?} is not a reason")))?,
                 }
             }
+            EventKind::Rejected { .. } => {
+                let r = self.str("reason")?;
+                let narrow =
+                    |n: &str| u32::try_from(self.u64(n)?).map_err(|_| self.bad(n, "beyond u32"));
+                EventKind::Rejected {
+                    reason: Reason::ALL
+                        .into_iter()
+                        .find(|x| x.name() == r)
+                        .ok_or_else(|| self.bad("reason", &format!("{r:?} is not a reason")))?,
+                    sender: narrow("rejected_sender")?,
+                    frames: narrow("rejected_frames")?,
+                }
+            }
             EventKind::Fallback { .. } => EventKind::Fallback {
                 missing: self.u8("fallback_missing")?,
                 halted: self.bool("fallback_halted")?,
@@ -384,7 +397,7 @@ impl<'a> RowView<'a> {
 }
 
 /// Every event kind (payloads are placeholders, filled from their columns).
-const KINDS: [EventKind; 26] = [
+const KINDS: [EventKind; 27] = [
     EventKind::Started,
     EventKind::Ready,
     EventKind::Spawned,
@@ -417,6 +430,11 @@ const KINDS: [EventKind; 26] = [
     EventKind::Killed,
     EventKind::Interrupted,
     EventKind::Finished,
+    EventKind::Rejected {
+        reason: Reason::BadMagic,
+        sender: 0,
+        frames: 0,
+    },
 ];
 
 fn rows_of<T>(

@@ -108,6 +108,11 @@ fn events() -> Vec<RunEvent> {
         },
         EventKind::EnvResumed { same: true },
         EventKind::Finished,
+        EventKind::Rejected {
+            reason: Reason::WrongRun,
+            sender: 4242,
+            frames: 3,
+        },
     ];
     kinds
         .into_iter()
@@ -121,6 +126,7 @@ fn events() -> Vec<RunEvent> {
                 Some(Role::Blocker),
                 Some(Role::Env),
                 None,
+                Some(Role::Td3),
             ][i],
             kind,
             detail: ["", "pid 12, \"quoted\"", "line\nbreak", "a,b", "done"][i].into(),

@@ -349,6 +349,11 @@ impl<T: Channel> Sender<T> {
     }
 }
 
+/// The publisher a frame came from: its iceoryx2 id (unique on the machine, a new one for
+/// every publisher a process creates), from the sample's header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct Origin(pub u128);
+
 /// Receives frames of one service; its listener is created before its subscriber so that no
 /// notification of a sample the subscriber will see is missed.
 pub struct Receiver<T: Channel> {
@@ -358,7 +363,8 @@ pub struct Receiver<T: Channel> {
 
 /// What a [`Receiver`] does with its iceoryx2 ports (see [`Channel`] for why a trait object).
 trait ReceiverPorts<T> {
-    fn drain(&self, name: &str, f: &mut dyn FnMut(T)) -> Result<usize, IpcError>;
+    fn drain(&self, name: &str, f: &mut dyn FnMut(T, Origin)) -> Result<usize, IpcError>;
+    fn sender_pid(&self, origin: Origin) -> Option<u32>;
     fn listener(&self) -> &Listener<ipc::Service>;
     fn publishers(&self) -> usize;
 }
@@ -400,12 +406,12 @@ fn open_receiver<T: Channel>(node: &IpcNode, name: String) -> Result<Receiver<T>
 }
 
 impl<T: Frame> ReceiverPorts<T> for ReceiverOf<T> {
-    fn drain(&self, name: &str, f: &mut dyn FnMut(T)) -> Result<usize, IpcError> {
+    fn drain(&self, name: &str, f: &mut dyn FnMut(T, Origin)) -> Result<usize, IpcError> {
         let mut n = 0;
         loop {
             match self.subscriber.receive() {
                 Ok(Some(sample)) => {
-                    f(*sample.payload());
+                    f(*sample.payload(), Origin(sample.origin().value()));
                     n += 1;
                 }
                 Ok(None) => return Ok(n),
@@ -417,6 +423,19 @@ impl<T: Frame> ReceiverPorts<T> for ReceiverOf<T> {
                 }
             }
         }
+    }
+
+    fn sender_pid(&self, origin: Origin) -> Option<u32> {
+        let mut node = None;
+        self.pubsub.dynamic_config().list_publishers(|d| {
+            if d.publisher_id.value() == origin.0 {
+                node = Some(d.node_id);
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        let pid = node?.pid::<ipc::Service>().ok()?.value();
+        u32::try_from(pid).ok().filter(|&p| p > 0)
     }
 
     fn listener(&self) -> &Listener<ipc::Service> {
@@ -439,7 +458,20 @@ impl<T: Channel> Receiver<T> {
 
     /// Copy out every buffered frame, oldest first.
     pub fn drain(&self, mut f: impl FnMut(T)) -> Result<usize, IpcError> {
+        self.ports.drain(&self.name, &mut |frame, _| f(frame))
+    }
+
+    /// [`Receiver::drain`], with the publisher each frame came from.
+    pub fn drain_from(&self, mut f: impl FnMut(T, Origin)) -> Result<usize, IpcError> {
         self.ports.drain(&self.name, &mut f)
+    }
+
+    /// The process of the publisher `origin` of this service, while it is connected (read from
+    /// the service's publisher list and the id of the publisher's node: a look-up in shared
+    /// memory, for a frame that needs one, not for every frame). `None`: that publisher is gone
+    /// or its node's process cannot be told.
+    pub fn sender_pid(&self, origin: Origin) -> Option<u32> {
+        self.ports.sender_pid(origin)
     }
 
     /// Consume pending notifications without blocking (a WaitSet would otherwise wake again at

@@ -25,7 +25,7 @@ pub mod serve;
 pub mod signals;
 pub mod wait;
 
-pub use channel::{node_builder, open_named_node, open_node, Channel, Receiver, Sender};
+pub use channel::{node_builder, open_named_node, open_node, Channel, Origin, Receiver, Sender};
 pub use clock::now_ns;
 pub use orphan::OrchestratorWatch;
 pub use process::{init_logging, init_role_process, RoleArgs};

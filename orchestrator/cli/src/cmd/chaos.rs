@@ -238,6 +238,25 @@ pub fn print(r: &RunReport) {
             outln!("  malformed {role}: {why} x{n}");
         }
     }
+    print_senders(&r.inputs.rejected_by_sender);
+}
+
+/// Rejected frames per role, sending process and reason (`copilot chaos`, `copilot run`).
+pub fn print_senders(
+    by: &std::collections::BTreeMap<
+        String,
+        std::collections::BTreeMap<String, std::collections::BTreeMap<String, u64>>,
+    >,
+) {
+    for (role, senders) in by {
+        for (sender, reasons) in senders {
+            let r: Vec<String> = reasons.iter().map(|(k, n)| format!("{k} {n}")).collect();
+            outln!(
+                "  rejected {role} frames from pid {sender}: {}",
+                r.join(", ")
+            );
+        }
+    }
 }
 
 /// What `--verify` found.

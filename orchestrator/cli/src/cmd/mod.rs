@@ -6,6 +6,7 @@ pub mod chaos;
 pub mod conformance;
 pub mod dataset_arg;
 pub mod eval;
+pub mod inject;
 pub mod orchestrator_kill;
 pub mod output;
 pub mod replay;

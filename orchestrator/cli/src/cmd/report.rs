@@ -31,7 +31,24 @@ pub struct ReportArgs {
 fn kind_key(k: &EventKind) -> String {
     match k {
         EventKind::Malformed { reason } => format!("malformed:{}", reason.name()),
+        EventKind::Rejected { reason, .. } => format!("rejected:{}", reason.name()),
         other => other.name().to_string(),
+    }
+}
+
+/// What an event counts for: a `rejected` event stands for its frames, any other for itself.
+fn weight(k: &EventKind) -> u64 {
+    match k {
+        EventKind::Rejected { frames, .. } => u64::from(*frames),
+        _ => 1,
+    }
+}
+
+/// A `rejected` event's sender as the report names it: the pid, or `unknown` (0).
+fn sender_key(sender: u32) -> String {
+    match sender {
+        0 => "unknown".into(),
+        p => p.to_string(),
     }
 }
 
@@ -39,7 +56,9 @@ fn event_json(e: &RunEvent, t0: u64) -> serde_json::Value {
     serde_json::json!({
         "t_ns": e.t_ns, "t_since_start_ns": e.t_ns.saturating_sub(t0), "step": e.step,
         "role": e.role.map(|r| r.name()), "kind": e.kind.name(),
-        "reason": match e.kind { EventKind::Malformed { reason } => Some(reason.name()), _ => None },
+        "reason": match e.kind { EventKind::Malformed { reason } | EventKind::Rejected { reason, .. } => Some(reason.name()), _ => None },
+        "sender": match e.kind { EventKind::Rejected { sender, .. } => Some(sender_key(sender)), _ => None },
+        "frames": match e.kind { EventKind::Rejected { frames, .. } => Some(frames), _ => None },
         "detail": e.detail,
     })
 }
@@ -48,8 +67,10 @@ fn event_json(e: &RunEvent, t0: u64) -> serde_json::Value {
 struct Tally {
     metrics: Metrics,
     latency: Latency,
-    /// kind -> role ("-" for the run as a whole) -> count.
+    /// kind -> role ("-" for the run as a whole) -> count (of frames, for `rejected:*`).
     counts: BTreeMap<String, BTreeMap<String, u64>>,
+    /// role -> sender (pid or `unknown`) -> reason -> rejected frames.
+    rejected_by_sender: BTreeMap<String, BTreeMap<String, BTreeMap<String, u64>>>,
     events: Vec<RunEvent>,
     summary: Option<RunSummary>,
 }
@@ -60,6 +81,7 @@ fn tally(reader: &mut RunReader) -> Tally {
         metrics: Metrics::default(),
         latency: Latency::new(),
         counts: BTreeMap::new(),
+        rejected_by_sender: BTreeMap::new(),
         events: Vec::new(),
         summary: None,
     };
@@ -74,8 +96,22 @@ fn tally(reader: &mut RunReader) -> Tally {
                 *t.counts
                     .entry(kind_key(&ev.kind))
                     .or_default()
-                    .entry(role)
-                    .or_default() += 1;
+                    .entry(role.clone())
+                    .or_default() += weight(&ev.kind);
+                if let EventKind::Rejected {
+                    reason,
+                    sender,
+                    frames,
+                } = ev.kind
+                {
+                    *t.rejected_by_sender
+                        .entry(role)
+                        .or_default()
+                        .entry(sender_key(sender))
+                        .or_default()
+                        .entry(reason.name().to_string())
+                        .or_default() += u64::from(frames);
+                }
                 t.events.push(ev);
             }
             Entry::Summary(s) => t.summary = Some(s),
@@ -170,6 +206,16 @@ fn print_events(t: &Tally, t0: u64, every: bool) {
         let roles: Vec<String> = by_role.iter().map(|(r, n)| format!("{r} {n}")).collect();
         outln!("  {k:<24} {total:>7}   ({})", roles.join(", "));
     }
+    if !t.rejected_by_sender.is_empty() {
+        outln!("rejected frames by sender:");
+        for (role, by_sender) in &t.rejected_by_sender {
+            for (sender, by_reason) in by_sender {
+                let reasons: Vec<String> =
+                    by_reason.iter().map(|(r, n)| format!("{r} {n}")).collect();
+                outln!("  {role:<8} pid {sender:<10} {}", reasons.join(", "));
+            }
+        }
+    }
     if every {
         outln!(
             "  {:>12} {:>9} {:<8} {:<18} detail",
@@ -211,6 +257,7 @@ fn report_json(
         "run": h.run, "scheme": h.scheme.name(), "env": h.env.variant.name(), "seed": h.seed,
         "mode": super::output::mode_json(&h.mode), "metrics": figures, "latency": t.latency.json(),
         "event_counts": t.counts,
+        "rejected_by_sender": t.rejected_by_sender,
         "events": t.events.iter().map(|e| event_json(e, t0)).collect::<Vec<_>>(),
         "summary": t.summary.as_ref().map(|s| serde_json::json!({
             "steps_run": s.steps_run, "misses": super::output::per_agent(&s.misses),

@@ -202,6 +202,7 @@ pub fn print_outcome(a: &RunOptions, out: &SessionOutcome) {
         summary.malformed[2],
         summary.late.iter().sum::<u64>()
     );
+    super::chaos::print_senders(&r.inputs.rejected_by_sender);
     let restarts: u32 = r.recovery.restarts.values().sum();
     if r.inputs.degraded_steps > 0
         || restarts > 0
@@ -238,6 +239,7 @@ pub fn outcome_json(a: &RunOptions, out: &SessionOutcome) -> serde_json::Value {
         "steps": summary.steps_run, "seed": a.seed, "mode": super::output::mode_json(&out.mode), "wait": a.wait.name(),
         "metrics": figures, "latency": latency.json(),
         "malformed": super::output::per_agent(&summary.malformed),
+        "rejected": r.inputs.malformed, "rejected_by_sender": r.inputs.rejected_by_sender,
         "late": super::output::per_agent(&summary.late),
         "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
         "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,

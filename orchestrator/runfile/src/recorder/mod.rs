@@ -4,7 +4,7 @@
 //! ```text
 //! offset size  field
 //! 0      8     magic  b"CPLTRUN\0"
-//! 8      4     format version (u32 LE), currently 5 (older versions are not read)
+//! 8      4     format version (u32 LE), currently 6; 5 is read too (older versions are not)
 //! 12     4     reserved, zero
 //! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
 //!              n bytes of payload: a Vec<Entry>, its timestamps packed, deflated (chunk.rs)
@@ -43,9 +43,13 @@ pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-/// 5: chunks deflated, timestamps packed (chunk.rs, times.rs); the header's provenance and clock
-/// anchors. 4: step times record the EEG source's time (`human_source_ns`).
-pub const VERSION: u32 = 5;
+/// 6: the `Rejected` event (rejected frames per reason and sender; appended to [`EventKind`],
+/// so a file of version 5 reads the same). 5: chunks deflated, timestamps packed (chunk.rs,
+/// times.rs); the header's provenance and clock anchors. 4: step times record the EEG source's
+/// time (`human_source_ns`).
+pub const VERSION: u32 = 6;
+/// The oldest version read: every version from it to [`VERSION`] decodes with this build's types.
+pub const OLDEST_READ: u32 = 5;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;
@@ -56,7 +60,7 @@ pub enum RecorderError {
     Io { path: PathBuf, detail: String },
     #[error("{path}: not a copilot run file (bad magic)")]
     BadMagic { path: PathBuf },
-    #[error("{path}: run file format version {found}; this build reads version {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
+    #[error("{path}: run file format version {found}; this build reads versions {OLDEST_READ} to {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
     WrongVersion { path: PathBuf, found: u32 },
     #[error("{path}: the 4 reserved bytes after the format version are {found:#010x}, not zero: the file is damaged (or not a run file of this format)")]
     Reserved { path: PathBuf, found: u32 },
@@ -160,7 +164,8 @@ pub enum EventKind {
     DeadlineMiss,
     /// An answer to an earlier step arrived and was dropped.
     Late,
-    /// Detection: a frame was rejected (treated as missing), by reason.
+    /// Detection: the agent's own answer to the step was rejected, by reason: the agent is
+    /// missing at once. (Every rejected frame, whoever sent it, is also in a [`EventKind::Rejected`].)
     Malformed {
         reason: Reason,
     },
@@ -202,6 +207,15 @@ pub enum EventKind {
     /// SIGINT/SIGTERM stopped the run early.
     Interrupted,
     Finished,
+    /// Frames of the role's service rejected for `reason` since the previous such event (at most
+    /// one per step, role, reason and sender): `frames` of them, from the process `sender`
+    /// (0: unknown). A rejected frame that is not the agent's own answer to the step changes
+    /// nothing else. (Last in the enum: the wire index of every older kind stays.)
+    Rejected {
+        reason: Reason,
+        sender: u32,
+        frames: u32,
+    },
 }
 
 impl EventKind {
@@ -234,6 +248,7 @@ impl EventKind {
             EventKind::Killed => "killed",
             EventKind::Interrupted => "interrupted",
             EventKind::Finished => "finished",
+            EventKind::Rejected { .. } => "rejected",
         }
     }
 

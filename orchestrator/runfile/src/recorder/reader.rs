@@ -55,7 +55,7 @@ impl RunReader {
             return Err(RecorderError::BadMagic { path });
         }
         let version = u32::from_le_bytes([head[8], head[9], head[10], head[11]]);
-        if version != VERSION {
+        if !(OLDEST_READ..=VERSION).contains(&version) {
             return Err(RecorderError::WrongVersion {
                 path,
                 found: version,

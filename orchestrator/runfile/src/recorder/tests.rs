@@ -318,3 +318,50 @@ fn trailing_bytes_after_a_chunks_entries_are_damage() {
         f.damaged
     );
 }
+
+/// Version 6 added the `Rejected` event at the end of the event kinds: it round-trips, and a
+/// file of version 5 (which has none) still reads the same.
+#[test]
+fn rejected_events_round_trip_and_version_5_files_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rej.run");
+    let mut rec = Recorder::create(&path, header()).unwrap();
+    let ev = RunEvent {
+        t_ns: 9,
+        step: 3,
+        role: Some(Role::Td3),
+        kind: EventKind::Rejected {
+            reason: Reason::WrongRun,
+            sender: 4242,
+            frames: 17,
+        },
+        detail: "wrong-run: 17 frame(s) claiming step 3 from pid 4242".into(),
+    };
+    rec.event(ev.clone()).unwrap();
+    let out = rec.finish(RunSummary::default()).unwrap();
+    assert_eq!(read_all(&out).unwrap().events, vec![ev]);
+    assert_eq!(
+        EventKind::Rejected {
+            reason: Reason::WrongRun,
+            sender: 0,
+            frames: 1
+        }
+        .name(),
+        "rejected"
+    );
+    let v5 = small_run(dir.path());
+    assert_eq!(v5[8..12], VERSION.to_le_bytes());
+    let mut old = v5.clone();
+    old[8..12].copy_from_slice(&5u32.to_le_bytes());
+    let p5 = dir.path().join("v5.run");
+    std::fs::write(&p5, &old).unwrap();
+    let (a, b) = (
+        read_all(&p5).unwrap(),
+        read_all(&dir.path().join("s.run")).unwrap(),
+    );
+    assert_eq!(a, b);
+    old[8..12].copy_from_slice(&4u32.to_le_bytes());
+    std::fs::write(&p5, &old).unwrap();
+    let e = RunReader::open(&p5).err().unwrap().to_string();
+    assert!(e.contains("versions 5 to 6"), "{e}");
+}

@@ -1,13 +1,15 @@
 //! Frame intake: the environment's states and the agents' answers taken off their ports and
-//! validated (rejections counted by reason), and the resume check of a restarted environment.
+//! validated (rejections counted by reason and sender: rejection.rs), and the resume check of a
+//! restarted environment.
 
+use super::rejection::{self, SenderPid};
 use super::resume::FastForward;
 use super::spec::RunError;
 use super::{Answer, Collect, Ports, StepLoop, AGENTS};
 use crate::liveness::ProcState;
 use copilot_env::StepInfo;
-use copilot_ipc::now_ns;
-use copilot_protocol::frames::{Frame, FrameError, FrameHeader, Role, StateFrame};
+use copilot_ipc::{now_ns, Channel, Origin, Receiver};
+use copilot_protocol::frames::{FrameError, FrameHeader, Role, StateFrame};
 use copilot_protocol::validate::{check_timing, Expect, Reason, Timing};
 use copilot_runfile::recorder::EventKind;
 
@@ -30,39 +32,93 @@ pub fn answer_timing(
 }
 
 impl StepLoop {
-    /// A frame that is never used: counted by reason, an event in the run file and the log.
-    pub(super) fn reject(&mut self, role: Role, r: Reason, frame_step: u64) {
-        self.ledger.malformed(role, r);
-        if let Some(i) = role.agent_index() {
-            if let Some(c) = self.collect.as_mut() {
-                c.malformed |= 1 << i;
-            }
+    /// The process that published `origin` on `rx` (looked up once per publisher).
+    fn sender_of<F: Channel>(&mut self, origin: Origin, rx: &Receiver<F>) -> SenderPid {
+        self.senders.pid(origin, |o| rx.sender_pid(o))
+    }
+
+    /// A frame that is never used: counted by reason and sender, in the run file's next
+    /// `rejected` event. Only the agent's own answer to this step (its process, this run, this
+    /// step) makes the agent missing at once; any other frame (another run's, another step's,
+    /// another process's) leaves the wait for the real answer as it was.
+    pub(super) fn reject<F: Channel>(
+        &mut self,
+        role: Role,
+        r: Reason,
+        h: &FrameHeader,
+        origin: Origin,
+        rx: &Receiver<F>,
+    ) {
+        let sender = self.sender_of(origin, rx);
+        self.ledger.rejected(role, r, sender);
+        self.rejections.add(role, r, sender, h.step);
+        let Some(i) = role.agent_index() else {
+            return;
+        };
+        if !rejection::own_answer(sender, self.procs.pid(role), h, self.run_id, self.step) {
+            return;
         }
-        tracing::warn!(role = %role, step = self.step, reason = %r, "malformed frame treated as missing");
+        let Some(c) = self.collect.as_mut() else {
+            return;
+        };
+        if c.malformed & (1 << i) != 0 {
+            return;
+        }
+        c.malformed |= 1 << i;
+        tracing::warn!(role = %role, step = self.step, reason = %r, "malformed answer treated as missing");
         self.event(
             Some(role),
             EventKind::Malformed { reason: r },
-            format!("{}: frame of step {frame_step}", r.name()),
+            format!("{}: its answer to step {}", r.name(), h.step),
         );
     }
 
-    pub(super) fn take<F: Frame, T>(
+    /// The rejections summed since the last call, as events (one per role, reason and sender):
+    /// written once per step, so that a flood of foreign frames is not a flood of events.
+    pub(super) fn flush_rejections(&mut self) {
+        if self.rejections.is_empty() {
+            return;
+        }
+        for r in self.rejections.take() {
+            tracing::warn!(role = %r.role, step = self.step, reason = %r.reason, sender = ?r.sender, frames = r.frames, "frames rejected");
+            self.event(
+                Some(r.role),
+                EventKind::Rejected {
+                    reason: r.reason,
+                    sender: r.sender.unwrap_or(0),
+                    frames: r.frames,
+                },
+                r.detail(),
+            );
+        }
+    }
+
+    pub(super) fn take<F: Channel, T>(
         &mut self,
         role: Role,
-        f: &F,
+        (f, origin): (&F, Origin),
+        rx: &Receiver<F>,
         parse: impl Fn(&F, u64) -> Result<T, FrameError>,
     ) -> Option<T> {
         let v = match parse(f, self.run_id) {
             Ok(v) => v,
             Err(e) => {
-                self.reject(role, e.into(), f.header().step);
+                self.reject(role, e.into(), f.header(), origin, rx);
                 return None;
             }
         };
         match answer_timing(f.header(), self.step, self.pacing.not_before_ns(), now_ns()) {
             Ok(Timing::Current) => Some(v),
             Ok(Timing::Late) => {
-                if self.ledger.late(role, f.header().step, self.step) {
+                // An old frame of another process is no late answer of the agent's (an agent
+                // started by someone else has no known process: its frames are its own).
+                let own = match self.procs.pid(role) {
+                    None => true,
+                    Some(pid) => self
+                        .sender_of(origin, rx)
+                        .is_some_and(|s| i64::from(s) == i64::from(pid)),
+                };
+                if self.ledger.late(role, f.header().step, self.step, own) {
                     self.event(
                         Some(role),
                         EventKind::Late,
@@ -72,7 +128,7 @@ impl StepLoop {
                 None
             }
             Err(r) => {
-                self.reject(role, r, f.header().step);
+                self.reject(role, r, f.header(), origin, rx);
                 None
             }
         }
@@ -97,9 +153,9 @@ impl StepLoop {
 
     pub(super) fn drain_agents(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
         let mut hs = std::mem::take(&mut self.bufs.human);
-        p.human.drain(|f| hs.push(f))?;
-        for f in hs.drain(..) {
-            if let Some(v) = self.take(Role::Human, &f, |f, id| f.output(id)) {
+        p.human.drain_from(|f, o| hs.push((f, o)))?;
+        for (f, o) in hs.drain(..) {
+            if let Some(v) = self.take(Role::Human, (&f, o), p.human, |f, id| f.output(id)) {
                 let first = self.collect.as_ref().is_some_and(|c| c.got[0].is_none());
                 self.store(0, Answer::Human(v), f.header);
                 if let (true, Some(c)) = (first, self.collect.as_mut()) {
@@ -109,17 +165,17 @@ impl StepLoop {
         }
         self.bufs.human = hs;
         let mut ts = std::mem::take(&mut self.bufs.td3);
-        p.td3.drain(|f| ts.push(f))?;
-        for f in ts.drain(..) {
-            if let Some(v) = self.take(Role::Td3, &f, |f, id| f.output(id)) {
+        p.td3.drain_from(|f, o| ts.push((f, o)))?;
+        for (f, o) in ts.drain(..) {
+            if let Some(v) = self.take(Role::Td3, (&f, o), p.td3, |f, id| f.output(id)) {
                 self.store(1, Answer::Td3(v), f.header);
             }
         }
         self.bufs.td3 = ts;
         let mut bs = std::mem::take(&mut self.bufs.blocker);
-        p.blocker.drain(|f| bs.push(f))?;
-        for f in bs.drain(..) {
-            if let Some(v) = self.take(Role::Blocker, &f, |f, id| f.output(id)) {
+        p.blocker.drain_from(|f, o| bs.push((f, o)))?;
+        for (f, o) in bs.drain(..) {
+            if let Some(v) = self.take(Role::Blocker, (&f, o), p.blocker, |f, id| f.output(id)) {
                 self.store(2, Answer::Blocker(v), f.header);
             }
         }
@@ -132,20 +188,20 @@ impl StepLoop {
     pub(super) fn drain_state(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
         // Only the newest snapshot is ever used: keep that one, check only it.
         let mut newest = None;
-        p.snapshot.drain(|f| newest = Some(f))?;
-        if let Some(f) = newest {
+        p.snapshot.drain_from(|f, o| newest = Some((f, o)))?;
+        if let Some((f, o)) = newest {
             match f.snapshot(self.run_id) {
                 // A snapshot can only be of a step the run has reached.
                 Ok(s) => {
                     if !self.resume.snapshot(s) {
-                        self.reject(Role::Env, Reason::WrongStep, f.header.step);
+                        self.reject(Role::Env, Reason::WrongStep, &f.header, o, p.snapshot);
                     }
                 }
-                Err(e) => self.reject(Role::Env, e.into(), f.header.step),
+                Err(e) => self.reject(Role::Env, e.into(), &f.header, o, p.snapshot),
             }
         }
         let mut frames = std::mem::take(&mut self.bufs.state);
-        p.state.drain(|f| frames.push((f, now_ns())))?;
+        p.state.drain_from(|f, o| frames.push((f, now_ns(), o)))?;
         let r = self.take_states(p, &frames);
         frames.clear();
         self.bufs.state = frames;
@@ -155,13 +211,13 @@ impl StepLoop {
     pub(super) fn take_states(
         &mut self,
         p: &Ports<'_>,
-        frames: &[(StateFrame, u64)],
+        frames: &[(StateFrame, u64, Origin)],
     ) -> Result<(), RunError> {
-        for &(f, rx) in frames {
+        for &(f, rx, origin) in frames {
             let full = match f.full_state(self.run_id) {
                 Ok(full) => full,
                 Err(e) => {
-                    self.reject(Role::Env, Reason::from(e), f.header.step);
+                    self.reject(Role::Env, Reason::from(e), &f.header, origin, p.state);
                     continue;
                 }
             };
@@ -258,9 +314,10 @@ impl StepLoop {
         Ok(())
     }
 
-    /// Whether agent `idx` can still answer this step: it sent nothing malformed for it (a
-    /// malformed answer counts as missing at once, whatever the policy: the agent's answer to
-    /// this state is that frame, and waiting would not change it), and it is a live, unstopped
+    /// Whether agent `idx` can still answer this step: its own answer to it was not rejected (a
+    /// malformed answer of the agent's process counts as missing at once, whatever the policy:
+    /// the agent's answer to this state is that frame, and waiting would not change it; a
+    /// rejected frame of anyone else changes nothing), and it is a live, unstopped
     /// process or a role the loop waits for (restart-and-wait).
     pub(super) fn waitable(&mut self, idx: usize) -> bool {
         let role = AGENTS[idx];

@@ -1,6 +1,7 @@
 //! The run's counters ([`Ledger`]): one place, read by the report, the run file's summary and
 //! telemetry. Every count of the run is changed here, by what happened, not by its reader.
 
+use super::rejection::{sender_name, SenderPid};
 use super::spec::{FaultRecord, RunReport};
 use copilot_core::decision_tree::Decision;
 use copilot_protocol::frames::Role;
@@ -57,8 +58,18 @@ impl Ledger {
         self.report.events.push(e);
     }
 
-    /// A frame of `role` rejected for `reason`.
-    pub(super) fn malformed(&mut self, role: Role, reason: Reason) {
+    /// A frame of `role` rejected for `reason`, sent by `sender`.
+    pub(super) fn rejected(&mut self, role: Role, reason: Reason, sender: SenderPid) {
+        *self
+            .report
+            .inputs
+            .rejected_by_sender
+            .entry(role.name().into())
+            .or_default()
+            .entry(sender_name(sender))
+            .or_default()
+            .entry(reason.name().into())
+            .or_insert(0) += 1;
         *self
             .report
             .inputs
@@ -72,10 +83,15 @@ impl Ledger {
         }
     }
 
-    /// A frame of `role` answering an earlier step, `frame_step`, seen at `step`. `true`: it
-    /// answers the step just decided (an answer that came too late, not a history sample).
-    pub(super) fn late(&mut self, role: Role, frame_step: u64, step: u64) -> bool {
+    /// A frame of `role` answering an earlier step, `frame_step`, seen at `step`; `own`: sent
+    /// by the role's process (a foreign process's old frame is no late answer of the agent).
+    /// `true`: it answers the step just decided (an answer that came too late, not a history
+    /// sample).
+    pub(super) fn late(&mut self, role: Role, frame_step: u64, step: u64, own: bool) -> bool {
         self.report.inputs.late_frames += 1;
+        if !own {
+            return false;
+        }
         // History after a (re)start repeats the last answer: only a frame of the step just
         // decided is an answer that came too late.
         if frame_step + 1 != step {
@@ -322,18 +338,24 @@ mod tests {
     #[test]
     fn only_a_late_answer_to_the_step_just_decided_counts_as_late() {
         let mut l = Ledger::new(RunReport::default());
-        assert!(l.late(Role::Td3, 4, 5));
-        assert!(!l.late(Role::Td3, 2, 5));
-        assert!(l.late(Role::Env, 4, 5));
-        assert_eq!(l.report().inputs.late_frames, 3);
+        assert!(l.late(Role::Td3, 4, 5, true));
+        assert!(!l.late(Role::Td3, 2, 5, true));
+        assert!(l.late(Role::Env, 4, 5, true));
+        // Another process's frame of the step just decided: not the agent's late answer.
+        assert!(!l.late(Role::Td3, 4, 5, false));
+        assert_eq!(l.report().inputs.late_frames, 4);
         assert_eq!(l.summary().late, [0, 1, 0]);
-        l.malformed(Role::Blocker, Reason::WrongStep);
-        l.malformed(Role::Env, Reason::WrongStep);
-        assert_eq!(l.summary().malformed, [0, 0, 1]);
-        assert_eq!(
-            l.report().inputs.malformed["env"][Reason::WrongStep.name()],
-            1
-        );
+        l.rejected(Role::Blocker, Reason::WrongStep, Some(77));
+        l.rejected(Role::Blocker, Reason::WrongStep, None);
+        l.rejected(Role::Env, Reason::WrongStep, Some(77));
+        assert_eq!(l.summary().malformed, [0, 0, 2]);
+        let inputs = &l.report().inputs;
+        assert_eq!(inputs.malformed["env"][Reason::WrongStep.name()], 1);
+        assert_eq!(inputs.malformed["blocker"][Reason::WrongStep.name()], 2);
+        let by = &inputs.rejected_by_sender["blocker"];
+        assert_eq!(by["77"]["wrong-step"], 1);
+        assert_eq!(by["unknown"]["wrong-step"], 1);
+        assert_eq!(inputs.rejected_by_sender["env"]["77"]["wrong-step"], 1);
     }
 
     #[test]

@@ -16,7 +16,7 @@
 //! the last state the dead one published, so no step is lost or executed twice.
 
 use crate::liveness::{self, PidFd};
-use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Receiver, Sender, WaitStrategy};
+use copilot_ipc::{self as ipc, now_ns, wait, IpcError, Origin, Receiver, Sender, WaitStrategy};
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::frames::{
     ActionFrame, BlockerFrame, FrameHeader, HumanFrame, ObservationFrame, Role, SnapshotFrame,
@@ -34,6 +34,7 @@ mod intake;
 mod ledger;
 mod pace;
 mod processes;
+mod rejection;
 mod resume;
 mod sinks;
 mod spec;
@@ -76,7 +77,8 @@ struct Collect {
     t_in: [u64; 3],
     /// The human's `source_ns` (its EEG source's state -> block time; 0 without a source).
     human_source_ns: u32,
-    /// Bit `i`: a frame of agent `i` answering this step was rejected.
+    /// Bit `i`: agent `i`'s own answer to this step was rejected (its process, this run, this
+    /// step: rejection.rs); a rejected frame of anyone else sets nothing.
     malformed: u8,
     /// The deadline was moved on to wait for a role (restart-and-wait).
     held: bool,
@@ -101,14 +103,18 @@ struct StepLoop {
     ledger: Ledger,
     sinks: Sinks,
     bufs: Buffers,
+    /// The process behind each publisher a rejected frame came from.
+    senders: rejection::Senders,
+    /// Rejections not yet written as events.
+    rejections: rejection::Pending,
 }
 
 /// Reused receive buffers (no allocation per step).
 struct Buffers {
-    state: Vec<(StateFrame, u64)>,
-    human: Vec<HumanFrame>,
-    td3: Vec<Td3Frame>,
-    blocker: Vec<BlockerFrame>,
+    state: Vec<(StateFrame, u64, Origin)>,
+    human: Vec<(HumanFrame, Origin)>,
+    td3: Vec<(Td3Frame, Origin)>,
+    blocker: Vec<(BlockerFrame, Origin)>,
 }
 
 struct Ports<'a> {
@@ -155,6 +161,8 @@ impl StepLoop {
                 td3: Vec::with_capacity(16),
                 blocker: Vec::with_capacity(16),
             },
+            senders: rejection::Senders::default(),
+            rejections: rejection::Pending::default(),
             spec,
         }
     }
@@ -186,6 +194,7 @@ impl StepLoop {
     }
 
     fn close(&mut self) {
+        self.flush_rejections();
         let killed = self
             .procs
             .liveness

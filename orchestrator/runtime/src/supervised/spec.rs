@@ -220,8 +220,11 @@ pub struct InputCounts {
     pub degraded_steps: u64,
     /// `role:why` -> steps (why: dead, stopped, deadline, malformed, down).
     pub degraded_by: BTreeMap<String, u64>,
-    /// role -> reason -> rejected frames.
+    /// role -> reason -> rejected frames (whoever sent them).
     pub malformed: BTreeMap<String, BTreeMap<String, u64>>,
+    /// role -> sender (the pid of the publisher's process; `unknown` where iceoryx2 could not
+    /// tell) -> reason -> rejected frames.
+    pub rejected_by_sender: BTreeMap<String, BTreeMap<String, BTreeMap<String, u64>>>,
     /// Answers to an earlier step (after a stop, or superseded): ignored.
     pub late_frames: u64,
     /// Steps whose decision executed no move.

@@ -85,6 +85,7 @@ impl StepLoop {
     }
 
     pub(super) fn finish_step(&mut self, p: &Ports<'_>) -> Result<(), RunError> {
+        self.flush_rejections();
         let Some(c) = self.collect.take() else {
             return Ok(());
         };
