@@ -20,6 +20,7 @@ mod fault_cleanup;
 mod fault_determinism;
 mod fault_security;
 mod fault_swap;
+mod foreign_frames;
 mod lsl_source;
 mod online_human;
 mod protocol_layout;
