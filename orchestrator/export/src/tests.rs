@@ -129,7 +129,15 @@ fn events() -> Vec<RunEvent> {
                 Some(Role::Td3),
             ][i],
             kind,
-            detail: ["", "pid 12, \"quoted\"", "line\nbreak", "a,b", "done"][i].into(),
+            detail: [
+                "",
+                "pid 12, \"quoted\"",
+                "line\nbreak",
+                "a,b",
+                "done",
+                "wrong-run: 3 frame(s)",
+            ][i]
+                .into(),
         })
         .collect()
 }
@@ -173,7 +181,7 @@ fn every_format_round_trips_every_field_of_every_step_and_event() {
     for f in Format::ALL {
         let out = dir.path().join(format!("x.{}", ext(f)));
         let e = export(&run, f, &out, false).unwrap();
-        assert_eq!((e.steps, e.events), (300, 5));
+        assert_eq!((e.steps, e.events), (300, 6));
         assert_eq!(e.files, files_of(&out, f));
         for p in &e.files {
             assert!(p.exists() && !write::partial_of(p).exists(), "{f:?} {p:?}");
