@@ -8,7 +8,10 @@
 #   3. orchestrator kills: time until the last role is gone, what stays registered;
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
-#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms).
+#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms);
+#   6. foreign frames: `copilot inject` publishing TD3 frames (another run's id, the previous
+#      step, a step a million ahead, a flood of all three) into a lockstep run, checked with
+#      --verify: differences from the fault-free run (goal 0) and the rejections by sender.
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
@@ -57,6 +60,17 @@ done
 td3_cmd="$COPILOT_BIN role td3 --run {run} --seed {seed}"
 run malformed-none --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd"
 run malformed-every20 --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd --bad-magic-every 20"
+# 6. Foreign frames: an injector beside a verified lockstep run (it ends when the run's
+#    environment is gone).
+inject_modes=(wrong-run past-step future-step flood)
+for m in "${inject_modes[@]}"; do
+  name="inject-$m"
+  run_name="bench-inject-$m-$$"
+  "$COPILOT_BIN" inject --run "$run_name" --mode "$m" --json "$out/$name-injector.json" > /dev/null 2> "$out/$name-injector.log" &
+  inj=$!
+  run "$name" --run "$run_name" --steps 20000 --seed 5 --verify
+  wait "$inj"
+done
 python3 - "$out" "${resume_steps[@]}" <<'PY'
 import json, sys, os
 out, resume = sys.argv[1], sys.argv[2:]
@@ -117,6 +131,15 @@ bad = sum(b["malformed"].get("td3", {}).values())
 summary["malformed"] = {"frames": bad, "elapsed_clean_s": a["elapsed_s"], "elapsed_malformed_s": b["elapsed_s"],
                         "cost_per_frame_ms": (b["elapsed_s"] - a["elapsed_s"]) * 1e3 / max(bad, 1)}
 print(f"malformed answers: {bad} frames, {a['elapsed_s']:.3f} s clean vs {b['elapsed_s']:.3f} s: {summary['malformed']['cost_per_frame_ms']:.3f} ms per malformed frame")
+summary["inject"] = {}
+for m in ["wrong-run", "past-step", "future-step", "flood"]:
+    r, i = load(f"inject-{m}"), load(f"inject-{m}-injector")
+    mine = r["rejected_by_sender"].get("td3", {}).get(str(i["pid"]), {})
+    summary["inject"][m] = {"frames_sent": i["frames_sent"], "rejected_from_injector": sum(mine.values()),
+                            "late_frames": r["late_frames"], "degraded": r["degraded_steps"],
+                            "differences_from_fault_free": r["verification"]["against_fault_free"]["differing_steps"],
+                            "elapsed_s": r["elapsed_s"]}
+    print(f"injector {m}:", json.dumps(summary["inject"][m]))
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
 print(f"summary: {os.path.join(out, 'summary.json')}")
 PY
