@@ -16,6 +16,8 @@ struct Injected {
     chaos: serde_json::Value,
     injector: serde_json::Value,
     run_file: copilot_runfile::recorder::RunFile,
+    /// `copilot report --json` of the run file.
+    report: serde_json::Value,
 }
 
 /// Wait for the injector to end by itself (it ends when the run's environment is gone); kill
@@ -75,10 +77,32 @@ fn chaos_with_injector(test: &str, mode: &str, faults: &[&str]) -> Injected {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
+    let report_json = dir.path().join("report.json");
+    let rep = common::copilot()
+        .arg("report")
+        .arg(&run_path)
+        .arg("--json")
+        .arg(&report_json)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&rep.stdout).into_owned();
+    assert!(
+        rep.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&rep.stderr)
+    );
+    let injector = json(&inj_json);
+    let pid = injector["pid"].as_u64().unwrap();
+    if mode != "past-step" {
+        // The report prints the rejected frames per sender.
+        assert!(text.contains("rejected frames by sender:"), "{text}");
+        assert!(text.contains(&format!("pid {pid}")), "{text}");
+    }
     Injected {
         chaos: json(&chaos_json),
-        injector: json(&inj_json),
+        injector,
         run_file: read_all(&run_path).unwrap(),
+        report: json(&report_json),
     }
 }
 
@@ -127,6 +151,20 @@ fn rejected_from_injector(r: &Injected) -> std::collections::BTreeMap<String, u6
         assert!(!matches!(e.kind, EventKind::Malformed { .. }), "{e:?}");
     }
     assert_eq!(from_file, from_report);
+    // `copilot report` reads the same counts back from the run file.
+    let reported = &r.report["rejected_by_sender"]["td3"][pid.to_string()];
+    for (reason, n) in &from_report {
+        assert_eq!(
+            reported[reason].as_u64(),
+            Some(*n),
+            "{}",
+            r.report["rejected_by_sender"]
+        );
+        assert_eq!(
+            r.report["event_counts"][format!("rejected:{reason}")]["td3"].as_u64(),
+            Some(*n)
+        );
+    }
     from_report
 }
 
