@@ -22,6 +22,7 @@ mod fault_determinism;
 mod fault_security;
 mod fault_stopped;
 mod fault_swap;
+mod foreign_frames;
 mod lsl_source;
 mod online_human;
 mod protocol_layout;
