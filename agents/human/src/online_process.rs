@@ -15,8 +15,21 @@ use copilot_ipc::serve::run_loop;
 use copilot_ipc::{self as ipc, now_ns, RoleArgs, Sender};
 use copilot_protocol::eeg::BlockInfo;
 use copilot_protocol::frames::{HumanFrame, Role};
-use copilot_protocol::geometry::Move;
 use copilot_protocol::services;
+
+/// `HumanFrame.source_ns` of an answer to a block sent at `block_sent_ns` for the state sent
+/// at `state_sent_ns` (the block's `answers_ns`): the source's time from the state to the
+/// block, at least 1 (0 would mean "answered the state itself" and switch the orchestrator's
+/// latency accounting back), saturating at `u32::MAX`. 0 for a live block, which answers no
+/// state (`answers_ns` 0): its time since boot is no stage of the step.
+pub fn source_ns(block_sent_ns: u64, state_sent_ns: u64) -> u32 {
+    if state_sent_ns == 0 {
+        return 0;
+    }
+    u32::try_from(block_sent_ns.saturating_sub(state_sent_ns))
+        .unwrap_or(u32::MAX)
+        .max(1)
+}
 
 /// A window ready to decode: its samples (channel-major) and the block that ended it.
 struct Pending {
@@ -116,12 +129,11 @@ pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
             match decoded {
                 Ok(d) => {
                     *last.borrow_mut() = Some((p.written, p.info.trial, d));
-                    let out = output(&d, p.info.intent.unwrap_or(Move::Left), p.info.gives_input);
+                    let out = output(&d, p.info.intent, p.info.gives_input);
                     let mut f = HumanFrame::new(run_id, p.info.step, &out);
                     f.header.answers_ns = p.sent_ns;
                     f.header.received_ns = p.received_ns;
-                    f.source_ns = u32::try_from(p.sent_ns.saturating_sub(p.state_sent_ns))
-                        .unwrap_or(u32::MAX);
+                    f.source_ns = source_ns(p.sent_ns, p.state_sent_ns);
                     tx.send(f)?;
                 }
                 Err(e) => tracing::warn!(step = p.info.step, error = %e, "decoding the window"),
@@ -133,4 +145,37 @@ pub fn serve(role: &RoleArgs, decoder: OnlineDecoder) -> Result<()> {
         tracing::warn!(rejected, "EEG blocks rejected during the run");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use copilot_protocol::geometry::Move;
+
+    #[test]
+    fn source_ns_is_the_state_to_block_time_and_0_only_for_a_live_block() {
+        assert_eq!(source_ns(5_000, 1_000), 4_000);
+        // A block stamped on the state's own nanosecond still answered it.
+        assert_eq!(source_ns(1_000, 1_000), 1);
+        assert_eq!(source_ns(1_000, 2_000), 1);
+        assert_eq!(source_ns(u64::MAX, 1), u32::MAX);
+        // A live block (no state): its sent_ns since boot used to become u32::MAX.
+        assert_eq!(source_ns(9_000_000_000, 0), 0);
+    }
+
+    #[test]
+    fn an_unknown_intent_is_sent_as_the_fused_move_not_left() {
+        let d = Decoded {
+            a_fc: 3,
+            a_bp: 2,
+            p_fc: [0.0, 0.1, 0.3, 0.6],
+            p_bp: [0.0, 0.1, 0.5, 0.4],
+        };
+        let live = output(&d, None, false);
+        assert_eq!(live.intent, Move::Down, "{live:?}");
+        // And it passes the HumanFrame's range check (255 would be out of range).
+        let f = HumanFrame::new(7, 1, &live);
+        assert_eq!(f.output(7).unwrap().intent, Move::Down);
+        assert_eq!(output(&d, Some(Move::Up), false).intent, Move::Up);
+    }
 }

@@ -215,16 +215,22 @@ impl EegSource {
     }
 }
 
-/// The human's answer from a decoded window.
-pub fn output(d: &Decoded, intent: Move, gives_input: bool) -> HumanOutput {
-    HumanOutput {
+/// The human's answer from a decoded window. `intent`: the block's (`None`: 255, unknown, a
+/// live stream). A HumanFrame's intent is always a move (255 is out of range on the wire), so
+/// an unknown intent is sent as the decoders' fused move `a_pp` (docs/PROTOCOL.md,
+/// EegBlockHeader): a live run's intent figures then measure agreement with the decoder, never
+/// a bias towards one move (it used to be Left).
+pub fn output(d: &Decoded, intent: Option<Move>, gives_input: bool) -> HumanOutput {
+    let mut out = HumanOutput {
         a_fc: to_move(d.a_fc),
         a_bp: to_move(d.a_bp),
         p_fc: d.p_fc,
         p_bp: d.p_bp,
         gives_input,
-        intent,
-    }
+        intent: Move::Left,
+    };
+    out.intent = intent.unwrap_or_else(|| out.a_pp());
+    out
 }
 
 /// The source and the online decoder in one process: what the EEG source and the online human
@@ -249,7 +255,7 @@ impl HumanAgent for OnlineHuman {
     fn act(&mut self, step: u64, state: &FullState) -> HumanOutput {
         let w = self.source.window(step, state);
         match self.decoder.decode(w.samples, Some(w.trial)) {
-            Ok(d) => output(&d, w.intent, w.gives_input),
+            Ok(d) => output(&d, Some(w.intent), w.gives_input),
             // Unreachable for a source built from the same calibration (same shapes, finite
             // samples); a uniform posterior on Left keeps the step well-formed regardless.
             Err(e) => {
@@ -262,7 +268,7 @@ impl HumanAgent for OnlineHuman {
                         p_fc: p,
                         p_bp: p,
                     },
-                    w.intent,
+                    Some(w.intent),
                     w.gives_input,
                 )
             }

@@ -43,7 +43,7 @@ pub const STAGES: [(&str, &str); 15] = [
     ),
     ("jitter", "paced: next state published - its scheduled time"),
     // With an EEG source in front of the human (the online human), these replace
-    // compute.human, and state->human covers the whole chain state -> block -> human.
+    // compute.human, and state->human covers state -> block -> human (taken, not decoded).
     (
         "state->eeg-block",
         "state published -> the EEG source's block published",
