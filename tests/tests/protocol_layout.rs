@@ -6,7 +6,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use std::collections::BTreeMap;
 use std::mem::{offset_of, size_of, size_of_val};
 
-type Layout = Vec<(String, usize, usize)>;
+pub(crate) type Layout = Vec<(String, usize, usize)>;
 
 macro_rules! layout {
     ($t:ty, $($f:ident),+) => {{
@@ -19,7 +19,9 @@ macro_rules! layout {
     }};
 }
 
-fn rust_layouts() -> BTreeMap<String, (Layout, usize, String)> {
+/// Every frame's fields (name, offset, size), size and type name, as Rust lays them out (also
+/// what `python_sdk` checks the Python SDK's ctypes frames against).
+pub(crate) fn rust_layouts() -> BTreeMap<String, (Layout, usize, String)> {
     let mut m = BTreeMap::new();
     m.insert(
         "FrameHeader".into(),

@@ -24,6 +24,7 @@ mod lsl_source;
 mod online_human;
 mod protocol_layout;
 mod python_agent;
+mod python_sdk;
 mod run_faults;
 mod run_states;
 mod runtime_equivalence;

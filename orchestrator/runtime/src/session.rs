@@ -224,6 +224,11 @@ pub struct SessionPlan {
 }
 
 impl SessionPlan {
+    /// Whether the launch file starts the role `name` (e.g. `eeg`, the EEG source).
+    pub fn has_role(&self, name: &str) -> bool {
+        self.launch.roles.contains_key(name)
+    }
+
     /// Whether the launch file names `{name}` (so a role reads that artifact).
     pub fn uses(&self, name: &str) -> bool {
         self.launch_text.contains(&format!("{{{name}}}"))

@@ -59,10 +59,12 @@ pub struct RunOptions {
     pub human: HumanArg,
     /// Calibration artifact for the human role (the launch file's `{calibration}`), e.g. a real
     /// subject written by `copilot calibrate --dataset eegmmidb --path DIR --out OUT`; default:
-    /// a calibrated synthetic subject (--human online: the --eeg subject), made on first use.
+    /// a calibrated synthetic subject (with an EEG source, --human online or a --launch file
+    /// with an `eeg` role: the --eeg subject, S001 of the tree by default), made on first use.
     #[arg(long)]
     pub calibration: Option<PathBuf>,
-    /// --human online without --calibration: the EEGMMIDB subject folder (SNNN) the human is
+    /// --human online (or a --launch file with an `eeg` role) without --calibration: the
+    /// EEGMMIDB subject folder (SNNN) the human is
     /// calibrated on and the EEG source streams (calibrated on first use and cached); default:
     /// the tree's tests/data/eegmmidb/S001.
     #[arg(long, conflicts_with = "calibration")]
@@ -113,6 +115,18 @@ pub struct RunOptions {
     /// role's process during the run.
     #[arg(long)]
     pub control: bool,
+    /// Run CMD as the human role instead of the launch file's command, keeping every other
+    /// role and default of the mode (--human online: the EEG source and S001's calibration),
+    /// e.g. `--human-cmd "python my_human.py --run {run}"`. Split at whitespace; the launch
+    /// file's placeholders ({run}, {seed}, {calibration}, ...) are expanded.
+    #[arg(long, value_name = "CMD")]
+    pub human_cmd: Option<String>,
+    /// Run CMD as the TD3 role (as --human-cmd).
+    #[arg(long, value_name = "CMD")]
+    pub td3_cmd: Option<String>,
+    /// Run CMD as the blocker role (as --human-cmd).
+    #[arg(long, value_name = "CMD")]
+    pub blocker_cmd: Option<String>,
 }
 
 /// Which agents fill the roles; the same words as `copilot reproduce --agents`.
@@ -189,10 +203,43 @@ pub fn prepare(o: &RunOptions, run: RunName, c: &mut Command<'_>) -> Result<Prep
             cal.display()
         );
     }
-    let req = request(o, run, c);
+    let mut req = request(o, run, c);
+    req.overrides = role_overrides(o, &c.overrides)?;
     let plan = session::plan(&req)?;
-    let artifacts = artifacts(o, &plan, c)?;
+    let artifacts = artifacts(o, &plan, &req.overrides, c)?;
     Ok(session::prepare(req, plan, artifacts)?)
+}
+
+/// The command's own replacements (chaos's `--cmd ROLE=CMD`), then `--human-cmd`, `--td3-cmd`
+/// and `--blocker-cmd`: at most one per role.
+fn role_overrides(
+    o: &RunOptions,
+    given: &[(Role, Option<Vec<String>>)],
+) -> Result<Vec<(Role, Option<Vec<String>>)>> {
+    let mut out = given.to_vec();
+    let flags = [
+        (Role::Human, "--human-cmd", &o.human_cmd),
+        (Role::Td3, "--td3-cmd", &o.td3_cmd),
+        (Role::Blocker, "--blocker-cmd", &o.blocker_cmd),
+    ];
+    for (role, flag, cmd) in flags {
+        let Some(cmd) = cmd else { continue };
+        let argv: Vec<String> = cmd.split_whitespace().map(String::from).collect();
+        if argv.is_empty() {
+            bail!(
+                "{flag} '{cmd}': the command is empty: give a program and its arguments, e.g. {flag} \"python my_agent.py --run {{run}}\""
+            );
+        }
+        let name = role.name();
+        if out.iter().any(|(r, _)| *r == role) {
+            bail!("{flag} and --cmd {name}=...: two commands for the {name} role; give one");
+        }
+        if o.remote.contains(&role) {
+            bail!("{flag} with --remote {name}: the {name} role cannot run here and join from elsewhere; drop one");
+        }
+        out.push((role, Some(argv)));
+    }
+    Ok(out)
 }
 
 /// The artifact files the launch file's placeholders name: the ones given on the command line
@@ -200,7 +247,12 @@ pub fn prepare(o: &RunOptions, run: RunName, c: &mut Command<'_>) -> Result<Prep
 /// does not use. A file given for a placeholder the launch file lacks is an error: no role
 /// would read it. Here and not in the runtime: the defaults are trained and calibrated by the
 /// study, and the files are checked by the model crates.
-fn artifacts(o: &RunOptions, plan: &SessionPlan, c: &mut Command<'_>) -> Result<Artifacts> {
+fn artifacts(
+    o: &RunOptions,
+    plan: &SessionPlan,
+    overrides: &[(Role, Option<Vec<String>>)],
+    c: &mut Command<'_>,
+) -> Result<Artifacts> {
     let given = [
         ("calibration", &o.calibration),
         ("td3_weights", &o.td3_weights),
@@ -210,7 +262,12 @@ fn artifacts(o: &RunOptions, plan: &SessionPlan, c: &mut Command<'_>) -> Result<
     for (name, file) in given {
         let placeholder = format!("{{{name}}}");
         let flag = format!("--{}", name.replace('_', "-"));
-        match (file, plan.uses(name)) {
+        // A replaced role's command may name an artifact the launch file's roles do not.
+        let in_overrides = overrides
+            .iter()
+            .filter_map(|(_, argv)| argv.as_ref())
+            .any(|argv| argv.iter().any(|a| a.contains(&placeholder)));
+        match (file, plan.uses(name) || in_overrides) {
             (Some(p), false) => bail!(
                 "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
                 p.display()
@@ -220,7 +277,7 @@ fn artifacts(o: &RunOptions, plan: &SessionPlan, c: &mut Command<'_>) -> Result<
                     .map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()))?;
                 out.push((name, p.clone()));
             }
-            (None, true) => out.push((name, default_artifact(o, name, &plan.cache, c)?)),
+            (None, true) => out.push((name, default_artifact(o, name, plan, c)?)),
             (None, false) => {}
         }
     }
@@ -243,17 +300,20 @@ fn check_artifact(name: &str, p: &Path) -> Result<(), String> {
 }
 
 /// The default artifact of a placeholder, made on first use and cached.
+/// The calibration of a run with an EEG source (--human online, or a --launch file with an
+/// `eeg` role) is the online one: the source must stream a recording, and the synthetic
+/// subject the replayed human defaults to would be a silent change of subject.
 fn default_artifact(
     o: &RunOptions,
     name: &str,
-    cache: &Path,
+    plan: &SessionPlan,
     c: &mut Command<'_>,
 ) -> Result<PathBuf> {
     let say = &mut *c.say;
+    let cache = plan.cache.as_path();
+    let online = (o.human == HumanArg::Online && o.launch.is_none()) || plan.has_role("eeg");
     Ok(match name {
-        "calibration" if o.human == HumanArg::Online && o.launch.is_none() => {
-            online_calibration(o, cache, say)?
-        }
+        "calibration" if online => online_calibration(o, cache, say)?,
         "calibration" => {
             copilot_study::defaults::prepare_calibration(cache, o.subject.unwrap_or(1), say)?
         }
@@ -412,6 +472,70 @@ mod tests {
         let p = run_plan(&with_deadline);
         assert_eq!(p, chaos_plan(&with_deadline).0);
         assert_eq!(p.paced.and_then(|p| p.deadline_ns), Some(1_000_000));
+    }
+
+    /// `--human-cmd` (and `--td3-cmd`, `--blocker-cmd`) swaps only that role's program, its
+    /// placeholders expanded, in `run` and `chaos` alike; the other roles stay the mode's.
+    #[test]
+    fn a_role_command_option_swaps_only_that_roles_program() {
+        use copilot_protocol::frames::Role;
+        let b = bins();
+        let dir = tempfile::tempdir().unwrap();
+        let base: Vec<String> = vec![
+            "--agents".into(),
+            "stand-in".into(),
+            "--run".into(),
+            "cmd-swap".into(),
+            "--steps".into(),
+            "7".into(),
+            "--bin-dir".into(),
+            b.path().display().to_string(),
+            "--record".into(),
+            dir.path().join("x.run").display().to_string(),
+        ];
+        let plain = run_plan(&base);
+        let mut swapped = base.clone();
+        swapped.extend([
+            "--human-cmd".into(),
+            "python3 my_human.py --run {run} --steps {steps}".into(),
+            "--blocker-cmd".into(),
+            "my-blocker --seed {seed}".into(),
+        ]);
+        let p = run_plan(&swapped);
+        let h = &p.commands[&Role::Human];
+        assert_eq!(h.program, std::path::PathBuf::from("python3"));
+        // {run} and {seed} are filled per start (each attempt has its own name), the others now.
+        assert_eq!(h.args, ["my_human.py", "--run", "{run}", "--steps", "7"]);
+        assert_eq!(
+            p.commands[&Role::Blocker].program,
+            std::path::PathBuf::from("my-blocker")
+        );
+        for r in [Role::Env, Role::Td3] {
+            assert_eq!(p.commands[&r], plain.commands[&r], "{r}");
+        }
+        assert_eq!(chaos_plan(&swapped).0.commands, p.commands);
+
+        let parse = |extra: &[&str]| {
+            let mut v = base.clone();
+            v.extend(extra.iter().map(|s| s.to_string()));
+            let a = Run::try_parse_from(std::iter::once("x".to_string()).chain(v))
+                .unwrap()
+                .a;
+            run::prepare(&a, run::run_name(&a.opts).unwrap())
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        assert!(parse(&["--td3-cmd", "  "]).contains("the command is empty"));
+        assert!(parse(&["--human-cmd", "x", "--remote", "human"])
+            .contains("cannot run here and join from elsewhere"));
+        let mut c = swapped.clone();
+        c.extend(["--cmd".into(), "human=./other".into()]);
+        let a = Chaos::try_parse_from(std::iter::once("x".to_string()).chain(c))
+            .unwrap()
+            .a;
+        let e = chaos::prepare(&a).err().unwrap().to_string();
+        assert!(e.contains("two commands for the human role"), "{e}");
     }
 
     #[test]
