@@ -229,6 +229,22 @@ impl SessionPlan {
         self.launch.roles.contains_key(name)
     }
 
+    /// The roles the launch file starts, by name.
+    pub fn roles(&self) -> impl Iterator<Item = &str> {
+        self.launch.roles.keys().map(String::as_str)
+    }
+
+    /// Whether the launch file's `role` names `{name}` in its command or environment.
+    pub fn role_uses(&self, role: &str, name: &str) -> bool {
+        let p = format!("{{{name}}}");
+        self.launch.roles.get(role).is_some_and(|s| {
+            s.command
+                .iter()
+                .chain(s.env.values())
+                .any(|a| a.contains(&p))
+        })
+    }
+
     /// Whether the launch file names `{name}` (so a role reads that artifact).
     pub fn uses(&self, name: &str) -> bool {
         self.launch_text.contains(&format!("{{{name}}}"))

@@ -262,12 +262,22 @@ fn artifacts(
     for (name, file) in given {
         let placeholder = format!("{{{name}}}");
         let flag = format!("--{}", name.replace('_', "-"));
-        // A replaced role's command may name an artifact the launch file's roles do not.
+        // A role whose command is replaced reads what its new command names, not what the
+        // launch file's line did (a swapped-in TD3 needs no trained TD3 weights).
+        let replaced: Vec<&str> = overrides
+            .iter()
+            .filter(|(_, argv)| argv.is_some())
+            .map(|(r, _)| r.name())
+            .collect();
+        let by_launch = plan
+            .roles()
+            .filter(|r| !replaced.contains(r))
+            .any(|r| plan.role_uses(r, name));
         let in_overrides = overrides
             .iter()
             .filter_map(|(_, argv)| argv.as_ref())
             .any(|argv| argv.iter().any(|a| a.contains(&placeholder)));
-        match (file, plan.uses(name) || in_overrides) {
+        match (file, by_launch || in_overrides) {
             (Some(p), false) => bail!(
                 "{flag} {}: the launch file has no {placeholder} placeholder, so no role would read the file (the built-in --agents trained launch file has it; in your own launch file name {placeholder} in the role's command)",
                 p.display()
@@ -536,6 +546,47 @@ mod tests {
             .a;
         let e = chaos::prepare(&a).err().unwrap().to_string();
         assert!(e.contains("two commands for the human role"), "{e}");
+    }
+
+    /// A --launch file with an EEG source gets the online calibration (S001 of the tree) by
+    /// default, not the replayed human's synthetic subject (a silent change of subject before).
+    #[test]
+    fn a_launch_file_with_an_eeg_source_defaults_to_the_online_calibration() {
+        let b = bins();
+        let dir = tempfile::tempdir().unwrap();
+        let launch = dir.path().join("online.toml");
+        let text = std::fs::read_to_string(tree_file("config/launch-online.toml")).unwrap();
+        std::fs::write(&launch, text).unwrap();
+        let argv: Vec<String> = vec![
+            "--launch".into(),
+            launch.display().to_string(),
+            "--run".into(),
+            "eeg-default".into(),
+            "--bin-dir".into(),
+            b.path().display().to_string(),
+            "--cache".into(),
+            dir.path().join("cache").display().to_string(),
+            "--td3-cmd".into(),
+            "td3-stand-in".into(),
+            "--blocker-cmd".into(),
+            "blocker-stand-in".into(),
+            "--record".into(),
+            dir.path().join("x.run").display().to_string(),
+        ];
+        let a = Run::try_parse_from(std::iter::once("x".to_string()).chain(argv))
+            .unwrap()
+            .a;
+        let p = run::prepare(&a, run::run_name(&a.opts).unwrap()).unwrap();
+        let cal = p
+            .artifacts()
+            .iter()
+            .find(|(n, _)| *n == "calibration")
+            .map(|(_, f)| f.display().to_string())
+            .expect("a calibration");
+        assert!(cal.contains("eegmmidb"), "{cal}");
+        // The swapped-in TD3 and blocker read no trained weights: none is made for them.
+        let names: Vec<_> = p.artifacts().iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, ["calibration"]);
     }
 
     #[test]
