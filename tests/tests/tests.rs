@@ -10,6 +10,7 @@ mod cli_closed_stdout;
 mod cli_damaged_runs;
 mod cli_options;
 mod conformance;
+mod conformance_online;
 mod conformance_replay;
 mod conformance_trained;
 mod crate_arrows;

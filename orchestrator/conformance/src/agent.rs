@@ -221,7 +221,7 @@ pub(crate) fn answer_timing(
 /// Makes a valid frame invalid in one way.
 type Corrupt<T> = Box<dyn Fn(&mut T)>;
 
-fn fmt_us(v: &[f64]) -> String {
+pub(crate) fn fmt_us(v: &[f64]) -> String {
     let s = copilot_runfile::latency::percentiles(v);
     format!("p50 {:.0} us, max {:.0} us", s.p50, s.max)
 }

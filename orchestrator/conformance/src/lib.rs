@@ -12,12 +12,18 @@
 //! - `orchestrator-restart`: the other side's node and ports go away and come back; the
 //!   implementation keeps running and answers the new one;
 //! - `sigterm`: it exits cleanly (code 0) within 2 s and leaves no dead node behind.
+//!
+//! An online human (`Options::online`) gets EEG blocks of its montage instead of states
+//! (`online.rs`): the same checks on blocks, plus its timestamps and `source_ns`, a live block
+//! and a block of another montage.
 
 mod agent;
 mod env;
 mod failure;
+mod online;
 
 pub use failure::CheckFailure;
+pub use online::Montage;
 
 use copilot_ipc::{self as ipc, now_ns};
 use copilot_protocol::frames::Role;
@@ -62,6 +68,9 @@ pub struct Options {
     pub quiet_ms: u64,
     pub seed: u64,
     pub show_stderr: bool,
+    /// The human role as an online human: the suite sends EEG blocks of this montage instead
+    /// of states (`copilot conformance --role human --online`).
+    pub online: Option<Montage>,
 }
 
 impl Options {
@@ -75,6 +84,7 @@ impl Options {
             quiet_ms: 100,
             seed: 1,
             show_stderr: false,
+            online: None,
         }
     }
 }
@@ -290,6 +300,10 @@ pub fn run(o: &Options) -> Report {
         Ok(mut s) => {
             let r = match o.role {
                 Role::Env => env::run(o, &mut s, &mut checks),
+                Role::Human if o.online.is_some() => match &o.online {
+                    Some(m) => online::run(o, m, &mut s, &mut checks),
+                    None => Ok(Vec::new()),
+                },
                 Role::Human | Role::Td3 | Role::Blocker => agent::run(o, &mut s, &mut checks),
                 Role::Orchestrator => Err(CheckFailure::Harness {
                     what: "test the orchestrator",

@@ -127,6 +127,10 @@ class OnlineHuman(Agent):
         self._last = key
         view = np.ctypeslib.as_array(f32_view(sample.payload_ptr, n)) if n else \
             np.zeros(0, dtype=np.float32)
+        if not np.isfinite(view).all():
+            self.rejected += 1
+            self.log(f"step {h.header.step}: EEG block rejected (non-finite sample)")
+            return None
         data = view.reshape(h.samples, h.channels).T
         return EegBlock(h.header.step, h.first_sample, h.fs, self.channels, data,
                         bool(h.flags & f.BlockFlags.WINDOW_END),

@@ -34,10 +34,49 @@ pub struct ConformanceArgs {
     pub verbose: bool,
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// --role human: test an online human (it decodes EEG blocks, e.g. `copilot role human
+    /// --mode online`): the suite plays the EEG source, with blocks of --calibration's montage.
+    #[arg(long, requires = "calibration")]
+    pub online: bool,
+    /// --online: the calibration artifact (`copilot calibrate`) whose channels, sampling rate,
+    /// window and trial count the blocks have (the one the human decodes with).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
     /// The implementation: program and arguments (`{run}` and `{seed}` are substituted; without
     /// `{run}`, `--run NAME` is appended).
     #[arg(last = true, required = true)]
     pub command: Vec<String>,
+}
+
+/// The montage of the blocks: the calibration's channels, rate, window and trials.
+fn montage(calibration: Option<&std::path::Path>) -> Result<conformance::Montage> {
+    let Some(p) = calibration else {
+        bail!("--online needs --calibration FILE (the artifact the online human decodes with)");
+    };
+    let cal = copilot_decoder::Calibration::load(p)
+        .map_err(|e| anyhow::anyhow!("--calibration {}: {e}", p.display()))?;
+    let channels = u16::try_from(cal.channels.len())
+        .ok()
+        .filter(|&c| c > 0 && c <= copilot_protocol::eeg::MAX_CHANNELS);
+    let samples = u32::try_from(cal.n_samples)
+        .ok()
+        .filter(|&s| s > 0 && s <= copilot_protocol::eeg::MAX_BLOCK_SAMPLES);
+    let (Some(channels), Some(samples)) = (channels, samples) else {
+        bail!(
+            "--calibration {}: {} channels x {} samples do not fit an EEG block (1-{} channels, 1-{} samples)",
+            p.display(),
+            cal.channels.len(),
+            cal.n_samples,
+            copilot_protocol::eeg::MAX_CHANNELS,
+            copilot_protocol::eeg::MAX_BLOCK_SAMPLES
+        );
+    };
+    Ok(conformance::Montage {
+        channels,
+        fs: cal.fs,
+        samples,
+        trials: u32::try_from(cal.trials.len()).unwrap_or(u32::MAX),
+    })
 }
 
 pub fn run(a: ConformanceArgs) -> Result<()> {
@@ -49,6 +88,12 @@ pub fn run(a: ConformanceArgs) -> Result<()> {
         None => RunName::new(&format!("conformance-{}", std::process::id()))?,
     };
     let mut o = Options::new(a.role, a.command, run);
+    if a.online {
+        if a.role != Role::Human {
+            bail!("--online is for --role human (an online human decodes EEG blocks)");
+        }
+        o.online = Some(montage(a.calibration.as_deref())?);
+    }
     o.steps = a.steps;
     o.timeout_ms = a.timeout_ms;
     o.quiet_ms = a.quiet_ms;
