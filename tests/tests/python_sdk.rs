@@ -233,6 +233,28 @@ fn sdk_checks_agree_with_rust() {
     }
 }
 
+/// What `OnlineHuman.decode` may return: one posterior of four values (a tuple too: it is not
+/// a pair of two), or two; anything else is refused with a message.
+#[test]
+fn sdk_decode_results_are_one_posterior_or_two() {
+    let Some(py) = python() else { return };
+    let out = py_output(
+        &py,
+        "from copilot_agents.online import posteriors as P\n\
+         r = lambda v: [round(float(x), 3) for x in v]\n\
+         a, b = P((0.4, 0.2, 0.2, 0.2)); print(r(a), b)\n\
+         a, b = P([[0.25] * 4, [1, 0, 0, 0]]); print(r(a), r(b))\n\
+         try:\n    P([0.5, 0.5])\nexcept ValueError as e:\n    print(e)\n",
+    );
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines[0], "[0.4, 0.2, 0.2, 0.2] None", "{out}");
+    assert_eq!(
+        lines[1], "[0.25, 0.25, 0.25, 0.25] [1.0, 0.0, 0.0, 0.0]",
+        "{out}"
+    );
+    assert!(lines[2].contains("return 4 probabilities"), "{out}");
+}
+
 fn assert_conformance(role: Role, command: Vec<String>, tag: &str) {
     let mut o = Options::new(role, command, fault_util::run_name(tag));
     o.steps = 15;

@@ -57,6 +57,18 @@ def source_ns(block_sent_ns: int, state_sent_ns: int) -> int:
     return max(1, min(0xFFFFFFFF, max(0, block_sent_ns - state_sent_ns)))
 
 
+def posteriors(p: Any) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    """``decode``'s result as (p_fc, p_bp): one posterior of 4 values (both slots), or a pair of
+    them (a 2 x 4 array, or a tuple/list of two posteriors)."""
+    a = np.asarray(p, dtype=np.float32)
+    if a.shape == (4,):
+        return a, None
+    if a.shape == (2, 4):
+        return a[0], a[1]
+    raise ValueError(f"decode returned shape {a.shape}: return 4 probabilities (one per move) "
+                     "or two such posteriors")
+
+
 class OnlineHuman(Agent):
     """The online human role: write ``decode(window, trial) -> posterior`` (or a pair)."""
 
@@ -73,8 +85,9 @@ class OnlineHuman(Agent):
 
     def decode(self, window: np.ndarray, trial: Optional[int]) -> Union[Posterior,
                                                                         Tuple[Posterior, Posterior]]:
-        """Posterior over the four moves of one window ``[channels, n_samples]``; or two
-        (the FC and BP slots of the HumanFrame) from two models. ``trial``: the calibration
+        """Posterior over the four moves of one window ``[channels, n_samples]`` (4 values, a
+        tuple too); or two of them (a 2 x 4 array or a pair: the FC and BP slots of the
+        HumanFrame) from two models. ``trial``: the calibration
         trial the window replays (hold it out of the model you apply to decode out of
         sample), None for a live stream."""
         raise NotImplementedError("subclass OnlineHuman and write decode(window, trial)")
@@ -91,6 +104,7 @@ class OnlineHuman(Agent):
         self._last: Optional[Tuple[int, int]] = None
         self._cached: Optional[Tuple[int, Optional[int], Command]] = None
         self._written = 0
+        self._pending_push: Optional[np.ndarray] = None
         inp = run.input("eeg/block", iox2.Slice[ctypes.c_float], f.EegBlockHeader,
                         Qos.EEG_SUBSCRIBER_BUFFER)
         return inp, run.output("human/command", f.HumanFrame)
@@ -161,7 +175,9 @@ class OnlineHuman(Agent):
                     self._push(b.data)
                     continue
                 self._answer_block(run, out, b)
+                self._catch_up()
         finally:
+            self._catch_up()
             for s, _ in got:
                 s.delete()
 
@@ -179,16 +195,20 @@ class OnlineHuman(Agent):
                     return  # less than a window streamed so far
                 window = self._buf
             try:
-                p = self.decode(window, b.trial)
+                p_fc, p_bp = posteriors(self.decode(window, b.trial))
+                cmd = Command.from_posterior(p_fc, p_bp, gives_input=b.gives_input,
+                                             intent=b.intent)
             except Exception as e:
                 self.log(f"step {b.step}: decode failed: {type(e).__name__}: {e}")
-                return
-            finally:
                 if k >= n:
                     self._push(b.data)
-            p_fc, p_bp = (p if isinstance(p, tuple) else (p, None))
-            cmd = Command.from_posterior(p_fc, p_bp, gives_input=b.gives_input, intent=b.intent)
-            self._cached = (self._written, b.trial, cmd)
+                return
+            if k >= n:
+                # The window came from the block itself: the sliding window catches up after
+                # the answer is sent (it is needed only if later blocks are partial).
+                self._pending_push = b.data
+            # The window's identity once the block is in: written counts it already or will.
+            self._cached = (self._written + (k if k >= n else 0), b.trial, cmd)
         cmd = Command(cmd.a_fc, cmd.a_bp, cmd.p_fc, cmd.p_bp, b.gives_input,
                       cmd.intent if b.intent is None else b.intent)
         frame = _human_frame(run.id, b.step, cmd)
@@ -201,3 +221,9 @@ class OnlineHuman(Agent):
         frame.header.sent_ns = now_ns()
         out.send(frame)
         self.answered += 1
+
+    def _catch_up(self) -> None:
+        """Copy a decoded whole-window block into the sliding window (after its answer)."""
+        if self._pending_push is not None:
+            data, self._pending_push = self._pending_push, None
+            self._push(data)

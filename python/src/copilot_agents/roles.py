@@ -24,6 +24,7 @@ import ctypes
 import os
 import random
 import signal
+import struct
 import sys
 from dataclasses import dataclass
 from typing import Any, List, Optional, Sequence, Tuple, Union
@@ -73,14 +74,32 @@ class Command:
     @staticmethod
     def from_posterior(p_fc: Sequence[float], p_bp: Optional[Sequence[float]] = None, *,
                        gives_input: bool, intent: Optional[int] = None) -> "Command":
-        """Moves as the argmax of each posterior; ``intent`` None (unknown) becomes the fused
-        move, as the Rust online human sends it."""
-        pf = np.asarray(p_fc, dtype=np.float32)
-        pb = pf if p_bp is None else np.asarray(p_bp, dtype=np.float32)
-        fused = np.float32(0.5) * (pf + pb)
-        a_pp = int(np.argmax(fused))
-        return Command(int(np.argmax(pf)), int(np.argmax(pb)), pf.tolist(), pb.tolist(),
-                       gives_input, a_pp if intent is None else intent)
+        """Moves as the argmax of each posterior (the first on ties, as Rust's
+        ``Move::argmax``); ``intent`` None (unknown) becomes the fused move ``a_pp``, as the
+        Rust online human sends it. Values are rounded to f32, as the frame carries them."""
+        pf = [_f32(v) for v in p_fc]
+        pb = pf if p_bp is None else [_f32(v) for v in p_bp]
+        fused = [_f32(0.5 * (a + b)) for a, b in zip(pf, pb)]
+        a_pp = _argmax(fused)
+        return Command(_argmax(pf), _argmax(pb), pf, pb, gives_input,
+                       a_pp if intent is None else intent)
+
+
+_F32 = struct.Struct("<f")
+
+
+def _f32(v: float) -> float:
+    """``v`` rounded to the nearest f32 (what a HumanFrame carries)."""
+    return _F32.unpack(_F32.pack(float(v)))[0]
+
+
+def _argmax(v: Sequence[float]) -> int:
+    """The first index of the largest value (a NaN loses, as in Rust's ``Move::argmax``)."""
+    best = 0
+    for i in range(1, len(v)):
+        if v[i] > v[best] or v[best] != v[best]:
+            best = i
+    return best
 
 
 def _log(role: str, msg: str) -> None:
