@@ -305,14 +305,15 @@ fn sdk_human_example_passes_the_conformance_suite() {
     );
 }
 
-/// The SDK's TD3 and blocker examples in the loop of a supervised run with the shipped env and
-/// human: every step decided with their answers, none malformed.
+/// The SDK's human, TD3 and blocker examples in the loop of a supervised run with the shipped
+/// environment: every step decided with their answers, none malformed.
 #[test]
-fn sdk_td3_and_blocker_examples_drive_a_run() {
+fn sdk_human_td3_and_blocker_examples_drive_a_run() {
     let Some(py) = python() else { return };
     let mut s = fault_util::spec("sdk-loop", Scheme::CoFb, 200);
     s.schedule.clear();
     for (role, script) in [
+        (Role::Human, "noisy_human.py"),
         (Role::Td3, "oracle_td3.py"),
         (Role::Blocker, "random_blocker.py"),
     ] {
@@ -324,6 +325,7 @@ fn sdk_td3_and_blocker_examples_drive_a_run() {
     let r = supervised::run(s).expect("run");
     assert_eq!(r.steps_done, 200);
     assert!(r.inputs.malformed.is_empty(), "{:?}", r.inputs.malformed);
+    assert_eq!(r.inputs.degraded_steps, 0, "{:?}", r.inputs.degraded_by);
     assert!(r.metrics.visible > 0, "{:?}", r.metrics);
 }
 

@@ -557,9 +557,7 @@ mod tests {
         let launch = dir.path().join("online.toml");
         let text = std::fs::read_to_string(tree_file("config/launch-online.toml")).unwrap();
         std::fs::write(&launch, text).unwrap();
-        let argv: Vec<String> = vec![
-            "--launch".into(),
-            launch.display().to_string(),
+        let argv_rest: Vec<String> = vec![
             "--run".into(),
             "eeg-default".into(),
             "--bin-dir".into(),
@@ -573,6 +571,8 @@ mod tests {
             "--record".into(),
             dir.path().join("x.run").display().to_string(),
         ];
+        let mut argv = vec!["--launch".to_string(), launch.display().to_string()];
+        argv.extend(argv_rest.iter().cloned());
         let a = Run::try_parse_from(std::iter::once("x".to_string()).chain(argv))
             .unwrap()
             .a;
@@ -587,6 +587,17 @@ mod tests {
         // The swapped-in TD3 and blocker read no trained weights: none is made for them.
         let names: Vec<_> = p.artifacts().iter().map(|(n, _)| *n).collect();
         assert_eq!(names, ["calibration"]);
+        // chaos resolves the same placeholders from the same options (its roles would
+        // otherwise get a literal {calibration} and restart forever).
+        let mut c = vec!["--launch".to_string(), launch.display().to_string()];
+        c.extend(argv_rest.iter().cloned());
+        let a = Chaos::try_parse_from(std::iter::once("x".to_string()).chain(c))
+            .unwrap()
+            .a;
+        let cp = chaos::prepare(&a).unwrap();
+        assert_eq!(cp.artifacts(), p.artifacts());
+        let eeg = &cp.plan().commands[&copilot_protocol::frames::Role::Eeg];
+        assert!(eeg.args.contains(&cal), "{:?}", eeg.args);
     }
 
     #[test]
