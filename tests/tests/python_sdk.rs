@@ -329,6 +329,67 @@ fn sdk_human_td3_and_blocker_examples_drive_a_run() {
     assert!(r.metrics.visible > 0, "{:?}", r.metrics);
 }
 
+/// A Python role watches the orchestrator it has seen: when that process dies (SIGKILL, no
+/// clean-up), the role releases its node and exits with code 0 by itself.
+#[test]
+fn sdk_role_exits_when_its_orchestrator_dies() {
+    let Some(py) = python() else { return };
+    let run = common::run_name("sdk-orphan");
+    let prefix = format!("copilot/{run}/");
+    let alive = |name: &str| {
+        copilot_ipc::nodes::list(&prefix)
+            .unwrap_or_default()
+            .iter()
+            .any(|n| n.alive && n.name == format!("{prefix}{name}"))
+    };
+    let wait_for = |what: &str, f: &dyn Fn() -> bool| {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !f() {
+            assert!(Instant::now() < deadline, "{what}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    // A stand-in orchestrator: a process that holds the node copilot/<run>/orchestrator.
+    let script = format!(
+        "from copilot_agents import ipc\nimport time\nr = ipc.Run({run:?}, 'orchestrator')\nprint('up', flush=True)\ntime.sleep(600)\n"
+    );
+    let mut orch = Command::new(&py)
+        .args(["-B", "-c", &script])
+        .env("PYTHONPATH", sdk_path())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    wait_for("the stand-in orchestrator's node", &|| {
+        alive("orchestrator")
+    });
+    let mut role = Command::new(&py)
+        .args(["-B", &example("oracle_td3.py"), "--run", &run])
+        .env("PYTHONPATH", sdk_path())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    wait_for("the role's node", &|| alive("td3"));
+    // The role scans for the orchestrator every 200 ms until it has seen it.
+    std::thread::sleep(Duration::from_millis(500));
+    orch.kill().unwrap();
+    orch.wait().unwrap();
+    let t = Instant::now();
+    let deadline = t + Duration::from_secs(5);
+    let status = loop {
+        if let Some(s) = role.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = role.kill();
+            panic!("the role did not exit within 5 s of its orchestrator's death");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert!(status.success(), "{status:?}");
+    eprintln!("orchestrator killed -> role exited: {:?}", t.elapsed());
+    assert!(!alive("td3"), "the role's node stays registered");
+}
+
 /// SIGTERM to a Python role with NumPy, SciPy, scikit-learn and MNE loaded: it exits with code 0
 /// well within the interpreter's usual 0.5-1.2 s teardown (the SDK releases its ports and
 /// leaves with os._exit), and its node is gone from the registry.
