@@ -8,11 +8,15 @@
 #   3. orchestrator kills: time until the last role is gone, what stays registered;
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
-#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms).
+#      magic against the same run without (elapsed difference per malformed frame; goal 1 ms);
+#   6. the catch-up policy table: the same paced 1 kHz chaos run, its orchestrator SIGSTOPped for
+#      1.5 s mid-run, under each --late policy: late steps, worst lateness, periods skipped,
+#      re-anchors, and the min/median interval between releases after the stall.
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
 #   BENCH_FAULTS_QUICK=1 ...                # resume at 1k and 100k only (skip the 1M-step run)
+#   BENCH_FAULTS_ONLY=catch-up ...          # part 6 alone
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-target/bench-faults}"
@@ -28,6 +32,55 @@ run() {
   "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --json "$out/$name.json" "$@" > "$out/$name.txt" 2> "$out/$name.log"
   tail -n 4 "$out/$name.txt" >&2
 }
+# 6. Catch-up after a stall: one paced 1 kHz run per policy, its orchestrator stopped 1.5 s once
+# every role answered step 0 and 1 s of steps ran (the run's events on stderr say when).
+catch_up() {
+  local steps=6000 stall=1.5
+  for policy in anchor skip burst; do
+    local name="catchup-$policy"
+    echo "== $name: chaos --rate 1000 --steps $steps --late $policy, orchestrator SIGSTOP ${stall} s" >&2
+    rm -f "$out/$name.run"
+    RUST_LOG=warn,copilot_runtime=info "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --rate 1000 --steps "$steps" \
+      --seed 5 --late "$policy" --run "bench-$name-$$" --record "$out/$name.run" --json "$out/$name.json" \
+      > "$out/$name.txt" 2> "$out/$name.log" &
+    local pid=$!
+    until grep -q "every role answered step 0" "$out/$name.log" 2>/dev/null; do
+      kill -0 "$pid" 2>/dev/null || { echo "$name ended before it was ready" >&2; cat "$out/$name.log" >&2; exit 1; }
+      sleep 0.05
+    done
+    sleep 1
+    kill -STOP "$pid"; sleep "$stall"; kill -CONT "$pid"
+    wait "$pid"
+    "$bin_dir/copilot-export" "$out/$name.run" --out "$out/$name.csv" > /dev/null
+  done
+  python3 - "$out" "$stall" <<'PY'
+import csv, json, os, statistics, sys
+out, stall = sys.argv[1], float(sys.argv[2])
+print(f"catch-up after a {stall} s orchestrator SIGSTOP, paced 1 kHz (release = the next state's t_state_sent):")
+print(f"{'policy':<7} {'late steps':>10} {'worst late (ms)':>15} {'skipped':>8} {'re-anchors':>10} {'min (us)':>9} {'median (us)':>11}  {'< 0.5 ms':>8}  (intervals of the 500 releases after the stall)")
+table = {}
+for policy in ["anchor", "skip", "burst"]:
+    name = f"catchup-{policy}"
+    r = json.load(open(os.path.join(out, name + ".json")))
+    l = r["lateness"]
+    rows = list(csv.DictReader(open(os.path.join(out, name + ".csv"))))
+    e = [int(x["t_state_sent"]) for x in rows]
+    stall_row = max(range(1, len(e)), key=lambda i: e[i] - e[i - 1])
+    after = [e[i] - e[i - 1] for i in range(stall_row + 1, min(len(e), stall_row + 501))]
+    t = {"late_steps": l["late_steps"], "worst_late_ms": l["worst_late_ns"] / 1e6, "periods_skipped": l["periods_skipped"],
+         "reanchors": l["reanchors"], "stall_gap_ms": (e[stall_row] - e[stall_row - 1]) / 1e6,
+         "after_min_us": min(after) / 1e3, "after_median_us": statistics.median(after) / 1e3,
+         "after_below_half_period": sum(1 for x in after if x < 500_000), "steps": r["steps_done"]}
+    table[policy] = t
+    print(f"{policy:<7} {t['late_steps']:>10} {t['worst_late_ms']:>15.1f} {t['periods_skipped']:>8} {t['reanchors']:>10} {t['after_min_us']:>9.1f} {t['after_median_us']:>11.1f}  {t['after_below_half_period']:>8}")
+json.dump(table, open(os.path.join(out, "catch-up.json"), "w"), indent=1)
+print(f"catch-up table: {os.path.join(out, 'catch-up.json')}")
+PY
+}
+if [ "${BENCH_FAULTS_ONLY:-}" = "catch-up" ]; then
+  catch_up
+  exit 0
+fi
 # 1. Determinism under faults: restart-and-wait (config/faults/chaos.toml), verified.
 run lockstep-random100 --steps 20000 --seed 7 --random 100 --env invisible --verify
 # 2. Paced 1 kHz: the fallbacks; restarts at once (config/faults/bench.toml).
@@ -120,3 +173,4 @@ print(f"malformed answers: {bad} frames, {a['elapsed_s']:.3f} s clean vs {b['ela
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
 print(f"summary: {os.path.join(out, 'summary.json')}")
 PY
+catch_up

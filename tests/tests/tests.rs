@@ -22,6 +22,7 @@ mod fault_security;
 mod fault_swap;
 mod lsl_source;
 mod online_human;
+mod paced_catch_up;
 mod protocol_layout;
 mod python_agent;
 mod run_faults;

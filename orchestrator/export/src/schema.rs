@@ -454,6 +454,14 @@ pub fn event_columns(origin: u64) -> Vec<Column<RunEvent>> {
             EventKind::EnvResumed { same } => V::Bool(Some(same)),
             _ => V::Bool(None),
         }),
+        col("late_ns", Ty::U64, true, "re-anchored, skipped-periods: how late the release that set it off was (ns after its time)", |e: &RunEvent| match e.kind {
+            EventKind::Reanchored { late_ns } | EventKind::Skipped { late_ns, .. } => V::U64(Some(late_ns)),
+            _ => V::U64(None),
+        }),
+        col("skipped_periods", Ty::U64, true, "skipped-periods: slots of the paced grid dropped", |e: &RunEvent| match e.kind {
+            EventKind::Skipped { periods, .. } => V::U64(Some(periods)),
+            _ => V::U64(None),
+        }),
         col("detail", Ty::Str, false, "human-readable particulars (pid, exit cause, attempt, ...)", |e: &RunEvent| V::Str(Some(e.detail.as_str()))),
     ]
 }

@@ -371,6 +371,13 @@ impl<'a> RowView<'a> {
             EventKind::EnvResumed { .. } => EventKind::EnvResumed {
                 same: self.bool("env_resumed_same")?,
             },
+            EventKind::Reanchored { .. } => EventKind::Reanchored {
+                late_ns: self.u64("late_ns")?,
+            },
+            EventKind::Skipped { .. } => EventKind::Skipped {
+                late_ns: self.u64("late_ns")?,
+                periods: self.u64("skipped_periods")?,
+            },
             k => k,
         };
         Ok(RunEvent {
@@ -384,7 +391,7 @@ impl<'a> RowView<'a> {
 }
 
 /// Every event kind (payloads are placeholders, filled from their columns).
-const KINDS: [EventKind; 26] = [
+const KINDS: [EventKind; 28] = [
     EventKind::Started,
     EventKind::Ready,
     EventKind::Spawned,
@@ -417,6 +424,11 @@ const KINDS: [EventKind; 26] = [
     EventKind::Killed,
     EventKind::Interrupted,
     EventKind::Finished,
+    EventKind::Reanchored { late_ns: 0 },
+    EventKind::Skipped {
+        late_ns: 0,
+        periods: 0,
+    },
 ];
 
 fn rows_of<T>(

@@ -107,6 +107,11 @@ fn events() -> Vec<RunEvent> {
             unguarded: false,
         },
         EventKind::EnvResumed { same: true },
+        EventKind::Reanchored { late_ns: 812_000 },
+        EventKind::Skipped {
+            late_ns: 2_500_000,
+            periods: 3,
+        },
         EventKind::Finished,
     ];
     kinds
@@ -121,9 +126,20 @@ fn events() -> Vec<RunEvent> {
                 Some(Role::Blocker),
                 Some(Role::Env),
                 None,
+                None,
+                None,
             ][i],
             kind,
-            detail: ["", "pid 12, \"quoted\"", "line\nbreak", "a,b", "done"][i].into(),
+            detail: [
+                "",
+                "pid 12, \"quoted\"",
+                "line\nbreak",
+                "a,b",
+                "step 4 released 812 us late",
+                "3 periods",
+                "done",
+            ][i]
+                .into(),
         })
         .collect()
 }
@@ -167,7 +183,7 @@ fn every_format_round_trips_every_field_of_every_step_and_event() {
     for f in Format::ALL {
         let out = dir.path().join(format!("x.{}", ext(f)));
         let e = export(&run, f, &out, false).unwrap();
-        assert_eq!((e.steps, e.events), (300, 5));
+        assert_eq!((e.steps, e.events), (300, 7));
         assert_eq!(e.files, files_of(&out, f));
         for p in &e.files {
             assert!(p.exists() && !write::partial_of(p).exists(), "{f:?} {p:?}");

@@ -16,7 +16,7 @@
 
 use crate::fault_config::{FaultConfig, FaultConfigError};
 use crate::launcher::{self, LaunchError, LaunchFile};
-use crate::pacing::{self, Paced, PacingError};
+use crate::pacing::{self, LatePolicy, Paced, PacingError};
 use crate::role_command::{self, RoleCommand};
 use crate::supervised::{self, RunError, RunOutput, RunSpec};
 use copilot_core::decision_tree::TreeConfig;
@@ -113,6 +113,8 @@ pub struct SessionRequest {
     pub rate_hz: Option<f64>,
     /// Paced: each agent's deadline (default half a period).
     pub deadline_us: Option<u64>,
+    /// Paced: what the schedule does after a late release (default: re-anchor).
+    pub late: LatePolicy,
     pub wait: WaitStrategy,
     /// The agents of the built-in launch files (default: the command's).
     pub agents: Option<Agents>,
@@ -160,6 +162,7 @@ impl SessionRequest {
             seed: 1,
             rate_hz: None,
             deadline_us: None,
+            late: LatePolicy::default(),
             wait: WaitStrategy::Event,
             agents: None,
             human: Human::Replay,
@@ -235,7 +238,8 @@ pub fn plan(req: &SessionRequest) -> Result<SessionPlan, SessionError> {
     let paced = req
         .rate_hz
         .map(|hz| pacing::paced_mode(hz, req.deadline_us.map(|d| d.saturating_mul(1000))))
-        .transpose()?;
+        .transpose()?
+        .map(|p| p.with_late(req.late));
     // paced_mode always sets the deadline: the default is never used.
     let mode = pacing::run_mode(paced, 0);
     check_human(req)?;
@@ -669,8 +673,17 @@ mod tests {
         r.seed = 7;
         let p = prepared(r.clone()).unwrap();
         assert_eq!(p.paced.and_then(|p| p.deadline_ns), Some(2_500_000));
+        assert_eq!(p.paced.map(|p| p.late), Some(LatePolicy::Anchor));
         let s = p.spec();
         assert_eq!(s.timing.paced, p.paced);
+        // The late policy asked for reaches the loop's clock.
+        let mut skip = r.clone();
+        skip.late = LatePolicy::Skip;
+        let q = prepared(skip).unwrap();
+        assert_eq!(
+            q.spec().timing.paced.map(|p| p.late),
+            Some(LatePolicy::Skip)
+        );
         assert_eq!(s.commands, p.commands);
         assert_eq!(s.faults, p.faults);
         assert!(s.strict_start);

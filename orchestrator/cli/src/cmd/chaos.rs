@@ -203,6 +203,13 @@ pub fn print(r: &RunReport) {
     ];
     let malformed: u64 = r.inputs.malformed.values().flat_map(|m| m.values()).sum();
     rows.push(("malformed frames", malformed.to_string()));
+    if let Some(l) = &r.lateness {
+        rows.push(("late policy", l.policy.clone()));
+        rows.push(("late steps", l.late_steps.to_string()));
+        rows.push(("worst lateness (us)", fmt_num(l.worst_late_ns as f64 / 1e3)));
+        rows.push(("re-anchors", l.reanchors.to_string()));
+        rows.push(("periods skipped", l.periods_skipped.to_string()));
+    }
     out!(
         "{}",
         table(&format!("chaos run {} ({})", r.run, r.scheme), &rows)

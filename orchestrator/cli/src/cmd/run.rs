@@ -202,6 +202,9 @@ pub fn print_outcome(a: &RunOptions, out: &SessionOutcome) {
         summary.malformed[2],
         summary.late.iter().sum::<u64>()
     );
+    if let Some(l) = &r.lateness {
+        outln!("  {}", lateness_text(l));
+    }
     let restarts: u32 = r.recovery.restarts.values().sum();
     if r.inputs.degraded_steps > 0
         || restarts > 0
@@ -217,6 +220,19 @@ pub fn print_outcome(a: &RunOptions, out: &SessionOutcome) {
         );
     }
     outln!("run file: {}", out.run_file.display());
+}
+
+/// A paced run's late releases and what `--late` did about them, in one line.
+pub fn lateness_text(l: &copilot_runtime::supervised::Lateness) -> String {
+    format!(
+        "schedule (--late {}): {} steps released more than {} us late, the worst {} us late; {} re-anchors, {} periods skipped",
+        l.policy,
+        l.late_steps,
+        l.late_after_ns / 1_000,
+        fmt_num(l.worst_late_ns as f64 / 1e3),
+        l.reanchors,
+        l.periods_skipped
+    )
 }
 
 /// `--json`: the run's figures, latency, frame counts, faults, commands and artifacts.
@@ -241,7 +257,7 @@ pub fn outcome_json(a: &RunOptions, out: &SessionOutcome) -> serde_json::Value {
         "late": super::output::per_agent(&summary.late),
         "degraded_steps": r.inputs.degraded_steps, "restarts": r.recovery.restarts,
         "lost_steps": r.recovery.lost_steps, "duplicated_steps": r.recovery.duplicated_steps,
-        "events": r.events.len(),
+        "events": r.events.len(), "lateness": r.lateness,
         "interrupted": out.output.interrupted, "run_file": out.run_file.display().to_string(),
         "commands": command_lines,
         "artifacts": artifacts,

@@ -11,6 +11,7 @@ use copilot_env::EnvVariant;
 use copilot_ipc::WaitStrategy;
 use copilot_protocol::frames::Role;
 use copilot_protocol::services::RunName;
+use copilot_runtime::pacing::LatePolicy;
 use copilot_runtime::session::{
     self, Artifacts, CommandDefaults, PreparedSession, SessionPlan, SessionRequest,
 };
@@ -41,6 +42,15 @@ pub struct RunOptions {
     /// (default: half a period).
     #[arg(long)]
     pub deadline_us: Option<u64>,
+    /// Paced mode: what the schedule does after a step is released more than half a period
+    /// late (a stall: the orchestrator or the environment stopped, an environment restart):
+    /// anchor (default) restarts the schedule from the late release, the next step one period
+    /// later; skip keeps step 0's grid and drops the slots the stall missed; burst releases
+    /// every missed period as soon as it can (the behaviour before --late, for comparison).
+    /// Each correction is a run event (re-anchored, skipped-periods); the report counts the
+    /// late steps and the worst lateness.
+    #[arg(long, value_name = "anchor|skip|burst")]
+    pub late: Option<LatePolicy>,
     /// How the orchestrator waits for frames: event, spin or hybrid.
     #[arg(long, default_value = "event")]
     pub wait: WaitStrategy,
@@ -157,6 +167,7 @@ pub fn request(o: &RunOptions, run: RunName, c: &Command<'_>) -> SessionRequest 
     r.seed = o.seed;
     r.rate_hz = o.rate;
     r.deadline_us = o.deadline_us;
+    r.late = o.late.unwrap_or_default();
     r.wait = o.wait;
     r.agents = o.agents.map(|a| match a {
         Agents::Trained => session::Agents::Trained,
@@ -187,6 +198,12 @@ pub fn prepare(o: &RunOptions, run: RunName, c: &mut Command<'_>) -> Result<Prep
         bail!(
             "--subject {n} with --calibration {}: the calibration file is the subject (the run records its subject); drop --subject",
             cal.display()
+        );
+    }
+    if let (Some(late), None) = (o.late, o.rate) {
+        bail!(
+            "--late {}: only a paced run has a schedule to keep after a stall; add --rate HZ (or drop --late)",
+            late.name()
         );
     }
     let req = request(o, run, c);
@@ -412,6 +429,43 @@ mod tests {
         let p = run_plan(&with_deadline);
         assert_eq!(p, chaos_plan(&with_deadline).0);
         assert_eq!(p.paced.and_then(|p| p.deadline_ns), Some(1_000_000));
+        // The late policy: re-anchor unless asked; the one asked for in both.
+        use copilot_runtime::pacing::LatePolicy;
+        assert_eq!(from_run.paced.map(|p| p.late), Some(LatePolicy::Anchor));
+        for (word, policy) in [("skip", LatePolicy::Skip), ("burst", LatePolicy::Burst)] {
+            let mut with_late = flags.clone();
+            with_late.extend(["--late".into(), word.into()]);
+            let p = run_plan(&with_late);
+            assert_eq!(p, chaos_plan(&with_late).0);
+            assert_eq!(p.spec().timing.paced.map(|p| p.late), Some(policy));
+        }
+    }
+
+    #[test]
+    fn late_without_a_rate_or_an_unknown_policy_is_refused() {
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["x", "--agents", "stand-in", "--run", "late-refused"];
+            argv.extend(extra);
+            Run::try_parse_from(argv).map(|r| r.a)
+        };
+        let a = parse(&["--late", "skip"]).unwrap();
+        let e = run::prepare(&a, run::run_name(&a.opts).unwrap())
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            e.starts_with("--late skip: only a paced run has a schedule")
+                && e.contains("--rate HZ"),
+            "{e}"
+        );
+        let e = parse(&["--rate", "100", "--late", "replay"])
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            e.contains("'replay' is not a late policy: choose anchor, skip or burst"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -202,6 +202,19 @@ pub enum EventKind {
     /// SIGINT/SIGTERM stopped the run early.
     Interrupted,
     Finished,
+    // The paced schedule's catch-up (`--late`); after `Finished` so that the variants before
+    // keep their codes in the file.
+    /// A release came more than half a period late (`late_ns` after its time): the schedule
+    /// restarts from it (`--late anchor`).
+    Reanchored {
+        late_ns: u64,
+    },
+    /// A release came `late_ns` late: the next `periods` slots of the grid are dropped
+    /// (`--late skip`).
+    Skipped {
+        late_ns: u64,
+        periods: u64,
+    },
 }
 
 impl EventKind {
@@ -234,6 +247,8 @@ impl EventKind {
             EventKind::Killed => "killed",
             EventKind::Interrupted => "interrupted",
             EventKind::Finished => "finished",
+            EventKind::Reanchored { .. } => "re-anchored",
+            EventKind::Skipped { .. } => "skipped-periods",
         }
     }
 

@@ -92,15 +92,18 @@ fn step(s: &StepRow, grid_size: Option<i32>) -> Result<(), String> {
 }
 
 fn event(e: &RunEvent) -> Result<(), String> {
-    if let EventKind::Fallback { missing, .. } = e.kind {
-        if missing & !AGENT_MASK != 0 {
-            return Err(format!(
-                "event at step {}: fallback.missing = {missing}: more than the 3 agents' bits (0-7)",
-                e.step
-            ));
-        }
+    match e.kind {
+        EventKind::Fallback { missing, .. } if missing & !AGENT_MASK != 0 => Err(format!(
+            "event at step {}: fallback.missing = {missing}: more than the 3 agents' bits (0-7)",
+            e.step
+        )),
+        // A skip drops at least the slot after the late release's own.
+        EventKind::Skipped { periods: 0, .. } => Err(format!(
+            "event at step {}: skipped-periods.periods = 0: a skip drops at least one period",
+            e.step
+        )),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 fn summary(s: &RunSummary) -> Result<(), String> {

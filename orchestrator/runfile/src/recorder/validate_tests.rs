@@ -180,6 +180,49 @@ fn runfile_an_event_mask_beyond_the_agents_is_damage() {
 }
 
 #[test]
+fn runfile_catch_up_events_are_read_back_and_a_skip_of_no_period_is_damage() {
+    let ev = |kind| RunEvent {
+        t_ns: 1,
+        step: 9,
+        role: None,
+        kind,
+        detail: "d".into(),
+    };
+    let good = [
+        ev(EventKind::Reanchored { late_ns: 7_000 }),
+        ev(EventKind::Skipped {
+            late_ns: 7_000,
+            periods: 3,
+        }),
+    ];
+    let entries: Vec<Entry> = std::iter::once(Entry::Step(row()))
+        .chain(good.iter().cloned().map(Entry::Event))
+        .collect();
+    let f = read_all_from_bytes(file_with(&header(), &[entries]), Path::new("c.run")).unwrap();
+    assert_eq!(f.damaged, None);
+    assert_eq!(f.events, good);
+    assert_eq!(
+        f.events.iter().map(|e| e.kind.name()).collect::<Vec<_>>(),
+        ["re-anchored", "skipped-periods"]
+    );
+    let bad = ev(EventKind::Skipped {
+        late_ns: 7_000,
+        periods: 0,
+    });
+    let f = read_all_from_bytes(
+        file_with(&header(), &[vec![Entry::Step(row()), Entry::Event(bad)]]),
+        Path::new("c.run"),
+    )
+    .unwrap();
+    let d = f.damaged.unwrap_or_default();
+    assert!(
+        d.contains("event at step 9: skipped-periods.periods = 0"),
+        "{d}"
+    );
+    assert!(f.events.is_empty());
+}
+
+#[test]
 fn runfile_an_invalid_run_header_is_refused() {
     let mut h = header();
     h.env.size = -12;

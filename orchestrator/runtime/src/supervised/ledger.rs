@@ -1,7 +1,7 @@
 //! The run's counters ([`Ledger`]): one place, read by the report, the run file's summary and
 //! telemetry. Every count of the run is changed here, by what happened, not by its reader.
 
-use super::spec::{FaultRecord, RunReport};
+use super::spec::{FaultRecord, Lateness, RunReport};
 use copilot_core::decision_tree::Decision;
 use copilot_protocol::frames::Role;
 use copilot_protocol::validate::Reason;
@@ -201,6 +201,11 @@ impl Ledger {
             self.report.recovery.lost_steps += steps_requested - done;
         }
         self.report.elapsed_s = elapsed_ns as f64 / 1e9;
+    }
+
+    /// A paced run's late releases and the late policy's corrections.
+    pub(super) fn lateness(&mut self, l: Lateness) {
+        self.report.lateness = Some(l);
     }
 
     /// The run file's summary entry.

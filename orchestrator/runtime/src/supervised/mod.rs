@@ -49,7 +49,7 @@ use processes::Processes;
 use resume::EnvResume;
 use sinks::Sinks;
 pub use spec::{
-    default_commands, Fault, FaultKind, FaultRecord, InputCounts, NamedEvent, Recovery,
+    default_commands, Fault, FaultKind, FaultRecord, InputCounts, Lateness, NamedEvent, Recovery,
     RoleCommand, RunError, RunOutput, RunReport, RunSpec, RunTiming, SwapRequest,
 };
 
@@ -200,6 +200,18 @@ impl StepLoop {
         let elapsed = now_ns().saturating_sub(self.t0);
         self.ledger
             .close(self.spec.steps, self.pacing.resends(), elapsed);
+        if let Some(period) = self.pacing.period_ns() {
+            let c = self.pacing.late_counts();
+            self.ledger.lateness(Lateness {
+                policy: self.pacing.late_policy().name().into(),
+                period_ns: period,
+                late_after_ns: crate::pacing::late_after_ns(period),
+                late_steps: c.late_steps,
+                worst_late_ns: c.worst_late_ns,
+                periods_skipped: c.periods_skipped,
+                reanchors: c.reanchors,
+            });
+        }
         let _ = std::fs::remove_file(self.resume_path());
     }
 

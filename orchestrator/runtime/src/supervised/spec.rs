@@ -210,6 +210,29 @@ pub struct RunReport {
     pub elapsed_s: f64,
     /// The watchdog's bound, when the run had one ([`RunTiming::max_wall_ms`]).
     pub time_bound_ms: Option<u64>,
+    /// Paced runs: the late releases and what the late policy did about them (`None`:
+    /// lockstep).
+    pub lateness: Option<Lateness>,
+}
+
+/// A paced run's late releases (more than half a period after their time,
+/// [`crate::pacing::late_after_ns`]) and the late policy's corrections (docs/DESIGN.md "Timing
+/// rules"). A release is judged when the state it produced arrives, so the last step's is not.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Lateness {
+    /// `--late`: anchor, skip or burst.
+    pub policy: String,
+    /// The step period and the tolerance before a release counts as late (ns).
+    pub period_ns: u64,
+    pub late_after_ns: u64,
+    /// Releases more than `late_after_ns` after their time.
+    pub late_steps: u64,
+    /// The latest release against its time (ns; 0: none was late at all).
+    pub worst_late_ns: u64,
+    /// `skip`: slots of the grid dropped.
+    pub periods_skipped: u64,
+    /// `anchor`: times the schedule restarted from a late release.
+    pub reanchors: u64,
 }
 
 /// What happened to the agents' answers: missing, rejected or late, and what the decision tree

@@ -4,6 +4,7 @@
 use super::spec::RunError;
 use super::{Answer, Ports, StepLoop, AGENTS};
 use crate::liveness::ProcState;
+use crate::pacing::{CatchUp, Release};
 use copilot_core::decision_tree::StepInputs;
 use copilot_core::kernel::{Answering, Kernel};
 use copilot_ipc::now_ns;
@@ -73,8 +74,37 @@ impl StepLoop {
             state: state.0,
             received_ns: state.1,
         };
-        let f = self.kernel().action(step, executed, None, 0, at, 0);
+        // The action of the step last decided keeps its release time: a restarted environment
+        // holds the state it awaits until then, as the dead one would have (the catch-up rule
+        // needs every state published at or after its scheduled time).
+        let release = if step.saturating_add(1) == self.step {
+            self.pacing.release_ns()
+        } else {
+            0
+        };
+        let f = self.kernel().action(step, executed, None, 0, at, release);
         Ok(p.action.send(f)?)
+    }
+
+    /// The late policy corrected the schedule after a late release: say so in the run's events.
+    fn caught_up(&mut self, r: Release) {
+        let prev = self.step.saturating_sub(1);
+        let late_us = r.late_ns / 1_000;
+        let (kind, detail) = match r.catch_up {
+            CatchUp::OnTime | CatchUp::Late => return,
+            CatchUp::Reanchored => (
+                EventKind::Reanchored { late_ns: r.late_ns },
+                format!("step {prev} released {late_us} us late: the schedule restarts from that release"),
+            ),
+            CatchUp::Skipped { periods } => (
+                EventKind::Skipped {
+                    late_ns: r.late_ns,
+                    periods,
+                },
+                format!("step {prev} released {late_us} us late: {periods} periods of the grid skipped"),
+            ),
+        };
+        self.event(None, kind, detail);
     }
 
     /// Publish a decided action (kept for resends) and return its send time.
@@ -149,7 +179,11 @@ impl StepLoop {
             }
         }
         let step = self.step;
-        let release_at_ns = self.pacing.release_at(step, now_ns());
+        let released = (step > 0).then_some(c.state.header.sent_ns);
+        let (release_at_ns, release) = self.pacing.release_at(released, now_ns());
+        if let Some(r) = release {
+            self.caught_up(r);
+        }
         let at = Answering {
             state: &c.state,
             received_ns: c.state_rx_ns,
@@ -175,7 +209,7 @@ impl StepLoop {
             decide_ns,
             action_sent: sent,
             human_source_ns: u64::from(c.human_source_ns),
-            scheduled: self.pacing.scheduled(step),
+            scheduled: self.pacing.scheduled(),
             ..StepTimes::default()
         };
         for i in 0..3 {
