@@ -17,6 +17,7 @@
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
 #   BENCH_FAULTS_QUICK=1 ...                # resume at 1k and 100k only (skip the 1M-step run)
 #   BENCH_FAULTS_ONLY=catch-up ...          # part 6 alone
+#   COPILOT_EXPORT_BIN=path/to/copilot-export  # part 6's reader of the run files (default: beside copilot)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-target/bench-faults}"
@@ -51,7 +52,7 @@ catch_up() {
     sleep 1
     kill -STOP "$pid"; sleep "$stall"; kill -CONT "$pid"
     wait "$pid"
-    "$bin_dir/copilot-export" "$out/$name.run" --out "$out/$name.csv" > /dev/null
+    "${COPILOT_EXPORT_BIN:-$bin_dir/copilot-export}" "$out/$name.run" --out "$out/$name.csv" > /dev/null
   done
   python3 - "$out" "$stall" <<'PY'
 import csv, json, os, statistics, sys

@@ -99,10 +99,18 @@ fn paced_run_leaves_no_iceoryx2_resources_behind() {
     let f = read_all(&path).unwrap();
     let s = f.summary.unwrap();
     assert_eq!(s.steps_run, 400);
-    // Paced: every step after the first has a schedule, and the states follow it in order.
+    // Paced: every step after the first has a schedule, and the states follow it in order:
+    // one period after the previous time, or (the default --late anchor, after a release more
+    // than half a period late, which a loaded machine makes) one period after that release.
     for w in f.steps.windows(2).skip(1) {
-        assert!(w[1].times.scheduled > w[0].times.scheduled);
-        assert_eq!(w[1].times.scheduled - w[0].times.scheduled, 5_000_000);
+        let (prev, next) = (&w[0].times, &w[1].times);
+        assert!(next.scheduled > prev.scheduled);
+        assert!(prev.state_sent >= prev.scheduled, "a state before its time");
+        if prev.state_sent - prev.scheduled > 2_500_000 {
+            assert_eq!(next.scheduled - prev.state_sent, 5_000_000);
+        } else {
+            assert_eq!(next.scheduled - prev.scheduled, 5_000_000);
+        }
     }
 }
 
