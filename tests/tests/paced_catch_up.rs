@@ -289,3 +289,71 @@ fn after_a_stall_burst_replays_every_missed_period() {
         s.burst_rows()
     );
 }
+
+/// The rule's premise after an environment restart: the environment, SIGKILLed while it holds
+/// the state of step 1 until its release time (half a period into a 2 s period), is restarted
+/// and fast-forwarded well within the other half, and the state it owes is still published no
+/// earlier than that time, so no state in the file precedes its schedule and the catch-up
+/// rule's gap holds.
+#[test]
+fn a_restarted_environment_still_holds_the_state_until_its_release_time() {
+    use copilot_protocol::frames::Role;
+    let dir = tempfile::tempdir().unwrap();
+    let run = common::run_name("catchup-envkill");
+    let record = dir.path().join(format!("{run}.run"));
+    let steps = 4u64;
+    let period = 2_000_000_000u64;
+    let mut child = common::copilot()
+        .args(["run", "--agents", "stand-in", "--quiet", "--run", &run])
+        .args(["--steps", &steps.to_string(), "--rate", "0.5"])
+        .arg("--record")
+        .arg(&record)
+        .env("RUST_LOG", "warn,copilot_runtime=info")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let drain = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line.contains("every role answered step 0"));
+            all.push(line);
+        }
+        all
+    });
+    let until = Instant::now() + Duration::from_secs(120);
+    while !rx
+        .recv_timeout(until.saturating_duration_since(Instant::now()))
+        .unwrap_or_else(|_| panic!("run {run} never became ready"))
+    {}
+    let name = copilot_protocol::services::RunName::new(&run).unwrap();
+    let pid = copilot_runtime::liveness::find_role_pid(&name, Role::Env)
+        .unwrap()
+        .expect("the env process of a ready run");
+    // Half a period into step 0's hold (its release is a period after step 0's decision).
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(copilot_runtime::liveness::send_signal(pid, libc::SIGKILL));
+    let status = child.wait().unwrap();
+    let log = drain.join().unwrap().join("\n");
+    assert!(status.success(), "{status}\n{log}");
+    let f = read_all(&record).unwrap();
+    assert_eq!(f.damaged, None);
+    let s = f.summary.unwrap();
+    assert_eq!(s.restarts[0], 1, "one environment restart: {:?}", f.events);
+    assert_eq!((s.lost_steps, s.duplicated_steps), (0, 0));
+    for r in 1..f.steps.len() {
+        let t = &f.steps[r].times;
+        assert!(
+            t.state_sent >= t.scheduled,
+            "row {r}: state published {} ns before its time",
+            t.scheduled - t.state_sent
+        );
+        let gap = t.state_sent - f.steps[r - 1].times.state_sent;
+        assert!(gap >= period / 2, "rows {} and {r}: {gap} ns apart", r - 1);
+    }
+}

@@ -164,8 +164,7 @@ impl Pacing {
         self.last_send_ns = sent_ns;
     }
 
-    /// The release time of the last decided action (0: lockstep, or none decided yet).
-    pub(super) fn release_ns(&self) -> u64 {
+    fn release_ns(&self) -> u64 {
         self.last_action.map_or(0, |a| a.release_at_ns)
     }
 

@@ -74,15 +74,7 @@ impl StepLoop {
             state: state.0,
             received_ns: state.1,
         };
-        // The action of the step last decided keeps its release time: a restarted environment
-        // holds the state it awaits until then, as the dead one would have (the catch-up rule
-        // needs every state published at or after its scheduled time).
-        let release = if step.saturating_add(1) == self.step {
-            self.pacing.release_ns()
-        } else {
-            0
-        };
-        let f = self.kernel().action(step, executed, None, 0, at, release);
+        let f = self.kernel().action(step, executed, None, 0, at, 0);
         Ok(p.action.send(f)?)
     }
 
