@@ -10,15 +10,20 @@
 #   4. environment resume from its snapshot: back in the loop after a kill at step 1k, 100k, 1M;
 #   5. what a malformed answer costs in lockstep: a TD3 that answers every 20th step with a bad
 #      magic against the same run without (elapsed difference per malformed frame; goal 1 ms);
-#   6. foreign frames: `copilot inject` publishing TD3 frames (another run's id, the previous
+#   6. the catch-up policy table: the same paced 1 kHz chaos run, its orchestrator SIGSTOPped for
+#      1.5 s mid-run, under each --late policy: late steps, worst lateness, periods skipped,
+#      re-anchors, and the min/median interval between releases after the stall.
+#   7. foreign frames: `copilot inject` publishing TD3 frames (another run's id, the previous
 #      step, a step a million ahead, a flood of all three) into a lockstep run, checked with
 #      --verify: differences from the fault-free run (goal 0) and the rejections by sender.
-#   7. the schedules that once hung the loop (livelock, last step), 50 tries each:
+#   8. the schedules that once hung the loop (livelock, last step), 50 tries each:
 #      scripts/bench_bounds.sh (hangs and differing runs; goal 0).
 #
 #   scripts/bench_faults.sh [OUT_DIR]       # default target/bench-faults
 #   COPILOT_BIN=path/to/copilot ...         # use another copilot binary (role binaries beside it)
 #   BENCH_FAULTS_QUICK=1 ...                # resume at 1k and 100k only (skip the 1M-step run)
+#   BENCH_FAULTS_ONLY=catch-up ...          # part 6 alone
+#   COPILOT_EXPORT_BIN=path/to/copilot-export  # part 6's reader of the run files (default: beside copilot)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-target/bench-faults}"
@@ -34,6 +39,55 @@ run() {
   "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --json "$out/$name.json" "$@" > "$out/$name.txt" 2> "$out/$name.log"
   tail -n 4 "$out/$name.txt" >&2
 }
+# 6. Catch-up after a stall: one paced 1 kHz run per policy, its orchestrator stopped 1.5 s once
+# every role answered step 0 and 1 s of steps ran (the run's events on stderr say when).
+catch_up() {
+  local steps=6000 stall=1.5
+  for policy in anchor skip burst; do
+    local name="catchup-$policy"
+    echo "== $name: chaos --rate 1000 --steps $steps --late $policy, orchestrator SIGSTOP ${stall} s" >&2
+    rm -f "$out/$name.run"
+    RUST_LOG=warn,copilot_runtime=info "$COPILOT_BIN" chaos --bin-dir "$bin_dir" --rate 1000 --steps "$steps" \
+      --seed 5 --late "$policy" --run "bench-$name-$$" --record "$out/$name.run" --json "$out/$name.json" \
+      > "$out/$name.txt" 2> "$out/$name.log" &
+    local pid=$!
+    until grep -q "every role answered step 0" "$out/$name.log" 2>/dev/null; do
+      kill -0 "$pid" 2>/dev/null || { echo "$name ended before it was ready" >&2; cat "$out/$name.log" >&2; exit 1; }
+      sleep 0.05
+    done
+    sleep 1
+    kill -STOP "$pid"; sleep "$stall"; kill -CONT "$pid"
+    wait "$pid"
+    "${COPILOT_EXPORT_BIN:-$bin_dir/copilot-export}" "$out/$name.run" --out "$out/$name.csv" > /dev/null
+  done
+  python3 - "$out" "$stall" <<'PY'
+import csv, json, os, statistics, sys
+out, stall = sys.argv[1], float(sys.argv[2])
+print(f"catch-up after a {stall} s orchestrator SIGSTOP, paced 1 kHz (release = the next state's t_state_sent):")
+print(f"{'policy':<7} {'late steps':>10} {'worst late (ms)':>15} {'skipped':>8} {'re-anchors':>10} {'min (us)':>9} {'median (us)':>11}  {'< 0.5 ms':>8}  (intervals of the 500 releases after the stall)")
+table = {}
+for policy in ["anchor", "skip", "burst"]:
+    name = f"catchup-{policy}"
+    r = json.load(open(os.path.join(out, name + ".json")))
+    l = r["lateness"]
+    rows = list(csv.DictReader(open(os.path.join(out, name + ".csv"))))
+    e = [int(x["t_state_sent"]) for x in rows]
+    stall_row = max(range(1, len(e)), key=lambda i: e[i] - e[i - 1])
+    after = [e[i] - e[i - 1] for i in range(stall_row + 1, min(len(e), stall_row + 501))]
+    t = {"late_steps": l["late_steps"], "worst_late_ms": l["worst_late_ns"] / 1e6, "periods_skipped": l["periods_skipped"],
+         "reanchors": l["reanchors"], "stall_gap_ms": (e[stall_row] - e[stall_row - 1]) / 1e6,
+         "after_min_us": min(after) / 1e3, "after_median_us": statistics.median(after) / 1e3,
+         "after_below_half_period": sum(1 for x in after if x < 500_000), "steps": r["steps_done"]}
+    table[policy] = t
+    print(f"{policy:<7} {t['late_steps']:>10} {t['worst_late_ms']:>15.1f} {t['periods_skipped']:>8} {t['reanchors']:>10} {t['after_min_us']:>9.1f} {t['after_median_us']:>11.1f}  {t['after_below_half_period']:>8}")
+json.dump(table, open(os.path.join(out, "catch-up.json"), "w"), indent=1)
+print(f"catch-up table: {os.path.join(out, 'catch-up.json')}")
+PY
+}
+if [ "${BENCH_FAULTS_ONLY:-}" = "catch-up" ]; then
+  catch_up
+  exit 0
+fi
 # 1. Determinism under faults: restart-and-wait (config/faults/chaos.toml), verified.
 run lockstep-random100 --steps 20000 --seed 7 --random 100 --env invisible --verify
 # 2. Paced 1 kHz: the fallbacks; restarts at once (config/faults/bench.toml).
@@ -69,7 +123,7 @@ done
 td3_cmd="$COPILOT_BIN role td3 --run {run} --seed {seed}"
 run malformed-none --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd"
 run malformed-every20 --steps 20000 --seed 2 --faults config/faults/bench.toml --cmd "td3=$td3_cmd --bad-magic-every 20"
-# 6. Foreign frames: an injector beside a verified lockstep run (it ends when the run's
+# 7. Foreign frames: an injector beside a verified lockstep run (it ends when the run's
 #    environment is gone).
 inject_modes=(wrong-run past-step future-step flood)
 for m in "${inject_modes[@]}"; do
@@ -158,6 +212,7 @@ for m in ["wrong-run", "past-step", "future-step", "flood"]:
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
 print(f"summary: {os.path.join(out, 'summary.json')}")
 PY
-# 7. The bounded waits.
+catch_up
+# 8. The bounded waits.
 COPILOT_BIN="$COPILOT_BIN" scripts/bench_bounds.sh "$out" "${BENCH_BOUNDS_TRIES:-50}"
 

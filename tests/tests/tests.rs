@@ -26,6 +26,7 @@ mod fault_swap;
 mod foreign_frames;
 mod lsl_source;
 mod online_human;
+mod paced_catch_up;
 mod protocol_layout;
 mod python_agent;
 mod python_sdk;

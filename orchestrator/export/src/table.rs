@@ -384,6 +384,13 @@ impl<'a> RowView<'a> {
             EventKind::EnvResumed { .. } => EventKind::EnvResumed {
                 same: self.bool("env_resumed_same")?,
             },
+            EventKind::Reanchored { .. } => EventKind::Reanchored {
+                late_ns: self.u64("late_ns")?,
+            },
+            EventKind::Skipped { .. } => EventKind::Skipped {
+                late_ns: self.u64("late_ns")?,
+                periods: self.u64("skipped_periods")?,
+            },
             k => k,
         };
         Ok(RunEvent {
@@ -397,7 +404,7 @@ impl<'a> RowView<'a> {
 }
 
 /// Every event kind (payloads are placeholders, filled from their columns).
-const KINDS: [EventKind; 27] = [
+const KINDS: [EventKind; 29] = [
     EventKind::Started,
     EventKind::Ready,
     EventKind::Spawned,
@@ -434,6 +441,11 @@ const KINDS: [EventKind; 27] = [
         reason: Reason::BadMagic,
         sender: 0,
         frames: 0,
+    },
+    EventKind::Reanchored { late_ns: 0 },
+    EventKind::Skipped {
+        late_ns: 0,
+        periods: 0,
     },
 ];
 

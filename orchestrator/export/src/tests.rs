@@ -107,6 +107,11 @@ fn events() -> Vec<RunEvent> {
             unguarded: false,
         },
         EventKind::EnvResumed { same: true },
+        EventKind::Reanchored { late_ns: 812_000 },
+        EventKind::Skipped {
+            late_ns: 2_500_000,
+            periods: 3,
+        },
         EventKind::Finished,
         EventKind::Rejected {
             reason: Reason::WrongRun,
@@ -126,6 +131,9 @@ fn events() -> Vec<RunEvent> {
                 Some(Role::Blocker),
                 Some(Role::Env),
                 None,
+                None,
+                None,
+                None,
                 Some(Role::Td3),
             ][i],
             kind,
@@ -134,6 +142,8 @@ fn events() -> Vec<RunEvent> {
                 "pid 12, \"quoted\"",
                 "line\nbreak",
                 "a,b",
+                "step 4 released 812 us late",
+                "3 periods",
                 "done",
                 "wrong-run: 3 frame(s)",
             ][i]
@@ -181,7 +191,7 @@ fn every_format_round_trips_every_field_of_every_step_and_event() {
     for f in Format::ALL {
         let out = dir.path().join(format!("x.{}", ext(f)));
         let e = export(&run, f, &out, false).unwrap();
-        assert_eq!((e.steps, e.events), (300, 6));
+        assert_eq!((e.steps, e.events), (300, 8));
         assert_eq!(e.files, files_of(&out, f));
         for p in &e.files {
             assert!(p.exists() && !write::partial_of(p).exists(), "{f:?} {p:?}");

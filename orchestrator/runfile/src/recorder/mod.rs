@@ -210,11 +210,24 @@ pub enum EventKind {
     /// Frames of the role's service rejected for `reason` since the previous such event (at most
     /// one per step, role, reason and sender): `frames` of them, from the process `sender`
     /// (0: unknown). A rejected frame that is not the agent's own answer to the step changes
-    /// nothing else. (Last in the enum: the wire index of every older kind stays.)
+    /// nothing else. (After `Finished`: the wire index of every older kind stays.)
     Rejected {
         reason: Reason,
         sender: u32,
         frames: u32,
+    },
+    // The paced schedule's catch-up (`--late`); after `Finished` so that the variants before
+    // keep their codes in the file.
+    /// A release came more than half a period late (`late_ns` after its time): the schedule
+    /// restarts from it (`--late anchor`).
+    Reanchored {
+        late_ns: u64,
+    },
+    /// A release came `late_ns` late: the next `periods` slots of the grid are dropped
+    /// (`--late skip`).
+    Skipped {
+        late_ns: u64,
+        periods: u64,
     },
 }
 
@@ -249,6 +262,8 @@ impl EventKind {
             EventKind::Interrupted => "interrupted",
             EventKind::Finished => "finished",
             EventKind::Rejected { .. } => "rejected",
+            EventKind::Reanchored { .. } => "re-anchored",
+            EventKind::Skipped { .. } => "skipped-periods",
         }
     }
 

@@ -2,7 +2,7 @@
 //! telemetry. Every count of the run is changed here, by what happened, not by its reader.
 
 use super::rejection::{sender_name, SenderPid};
-use super::spec::{FaultRecord, RunReport};
+use super::spec::{FaultRecord, Lateness, RunReport};
 use copilot_core::decision_tree::Decision;
 use copilot_protocol::frames::Role;
 use copilot_protocol::validate::Reason;
@@ -230,6 +230,11 @@ impl Ledger {
             self.report.recovery.lost_steps += steps_requested - done;
         }
         self.report.elapsed_s = elapsed_ns as f64 / 1e9;
+    }
+
+    /// A paced run's late releases and the late policy's corrections.
+    pub(super) fn lateness(&mut self, l: Lateness) {
+        self.report.lateness = Some(l);
     }
 
     /// The run file's summary entry.
