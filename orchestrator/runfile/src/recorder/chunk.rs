@@ -1,28 +1,24 @@
-//! A chunk's payload: its entries, the steps' timestamps packed apart ([`super::times`]), the
-//! whole deflated.
+//! Format 6's chunk payload: the step rows as columns (steps.rs over bits.rs), the other entries
+//! (header, events, summary: rare) as bincode with their place among the rows.
 //!
 //! ```text
-//! payload  = deflate(raw)                       (RFC 1951, no zlib or gzip wrapper)
-//! raw      = varint n_steps, packed timestamps of the n_steps step rows (times.rs),
-//!            bincode 2 (standard config, serde) of Vec<WireEntry>
+//! payload = varint n                     the chunk's step rows
+//!           bincode 2 (standard config, serde) of Vec<(u64, WireEntry)>: each entry that is not
+//!           a step row, after how many of the chunk's step rows it comes (non-decreasing, <= n)
+//!           the step columns of the n rows (steps.rs), to the payload's end, the last byte
+//!           padded with zero bits
 //! ```
-//! A `WireEntry::Step` is a step row without its timestamps: the k-th one takes the k-th row of
-//! the packed timestamps.
+//! The step columns are coded against what the chunks before carried ([`Context`]): step rows
+//! need the run header (its scheme and tree) from an earlier chunk.
 
-use super::{times, Entry, RunEvent, RunHeader, RunSummary, StepRow, StepTimes};
-use copilot_core::evaluator::StepRecord;
+use super::bits::{BitReader, BitWriter};
+use super::steps::{self, Context};
+use super::{Entry, RunEvent, RunHeader, RunSummary, StepRow};
 use serde::{Deserialize, Serialize};
-use std::io::{Read, Write};
 
-/// Inflating a chunk stops here: more is corruption (a chunk of 1024 steps inflates to well under
-/// a megabyte).
-const MAX_RAW: u64 = 256 << 20;
-
-/// [`Entry`] on the wire, borrowed for writing (variant order is the format: same as [`Owned`]).
 #[derive(Serialize)]
 enum Borrowed<'a> {
     Header(&'a RunHeader),
-    Step(StepBody<&'a StepRecord>),
     Event(&'a RunEvent),
     Summary(&'a RunSummary),
 }
@@ -30,117 +26,125 @@ enum Borrowed<'a> {
 #[derive(Deserialize)]
 enum Owned {
     Header(RunHeader),
-    Step(StepBody<StepRecord>),
     Event(RunEvent),
     Summary(RunSummary),
 }
 
-/// A step row but its timestamps (packed apart).
-#[derive(Serialize, Deserialize)]
-struct StepBody<R> {
-    record: R,
-    missed: u8,
-    malformed: u8,
-}
-
-/// The deflated payload of `entries`.
-pub(super) fn encode(entries: &[Entry], level: u32) -> Result<Vec<u8>, String> {
-    let rows: Vec<&StepRow> = entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Step(s) => Some(s),
-            _ => None,
-        })
-        .collect();
-    let steps: Vec<_> = rows.iter().map(|r| r.times).collect();
-    let wire: Vec<Borrowed<'_>> = entries
-        .iter()
-        .map(|e| match e {
-            Entry::Header(h) => Borrowed::Header(h),
-            Entry::Step(s) => Borrowed::Step(StepBody {
-                record: &s.record,
-                missed: s.missed,
-                malformed: s.malformed,
-            }),
-            Entry::Event(e) => Borrowed::Event(e),
-            Entry::Summary(s) => Borrowed::Summary(s),
-        })
-        .collect();
-    let mut raw = Vec::with_capacity(64 * entries.len() + 64);
-    times::put_varint(&mut raw, steps.len() as u64);
-    times::encode(&steps, &mut raw);
-    bincode::serde::encode_into_std_write(&wire, &mut raw, bincode::config::standard())
+/// The payload of `entries`, coded on from `cx` (which then holds what they carried).
+pub(super) fn encode(
+    entries: &[Entry],
+    cx: &mut Context,
+    rows: &mut Vec<StepRow>,
+    out: &mut Vec<u8>,
+) -> Result<(), String> {
+    rows.clear();
+    let mut others = Vec::new();
+    for e in entries {
+        let at = rows.len() as u64;
+        match e {
+            Entry::Step(s) => rows.push(*s),
+            Entry::Header(h) => others.push((at, Borrowed::Header(h))),
+            Entry::Event(e) => others.push((at, Borrowed::Event(e))),
+            Entry::Summary(s) => others.push((at, Borrowed::Summary(s))),
+        }
+    }
+    out.clear();
+    put_varint(out, rows.len() as u64);
+    bincode::serde::encode_into_std_write(&others, out, bincode::config::standard())
         .map_err(|e| e.to_string())?;
-    let mut z = flate2::write::DeflateEncoder::new(
-        Vec::with_capacity(raw.len() / 2),
-        flate2::Compression::new(level),
-    );
-    z.write_all(&raw).map_err(|e| e.to_string())?;
-    z.finish().map_err(|e| e.to_string())
+    let mut w = BitWriter::after(std::mem::take(out));
+    steps::encode(rows, cx, &mut w);
+    w.finish();
+    *out = w.out;
+    Ok(())
 }
 
-/// The entries of a decoded chunk, each made whole (its timestamps put back) as it is taken:
-/// no second copy of the chunk.
-pub(super) struct Entries {
-    wire: std::vec::IntoIter<Owned>,
-    stamps: std::vec::IntoIter<StepTimes>,
+/// A decoded chunk's entries in their order; the buffers are kept for the next chunk.
+#[derive(Default)]
+pub(super) struct Decoded {
+    steps: Vec<StepRow>,
+    /// The other entries, last first, each with the step rows before it.
+    others: Vec<(u64, Entry)>,
+    next_step: usize,
 }
 
-impl Iterator for Entries {
+impl Iterator for Decoded {
     type Item = Entry;
     fn next(&mut self) -> Option<Entry> {
-        Some(match self.wire.next()? {
-            Owned::Header(h) => Entry::Header(h),
-            Owned::Step(b) => Entry::Step(StepRow {
-                record: b.record,
-                // decode() checked that there is one row of timestamps per step row.
-                times: self.stamps.next().unwrap_or_default(),
-                missed: b.missed,
-                malformed: b.malformed,
-            }),
-            Owned::Event(e) => Entry::Event(e),
-            Owned::Summary(s) => Entry::Summary(s),
-        })
+        match self.others.last() {
+            Some((at, _)) if *at == self.next_step as u64 => self.others.pop().map(|(_, e)| e),
+            _ => match self.steps.get(self.next_step) {
+                Some(s) => {
+                    self.next_step += 1;
+                    Some(Entry::Step(*s))
+                }
+                None => self.others.pop().map(|(_, e)| e),
+            },
+        }
     }
 }
 
-/// The entries of a payload; an error says what is wrong with it.
-pub(super) fn decode(payload: &[u8]) -> Result<Entries, String> {
-    let mut raw = Vec::with_capacity(payload.len().saturating_mul(16).min(1 << 24));
-    flate2::read::DeflateDecoder::new(payload)
-        .take(MAX_RAW + 1)
-        .read_to_end(&mut raw)
-        .map_err(|e| format!("does not inflate: {e}"))?;
-    if raw.len() as u64 > MAX_RAW {
-        return Err(format!("inflates to more than {MAX_RAW} bytes"));
-    }
+/// Decodes `payload` into `d` (its buffers reused); `cx` is None before the run header.
+pub(super) fn decode(
+    payload: &[u8],
+    cx: Option<&mut Context>,
+    d: &mut Decoded,
+) -> Result<(), String> {
+    d.steps.clear();
+    d.others.clear();
+    d.next_step = 0;
     let mut pos = 0;
-    let n = times::get_varint(&raw, &mut pos).ok_or("no step count")?;
-    // Every step row takes at least one byte of the raw payload: a larger count is corruption.
+    let n = super::times::get_varint(payload, &mut pos).ok_or("no step count")?;
+    // Every step row takes at least one bit of the columns: a larger count is corruption.
     let n = usize::try_from(n)
         .ok()
-        .filter(|n| *n <= raw.len())
-        .ok_or_else(|| format!("claims {n} step rows in {} bytes", raw.len()))?;
-    let stamps = times::decode(&raw, &mut pos, n)?;
+        .filter(|n| *n <= payload.len().saturating_mul(8))
+        .ok_or_else(|| format!("claims {n} step rows in {} bytes", payload.len()))?;
     // A chunk whose checksum matches can still claim a string of 2^60 bytes: decode with the
     // artifact reader's allocation limit (16x the payload).
-    let (wire, used) = copilot_protocol::artifact::decode_payload::<Vec<Owned>>(&raw[pos..])
-        .map_err(|e| format!("does not decode: {e}"))?;
-    if pos + used != raw.len() {
+    let (others, used) =
+        copilot_protocol::artifact::decode_payload::<Vec<(u64, Owned)>>(&payload[pos..])
+            .map_err(|e| format!("does not decode: {e}"))?;
+    pos += used;
+    let mut last = 0;
+    for (at, _) in &others {
+        if *at < last || *at > n as u64 {
+            return Err(format!(
+                "places an entry after step row {at} of {n} (out of order)"
+            ));
+        }
+        last = *at;
+    }
+    d.others.extend(others.into_iter().rev().map(|(at, o)| {
+        (
+            at,
+            match o {
+                Owned::Header(h) => Entry::Header(h),
+                Owned::Event(e) => Entry::Event(e),
+                Owned::Summary(s) => Entry::Summary(s),
+            },
+        )
+    }));
+    let cols = &payload[pos..];
+    let mut r = BitReader::new(cols);
+    if n > 0 {
+        let cx = cx.ok_or("holds step rows before the run header")?;
+        steps::decode(&mut r, n, cx, &mut d.steps).map_err(|e| e.to_string())?;
+    }
+    let used = r.used_bytes();
+    if used != cols.len() || !r.padding_is_zero() {
         return Err(format!(
             "holds {} bytes after its entries",
-            raw.len() - pos - used
+            cols.len().saturating_sub(used)
         ));
     }
-    let rows = wire.iter().filter(|w| matches!(w, Owned::Step(_))).count();
-    if rows != stamps.len() {
-        return Err(format!(
-            "has {rows} step rows and {} rows of packed timestamps",
-            stamps.len()
-        ));
+    Ok(())
+}
+
+fn put_varint(out: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        out.push((v as u8) | 0x80);
+        v >>= 7;
     }
-    Ok(Entries {
-        wire: wire.into_iter(),
-        stamps: stamps.into_iter(),
-    })
+    out.push(v as u8);
 }

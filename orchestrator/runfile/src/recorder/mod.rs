@@ -4,10 +4,11 @@
 //! ```text
 //! offset size  field
 //! 0      8     magic  b"CPLTRUN\0"
-//! 8      4     format version (u32 LE), currently 5 (older versions are not read)
+//! 8      4     format version (u32 LE), currently 6 (5 is still read, older ones are not)
 //! 12     4     reserved, zero
 //! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
-//!              n bytes of payload: a Vec<Entry>, its timestamps packed, deflated (chunk.rs)
+//!              n bytes of payload: the step rows as columns, the other entries as bincode
+//!              (chunk.rs; format 5: v5.rs)
 //! ```
 //!
 //! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
@@ -31,10 +32,13 @@ use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+mod bits;
 mod chunk;
 mod provenance;
 mod reader;
+mod steps;
 mod times;
+mod v5;
 mod validate;
 mod writer;
 
@@ -43,9 +47,12 @@ pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-/// 5: chunks deflated, timestamps packed (chunk.rs, times.rs); the header's provenance and clock
-/// anchors. 4: step times record the EEG source's time (`human_source_ns`).
-pub const VERSION: u32 = 5;
+/// 6: step rows as predicted columns (chunk.rs, steps.rs, bits.rs), no deflate. 5: chunks
+/// deflated, timestamps packed (v5.rs, times.rs); the header's provenance and clock anchors (read
+/// still). 4: step times record the EEG source's time (`human_source_ns`).
+pub const VERSION: u32 = 6;
+/// The oldest format this build reads.
+pub const OLDEST_READ: u32 = 5;
 pub const CHUNK_ENTRIES: usize = 1024;
 /// A chunk larger than this is corruption, not data.
 const MAX_CHUNK: u32 = 256 << 20;
@@ -56,7 +63,7 @@ pub enum RecorderError {
     Io { path: PathBuf, detail: String },
     #[error("{path}: not a copilot run file (bad magic)")]
     BadMagic { path: PathBuf },
-    #[error("{path}: run file format version {found}; this build reads version {VERSION} only (record the run again with this build, or read it with the build that wrote it)")]
+    #[error("{path}: run file format version {found}; this build reads versions {OLDEST_READ} to {VERSION} (record the run again with this build, or read it with the build that wrote it)")]
     WrongVersion { path: PathBuf, found: u32 },
     #[error("{path}: the 4 reserved bytes after the format version are {found:#010x}, not zero: the file is damaged (or not a run file of this format)")]
     Reserved { path: PathBuf, found: u32 },

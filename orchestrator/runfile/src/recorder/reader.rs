@@ -9,7 +9,14 @@ use super::*;
 pub struct RunReader {
     path: PathBuf,
     r: Box<dyn Read + Send>,
-    chunk: Option<chunk::Entries>,
+    version: u32,
+    /// Format 5's chunk being read.
+    chunk5: Option<v5::Entries>,
+    /// Format 6's chunk being read (its buffers reused chunk after chunk), and the coding
+    /// context once the run header is read.
+    chunk6: chunk::Decoded,
+    cx: Option<steps::Context>,
+    payload: Vec<u8>,
     /// Set when the file ends inside a chunk, a chunk fails its checksum or an entry its
     /// validation.
     pub damaged: Option<String>,
@@ -55,7 +62,7 @@ impl RunReader {
             return Err(RecorderError::BadMagic { path });
         }
         let version = u32::from_le_bytes([head[8], head[9], head[10], head[11]]);
-        if version != VERSION {
+        if !(OLDEST_READ..=VERSION).contains(&version) {
             return Err(RecorderError::WrongVersion {
                 path,
                 found: version,
@@ -71,7 +78,11 @@ impl RunReader {
         let mut reader = RunReader {
             path: path.clone(),
             r,
-            chunk: None,
+            version,
+            chunk5: None,
+            chunk6: chunk::Decoded::default(),
+            cx: None,
+            payload: Vec::new(),
             damaged: None,
             grid_size: None,
         };
@@ -92,46 +103,72 @@ impl RunReader {
         &self.path
     }
 
-    fn read_chunk(&mut self) -> Option<chunk::Entries> {
+    /// Reads and decodes the next chunk; false at the end of the file or at damage.
+    fn read_chunk(&mut self) -> bool {
         let mut lc = [0u8; 8];
         match self.r.read_exact(&mut lc[..1]) {
             Ok(()) => {}
-            Err(_) => return None,
+            Err(_) => return false,
         }
         if let Err(e) = self.r.read_exact(&mut lc[1..]) {
             self.damaged = Some(format!("truncated chunk header: {e}"));
-            return None;
+            return false;
         }
         let len = u32::from_le_bytes([lc[0], lc[1], lc[2], lc[3]]);
         let crc = u32::from_le_bytes([lc[4], lc[5], lc[6], lc[7]]);
         if len > MAX_CHUNK {
             self.damaged = Some(format!("chunk length {len} is implausible"));
-            return None;
+            return false;
         }
         // Read what is there rather than allocate the claimed length up front: a corrupt
         // length in a short file then costs the file's size, not 256 MiB.
-        let mut payload = Vec::with_capacity((len as usize).min(1 << 20));
-        if let Err(e) = (&mut self.r).take(len as u64).read_to_end(&mut payload) {
+        let mut payload = std::mem::take(&mut self.payload);
+        payload.clear();
+        payload.reserve((len as usize).min(1 << 20));
+        let read = (&mut self.r).take(len as u64).read_to_end(&mut payload);
+        let ok = self.check(read, &payload, len, crc) && self.decode(&payload);
+        self.payload = payload;
+        ok
+    }
+
+    fn check(&mut self, read: std::io::Result<usize>, payload: &[u8], len: u32, crc: u32) -> bool {
+        if let Err(e) = read {
             self.damaged = Some(format!("chunk ({len} bytes) cannot be read: {e}"));
-            return None;
+            return false;
         }
         if payload.len() != len as usize {
             self.damaged = Some(format!(
                 "truncated chunk: {len} bytes expected, the file ends after {}",
                 payload.len()
             ));
-            return None;
+            return false;
         }
-        if crc32fast::hash(&payload) != crc {
+        if crc32fast::hash(payload) != crc {
             self.damaged = Some("chunk checksum mismatch".into());
-            return None;
+            return false;
         }
-        match chunk::decode(&payload) {
-            Ok(v) => Some(v),
+        true
+    }
+
+    fn decode(&mut self, payload: &[u8]) -> bool {
+        let done = if self.version == 5 {
+            v5::decode(payload).map(|e| self.chunk5 = Some(e))
+        } else {
+            chunk::decode(payload, self.cx.as_mut(), &mut self.chunk6)
+        };
+        match done {
+            Ok(()) => true,
             Err(e) => {
                 self.damaged = Some(format!("chunk {e}"));
-                None
+                false
             }
+        }
+    }
+
+    fn next_in_chunk(&mut self) -> Option<Entry> {
+        match self.chunk5.as_mut() {
+            Some(c) => c.next(),
+            None => self.chunk6.next(),
         }
     }
 }
@@ -140,22 +177,29 @@ impl Iterator for RunReader {
     type Item = Entry;
     fn next(&mut self) -> Option<Entry> {
         loop {
-            if let Some(e) = self.chunk.as_mut().and_then(Iterator::next) {
+            if let Some(e) = self.next_in_chunk() {
                 if let Err(why) = validate::entry(&e, self.grid_size) {
                     // Damage like a failed checksum: nothing after it is read.
                     self.damaged = Some(format!("invalid entry: {why}"));
-                    self.chunk = None;
+                    self.chunk5 = None;
+                    self.chunk6 = chunk::Decoded::default();
                     return None;
                 }
                 if let Entry::Header(h) = &e {
                     self.grid_size = Some(h.env.size);
+                    if self.cx.is_none() {
+                        self.cx = Some(steps::Context::new(h.scheme, h.tree));
+                    }
                 }
                 return Some(e);
             }
             if self.damaged.is_some() {
                 return None;
             }
-            self.chunk = Some(self.read_chunk()?);
+            self.chunk5 = None;
+            if !self.read_chunk() {
+                return None;
+            }
         }
     }
 }

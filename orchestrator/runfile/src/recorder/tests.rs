@@ -144,7 +144,7 @@ fn small_run(dir: &Path) -> Vec<u8> {
     std::fs::read(rec.finish(summary).unwrap()).unwrap()
 }
 
-/// `raw` deflated, as a chunk's payload is.
+/// `raw` deflated, as a format-5 chunk's payload is.
 fn deflated(raw: &[u8]) -> Vec<u8> {
     let mut z = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
     z.write_all(raw).unwrap();
@@ -153,9 +153,14 @@ fn deflated(raw: &[u8]) -> Vec<u8> {
 
 /// The file header and one chunk framing `payload` with a correct checksum.
 fn framed(payload: &[u8]) -> Vec<u8> {
+    framed_as(VERSION, payload)
+}
+
+/// [`framed`] in format `version`.
+fn framed_as(version: u32, payload: &[u8]) -> Vec<u8> {
     let mut b = Vec::new();
     b.extend_from_slice(&MAGIC);
-    b.extend_from_slice(&VERSION.to_le_bytes());
+    b.extend_from_slice(&version.to_le_bytes());
     b.extend_from_slice(&0u32.to_le_bytes());
     b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
     b.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
@@ -181,12 +186,23 @@ fn from_bytes_reads_what_the_file_reader_reads() {
 fn runfile_huge_string_claim_in_a_valid_chunk_is_refused() {
     // Regression: a chunk whose CRC matches but whose payload claims a string of 2^40
     // bytes made bincode (no limit) try to allocate it: an abort, not an error.
-    // No step rows (varint 0), then Vec<Entry> of length 1, variant 0 (Header), `run` of
-    // length 2^40 (varint 0xfd + u64).
+    // No step rows (varint 0), then the other entries: a Vec of length 1, its place (0),
+    // variant 0 (Header), `run` of length 2^40 (varint 0xfd + u64).
+    let mut raw = vec![0u8, 1u8, 0u8, 0u8, 0xfd];
+    raw.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    raw.extend_from_slice(b"abc");
+    let e = RunReader::from_bytes(framed(&raw), Path::new("x.run"))
+        .err()
+        .unwrap();
+    assert!(
+        matches!(&e, RecorderError::NoHeader { detail, .. } if detail.contains("does not decode")),
+        "{e}"
+    );
+    // Format 5's layout (deflated, entries without places) likewise.
     let mut raw = vec![0u8, 1u8, 0u8, 0xfd];
     raw.extend_from_slice(&(1u64 << 40).to_le_bytes());
     raw.extend_from_slice(b"abc");
-    let e = RunReader::from_bytes(framed(&deflated(&raw)), Path::new("x.run"))
+    let e = RunReader::from_bytes(framed_as(5, &deflated(&raw)), Path::new("x.run"))
         .err()
         .unwrap();
     assert!(
@@ -236,12 +252,27 @@ proptest! {
         bytes.truncate(cut % (bytes.len() + 1));
         let _ = read_all_from_bytes(bytes, Path::new("p.run"));
         let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
-        // Arbitrary bytes behind a valid deflate stream: the step count, the packed
+        // Format 6: a step count, no other entries, then arbitrary step columns (the header
+        // chunk first, so the columns are decoded).
+        static HEAD: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        let head = HEAD.get_or_init(|| {
+            let mut b = Vec::new();
+            writer::Framer::new(&header()).frame(&[Entry::Header(header())], &mut b).unwrap();
+            b
+        });
+        let mut counted = vec![3u8, 0];
+        counted.extend_from_slice(&payload);
+        let mut file = framed(&[]);
+        file.truncate(16);
+        file.extend_from_slice(head);
+        file.extend_from_slice(&framed(&counted)[16..]);
+        let _ = read_all_from_bytes(file, Path::new("p.run"));
+        // Format 5: arbitrary bytes behind a valid deflate stream: the step count, the packed
         // timestamps and the bincode decoder see them.
-        let _ = read_all_from_bytes(framed(&deflated(&payload)), Path::new("p.run"));
+        let _ = read_all_from_bytes(framed_as(5, &deflated(&payload)), Path::new("p.run"));
         let mut counted = vec![3u8, 0, 0, 0];
         counted.extend_from_slice(&payload);
-        let _ = read_all_from_bytes(framed(&deflated(&counted)), Path::new("p.run"));
+        let _ = read_all_from_bytes(framed_as(5, &deflated(&counted)), Path::new("p.run"));
     }
 }
 
@@ -301,7 +332,7 @@ fn trailing_bytes_after_a_chunks_entries_are_damage() {
         bincode::serde::encode_to_vec(Vec::<u8>::new(), bincode::config::standard()).unwrap(),
     );
     raw.extend_from_slice(b"junk");
-    let payload = deflated(&raw);
+    let payload = raw;
     // Keep the file header and the first (header) chunk of the real file.
     let first = u32::from_le_bytes(bytes[16..20].try_into().unwrap()) as usize;
     let mut b = bytes[..16 + 8 + first].to_vec();
@@ -316,5 +347,87 @@ fn trailing_bytes_after_a_chunks_entries_are_damage() {
             .contains("4 bytes after its entries"),
         "{:?}",
         f.damaged
+    );
+}
+
+#[test]
+fn format_5_files_are_still_read() {
+    // Written as format 5's writer did: deflated chunks, the header alone in the first.
+    let rs = rows(CHUNK_ENTRIES as u64 + 7);
+    let ev = RunEvent {
+        t_ns: 9,
+        step: 3,
+        role: None,
+        kind: EventKind::Cleanup,
+        detail: "x".into(),
+    };
+    let mut b = Vec::new();
+    b.extend_from_slice(&MAGIC);
+    b.extend_from_slice(&5u32.to_le_bytes());
+    b.extend_from_slice(&0u32.to_le_bytes());
+    let mut second: Vec<Entry> = rs[CHUNK_ENTRIES..]
+        .iter()
+        .map(|r| Entry::Step(*r))
+        .collect();
+    second.insert(2, Entry::Event(ev.clone()));
+    second.push(Entry::Summary(RunSummary::default()));
+    let chunks = [
+        vec![Entry::Header(header())],
+        rs[..CHUNK_ENTRIES]
+            .iter()
+            .map(|r| Entry::Step(*r))
+            .collect(),
+        second,
+    ];
+    for c in &chunks {
+        let payload = v5::encode(c, 1).unwrap();
+        b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        b.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        b.extend_from_slice(&payload);
+    }
+    let f = read_all_from_bytes(b, Path::new("v5.run")).unwrap();
+    assert_eq!(f.header, header());
+    assert_eq!(f.steps, rs);
+    assert_eq!(f.events, vec![ev]);
+    assert_eq!(f.summary, Some(RunSummary::default()));
+    assert_eq!(f.damaged, None);
+}
+
+#[test]
+fn events_keep_their_place_among_the_steps() {
+    // An event between two step rows comes back between them.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("e.run");
+    let rs = rows(5);
+    let ev = |step| RunEvent {
+        t_ns: step,
+        step,
+        role: Some(Role::Blocker),
+        kind: EventKind::DeadlineMiss,
+        detail: String::new(),
+    };
+    let mut rec = Recorder::create(&path, header()).unwrap();
+    rec.event(ev(0)).unwrap();
+    for r in &rs[..2] {
+        rec.step(*r).unwrap();
+    }
+    rec.event(ev(2)).unwrap();
+    for r in &rs[2..] {
+        rec.step(*r).unwrap();
+    }
+    rec.event(ev(5)).unwrap();
+    let out = rec.finish(RunSummary::default()).unwrap();
+    let (_, reader) = RunReader::open(&out).unwrap();
+    let order: Vec<String> = reader
+        .map(|e| match e {
+            Entry::Step(s) => format!("s{}", s.record.step),
+            Entry::Event(e) => format!("e{}", e.step),
+            Entry::Summary(_) => "summary".into(),
+            Entry::Header(_) => "header".into(),
+        })
+        .collect();
+    assert_eq!(
+        order,
+        ["e0", "s0", "s1", "e2", "s2", "s3", "s4", "e5", "summary"]
     );
 }

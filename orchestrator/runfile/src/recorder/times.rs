@@ -53,6 +53,7 @@ const REFS: [Ref; FIELDS] = [
     Ref::Zero,                 // 19 human_source_ns (a duration)
 ];
 
+#[cfg(test)]
 fn fields(t: &StepTimes) -> [u64; FIELDS] {
     [
         t.state_sent,
@@ -111,6 +112,7 @@ fn reference(rows: &[[u64; FIELDS]], i: usize, f: usize) -> u64 {
     }
 }
 
+#[cfg(test)]
 fn zigzag(v: i64) -> u64 {
     ((v << 1) ^ (v >> 63)) as u64
 }
@@ -119,6 +121,7 @@ fn unzigzag(v: u64) -> i64 {
     ((v >> 1) as i64) ^ -((v & 1) as i64)
 }
 
+#[cfg(test)]
 pub(super) fn put_varint(out: &mut Vec<u8>, mut v: u64) {
     while v >= 0x80 {
         out.push((v as u8) | 0x80);
@@ -146,6 +149,7 @@ pub(super) fn get_varint(b: &[u8], pos: &mut usize) -> Option<u64> {
 }
 
 /// Appends the packed timestamps of `rows` (in row order) to `out`.
+#[cfg(test)]
 pub(super) fn encode(rows: &[StepTimes], out: &mut Vec<u8>) {
     let vals: Vec<[u64; FIELDS]> = rows.iter().map(fields).collect();
     for v in &vals {

@@ -1,4 +1,4 @@
-//! Checksum-valid nonsense: chunks encoded by the writer's own encoder (so framing, deflate and
+//! Checksum-valid nonsense: chunks encoded by the writer's own encoder (so framing, columns and
 //! CRC are right) around values no run records. Each must read as damage naming the field.
 
 use super::tests::header;
@@ -14,11 +14,11 @@ fn file_with(head: &RunHeader, chunks: &[Vec<Entry>]) -> Vec<u8> {
     b.extend_from_slice(&VERSION.to_le_bytes());
     b.extend_from_slice(&0u32.to_le_bytes());
     let all = std::iter::once(vec![Entry::Header(head.clone())]).chain(chunks.iter().cloned());
+    let mut framer = writer::Framer::new(head);
+    let mut chunk = Vec::new();
     for entries in all {
-        let payload = chunk::encode(&entries, 1).unwrap();
-        b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-        b.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        b.extend_from_slice(&payload);
+        framer.frame(&entries, &mut chunk).unwrap();
+        b.extend_from_slice(&chunk);
     }
     b
 }

@@ -1,9 +1,9 @@
-//! Writing a run file: entries gathered into chunks of [`CHUNK_ENTRIES`], packed, deflated and
-//! appended to `<path>.partial` by a writer thread, the file renamed to `<path>` when the run
-//! finishes.
+//! Writing a run file: entries gathered into chunks of [`CHUNK_ENTRIES`], coded as columns
+//! (chunk.rs) and appended to `<path>.partial` by a writer thread, the file renamed to `<path>`
+//! when the run finishes.
 //!
-//! The step loop only hands a full chunk over (a channel send): packing and deflating 1024
-//! steps takes milliseconds, which must not land inside one step of a paced loop. The channel
+//! The step loop only hands a full chunk over (a channel send): coding 1024 steps takes a few
+//! hundred microseconds, which must not land inside one step of a paced loop. The channel
 //! holds [`QUEUED_CHUNKS`]; a writer that falls further behind makes the loop wait rather than
 //! the queue grow without bound.
 
@@ -15,9 +15,6 @@ use std::thread::JoinHandle;
 
 /// Chunks handed to the writer thread and not yet written.
 const QUEUED_CHUNKS: usize = 4;
-/// Deflate level 1: level 6 packs 9 % smaller but takes 8x the time (14 us a step against 1.6,
-/// docs/BENCHMARKS.md, "The run file").
-const LEVEL: u32 = 1;
 
 /// Streams entries to `<path>.partial`; [`Recorder::finish`] renames it to `<path>`.
 pub struct Recorder {
@@ -33,18 +30,41 @@ pub struct Recorder {
     failed: Arc<AtomicBool>,
 }
 
-/// One chunk as it goes into the file: length, CRC-32, payload.
-pub(super) fn frame(entries: &[Entry], out: &mut Vec<u8>) -> Result<(), RecorderError> {
-    let payload = chunk::encode(entries, LEVEL).map_err(RecorderError::Encode)?;
-    let len = u32::try_from(payload.len())
-        .ok()
-        .filter(|n| *n <= MAX_CHUNK)
-        .ok_or_else(|| RecorderError::Encode(format!("chunk of {} bytes", payload.len())))?;
-    out.clear();
-    out.extend_from_slice(&len.to_le_bytes());
-    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-    out.extend_from_slice(&payload);
-    Ok(())
+/// What the writer keeps between chunks: the coding context and its buffers.
+pub(super) struct Framer {
+    cx: steps::Context,
+    rows: Vec<StepRow>,
+    payload: Vec<u8>,
+}
+
+impl Framer {
+    pub(super) fn new(header: &RunHeader) -> Framer {
+        Framer {
+            cx: steps::Context::new(header.scheme, header.tree),
+            rows: Vec::new(),
+            payload: Vec::new(),
+        }
+    }
+
+    /// One chunk as it goes into the file: length, CRC-32, payload.
+    pub(super) fn frame(
+        &mut self,
+        entries: &[Entry],
+        out: &mut Vec<u8>,
+    ) -> Result<(), RecorderError> {
+        chunk::encode(entries, &mut self.cx, &mut self.rows, &mut self.payload)
+            .map_err(RecorderError::Encode)?;
+        let payload = &self.payload;
+        let len = u32::try_from(payload.len())
+            .ok()
+            .filter(|n| *n <= MAX_CHUNK)
+            .ok_or_else(|| RecorderError::Encode(format!("chunk of {} bytes", payload.len())))?;
+        out.clear();
+        out.extend_from_slice(&len.to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+        out.extend_from_slice(payload);
+        Ok(())
+    }
 }
 
 impl Recorder {
@@ -65,8 +85,9 @@ impl Recorder {
         buf.extend_from_slice(&MAGIC);
         buf.extend_from_slice(&VERSION.to_le_bytes());
         buf.extend_from_slice(&0u32.to_le_bytes());
+        let mut framer = Framer::new(&header);
         let mut chunk = Vec::new();
-        frame(&[Entry::Header(header)], &mut chunk)?;
+        framer.frame(&[Entry::Header(header)], &mut chunk)?;
         buf.extend_from_slice(&chunk);
         file.write_all(&buf)
             .map_err(|e| io_err(&partial, "writing", e))?;
@@ -80,7 +101,7 @@ impl Recorder {
             .spawn(move || {
                 let mut buf = Vec::new();
                 for mut entries in rx {
-                    let written = frame(&entries, &mut buf).and_then(|()| {
+                    let written = framer.frame(&entries, &mut buf).and_then(|()| {
                         file.write_all(&buf)
                             .map_err(|e| io_err(&name, "writing", e))
                     });
