@@ -97,31 +97,48 @@ impl BitWriter {
         if vals.is_empty() {
             return;
         }
-        let mut sum: u128 = 0;
+        // Values by bit length: enough to find the Rice parameter nearly, which is then
+        // refined on the values themselves (a mean would be dragged up by a few outliers, which
+        // escape cheaply, and make every other value pay).
+        let mut hist = [0u32; 65];
         let mut max = 0u64;
         for &v in vals {
-            sum += u128::from(v);
+            hist[bit_len(v) as usize] += 1;
             max |= v;
         }
         if max == 0 {
             self.put(0, 2);
             return;
         }
-        let n = vals.len() as u128;
-        let mean = (sum / n) as u64;
-        let fixed = u128::from(bit_len(max)) * n;
-        // The best Rice parameter is near log2 of the mean; the neighbours are tried exactly.
-        let k0 = bit_len(mean).saturating_sub(1);
-        let mut best = (u128::MAX, 0u32);
+        let fixed = u64::from(bit_len(max)) * vals.len() as u64;
+        let top = bit_len(max);
+        let approx = |k: u32| -> u64 {
+            (0..=top)
+                .map(|b| {
+                    let n = u64::from(hist[b as usize]);
+                    let bits = if b <= k {
+                        u64::from(k) + 1
+                    } else if b - k > 5 || (1u64 << (b - k - 1)) >= u64::from(ESC) {
+                        u64::from(ESC + 7 + b)
+                    } else {
+                        // A value of b bits has a quotient in [2^(b-k-1), 2^(b-k)).
+                        u64::from(k) + 1 + (3u64 << (b - k - 1)) / 2
+                    };
+                    n * bits
+                })
+                .sum()
+        };
+        let k0 = (0..top).min_by_key(|&k| approx(k)).unwrap_or(0);
+        let mut best = (u64::MAX, 0u32);
         for k in k0.saturating_sub(1)..=(k0 + 1).min(63) {
-            let cost: u128 = vals
+            let cost: u64 = vals
                 .iter()
                 .map(|&v| {
                     let q = v >> k;
                     if q < u64::from(ESC) {
-                        u128::from(q) + 1 + u128::from(k)
+                        q + 1 + u64::from(k)
                     } else {
-                        u128::from(ESC + 7 + bit_len(v))
+                        u64::from(ESC + 7 + bit_len(v))
                     }
                 })
                 .sum();

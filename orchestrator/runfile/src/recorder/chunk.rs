@@ -8,8 +8,8 @@
 //!           the step columns of the n rows (steps.rs), to the payload's end, the last byte
 //!           padded with zero bits
 //! ```
-//! The step columns are coded against what the chunks before carried ([`Context`]): step rows
-//! need the run header (its scheme and tree) from an earlier chunk.
+//! The step columns are coded against what the chunks before carried ([`Context`]): a chunk is
+//! read after the ones before it.
 
 use super::bits::{BitReader, BitWriter};
 use super::steps::{self, Context};
@@ -84,12 +84,8 @@ impl Iterator for Decoded {
     }
 }
 
-/// Decodes `payload` into `d` (its buffers reused); `cx` is None before the run header.
-pub(super) fn decode(
-    payload: &[u8],
-    cx: Option<&mut Context>,
-    d: &mut Decoded,
-) -> Result<(), String> {
+/// Decodes `payload` into `d` (its buffers reused), on from `cx`.
+pub(super) fn decode(payload: &[u8], cx: &mut Context, d: &mut Decoded) -> Result<(), String> {
     d.steps.clear();
     d.others.clear();
     d.next_step = 0;
@@ -127,10 +123,7 @@ pub(super) fn decode(
     }));
     let cols = &payload[pos..];
     let mut r = BitReader::new(cols);
-    if n > 0 {
-        let cx = cx.ok_or("holds step rows before the run header")?;
-        steps::decode(&mut r, n, cx, &mut d.steps).map_err(|e| e.to_string())?;
-    }
+    steps::decode(&mut r, n, cx, &mut d.steps).map_err(|e| e.to_string())?;
     let used = r.used_bytes();
     if used != cols.len() || !r.padding_is_zero() {
         return Err(format!(

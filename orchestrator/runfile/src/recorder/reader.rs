@@ -12,10 +12,10 @@ pub struct RunReader {
     version: u32,
     /// Format 5's chunk being read.
     chunk5: Option<v5::Entries>,
-    /// Format 6's chunk being read (its buffers reused chunk after chunk), and the coding
-    /// context once the run header is read.
+    /// Format 6's chunk being read (its buffers reused chunk after chunk), and what the chunks
+    /// before carried.
     chunk6: chunk::Decoded,
-    cx: Option<steps::Context>,
+    cx: steps::Context,
     payload: Vec<u8>,
     /// Set when the file ends inside a chunk, a chunk fails its checksum or an entry its
     /// validation.
@@ -81,7 +81,7 @@ impl RunReader {
             version,
             chunk5: None,
             chunk6: chunk::Decoded::default(),
-            cx: None,
+            cx: steps::Context::new(),
             payload: Vec::new(),
             damaged: None,
             grid_size: None,
@@ -154,7 +154,7 @@ impl RunReader {
         let done = if self.version == 5 {
             v5::decode(payload).map(|e| self.chunk5 = Some(e))
         } else {
-            chunk::decode(payload, self.cx.as_mut(), &mut self.chunk6)
+            chunk::decode(payload, &mut self.cx, &mut self.chunk6)
         };
         match done {
             Ok(()) => true,
@@ -187,9 +187,6 @@ impl Iterator for RunReader {
                 }
                 if let Entry::Header(h) = &e {
                     self.grid_size = Some(h.env.size);
-                    if self.cx.is_none() {
-                        self.cx = Some(steps::Context::new(h.scheme, h.tree));
-                    }
                 }
                 return Some(e);
             }

@@ -3,8 +3,10 @@
 //! jitter. The predictions (docs/PROTOCOL.md, "The run file", lists them exactly):
 //!
 //! - the state from the previous row (the player moved by the executed move), the decision from
-//!   the tree itself (`decide` on the row's inputs: a recorded decision differs only if the tree
-//!   changed), the human's intent from the state (the replayed human's rule);
+//!   the last one taken on the same discrete inputs (the decoders' moves, TD3's, the blocker's
+//!   flags: the tree is a function of little more; not `decide` itself, so that what a file
+//!   means does not change with the tree's code), the human's intent from the state (the
+//!   replayed human's rule, copied here for the same reason);
 //! - values seen before: the human's answer (decoders and posteriors) from a dictionary of the
 //!   answers seen with the same intent (the replayed human repeats calibration trials), TD3's
 //!   and the blocker's answers from the last answer to the same observation (they are functions
@@ -21,9 +23,8 @@
 use super::bits::{unzigzag, zigzag, BitReader, BitWriter, Short};
 use super::{StepRow, StepTimes};
 use copilot_core::decision_tree::Authority;
-use copilot_core::decision_tree::{decide, Decision, Layer, StepInputs, TreeConfig};
+use copilot_core::decision_tree::{Decision, Layer, StepInputs};
 use copilot_core::evaluator::StepRecord;
-use copilot_core::scheme::Scheme;
 use copilot_env::StepInfo;
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::geometry::{shortest_path_move, FullState, Move, Observation, Pos};
@@ -89,24 +90,22 @@ type ObsKey = [i32; 5];
 
 /// What both sides remember between rows and chunks.
 pub(super) struct Context {
-    scheme: Scheme,
-    tree: TreeConfig,
     prev: Option<StepRow>,
     /// The last invisible target's cell.
     invisible: Pos,
     human: [Dict<HumanKey>; 4],
     info: Dict<InfoKey>,
     seen: Seen,
+    /// The last decision taken on each [`decision_key`].
+    decisions: HashMap<u32, Decision>,
     cols: Vec<Vec<u64>>,
     lens: Vec<u64>,
 }
 
 impl Context {
-    /// The decisions are predicted with the run header's scheme and tree.
-    pub(super) fn new(scheme: Scheme, tree: TreeConfig) -> Context {
+    pub(super) fn new() -> Context {
         Context {
-            scheme,
-            tree,
+            decisions: HashMap::new(),
             prev: None,
             invisible: Pos::new(0, 0),
             human: [Dict::new(), Dict::new(), Dict::new(), Dict::new()],
@@ -116,6 +115,35 @@ impl Context {
             lens: Vec::new(),
         }
     }
+}
+
+/// What the tree decides on, but the floats: roles present, the decoders' moves, the fused
+/// posterior's move, TD3's move, the blocker's flags, whether the human gives input.
+fn decision_key(inp: &StepInputs) -> u32 {
+    let mut k = u32::from(inp.human.is_some())
+        | u32::from(inp.td3.is_some()) << 1
+        | u32::from(inp.blocker.is_some()) << 2;
+    if let Some(h) = &inp.human {
+        let fused: [f32; 4] = std::array::from_fn(|i| 0.5 * (h.p_fc[i] + h.p_bp[i]));
+        k |= (h.a_fc as u32) << 3
+            | (h.a_bp as u32) << 5
+            | (Move::argmax(&fused) as u32) << 7
+            | u32::from(h.gives_input) << 9;
+    }
+    if let Some(t) = &inp.td3 {
+        k |= (t.action as u32) << 10;
+    }
+    if let Some(b) = &inp.blocker {
+        for (i, r) in b.risky.iter().enumerate() {
+            k |= u32::from(*r) << (12 + i);
+        }
+    }
+    k
+}
+
+fn remember_decision(m: &mut HashMap<u32, Decision>, k: u32, d: Decision) {
+    // At most 2^16 keys: no cap needed.
+    m.insert(k, d);
 }
 
 type Seen = HashMap<ObsKey, (Option<MachineOutput>, Option<BlockerOutput>)>;
@@ -153,7 +181,7 @@ const PY: usize = 4;
 const TX: usize = 5; // all: zigzag(target - prev target)
 const TY: usize = 6;
 const INV: usize = 7; // all: invisible target present
-const DEC: usize = 8; // all: 0 the decision is decide()'s, 1 it is coded
+const DEC: usize = 8; // all: 0 the decision remembered for the row's inputs, 1 it is coded
 const INFO: usize = 9; // all: info dictionary code
 const FLAGS: usize = 10; // all: missed | malformed << 8
 const TMASK: usize = 11; // all: timestamp presence mask ^ previous row's
@@ -426,9 +454,11 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
             cx.invisible = v;
         }
         let d = &r.decision;
-        if *d == decide(cx.scheme, &cx.tree, inp) {
+        let dkey = decision_key(inp);
+        if cx.decisions.get(&dkey) == Some(d) {
             cols[DEC].push(0);
         } else {
+            remember_decision(&mut cx.decisions, dkey, *d);
             cols[DEC].push(1);
             cols[DEC_EXEC].push(exec_code(d.executed));
             cols[DEC_LAYER].push(d.layer as u64);
@@ -749,8 +779,9 @@ pub(super) fn decode(
             td3,
             blocker,
         };
+        let dkey = decision_key(&inputs);
         let decision = match t.upto(DEC, 1)? {
-            0 => decide(cx.scheme, &cx.tree, &inputs),
+            0 => *cx.decisions.get(&dkey).ok_or(BAD)?,
             _ => {
                 let executed = match t.upto(DEC_EXEC, 4)? {
                     0 => None,
@@ -759,13 +790,15 @@ pub(super) fn decode(
                 let layer = Layer::from_code(t.upto(DEC_LAYER, 255)? as u8).ok_or(BAD)?;
                 let authority = Authority::from_code(t.upto(DEC_AUTH, 255)? as u8).ok_or(BAD)?;
                 let b = t.upto(DEC_BITS, 3)?;
-                Decision {
+                let d = Decision {
                     executed,
                     layer,
                     authority,
                     vetoed: b & 1 != 0,
                     unguarded: b & 2 != 0,
-                }
+                };
+                remember_decision(&mut cx.decisions, dkey, d);
+                d
             }
         };
         let (reward, ib) = match t.next(INFO)? {
@@ -810,6 +843,8 @@ pub(super) fn decode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use copilot_core::decision_tree::{decide, TreeConfig};
+    use copilot_core::scheme::Scheme;
     use proptest::prelude::*;
 
     /// Bit-exact comparison (f32's `==` would call NaN unequal and -0.0 equal to 0.0).
@@ -960,8 +995,8 @@ mod tests {
         fn every_field_of_every_row_round_trips_exactly(
             chunks in proptest::collection::vec(proptest::collection::vec(row(), 0..24), 1..4),
         ) {
-            let mut wcx = Context::new(Scheme::CoFb, TreeConfig::default());
-            let mut rcx = Context::new(Scheme::CoFb, TreeConfig::default());
+            let mut wcx = Context::new();
+            let mut rcx = Context::new();
             for rows in &chunks {
                 let mut w = BitWriter::default();
                 encode(rows, &mut wcx, &mut w);
@@ -979,7 +1014,7 @@ mod tests {
             b in proptest::collection::vec(any::<u8>(), 0..300),
             n in 0usize..40,
         ) {
-            let mut cx = Context::new(Scheme::CoFb, TreeConfig::default());
+            let mut cx = Context::new();
             let mut out = Vec::new();
             let _ = decode(&mut BitReader::new(&b), n, &mut cx, &mut out);
         }

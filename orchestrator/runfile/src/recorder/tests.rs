@@ -257,7 +257,7 @@ proptest! {
         static HEAD: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
         let head = HEAD.get_or_init(|| {
             let mut b = Vec::new();
-            writer::Framer::new(&header()).frame(&[Entry::Header(header())], &mut b).unwrap();
+            writer::Framer::new().frame(&[Entry::Header(header())], &mut b).unwrap();
             b
         });
         let mut counted = vec![3u8, 0];

@@ -14,7 +14,7 @@ fn file_with(head: &RunHeader, chunks: &[Vec<Entry>]) -> Vec<u8> {
     b.extend_from_slice(&VERSION.to_le_bytes());
     b.extend_from_slice(&0u32.to_le_bytes());
     let all = std::iter::once(vec![Entry::Header(head.clone())]).chain(chunks.iter().cloned());
-    let mut framer = writer::Framer::new(head);
+    let mut framer = writer::Framer::new();
     let mut chunk = Vec::new();
     for entries in all {
         framer.frame(&entries, &mut chunk).unwrap();

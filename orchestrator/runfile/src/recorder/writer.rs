@@ -38,9 +38,9 @@ pub(super) struct Framer {
 }
 
 impl Framer {
-    pub(super) fn new(header: &RunHeader) -> Framer {
+    pub(super) fn new() -> Framer {
         Framer {
-            cx: steps::Context::new(header.scheme, header.tree),
+            cx: steps::Context::new(),
             rows: Vec::new(),
             payload: Vec::new(),
         }
@@ -85,7 +85,7 @@ impl Recorder {
         buf.extend_from_slice(&MAGIC);
         buf.extend_from_slice(&VERSION.to_le_bytes());
         buf.extend_from_slice(&0u32.to_le_bytes());
-        let mut framer = Framer::new(&header);
+        let mut framer = Framer::new();
         let mut chunk = Vec::new();
         framer.frame(&[Entry::Header(header)], &mut chunk)?;
         buf.extend_from_slice(&chunk);
