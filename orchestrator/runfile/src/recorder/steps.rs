@@ -27,7 +27,7 @@ use copilot_core::decision_tree::{Decision, Layer, StepInputs};
 use copilot_core::evaluator::StepRecord;
 use copilot_env::StepInfo;
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
-use copilot_protocol::geometry::{shortest_path_move, FullState, Move, Observation, Pos};
+use copilot_protocol::geometry::{FullState, Move, Observation, Pos};
 use std::collections::HashMap;
 use std::hash::Hash;
 
@@ -127,7 +127,7 @@ fn decision_key(inp: &StepInputs) -> u32 {
         let fused: [f32; 4] = std::array::from_fn(|i| 0.5 * (h.p_fc[i] + h.p_bp[i]));
         k |= (h.a_fc as u32) << 3
             | (h.a_bp as u32) << 5
-            | (Move::argmax(&fused) as u32) << 7
+            | argmax(&fused) << 7
             | u32::from(h.gives_input) << 9;
     }
     if let Some(t) = &inp.td3 {
@@ -323,7 +323,7 @@ fn predicted_player(prev: Option<&StepRecord>) -> Pos {
             match p.decision.executed {
                 // Checked: the codec runs before the reader's validation, on any values.
                 Some(m) if !p.info.fail => {
-                    let (dx, dy) = m.delta();
+                    let (dx, dy) = delta(m);
                     match (at.x.checked_add(dx), at.y.checked_add(dy)) {
                         (Some(x), Some(y)) => Pos::new(x, y),
                         _ => at,
@@ -336,15 +336,55 @@ fn predicted_player(prev: Option<&StepRecord>) -> Pos {
     }
 }
 
-/// The replayed human's intent in `state` (`copilot_human::replay::intent`), for cells a grid
-/// can hold (any other value: Left, without the overflow).
+// The predictions are the format's own code, not the crates' functions they mirror: what a
+// file decodes to must not change when those change.
+
+/// A move's cell offset (x right, y down).
+fn delta(m: Move) -> (i32, i32) {
+    match m {
+        Move::Left => (-1, 0),
+        Move::Right => (1, 0),
+        Move::Up => (0, -1),
+        Move::Down => (0, 1),
+    }
+}
+
+/// The replayed human's intent in `state` (`copilot_human::replay::intent`: the shortest-path
+/// move to the invisible target if present, else the visible one, the larger axis first, x on
+/// ties, Left when there), for cells a grid can hold (any other: Left).
 fn intent_of(state: &FullState) -> u8 {
-    let (a, b) = (state.obs.player, state.human_goal());
+    let a = state.obs.player;
+    let b = state.invisible.unwrap_or(state.obs.target);
     let small = |p: Pos| p.x.unsigned_abs() < 1 << 30 && p.y.unsigned_abs() < 1 << 30;
     if !(small(a) && small(b)) {
         return Move::Left as u8;
     }
-    shortest_path_move(a, b).unwrap_or(Move::Left) as u8
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let m = if dx == 0 && dy == 0 {
+        Move::Left
+    } else if dx.abs() >= dy.abs() {
+        if dx > 0 {
+            Move::Right
+        } else {
+            Move::Left
+        }
+    } else if dy > 0 {
+        Move::Down
+    } else {
+        Move::Up
+    };
+    m as u8
+}
+
+/// The index of the largest of `v`, the first on ties; NaN never wins.
+fn argmax(v: &[f32; 4]) -> u32 {
+    let mut best = 0;
+    for i in 1..4 {
+        if v[i] > v[best] || v[best].is_nan() {
+            best = i;
+        }
+    }
+    best as u32
 }
 
 fn sub32(a: i32, b: i32) -> u64 {
@@ -1017,6 +1057,37 @@ mod tests {
             let mut cx = Context::new();
             let mut out = Vec::new();
             let _ = decode(&mut BitReader::new(&b), n, &mut cx, &mut out);
+        }
+    }
+
+    #[test]
+    fn the_predictions_are_the_functions_they_mirror() {
+        use copilot_protocol::geometry::shortest_path_move;
+        for (px, py, tx, ty) in
+            (0..25).flat_map(|a| (0..25).map(move |b| (a % 5, a / 5, b % 5, b / 5)))
+        {
+            let state = FullState {
+                obs: Observation {
+                    player: Pos::new(px, py),
+                    target: Pos::new(tx, ty),
+                    size: 5,
+                },
+                invisible: (px == 2).then(|| Pos::new(ty, tx)),
+            };
+            let goal = state.human_goal();
+            let m = shortest_path_move(state.obs.player, goal).unwrap_or(Move::Left);
+            assert_eq!(intent_of(&state), m as u8);
+            for m in Move::ALL {
+                assert_eq!(delta(m), m.delta());
+            }
+        }
+        for v in [
+            [0.1f32, 0.5, 0.5, 0.2],
+            [f32::NAN, 0.1, 0.2, 0.2],
+            [0.0; 4],
+            [0.1, 0.2, f32::NAN, 0.3],
+        ] {
+            assert_eq!(argmax(&v), Move::argmax(&v) as u32);
         }
     }
 
