@@ -1,5 +1,6 @@
-//! The run-file reader (`copilot_runfile::recorder`): file header, CRC-framed chunks of
-//! bincode entries (run header, step rows, events, summary), and what `copilot report` and
+//! The run-file reader (`copilot_runfile::recorder`): file header, CRC-framed chunks of step
+//! columns (bit-packed, against dictionaries carried from chunk to chunk) and bincode entries
+//! (run header, events, summary), and what `copilot report` and
 //! `copilot replay` compute from the entries (metrics, latency histograms, re-decisions).
 #![no_main]
 use copilot_core::{decide, Metrics};
@@ -14,7 +15,8 @@ fuzz_target!(|data: &[u8]| {
         consume(&f);
     }
     // Random bytes rarely pass a chunk's checksum, so also frame the input as one valid chunk
-    // after a valid file header: then the bincode decoder of the entries sees arbitrary bytes.
+    // after a valid file header: then the step count, the bincode decoder of the entries and
+    // the column decoder see arbitrary bytes.
     let mut framed = Vec::with_capacity(24 + data.len());
     framed.extend_from_slice(&MAGIC);
     framed.extend_from_slice(&VERSION.to_le_bytes());

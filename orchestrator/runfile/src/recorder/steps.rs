@@ -28,8 +28,49 @@ use copilot_core::evaluator::StepRecord;
 use copilot_env::StepInfo;
 use copilot_protocol::agent::{BlockerOutput, HumanOutput, MachineOutput};
 use copilot_protocol::geometry::{FullState, Move, Observation, Pos};
-use std::collections::HashMap;
-use std::hash::Hash;
+use std::collections::HashMap as StdMap;
+use std::hash::{BuildHasherDefault, Hash, Hasher};
+
+/// A multiply-rotate hash (FxHash's): SipHash's resistance to chosen keys is not needed for
+/// keys of at most 2^16 (decisions) or a bounded dictionary, and it cost a third of coding.
+#[derive(Default, Clone, Copy)]
+struct Fx(u64);
+
+impl Fx {
+    fn add(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+}
+
+impl Hasher for Fx {
+    fn write(&mut self, bytes: &[u8]) {
+        for c in bytes.chunks(8) {
+            let mut b = [0u8; 8];
+            b[..c.len()].copy_from_slice(c);
+            self.add(u64::from_le_bytes(b));
+        }
+    }
+    fn write_u8(&mut self, v: u8) {
+        self.add(u64::from(v));
+    }
+    fn write_u32(&mut self, v: u32) {
+        self.add(u64::from(v));
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.add(v);
+    }
+    fn write_i32(&mut self, v: i32) {
+        self.add(u64::from(v as u32));
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.add(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type HashMap<K, V> = StdMap<K, V, BuildHasherDefault<Fx>>;
 
 /// A dictionary that reaches this many entries starts again empty (both sides at the same
 /// row): an online human's posteriors never repeat, and must not grow it without bound.
@@ -46,7 +87,7 @@ struct Dict<K> {
 impl<K: Copy + Eq + Hash> Dict<K> {
     fn new() -> Dict<K> {
         Dict {
-            index: HashMap::new(),
+            index: HashMap::default(),
             values: Vec::new(),
         }
     }
@@ -105,12 +146,12 @@ pub(super) struct Context {
 impl Context {
     pub(super) fn new() -> Context {
         Context {
-            decisions: HashMap::new(),
+            decisions: HashMap::default(),
             prev: None,
             invisible: Pos::new(0, 0),
             human: [Dict::new(), Dict::new(), Dict::new(), Dict::new()],
             info: Dict::new(),
-            seen: HashMap::new(),
+            seen: HashMap::default(),
             cols: vec![Vec::new(); N_COLS],
             lens: Vec::new(),
         }
