@@ -52,6 +52,7 @@ impl BitWriter {
     }
 
     /// Appends the low `bits` (0..=64) bits of `v`.
+    #[inline]
     pub(super) fn put(&mut self, v: u64, bits: u32) {
         if bits == 0 {
             return;
@@ -74,12 +75,18 @@ impl BitWriter {
         self.n = 0;
     }
 
+    #[inline]
     fn rice(&mut self, v: u64, k: u32) {
         let q = v >> k;
         if q < u64::from(ESC) {
-            // q ones then a zero: (1 << q) - 1 in q + 1 bits.
-            self.put((1u64 << q) - 1, q as u32 + 1);
-            self.put(v, k);
+            // q ones then a zero: (1 << q) - 1 in q + 1 bits, then the k low bits.
+            let q = q as u32;
+            if q + 1 + k <= 64 {
+                self.put(((1u64 << q) - 1) | low(v, k) << (q + 1), q + 1 + k);
+            } else {
+                self.put((1u64 << q) - 1, q + 1);
+                self.put(v, k);
+            }
         } else {
             self.put((1u64 << ESC) - 1, ESC);
             self.wide(v);
@@ -181,6 +188,13 @@ impl BitWriter {
 /// Reads what [`BitWriter`] wrote; every read past the end is an error, not a panic.
 pub(super) struct BitReader<'a> {
     b: &'a [u8],
+    /// The next byte to load into `buf`.
+    next: usize,
+    /// Unread bits, LSB first: `avail` of them valid; above them either zeros or the stream's
+    /// next bits at their own places (a refill ORs the same bytes in again).
+    buf: u64,
+    avail: u32,
+    /// Bits read, and the stream's length in bits.
     pos: u64,
     end: u64,
 }
@@ -192,23 +206,41 @@ impl<'a> BitReader<'a> {
     pub(super) fn new(b: &'a [u8]) -> BitReader<'a> {
         BitReader {
             b,
+            next: 0,
+            buf: 0,
+            avail: 0,
             pos: 0,
             end: b.len() as u64 * 8,
         }
     }
 
-    /// The next 64 bits (zeros past the end) without consuming them.
-    fn peek(&self) -> u64 {
-        let byte = (self.pos >> 3) as usize;
-        let off = (self.pos & 7) as u32;
-        let mut buf = [0u8; 16];
-        let have = self.b.len().saturating_sub(byte).min(16);
-        if have > 0 {
-            buf[..have].copy_from_slice(&self.b[byte..byte + have]);
+    /// Loads bytes until at least 56 bits are available (or the stream ends).
+    #[inline]
+    fn refill(&mut self) {
+        if let Some(w) = self.b.get(self.next..self.next + 8) {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(w);
+            self.buf |= u64::from_le_bytes(word) << self.avail;
+            let bytes = (63 - self.avail) / 8;
+            self.next += bytes as usize;
+            self.avail += bytes * 8;
+        } else {
+            while self.avail <= 56 && self.next < self.b.len() {
+                self.buf |= u64::from(self.b[self.next]) << self.avail;
+                self.next += 1;
+                self.avail += 8;
+            }
         }
-        (u128::from_le_bytes(buf) >> off) as u64
     }
 
+    #[inline]
+    fn skip(&mut self, bits: u32) {
+        self.buf = if bits >= 64 { 0 } else { self.buf >> bits };
+        self.avail -= bits;
+        self.pos += u64::from(bits);
+    }
+
+    #[inline]
     pub(super) fn get(&mut self, bits: u32) -> Result<u64, Short> {
         if bits == 0 {
             return Ok(0);
@@ -216,8 +248,15 @@ impl<'a> BitReader<'a> {
         if self.pos + u64::from(bits) > self.end {
             return Err(SHORT);
         }
-        let v = low(self.peek(), bits);
-        self.pos += u64::from(bits);
+        if bits > 56 {
+            let lo = self.get(32)?;
+            return Ok(lo | self.get(bits - 32)? << 32);
+        }
+        if self.avail < bits {
+            self.refill();
+        }
+        let v = low(self.buf, bits);
+        self.skip(bits);
         Ok(v)
     }
 
@@ -229,7 +268,11 @@ impl<'a> BitReader<'a> {
     /// The bits after the read ones in their last byte are zero (as the writer pads).
     pub(super) fn padding_is_zero(&self) -> bool {
         let off = (self.pos & 7) as u32;
-        off == 0 || self.peek() & ((1u64 << (8 - off)) - 1) == 0
+        off == 0
+            || self
+                .b
+                .get((self.pos >> 3) as usize)
+                .is_none_or(|b| b >> off == 0)
     }
 
     pub(super) fn wide(&mut self) -> Result<u64, Short> {
@@ -245,13 +288,18 @@ impl<'a> BitReader<'a> {
         Ok(v)
     }
 
+    #[inline]
     fn rice(&mut self, k: u32) -> Result<u64, Short> {
-        let q = (!self.peek()).trailing_zeros().min(ESC);
+        if self.avail <= ESC {
+            self.refill();
+        }
+        // At least ESC + 1 bits are loaded, or the stream's end (zeros) follows them.
+        let q = (!self.buf).trailing_zeros().min(ESC);
         if q < ESC {
             if self.pos + u64::from(q) + 1 > self.end {
                 return Err(SHORT);
             }
-            self.pos += u64::from(q) + 1;
+            self.skip(q + 1);
             let r = self.get(k)?;
             let q = u64::from(q);
             if k > 0 && q > (u64::MAX >> k) {

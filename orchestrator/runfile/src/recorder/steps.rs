@@ -508,10 +508,15 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
         c.clear();
     }
     let mut tvals: Vec<[u64; FIELDS]> = Vec::with_capacity(rows.len());
-    for row in rows {
+    for (i, row) in rows.iter().enumerate() {
         let r = &row.record;
-        let prev = cx.prev;
-        let prev_rec = prev.as_ref().map(|p| &p.record);
+        // The row before: the chunk's, or the last of the chunks before.
+        let prev = if i == 0 {
+            cx.prev.as_ref()
+        } else {
+            rows.get(i - 1)
+        };
+        let prev_rec = prev.map(|p| &p.record);
         let cols = &mut cx.cols;
         let inp = &r.inputs;
         let present = u64::from(inp.human.is_some())
@@ -572,11 +577,16 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
                 }
             }
         }
-        let seen = cx.seen.get(&obs_key(o)).copied().unwrap_or((None, None));
+        let seen = match (inp.td3, inp.blocker) {
+            (None, None) => (None, None),
+            _ => cx.seen.get(&obs_key(o)).copied().unwrap_or((None, None)),
+        };
+        let (mut coded_t, mut coded_b) = (false, false);
         if let Some(t) = &inp.td3 {
             if seen.0.is_some_and(|s| same_machine(&s, t)) {
                 cols[T_HIT].push(1);
             } else {
+                coded_t = true;
                 cols[T_HIT].push(0);
                 cols[T_ACT].push(t.action as u64);
                 let before = prev_rec
@@ -591,6 +601,7 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
             if seen.1.is_some_and(|s| same_blocker(&s, b)) {
                 cols[B_HIT].push(1);
             } else {
+                coded_b = true;
                 cols[B_HIT].push(0);
                 let before = prev_rec
                     .and_then(|p| p.inputs.blocker)
@@ -606,11 +617,14 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
                 cols[B_RISKY].push(risky);
             }
         }
-        remember(&mut cx.seen, o, inp.td3, inp.blocker);
+        // A hit changes nothing remembered: only a coded answer is remembered.
+        if coded_t || coded_b {
+            remember(&mut cx.seen, o, inp.td3, inp.blocker);
+        }
         let v = fields(&row.times);
-        let pm = prev.as_ref().map_or(0, |p| mask(&fields(&p.times)));
+        let pm = prev.map_or(0, |p| mask(&fields(&p.times)));
         cx.cols[TMASK].push(mask(&v) ^ pm);
-        let pt = prev.as_ref().map(|p| &p.times);
+        let pt = prev.map(|p| &p.times);
         for f in 0..FIELDS {
             if v[f] != 0 {
                 let d = v[f].wrapping_sub(reference(&v, pt, f));
@@ -618,8 +632,8 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
             }
         }
         tvals.push(v);
-        cx.prev = Some(*row);
     }
+    cx.prev = rows.last().copied();
     let Context { cols, lens, .. } = cx;
     for (c, vals) in cols.iter_mut().enumerate() {
         if (TIME..TIME + FIELDS).contains(&c) {
@@ -762,8 +776,9 @@ pub(super) fn decode(
         pos: [0; N_COLS],
     };
     out.reserve(n);
+    let first = out.len();
     for i in 0..n {
-        let prev = cx.prev.as_ref();
+        let prev = if i == 0 { cx.prev.as_ref() } else { out.last() };
         let prev_rec = prev.map(|p| &p.record);
         let step = prev_rec
             .map_or(0, |p| p.step.wrapping_add(1))
@@ -819,11 +834,12 @@ pub(super) fn decode(
         } else {
             None
         };
-        let seen = cx.seen.get(&obs_key(&obs)).copied().unwrap_or((None, None));
+        let mut coded = false;
         let td3 = if present[i] & 2 != 0 {
             Some(match t.upto(T_HIT, 1)? {
-                1 => seen.0.ok_or(BAD)?,
+                1 => cx.seen.get(&obs_key(&obs)).and_then(|s| s.0).ok_or(BAD)?,
                 _ => {
+                    coded = true;
                     let action = move_of(t.next(T_ACT)?)?;
                     let before = prev_rec
                         .and_then(|p| p.inputs.td3)
@@ -839,8 +855,9 @@ pub(super) fn decode(
         };
         let blocker = if present[i] & 4 != 0 {
             Some(match t.upto(B_HIT, 1)? {
-                1 => seen.1.ok_or(BAD)?,
+                1 => cx.seen.get(&obs_key(&obs)).and_then(|s| s.1).ok_or(BAD)?,
                 _ => {
+                    coded = true;
                     let before = prev_rec
                         .and_then(|p| p.inputs.blocker)
                         .map_or([0; 4], |p| bits4(&p.risk));
@@ -914,9 +931,13 @@ pub(super) fn decode(
             missed: (flags & 0xff) as u8,
             malformed: (flags >> 8) as u8,
         };
-        remember(&mut cx.seen, &obs, td3, blocker);
-        cx.prev = Some(row);
+        if coded {
+            remember(&mut cx.seen, &obs, td3, blocker);
+        }
         out.push(row);
+    }
+    if out.len() > first {
+        cx.prev = out.last().copied();
     }
     Ok(())
 }
