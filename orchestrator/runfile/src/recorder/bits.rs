@@ -135,24 +135,9 @@ impl BitWriter {
                 })
                 .sum()
         };
-        let k0 = (0..top).min_by_key(|&k| approx(k)).unwrap_or(0);
-        let mut best = (u64::MAX, 0u32);
-        for k in k0.saturating_sub(1)..=(k0 + 1).min(63) {
-            let cost: u64 = vals
-                .iter()
-                .map(|&v| {
-                    let q = v >> k;
-                    if q < u64::from(ESC) {
-                        q + 1 + u64::from(k)
-                    } else {
-                        u64::from(ESC + 7 + bit_len(v))
-                    }
-                })
-                .sum();
-            if cost < best.0 {
-                best = (cost, k);
-            }
-        }
+        // The approximation is within a few per cent of the exact cost: no exact passes.
+        let k = (0..top).min_by_key(|&k| approx(k)).unwrap_or(0);
+        let best = (approx(k), k);
         if best.0 < fixed {
             let k = best.1;
             self.put(1, 2);

@@ -87,7 +87,7 @@ struct Dict<K> {
 impl<K: Copy + Eq + Hash> Dict<K> {
     fn new() -> Dict<K> {
         Dict {
-            index: HashMap::default(),
+            index: HashMap::with_capacity_and_hasher(1024, Default::default()),
             values: Vec::new(),
         }
     }
@@ -146,12 +146,13 @@ pub(super) struct Context {
 impl Context {
     pub(super) fn new() -> Context {
         Context {
-            decisions: HashMap::default(),
+            // Sized for a run's usual spread: no rehashing while the first chunks are read.
+            decisions: HashMap::with_capacity_and_hasher(256, Default::default()),
             prev: None,
             invisible: Pos::new(0, 0),
             human: [Dict::new(), Dict::new(), Dict::new(), Dict::new()],
             info: Dict::new(),
-            seen: HashMap::default(),
+            seen: HashMap::with_capacity_and_hasher(4096, Default::default()),
             cols: vec![Vec::new(); N_COLS],
             lens: Vec::new(),
         }
@@ -507,7 +508,7 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
     for c in &mut cx.cols {
         c.clear();
     }
-    let mut tvals: Vec<[u64; FIELDS]> = Vec::with_capacity(rows.len());
+    let mut prev_mask = cx.prev.as_ref().map_or(0, |p| mask(&fields(&p.times)));
     for (i, row) in rows.iter().enumerate() {
         let r = &row.record;
         // The row before: the chunk's, or the last of the chunks before.
@@ -622,8 +623,9 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
             remember(&mut cx.seen, o, inp.td3, inp.blocker);
         }
         let v = fields(&row.times);
-        let pm = prev.map_or(0, |p| mask(&fields(&p.times)));
-        cx.cols[TMASK].push(mask(&v) ^ pm);
+        let m = mask(&v);
+        cx.cols[TMASK].push(m ^ prev_mask);
+        prev_mask = m;
         let pt = prev.map(|p| &p.times);
         for f in 0..FIELDS {
             if v[f] != 0 {
@@ -631,7 +633,6 @@ pub(super) fn encode(rows: &[StepRow], cx: &mut Context, w: &mut BitWriter) {
                 cx.cols[TIME + f].push(d);
             }
         }
-        tvals.push(v);
     }
     cx.prev = rows.last().copied();
     let Context { cols, lens, .. } = cx;
