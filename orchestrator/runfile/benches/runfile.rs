@@ -1,4 +1,4 @@
-//! The run file, format 6 (step rows as predicted, bit-packed columns, a writer thread) against
+//! The run file, format 7 (step rows as predicted, bit-packed columns, a writer thread) against
 //! the peer, format 4 (each chunk the plain bincode of its entries, written on the caller's thread),
 //! on the same 10 240 steps: the time to write a whole file (create, every step, finish) and to
 //! read it back, and the bytes per step of each. `scripts/bench_runfile.sh` prints the ratios.
@@ -172,7 +172,7 @@ fn read_v4(path: &Path) -> usize {
     steps
 }
 
-fn write_v6(path: &Path, rows: &[StepRow]) -> std::path::PathBuf {
+fn write_v7(path: &Path, rows: &[StepRow]) -> std::path::PathBuf {
     let mut rec = Recorder::create(path, header()).unwrap();
     for r in rows {
         rec.step(*r).unwrap();
@@ -184,25 +184,25 @@ fn bench(c: &mut Criterion) {
     let rows = rows();
     let dir = tempfile::tempdir().unwrap();
     let v4 = dir.path().join("v4.run");
-    let v6 = dir.path().join("v6.run");
+    let v7 = dir.path().join("v7.run");
     write_v4(&v4, &rows);
-    write_v6(&v6, &rows);
-    assert_eq!(read_all(&v6).unwrap().steps, rows);
+    write_v7(&v7, &rows);
+    assert_eq!(read_all(&v7).unwrap().steps, rows);
     assert_eq!(read_v4(&v4), STEPS);
     let size = |p: &Path| std::fs::metadata(p).unwrap().len() as f64 / STEPS as f64;
     println!(
-        "bytes per step: format 4 {:.1}, format 6 {:.1} ({STEPS} steps)",
+        "bytes per step: format 4 {:.1}, format 7 {:.1} ({STEPS} steps)",
         size(&v4),
-        size(&v6)
+        size(&v7)
     );
     let mut g = c.benchmark_group("runfile");
     g.throughput(Throughput::Elements(STEPS as u64));
     g.sample_size(10);
     g.bench_function("write/format4-peer", |b| b.iter(|| write_v4(&v4, &rows)));
-    g.bench_function("write/format6", |b| b.iter(|| write_v6(&v6, &rows)));
+    g.bench_function("write/format7", |b| b.iter(|| write_v7(&v7, &rows)));
     g.bench_function("read/format4-peer", |b| b.iter(|| read_v4(&v4)));
-    g.bench_function("read/format6", |b| {
-        b.iter(|| read_all(&v6).unwrap().steps.len())
+    g.bench_function("read/format7", |b| {
+        b.iter(|| read_all(&v7).unwrap().steps.len())
     });
     g.finish();
 }

@@ -1,4 +1,4 @@
-//! Bit I/O and the column codes of format 6 (docs/PROTOCOL.md, "The run file"): a column is a run
+//! Bit I/O and the column codes of format 7 (docs/PROTOCOL.md, "The run file"): a column is a run
 //! of unsigned values coded together, all zero (nothing but the column's header), Rice-coded with
 //! the parameter that makes it shortest, or in a fixed width. Bits go LSB first: value bit 0 is
 //! the lowest unused bit of the current byte.

@@ -1,4 +1,4 @@
-//! Format 6's chunk payload: the step rows as columns (steps.rs over bits.rs), the other entries
+//! Format 7's chunk payload: the step rows as columns (steps.rs over bits.rs), the other entries
 //! (header, events, summary: rare) as bincode with their place among the rows.
 //!
 //! ```text

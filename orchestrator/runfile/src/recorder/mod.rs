@@ -4,11 +4,12 @@
 //! ```text
 //! offset size  field
 //! 0      8     magic  b"CPLTRUN\0"
-//! 8      4     format version (u32 LE), currently 6 (5 is still read, older ones are not)
+//! 8      4     format version (u32 LE), currently 7 (5 and 6 are still read, older ones
+//!              are not)
 //! 12     4     reserved, zero
 //! 16     ...   chunks, each: payload length n (u32 LE), CRC-32 of the payload (u32 LE),
 //!              n bytes of payload: the step rows as columns, the other entries as bincode
-//!              (chunk.rs; format 5: v5.rs)
+//!              (chunk.rs; formats 5 and 6: v5.rs)
 //! ```
 //!
 //! The first chunk holds the [`RunHeader`], the last the [`RunSummary`]. Chunks are flushed every
@@ -47,10 +48,13 @@ pub use reader::{read_all, read_all_from_bytes, RunFile, RunReader};
 pub use writer::Recorder;
 
 pub const MAGIC: [u8; 8] = *b"CPLTRUN\0";
-/// 6: step rows as predicted columns (chunk.rs, steps.rs, bits.rs), no deflate. 5: chunks
-/// deflated, timestamps packed (v5.rs, times.rs); the header's provenance and clock anchors (read
-/// still). 4: step times record the EEG source's time (`human_source_ns`).
-pub const VERSION: u32 = 6;
+/// 7: step rows as predicted columns (chunk.rs, steps.rs, bits.rs), no deflate. 6 (another
+/// branch's number: format 5's chunks with an event kind added) and 5: chunks deflated,
+/// timestamps packed (v5.rs, times.rs); the header's provenance and clock anchors (read still).
+/// 4: step times record the EEG source's time (`human_source_ns`).
+pub const VERSION: u32 = 7;
+/// The first format of [`chunk`]'s columns; those before it have format 5's chunks.
+pub const COLUMNS_FROM: u32 = 7;
 /// The oldest format this build reads.
 pub const OLDEST_READ: u32 = 5;
 pub const CHUNK_ENTRIES: usize = 1024;

@@ -10,9 +10,9 @@ pub struct RunReader {
     path: PathBuf,
     r: Box<dyn Read + Send>,
     version: u32,
-    /// Format 5's chunk being read.
+    /// A format-5-layout chunk being read (formats 5 and 6).
     chunk5: Option<v5::Entries>,
-    /// Format 6's chunk being read (its buffers reused chunk after chunk), and what the chunks
+    /// A columns chunk being read (format 7; its buffers reused chunk after chunk), and what the chunks
     /// before carried.
     chunk6: chunk::Decoded,
     cx: steps::Context,
@@ -151,7 +151,7 @@ impl RunReader {
     }
 
     fn decode(&mut self, payload: &[u8]) -> bool {
-        let done = if self.version == 5 {
+        let done = if self.version < COLUMNS_FROM {
             v5::decode(payload).map(|e| self.chunk5 = Some(e))
         } else {
             chunk::decode(payload, &mut self.cx, &mut self.chunk6)

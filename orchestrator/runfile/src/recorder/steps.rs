@@ -1,4 +1,4 @@
-//! Format 6's step rows: every field of a chunk's rows as columns (bits.rs), each value stored as
+//! Format 7's step rows: every field of a chunk's rows as columns (bits.rs), each value stored as
 //! its difference from a prediction the reader makes too, so what is left is mostly zeros and
 //! jitter. The predictions (docs/PROTOCOL.md, "The run file", lists them exactly):
 //!

@@ -252,7 +252,7 @@ proptest! {
         bytes.truncate(cut % (bytes.len() + 1));
         let _ = read_all_from_bytes(bytes, Path::new("p.run"));
         let _ = read_all_from_bytes(framed(&payload), Path::new("p.run"));
-        // Format 6: a step count, no other entries, then arbitrary step columns (the header
+        // Format 7: a step count, no other entries, then arbitrary step columns (the header
         // chunk first, so the columns are decoded).
         static HEAD: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
         let head = HEAD.get_or_init(|| {
@@ -351,46 +351,48 @@ fn trailing_bytes_after_a_chunks_entries_are_damage() {
 }
 
 #[test]
-fn format_5_files_are_still_read() {
-    // Written as format 5's writer did: deflated chunks, the header alone in the first.
-    let rs = rows(CHUNK_ENTRIES as u64 + 7);
-    let ev = RunEvent {
-        t_ns: 9,
-        step: 3,
-        role: None,
-        kind: EventKind::Cleanup,
-        detail: "x".into(),
-    };
-    let mut b = Vec::new();
-    b.extend_from_slice(&MAGIC);
-    b.extend_from_slice(&5u32.to_le_bytes());
-    b.extend_from_slice(&0u32.to_le_bytes());
-    let mut second: Vec<Entry> = rs[CHUNK_ENTRIES..]
-        .iter()
-        .map(|r| Entry::Step(*r))
-        .collect();
-    second.insert(2, Entry::Event(ev.clone()));
-    second.push(Entry::Summary(RunSummary::default()));
-    let chunks = [
-        vec![Entry::Header(header())],
-        rs[..CHUNK_ENTRIES]
+fn format_5_and_6_files_are_still_read() {
+    // Written as format 5's (and 6's) writer did: deflated chunks, the header alone in the first.
+    for version in [5u32, 6] {
+        let rs = rows(CHUNK_ENTRIES as u64 + 7);
+        let ev = RunEvent {
+            t_ns: 9,
+            step: 3,
+            role: None,
+            kind: EventKind::Cleanup,
+            detail: "x".into(),
+        };
+        let mut b = Vec::new();
+        b.extend_from_slice(&MAGIC);
+        b.extend_from_slice(&version.to_le_bytes());
+        b.extend_from_slice(&0u32.to_le_bytes());
+        let mut second: Vec<Entry> = rs[CHUNK_ENTRIES..]
             .iter()
             .map(|r| Entry::Step(*r))
-            .collect(),
-        second,
-    ];
-    for c in &chunks {
-        let payload = v5::encode(c, 1).unwrap();
-        b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
-        b.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        b.extend_from_slice(&payload);
+            .collect();
+        second.insert(2, Entry::Event(ev.clone()));
+        second.push(Entry::Summary(RunSummary::default()));
+        let chunks = [
+            vec![Entry::Header(header())],
+            rs[..CHUNK_ENTRIES]
+                .iter()
+                .map(|r| Entry::Step(*r))
+                .collect(),
+            second,
+        ];
+        for c in &chunks {
+            let payload = v5::encode(c, 1).unwrap();
+            b.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+            b.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+            b.extend_from_slice(&payload);
+        }
+        let f = read_all_from_bytes(b, Path::new("v5.run")).unwrap();
+        assert_eq!(f.header, header());
+        assert_eq!(f.steps, rs);
+        assert_eq!(f.events, vec![ev]);
+        assert_eq!(f.summary, Some(RunSummary::default()));
+        assert_eq!(f.damaged, None);
     }
-    let f = read_all_from_bytes(b, Path::new("v5.run")).unwrap();
-    assert_eq!(f.header, header());
-    assert_eq!(f.steps, rs);
-    assert_eq!(f.events, vec![ev]);
-    assert_eq!(f.summary, Some(RunSummary::default()));
-    assert_eq!(f.damaged, None);
 }
 
 #[test]

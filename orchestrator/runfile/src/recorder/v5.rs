@@ -1,4 +1,4 @@
-//! Format 5's chunk payload (still read; format 6 writes [`super::chunk`]): its entries, the
+//! Format 5's chunk payload (formats 5 and 6, still read; format 7 writes [`super::chunk`]): its entries, the
 //! steps' timestamps packed apart ([`super::times`]), the whole deflated.
 //!
 //! ```text
