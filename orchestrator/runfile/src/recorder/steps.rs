@@ -21,6 +21,7 @@
 //! one anyway).
 
 use super::bits::{unzigzag, zigzag, BitReader, BitWriter, Short};
+use super::times::{fields, times, FIELDS};
 use super::{StepRow, StepTimes};
 use copilot_core::decision_tree::Authority;
 use copilot_core::decision_tree::{Decision, Layer, StepInputs};
@@ -255,8 +256,6 @@ fn is_xor(c: usize) -> bool {
     (H_P..H_P + 8).contains(&c) || (T_P..T_P + 4).contains(&c) || (B_R..B_R + 4).contains(&c)
 }
 
-const FIELDS: usize = 20;
-
 #[derive(Clone, Copy)]
 enum Ref {
     /// Stored as is (durations).
@@ -293,48 +292,6 @@ const REFS: [Ref; FIELDS] = [
     Ref::Zero,                 // 18 decide_ns
     Ref::Zero,                 // 19 human_source_ns
 ];
-
-fn fields(t: &StepTimes) -> [u64; FIELDS] {
-    [
-        t.state_sent,
-        t.scheduled,
-        t.state_in,
-        t.agent_input_sent[0],
-        t.agent_input_sent[1],
-        t.agent_input_sent[2],
-        t.agent_recv[0],
-        t.agent_recv[1],
-        t.agent_recv[2],
-        t.agent_sent[0],
-        t.agent_sent[1],
-        t.agent_sent[2],
-        t.agent_in[0],
-        t.agent_in[1],
-        t.agent_in[2],
-        t.action_sent,
-        t.env_recv,
-        t.next_state_sent,
-        t.decide_ns,
-        t.human_source_ns,
-    ]
-}
-
-fn times(v: &[u64; FIELDS]) -> StepTimes {
-    StepTimes {
-        state_sent: v[0],
-        scheduled: v[1],
-        state_in: v[2],
-        agent_input_sent: [v[3], v[4], v[5]],
-        agent_recv: [v[6], v[7], v[8]],
-        agent_sent: [v[9], v[10], v[11]],
-        agent_in: [v[12], v[13], v[14]],
-        action_sent: v[15],
-        env_recv: v[16],
-        next_state_sent: v[17],
-        decide_ns: v[18],
-        human_source_ns: v[19],
-    }
-}
 
 fn mask(v: &[u64; FIELDS]) -> u64 {
     v.iter()

@@ -16,7 +16,7 @@
 use super::StepTimes;
 
 /// Fields in decoding order; `REFS[f]` names what field `f` is stored relative to.
-const FIELDS: usize = 20;
+pub(super) const FIELDS: usize = 20;
 
 #[derive(Clone, Copy)]
 enum Ref {
@@ -53,8 +53,8 @@ const REFS: [Ref; FIELDS] = [
     Ref::Zero,                 // 19 human_source_ns (a duration)
 ];
 
-#[cfg(test)]
-fn fields(t: &StepTimes) -> [u64; FIELDS] {
+/// A row's timestamps as one array, in the order of the formats' columns (5 and 7 alike).
+pub(super) fn fields(t: &StepTimes) -> [u64; FIELDS] {
     [
         t.state_sent,
         t.scheduled,
@@ -79,7 +79,8 @@ fn fields(t: &StepTimes) -> [u64; FIELDS] {
     ]
 }
 
-fn times(v: &[u64; FIELDS]) -> StepTimes {
+/// The inverse of [`fields`].
+pub(super) fn times(v: &[u64; FIELDS]) -> StepTimes {
     StepTimes {
         state_sent: v[0],
         scheduled: v[1],
