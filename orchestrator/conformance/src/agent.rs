@@ -110,6 +110,39 @@ struct Side<I: Io> {
     _node: ipc::channel::IpcNode,
 }
 
+/// The frames `rx` receives, each with the time it was taken, until `until_ns` or until `stop`
+/// says so; the subject's death ends the wait with its failure. Both agent suites (states and
+/// EEG blocks in) collect answers this way.
+pub(crate) fn collect_answers<T: Channel>(
+    rx: &Receiver<T>,
+    s: &mut Subject,
+    until_ns: u64,
+    mut stop: impl FnMut(&T) -> bool,
+) -> Result<Vec<(T, u64)>, CheckFailure> {
+    let mut got = Vec::new();
+    loop {
+        let mut done = false;
+        rx.drain(|f| {
+            let t = now_ns();
+            if !done {
+                done = stop(&f);
+            }
+            got.push((f, t));
+        })
+        .map_err(CheckFailure::harness("read the answers"))?;
+        if done {
+            return Ok(got);
+        }
+        s.alive()?;
+        let now = now_ns();
+        if now >= until_ns {
+            return Ok(got);
+        }
+        copilot_ipc::wait::listener_wait(rx.listener(), until_ns - now, 50_000_000)
+            .map_err(CheckFailure::harness("wait for answers"))?;
+    }
+}
+
 impl<I: Io> Side<I> {
     fn open(run: &RunName, generation: u32) -> Result<Side<I>, CheckFailure> {
         let node = harness_node(run, generation)?;
@@ -129,31 +162,9 @@ impl<I: Io> Side<I> {
         &self,
         s: &mut Subject,
         until_ns: u64,
-        mut stop: impl FnMut(&I::Out) -> bool,
+        stop: impl FnMut(&I::Out) -> bool,
     ) -> Result<Vec<(I::Out, u64)>, CheckFailure> {
-        let mut got = Vec::new();
-        loop {
-            let mut done = false;
-            self.rx
-                .drain(|f| {
-                    let t = now_ns();
-                    if !done {
-                        done = stop(&f);
-                    }
-                    got.push((f, t));
-                })
-                .map_err(CheckFailure::harness("read the answers"))?;
-            if done {
-                return Ok(got);
-            }
-            s.alive()?;
-            let now = now_ns();
-            if now >= until_ns {
-                return Ok(got);
-            }
-            copilot_ipc::wait::listener_wait(self.rx.listener(), until_ns - now, 50_000_000)
-                .map_err(CheckFailure::harness("wait for answers"))?;
-        }
+        collect_answers(&self.rx, s, until_ns, stop)
     }
 
     /// Send `f` and wait for its answer (re-sending once: iceoryx2 0.10 can drop the first

@@ -120,26 +120,7 @@ impl Side {
         until_ns: u64,
         step: u64,
     ) -> Result<Vec<(HumanFrame, u64)>, CheckFailure> {
-        let mut got = Vec::new();
-        loop {
-            let mut done = false;
-            self.rx
-                .drain(|f: HumanFrame| {
-                    done |= f.header.step == step;
-                    got.push((f, now_ns()));
-                })
-                .map_err(CheckFailure::harness("read the answers"))?;
-            if done {
-                return Ok(got);
-            }
-            s.alive()?;
-            let now = now_ns();
-            if now >= until_ns {
-                return Ok(got);
-            }
-            copilot_ipc::wait::listener_wait(self.rx.listener(), until_ns - now, 50_000_000)
-                .map_err(CheckFailure::harness("wait for answers"))?;
-        }
+        super::agent::collect_answers(&self.rx, s, until_ns, |f| f.header.step == step)
     }
 
     /// Send a valid block and wait for its answer (re-sent once, as the agent suite does).
