@@ -10,7 +10,7 @@ use copilot_protocol::frames::Role;
 use copilot_runtime::chaos;
 use copilot_runtime::pacing::Paced;
 use copilot_runtime::supervised::{
-    self, default_commands, Fault, FaultKind, RoleCommand, RunSpec, RESTARTS_PER_STEP,
+    self, default_commands, Fault, FaultKind, RunSpec, RESTARTS_PER_STEP,
 };
 
 fn spec(test: &str, steps: u64) -> RunSpec {
@@ -119,19 +119,7 @@ fn an_agent_answering_with_the_wrong_step_holds_one_step_for_a_bounded_time() {
     let mut s = spec("bnd-stale", 150);
     s.commands.insert(
         Role::Td3,
-        RoleCommand::new(
-            fault_util::bin("copilot"),
-            &[
-                "role",
-                "td3",
-                "--run",
-                "{run}",
-                "--seed",
-                "{seed}",
-                "--stale-answer-at",
-                "60",
-            ],
-        ),
+        fault_util::td3_with(&["--stale-answer-at", "60"]),
     );
     let r = supervised::run(s).expect("the run ends");
     assert_eq!(r.steps_done, 150);

@@ -211,19 +211,7 @@ fn a_malformed_answer_is_missing_at_once() {
     let mut s = fault_util::spec("sec-badmagic", Scheme::CoFb, 300);
     s.commands.insert(
         Role::Td3,
-        copilot_runtime::supervised::RoleCommand::new(
-            fault_util::bin("copilot"),
-            &[
-                "role",
-                "td3",
-                "--run",
-                "{run}",
-                "--seed",
-                "{seed}",
-                "--bad-magic-every",
-                "10",
-            ],
-        ),
+        fault_util::td3_with(&["--bad-magic-every", "10"]),
     );
     // restart-and-wait (chaos.toml): even the waiting policy does not wait for a malformed one.
     assert!(s.faults.roles.values().all(|c| c.restart.waits()));

@@ -15,23 +15,11 @@ use std::process::Command;
 
 /// The venv's python with iceoryx2 importable, or None when skipped.
 fn python() -> Option<String> {
-    if copilot_testkit::skipped("Python agent tests") {
-        return None;
-    }
-    let py = copilot_testkit::python_path();
-    let ok = Command::new(&py)
-        .args([
-            "-c",
-            "import iceoryx2, importlib.metadata as m; assert m.version('iceoryx2') == '0.10.0'",
-        ])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "{} has no iceoryx2==0.10.0: run scripts/test.sh (it creates the venv), set COPILOT_VENV, or COPILOT_SKIP_PY=1 to skip",
-        py.display()
-    );
-    Some(py.display().to_string())
+    crate::common::python_with(
+        "Python agent tests",
+        "import iceoryx2, importlib.metadata as m; assert m.version('iceoryx2') == '0.10.0'",
+        "has no iceoryx2==0.10.0",
+    )
 }
 
 fn agent() -> String {

@@ -22,24 +22,12 @@ use std::time::{Duration, Instant};
 
 /// The venv's python with the SDK's dependencies importable, or None when skipped.
 fn python() -> Option<String> {
-    if copilot_testkit::skipped("Python SDK tests") {
-        return None;
-    }
-    let py = copilot_testkit::python_path();
-    let ok = Command::new(&py)
-        .args([
-            "-c",
-            "import iceoryx2, numpy, sklearn, mne, importlib.metadata as m; \
-             assert m.version('iceoryx2') == '0.10.0'",
-        ])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "{} lacks iceoryx2==0.10.0, numpy, scikit-learn or mne: run scripts/setup_venv.sh, set COPILOT_VENV, or COPILOT_SKIP_PY=1 to skip",
-        py.display()
-    );
-    Some(py.display().to_string())
+    common::python_with(
+        "Python SDK tests",
+        "import iceoryx2, numpy, sklearn, mne, importlib.metadata as m; \
+         assert m.version('iceoryx2') == '0.10.0'",
+        "lacks iceoryx2==0.10.0, numpy, scikit-learn or mne",
+    )
 }
 
 fn sdk_path() -> String {

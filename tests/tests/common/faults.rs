@@ -3,7 +3,7 @@
 use copilot_core::scheme::Scheme;
 use copilot_protocol::services::RunName;
 use copilot_runtime::fault_config::FaultConfig;
-use copilot_runtime::supervised::{default_commands, RunSpec};
+use copilot_runtime::supervised::{default_commands, RoleCommand, RunSpec};
 use std::sync::atomic::{AtomicU32, Ordering};
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
@@ -24,6 +24,13 @@ pub use super::{bin_dir, repo};
 
 pub fn bin(name: &str) -> String {
     bin_dir().join(name).display().to_string()
+}
+
+/// The shipped TD3 role (`copilot role td3`, the oracle) with testing options added.
+pub fn td3_with(extra: &[&str]) -> RoleCommand {
+    let mut args = vec!["role", "td3", "--run", "{run}", "--seed", "{seed}"];
+    args.extend_from_slice(extra);
+    RoleCommand::new(bin("copilot"), &args)
 }
 
 /// A lockstep run of the shipped binaries with the chaos fault settings.

@@ -100,3 +100,24 @@ pub fn record_stand_in_run(dir: &std::path::Path, steps: u64, test: &str) -> Pat
 pub fn bridge() -> Command {
     Command::new(bin_dir().join("copilot-bridge"))
 }
+
+/// The pinned venv's python when `probe` (Python source that imports and checks what the tests
+/// need) succeeds; `None` when the Python tests are skipped (COPILOT_SKIP_PY=1, said once as
+/// `what`). A venv that fails the probe fails the test with how to fix it (`lacks`: what is
+/// missing).
+pub fn python_with(what: &str, probe: &str, lacks: &str) -> Option<String> {
+    if copilot_testkit::skipped(what) {
+        return None;
+    }
+    let py = copilot_testkit::python_path();
+    let ok = std::process::Command::new(&py)
+        .args(["-c", probe])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "{} {lacks}: run scripts/setup_venv.sh (scripts/test.sh runs it), set COPILOT_VENV, or COPILOT_SKIP_PY=1 to skip",
+        py.display()
+    );
+    Some(py.display().to_string())
+}
