@@ -56,36 +56,7 @@ fn stalled_run(dir: &Path, late: &str) -> Stalled {
         .spawn()
         .unwrap();
     let pid = child.id() as i32;
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    // Drained to the end: a full pipe would stall the orchestrator.
-    let drain = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line.contains("every role answered step 0"));
-            all.push(line);
-        }
-        all
-    });
-    let until = Instant::now() + Duration::from_secs(120);
-    loop {
-        let left = until.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(true) => break,
-            Ok(false) => continue,
-            Err(_) => {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!(
-                    "run {run} never became ready:\n{}",
-                    drain.join().unwrap().join("\n")
-                );
-            }
-        }
-    }
+    let drain = wait_ready(&mut child, &run);
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
     std::thread::sleep(STALL);
@@ -313,24 +284,7 @@ fn a_restarted_environment_still_holds_the_state_until_its_release_time() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let drain = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(line.contains("every role answered step 0"));
-            all.push(line);
-        }
-        all
-    });
-    let until = Instant::now() + Duration::from_secs(120);
-    while !rx
-        .recv_timeout(until.saturating_duration_since(Instant::now()))
-        .unwrap_or_else(|_| panic!("run {run} never became ready"))
-    {}
+    let drain = wait_ready(&mut child, &run);
     let name = copilot_protocol::services::RunName::new(&run).unwrap();
     let pid = copilot_runtime::liveness::find_role_pid(&name, Role::Env)
         .unwrap()
@@ -355,5 +309,39 @@ fn a_restarted_environment_still_holds_the_state_until_its_release_time() {
         );
         let gap = t.state_sent - f.steps[r - 1].times.state_sent;
         assert!(gap >= period / 2, "rows {} and {r}: {gap} ns apart", r - 1);
+    }
+}
+
+/// Drain the run's stderr on a thread to the end (a full pipe would stall the orchestrator;
+/// joined, the thread gives every line) and wait until it logs that every role answered step 0;
+/// a run not ready within 120 s is killed and the test fails with its log.
+fn wait_ready(child: &mut std::process::Child, run: &str) -> std::thread::JoinHandle<Vec<String>> {
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let drain = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line.contains("every role answered step 0"));
+            all.push(line);
+        }
+        all
+    });
+    let until = Instant::now() + Duration::from_secs(120);
+    loop {
+        match rx.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            Ok(true) => return drain,
+            Ok(false) => continue,
+            Err(_) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!(
+                    "run {run} never became ready:\n{}",
+                    drain.join().unwrap().join("\n")
+                );
+            }
+        }
     }
 }
